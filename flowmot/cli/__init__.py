@@ -1,0 +1,64 @@
+"""The ``flowmot`` command: one console script with sub-commands.
+
+Each sub-command lives in its own module ``flowmot.cli.<name>`` exposing
+``add_arguments(parser)`` and ``run(args) -> int``. Modules import heavy
+libraries (torch, highway-env) inside ``run`` so that ``flowmot --help`` stays
+fast. Bad input raises :class:`flowmot.errors.FlowMOTError`; ``main`` turns it
+into one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from flowmot.errors import FlowMOTError
+
+# sub-command -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("flowmot.cli.simulate", "simulate highway-env LiDAR traffic into a KITTI-layout root"),
+    "train-flow": ("flowmot.cli.train_flow", "train or fine-tune FlowNet3D on scene-flow pairs"),
+    "eval-flow": ("flowmot.cli.eval_flow", "evaluate a scene-flow estimator (EPE3D, Acc3DS, ...)"),
+    "track": ("flowmot.cli.track", "run FlowMOT or AB3DMOT over a KITTI-layout root"),
+    "evaluate": ("flowmot.cli.evaluate", "3D MOT evaluation (sAMOTA, AMOTA, MOTA, ...)"),
+    "sweep": ("flowmot.cli.sweep", "frame-rate / speed robustness sweep"),
+    "demo": ("flowmot.cli.demo", "simulate, track with both trackers, evaluate, draw pictures"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flowmot",
+        description="FlowMOT testbed: LiDAR simulation, scene flow, 3D MOT and its evaluation.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(sub_parser)
+        sub_parser.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except FlowMOTError as error:
+        print(f"flowmot {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as error:
+        print(f"flowmot {args.command}: error: {error.filename}: file not found", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"flowmot {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
