@@ -1,0 +1,27 @@
+"""AB3DMOT-compatible KITTI 3D MOT evaluation: sAMOTA, AMOTA, AMOTP, CLEAR counts, HOTA.
+
+Shape (TrackEval's): :mod:`~flowmot.evaluate.kitti_adapter` reads files and
+applies KITTI's class and ignore rules; the metric core (:mod:`.clear`,
+:mod:`.samota`, :mod:`.hota`) works on plain per-frame arrays
+(:class:`FrameData`); :mod:`.report` prints and writes the results.
+"""
+
+from flowmot.evaluate.clear import ClearEvaluator, ClearResult
+from flowmot.evaluate.data import FlatData, FrameData, SequenceData, flatten
+from flowmot.evaluate.hota import HotaResult, hota
+from flowmot.evaluate.samota import NUM_RECALL_STEPS, SweepResult, recall_thresholds, sweep
+
+__all__ = [
+    "NUM_RECALL_STEPS",
+    "ClearEvaluator",
+    "ClearResult",
+    "FlatData",
+    "FrameData",
+    "HotaResult",
+    "SequenceData",
+    "SweepResult",
+    "flatten",
+    "hota",
+    "recall_thresholds",
+    "sweep",
+]
