@@ -129,6 +129,7 @@ def hota_from_pairs(
         out["DetRe"].append(tp / max(1.0, tp + fn))
         out["DetPr"].append(tp / max(1.0, tp + fp))
         out["HOTA"].append(float(np.sqrt(det_a * assa)))
-        out["LocA"].append(float(m_sim[ok].sum() / tp) if tp else 0.0)
+        # TrackEval's guard: an alpha without any TP has LocA 1 (kept for comparability)
+        out["LocA"].append(float(max(1e-10, m_sim[ok].sum()) / max(1e-10, tp)))
     means = {k: float(np.mean(v)) if len(v) else 0.0 for k, v in out.items()}
     return HotaResult(**means, per_alpha=out)
