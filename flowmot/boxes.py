@@ -139,3 +139,181 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         hit = inside.any(axis=1)
         result[start : start + chunk][hit] = np.argmax(inside[hit], axis=1)
     return result
+
+
+def _cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _convex_area_from_points(points: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Area of the convex polygon whose vertices are the valid ``points``.
+
+    ``points`` is ``(K, P, 2)``, ``valid`` ``(K, P)``; every valid point must lie
+    on the boundary of its polygon (true for clipped convex polygons), so
+    sorting by angle about the centroid gives the boundary order.
+    """
+    count = valid.sum(axis=1)
+    weights = valid.astype(np.float64)
+    centroid = (points * weights[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
+    rel = points - centroid[:, None, :]
+    angle = np.where(valid, np.arctan2(rel[..., 1], rel[..., 0]), np.inf)
+    order = np.argsort(angle, axis=1)
+    rel = np.take_along_axis(rel, order[..., None], axis=1)
+    sorted_valid = np.take_along_axis(valid, order, axis=1)
+    # Invalid points (sorted last) collapse onto the last valid one: zero-area segments.
+    last = np.maximum(count - 1, 0)
+    last_point = rel[np.arange(len(rel)), last]
+    rel = np.where(sorted_valid[..., None], rel, last_point[:, None, :])
+    area = 0.5 * _cross2(rel, np.roll(rel, -1, axis=1)).sum(axis=1)
+    return np.where(count >= 3, np.abs(area), 0.0)
+
+
+def _inside_convex(points: np.ndarray, polygon: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
+    """Whether ``points (K, P, 2)`` lie in counter-clockwise ``polygon (K, 4, 2)``."""
+    edges = np.roll(polygon, -1, axis=1) - polygon  # (K, 4, 2)
+    rel = points[:, :, None, :] - polygon[:, None, :, :]  # (K, P, 4, 2)
+    cross = _cross2(edges[:, None, :, :], rel)  # (K, P, 4)
+    return (cross >= -tolerance[:, None, None]).all(axis=2)
+
+
+def _intersection_area_pairs(quad_a: np.ndarray, quad_b: np.ndarray) -> np.ndarray:
+    """BEV intersection area of paired counter-clockwise quadrilaterals ``(K, 4, 2)``."""
+    scale = np.maximum(np.abs(quad_a).max(axis=(1, 2)), np.abs(quad_b).max(axis=(1, 2)))
+    tolerance = 1e-9 * np.maximum(scale, 1.0) ** 2
+    a_in_b = _inside_convex(quad_a, quad_b, tolerance)
+    b_in_a = _inside_convex(quad_b, quad_a, tolerance)
+    # Edge-edge crossings: segment p + t r of A against q + u s of B.
+    p = quad_a[:, :, None, :]
+    r = (np.roll(quad_a, -1, axis=1) - quad_a)[:, :, None, :]
+    q = quad_b[:, None, :, :]
+    s = (np.roll(quad_b, -1, axis=1) - quad_b)[:, None, :, :]
+    denom = _cross2(r, s)  # (K, 4, 4)
+    qp = q - p
+    parallel = np.abs(denom) <= tolerance[:, None, None]
+    safe = np.where(parallel, 1.0, denom)
+    t = _cross2(qp, s) / safe
+    u = _cross2(qp, r) / safe
+    eps = 1e-12
+    crossing = ~parallel & (t >= -eps) & (t <= 1 + eps) & (u >= -eps) & (u <= 1 + eps)
+    crossing_points = (p + t[..., None] * r).reshape(len(quad_a), 16, 2)
+    points = np.concatenate([quad_a, quad_b, crossing_points], axis=1)
+    valid = np.concatenate([a_in_b, b_in_a, crossing.reshape(len(quad_a), 16)], axis=1)
+    return _convex_area_from_points(points, valid)
+
+
+def _pairwise_intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """BEV intersection areas ``(N, M)``, computed only for pairs whose circles meet."""
+    area = np.zeros((len(a), len(b)), dtype=np.float64)
+    if len(a) == 0 or len(b) == 0:
+        return area
+    radius_a = 0.5 * np.hypot(a[:, 3], a[:, 4])
+    radius_b = 0.5 * np.hypot(b[:, 3], b[:, 4])
+    centre_distance = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    rows, cols = np.nonzero(centre_distance < radius_a[:, None] + radius_b[None, :])
+    if len(rows) == 0:
+        return area
+    quads_a, quads_b = bev_corners(a), bev_corners(b)
+    chunk = 200_000
+    for start in range(0, len(rows), chunk):
+        r, c = rows[start : start + chunk], cols[start : start + chunk]
+        area[r, c] = _intersection_area_pairs(quads_a[r], quads_b[c])
+    return area
+
+
+def _identical(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    same = (a[:, None, :6] == b[None, :, :6]).all(axis=2)
+    yaw_diff = np.abs(wrap_angle(a[:, None, 6] - b[None, :, 6]))
+    return same & (yaw_diff == 0)
+
+
+def _height_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    top = np.minimum(a[:, None, 2] + a[:, None, 5] / 2, b[None, :, 2] + b[None, :, 5] / 2)
+    bottom = np.maximum(a[:, None, 2] - a[:, None, 5] / 2, b[None, :, 2] - b[None, :, 5] / 2)
+    return np.maximum(top - bottom, 0.0)
+
+
+def bev_iou(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """Bird's-eye-view (rotated rectangle) IoU matrix ``(N, M)`` in [0, 1]."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    inter = _pairwise_intersection(a, b)
+    area_a, area_b = a[:, 3] * a[:, 4], b[:, 3] * b[:, 4]
+    union = area_a[:, None] + area_b[None, :] - inter
+    iou = np.clip(inter / union, 0.0, 1.0)
+    return np.where(_identical(a, b), 1.0, iou)
+
+
+def iou3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """3D IoU matrix ``(N, M)``: BEV intersection x height overlap over the union volume."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    inter = _pairwise_intersection(a, b) * _height_overlap(a, b)
+    union = box_volume(a)[:, None] + box_volume(b)[None, :] - inter
+    iou = np.clip(inter / union, 0.0, 1.0)
+    return np.where(_identical(a, b), 1.0, iou)
+
+
+def _hull_area_of_pairs(points: np.ndarray) -> np.ndarray:
+    """Convex-hull area of each point set ``(K, P, 2)`` (P small), vectorised.
+
+    A directed pair (i, j) is a hull edge when every other point lies left of or
+    on the line i->j and the collinear ones lie within the segment; duplicate
+    points are dropped first. The hull area is half the sum of cross(p_i, p_j)
+    over hull edges.
+    """
+    k, n, _ = points.shape
+    centred = points - points.mean(axis=1, keepdims=True)
+    scale = np.maximum(np.abs(centred).max(axis=(1, 2)), 1e-12)
+    unit = centred / scale[:, None, None]
+    eps = 1e-9
+    diff = unit[:, :, None, :] - unit[:, None, :, :]
+    same = (np.abs(diff) <= eps).all(axis=-1)
+    earlier_duplicate = np.triu(same.transpose(0, 2, 1), k=1).any(axis=2)  # same as an earlier one
+    keep = ~earlier_duplicate
+    pi = unit[:, :, None, None, :]
+    pj = unit[:, None, :, None, :]
+    pk = unit[:, None, None, :, :]
+    edge = pj - pi
+    cross = _cross2(edge, pk - pi)  # (K, i, j, k)
+    dot = ((pk - pi) * edge).sum(-1)
+    length2 = (edge**2).sum(-1)
+    left_or_on = cross >= -eps
+    on_line = np.abs(cross) <= eps
+    within = (dot >= -eps) & (dot <= length2 + eps)
+    ok = left_or_on & (~on_line | within)
+    ok |= ~keep[:, None, None, :]
+    is_edge = ok.all(axis=3) & keep[:, :, None] & keep[:, None, :]
+    is_edge &= ~np.eye(n, dtype=bool)[None]
+    contribution = _cross2(unit[:, :, None, :], unit[:, None, :, :])
+    area = 0.5 * np.where(is_edge, contribution, 0.0).sum(axis=(1, 2))
+    return np.abs(area) * scale**2
+
+
+def giou3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """Generalised 3D IoU matrix ``(N, M)`` in [-1, 1].
+
+    GIoU = IoU - (C - U) / C with C the convex-hull area of both BEV rectangles
+    times the union of the vertical extents (AB3DMOT's definition).
+    """
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    n, m = len(a), len(b)
+    if n == 0 or m == 0:
+        return np.zeros((n, m), dtype=np.float64)
+    inter = _pairwise_intersection(a, b) * _height_overlap(a, b)
+    union = box_volume(a)[:, None] + box_volume(b)[None, :] - inter
+    iou = np.clip(inter / union, 0.0, 1.0)
+    quads_a, quads_b = bev_corners(a), bev_corners(b)
+    rows, cols = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    rows, cols = rows.ravel(), cols.ravel()
+    hull = np.empty(n * m, dtype=np.float64)
+    chunk = 20_000
+    for start in range(0, n * m, chunk):
+        r, c = rows[start : start + chunk], cols[start : start + chunk]
+        hull[start : start + chunk] = _hull_area_of_pairs(
+            np.concatenate([quads_a[r], quads_b[c]], axis=1)
+        )
+    top = np.maximum(a[:, None, 2] + a[:, None, 5] / 2, b[None, :, 2] + b[None, :, 5] / 2)
+    bottom = np.minimum(a[:, None, 2] - a[:, None, 5] / 2, b[None, :, 2] - b[None, :, 5] / 2)
+    enclosing = hull.reshape(n, m) * (top - bottom)
+    enclosing = np.maximum(enclosing, union)
+    giou = iou - (enclosing - union) / enclosing
+    giou = np.where(_identical(a, b), 1.0, giou)
+    return np.clip(giou, -1.0, 1.0)

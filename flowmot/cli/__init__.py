@@ -17,7 +17,7 @@ from flowmot.errors import FlowMOTError
 
 # sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("flowmot.cli.simulate", "simulate highway-env LiDAR traffic into a KITTI-layout root"),
+    "simulate": ("flowmot.cli.simulate", "simulate LiDAR traffic into a KITTI-layout root"),
     "train-flow": ("flowmot.cli.train_flow", "train or fine-tune FlowNet3D on scene-flow pairs"),
     "eval-flow": ("flowmot.cli.eval_flow", "evaluate a scene-flow estimator (EPE3D, Acc3DS, ...)"),
     "track": ("flowmot.cli.track", "run FlowMOT or AB3DMOT over a KITTI-layout root"),
