@@ -252,39 +252,40 @@ def iou3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
 
 
 def _hull_area_of_pairs(points: np.ndarray) -> np.ndarray:
-    """Convex-hull area of each point set ``(K, P, 2)`` (P small), vectorised.
+    """Convex-hull area of each small point set ``(K, P, 2)``: Jarvis march, vectorised over K.
 
-    A directed pair (i, j) is a hull edge when every other point lies left of or
-    on the line i->j and the collinear ones lie within the segment; duplicate
-    points are dropped first. The hull area is half the sum of cross(p_i, p_j)
-    over hull edges.
+    From the lexicographically smallest point (always a hull vertex) each step
+    moves to the point that leaves every other point on its left, the farthest
+    one among collinear candidates; the shoelace sum of the visited edges is
+    the hull area. P steps always suffice.
     """
     k, n, _ = points.shape
-    centred = points - points.mean(axis=1, keepdims=True)
-    scale = np.maximum(np.abs(centred).max(axis=(1, 2)), 1e-12)
-    unit = centred / scale[:, None, None]
-    eps = 1e-9
-    diff = unit[:, :, None, :] - unit[:, None, :, :]
-    same = (np.abs(diff) <= eps).all(axis=-1)
-    earlier_duplicate = np.triu(same.transpose(0, 2, 1), k=1).any(axis=2)  # same as an earlier one
-    keep = ~earlier_duplicate
-    pi = unit[:, :, None, None, :]
-    pj = unit[:, None, :, None, :]
-    pk = unit[:, None, None, :, :]
-    edge = pj - pi
-    cross = _cross2(edge, pk - pi)  # (K, i, j, k)
-    dot = ((pk - pi) * edge).sum(-1)
-    length2 = (edge**2).sum(-1)
-    left_or_on = cross >= -eps
-    on_line = np.abs(cross) <= eps
-    within = (dot >= -eps) & (dot <= length2 + eps)
-    ok = left_or_on & (~on_line | within)
-    ok |= ~keep[:, None, None, :]
-    is_edge = ok.all(axis=3) & keep[:, :, None] & keep[:, None, :]
-    is_edge &= ~np.eye(n, dtype=bool)[None]
-    contribution = _cross2(unit[:, :, None, :], unit[:, None, :, :])
-    area = 0.5 * np.where(is_edge, contribution, 0.0).sum(axis=(1, 2))
-    return np.abs(area) * scale**2
+    centre = points.mean(axis=1, keepdims=True)
+    scale = np.maximum(np.abs(points - centre).max(axis=(1, 2)), 1e-300)
+    unit = (points - centre) / scale[:, None, None]
+    eps = 1e-12
+    rows = np.arange(k)
+    start = np.lexsort((unit[..., 1], unit[..., 0]), axis=-1)[:, 0]
+    current = start.copy()
+    done = np.zeros(k, dtype=bool)
+    twice_area = np.zeros(k)
+    for _ in range(n):
+        here = unit[rows, current]
+        best = current.copy()
+        for candidate in range(n):
+            to_best = unit[rows, best] - here
+            to_candidate = unit[:, candidate] - here
+            cross = _cross2(to_best, to_candidate)
+            dist_candidate = (to_candidate**2).sum(axis=1)
+            dist_best = (to_best**2).sum(axis=1)
+            replace = (dist_candidate > eps) & (
+                (cross < -eps) | ((np.abs(cross) <= eps) & (dist_candidate > dist_best))
+            )
+            best = np.where(replace, candidate, best)
+        twice_area += np.where(done, 0.0, _cross2(here, unit[rows, best]))
+        done |= best == start
+        current = best
+    return 0.5 * np.abs(twice_area) * scale**2
 
 
 def giou3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:

@@ -1,0 +1,127 @@
+"""Scene preprocessing of FlowMOT (paper §III-A): expanded field of view and ground label.
+
+The evaluation only scores objects inside the camera's field of view, so the
+tracker crops the 360° scan to it — but **expanded by a margin**: an object
+that leaves the view between two frames still has points in the wider crop,
+so the scene-flow network sees where those points went instead of
+hallucinating a match for them, and births/deaths at the image edge are
+predicted from real motion (the paper's Fig. 3).
+
+The paper labels the ground with a learned segmenter (RandLA-Net); we fit a
+plane with RANSAC instead (a documented substitute that needs no weights).
+Ground points are **labelled, never deleted**: the detector may want them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Half of the KITTI colour camera's horizontal field of view, degrees
+#: (atan(632.4 / 721.5) for cx = 609.6 px in a 1242 px image).
+KITTI_HALF_FOV_DEG = 41.2
+#: Default widening of the field of view on each side, degrees.
+DEFAULT_FOV_MARGIN_DEG = 10.0
+
+
+def camera_half_fov_deg(calib) -> float:
+    """Horizontal half field of view of camera 2, degrees, from ``calib.P2`` and its image size.
+
+    Takes the wider side of the principal point, so the crop covers the whole image.
+    """
+    fx, cx = float(calib.P2[0, 0]), float(calib.P2[0, 2])
+    width = float(getattr(calib, "image_size", (1242, 375))[0])
+    return float(np.degrees(np.arctan(max(cx, width - cx) / fx)))
+
+
+def expanded_fov_mask(
+    points_lidar: np.ndarray,
+    half_fov_deg: float = KITTI_HALF_FOV_DEG,
+    margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
+) -> np.ndarray:
+    """Mask of LiDAR-frame points within the forward field of view widened by ``margin_deg``.
+
+    The camera sits 0.27 m ahead of the LiDAR, which the angular margin easily
+    absorbs, so the test is done on azimuth about the LiDAR origin.
+
+    Args:
+        points_lidar: ``(N, >=3)`` points, LiDAR frame (x forward, y left).
+        half_fov_deg: half of the camera's horizontal field of view.
+        margin_deg: widening on each side (0 gives the plain camera view).
+    """
+    points_lidar = np.asarray(points_lidar)
+    if len(points_lidar) == 0:
+        return np.zeros(0, dtype=bool)
+    limit = np.radians(min(half_fov_deg + margin_deg, 180.0))
+    azimuth = np.arctan2(points_lidar[:, 1], points_lidar[:, 0])
+    finite = np.isfinite(points_lidar[:, :3]).all(axis=1)
+    return finite & (np.abs(azimuth) <= limit)
+
+
+def fit_ground_plane_ransac(
+    points: np.ndarray,
+    seed: int = 0,
+    iterations: int = 100,
+    inlier_distance: float = 0.15,
+    max_tilt_deg: float = 15.0,
+    sample_size: int = 4000,
+) -> np.ndarray | None:
+    """Fit the ground plane ``n·p + d = 0`` (unit ``n`` with n_z > 0) by RANSAC.
+
+    Candidate planes come from random point triplets (all iterations at once,
+    vectorised); those tilted more than ``max_tilt_deg`` from horizontal are
+    rejected; the best is refined by least squares on its inliers. Returns
+    ``[nx, ny, nz, d]`` or None when no plane is found.
+    """
+    xyz = np.asarray(points, dtype=np.float64)[:, :3]
+    xyz = xyz[np.isfinite(xyz).all(axis=1)]
+    if len(xyz) < 3:
+        return None
+    rng = np.random.default_rng(seed)
+    # The ground is low: draw candidates from the lower half of the cloud.
+    low = xyz[xyz[:, 2] <= np.median(xyz[:, 2])]
+    if len(low) < 3:
+        low = xyz
+    subsample = xyz[rng.choice(len(xyz), size=min(sample_size, len(xyz)), replace=False)]
+    triplets = low[rng.integers(0, len(low), size=(iterations, 3))]
+    normals = np.cross(triplets[:, 1] - triplets[:, 0], triplets[:, 2] - triplets[:, 0])
+    norms = np.linalg.norm(normals, axis=1)
+    ok = norms > 1e-9
+    if not ok.any():
+        return None
+    normals = normals[ok] / norms[ok, None]
+    normals *= np.sign(normals[:, 2:3] + 1e-12)
+    offsets = -(normals * triplets[ok, 0]).sum(axis=1)
+    level = normals[:, 2] >= np.cos(np.radians(max_tilt_deg))
+    if not level.any():
+        return None
+    normals, offsets = normals[level], offsets[level]
+    distances = np.abs(subsample @ normals.T + offsets)
+    best = int(np.argmax((distances < inlier_distance).sum(axis=0)))
+    inliers = xyz[np.abs(xyz @ normals[best] + offsets[best]) < inlier_distance]
+    if len(inliers) < 3:
+        return np.append(normals[best], offsets[best])
+    centroid = inliers.mean(axis=0)
+    _, _, vt = np.linalg.svd(inliers - centroid, full_matrices=False)
+    normal = vt[-1] * np.sign(vt[-1][2] + 1e-12)
+    if normal[2] < np.cos(np.radians(max_tilt_deg)):
+        normal = normals[best]
+    return np.append(normal, -normal @ centroid)
+
+
+def ground_mask_ransac(
+    points: np.ndarray, seed: int = 0, inlier_distance: float = 0.15, **kwargs
+) -> np.ndarray:
+    """Label ground points: within ``inlier_distance`` of the RANSAC plane, or below it.
+
+    Returns an all-False mask for empty clouds or when no plane is found.
+    """
+    xyz = np.asarray(points, dtype=np.float64)
+    mask = np.zeros(len(xyz), dtype=bool)
+    if len(xyz) == 0:
+        return mask
+    plane = fit_ground_plane_ransac(xyz, seed=seed, inlier_distance=inlier_distance, **kwargs)
+    if plane is None:
+        return mask
+    signed = xyz[:, :3] @ plane[:3] + plane[3]
+    with np.errstate(invalid="ignore"):
+        return np.nan_to_num(signed, nan=np.inf) < inlier_distance
