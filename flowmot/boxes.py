@@ -283,7 +283,8 @@ def _hull_area_of_pairs(points: np.ndarray) -> np.ndarray:
             )
             best = np.where(replace, candidate, best)
         twice_area += np.where(done, 0.0, _cross2(here, unit[rows, best]))
-        done |= best == start
+        # Compare positions, not indices: a near-duplicate of the start closes the loop too.
+        done |= ((unit[rows, best] - unit[rows, start]) ** 2).sum(axis=1) <= eps
         current = best
     return 0.5 * np.abs(twice_area) * scale**2
 
