@@ -1,0 +1,304 @@
+"""KITTI adapter: labels + tracking results -> per-frame records for the metric core.
+
+Reads ``<root>/training/label_02/SSSS.txt`` (and calib, oxts for the frame
+count) through :mod:`flowmot.kitti` and ``RESULTS/data/SSSS.txt``, and applies
+the KITTI devkit's rules as AB3DMOT's evaluation uses them:
+
+* classes: Car loads Car and Van (neighbour), Pedestrian loads Pedestrian and
+  Person_sitting (neighbour; KITTI's ``Person`` rows are dropped, as in the
+  original, unless ``person_is_neighbour``), Cyclist loads Cyclist; type names
+  match case-insensitively as substrings. Trucks, trams, misc are not loaded.
+* ground truth is ignored when truncated > 0, occlusion > 2 or of the
+  neighbour class;
+* an unmatched tracker box is ignored when of the neighbour class, when its 2D
+  height is <= 25 px, or when more than half of its 2D area lies in a DontCare
+  box (2D, the post-2020 behaviour).
+
+Similarities (3D IoU from :func:`flowmot.boxes.iou3d` on LiDAR-frame boxes, or
+2D IoU of the image boxes) are computed once per frame for every loaded box
+and sliced per category.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flowmot.errors import InputError, KittiFormatError
+from flowmot.evaluate.data import FrameData, SequenceData
+
+CATEGORIES = ("Car", "Pedestrian", "Cyclist")
+
+
+@dataclass(frozen=True)
+class ClassRule:
+    """Which KITTI types a category loads: its own and its neighbours (lower case)."""
+
+    name: str
+    neighbours: tuple[str, ...] = ()
+
+
+CLASS_RULES: dict[str, ClassRule] = {
+    "Car": ClassRule("car", ("van",)),
+    "Pedestrian": ClassRule("pedestrian", ("person_sitting",)),
+    "Cyclist": ClassRule("cyclist", ()),
+}
+
+
+@dataclass(frozen=True)
+class IgnoreRules:
+    """KITTI's ignore parameters (devkit defaults)."""
+
+    max_truncation: int = 0  # ground truth with truncated > this is ignored
+    max_occlusion: int = 2  # ground truth with occluded > this is ignored
+    min_height: float = 25.0  # [px] unmatched tracker boxes this short or less are ignored
+    dontcare_overlap: float = 0.5  # share of a tracker box's 2D area inside a DontCare box
+    person_is_neighbour: bool = False  # treat KITTI "Person" like Person_sitting
+
+
+def class_rule(category: str, rules: IgnoreRules) -> ClassRule:
+    """The :class:`ClassRule` of a category name (case-insensitive)."""
+    for name, rule in CLASS_RULES.items():
+        if name.lower() == category.lower():
+            if name == "Pedestrian" and rules.person_is_neighbour:
+                return ClassRule(rule.name, rule.neighbours + ("person",))
+            return rule
+    raise InputError(f"unknown category {category!r}; expected one of {', '.join(CATEGORIES)}")
+
+
+def iou2d(a: np.ndarray, b: np.ndarray, criterion: str = "union") -> np.ndarray:
+    """2D box overlap ``(N, M)`` of ``x1, y1, x2, y2`` boxes, the devkit's way (no +1 px).
+
+    ``criterion="union"`` gives IoU, ``"a"`` the intersection over the area of ``a``.
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    w = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    h = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = np.where((w > 0) & (h > 0), w * h, 0.0)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    denom = area_a[:, None] + area_b[None, :] - inter if criterion == "union" else area_a[:, None]
+    denom = np.broadcast_to(denom, inter.shape)
+    return np.divide(inter, denom, out=np.zeros_like(inter), where=inter > 0)
+
+
+def _type_masks(types: list[str], rule: ClassRule) -> tuple[np.ndarray, np.ndarray]:
+    lower = [t.lower() for t in types]
+    own = np.array([rule.name in t for t in lower], dtype=bool)
+    neighbour = np.array(
+        [any(n in t for n in rule.neighbours) for t in lower], dtype=bool
+    ) & ~own
+    return own, neighbour
+
+
+def _line_numbers(path: Path) -> np.ndarray:
+    """1-based line number of each data row (non-blank line) of a text file."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    return np.array([i + 1 for i, t in enumerate(lines) if t.strip()], dtype=np.int64)
+
+
+@dataclass
+class LoadedSequence:
+    """Everything the adapter needs of one sequence, all categories at once.
+
+    Ground-truth rows exclude DontCare; tracker rows exclude id -1. Rows are
+    grouped per evaluated frame through ``*_slices``.
+    """
+
+    name: str
+    frame_ids: np.ndarray
+    gt_types: list[str]
+    gt_ids: np.ndarray
+    gt_truncated: np.ndarray
+    gt_occluded: np.ndarray
+    trk_types: list[str]
+    trk_ids: np.ndarray
+    trk_scores: np.ndarray
+    trk_height: np.ndarray
+    trk_dontcare: np.ndarray  # largest share of the box's 2D area inside a DontCare box
+    gt_slices: list[slice]
+    trk_slices: list[slice]
+    similarity: list[np.ndarray]
+    notes: list[str] = field(default_factory=list)
+
+    def category(self, category: str, rules: IgnoreRules = IgnoreRules()) -> SequenceData:
+        """Per-frame records of one category (see module doc for the rules)."""
+        rule = class_rule(category, rules)
+        g_own, g_nb = _type_masks(self.gt_types, rule)
+        t_own, t_nb = _type_masks(self.trk_types, rule)
+        g_load, t_load = g_own | g_nb, t_own | t_nb
+        g_ign = (
+            (self.gt_truncated > rules.max_truncation)
+            | (self.gt_occluded > rules.max_occlusion)
+            | g_nb
+        )
+        t_ign = t_nb | (self.trk_height <= rules.min_height) | (
+            self.trk_dontcare > rules.dontcare_overlap
+        )
+        frames = []
+        for gs, ts, sim in zip(self.gt_slices, self.trk_slices, self.similarity, strict=True):
+            gi = np.flatnonzero(g_load[gs])
+            ti = np.flatnonzero(t_load[ts])
+            g_abs, t_abs = gi + gs.start, ti + ts.start
+            frames.append(FrameData(
+                gt_ids=self.gt_ids[g_abs], gt_ignored=g_ign[g_abs],
+                tracker_ids=self.trk_ids[t_abs], tracker_scores=self.trk_scores[t_abs],
+                tracker_ignorable=t_ign[t_abs], similarity=sim[np.ix_(gi, ti)],
+            ))
+        return SequenceData(self.name, frames, [int(f) for f in self.frame_ids])
+
+    def has_tracks(self, category: str, rules: IgnoreRules = IgnoreRules()) -> bool:
+        """Whether any tracker row of the category (its own class) is evaluated."""
+        own, _ = _type_masks(self.trk_types, class_rule(category, rules))
+        in_frames = np.zeros(len(own), bool)
+        for ts in self.trk_slices:
+            in_frames[ts] = True
+        return bool((own & in_frames).any())
+
+
+def _check_rows(rows, path: Path, n_frames: int, metric: str) -> None:
+    """Reject rows outside the sequence, duplicate (frame, id) pairs, degenerate boxes."""
+    lines = None
+
+    def fail(index: int, message: str):
+        nonlocal lines
+        lines = _line_numbers(path) if lines is None else lines
+        line = int(lines[index]) if index < len(lines) else None
+        raise KittiFormatError(message, path, line)
+
+    bad = np.flatnonzero((rows.frame < 0) | (rows.frame >= n_frames))
+    if len(bad):
+        fail(int(bad[0]), f"frame {int(rows.frame[bad[0]])} is not in the sequence, whose "
+                          f"frames are 0..{n_frames - 1}")
+    keyed = np.flatnonzero(rows.track_id >= 0)
+    key = rows.frame[keyed] * (int(rows.track_id.max(initial=0)) + 1) + rows.track_id[keyed]
+    order = np.argsort(key, kind="stable")
+    dup = np.flatnonzero(key[order][1:] == key[order][:-1])
+    if len(dup):
+        index = int(keyed[order[dup[0] + 1]])
+        fail(index, f"duplicate (frame, id) pair ({int(rows.frame[index])}, "
+                    f"{int(rows.track_id[index])})")
+    if metric == "3d":
+        bad = np.flatnonzero((rows.dims_hwl <= 0).any(axis=1) & (rows.track_id >= 0))
+        if len(bad):
+            fail(int(bad[0]), "box size h, w, l must be positive for 3D evaluation")
+
+
+def load_sequence(
+    root: str | Path,
+    sequence: str,
+    results_dir: str | Path,
+    frame_ids: np.ndarray | None = None,
+    metric: str = "3d",
+    allow_missing_scores: bool = False,
+) -> LoadedSequence:
+    """Read one sequence's labels and results and compute its per-frame similarities.
+
+    Args:
+        root: KITTI-layout root (``training/label_02``, ``calib``, ``oxts``).
+        sequence: sequence id, e.g. ``"0001"``.
+        results_dir: the RESULTS folder (``data/SSSS.txt`` inside).
+        frame_ids: the frames to evaluate (kept frames); default every frame.
+        metric: ``"3d"`` (3D IoU) or ``"2d"`` (image-box IoU).
+        allow_missing_scores: accept 17-column results, every score 1.
+
+    Raises:
+        KittiFormatError: a missing or malformed file, results for frames the
+            sequence lacks, duplicate (frame, id) pairs, missing scores.
+    """
+    from flowmot.boxes import iou3d
+    from flowmot.kitti import KittiSequence, read_tracking
+
+    root = Path(root)
+    seq = KittiSequence(root, sequence, load_points=False)
+    label_path = root / "training" / "label_02" / f"{seq.sequence}.txt"
+    if seq.labels is None:
+        raise KittiFormatError("label file not found", label_path)
+    result_path = Path(results_dir) / "data" / f"{seq.sequence}.txt"
+    if not result_path.is_file():
+        raise KittiFormatError(f"no results for sequence {seq.sequence}", result_path)
+    labels, results = seq.labels, read_tracking(result_path)
+    notes: list[str] = []
+    if results.score is None:
+        if len(results) and not allow_missing_scores:
+            raise KittiFormatError(
+                "results have 17 columns, the score column is missing (the recall sweep "
+                "needs scores; --allow-missing-scores evaluates with every score 1)",
+                result_path, 1,
+            )
+        results.score = np.ones(len(results))
+        if len(results):
+            notes.append(f"{seq.sequence}: no score column, every score taken as 1")
+    n_frames = int(seq.n_frames)
+    _check_rows(results, result_path, n_frames, metric)
+    _check_rows(labels, label_path, n_frames, metric)
+    dc = labels.dontcare_mask()
+    gt = labels.select(~dc)
+    dontcare = labels.select(dc)
+    negative = results.track_id < 0
+    if negative.any():
+        notes.append(f"{seq.sequence}: {int(negative.sum())} result rows with id -1 dropped")
+    results = results.select(~negative)
+
+    frames = np.arange(n_frames) if frame_ids is None else np.unique(np.asarray(frame_ids))
+    outside = ~np.isin(results.frame, frames)
+    if outside.any():
+        notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the "
+                     "evaluated frames dropped")
+        results = results.select(~outside)
+    gt = gt.select(np.isin(gt.frame, frames))
+    gt = gt.select(np.lexsort((gt.track_id, gt.frame)))
+    results = results.select(np.lexsort((results.track_id, results.frame)))
+
+    def slices(frame_col: np.ndarray) -> list[slice]:
+        lo = np.searchsorted(frame_col, frames, side="left")
+        hi = np.searchsorted(frame_col, frames, side="right")
+        return [slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True)]
+
+    gt_slices, trk_slices = slices(gt.frame), slices(results.frame)
+    if metric == "3d":
+        gt_boxes, trk_boxes = gt.boxes_lidar(seq.calib), results.boxes_lidar(seq.calib)
+        similarity = [iou3d(gt_boxes[g], trk_boxes[t]) for g, t in zip(gt_slices, trk_slices,
+                                                                          strict=True)]
+    elif metric == "2d":
+        similarity = [iou2d(gt.bbox[g], results.bbox[t]) for g, t in zip(gt_slices, trk_slices,
+                                                                          strict=True)]
+    else:
+        raise InputError(f"unknown metric {metric!r}; expected 3d or 2d")
+    height = np.abs(results.bbox[:, 3] - results.bbox[:, 1])
+    in_dontcare = np.zeros(len(results))
+    for f, ts in zip(frames, trk_slices, strict=True):
+        boxes = dontcare.bbox[dontcare.frame == f]
+        if len(boxes) and ts.stop > ts.start:
+            in_dontcare[ts] = iou2d(results.bbox[ts], boxes, criterion="a").max(axis=1)
+    return LoadedSequence(
+        name=seq.sequence, frame_ids=frames, gt_types=gt.type, gt_ids=gt.track_id,
+        gt_truncated=gt.truncated, gt_occluded=gt.occluded, trk_types=results.type,
+        trk_ids=results.track_id, trk_scores=results.score, trk_height=height,
+        trk_dontcare=in_dontcare, gt_slices=gt_slices, trk_slices=trk_slices,
+        similarity=similarity, notes=notes,
+    )
+
+
+def check_result_files(root: str | Path, results_dir: str | Path, sequences: list[str]) -> None:
+    """Every evaluated sequence needs a results file; results for unknown sequences are errors.
+
+    Raises:
+        InputError: no ``RESULTS/data`` folder, a missing results file, or a
+            results file for a sequence without a label file under ``root``.
+    """
+    data = Path(results_dir) / "data"
+    if not data.is_dir():
+        raise InputError("results folder has no data/ sub-folder (expected data/SSSS.txt)",
+                         results_dir)
+    labels = Path(root) / "training" / "label_02"
+    for path in sorted(data.glob("*.txt")):
+        if not (labels / path.name).is_file():
+            raise InputError(f"results for sequence {path.stem}, which has no label file "
+                             f"{labels / path.name}", path)
+    for s in sequences:
+        if not (data / f"{s}.txt").is_file():
+            raise InputError(f"no results for sequence {s} of the split", data / f"{s}.txt")
