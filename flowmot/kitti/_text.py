@@ -1,0 +1,70 @@
+"""Line-oriented parsing helpers shared by the KITTI readers.
+
+Every error is a :class:`~flowmot.errors.KittiFormatError` that names the
+file and the 1-based line, so the CLI can print ``path:line: reason``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterator, Sequence
+
+from flowmot.errors import KittiFormatError
+
+PathLike = str | os.PathLike[str]
+
+
+def read_lines(path: PathLike, what: str) -> list[str]:
+    """All lines of a text file; missing or unreadable files raise KittiFormatError."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            return handle.read().splitlines()
+    except FileNotFoundError:
+        raise KittiFormatError(f"{what} file not found", path) from None
+    except IsADirectoryError:
+        raise KittiFormatError(f"expected a {what} file, found a folder", path) from None
+    except UnicodeDecodeError:
+        raise KittiFormatError(f"{what} file is not UTF-8 text", path) from None
+    except OSError as error:
+        raise KittiFormatError(f"cannot read {what} file: {error.strerror}", path) from None
+
+
+def data_lines(lines: Sequence[str]) -> Iterator[tuple[int, str]]:
+    """``(line_number, stripped_text)`` of the non-blank lines."""
+    for number, text in enumerate(lines, start=1):
+        text = text.strip()
+        if text:
+            yield number, text
+
+
+def to_float(token: str, column: str, path: PathLike, line: int) -> float:
+    """Parse a finite float, or raise naming the column."""
+    try:
+        value = float(token)
+    except ValueError:
+        raise KittiFormatError(f"{column} is not a number: {token!r}", path, line) from None
+    if not math.isfinite(value):
+        raise KittiFormatError(f"{column} is not finite: {token!r}", path, line)
+    return value
+
+
+def to_int(token: str, column: str, path: PathLike, line: int) -> int:
+    """Parse an integer (``"3"`` or an integral float such as ``"3.0"``)."""
+    try:
+        return int(token)
+    except ValueError:
+        pass
+    value = to_float(token, column, path, line)
+    if value != int(value):
+        raise KittiFormatError(f"{column} must be an integer: {token!r}", path, line)
+    return int(value)
+
+
+def check_columns(
+    tokens: Sequence[str], expected: Sequence[int], path: PathLike, line: int
+) -> None:
+    """Raise unless the line has one of the ``expected`` column counts."""
+    if len(tokens) not in expected:
+        want = " or ".join(str(n) for n in expected)
+        raise KittiFormatError(f"expected {want} columns, found {len(tokens)}", path, line)

@@ -1,0 +1,69 @@
+"""KITTI ``velodyne/SSSS/FFFFFF.bin`` point clouds.
+
+A ``.bin`` is headerless little-endian float32, 4 values a point: x, y, z in
+the LiDAR frame (metres) and reflectance in [0, 1]. 16 bytes a point, so a
+file whose size is not a multiple of 16 is truncated or not a point cloud.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import numpy as np
+
+from flowmot.errors import InputError, KittiFormatError
+from flowmot.kitti._text import PathLike
+from flowmot.kitti.atomic import atomic_open
+
+POINT_DTYPE = np.dtype("<f4")
+POINT_BYTES = 4 * POINT_DTYPE.itemsize
+
+
+def read_velodyne(path: PathLike) -> np.ndarray:
+    """Read a ``.bin`` scan as an ``(N, 4)`` float32 array (x, y, z, reflectance).
+
+    Raises:
+        KittiFormatError: the file is missing, its size is not a multiple of
+            16 bytes, or it holds NaN/inf values.
+    """
+    try:
+        info = os.stat(path)
+        if stat.S_ISDIR(info.st_mode):
+            raise IsADirectoryError(path)
+        size = info.st_size
+        if size % POINT_BYTES:
+            raise KittiFormatError(
+                f"size {size} bytes is not a multiple of {POINT_BYTES} "
+                "(x, y, z, reflectance as float32)",
+                path,
+            )
+        data = np.fromfile(path, dtype=POINT_DTYPE)
+    except FileNotFoundError:
+        raise KittiFormatError("velodyne file not found", path) from None
+    except IsADirectoryError:
+        raise KittiFormatError("expected a velodyne .bin file, found a folder", path) from None
+    except OSError as error:
+        raise KittiFormatError(f"cannot read velodyne file: {error.strerror}", path) from None
+    points = data.reshape(-1, 4).astype(np.float32, copy=False)
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        index = int(np.flatnonzero(~finite)[0])
+        raise KittiFormatError(
+            f"point {index} has a non-finite value {points[index].tolist()}", path
+        )
+    return points
+
+
+def write_velodyne(path: PathLike, points: np.ndarray) -> None:
+    """Write ``(N, 4)`` points (or ``(N, 3)``, reflectance 0) as a ``.bin``, atomically."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] not in (3, 4):
+        raise InputError(f"points: expected an (N, 4) or (N, 3) array, got shape {points.shape}")
+    if points.shape[1] == 3:
+        points = np.concatenate([points, np.zeros((len(points), 1), points.dtype)], axis=1)
+    data = np.ascontiguousarray(points, dtype=POINT_DTYPE)
+    if not np.isfinite(data).all():
+        raise InputError(f"points for {path} contain NaN or inf")
+    with atomic_open(path, "wb") as handle:
+        handle.write(data.tobytes())
