@@ -47,7 +47,13 @@ _EDGES = np.array(
 def _heading_map(calib: Calib) -> np.ndarray:
     """2x2 ``A``: LiDAR heading (cos yaw, sin yaw) -> camera (d_x, d_z)."""
     rotation = calib.velo_to_cam[:3, :3]
-    return rotation[[0, 2]][:, :2]
+    heading_map = rotation[[0, 2]][:, :2]
+    if abs(np.linalg.det(heading_map)) < 1e-6:
+        raise InputError(
+            "calib: the LiDAR x-y plane is edge-on to the camera x-z plane, so rotation_y "
+            "is undefined (R_rect @ Tr_velo_cam is far from a KITTI-like rig)"
+        )
+    return heading_map
 
 
 def lidar_boxes_to_camera(

@@ -174,3 +174,11 @@ def test_image_size_argument():
 def test_invalid_boxes_raise():
     with pytest.raises(Exception, match="degenerate"):
         lidar_boxes_to_camera(np.array([[1, 0, 0, 0, 1, 1, 0.0]]), default_calib())
+
+
+def test_calib_without_a_defined_rotation_y_raises():
+    calib = default_calib()
+    # LiDAR z axis mapped onto camera z: the LiDAR x-y plane is edge-on to camera x-z
+    calib.Tr_velo_cam = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]])
+    with pytest.raises(Exception, match="rotation_y is undefined"):
+        lidar_boxes_to_camera(np.array([[5, 0, 0, 4, 2, 1.5, 0.0]]), calib)
