@@ -71,8 +71,8 @@ def test_round_trip_general_calib(seed, tilt):
     calib = random_calib(rng, tilt_deg=tilt)
     boxes = random_boxes_lidar(rng, 20)
     back = camera_boxes_to_lidar(*lidar_boxes_to_camera(boxes, calib)[:3], calib)
-    np.testing.assert_allclose(back[:, :6], boxes[:, :6], atol=1e-6)
-    np.testing.assert_allclose(wrap_angle(back[:, 6] - boxes[:, 6]), 0.0, atol=1e-6)
+    np.testing.assert_allclose(back[:, :6], boxes[:, :6], atol=1e-9)
+    np.testing.assert_allclose(wrap_angle(back[:, 6] - boxes[:, 6]), 0.0, atol=1e-9)
 
 
 def test_rotation_y_follows_the_rotated_heading_under_tilt():
