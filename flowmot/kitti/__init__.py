@@ -30,6 +30,17 @@ from flowmot.kitti.detections import (
     read_detections,
     write_detections,
 )
+from flowmot.kitti.layout import (
+    calib_path,
+    detection_path,
+    label_path,
+    oxts_path,
+    results_path,
+    scene_flow_path,
+    split_path,
+    velodyne_dir,
+    velodyne_path,
+)
 from flowmot.kitti.oxts import (
     OXTS_FIELDS,
     format_oxts,
@@ -108,4 +119,13 @@ __all__ = [
     "write_split_file",
     "write_tracking",
     "write_velodyne",
+    "calib_path",
+    "detection_path",
+    "label_path",
+    "oxts_path",
+    "results_path",
+    "scene_flow_path",
+    "split_path",
+    "velodyne_dir",
+    "velodyne_path",
 ]

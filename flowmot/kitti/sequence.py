@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from flowmot.errors import KittiFormatError
+from flowmot.kitti import layout
 from flowmot.kitti._text import PathLike
 from flowmot.kitti.calib import DEFAULT_IMAGE_SIZE, Calib, read_calib
 from flowmot.kitti.detections import Detections, read_detections
@@ -88,21 +89,23 @@ class KittiSequence:
     ) -> None:
         self.root = Path(root)
         self.sequence = normalise_sequence(seq)
-        base = self.root / subset
-        self.velodyne_dir = base / "velodyne" / self.sequence
+        self.subset = subset
+        self.velodyne_dir = layout.velodyne_dir(root, self.sequence, subset)
         self.load_points = load_points
-        self.calib = read_calib(base / "calib" / f"{self.sequence}.txt", image_size=image_size)
-        label_path = base / "label_02" / f"{self.sequence}.txt"
+        self.calib = read_calib(
+            layout.calib_path(root, self.sequence, subset), image_size=image_size
+        )
+        label_path = layout.label_path(root, self.sequence, subset)
         self.labels: TrackingRows | None = (
             read_tracking(label_path) if label_path.is_file() else None
         )
-        oxts_path = base / "oxts" / f"{self.sequence}.txt"
+        oxts_path = layout.oxts_path(root, self.sequence, subset)
         self.oxts: np.ndarray | None = read_oxts(oxts_path) if oxts_path.is_file() else None
         self.detections: Detections | None = None
         self.detections_name = detections
         if detections is not None:
             self.detections = read_detections(
-                self.root / "detection" / detections / f"{self.sequence}.txt"
+                layout.detection_path(root, detections, self.sequence)
             )
         bin_ids = self._bin_ids()
         if load_points and bin_ids is None:
@@ -139,7 +142,7 @@ class KittiSequence:
 
     def velodyne_path(self, frame: int) -> Path:
         """Path of a frame's ``.bin``."""
-        return self.velodyne_dir / f"{int(frame):06d}.bin"
+        return layout.velodyne_path(self.root, self.sequence, frame, self.subset)
 
     def __len__(self) -> int:
         return len(self.frame_ids)

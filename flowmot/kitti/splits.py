@@ -20,6 +20,7 @@ import numpy as np
 from flowmot.errors import InputError, KittiFormatError
 from flowmot.kitti._text import PathLike, data_lines, read_lines
 from flowmot.kitti.atomic import atomic_write_text
+from flowmot.kitti.layout import normalise_sequence, split_path
 
 KITTI_VAL_SEQUENCES: tuple[str, ...] = tuple(
     f"{s:04d}" for s in (1, 6, 8, 10, 12, 13, 14, 15, 16, 18, 19)
@@ -28,12 +29,6 @@ KITTI_TRAIN_SEQUENCES: tuple[str, ...] = tuple(
     f"{s:04d}" for s in range(21) if f"{s:04d}" not in KITTI_VAL_SEQUENCES
 )
 _STANDARD = {"train": KITTI_TRAIN_SEQUENCES, "val": KITTI_VAL_SEQUENCES}
-
-
-def normalise_sequence(name: str | int) -> str:
-    """``"1"``, ``1`` or ``"0001"`` -> ``"0001"``; other names are kept as they are."""
-    text = str(name).strip()
-    return f"{int(text):04d}" if text.isdigit() else text
 
 
 def read_split_file(path: PathLike) -> list[str]:
@@ -71,7 +66,7 @@ def split_sequences(root: PathLike, split: str) -> list[str]:
         InputError: an unknown split without a split file, or ``all`` on a
             root without sequences.
     """
-    path = Path(root) / "splits" / f"{split}.txt"
+    path = split_path(root, split)
     if path.is_file():
         return read_split_file(path)
     if split in _STANDARD:

@@ -174,3 +174,22 @@ def test_sequence_errors(tmp_path):
     label.write_text(label.read_text() + "7 1 Car 0 0 1 2 3\n")
     with pytest.raises(KittiFormatError, match=r"0003.txt:13: expected 17 or 18 columns"):
         KittiSequence(root, "0003")
+
+
+def test_layout_paths(tmp_path):
+    from flowmot.kitti import layout
+
+    assert layout.velodyne_path(tmp_path, 3, 12) == tmp_path / "training/velodyne/0003/000012.bin"
+    assert layout.calib_path(tmp_path, "0003") == tmp_path / "training/calib/0003.txt"
+    assert layout.label_path(tmp_path, 3, "testing") == tmp_path / "testing/label_02/0003.txt"
+    assert layout.oxts_path(tmp_path, 3) == tmp_path / "training/oxts/0003.txt"
+    assert (
+        layout.detection_path(tmp_path, "pointrcnn_Car_val", 1)
+        == tmp_path / "detection/pointrcnn_Car_val/0001.txt"
+    )
+    assert layout.split_path(tmp_path, "val") == tmp_path / "splits/val.txt"
+    assert layout.scene_flow_path(tmp_path, 2, 7) == tmp_path / "scene_flow/0002/000007.npz"
+    assert layout.results_path(tmp_path / "R", "0019") == tmp_path / "R/data/0019.txt"
+    # the reader and the path helpers agree
+    root = make_root(tmp_path / "root")
+    assert KittiSequence(root, 3).velodyne_path(4) == layout.velodyne_path(root, 3, 4)
