@@ -98,14 +98,14 @@ def test_pose_round_trip(seed, n, lat, lon, alt):
     assert oxts[0, 0] == pytest.approx(lat, abs=1e-9) and oxts[0, 1] == pytest.approx(lon, abs=1e-9)
     back = oxts_to_poses(oxts)
     np.testing.assert_allclose(back[:, :3, :3], poses[:, :3, :3], atol=1e-9)
-    np.testing.assert_allclose(back[:, :3, 3], poses[:, :3, 3], atol=1e-5)
+    np.testing.assert_allclose(back[:, :3, 3], poses[:, :3, 3], atol=1e-7)
 
 
 def test_round_trip_through_the_file_and_velocities(tmp_path):
     poses = random_poses(np.random.default_rng(1), 12)
     write_oxts(tmp_path / "o.txt", poses_to_oxts(poses, (49.0, 8.4, 110.0), hz=10))
     oxts = read_oxts(tmp_path / "o.txt")
-    np.testing.assert_allclose(oxts_to_poses(oxts)[:, :3, 3], poses[:, :3, 3], atol=1e-5)
+    np.testing.assert_allclose(oxts_to_poses(oxts)[:, :3, 3], poses[:, :3, 3], atol=1e-7)
     step = (poses[1, :3, 3] - poses[0, :3, 3]) * 10
     np.testing.assert_allclose(oxts[0, [7, 6, 10]], step, atol=1e-9)  # ve, vn, vu
     forward = poses[0, :3, :3].T @ step
@@ -122,7 +122,7 @@ def test_lidar_poses_and_relative_pose():
     back = oxts_to_lidar_poses(poses_to_oxts(imu, (48.0, 11.0, 500.0)), calib)
     expected = poses_lidar.copy()
     expected[:, :3, 3] -= offset
-    np.testing.assert_allclose(back, expected, atol=1e-5)
+    np.testing.assert_allclose(back, expected, atol=1e-7)
     # a static world point seen from frames 0 and 3
     point_world = np.array([5.0, -2.0, 1.0, 1.0])
     in0, in3 = (
