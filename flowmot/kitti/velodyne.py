@@ -46,8 +46,10 @@ def read_velodyne(path: PathLike) -> np.ndarray:
     except OSError as error:
         raise KittiFormatError(f"cannot read velodyne file: {error.strerror}", path) from None
     points = data.reshape(-1, 4).astype(np.float32, copy=False)
-    finite = np.isfinite(points).all(axis=1)
-    if not finite.all():
+    if not np.isfinite(points.sum(dtype=np.float64)):  # fast check: NaN/inf poison the sum
+        finite = np.isfinite(points).all(axis=1)
+        if finite.all():
+            return points  # only the sum overflowed
         index = int(np.flatnonzero(~finite)[0])
         raise KittiFormatError(
             f"point {index} has a non-finite value {points[index].tolist()}", path
