@@ -17,6 +17,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 
 from flowmot.boxes import bev_corners  # noqa: E402
+from flowmot.kitti.atomic import atomic_open  # noqa: E402
 
 _PALETTE = plt.get_cmap("tab20").colors
 
@@ -118,11 +119,9 @@ def setup_bev_axes(ax: Axes, x_range=(-10.0, 70.0), y_range=(-30.0, 30.0), title
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     """Save a figure to PNG atomically (temporary name, then rename) and close it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+    with atomic_open(path, "wb") as handle:
+        fig.savefig(handle, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 
@@ -136,7 +135,13 @@ def write_gif(png_paths: Sequence[str | Path], out_path: str | Path, fps: float 
         raise ValueError("write_gif: no frames")
     size = frames[0].size
     frames = [f if f.size == size else f.resize(size) for f in frames]
-    tmp = out_path.with_name(f".{out_path.stem}.tmp.gif")
-    frames[0].save(tmp, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
-    tmp.replace(out_path)
+    with atomic_open(out_path, "wb") as handle:
+        frames[0].save(
+            handle,
+            format="GIF",
+            save_all=True,
+            append_images=frames[1:],
+            duration=int(1000 / fps),
+            loop=0,
+        )
     return out_path
