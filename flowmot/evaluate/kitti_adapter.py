@@ -194,6 +194,7 @@ def load_sequence(
     frame_ids: np.ndarray | None = None,
     metric: str = "3d",
     allow_missing_scores: bool = False,
+    keep_every: int = 1,
 ) -> LoadedSequence:
     """Read one sequence's labels and results and compute its per-frame similarities.
 
@@ -202,6 +203,7 @@ def load_sequence(
         sequence: sequence id, e.g. ``"0001"``.
         results_dir: the RESULTS folder (``data/SSSS.txt`` inside).
         frame_ids: the frames to evaluate (kept frames); default every frame.
+        keep_every: without ``frame_ids``, evaluate frames with id % keep_every == 0.
         metric: ``"3d"`` (3D IoU) or ``"2d"`` (image-box IoU).
         allow_missing_scores: accept 17-column results, every score 1.
 
@@ -243,7 +245,14 @@ def load_sequence(
         notes.append(f"{seq.sequence}: {int(negative.sum())} result rows with id -1 dropped")
     results = results.select(~negative)
 
-    frames = np.arange(n_frames) if frame_ids is None else np.unique(np.asarray(frame_ids))
+    if frame_ids is None:
+        frames = np.arange(0, n_frames, int(keep_every))
+    else:
+        frames = np.unique(np.asarray(frame_ids, dtype=np.int64))
+        if len(frames) and (frames[0] < 0 or frames[-1] >= n_frames):
+            bad = int(frames[-1] if frames[-1] >= n_frames else frames[0])
+            raise InputError(f"kept frame {bad} is not in sequence {seq.sequence} "
+                             f"(0..{n_frames - 1})")
     outside = ~np.isin(results.frame, frames)
     if outside.any():
         notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the "

@@ -70,6 +70,7 @@ def evaluate_sequences(
     iou_threshold: float,
     metric: str = "3d",
     with_hota: bool = True,
+    has_output: bool = True,
 ) -> CategoryResult:
     """sAMOTA/AMOTA/AMOTP, the best-MOTA counts and HOTA (at that threshold) of a category.
 
@@ -79,6 +80,8 @@ def evaluate_sequences(
         iou_threshold: match gate (0.25, 0.5, 0.7 in the literature).
         metric: ``"3d"`` or ``"2d"``, for the report only.
         with_hota: also compute HOTA.
+        has_output: False when the results hold no row of the category itself
+            (only neighbour-class rows, say): reported as "no tracker output".
     """
     data = flatten(sequences)
     result = CategoryResult(category, float(iou_threshold), metric, STATUS_OK,
@@ -86,7 +89,7 @@ def evaluate_sequences(
     if data.n_gt == 0:
         result.status = STATUS_NO_GT
         return result
-    if data.n_tracks == 0:
+    if data.n_tracks == 0 or not has_output:
         result.status = STATUS_NO_TRACKS
         return result
     evaluator = ClearEvaluator(data, iou_threshold)

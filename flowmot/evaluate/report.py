@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from flowmot.evaluate.metrics import STATUS_OK, CategoryResult
+from flowmot.kitti.atomic import atomic_open, atomic_write_text
 
 _COLUMNS = (
     ("sAMOTA", "sAMOTA", True), ("AMOTA", "AMOTA", True), ("AMOTP", "AMOTP", True),
@@ -70,28 +69,14 @@ def results_dict(results: list[CategoryResult]) -> dict:
     return {r.category: r.to_dict() for r in results}
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_json(path: str | Path, results: list[CategoryResult]) -> None:
     """Write the JSON file atomically."""
-    text = json.dumps(results_dict(results), indent=2) + "\n"
-    _atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    atomic_write_text(path, json.dumps(results_dict(results), indent=2) + "\n")
 
 
 def write_text(path: str | Path, text: str) -> None:
     """Write a text file atomically."""
-    _atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    atomic_write_text(path, text)
 
 
 def plot_curves(path: str | Path, results: list[CategoryResult]) -> bool:
@@ -119,9 +104,12 @@ def plot_curves(path: str | Path, results: list[CategoryResult]) -> bool:
         ax.set_xlabel("recall (target of the sweep)")
         ax.set_title(f"{r.category}, {_header([r])}", fontsize=9)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower left")
+        ax.legend(fontsize=8, loc="lower right")
     axes[0][0].set_ylabel("MOTA / sMOTA")
     fig.tight_layout()
-    _atomic_write(Path(path), lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    try:
+        with atomic_open(path, "wb") as handle:
+            fig.savefig(handle, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return True
