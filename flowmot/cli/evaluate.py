@@ -48,8 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def kept_frames_from_run(results: Path, frames_every: int | None) -> tuple[dict | None, str]:
     """Kept frame ids per sequence (None: every frame) and a note saying where from.
 
-    ``run.json`` may list them per sequence (``kept_frames`` or ``frame_ids``:
-    ``{"0001": [0, 2, ...]}``) or give ``keep_every`` (or ``hz`` at 10 Hz).
+    ``run.json`` (written by ``flowmot track``) may list them per sequence
+    (``kept_frames`` or ``frame_ids``: ``{"0001": [0, 2, ...]}``) or give
+    ``keep_every`` (or ``hz`` at 10 Hz), at top level or under ``config``.
     """
     from flowmot.errors import InputError
 
@@ -75,12 +76,14 @@ def kept_frames_from_run(results: Path, frames_every: int | None) -> tuple[dict 
             except (TypeError, ValueError):
                 raise InputError(f"run.json: {key} must map sequences to frame ids", path) from None
             return frames, f"scoring the kept frames listed in {path}"
-    every = run.get("keep_every")
-    if every is None and run.get("hz") is not None:
-        ratio = 10.0 / float(run["hz"])
+    config = run.get("config") if isinstance(run.get("config"), dict) else {}
+    every = run.get("keep_every", config.get("keep_every"))
+    hz = run.get("hz", config.get("hz"))
+    if every is None and hz is not None:
+        ratio = 10.0 / float(hz)
         every = round(ratio) if abs(ratio - round(ratio)) < 1e-9 else None
         if every is None:
-            raise InputError(f"run.json: hz {run['hz']} is not 10 Hz divided by an integer", path)
+            raise InputError(f"run.json: hz {hz} is not 10 Hz divided by an integer", path)
     if every is not None and int(every) > 1:
         return {"*": int(every)}, f"scoring frames with id % {int(every)} == 0 ({path})"
     return None, ""

@@ -42,6 +42,18 @@ def format_table(results: list[CategoryResult]) -> str:
             else:
                 cells.append(f"{100 * value:8.2f}" if rate else f"{int(value):8d}")
         lines.append(f"{r.category:<11}" + "".join(cells))
+    ok = [r.to_dict() for r in results if r.status == STATUS_OK]
+    if len(ok) > 1:  # AB3DMOT's "Overall": mean of the rates, sum of the counts
+        cells = []
+        for _, key, rate in _COLUMNS:
+            values = [d[key] for d in ok if d.get(key) is not None]
+            if len(values) != len(ok):
+                cells.append(f"{'-':>8}")
+            elif rate:
+                cells.append(f"{100 * sum(values) / len(values):8.2f}")
+            else:
+                cells.append(f"{int(sum(values)):8d}")
+        lines.append(f"{'Overall':<11}" + "".join(cells))
     return "\n".join(lines) + "\n"
 
 

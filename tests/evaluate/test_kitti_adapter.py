@@ -178,9 +178,15 @@ def test_cli_kept_frames_from_run_json(tmp_path, capsys):
     assert cli(root, res, "--json", str(out_json)) == 0
     d = json.loads(out_json.read_text())["Car"]
     assert (d["FN"], d["MOTA"], d["frames"]) == (0, 1.0, 5)
+    (res / "run.json").write_text(json.dumps({"config": {"hz": 5, "keep_every": 2}}))
+    assert cli(root, res, "--json", str(out_json)) == 0
+    assert json.loads(out_json.read_text())["Car"]["frames"] == 5
     (res / "run.json").unlink()
     assert cli(root, res, "--json", str(out_json), "--frames-every", "2") == 0
     assert json.loads(out_json.read_text())["Car"]["MOTA"] == 1.0
+    (res / "run.json").write_text(json.dumps({"kept_frames": {"0000": [0, 40]}}))
+    assert cli(root, res) == 2
+    assert "kept frame 40 is not in sequence 0000" in capsys.readouterr().err
 
 
 def error_of(capsys, code_and_args):
