@@ -17,7 +17,7 @@ from pathlib import Path
 
 from flowmot.evaluate import kitti_adapter as ka
 from flowmot.evaluate.metrics import evaluate_sequences
-from flowmot.evaluate.report import format_table
+from flowmot.evaluate.report import format_table, write_json
 from flowmot.evaluate.synthetic import write_synthetic
 
 VAL_FRAMES = {"0001": 447, "0006": 270, "0008": 390, "0010": 294, "0012": 78, "0013": 340,
@@ -29,18 +29,22 @@ def main() -> None:
     parser.add_argument("--metric", choices=("3d", "2d"), default="3d")
     parser.add_argument("--iou", type=float, default=0.25)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--objects", type=float, default=13.0,
+                        help="objects alive a frame, before field-of-view culling")
     parser.add_argument("--no-hota", action="store_true")
+    parser.add_argument("--json", help="also write the metrics JSON here")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root, results = Path(tmp) / "root", Path(tmp) / "results"
         t0 = time.perf_counter()
-        write_synthetic(root, results, VAL_FRAMES, objects_per_frame=10.0, seed=args.seed)
+        write_synthetic(root, results, VAL_FRAMES, objects_per_frame=args.objects, seed=args.seed)
         t_gen = time.perf_counter() - t0
         n_gt = sum(1 for p in (root / "training" / "label_02").glob("*.txt")
-                   for _ in p.open())
+                   for line in p.open() if "DontCare" not in line)
         n_trk = sum(1 for p in (results / "data").glob("*.txt") for _ in p.open())
         print(f"synthetic set: {len(VAL_FRAMES)} sequences, {sum(VAL_FRAMES.values())} frames, "
-              f"{n_gt} label rows, {n_trk} result rows (written in {t_gen:.1f} s)")
+              f"{n_gt} object labels ({n_gt / sum(VAL_FRAMES.values()):.1f} a frame) + DontCare, "
+              f"{n_trk} result rows (written in {t_gen:.1f} s)")
 
         t0 = time.perf_counter()
         ka.check_result_files(root, results, list(VAL_FRAMES))
@@ -58,6 +62,8 @@ def main() -> None:
             levels = len(out[-1].sweep.recalls) if out[-1].sweep else 0
             print(f"  {category:<11} sweep ({levels} levels) + HOTA: {dt:.2f} s")
         print(format_table(out), end="")
+        if args.json:
+            write_json(args.json, out)
         print(f"TOTAL evaluate (read + IoU + 3 classes): {t_load + t_core:.2f} s "
               f"(target < 10 s; the original script: ~90 s)")
 

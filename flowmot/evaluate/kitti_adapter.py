@@ -87,7 +87,8 @@ def iou2d(a: np.ndarray, b: np.ndarray, criterion: str = "union") -> np.ndarray:
 
 def _type_masks(types: list[str], rule: ClassRule) -> tuple[np.ndarray, np.ndarray]:
     lower = [t.lower() for t in types]
-    own = np.array([rule.name in t for t in lower], dtype=bool)
+    # substring match as the original ("car" is also inside "dontcare": excluded)
+    own = np.array([rule.name in t and t != "dontcare" for t in lower], dtype=bool)
     neighbour = np.array(
         [any(n in t for n in rule.neighbours) for t in lower], dtype=bool
     ) & ~own
@@ -278,6 +279,10 @@ def load_sequence(
     else:
         raise InputError(f"unknown metric {metric!r}; expected 3d or 2d")
     height = np.abs(results.bbox[:, 3] - results.bbox[:, 1])
+    short = int(np.count_nonzero(height <= IgnoreRules().min_height))
+    if len(results) and short > 0.5 * len(results):
+        notes.append(f"{seq.sequence}: {short} of {len(results)} result rows have 2D boxes "
+                     "<= 25 px tall (or none): unmatched, they can never count as FP")
     in_dontcare = np.zeros(len(results))
     for f, ts in zip(frames, trk_slices, strict=True):
         boxes = dontcare.bbox[dontcare.frame == f]

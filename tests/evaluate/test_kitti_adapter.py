@@ -121,6 +121,22 @@ def test_person_rows_dropped_unless_neighbour(tmp_path):
     assert original["FP"] == 1 and fixed["FP"] == 0
 
 
+def test_dontcare_typed_result_rows_are_not_cars(tmp_path):
+    gt = [(0, 0, "Car", car_box(15.0))]
+    trk = as_results(gt) + [(0, 9, "DontCare", car_box(30.0, 5.0), 0.5)]
+    root, res = write_case(tmp_path, {"0000": rows(gt, False)}, {"0000": rows(trk, True)})
+    assert evaluate_dir(root, res)["FP"] == 0
+
+
+def test_results_without_2d_boxes_are_flagged(tmp_path):
+    gt = four_cars(3)
+    trk = rows(as_results(gt), True)
+    trk.bbox[:] = -1.0
+    root, res = write_case(tmp_path, {"0000": rows(gt, False)}, {"0000": trk})
+    notes = ka.load_sequence(root, "0000", res).notes
+    assert any("can never count as FP" in n for n in notes)
+
+
 def shuffled_copy(src, dst, seed):
     lines = src.read_text().splitlines()
     random.Random(seed).shuffle(lines)
