@@ -9,17 +9,23 @@ applies KITTI's class and ignore rules; the metric core (:mod:`.clear`,
 from flowmot.evaluate.clear import ClearEvaluator, ClearResult
 from flowmot.evaluate.data import FlatData, FrameData, SequenceData, flatten
 from flowmot.evaluate.hota import HotaResult, hota
+from flowmot.evaluate.kitti_eval import KittiEvaluation, evaluate_kitti
+from flowmot.evaluate.metrics import CategoryResult, evaluate_sequences
 from flowmot.evaluate.samota import NUM_RECALL_STEPS, SweepResult, recall_thresholds, sweep
 
 __all__ = [
     "NUM_RECALL_STEPS",
     "ClearEvaluator",
+    "CategoryResult",
     "ClearResult",
     "FlatData",
     "FrameData",
     "HotaResult",
+    "KittiEvaluation",
     "SequenceData",
     "SweepResult",
+    "evaluate_kitti",
+    "evaluate_sequences",
     "flatten",
     "hota",
     "recall_thresholds",
