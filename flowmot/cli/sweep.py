@@ -1,15 +1,97 @@
-"""`flowmot sweep`: not yet implemented."""
+"""`flowmot sweep`: trackers against frame rate, traffic speed, frame drops and scene, resumable."""
 
 from __future__ import annotations
 
 import argparse
-import sys
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    parser.add_argument("--out", required=True, type=Path, help="sweep folder (resumes if present)")
+    parser.add_argument(
+        "--hz",
+        nargs="+",
+        type=float,
+        default=[10.0, 5.0, 2.5],
+        help="frame rates to track at (the simulation runs at the first base rate)",
+    )
+    parser.add_argument(
+        "--speed-scale", nargs="+", type=float, default=[1.0, 1.5, 2.0], help="traffic speed scales"
+    )
+    parser.add_argument("--seeds", type=int, default=3, help="number of seeds per setting")
+    parser.add_argument(
+        "--env",
+        nargs="+",
+        default=["highway"],
+        help="environments (highway merge roundabout intersection two-way)",
+    )
+    parser.add_argument(
+        "--drop",
+        nargs="+",
+        default=["none"],
+        help="frame-drop patterns: none, kitti0001 (4 consecutive frames "
+        "missing, like KITTI 0001's 177-180), every7",
+    )
+    parser.add_argument("--tracker", nargs="+", default=["flowmot", "ab3dmot"], help="trackers")
+    parser.add_argument(
+        "--flow",
+        nargs="+",
+        default=["flownet3d", "nn", "oracle"],
+        help="flow estimators for FlowMOT",
+    )
+    parser.add_argument("--sequences", type=int, default=2, help="sequences per simulated root")
+    parser.add_argument("--frames", type=int, default=60, help="frames per sequence (at 10 Hz)")
+    parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
+    parser.add_argument("--workers", type=int, default=1, help="parallel processes")
 
 
 def run(args: argparse.Namespace) -> int:
-    print("flowmot sweep: not yet implemented", file=sys.stderr)
-    return 2
+    from flowmot.experiments.plots import plot_sweep
+    from flowmot.experiments.sweep import make_cells, run_sweep
+
+    cells = make_cells(
+        args.env, args.speed_scale, args.seeds, args.hz, args.drop, args.tracker, args.flow
+    )
+    sim_flags = {"sequences": args.sequences, "frames": args.frames, "lidar": args.lidar, "hz": 10}
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = run_sweep(args.out, cells, sim_flags, workers=args.workers)
+    plots = plot_sweep(rows, args.out)
+    print(format_sweep_table(rows))
+    print(
+        f"\nwrote {args.out / 'sweep.csv'}, {args.out / 'sweep.json'} and "
+        f"{len(plots)} plot(s) in {args.out}"
+    )
+    return 0
+
+
+def format_sweep_table(rows: list[dict]) -> str:
+    """A people table: mean over seeds, percentages for rates."""
+    from collections import defaultdict
+
+    import numpy as np
+
+    from flowmot.experiments.plots import method_name
+
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for row in rows:
+        key = (row["env"], row["speed_scale"], row["hz"], row["drop"], method_name(row))
+        groups[key].append(row)
+    header = (
+        f"{'env':<12} {'speed':>5} {'Hz':>5} {'drop':<10} {'method':<20} "
+        f"{'sAMOTA':>7} {'MOTA':>7} {'IDS':>6} {'FRAG':>6} seeds"
+    )
+    lines = [header, "-" * len(header)]
+
+    def mean(group: list[dict], metric: str) -> float:
+        values = [r[metric] for r in group if r.get(metric) is not None]
+        return float(np.mean(values)) if values else float("nan")
+
+    for key in sorted(groups):
+        g = groups[key]
+
+        lines.append(
+            f"{key[0]:<12} {key[1]:>5g} {key[2]:>5g} {key[3]:<10} {key[4]:<20} "
+            f"{100 * mean(g, 'sAMOTA'):7.2f} {100 * mean(g, 'MOTA'):7.2f} "
+            f"{mean(g, 'IDS'):6.1f} {mean(g, 'FRAG'):6.1f} {len(g)}"
+        )
+    return "\n".join(lines)

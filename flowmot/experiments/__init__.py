@@ -1,0 +1,1 @@
+"""User-facing studies built from the sub-commands: the demo, the robustness sweep, results."""

@@ -1,0 +1,68 @@
+"""Sweep grid, drop patterns, tables and curves on hand-made rows (no simulation)."""
+
+import numpy as np
+import pytest
+
+from flowmot.errors import InputError
+from flowmot.experiments.plots import aggregate, plot_sweep
+from flowmot.experiments.sweep import dropped_frames, make_cells, read_table, write_table
+
+
+def test_grid_size_and_ab3dmot_has_no_flow_axis():
+    cells = make_cells(
+        ["highway"], [1.0, 2.0], 3, [10, 5], ["none"], ["flowmot", "ab3dmot"], ["nn", "oracle"]
+    )
+    # 2 speeds x 3 seeds x 2 rates x (2 FlowMOT flows + 1 AB3DMOT)
+    assert len(cells) == 2 * 3 * 2 * 3
+    assert {c.flow for c in cells if c.tracker == "ab3dmot"} == {"-"}
+    assert len({c.key for c in cells}) == len(cells)
+    assert len({c.data_key for c in cells}) == 2 * 3
+
+
+def test_drop_patterns():
+    assert dropped_frames("none", 60) == []
+    assert dropped_frames("kitti0001", 60) == [20, 21, 22, 23]
+    assert dropped_frames("every7", 20) == [6, 13]
+    with pytest.raises(InputError, match="kitti0001"):
+        dropped_frames("sometimes", 60)
+
+
+def fake_rows():
+    rows = []
+    for seed in range(3):
+        for hz in (10.0, 5.0):
+            for tracker, flow, value in (("flowmot", "nn", 0.9), ("ab3dmot", "-", 0.8)):
+                drop = 0.0 if tracker == "flowmot" else (10 - hz) * 0.05
+                rows.append(
+                    {
+                        "env": "highway",
+                        "speed_scale": 1.0,
+                        "seed": seed,
+                        "hz": hz,
+                        "drop": "none",
+                        "tracker": tracker,
+                        "flow": flow,
+                        "sAMOTA": value - drop + 0.01 * seed,
+                        "IDS": seed,
+                    }
+                )
+    return rows
+
+
+def test_aggregate_means_and_spread():
+    curves = aggregate(fake_rows(), "hz", "sAMOTA", {"env": "highway"})
+    xs, mean, std = curves["AB3DMOT"]
+    np.testing.assert_allclose(xs, [5, 10])
+    np.testing.assert_allclose(mean, [0.8 - 0.25 + 0.01, 0.8 + 0.01])
+    np.testing.assert_allclose(std, np.std([0, 0.01, 0.02]))
+
+
+def test_table_round_trip_and_plots(tmp_path):
+    rows = fake_rows()
+    write_table(tmp_path, rows)
+    back = read_table(tmp_path / "sweep.csv")
+    assert len(back) == len(rows)
+    assert back[0]["sAMOTA"] == pytest.approx(rows[0]["sAMOTA"], rel=1e-5)
+    paths = plot_sweep(rows, tmp_path)
+    assert [p.name for p in paths] == ["sweep_highway_vs_hz.png"]
+    assert paths[0].stat().st_size > 10_000
