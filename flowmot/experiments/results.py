@@ -1,0 +1,183 @@
+"""Regenerate ``docs/results.md``: our versions of the paper's Tables I-III on simulated data.
+
+Run::
+
+    python -m flowmot.experiments.results --out docs/results.md
+
+It simulates a benchmark root, tracks it with FlowMOT (shipped FlowNet3D
+checkpoint) and AB3DMOT at 10 Hz and 5 Hz (even frames, as the paper),
+evaluates Car at 3D IoU 0.25 and 0.7 and Pedestrian at 0.25 (when the
+simulated root has pedestrians), and writes the tables with the paper's KITTI
+numbers beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+from flowmot.experiments.steps import simulate, track_and_evaluate
+from flowmot.kitti.atomic import atomic_write_text
+
+#: The paper's KITTI val numbers (Zhai et al., Tables I-III): sAMOTA, AMOTA, AMOTP, MOTA
+#: [, MOTP, IDS, FRAG] in percent / counts.
+PAPER = {
+    ("Car", 10, 0.25): {
+        "AB3DMOT": (93.28, 45.43, 77.41, 86.24, 78.43, 0, 15),
+        "FlowMOT": (90.56, 43.51, 76.08, 85.13, 79.37, 1, 26),
+    },
+    ("Car", 10, 0.7): {
+        "AB3DMOT": (69.81, 27.26, 67.00, 57.06, 82.43, 0, 157),
+        "FlowMOT": (73.29, 29.51, 67.06, 62.67, 82.25, 1, 249),
+    },
+    ("Car", 5, 0.25): {
+        "AB3DMOT": (82.98, 36.83, 69.77, 74.55),
+        "FlowMOT": (87.30, 40.34, 74.22, 80.11),
+    },
+    ("Car", 5, 0.7): {
+        "AB3DMOT": (56.71, 18.96, 58.00, 45.25),
+        "FlowMOT": (70.35, 27.23, 65.20, 59.72),
+    },
+    ("Pedestrian", 10, 0.25): {
+        "AB3DMOT": (75.85, 31.04, 55.53, 70.90),
+        "FlowMOT": (77.11, 31.50, 55.04, 69.02),
+    },
+    ("Pedestrian", 5, 0.25): {
+        "AB3DMOT": (62.53, 20.91, 44.50, 57.90),
+        "FlowMOT": (74.58, 29.73, 53.23, 66.97),
+    },
+}
+COLUMNS = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG")
+TRACKERS = {"AB3DMOT": ("ab3dmot", "zero"), "FlowMOT": ("flowmot", "flownet3d")}
+
+
+def _has_category(root: Path, category: str) -> bool:
+    labels = sorted((root / "training" / "label_02").glob("*.txt"))
+    return any(f" {category} " in path.read_text() for path in labels)
+
+
+def run_tables(work: Path, sim_flags: dict, flow: str = "flownet3d") -> dict:
+    """Simulate, track and evaluate every table cell; returns ``{(cat, hz, iou): {name: m}}``."""
+    root = simulate(work / "data", **sim_flags)
+    cells = [("Car", hz, iou) for hz in (10, 5) for iou in (0.25, 0.7)]
+    if _has_category(root, "Pedestrian"):
+        cells += [("Pedestrian", hz, 0.25) for hz in (10, 5)]
+    table = {}
+    for category, hz, iou in cells:
+        for name, (tracker, tracker_flow) in TRACKERS.items():
+            tracker_flow = flow if tracker == "flowmot" else tracker_flow
+            results = work / "results" / f"{tracker}_{tracker_flow}_{category}_{hz}hz"
+            metrics = track_and_evaluate(
+                root,
+                results,
+                tracker,
+                tracker_flow,
+                hz,
+                split=sim_flags.get("split", "val"),
+                category=category,
+                iou=iou,
+            )
+            table.setdefault((category, hz, iou), {})[name] = metrics
+    return table
+
+
+def _fmt(metric: str, value) -> str:
+    if value is None:
+        return "–"
+    return f"{value:d}" if metric in ("IDS", "FRAG") else f"{100 * value:.2f}"
+
+
+def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) -> str:
+    lines = [
+        "# Results: the paper's tables on the simulated benchmark",
+        "",
+        f"Regenerate with `{command}` "
+        f"({seconds / 60:.1f} min on {platform.processor() or platform.machine()}, "
+        f"{platform.python_version()}). Simulation: "
+        + ", ".join(f"`--{k.replace('_', '-')} {v}`" for k, v in sim_flags.items())
+        + ". Our numbers come from `flowmot track` + `flowmot evaluate` on the simulated "
+        "val split; the paper's are KITTI val with PointRCNN detections, shown for reference.",
+        "",
+        "**What differs from the paper.** The scenes are highway-env traffic ray-cast with a "
+        "simulated HDL-64E, not KITTI's urban drives; detections come from our simulated "
+        "`pointrcnn-like` detector (noise, misses that grow with occlusion and range, false "
+        "positives), not PointRCNN; FlowNet3D is our pure-PyTorch re-implementation with the "
+        "shipped checkpoint trained on simulated flow (see `docs/flow.md`), where the paper "
+        "used the FlyingThings3D-trained original; the ground is labelled by a RANSAC plane, "
+        "not RandLA-Net. Absolute numbers are therefore not comparable; the comparison that "
+        "transfers is FlowMOT against AB3DMOT on the same data, and each tracker's drop from "
+        "10 Hz to 5 Hz.",
+        "",
+    ]
+    titles = {
+        ("Car", 10): "Table I — Car, 10 Hz",
+        ("Car", 5): "Table II — Car, 5 Hz (even frames)",
+        ("Pedestrian", 10): "Table III — Pedestrian, 10 Hz",
+        ("Pedestrian", 5): "Table III — Pedestrian, 5 Hz",
+    }
+    for (category, hz), title in titles.items():
+        keys = [k for k in table if k[0] == category and k[1] == hz]
+        if not keys:
+            continue
+        lines += [
+            f"## {title}",
+            "",
+            "| method | 3D IoU | source | " + " | ".join(COLUMNS) + " |",
+            "| --- | --- | --- | " + " | ".join("---:" for _ in COLUMNS) + " |",
+        ]
+        for key in sorted(keys, key=lambda k: k[2]):
+            for name, metrics in table[key].items():
+                ours = [_fmt(c, metrics.get(c)) for c in COLUMNS]
+                lines.append(f"| {name} | {key[2]:g} | ours (sim) | " + " | ".join(ours) + " |")
+                paper = PAPER.get(key, {}).get(name)
+                if paper:
+                    cells = [f"{v:.2f}" if i < 5 else str(v) for i, v in enumerate(paper)]
+                    cells += ["–"] * (len(COLUMNS) - len(cells))
+                    lines.append(
+                        f"| {name} | {key[2]:g} | paper (KITTI) | " + " | ".join(cells) + " |"
+                    )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/results.md"))
+    parser.add_argument(
+        "--work",
+        type=Path,
+        default=Path("results-work"),
+        help="folder for the simulated root, flow cache and tracker results",
+    )
+    parser.add_argument("--env", default="highway")
+    parser.add_argument("--sequences", type=int, default=6)
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--flow", default="flownet3d", help="FlowMOT's estimator")
+    args = parser.parse_args(argv)
+    sim_flags = {
+        "env": args.env,
+        "sequences": args.sequences,
+        "frames": args.frames,
+        "seed": args.seed,
+    }
+    start = time.perf_counter()
+    table = run_tables(args.work, sim_flags, flow=args.flow)
+    command = "python -m flowmot.experiments.results " + " ".join(
+        f"--{k} {v}" for k, v in {**sim_flags, "flow": args.flow}.items()
+    )
+    text = format_markdown(table, command, sim_flags, time.perf_counter() - start)
+    atomic_write_text(args.out, text)
+    atomic_write_text(
+        args.work / "results.json",
+        json.dumps({"|".join(map(str, k)): v for k, v in table.items()}, indent=1),
+    )
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
