@@ -1,6 +1,6 @@
 """Synthetic KITTI labels and tracking results, for the evaluator's tests and benchmark.
 
-Writes a KITTI-layout root (``training/{label_02,calib}``) and a RESULTS
+Writes a KITTI-layout root (``training/{label_02,calib,oxts}``) and a RESULTS
 folder (``data/SSSS.txt``) with a tracker that is good but imperfect: box
 noise, missed frames, an occasional identity switch, false-positive tracks,
 a track score per object. Objects move at constant velocity in the camera's
@@ -60,7 +60,9 @@ def write_synthetic(
         TrackingRows,
         default_calib,
         image_boxes,
+        poses_to_oxts,
         write_calib,
+        write_oxts,
         write_split_file,
         write_tracking,
     )
@@ -70,6 +72,10 @@ def write_synthetic(
     calib = default_calib()
     for seq, n_frames in sequences.items():
         write_calib(root / "training" / "calib" / f"{seq}.txt", calib)
+        poses = np.repeat(np.eye(4)[None], n_frames, axis=0)  # fixes the frame count
+        poses[:, 0, 3] = np.arange(n_frames, dtype=np.float64)
+        write_oxts(root / "training" / "oxts" / f"{seq}.txt",
+                   poses_to_oxts(poses, (49.0, 8.4, 110.0), hz=10.0))
         objects = _sequence_objects(rng, n_frames, objects_per_frame)
         next_track = 1
         for obj in objects:  # tracker side: one track id per stretch, score per track
