@@ -1,0 +1,98 @@
+"""Exact rigid scene flow between two scene states.
+
+For a point p of scan t (sensor frame t) on actor k, with actor k's box
+``(c0, yaw0)`` in scene t and ``(c1, yaw1)`` in scene t+1 (world frame):
+
+    p_w  = S_t p                              # S = world-from-sensor pose
+    p_w' = c1 + Rz(yaw1 - yaw0) (p_w - c0)    # the same surface point at t+1
+    flow = S_{t+1}^-1 p_w' - p                # DESIGN.md: lands in sensor frame t+1
+
+Ground and structure points (instance -1) are static in the world: p_w' = p_w, so their
+flow is pure ego motion. With ``compensate_ego=True`` the flow is
+``S_t^-1 p_w' - p``: object motion only, frame-t axes, zero for static points.
+
+Motion comes from the two box poses only, never from a velocity.
+
+Fallback for actors missing from ``scene_t1`` (they left the scene): their points are
+treated as static in the world (zero object motion, finite flow), and
+``return_valid=True`` reports them as invalid so callers can drop or mask them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lidar_sim.errors import LidarSimError
+from lidar_sim.raycast import Scan, check_pose
+from lidar_sim.scene import Scene
+
+
+def _rigid_motions(scene_t: Scene, scene_t1: Scene, ids: np.ndarray):
+    """World-frame rotation (K, 3, 3), translation (K, 3) and presence (K,) per actor id."""
+    rots = np.tile(np.eye(3), (len(ids), 1, 1))
+    trans = np.zeros((len(ids), 3))
+    present = np.zeros(len(ids), bool)
+    for k, aid in enumerate(ids):
+        a0 = scene_t.get(aid)
+        if a0 is None:
+            raise LidarSimError(f"scan has points of actor {aid}, which is not in scene_t")
+        a1 = scene_t1.get(aid)
+        if a1 is None:
+            continue
+        d = a1.box[6] - a0.box[6]
+        c, s = np.cos(d), np.sin(d)
+        rots[k] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        trans[k] = a1.box[:3] - rots[k] @ a0.box[:3]
+        present[k] = True
+    return rots, trans, present
+
+
+def scene_flow(
+    scan: Scan,
+    scene_t: Scene,
+    scene_t1: Scene,
+    sensor_pose_t: np.ndarray,
+    sensor_pose_t1: np.ndarray,
+    compensate_ego: bool = False,
+    return_valid: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Ground-truth scene flow of the points of ``scan`` (cast in ``scene_t``).
+
+    Args:
+        scan: scan taken at ``sensor_pose_t`` in ``scene_t``.
+        scene_t, scene_t1: the scene at the two times (actors matched by ``actor_id``).
+        sensor_pose_t, sensor_pose_t1: ``(4, 4)`` world-from-sensor poses.
+        compensate_ego: False (default) gives flow into sensor frame t+1 (includes ego
+            motion, DESIGN.md's convention); True gives object motion only, frame-t axes.
+        return_valid: also return an ``(N,)`` bool mask, False for points of actors
+            missing from ``scene_t1`` (whose flow falls back to static).
+
+    Returns:
+        ``(N, 3)`` float32 flow (and the valid mask when asked).
+    """
+    if not isinstance(scan, Scan):
+        raise LidarSimError(f"scan must be a lidar_sim.Scan, got {type(scan).__name__}")
+    pose_t = check_pose(sensor_pose_t, "sensor_pose_t")
+    pose_t1 = check_pose(sensor_pose_t1, "sensor_pose_t1")
+    p_s = scan.points[:, :3].astype(np.float64)
+    p_w = p_s @ pose_t[:3, :3].T + pose_t[:3, 3]
+
+    inst = scan.instance
+    valid = np.ones(len(p_s), bool)
+    ids, inverse = np.unique(inst, return_inverse=True)
+    moving = ids >= 0
+    if np.any(moving):
+        rots, trans, present = _rigid_motions(scene_t, scene_t1, ids[moving])
+        # Static entries (id -1) get the identity; index by the position in `ids`.
+        all_r = np.tile(np.eye(3), (len(ids), 1, 1))
+        all_t = np.zeros((len(ids), 3))
+        all_r[moving], all_t[moving] = rots, trans
+        ok = np.ones(len(ids), bool)
+        ok[moving] = present
+        p_w = np.einsum("nij,nj->ni", all_r[inverse], p_w) + all_t[inverse]
+        valid = ok[inverse]
+
+    target = pose_t if compensate_ego else pose_t1
+    p_next = (p_w - target[:3, 3]) @ target[:3, :3]  # target^-1 p_w'
+    flow = (p_next - p_s).astype(np.float32)
+    return (flow, valid) if return_valid else flow

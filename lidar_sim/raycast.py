@@ -1,0 +1,252 @@
+"""Ray casting a :class:`Scene` with Embree (embreex), with per-point labels.
+
+How a scan is made:
+
+* Every actor within reach (bounding sphere closer than ``max_range``) and every
+  structure is one Embree triangle geometry, so a hit's ``geomID`` is its instance.
+  Geometry is moved into the **sensor frame** before casting: Embree is float32 and
+  world x reaches kilometres, while sensor-frame coordinates stay within ``max_range``.
+* The ground is the analytic plane ``z = ground_z`` (exact and free): its distance
+  along each ray is the initial ``tfar`` given to Embree, so Embree only reports
+  geometry in front of the ground, and a ray with no geometry hit but a finite ground
+  distance is a ground return.
+* Each Embree hit's range is recomputed in float64 from the hit triangle's plane, so
+  points lie on the mesh to float64 precision (Embree's float32 answer only picks the
+  triangle).
+* Range noise (Gaussian, ``range_noise_sigma``, along the ray) and dropout come from
+  the ``rng`` given; returns outside ``[min_range, max_range]`` (after noise) are
+  discarded.
+
+Intensity model: ``reflectance * |cos(incidence)|``, clipped to [0, 1], where
+``reflectance`` is the actor's material value (per category by default, see
+``scene.REFLECTANCE``; ground 0.15) and the incidence angle is between the ray and the
+surface normal.
+
+Sensor inside an actor: Embree sees back faces, so a sensor inside a (not excluded)
+actor's mesh gets that actor's inside walls on every ray: returns beyond ``min_range``
+are kept and labelled with that actor's id. Pass the ego's id in ``exclude_ids`` so
+its own body never appears; ``Scan.sensor_inside`` lists the actors (not excluded)
+whose box contains the sensor, so callers can detect the case.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from embreex import mesh_construction, rtcore_scene
+
+from lidar_sim.errors import LidarSimError
+from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
+from lidar_sim.spec import LidarSpec
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One LiDAR revolution, sensor frame (x forward, y left, z up).
+
+    Points are in firing order (azimuth step, then beam).
+
+    Attributes:
+        points: ``(N, 4)`` float32 x, y, z [m], intensity in [0, 1].
+        instance: ``(N,)`` int32 actor id, -1 for ground and structures.
+        ground: ``(N,)`` bool, True for ground-plane returns.
+        ring: ``(N,)`` int16 beam index into ``spec.elevations_deg``.
+        azimuth_index: ``(N,)`` int32 firing step (0 .. azimuth_steps - 1).
+        range: ``(N,)`` float32 measured range [m] (with noise).
+        time_offset: ``(N,)`` float32 firing time relative to the forward-facing step [s].
+        sensor_inside: ids of actors (not excluded) whose box contains the sensor.
+    """
+
+    points: np.ndarray
+    instance: np.ndarray
+    ground: np.ndarray
+    ring: np.ndarray
+    azimuth_index: np.ndarray
+    range: np.ndarray
+    time_offset: np.ndarray
+    sensor_inside: tuple[int, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def xyz(self) -> np.ndarray:
+        """``(N, 3)`` float32 point coordinates, sensor frame."""
+        return self.points[:, :3]
+
+
+def check_pose(pose: np.ndarray, what: str = "sensor pose") -> np.ndarray:
+    """Validate a 4x4 rigid transform and return it as float64."""
+    try:
+        t = np.asarray(pose, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise LidarSimError(f"{what} is not numeric") from None
+    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+        raise LidarSimError(f"{what} must be a finite 4x4 matrix, got shape {t.shape}")
+    rot = t[:3, :3]
+    if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
+        raise LidarSimError(f"{what}: the 3x3 block is not a rotation")
+    if not np.allclose(t[3], [0, 0, 0, 1]):
+        raise LidarSimError(f"{what}: last row must be [0, 0, 0, 1]")
+    return t
+
+
+def _as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, (int, np.integer)):
+        return np.random.default_rng(rng)
+    raise LidarSimError(
+        f"rng must be a numpy Generator or an integer seed, got {type(rng).__name__}"
+    )
+
+
+def _reachable(actors: Iterable[Actor], origin: np.ndarray, max_range: float) -> list[Actor]:
+    out = []
+    for a in actors:
+        radius = 0.5 * float(np.linalg.norm(a.box[3:6]))
+        if float(np.linalg.norm(a.box[:3] - origin)) - radius <= max_range:
+            out.append(a)
+    return out
+
+
+@lru_cache(maxsize=8)
+def _ray_arrays(spec: LidarSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray directions (float64 and float32) and zero origins for ``spec``, cached."""
+    dirs = spec.ray_directions()
+    return dirs, np.ascontiguousarray(dirs, np.float32), np.zeros((len(dirs), 3), np.float32)
+
+
+def _empty_scan(inside: tuple[int, ...]) -> Scan:
+    return Scan(
+        np.zeros((0, 4), np.float32), np.zeros(0, np.int32), np.zeros(0, bool),
+        np.zeros(0, np.int16), np.zeros(0, np.int32), np.zeros(0, np.float32),
+        np.zeros(0, np.float32), inside,
+    )  # fmt: skip
+
+
+def cast_scan(
+    scene: Scene,
+    spec: LidarSpec,
+    sensor_pose_world: np.ndarray,
+    rng: np.random.Generator | int | None,
+    exclude_ids: Iterable[int] = (),
+) -> Scan:
+    """Cast one full revolution of ``spec`` from ``sensor_pose_world`` into ``scene``.
+
+    Args:
+        scene: actors, ground and structures (world frame).
+        spec: the sensor.
+        sensor_pose_world: ``(4, 4)`` world-from-sensor transform.
+        rng: numpy Generator (or integer seed) for range noise and dropout; the same
+            seed gives the same bytes.
+        exclude_ids: actor ids that are not drawn (the ego's own body).
+
+    Returns:
+        The scan; empty (N = 0) when nothing is hit.
+    """
+    if not isinstance(scene, Scene):
+        raise LidarSimError(f"scene must be a lidar_sim.Scene, got {type(scene).__name__}")
+    if not isinstance(spec, LidarSpec):
+        raise LidarSimError(f"spec must be a lidar_sim.LidarSpec, got {type(spec).__name__}")
+    pose = check_pose(sensor_pose_world)
+    gen = _as_rng(rng)
+    rot, origin = pose[:3, :3], pose[:3, 3]
+    excluded = {int(i) for i in exclude_ids}
+
+    actors = [a for a in scene.actors if a.actor_id not in excluded]
+    inside = tuple(
+        a.actor_id for a in actors
+        if np.all(np.abs(world_to_box(a.box, origin[None])[0]) <= a.box[3:6] / 2)
+    )  # fmt: skip
+    geoms = _reachable(actors, origin, spec.max_range)
+    labels = [a.actor_id for a in geoms]
+    structs = _reachable(scene.structures, origin, spec.max_range)
+    geoms += structs
+    labels += [-1] * len(structs)
+
+    dirs, dirs32, zeros32 = _ray_arrays(spec)  # sensor frame
+    n_rays = len(dirs)
+    # Planes (unit normal n, offset d: n.x = d) of every triangle, sensor frame, float64,
+    # plus the ground plane as the last entry, so one formula t = d / (n.dir) gives the
+    # exact range of every return.
+    planes_n, planes_d, offsets, tris = [], [], [0], []
+    for a in geoms:
+        v_sensor = (a.vertices_world() - origin) @ rot  # R^T (v - o)
+        tris.append((v_sensor, a.faces))
+        t = v_sensor[a.faces]
+        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        planes_n.append(n)
+        planes_d.append(np.einsum("ij,ij->i", n, t[:, 0]))
+        offsets.append(offsets[-1] + len(a.faces))
+    ground_tri = offsets[-1]
+    planes_n.append(rot[2][None])  # world +z seen in the sensor frame
+    planes_d.append(np.array([(scene.ground_z or 0.0) - origin[2]]))
+    plane_n, plane_d = np.concatenate(planes_n), np.concatenate(planes_d)
+
+    if scene.ground_z is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_ground = plane_d[-1] / (dirs @ plane_n[-1])
+        ground_hit = (t_ground > 0) & (t_ground <= spec.max_range)
+        tmax = np.where(ground_hit, t_ground, spec.max_range).astype(np.float32)
+    else:
+        ground_hit = np.zeros(n_rays, bool)
+        tmax = np.full(n_rays, spec.max_range, np.float32)
+
+    if geoms:
+        e_scene = rtcore_scene.EmbreeScene()
+        for v_sensor, faces in tris:
+            mesh_construction.TriangleMesh(e_scene, v_sensor.astype(np.float32), faces)
+        res = e_scene.run(zeros32, dirs32, dists=tmax, output=1)
+        geom_id, prim_id = res["geomID"], res["primID"]
+        idx = np.flatnonzero(ground_hit | (geom_id >= 0))
+        g = geom_id[idx].astype(np.int64)
+        on_geom = g >= 0
+        tri = np.where(on_geom, np.asarray(offsets)[g] + prim_id[idx], ground_tri)
+        g[~on_geom] = len(geoms)
+    else:
+        idx = np.flatnonzero(ground_hit)
+        g = np.zeros(len(idx), np.int64)
+        tri = np.full(len(idx), ground_tri)
+    if len(idx) == 0:
+        return _empty_scan(inside)
+
+    d_sel = dirs[idx]
+    cos = np.einsum("ij,ij->i", plane_n[tri], d_sel)
+    rng_m = plane_d[tri] / cos  # grazing hits (cos ~ 0) give inf/huge: cut by max_range
+    refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
+    intensity = np.clip(refl[g] * np.abs(cos), 0.0, 1.0)
+
+    n_beams = spec.n_beams
+    ring = idx % n_beams
+    drop = np.asarray(spec.dropout_prob, np.float64)
+    keep = None
+    if np.any(drop > 0):
+        keep = gen.random(len(idx)) >= (drop if drop.ndim == 0 else drop[ring])
+    if spec.range_noise_sigma > 0:
+        rng_m = rng_m + gen.normal(0.0, spec.range_noise_sigma, len(idx))
+    in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
+    keep = in_range if keep is None else keep & in_range
+    if not keep.all():
+        idx, rng_m, g, ring, d_sel = idx[keep], rng_m[keep], g[keep], ring[keep], d_sel[keep]
+        intensity = intensity[keep]
+
+    points = np.empty((len(idx), 4), np.float32)
+    points[:, :3] = d_sel * rng_m[:, None]
+    points[:, 3] = intensity
+    label_of = np.array(labels + [-1], np.int32)
+    az = idx // n_beams
+    return Scan(
+        points=points,
+        instance=label_of[g],
+        ground=g == len(geoms),
+        ring=ring.astype(np.int16),
+        azimuth_index=az.astype(np.int32),
+        range=rng_m.astype(np.float32),
+        time_offset=spec.time_offsets()[az].astype(np.float32),
+        sensor_inside=inside,
+    )

@@ -1,0 +1,78 @@
+"""Low-poly actor meshes in unit-box coordinates.
+
+Every template lies inside the unit box ``[-0.5, 0.5]^3`` (x along the heading, z up) and
+is scaled by the actor's (l, w, h), so the actor's box stays a valid (tight for "box")
+label for whatever shape is drawn. Templates are unions of convex pieces, each
+triangulated by its convex hull (scipy's Qhull); triangle winding is not used anywhere.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from lidar_sim.errors import LidarSimError
+
+
+def _prism(profile_xz: list[tuple[float, float]], half_w: float) -> np.ndarray:
+    """Points of a convex side profile (x, z) extruded over y in [-half_w, half_w]."""
+    pts = [(x, y, z) for x, z in profile_xz for y in (-half_w, half_w)]
+    return np.asarray(pts, dtype=np.float64)
+
+
+def _frustum(x_bottom, x_top, z_bottom, z_top, half_w_bottom, half_w_top) -> np.ndarray:
+    """Points of a cabin: a box whose top face is shorter and narrower than its bottom."""
+    pts = [(x, y, z_bottom) for x in x_bottom for y in (-half_w_bottom, half_w_bottom)]
+    pts += [(x, y, z_top) for x in x_top for y in (-half_w_top, half_w_top)]
+    return np.asarray(pts, dtype=np.float64)
+
+
+def _box_points(x0, x1, y0, y1, z0, z1) -> np.ndarray:
+    return np.asarray([(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)], float)
+
+
+# Convex pieces (point sets) per shape, unit-box coordinates.
+_PIECES: dict[str, list[np.ndarray]] = {
+    "box": [_box_points(-0.5, 0.5, -0.5, 0.5, -0.5, 0.5)],
+    # Sedan: chamfered lower body (60% of the height) plus a tapered cabin on top.
+    "car": [
+        _prism(
+            [(-0.5, -0.5), (0.5, -0.5), (0.5, -0.05), (0.42, 0.1), (-0.46, 0.1), (-0.5, 0.0)], 0.5
+        ),
+        _frustum((-0.38, 0.22), (-0.3, 0.02), 0.1, 0.5, 0.46, 0.38),
+    ],
+    # Truck: a cab at the front (75% of the height) and a full-height cargo box behind it.
+    "truck": [
+        _prism([(0.3, -0.5), (0.5, -0.5), (0.5, 0.08), (0.44, 0.25), (0.3, 0.25)], 0.48),
+        _box_points(-0.5, 0.27, -0.5, 0.5, -0.5, 0.5),
+    ],
+}  # fmt: skip
+
+SHAPES: tuple[str, ...] = tuple(_PIECES)
+
+
+@cache
+def shape_template(shape: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices ``(V, 3)`` float64 (unit-box coordinates) and faces ``(F, 3)`` int32 of a shape.
+
+    Raises:
+        LidarSimError: for an unknown shape name.
+    """
+    if shape not in _PIECES:
+        raise LidarSimError(f"unknown actor shape {shape!r}; choose one of: {', '.join(SHAPES)}")
+    verts, faces, base = [], [], 0
+    for pts in _PIECES[shape]:
+        hull = ConvexHull(pts)
+        used = np.unique(hull.simplices)
+        remap = np.full(len(pts), -1, np.int64)
+        remap[used] = np.arange(len(used)) + base
+        verts.append(pts[used])
+        faces.append(remap[hull.simplices])
+        base += len(used)
+    v = np.concatenate(verts)
+    f = np.concatenate(faces).astype(np.int32)
+    v.setflags(write=False)
+    f.setflags(write=False)
+    return v, f
