@@ -28,23 +28,24 @@ from lidar_sim.scene import Scene
 
 
 def _rigid_motions(scene_t: Scene, scene_t1: Scene, ids: np.ndarray):
-    """World-frame rotation (K, 3, 3), translation (K, 3) and presence (K,) per actor id."""
-    rots = np.tile(np.eye(3), (len(ids), 1, 1))
-    trans = np.zeros((len(ids), 3))
+    """Per actor id: yaw change (K,), box centres at t and t+1 (K, 3), presence (K,)."""
+    dyaw = np.zeros(len(ids))
+    c0 = np.zeros((len(ids), 3))
+    c1 = np.zeros((len(ids), 3))
     present = np.zeros(len(ids), bool)
     for k, aid in enumerate(ids):
         a0 = scene_t.get(aid)
         if a0 is None:
             raise LidarSimError(f"scan has points of actor {aid}, which is not in scene_t")
         a1 = scene_t1.get(aid)
+        c0[k] = a0.box[:3]
         if a1 is None:
+            c1[k] = a0.box[:3]  # fallback: static in the world
             continue
-        d = a1.box[6] - a0.box[6]
-        c, s = np.cos(d), np.sin(d)
-        rots[k] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-        trans[k] = a1.box[:3] - rots[k] @ a0.box[:3]
+        dyaw[k] = a1.box[6] - a0.box[6]
+        c1[k] = a1.box[:3]
         present[k] = True
-    return rots, trans, present
+    return dyaw, c0, c1, present
 
 
 def scene_flow(
@@ -75,24 +76,29 @@ def scene_flow(
     pose_t = check_pose(sensor_pose_t, "sensor_pose_t")
     pose_t1 = check_pose(sensor_pose_t1, "sensor_pose_t1")
     p_s = scan.points[:, :3].astype(np.float64)
-    p_w = p_s @ pose_t[:3, :3].T + pose_t[:3, 3]
-
-    inst = scan.instance
-    valid = np.ones(len(p_s), bool)
-    ids, inverse = np.unique(inst, return_inverse=True)
-    moving = ids >= 0
-    if np.any(moving):
-        rots, trans, present = _rigid_motions(scene_t, scene_t1, ids[moving])
-        # Static entries (id -1) get the identity; index by the position in `ids`.
-        all_r = np.tile(np.eye(3), (len(ids), 1, 1))
-        all_t = np.zeros((len(ids), 3))
-        all_r[moving], all_t[moving] = rots, trans
-        ok = np.ones(len(ids), bool)
-        ok[moving] = present
-        p_w = np.einsum("nij,nj->ni", all_r[inverse], p_w) + all_t[inverse]
-        valid = ok[inverse]
-
     target = pose_t if compensate_ego else pose_t1
-    p_next = (p_w - target[:3, 3]) @ target[:3, :3]  # target^-1 p_w'
+    # Static points: p' = target^-1 S_t p, one affine map for all of them.
+    rel = np.linalg.solve(target, pose_t)
+    p_next = p_s @ rel[:3, :3].T + rel[:3, 3]
+
+    valid = np.ones(len(p_s), bool)
+    on_actor = np.flatnonzero(scan.instance >= 0)
+    if len(on_actor):
+        inst = scan.instance[on_actor]
+        ids = np.unique(inst)
+        k = np.searchsorted(ids, inst)
+        dyaw, c0, c1, present = _rigid_motions(scene_t, scene_t1, ids)
+        # World position of each actor point relative to its box centre at t ...
+        d_w = p_s[on_actor] @ pose_t[:3, :3].T + (pose_t[:3, 3] - c0[k])
+        # ... rotated by the yaw change and placed at the centre at t+1.
+        cos, sin = np.cos(dyaw)[k], np.sin(dyaw)[k]
+        q_w = np.empty_like(d_w)
+        q_w[:, 0] = cos * d_w[:, 0] - sin * d_w[:, 1]
+        q_w[:, 1] = sin * d_w[:, 0] + cos * d_w[:, 1]
+        q_w[:, 2] = d_w[:, 2]
+        q_w += c1[k]
+        p_next[on_actor] = (q_w - target[:3, 3]) @ target[:3, :3]  # target^-1 p_w'
+        valid[on_actor] = present[k]
+
     flow = (p_next - p_s).astype(np.float32)
     return (flow, valid) if return_valid else flow

@@ -31,7 +31,7 @@ whose box contains the sensor, so callers can detect the case.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -40,6 +40,7 @@ from embreex import mesh_construction, rtcore_scene
 
 from lidar_sim.errors import LidarSimError
 from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
+from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
 
 
@@ -104,13 +105,43 @@ def _as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     )
 
 
-def _reachable(actors: Iterable[Actor], origin: np.ndarray, max_range: float) -> list[Actor]:
-    out = []
-    for a in actors:
-        radius = 0.5 * float(np.linalg.norm(a.box[3:6]))
-        if float(np.linalg.norm(a.box[:3] - origin)) - radius <= max_range:
-            out.append(a)
-    return out
+def _reachable(actors: Sequence[Actor], origin: np.ndarray, max_range: float) -> list[Actor]:
+    """Actors whose bounding sphere comes within ``max_range`` of ``origin``."""
+    if not actors:
+        return []
+    boxes = np.stack([a.box for a in actors])
+    gap = np.linalg.norm(boxes[:, :3] - origin, axis=1) - 0.5 * np.linalg.norm(
+        boxes[:, 3:6], axis=1
+    )
+    return [actors[i] for i in np.flatnonzero(gap <= max_range)]
+
+
+def _sensor_meshes(geoms: list[Actor], origin: np.ndarray, rot: np.ndarray):
+    """Vertices of every geometry in the sensor frame (list of (V, 3) float64), faces, and the
+    planes (unit normal (T, 3), offset (T,)) of all triangles, concatenated in geometry order."""
+    verts: list[np.ndarray] = [None] * len(geoms)  # type: ignore[list-item]
+    by_shape: dict[str, list[int]] = {}
+    for i, a in enumerate(geoms):
+        by_shape.setdefault(a.shape, []).append(i)
+    for shape, members in by_shape.items():
+        v_unit, _ = shape_template(shape)
+        boxes = np.stack([geoms[i].box for i in members])
+        c, s = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
+        local = v_unit[None] * boxes[:, None, 3:6]  # (K, V, 3)
+        world = np.stack(
+            [c[:, None] * local[..., 0] - s[:, None] * local[..., 1],
+             s[:, None] * local[..., 0] + c[:, None] * local[..., 1], local[..., 2]], axis=-1,
+        ) + boxes[:, None, :3]  # fmt: skip
+        sensor = (world - origin) @ rot  # R^T (v - o)
+        for k, i in enumerate(members):
+            verts[i] = sensor[k]
+    faces = [a.faces for a in geoms]
+    tris = np.concatenate([v[f] for v, f in zip(verts, faces, strict=True)])  # (T, 3, 3)
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d = np.einsum("ij,ij->i", n, tris[:, 0])
+    offsets = np.cumsum([0] + [len(f) for f in faces])
+    return verts, faces, n, d, offsets
 
 
 @lru_cache(maxsize=8)
@@ -170,80 +201,72 @@ def cast_scan(
 
     dirs, dirs32, zeros32 = _ray_arrays(spec)  # sensor frame
     n_rays = len(dirs)
-    # Planes (unit normal n, offset d: n.x = d) of every triangle, sensor frame, float64,
-    # plus the ground plane as the last entry, so one formula t = d / (n.dir) gives the
-    # exact range of every return.
-    planes_n, planes_d, offsets, tris = [], [], [0], []
-    for a in geoms:
-        v_sensor = (a.vertices_world() - origin) @ rot  # R^T (v - o)
-        tris.append((v_sensor, a.faces))
-        t = v_sensor[a.faces]
-        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        planes_n.append(n)
-        planes_d.append(np.einsum("ij,ij->i", n, t[:, 0]))
-        offsets.append(offsets[-1] + len(a.faces))
-    ground_tri = offsets[-1]
-    planes_n.append(rot[2][None])  # world +z seen in the sensor frame
-    planes_d.append(np.array([(scene.ground_z or 0.0) - origin[2]]))
-    plane_n, plane_d = np.concatenate(planes_n), np.concatenate(planes_d)
-
+    # Ground plane n.x = d in the sensor frame: n = world +z seen from the sensor.
+    # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
     if scene.ground_z is not None:
+        cos_all = dirs @ rot[2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_ground = plane_d[-1] / (dirs @ plane_n[-1])
-        ground_hit = (t_ground > 0) & (t_ground <= spec.max_range)
-        tmax = np.where(ground_hit, t_ground, spec.max_range).astype(np.float32)
+            t_all = (scene.ground_z - origin[2]) / cos_all
+        ground_hit = (t_all > 0) & (t_all <= spec.max_range)
+        tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
     else:
+        cos_all = np.zeros(n_rays)
+        t_all = np.full(n_rays, np.inf)
         ground_hit = np.zeros(n_rays, bool)
         tmax = np.full(n_rays, spec.max_range, np.float32)
 
     if geoms:
+        verts, faces, plane_n, plane_d, offsets = _sensor_meshes(geoms, origin, rot)
         e_scene = rtcore_scene.EmbreeScene()
-        for v_sensor, faces in tris:
-            mesh_construction.TriangleMesh(e_scene, v_sensor.astype(np.float32), faces)
+        for v, f in zip(verts, faces, strict=True):
+            mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
+        # Embree searches only in front of the ground (tfar = ground distance).
         res = e_scene.run(zeros32, dirs32, dists=tmax, output=1)
-        geom_id, prim_id = res["geomID"], res["primID"]
-        idx = np.flatnonzero(ground_hit | (geom_id >= 0))
-        g = geom_id[idx].astype(np.int64)
-        on_geom = g >= 0
-        tri = np.where(on_geom, np.asarray(offsets)[g] + prim_id[idx], ground_tri)
-        g[~on_geom] = len(geoms)
+        geom_id = res["geomID"]
+        hit = np.flatnonzero(geom_id >= 0)
+        # Exact float64 range from the hit triangle's plane (Embree only picks it).
+        tri = offsets[geom_id[hit]] + res["primID"][hit]
+        cos_hit = np.einsum("ij,ij->i", plane_n[tri], dirs[hit])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_hit = plane_d[tri] / cos_hit
+        t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, res["tfar"][hit])
+        cos_all[hit] = cos_hit
+        returned = ground_hit | (geom_id >= 0)
     else:
-        idx = np.flatnonzero(ground_hit)
-        g = np.zeros(len(idx), np.int64)
-        tri = np.full(len(idx), ground_tri)
+        geom_id = np.full(n_rays, -1, np.int32)
+        returned = ground_hit
+    idx = np.flatnonzero(returned)
     if len(idx) == 0:
         return _empty_scan(inside)
 
-    d_sel = dirs[idx]
-    cos = np.einsum("ij,ij->i", plane_n[tri], d_sel)
-    rng_m = plane_d[tri] / cos  # grazing hits (cos ~ 0) give inf/huge: cut by max_range
+    g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
+    rng_m = np.take(t_all, idx)
     refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
-    intensity = np.clip(refl[g] * np.abs(cos), 0.0, 1.0)
+    intensity = np.minimum(np.take(refl, g) * np.abs(np.take(cos_all, idx)), 1.0)
 
     n_beams = spec.n_beams
-    ring = idx % n_beams
+    az, ring = np.divmod(idx, n_beams)
     drop = np.asarray(spec.dropout_prob, np.float64)
     keep = None
     if np.any(drop > 0):
         keep = gen.random(len(idx)) >= (drop if drop.ndim == 0 else drop[ring])
     if spec.range_noise_sigma > 0:
-        rng_m = rng_m + gen.normal(0.0, spec.range_noise_sigma, len(idx))
+        rng_m = rng_m + spec.range_noise_sigma * gen.standard_normal(len(idx), np.float32)
     in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
     keep = in_range if keep is None else keep & in_range
     if not keep.all():
-        idx, rng_m, g, ring, d_sel = idx[keep], rng_m[keep], g[keep], ring[keep], d_sel[keep]
+        idx, rng_m, g, ring, az = idx[keep], rng_m[keep], g[keep], ring[keep], az[keep]
         intensity = intensity[keep]
 
     points = np.empty((len(idx), 4), np.float32)
-    points[:, :3] = d_sel * rng_m[:, None]
+    # float32 product: within 2 ulp of the float64 point, below the output precision anyway
+    np.multiply(np.take(dirs32, idx, axis=0), rng_m.astype(np.float32)[:, None], out=points[:, :3])
     points[:, 3] = intensity
     label_of = np.array(labels + [-1], np.int32)
-    az = idx // n_beams
     return Scan(
         points=points,
         instance=label_of[g],
-        ground=g == len(geoms),
+        ground=g < 0,
         ring=ring.astype(np.int16),
         azimuth_index=az.astype(np.int32),
         range=rng_m.astype(np.float32),

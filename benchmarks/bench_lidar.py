@@ -1,0 +1,120 @@
+"""Benchmark: one full LiDAR frame with labels and exact scene flow.
+
+Scene: 30 actors (cars and trucks, low-poly meshes) on a 4-lane highway around the ego
+at x ~ 5 km (so sensor-centred casting is exercised), analytic ground, guard rails on
+both road edges. Each frame: ``cast_scan`` + ``scene_flow`` to the next frame's state.
+
+Run (one core):  taskset -c 0 python benchmarks/bench_lidar.py [--lidar hdl64e]
+Prints ms per frame, rays per second and frame time / sensor period. With
+``--compare-trimesh`` it also times trimesh's Embree convenience call on the same rays.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from lidar_sim import (
+    Actor,
+    Scene,
+    barrier_segments,
+    cast_scan,
+    get_lidar_spec,
+    scene_flow,
+    sensor_pose,
+)
+
+
+def highway_traffic(seed: int, n: int = 30, frames: int = 21, dt: float = 0.1):
+    """States of ``n`` vehicles (+ ego id 0) over ``frames`` steps on a straight 4-lane road."""
+    rng = np.random.default_rng(seed)
+    lanes = np.array([2.0, 6.0, 10.0, 14.0])
+    x0 = 5000.0 + rng.uniform(-70, 90, n)
+    lane = rng.integers(0, 4, n)
+    speed = rng.uniform(20, 30, n)
+    truck = rng.random(n) < 0.2
+    dims = np.where(truck[:, None], [10.0, 2.5, 3.2], [4.5, 1.9, 1.5])
+    yaw_rate = rng.uniform(-0.2, 0.2, n)
+    bars = barrier_segments([[4000, 0.0], [6000, 0.0]]) + barrier_segments(
+        [[4000, 16.0], [6000, 16.0]], first_id=1000
+    )
+    scenes, ego_poses = [], []
+    for f in range(frames):
+        t = f * dt
+        actors = [Actor(0, "Car", [5000 + 25 * t, 6.0, 0.75, 4.5, 1.9, 1.5, 0.0], "car")]
+        for i in range(n):
+            box = [x0[i] + speed[i] * t, lanes[lane[i]] + 0.3 * np.sin(t + i), dims[i, 2] / 2,
+                   *dims[i], yaw_rate[i] * t * 0.2]  # fmt: skip
+            actors.append(Actor(i + 1, "Truck" if truck[i] else "Car", box,
+                                "truck" if truck[i] else "car"))  # fmt: skip
+        scenes.append(Scene(actors, ground_z=0.0, structures=bars))
+        ego_poses.append(sensor_pose(5000 + 25 * t, 6.0, 0.0, 1.73))
+    return scenes, ego_poses
+
+
+def trimesh_time(scene: Scene, spec, pose: np.ndarray, exclude: int) -> float:
+    """Seconds for trimesh's Embree ``intersects_first`` on the same geometry (no ground)."""
+    import trimesh
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    rot, origin = pose[:3, :3], pose[:3, 3]
+    t0 = time.perf_counter()
+    meshes = [
+        trimesh.Trimesh((a.vertices_world() - origin) @ rot, a.faces, process=False)
+        for a in list(scene.actors) + list(scene.structures)
+        if a.actor_id != exclude or a in scene.structures
+    ]
+    mesh = trimesh.util.concatenate(meshes)
+    dirs = spec.ray_directions()
+    RayMeshIntersector(mesh).intersects_id(
+        np.zeros_like(dirs), dirs, multiple_hits=False, return_locations=True
+    )
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lidar", default="hdl64e")
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--compare-trimesh", action="store_true")
+    args = ap.parse_args()
+
+    spec = get_lidar_spec(args.lidar)
+    scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)
+    rng = np.random.default_rng(args.seed)
+    cast_scan(scenes[0], spec, poses[0], rng, exclude_ids=[0])  # warm-up (first call slower)
+    t_cast, t_flow, n_pts, n_lab = [], [], [], []
+    for f in range(args.frames):
+        t0 = time.perf_counter()
+        scan = cast_scan(scenes[f], spec, poses[f], rng, exclude_ids=[0])
+        t1 = time.perf_counter()
+        scene_flow(scan, scenes[f], scenes[f + 1], poses[f], poses[f + 1])
+        t2 = time.perf_counter()
+        t_cast.append(t1 - t0)
+        t_flow.append(t2 - t1)
+        n_pts.append(len(scan))
+        n_lab.append(int((scan.instance >= 0).sum()))
+    cast_ms, flow_ms = 1e3 * np.median(t_cast), 1e3 * np.median(t_flow)
+    total_ms = 1e3 * np.median(np.add(t_cast, t_flow))
+    print(f"lidar {spec.name}: {spec.n_rays} rays/frame, {args.frames} frames, 30 actors + "
+          f"ground + {len(scenes[0].structures)} barrier boxes")  # fmt: skip
+    print(f"points/frame {np.mean(n_pts):.0f} (on actors {np.mean(n_lab):.0f})")
+    mrays = spec.n_rays / 1e3  # rays per ms / 1e3 = M rays/s
+    print(f"cast_scan  median {cast_ms:6.2f} ms  ({mrays / cast_ms:.1f} M rays/s)")
+    print(f"scene_flow median {flow_ms:6.2f} ms")
+    ratio = total_ms / (1e3 * spec.period)
+    print(
+        f"frame      median {total_ms:6.2f} ms  ({mrays / total_ms:.1f} M rays/s)  "
+        f"frame/period = {ratio:.3f}  ({1 / ratio:.1f}x real time)"
+    )
+    if args.compare_trimesh:
+        tt = np.median([trimesh_time(scenes[f], spec, poses[f], 0) for f in range(5)]) * 1e3
+        print(f"trimesh intersects_id (labels+locations, no ground, no flow) median {tt:6.2f} ms"
+              f"  -> raw-embreex cast_scan is {tt / cast_ms:.2f}x faster")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
