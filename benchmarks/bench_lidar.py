@@ -28,29 +28,42 @@ from lidar_sim import (
 
 
 def highway_traffic(seed: int, n: int = 30, frames: int = 21, dt: float = 0.1):
-    """States of ``n`` vehicles (+ ego id 0) over ``frames`` steps on a straight 4-lane road."""
+    """Scenes and ego sensor poses over ``frames`` steps: ``n`` vehicles (+ ego, id 0) on a
+    straight 4-lane road (world frame, lanes at y = 2, 6, 10, 14 m), guard rails at y = 0
+    and 16 m. Vehicles keep lanes at per-lane speeds, spaced so that boxes never overlap."""
     rng = np.random.default_rng(seed)
     lanes = np.array([2.0, 6.0, 10.0, 14.0])
-    x0 = 5000.0 + rng.uniform(-70, 90, n)
-    lane = rng.integers(0, 4, n)
-    speed = rng.uniform(20, 30, n)
+    lane_speed = np.array([22.0, 25.0, 27.0, 29.0])
+    ego_x0, ego_lane, ego_speed = 5000.0, 1, 25.0
+    lane = np.arange(n) % 4
     truck = rng.random(n) < 0.2
     dims = np.where(truck[:, None], [10.0, 2.5, 3.2], [4.5, 1.9, 1.5])
-    yaw_rate = rng.uniform(-0.2, 0.2, n)
+    x0 = np.zeros(n)
+    for k in range(4):
+        members = np.flatnonzero(lane == k)
+        x = ego_x0 - 85.0
+        for i in members:
+            x += rng.uniform(14.0, 26.0)
+            if k == ego_lane and abs(x - ego_x0) < 14.0:
+                x = ego_x0 + 14.0
+            x0[i] = x
+    speed = lane_speed[lane] + rng.uniform(-0.3, 0.3, n)
+    yaw_amp = rng.uniform(-0.05, 0.05, n)
     bars = barrier_segments([[4000, 0.0], [6000, 0.0]]) + barrier_segments(
         [[4000, 16.0], [6000, 16.0]], first_id=1000
     )
     scenes, ego_poses = [], []
     for f in range(frames):
         t = f * dt
-        actors = [Actor(0, "Car", [5000 + 25 * t, 6.0, 0.75, 4.5, 1.9, 1.5, 0.0], "car")]
+        ego_x = ego_x0 + ego_speed * t
+        actors = [Actor(0, "Car", [ego_x, lanes[ego_lane], 0.75, 4.5, 1.9, 1.5, 0.0], "car")]
         for i in range(n):
-            box = [x0[i] + speed[i] * t, lanes[lane[i]] + 0.3 * np.sin(t + i), dims[i, 2] / 2,
-                   *dims[i], yaw_rate[i] * t * 0.2]  # fmt: skip
-            actors.append(Actor(i + 1, "Truck" if truck[i] else "Car", box,
-                                "truck" if truck[i] else "car"))  # fmt: skip
+            box = [x0[i] + speed[i] * t, lanes[lane[i]] + 0.2 * np.sin(3 * t + i),
+                   dims[i, 2] / 2, *dims[i], yaw_amp[i] * np.cos(3 * t + i)]  # fmt: skip
+            cat, shape = ("Truck", "truck") if truck[i] else ("Car", "car")
+            actors.append(Actor(i + 1, cat, box, shape))
         scenes.append(Scene(actors, ground_z=0.0, structures=bars))
-        ego_poses.append(sensor_pose(5000 + 25 * t, 6.0, 0.0, 1.73))
+        ego_poses.append(sensor_pose(ego_x, lanes[ego_lane], 0.0, 1.73))
     return scenes, ego_poses
 
 
