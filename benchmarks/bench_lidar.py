@@ -12,10 +12,13 @@ Prints ms per frame, rays per second and frame time / sensor period. With
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a plain checkout
 from lidar_sim import (
     Actor,
     Scene,
@@ -24,7 +27,7 @@ from lidar_sim import (
     get_lidar_spec,
     scene_flow,
     sensor_pose,
-)
+)  # noqa: E402
 
 
 def highway_traffic(seed: int, n: int = 30, frames: int = 21, dt: float = 0.1):
@@ -99,19 +102,22 @@ def main() -> None:
     scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)
     rng = np.random.default_rng(args.seed)
     cast_scan(scenes[0], spec, poses[0], rng, exclude_ids=[0])  # warm-up (first call slower)
-    t_cast, t_flow, n_pts, n_lab = [], [], [], []
+    t_cast, t_flow, t_cpu, n_pts, n_lab = [], [], [], [], []
     for f in range(args.frames):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         scan = cast_scan(scenes[f], spec, poses[f], rng, exclude_ids=[0])
         t1 = time.perf_counter()
         scene_flow(scan, scenes[f], scenes[f + 1], poses[f], poses[f + 1])
         t2 = time.perf_counter()
+        t_cpu.append(time.process_time() - c0)
         t_cast.append(t1 - t0)
         t_flow.append(t2 - t1)
         n_pts.append(len(scan))
         n_lab.append(int((scan.instance >= 0).sum()))
     cast_ms, flow_ms = 1e3 * np.median(t_cast), 1e3 * np.median(t_flow)
-    total_ms = 1e3 * np.median(np.add(t_cast, t_flow))
+    frame = 1e3 * np.add(t_cast, t_flow)
+    total_ms, best_ms, cpu_ms = np.median(frame), frame.min(), 1e3 * np.median(t_cpu)
     print(f"lidar {spec.name}: {spec.n_rays} rays/frame, {args.frames} frames, 30 actors + "
           f"ground + {len(scenes[0].structures)} barrier boxes")  # fmt: skip
     print(f"points/frame {np.mean(n_pts):.0f} (on actors {np.mean(n_lab):.0f})")
@@ -123,6 +129,7 @@ def main() -> None:
         f"frame      median {total_ms:6.2f} ms  ({mrays / total_ms:.1f} M rays/s)  "
         f"frame/period = {ratio:.3f}  ({1 / ratio:.1f}x real time)"
     )
+    print(f"frame      min    {best_ms:6.2f} ms, CPU time median {cpu_ms:6.2f} ms (1 thread)")
     if args.compare_trimesh:
         tt = np.median([trimesh_time(scenes[f], spec, poses[f], 0) for f in range(5)]) * 1e3
         print(f"trimesh intersects_id (labels+locations, no ground, no flow) median {tt:6.2f} ms"

@@ -13,6 +13,7 @@ Run: python benchmarks/plot_lidar_scan.py [--out docs/img/lidar_bev.png]
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -20,7 +21,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_lidar import highway_traffic  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_lidar import highway_traffic  # noqa: E402  (also puts the checkout on sys.path)
 
 from lidar_sim import Actor, Scene, cast_scan, get_lidar_spec, scene_flow  # noqa: E402
 

@@ -25,6 +25,7 @@ import numpy as np
 from lidar_sim.errors import LidarSimError
 from lidar_sim.raycast import Scan, check_pose
 from lidar_sim.scene import Scene
+from lidar_sim.transforms import apply_rigid
 
 
 def _rigid_motions(scene_t: Scene, scene_t1: Scene, ids: np.ndarray):
@@ -75,11 +76,11 @@ def scene_flow(
         raise LidarSimError(f"scan must be a lidar_sim.Scan, got {type(scan).__name__}")
     pose_t = check_pose(sensor_pose_t, "sensor_pose_t")
     pose_t1 = check_pose(sensor_pose_t1, "sensor_pose_t1")
-    p_s = scan.points[:, :3].astype(np.float64)
+    p_s = scan.points[:, :3]
     target = pose_t if compensate_ego else pose_t1
     # Static points: p' = target^-1 S_t p, one affine map for all of them.
     rel = np.linalg.solve(target, pose_t)
-    p_next = p_s @ rel[:3, :3].T + rel[:3, 3]
+    p_next = apply_rigid(rel[:3, :3], rel[:3, 3], p_s)
 
     valid = np.ones(len(p_s), bool)
     on_actor = np.flatnonzero(scan.instance >= 0)
@@ -89,7 +90,7 @@ def scene_flow(
         k = np.searchsorted(ids, inst)
         dyaw, c0, c1, present = _rigid_motions(scene_t, scene_t1, ids)
         # World position of each actor point relative to its box centre at t ...
-        d_w = p_s[on_actor] @ pose_t[:3, :3].T + (pose_t[:3, 3] - c0[k])
+        d_w = apply_rigid(pose_t[:3, :3], pose_t[:3, 3], p_s[on_actor]) - c0[k]
         # ... rotated by the yaw change and placed at the centre at t+1.
         cos, sin = np.cos(dyaw)[k], np.sin(dyaw)[k]
         q_w = np.empty_like(d_w)
@@ -97,8 +98,10 @@ def scene_flow(
         q_w[:, 1] = sin * d_w[:, 0] + cos * d_w[:, 1]
         q_w[:, 2] = d_w[:, 2]
         q_w += c1[k]
-        p_next[on_actor] = (q_w - target[:3, 3]) @ target[:3, :3]  # target^-1 p_w'
+        inv_r = target[:3, :3].T  # target^-1 p_w'
+        p_next[on_actor] = apply_rigid(inv_r, -inv_r @ target[:3, 3], q_w)
         valid[on_actor] = present[k]
 
-    flow = (p_next - p_s).astype(np.float32)
+    p_next -= p_s
+    flow = p_next.astype(np.float32)
     return (flow, valid) if return_valid else flow

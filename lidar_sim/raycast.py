@@ -42,6 +42,7 @@ from lidar_sim.errors import LidarSimError
 from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
+from lidar_sim.transforms import apply_rigid
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,8 @@ def _sensor_meshes(geoms: list[Actor], origin: np.ndarray, rot: np.ndarray):
             [c[:, None] * local[..., 0] - s[:, None] * local[..., 1],
              s[:, None] * local[..., 0] + c[:, None] * local[..., 1], local[..., 2]], axis=-1,
         ) + boxes[:, None, :3]  # fmt: skip
-        sensor = (world - origin) @ rot  # R^T (v - o)
+        sensor = apply_rigid(rot.T, -(rot.T @ origin), world.reshape(-1, 3))  # R^T (v - o)
+        sensor = sensor.reshape(world.shape)
         for k, i in enumerate(members):
             verts[i] = sensor[k]
     faces = [a.faces for a in geoms]
@@ -204,7 +206,8 @@ def cast_scan(
     # Ground plane n.x = d in the sensor frame: n = world +z seen from the sensor.
     # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
     if scene.ground_z is not None:
-        cos_all = dirs @ rot[2]
+        n_g = rot[2]  # no `@`: see transforms.apply_rigid
+        cos_all = dirs[:, 0] * n_g[0] + dirs[:, 1] * n_g[1] + dirs[:, 2] * n_g[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             t_all = (scene.ground_z - origin[2]) / cos_all
         ground_hit = (t_all > 0) & (t_all <= spec.max_range)
