@@ -80,7 +80,7 @@ def scene_flow(
     target = pose_t if compensate_ego else pose_t1
     # Static points: p' = target^-1 S_t p, one affine map for all of them.
     rel = np.linalg.solve(target, pose_t)
-    p_next = apply_rigid(rel[:3, :3], rel[:3, 3], p_s)
+    flow = apply_rigid(rel[:3, :3] - np.eye(3), rel[:3, 3], p_s)  # = p' - p, no cancellation
 
     valid = np.ones(len(p_s), bool)
     on_actor = np.flatnonzero(scan.instance >= 0)
@@ -90,7 +90,8 @@ def scene_flow(
         k = np.searchsorted(ids, inst)
         dyaw, c0, c1, present = _rigid_motions(scene_t, scene_t1, ids)
         # World position of each actor point relative to its box centre at t ...
-        d_w = apply_rigid(pose_t[:3, :3], pose_t[:3, 3], p_s[on_actor]) - c0[k]
+        p_act = p_s[on_actor]
+        d_w = apply_rigid(pose_t[:3, :3], pose_t[:3, 3], p_act) - c0[k]
         # ... rotated by the yaw change and placed at the centre at t+1.
         cos, sin = np.cos(dyaw)[k], np.sin(dyaw)[k]
         q_w = np.empty_like(d_w)
@@ -99,9 +100,8 @@ def scene_flow(
         q_w[:, 2] = d_w[:, 2]
         q_w += c1[k]
         inv_r = target[:3, :3].T  # target^-1 p_w'
-        p_next[on_actor] = apply_rigid(inv_r, -inv_r @ target[:3, 3], q_w)
+        flow[on_actor] = apply_rigid(inv_r, -inv_r @ target[:3, 3], q_w) - p_act
         valid[on_actor] = present[k]
 
-    p_next -= p_s
-    flow = p_next.astype(np.float32)
-    return (flow, valid) if return_valid else flow
+    flow32 = flow.astype(np.float32, order="C")
+    return (flow32, valid) if return_valid else flow32

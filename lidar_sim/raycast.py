@@ -146,11 +146,35 @@ def _sensor_meshes(geoms: list[Actor], origin: np.ndarray, rot: np.ndarray):
     return verts, faces, n, d, offsets
 
 
+@dataclass(frozen=True)
+class _Rays:
+    """Per-ray arrays of a spec, cached (columns kept separate: gathers are 2x faster)."""
+
+    dirs: np.ndarray  # (R, 3) float64 unit directions, sensor frame
+    cols: tuple[np.ndarray, np.ndarray, np.ndarray]  # x, y, z of dirs, float64
+    cols32: tuple[np.ndarray, np.ndarray, np.ndarray]  # the same, float32
+    dirs32: np.ndarray  # (R, 3) float32 for Embree
+    zeros32: np.ndarray  # (R, 3) float32 origins for Embree
+    ring: np.ndarray  # (R,) int16
+    azimuth: np.ndarray  # (R,) int32
+    time: np.ndarray  # (R,) float32 firing time offset [s]
+
+
 @lru_cache(maxsize=8)
-def _ray_arrays(spec: LidarSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ray directions (float64 and float32) and zero origins for ``spec``, cached."""
+def _ray_arrays(spec: LidarSpec) -> _Rays:
     dirs = spec.ray_directions()
-    return dirs, np.ascontiguousarray(dirs, np.float32), np.zeros((len(dirs), 3), np.float32)
+    az, ring = np.divmod(np.arange(len(dirs)), spec.n_beams)
+    cols = tuple(np.ascontiguousarray(dirs[:, k]) for k in range(3))
+    return _Rays(
+        dirs=dirs,
+        cols=cols,
+        cols32=tuple(c.astype(np.float32) for c in cols),
+        dirs32=np.ascontiguousarray(dirs, np.float32),
+        zeros32=np.zeros((len(dirs), 3), np.float32),
+        ring=ring.astype(np.int16),
+        azimuth=az.astype(np.int32),
+        time=spec.time_offsets()[az].astype(np.float32),
+    )
 
 
 def _empty_scan(inside: tuple[int, ...]) -> Scan:
@@ -201,13 +225,14 @@ def cast_scan(
     geoms += structs
     labels += [-1] * len(structs)
 
-    dirs, dirs32, zeros32 = _ray_arrays(spec)  # sensor frame
-    n_rays = len(dirs)
+    rays = _ray_arrays(spec)  # sensor frame
+    n_rays = len(rays.dirs)
     # Ground plane n.x = d in the sensor frame: n = world +z seen from the sensor.
     # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
     if scene.ground_z is not None:
         n_g = rot[2]  # no `@`: see transforms.apply_rigid
-        cos_all = dirs[:, 0] * n_g[0] + dirs[:, 1] * n_g[1] + dirs[:, 2] * n_g[2]
+        cx, cy, cz = rays.cols
+        cos_all = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             t_all = (scene.ground_z - origin[2]) / cos_all
         ground_hit = (t_all > 0) & (t_all <= spec.max_range)
@@ -224,12 +249,12 @@ def cast_scan(
         for v, f in zip(verts, faces, strict=True):
             mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
         # Embree searches only in front of the ground (tfar = ground distance).
-        res = e_scene.run(zeros32, dirs32, dists=tmax, output=1)
+        res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
         geom_id = res["geomID"]
         hit = np.flatnonzero(geom_id >= 0)
         # Exact float64 range from the hit triangle's plane (Embree only picks it).
         tri = offsets[geom_id[hit]] + res["primID"][hit]
-        cos_hit = np.einsum("ij,ij->i", plane_n[tri], dirs[hit])
+        cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
         with np.errstate(divide="ignore", invalid="ignore"):
             t_hit = plane_d[tri] / cos_hit
         t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, res["tfar"][hit])
@@ -245,34 +270,35 @@ def cast_scan(
     g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
     rng_m = np.take(t_all, idx)
     refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
-    intensity = np.minimum(np.take(refl, g) * np.abs(np.take(cos_all, idx)), 1.0)
+    intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
+    intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
+    np.minimum(intensity, 1.0, out=intensity)
 
-    n_beams = spec.n_beams
-    az, ring = np.divmod(idx, n_beams)
     drop = np.asarray(spec.dropout_prob, np.float64)
     keep = None
     if np.any(drop > 0):
-        keep = gen.random(len(idx)) >= (drop if drop.ndim == 0 else drop[ring])
+        p_drop = drop if drop.ndim == 0 else drop[np.take(rays.ring, idx)]
+        keep = gen.random(len(idx)) >= p_drop
     if spec.range_noise_sigma > 0:
         rng_m = rng_m + spec.range_noise_sigma * gen.standard_normal(len(idx), np.float32)
     in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
     keep = in_range if keep is None else keep & in_range
     if not keep.all():
-        idx, rng_m, g, ring, az = idx[keep], rng_m[keep], g[keep], ring[keep], az[keep]
-        intensity = intensity[keep]
+        idx, rng_m, g, intensity = idx[keep], rng_m[keep], g[keep], intensity[keep]
 
     points = np.empty((len(idx), 4), np.float32)
-    # float32 product: within 2 ulp of the float64 point, below the output precision anyway
-    np.multiply(np.take(dirs32, idx, axis=0), rng_m.astype(np.float32)[:, None], out=points[:, :3])
+    r32 = rng_m.astype(np.float32)
+    for k in range(3):  # float32 product: within 2 ulp of the float64 point
+        np.multiply(np.take(rays.cols32[k], idx), r32, out=points[:, k])
     points[:, 3] = intensity
     label_of = np.array(labels + [-1], np.int32)
     return Scan(
         points=points,
-        instance=label_of[g],
+        instance=np.take(label_of, g),
         ground=g < 0,
-        ring=ring.astype(np.int16),
-        azimuth_index=az.astype(np.int32),
-        range=rng_m.astype(np.float32),
-        time_offset=spec.time_offsets()[az].astype(np.float32),
+        ring=np.take(rays.ring, idx),
+        azimuth_index=np.take(rays.azimuth, idx),
+        range=r32,
+        time_offset=np.take(rays.time, idx),
         sensor_inside=inside,
     )

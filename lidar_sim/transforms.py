@@ -18,18 +18,19 @@ def sensor_pose(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
 
 
 def apply_rigid(rot: np.ndarray, trans: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``points @ rot.T + trans`` as float64, ``(N, 3)``.
+    """``points @ rot.T + trans`` as float64, ``(N, 3)`` (a column-major view).
 
     Written column by column on purpose: numpy's ``@`` on (N, 3) x (3, 3) goes through
     multi-threaded OpenBLAS, which on a small shared machine was measured 5-20x slower
-    (thread contention) than these element-wise loops.
+    (thread contention) than these element-wise loops over contiguous columns.
     """
     p = np.asarray(points)
-    out = np.empty((len(p), 3), np.float64)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    x, y, z = (p[:, k].astype(np.float64) for k in range(3))
+    out = np.empty((3, len(p)))
+    tmp = np.empty(len(p))
     for k in range(3):
-        out[:, k] = x * rot[k, 0]
-        out[:, k] += y * rot[k, 1]
-        out[:, k] += z * rot[k, 2]
-        out[:, k] += trans[k]
-    return out
+        np.multiply(x, rot[k, 0], out=out[k])
+        out[k] += np.multiply(y, rot[k, 1], out=tmp)
+        out[k] += np.multiply(z, rot[k, 2], out=tmp)
+        out[k] += trans[k]
+    return out.T
