@@ -60,6 +60,9 @@ class Scan:
         range: ``(N,)`` float32 measured range [m] (with noise).
         time_offset: ``(N,)`` float32 firing time relative to the forward-facing step [s].
         sensor_inside: ids of actors (not excluded) whose box contains the sensor.
+        deskewed: rolling-shutter scans only (else None): ``(N, 3)`` float32, where each
+            point's surface is at the scan's reference time, in the reference sensor
+            frame (ego and object motion during the sweep removed).
     """
 
     points: np.ndarray
@@ -70,6 +73,7 @@ class Scan:
     range: np.ndarray
     time_offset: np.ndarray
     sensor_inside: tuple[int, ...] = ()
+    deskewed: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.points)
@@ -177,11 +181,11 @@ def _ray_arrays(spec: LidarSpec) -> _Rays:
     )
 
 
-def _empty_scan(inside: tuple[int, ...]) -> Scan:
+def _empty_scan(inside: tuple[int, ...], deskewed: bool = False) -> Scan:
     return Scan(
         np.zeros((0, 4), np.float32), np.zeros(0, np.int32), np.zeros(0, bool),
         np.zeros(0, np.int16), np.zeros(0, np.int32), np.zeros(0, np.float32),
-        np.zeros(0, np.float32), inside,
+        np.zeros(0, np.float32), inside, np.zeros((0, 3), np.float32) if deskewed else None,
     )  # fmt: skip
 
 
@@ -263,13 +267,38 @@ def cast_scan(
     else:
         geom_id = np.full(n_rays, -1, np.int32)
         returned = ground_hit
+    refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
+    label_of = np.array(labels + [-1], np.int32)
+    return assemble_scan(spec, gen, returned, t_all, cos_all, geom_id, refl, label_of, inside)
+
+
+def assemble_scan(
+    spec: LidarSpec,
+    gen: np.random.Generator,
+    returned: np.ndarray,
+    t_all: np.ndarray,
+    cos_all: np.ndarray,
+    geom_id: np.ndarray,
+    refl: np.ndarray,
+    label_of: np.ndarray,
+    inside: tuple[int, ...],
+    deskew=None,
+) -> Scan:
+    """Noise, dropout, range limits and the :class:`Scan` arrays from per-ray hit results.
+
+    Args:
+        returned: ``(R,)`` bool, the ray hit something; ``t_all`` its exact range,
+            ``cos_all`` cos(incidence), ``geom_id`` the geometry index (-1 ground).
+        refl, label_of: reflectance and instance label per geometry, ground last.
+        deskew: optional ``f(ray_idx, range, geom_idx) -> (N, 3)`` for rolling-shutter scans.
+    """
+    rays = _ray_arrays(spec)
     idx = np.flatnonzero(returned)
     if len(idx) == 0:
-        return _empty_scan(inside)
+        return _empty_scan(inside, deskew is not None)
 
     g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
     rng_m = np.take(t_all, idx)
-    refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
     intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
     intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
     np.minimum(intensity, 1.0, out=intensity)
@@ -291,7 +320,6 @@ def cast_scan(
     for k in range(3):  # float32 product: within 2 ulp of the float64 point
         np.multiply(np.take(rays.cols32[k], idx), r32, out=points[:, k])
     points[:, 3] = intensity
-    label_of = np.array(labels + [-1], np.int32)
     return Scan(
         points=points,
         instance=np.take(label_of, g),
@@ -301,4 +329,5 @@ def cast_scan(
         range=r32,
         time_offset=np.take(rays.time, idx),
         sensor_inside=inside,
+        deskewed=None if deskew is None else deskew(idx, rng_m, g).astype(np.float32),
     )
