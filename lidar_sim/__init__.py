@@ -16,6 +16,7 @@ Example:
 from lidar_sim.errors import LidarSimError
 from lidar_sim.flow import scene_flow
 from lidar_sim.raycast import Scan, cast_scan
+from lidar_sim.rolling import cast_scan_rolling
 from lidar_sim.scene import REFLECTANCE, Actor, Scene, barrier_segments
 from lidar_sim.shapes import SHAPES
 from lidar_sim.spec import PRESETS, LidarSpec, get_lidar_spec
@@ -32,6 +33,7 @@ __all__ = [
     "Scene",
     "barrier_segments",
     "cast_scan",
+    "cast_scan_rolling",
     "get_lidar_spec",
     "scene_flow",
     "sensor_pose",

@@ -13,6 +13,10 @@ flow is pure ego motion. With ``compensate_ego=True`` the flow is
 
 Motion comes from the two box poses only, never from a velocity.
 
+Rolling-shutter scans (``scan.deskewed`` set, see :mod:`lidar_sim.rolling`): the
+de-skewed point is moved, and the flow is measured from the point as reported, so
+``points + flow`` is still the surface point's place at t+1 in sensor frame t+1.
+
 Fallback for actors missing from ``scene_t1`` (they left the scene): their points are
 treated as static in the world (zero object motion, finite flow), and
 ``return_valid=True`` reports them as invalid so callers can drop or mask them.
@@ -76,7 +80,9 @@ def scene_flow(
         raise LidarSimError(f"scan must be a lidar_sim.Scan, got {type(scan).__name__}")
     pose_t = check_pose(sensor_pose_t, "sensor_pose_t")
     pose_t1 = check_pose(sensor_pose_t1, "sensor_pose_t1")
-    p_s = scan.points[:, :3]
+    # Rolling-shutter scans: move the de-skewed point (reference time), then measure the
+    # flow from the point as reported.
+    p_s = scan.points[:, :3] if scan.deskewed is None else scan.deskewed
     target = pose_t if compensate_ego else pose_t1
     # Static points: p' = target^-1 S_t p, one affine map for all of them.
     rel = np.linalg.solve(target, pose_t)
@@ -103,5 +109,7 @@ def scene_flow(
         flow[on_actor] = apply_rigid(inv_r, -inv_r @ target[:3, 3], q_w) - p_act
         valid[on_actor] = present[k]
 
+    if scan.deskewed is not None:
+        flow += scan.deskewed.astype(np.float64) - scan.points[:, :3]
     flow32 = flow.astype(np.float32, order="C")
     return (flow32, valid) if return_valid else flow32
