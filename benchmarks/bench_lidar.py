@@ -6,7 +6,8 @@ both road edges. Each frame: ``cast_scan`` + ``scene_flow`` to the next frame's 
 
 Run (one core):  taskset -c 0 python benchmarks/bench_lidar.py [--lidar hdl64e]
 Prints ms per frame, rays per second and frame time / sensor period. With
-``--compare-trimesh`` it also times trimesh's Embree convenience call on the same rays.
+``--compare-trimesh`` it also times trimesh's Embree convenience call on the same rays,
+with ``--rolling`` the rolling-shutter variant (``cast_scan_rolling``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from lidar_sim import (
     Scene,
     barrier_segments,
     cast_scan,
+    cast_scan_rolling,
     get_lidar_spec,
     scene_flow,
     sensor_pose,
@@ -79,8 +81,7 @@ def trimesh_time(scene: Scene, spec, pose: np.ndarray, exclude: int) -> float:
     t0 = time.perf_counter()
     meshes = [
         trimesh.Trimesh((a.vertices_world() - origin) @ rot, a.faces, process=False)
-        for a in list(scene.actors) + list(scene.structures)
-        if a.actor_id != exclude or a in scene.structures
+        for a in [a for a in scene.actors if a.actor_id != exclude] + list(scene.structures)
     ]
     mesh = trimesh.util.concatenate(meshes)
     dirs = spec.ray_directions()
@@ -96,6 +97,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--compare-trimesh", action="store_true")
+    ap.add_argument("--rolling", action="store_true", help="also time rolling-shutter scans")
     args = ap.parse_args()
 
     spec = get_lidar_spec(args.lidar)
@@ -130,6 +132,17 @@ def main() -> None:
         f"frame/period = {ratio:.3f}  ({1 / ratio:.1f}x real time)"
     )
     print(f"frame      min    {best_ms:6.2f} ms, CPU time median {cpu_ms:6.2f} ms (1 thread)")
+    if args.rolling:
+        t_roll = []
+        for f in range(min(args.frames, 10)):
+            t0 = time.perf_counter()
+            scan = cast_scan_rolling(scenes[f], scenes[f + 1], spec, poses[f], poses[f + 1], rng,
+                                     exclude_ids=[0])  # fmt: skip
+            scene_flow(scan, scenes[f], scenes[f + 1], poses[f], poses[f + 1])
+            t_roll.append(time.perf_counter() - t0)
+        roll_ms = 1e3 * np.median(t_roll)
+        print(f"rolling shutter (cast_scan_rolling + flow) median {roll_ms:6.2f} ms"
+              f"  ({roll_ms / total_ms:.1f}x the plain frame)")  # fmt: skip
     if args.compare_trimesh:
         tt = np.median([trimesh_time(scenes[f], spec, poses[f], 0) for f in range(5)]) * 1e3
         print(f"trimesh intersects_id (labels+locations, no ground, no flow) median {tt:6.2f} ms"
