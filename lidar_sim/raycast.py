@@ -45,7 +45,7 @@ from lidar_sim.spec import LidarSpec
 from lidar_sim.transforms import apply_rigid
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scan:
     """One LiDAR revolution, sensor frame (x forward, y left, z up).
 
@@ -150,7 +150,7 @@ def _sensor_meshes(geoms: list[Actor], origin: np.ndarray, rot: np.ndarray):
     return verts, faces, n, d, offsets
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Rays:
     """Per-ray arrays of a spec, cached (columns kept separate: gathers are 2x faster)."""
 

@@ -18,7 +18,7 @@ REFLECTANCE: dict[str, float] = {
 DEFAULT_REFLECTANCE = 0.5
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # identity equality: boxes are arrays
 class Actor:
     """A rigid object.
 
@@ -99,7 +99,7 @@ def world_to_box(box: np.ndarray, points_world: np.ndarray) -> np.ndarray:
     return (points_world - box[:3]) @ rot
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scene:
     """One state of the world.
 
