@@ -33,6 +33,14 @@ def _box_points(x0, x1, y0, y1, z0, z1) -> np.ndarray:
     return np.asarray([(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)], float)
 
 
+def _octagon(radius, z0, z1, x_centre=0.0, x_half=None) -> np.ndarray:
+    """Points of a vertical octagonal prism (x half-size ``x_half``, y half-size ``radius``)."""
+    ang = np.arange(8) * np.pi / 4
+    xh = radius if x_half is None else x_half
+    ring = np.stack([x_centre + xh * np.cos(ang), radius * np.sin(ang)], axis=1)
+    return np.asarray([(x, y, z) for x, y in ring for z in (z0, z1)], dtype=np.float64)
+
+
 # Convex pieces (point sets) per shape, unit-box coordinates.
 _PIECES: dict[str, list[np.ndarray]] = {
     "box": [_box_points(-0.5, 0.5, -0.5, 0.5, -0.5, 0.5)],
@@ -47,6 +55,15 @@ _PIECES: dict[str, list[np.ndarray]] = {
     "truck": [
         _prism([(0.3, -0.5), (0.5, -0.5), (0.5, 0.08), (0.44, 0.25), (0.3, 0.25)], 0.48),
         _box_points(-0.5, 0.27, -0.5, 0.5, -0.5, 0.5),
+    ],
+    # Van: one tall body with a sloped windscreen.
+    "van": [_prism([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.0), (0.3, 0.5), (-0.5, 0.5)], 0.5)],
+    # Pedestrian: an octagonal body and a smaller head.
+    "pedestrian": [_octagon(0.5, -0.5, 0.33), _octagon(0.3, 0.33, 0.5)],
+    # Cyclist: a thin bicycle along the heading and an octagonal rider over it.
+    "cyclist": [
+        _box_points(-0.5, 0.5, -0.12, 0.12, -0.5, 0.0),
+        _octagon(0.5, -0.1, 0.5, x_centre=-0.1, x_half=0.2),
     ],
 }  # fmt: skip
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from lidar_sim import (
+    SHAPES,
     Actor,
     LidarSimError,
     LidarSpec,
@@ -111,8 +112,8 @@ def test_labels_and_ranges_match_brute_force_slab_reference():
     assert np.allclose(scan.range[agree], t_ref[ok][agree], atol=1e-4)
 
 
-def test_car_and_truck_shapes_stay_inside_box():
-    scene = random_scene(4, shapes=("car", "truck"))
+def test_all_shapes_stay_inside_box():
+    scene = random_scene(4, shapes=SHAPES)
     sp = pose(0, 0, 1.73, 0)
     scan = cast_scan(scene, HDL, sp, rng=0)
     pw = to_world(sp, scan.points[:, :3])
