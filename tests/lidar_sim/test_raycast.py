@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from lidar_sim import (
     SHAPES,
@@ -210,3 +212,24 @@ def test_bad_arguments():
         cast_scan([], HDL, np.eye(4), rng=0)
     with pytest.raises(LidarSimError):
         cast_scan(Scene(), "hdl64e", np.eye(4), rng=0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    x=st.floats(-30, 30), y=st.floats(-30, 30), yaw=st.floats(-np.pi, np.pi),
+    l=st.floats(0.5, 12), w=st.floats(0.5, 4), h=st.floats(0.5, 4),
+    sensor_yaw=st.floats(-np.pi, np.pi), sensor_z=st.floats(0.3, 3.0),
+)  # fmt: skip
+def test_random_box_matches_slab_reference(x, y, yaw, l, w, h, sensor_yaw, sensor_z):
+    box = np.array([x, y, h / 2, l, w, h, yaw])
+    sp = pose(0.0, 0.0, sensor_z, sensor_yaw)
+    assume(box_surface_distance(box, sp[None, :3, 3])[0] > 0.05)  # sensor outside the box
+    spec = LidarSpec("t", tuple(np.linspace(10, -30, 12)), 180, range_noise_sigma=0.0)
+    scan = cast_scan(Scene([Actor(3, "Car", box)]), spec, sp, rng=0)
+    t_ref, lab = slab_first_hit(sp[:3, 3], spec.ray_directions() @ sp[:3, :3].T, [box], 0.0)
+    ok = (t_ref >= spec.min_range) & (t_ref <= spec.max_range)
+    ray = scan.azimuth_index.astype(np.int64) * spec.n_beams + scan.ring
+    assert np.array_equal(ray, np.flatnonzero(ok))
+    agree = scan.instance == np.where(lab[ok] == 0, 3, -1)
+    assert (~agree).sum() <= 2  # a ray exactly along an edge may go either way
+    assert np.allclose(scan.range[agree], t_ref[ok][agree], atol=1e-4)
