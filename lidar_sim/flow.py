@@ -1,0 +1,115 @@
+"""Exact rigid scene flow between two scene states.
+
+For a point p of scan t (sensor frame t) on actor k, with actor k's box
+``(c0, yaw0)`` in scene t and ``(c1, yaw1)`` in scene t+1 (world frame):
+
+    p_w  = S_t p                              # S = world-from-sensor pose
+    p_w' = c1 + Rz(yaw1 - yaw0) (p_w - c0)    # the same surface point at t+1
+    flow = S_{t+1}^-1 p_w' - p                # DESIGN.md: lands in sensor frame t+1
+
+Ground and structure points (instance -1) are static in the world: p_w' = p_w, so their
+flow is pure ego motion. With ``compensate_ego=True`` the flow is
+``S_t^-1 p_w' - p``: object motion only, frame-t axes, zero for static points.
+
+Motion comes from the two box poses only, never from a velocity.
+
+Rolling-shutter scans (``scan.deskewed`` set, see :mod:`lidar_sim.rolling`): the
+de-skewed point is moved, and the flow is measured from the point as reported, so
+``points + flow`` is still the surface point's place at t+1 in sensor frame t+1.
+
+Fallback for actors missing from ``scene_t1`` (they left the scene): their points are
+treated as static in the world (zero object motion, finite flow), and
+``return_valid=True`` reports them as invalid so callers can drop or mask them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lidar_sim.errors import LidarSimError
+from lidar_sim.raycast import Scan, check_pose
+from lidar_sim.scene import Scene
+from lidar_sim.transforms import apply_rigid
+
+
+def _rigid_motions(scene_t: Scene, scene_t1: Scene, ids: np.ndarray):
+    """Per actor id: yaw change (K,), box centres at t and t+1 (K, 3), presence (K,)."""
+    dyaw = np.zeros(len(ids))
+    c0 = np.zeros((len(ids), 3))
+    c1 = np.zeros((len(ids), 3))
+    present = np.zeros(len(ids), bool)
+    for k, aid in enumerate(ids):
+        a0 = scene_t.get(aid)
+        if a0 is None:
+            raise LidarSimError(f"scan has points of actor {aid}, which is not in scene_t")
+        a1 = scene_t1.get(aid)
+        c0[k] = a0.box[:3]
+        if a1 is None:
+            c1[k] = a0.box[:3]  # fallback: static in the world
+            continue
+        dyaw[k] = a1.box[6] - a0.box[6]
+        c1[k] = a1.box[:3]
+        present[k] = True
+    return dyaw, c0, c1, present
+
+
+def scene_flow(
+    scan: Scan,
+    scene_t: Scene,
+    scene_t1: Scene,
+    sensor_pose_t: np.ndarray,
+    sensor_pose_t1: np.ndarray,
+    compensate_ego: bool = False,
+    return_valid: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Ground-truth scene flow of the points of ``scan`` (cast in ``scene_t``).
+
+    Args:
+        scan: scan taken at ``sensor_pose_t`` in ``scene_t``.
+        scene_t, scene_t1: the scene at the two times (actors matched by ``actor_id``).
+        sensor_pose_t, sensor_pose_t1: ``(4, 4)`` world-from-sensor poses.
+        compensate_ego: False (default) gives flow into sensor frame t+1 (includes ego
+            motion, DESIGN.md's convention); True gives object motion only, frame-t axes.
+        return_valid: also return an ``(N,)`` bool mask, False for points of actors
+            missing from ``scene_t1`` (whose flow falls back to static).
+
+    Returns:
+        ``(N, 3)`` float32 flow (and the valid mask when asked).
+    """
+    if not isinstance(scan, Scan):
+        raise LidarSimError(f"scan must be a lidar_sim.Scan, got {type(scan).__name__}")
+    pose_t = check_pose(sensor_pose_t, "sensor_pose_t")
+    pose_t1 = check_pose(sensor_pose_t1, "sensor_pose_t1")
+    # Rolling-shutter scans: move the de-skewed point (reference time), then measure the
+    # flow from the point as reported.
+    p_s = scan.points[:, :3] if scan.deskewed is None else scan.deskewed
+    target = pose_t if compensate_ego else pose_t1
+    # Static points: p' = target^-1 S_t p, one affine map for all of them.
+    rel = np.linalg.solve(target, pose_t)
+    flow = apply_rigid(rel[:3, :3] - np.eye(3), rel[:3, 3], p_s)  # = p' - p, no cancellation
+
+    valid = np.ones(len(p_s), bool)
+    on_actor = np.flatnonzero(scan.instance >= 0)
+    if len(on_actor):
+        inst = scan.instance[on_actor]
+        ids = np.unique(inst)
+        k = np.searchsorted(ids, inst)
+        dyaw, c0, c1, present = _rigid_motions(scene_t, scene_t1, ids)
+        # World position of each actor point relative to its box centre at t ...
+        p_act = p_s[on_actor]
+        d_w = apply_rigid(pose_t[:3, :3], pose_t[:3, 3], p_act) - c0[k]
+        # ... rotated by the yaw change and placed at the centre at t+1.
+        cos, sin = np.cos(dyaw)[k], np.sin(dyaw)[k]
+        q_w = np.empty_like(d_w)
+        q_w[:, 0] = cos * d_w[:, 0] - sin * d_w[:, 1]
+        q_w[:, 1] = sin * d_w[:, 0] + cos * d_w[:, 1]
+        q_w[:, 2] = d_w[:, 2]
+        q_w += c1[k]
+        inv_r = target[:3, :3].T  # target^-1 p_w'
+        flow[on_actor] = apply_rigid(inv_r, -inv_r @ target[:3, 3], q_w) - p_act
+        valid[on_actor] = present[k]
+
+    if scan.deskewed is not None:
+        flow += scan.deskewed.astype(np.float64) - scan.points[:, :3]
+    flow32 = flow.astype(np.float32, order="C")
+    return (flow32, valid) if return_valid else flow32
