@@ -1,0 +1,170 @@
+"""Default configuration of the LiDAR traffic environments.
+
+A configuration is a plain mapping (HighwayEnv style) with units in comments.
+Every environment starts from :data:`DEFAULT_CONFIG`, applies its own
+overrides from :data:`ENV_OVERRIDES`, then the user's mapping. Keys:
+
+- ``traffic`` is passed to the highway-env environment underneath (its own
+  keys: ``vehicles_count``, ``vehicles_density``, ``lanes_count``, ...).
+- everything else is ours: sensor, frame rate, speeds, roadside content.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+from flowmot.errors import InputError
+
+# KITTI-like object sizes [m] (means of KITTI's training labels, rounded), with
+# the relative spread used when drawing a size for a new object.
+VEHICLE_TYPES: dict[str, dict[str, Any]] = {
+    # category: probability of a moving vehicle being this type, l w h [m], shape for lidar_sim
+    "Car": {"p": 0.80, "lwh": (4.2, 1.75, 1.55), "spread": 0.08, "shape": "car"},
+    "Van": {"p": 0.13, "lwh": (5.1, 1.95, 2.2), "spread": 0.06, "shape": "van"},
+    "Truck": {"p": 0.07, "lwh": (8.5, 2.5, 3.2), "spread": 0.10, "shape": "truck"},
+}
+VRU_TYPES: dict[str, dict[str, Any]] = {
+    "Pedestrian": {"lwh": (0.8, 0.65, 1.75), "spread": 0.08, "shape": "pedestrian",
+                   "speed": (0.8, 1.8)},  # walking speed range [m/s]
+    "Cyclist": {"lwh": (1.75, 0.6, 1.75), "spread": 0.06, "shape": "cyclist",
+                "speed": (3.0, 6.5)},  # riding speed range [m/s]
+}
+
+DEFAULT_CONFIG: dict[str, Any] = {
+    "lidar": "hdl64e",  # lidar_sim preset name
+    "lidar_noise": True,  # range noise/dropout of the preset; False gives exact geometry
+    "lidar_height": None,  # sensor height above the ground [m]; None = the preset's (1.73, KITTI)
+    "lidar_offset_x": 0.0,  # sensor position ahead of the ego box centre [m]
+    "frame_rate": 10.0,  # [Hz] scans per second = policy frequency; one step() = one scan
+    "min_simulation_frequency": 10.0,  # [Hz] sim frequency = frame_rate * ceil(this / frame_rate)
+    "duration": 10.0,  # [s] episode length (truncation)
+    "speed_scale": 1.0,  # [] multiplies traffic target speeds and lane speed limits
+    "ego_speed": None,  # [m/s] ego target speed; None = the scenario's default * speed_scale
+    "ego_controller": "idm",  # "idm" (autopilot, never crashes in practice) | "action" | "constant"
+    "ego_lane_change": True,  # the IDM ego may change lanes (MOBIL)
+    "vehicle_types": VEHICLE_TYPES,
+    "parked_vehicles": True,  # parked cars along the road edges (static, labelled)
+    "parked_density": 0.35,  # [] fraction of 7 m roadside slots holding a parked car
+    "parked_gap": 0.6,  # [m] from the road edge to the parked car's side
+    "guard_rails": True,  # barriers along the road edges, outside the parked cars (unlabelled)
+    "guard_rail_offset": 5.0,  # [m] from the road edge to the rail
+    "guard_rail_height": 0.8,  # [m]
+    "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
+    "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
+    "cyclists": 3,  # [] scripted cyclists riding on the road shoulder
+    "vru_range": 120.0,  # [m] pedestrians/cyclists are placed within this distance of the ego
+    "max_range": 120.0,  # [m] objects farther than this from the sensor are not labelled
+    "traffic": {},  # passed to the highway-env environment (shallow update)
+}
+
+# Scenario: highway-env class and our overrides on top of DEFAULT_CONFIG.
+ENV_OVERRIDES: dict[str, dict[str, Any]] = {
+    "highway": {
+        "traffic": {"lanes_count": 4, "vehicles_count": 30, "vehicles_density": 1.4},
+    },
+    "merge": {},
+    "roundabout": {"parked_density": 0.2, "cyclists": 2},
+    "intersection": {
+        "guard_rails": False,
+        "crossing_pedestrians": 2,
+        "traffic": {"spawn_probability": 0.6},
+    },
+    "two-way": {"ego_lane_change": False, "cyclists": 4},
+}
+
+ENV_CLASSES: dict[str, str] = {
+    "highway": "highway_env.envs.highway_env:HighwayEnv",
+    "merge": "highway_env.envs.merge_env:MergeEnv",
+    "roundabout": "highway_env.envs.roundabout_env:RoundaboutEnv",
+    "intersection": "highway_env.envs.intersection_env:IntersectionEnv",
+    "two-way": "highway_env.envs.two_way_env:TwoWayEnv",
+}
+
+# NPC classes: one IDM subclass per scenario, because intersection-v0 mutates
+# the class attributes of its vehicle type at every reset.
+NPC_CLASSES: dict[str, str] = {
+    "intersection": "envs.traffic.IntersectionIDMVehicle",
+}
+DEFAULT_NPC_CLASS = "envs.traffic.TrafficIDMVehicle"
+
+
+def env_names() -> list[str]:
+    """Scenario names accepted by :func:`make_config`."""
+    return list(ENV_CLASSES)
+
+
+def make_config(env_name: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Full configuration of scenario ``env_name`` with the user's ``overrides``.
+
+    ``traffic`` is merged one level deep; other keys are replaced.
+
+    Raises:
+        InputError: unknown scenario or key, or an unusable value.
+    """
+    if env_name not in ENV_CLASSES:
+        raise InputError(f"unknown env {env_name!r}; valid: {', '.join(env_names())}")
+    config = copy.deepcopy(DEFAULT_CONFIG)
+    for layer in (ENV_OVERRIDES[env_name], overrides or {}):
+        for key, value in layer.items():
+            if key not in DEFAULT_CONFIG:
+                raise InputError(
+                    f"unknown config key {key!r}; valid: {', '.join(sorted(DEFAULT_CONFIG))}"
+                )
+            if key == "traffic":
+                config["traffic"] = {**config["traffic"], **copy.deepcopy(value)}
+            else:
+                config[key] = copy.deepcopy(value)
+    config["env"] = env_name
+    validate_config(config)
+    return config
+
+
+def simulation_frequency(frame_rate: float, min_frequency: float) -> tuple[float, int]:
+    """Simulation frequency [Hz] and sub-steps per scan for a frame rate.
+
+    The simulation frequency is the smallest integer multiple of the frame
+    rate that is at least ``min_frequency`` (10 Hz -> 10 Hz, 1 sub-step;
+    2.5 Hz -> 10 Hz, 4; 3 Hz -> 12 Hz, 4; 20 Hz -> 20 Hz, 1).
+
+    Raises:
+        InputError: a frame rate that is not positive, or one whose ratio
+            highway-env's floor division would truncate.
+    """
+    if not (isinstance(frame_rate, int | float) and math.isfinite(frame_rate) and frame_rate > 0):
+        raise InputError(f"frame rate must be a positive number of Hz, got {frame_rate!r}")
+    substeps = max(1, math.ceil(min_frequency / frame_rate - 1e-9))
+    sim = frame_rate * substeps
+    if int(sim // frame_rate) != substeps:
+        raise InputError(
+            f"frame rate {frame_rate} Hz: simulation frequency {sim} Hz is not an exact "
+            f"multiple in floating point; use a rate like 10, 5, 2.5, 2 or 1 Hz"
+        )
+    return float(sim), substeps
+
+
+def validate_config(config: dict[str, Any]) -> None:
+    """Check the values of a full configuration.
+
+    Raises:
+        InputError: naming the key and the allowed values.
+    """
+    simulation_frequency(config["frame_rate"], config["min_simulation_frequency"])
+    if config["ego_controller"] not in ("idm", "action", "constant"):
+        raise InputError(
+            f"ego_controller {config['ego_controller']!r}; valid: idm, action, constant"
+        )
+    for key in ("speed_scale", "duration", "max_range"):
+        if not float(config[key]) > 0:
+            raise InputError(f"{key} must be > 0, got {config[key]!r}")
+    if not 0.0 <= float(config["parked_density"]) <= 1.0:
+        raise InputError(f"parked_density must be in [0, 1], got {config['parked_density']!r}")
+    for key in ("pedestrians", "crossing_pedestrians", "cyclists"):
+        if int(config[key]) < 0:
+            raise InputError(f"{key} must be >= 0, got {config[key]!r}")
+    if config["ego_speed"] is not None and not float(config["ego_speed"]) >= 0:
+        raise InputError(f"ego_speed must be >= 0 m/s, got {config['ego_speed']!r}")
+    total = sum(float(t["p"]) for t in config["vehicle_types"].values())
+    if not total > 0:
+        raise InputError("vehicle_types: probabilities must add up to more than 0")

@@ -1,0 +1,161 @@
+"""Roadside content that highway-env lacks: parked cars, guard rails, pedestrians, cyclists.
+
+Everything here is placed in highway-env's plane coordinates (left-handed,
+see :mod:`envs.traffic`) next to the road network, and converted to the world
+frame only when actors are built. The road surface is the union of all lane
+strips (shapely), so placement works on straight, sine and circular lanes
+alike: a candidate is kept when its footprint stays off every lane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+from highway_env.road.lane import CircularLane, SineLane, StraightLane
+
+SAMPLE_STEP = 2.0  # [m] spacing of lane samples for the road polygon
+SLOT_LENGTH = 7.0  # [m] one parking slot along the edge
+RAIL_SEGMENT = 4.0  # [m] length of one guard-rail box
+RAIL_WIDTH = 0.3  # [m]
+
+
+def lane_points(lane: Any, s: np.ndarray, r: np.ndarray | float) -> np.ndarray:
+    """Plane positions ``(N, 2)`` of lane coordinates (s, r), vectorised where possible."""
+    s = np.asarray(s, dtype=np.float64)
+    r = np.broadcast_to(np.asarray(r, dtype=np.float64), s.shape)
+    if isinstance(lane, SineLane):
+        r = r + lane.amplitude * np.sin(lane.pulsation * s + lane.phase)
+    if isinstance(lane, StraightLane):
+        return lane.start + s[:, None] * lane.direction + r[:, None] * lane.direction_lateral
+    if isinstance(lane, CircularLane):
+        phi = lane.direction * s / lane.radius + lane.start_phase
+        rad = lane.radius - r * lane.direction
+        return lane.center + rad[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    return np.array([lane.position(a, b) for a, b in zip(s, r, strict=True)]).reshape(-1, 2)
+
+
+def lane_headings(lane: Any, s: np.ndarray) -> np.ndarray:
+    """Lane headings (highway-env convention) at ``s``, ``(N,)``."""
+    s = np.asarray(s, dtype=np.float64)
+    if isinstance(lane, SineLane):
+        slope = lane.amplitude * lane.pulsation * np.cos(lane.pulsation * s + lane.phase)
+        return lane.heading + np.arctan(slope)
+    if isinstance(lane, StraightLane):
+        return np.full(s.shape, lane.heading)
+    if isinstance(lane, CircularLane):
+        return lane.direction * s / lane.radius + lane.start_phase + np.pi / 2 * lane.direction
+    return np.array([lane.heading_at(a) for a in s])
+
+
+def lane_s_range(lane: Any, centre_hw: np.ndarray, radius: float) -> tuple[float, float]:
+    """The part of a lane worth decorating: within ``radius`` of ``centre_hw`` for long straight
+    lanes (highway lanes are 10 km), the whole lane otherwise."""
+    length = float(lane.length)
+    if isinstance(lane, StraightLane) and not isinstance(lane, SineLane):
+        s_proj = float(np.dot(centre_hw - lane.start, lane.direction))
+        return max(0.0, s_proj - radius), min(length, s_proj + radius)
+    return 0.0, length
+
+
+def road_polygon(lanes: list[Any], centre_hw: np.ndarray, radius: float) -> Any:
+    """Union of the lane strips near ``centre_hw`` (a shapely geometry, plane coordinates)."""
+    strips = []
+    for lane in lanes:
+        s0, s1 = lane_s_range(lane, centre_hw, radius)
+        if s1 - s0 < 0.5:
+            continue
+        s = np.linspace(s0, s1, max(2, int(np.ceil((s1 - s0) / SAMPLE_STEP)) + 1))
+        half = np.array([lane.width_at(a) for a in s[:1]])[0] / 2
+        left = lane_points(lane, s, -half)
+        right = lane_points(lane, s, half)
+        ring = np.concatenate([left, right[::-1]])
+        strips.append(shapely.make_valid(shapely.Polygon(ring)))
+    if not strips:
+        return shapely.Polygon()
+    return shapely.union_all(strips)
+
+
+def footprints(centres: np.ndarray, headings: np.ndarray, length: np.ndarray,
+               width: np.ndarray) -> np.ndarray:
+    """Rotated rectangles as an array of shapely polygons."""
+    c, s = np.cos(headings), np.sin(headings)
+    signs = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=np.float64) * 0.5
+    local = signs[None] * np.stack([length, width], axis=1)[:, None, :]
+    x = centres[:, None, 0] + c[:, None] * local[..., 0] - s[:, None] * local[..., 1]
+    y = centres[:, None, 1] + s[:, None] * local[..., 0] + c[:, None] * local[..., 1]
+    return shapely.polygons(np.stack([x, y], axis=-1))
+
+
+@dataclass
+class EdgeSlots:
+    """Candidate places along road edges: plane centres ``(N, 2)``, headings ``(N,)`` and
+    ``group (N,)``: one group per (lane, side), in order along the lane."""
+
+    centres: np.ndarray
+    headings: np.ndarray
+    group: np.ndarray
+
+
+def edge_slots(lanes: list[Any], offset: float, step: float, centre_hw: np.ndarray,
+               radius: float, rng: np.random.Generator | None = None) -> EdgeSlots:
+    """Positions ``offset`` metres outside each lane's two borders, every ``step`` metres.
+
+    Inner borders (between adjacent lanes) are returned too; callers drop
+    every candidate whose footprint touches the road.
+    """
+    centres, headings, groups = [], [], []
+    for lane in lanes:
+        s0, s1 = lane_s_range(lane, centre_hw, radius)
+        if s1 - s0 < step:
+            continue
+        s = np.arange(s0 + step / 2, s1, step)
+        if rng is not None:
+            s = s + rng.uniform(-0.15, 0.15, s.shape) * step
+        half = lane.width_at(s0) / 2
+        for side in (-1.0, 1.0):
+            centres.append(lane_points(lane, s, side * (half + offset)))
+            headings.append(lane_headings(lane, s))
+            groups.append(np.full(len(s), len(groups)))
+    if not centres:
+        return EdgeSlots(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int64))
+    centres_all, headings_all = np.concatenate(centres), np.concatenate(headings)
+    near = np.linalg.norm(centres_all - centre_hw, axis=1) <= radius
+    return EdgeSlots(centres_all[near], headings_all[near], np.concatenate(groups)[near])
+
+
+def runs(mask: np.ndarray, group: np.ndarray) -> list[np.ndarray]:
+    """Index arrays of maximal runs of consecutive True entries within one group."""
+    out: list[np.ndarray] = []
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return out
+    breaks = np.flatnonzero((np.diff(idx) != 1) | (np.diff(group[idx]) != 0)) + 1
+    for run in np.split(idx, breaks):
+        if len(run) >= 2:
+            out.append(run)
+    return out
+
+
+def free_of_road(road: Any, polys: np.ndarray, margin: float) -> np.ndarray:
+    """Mask of footprints at least ``margin`` metres away from the road surface."""
+    if len(polys) == 0:
+        return np.zeros(0, dtype=bool)
+    grown = shapely.buffer(road, margin) if margin > 0 else road
+    shapely.prepare(grown)
+    return ~shapely.intersects(grown, polys)
+
+
+def non_overlapping(polys: np.ndarray, keep: np.ndarray, taken: list[Any]) -> np.ndarray:
+    """Greedy filter: drop candidates overlapping earlier kept ones or ``taken`` polygons."""
+    out = keep.copy()
+    tree_geoms = list(taken)
+    for i in np.flatnonzero(keep):
+        poly = polys[i]
+        if tree_geoms and shapely.intersects(poly, np.array(tree_geoms, dtype=object)).any():
+            out[i] = False
+            continue
+        tree_geoms.append(poly)
+    return out

@@ -1,0 +1,101 @@
+"""highway-env traffic: vehicle classes, speeds, sizes, and the frame conversion.
+
+highway-env's world is left-handed seen with z up: +y points to the right of
+the travel direction and headings turn clockwise (reference §1). Our world is
+right-handed: ``x_world = x_hw``, ``y_world = -y_hw``, ``yaw_world =
+-heading_hw``. That conversion happens here and nowhere else
+(:func:`hw_to_world_xy`, :func:`hw_to_world_yaw`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.kinematics import Vehicle
+
+from flowmot.boxes import wrap_angle
+
+
+class TrafficIDMVehicle(IDMVehicle):
+    """IDM/MOBIL vehicle whose speed cap follows the speed scale (highway-env caps at 40 m/s)."""
+
+    MAX_SPEED = 80.0  # [m/s]
+
+
+class IntersectionIDMVehicle(TrafficIDMVehicle):
+    """Separate class for intersection-v0, which rewrites its vehicle class's IDM constants."""
+
+
+def hw_to_world_xy(xy_hw: np.ndarray) -> np.ndarray:
+    """highway-env plane coordinates -> right-handed world ``(.., 2)`` (y flips)."""
+    xy = np.array(xy_hw, dtype=np.float64, copy=True)
+    xy[..., 1] = -xy[..., 1]
+    return xy
+
+
+def hw_to_world_yaw(heading_hw: np.ndarray | float) -> np.ndarray | float:
+    """highway-env heading (clockwise) -> world yaw (counter-clockwise), wrapped."""
+    return wrap_angle(-np.asarray(heading_hw, dtype=np.float64))
+
+
+def scale_lane_speeds(road: Any, scale: float) -> None:
+    """Multiply every lane's speed limit by ``scale`` (lanes without a limit stay free)."""
+    for lane in road.network.lanes_list():
+        if lane.speed_limit is not None:
+            lane.speed_limit = float(lane.speed_limit) * scale
+
+
+def scale_vehicle_speed(vehicle: Vehicle, scale: float) -> None:
+    """Multiply a vehicle's current and target speed by ``scale``."""
+    vehicle.speed = float(vehicle.speed) * scale
+    if getattr(vehicle, "target_speed", None) is not None:
+        vehicle.target_speed = float(vehicle.target_speed) * scale
+    if hasattr(vehicle, "target_speeds"):  # MDPVehicle (RL-controlled ego)
+        vehicle.target_speeds = np.asarray(vehicle.target_speeds, dtype=np.float64) * scale
+
+
+def set_vehicle_size(vehicle: Vehicle, length: float, width: float) -> None:
+    """Give one vehicle its own footprint (highway-env uses 5 x 2 m for all)."""
+    vehicle.LENGTH = float(length)
+    vehicle.WIDTH = float(width)
+    vehicle.diagonal = float(np.hypot(length, width))
+
+
+def draw_vehicle_type(
+    rng: np.random.Generator, vehicle_types: dict[str, dict[str, Any]]
+) -> tuple[str, np.ndarray, str]:
+    """Draw a category and its (l, w, h) size [m] from ``vehicle_types``."""
+    names = list(vehicle_types)
+    probs = np.array([float(vehicle_types[n]["p"]) for n in names])
+    name = names[int(rng.choice(len(names), p=probs / probs.sum()))]
+    return name, draw_size(rng, vehicle_types[name]), vehicle_types[name]["shape"]
+
+
+def draw_size(rng: np.random.Generator, spec: dict[str, Any]) -> np.ndarray:
+    """(l, w, h) [m]: the type's mean size times a clipped normal factor per axis."""
+    factor = 1.0 + np.clip(rng.normal(0.0, float(spec["spread"]), 3), -0.25, 0.25)
+    return np.asarray(spec["lwh"], dtype=np.float64) * factor
+
+
+def make_ego(env: Any, controller: str, lane_change: bool) -> Vehicle:
+    """Replace the scenario's ego by an IDM autopilot or a constant-speed vehicle.
+
+    ``"idm"``: an IDM/MOBIL vehicle on the same route (the MDP ego on IDLE
+    crashes within seconds, reference §2). ``"constant"``: a plain kinematic
+    vehicle keeping speed and heading (for controlled tests). ``"action"``:
+    leave highway-env's RL-controlled vehicle in place.
+    """
+    old = env.vehicle
+    if controller == "action":
+        return old
+    if controller == "idm":
+        new = TrafficIDMVehicle.create_from(old)
+        new.enable_lane_change = bool(lane_change)
+    else:
+        new = Vehicle(old.road, old.position, heading=old.heading, speed=old.speed)
+    road = env.road
+    road.vehicles[road.vehicles.index(old)] = new
+    env.controlled_vehicles = [new]
+    return new
