@@ -10,7 +10,8 @@ int64}``, P = the sensor's rays per revolution. Labels travel in ``info``
 (DESIGN.md, "The gymnasium env's info"):
 
 - ``info["lidar"]``: ``points (N, 4) float32``, ``instance (N,) int32`` track id
-  or -1, ``ground (N,) bool``;
+  or -1, ``ground (N,) bool``, and per point its ``ring``, ``azimuth_index``
+  and measured ``range``;
 - ``info["boxes"] (M, 7)`` LiDAR frame, ``info["track_ids"] (M,)``,
   ``info["categories"]`` (KITTI names), ``info["velocities"] (M, 3)`` (world
   motion [m/s] in LiDAR axes), ``info["num_points"] (M,)``;
@@ -274,7 +275,9 @@ class LidarTrafficEnv(gym.Env):
                              minlength=int(objects.track_ids.max(initial=0)) + 2)
         num_points = counts[ids + 1] if len(ids) else np.zeros(0, dtype=np.int64)
         info = {
-            "lidar": {"points": scan.points, "instance": scan.instance, "ground": scan.ground},
+            "lidar": {"points": scan.points, "instance": scan.instance, "ground": scan.ground,
+                      "ring": scan.ring, "azimuth_index": scan.azimuth_index,
+                      "range": scan.range},
             "boxes": boxes[in_range],
             "track_ids": ids,
             "categories": [c for c, keep in zip(objects.categories, in_range, strict=True) if keep],

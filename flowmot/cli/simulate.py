@@ -1,15 +1,57 @@
-"""`flowmot simulate`: not yet implemented."""
+"""``flowmot simulate``: highway-env traffic + ray-cast LiDAR -> a KITTI-layout root.
+
+Writes velodyne scans, calib, labels (camera view), oxts, scene-flow pairs,
+simulated detections and train/val splits (docs/simulation.md). Re-running
+the same command skips finished sequences; same flags and seed give the same
+bytes.
+"""
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
+
+ENVS = ("highway", "merge", "roundabout", "intersection", "two-way")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    parser.add_argument("--out", required=True, metavar="ROOT", help="output dataset folder")
+    parser.add_argument("--env", default="highway", metavar="NAME",
+                        help=f"scenario: {', '.join(ENVS)} (default highway)")
+    parser.add_argument("--sequences", type=int, default=4, help="number of sequences (4)")
+    parser.add_argument("--frames", type=int, default=100, help="frames per sequence (100)")
+    parser.add_argument("--hz", type=float, default=10.0,
+                        help="frame rate in Hz (10); the traffic simulation runs at the smallest "
+                             "integer multiple of it that is >= 10 Hz")
+    parser.add_argument("--speed-scale", type=float, default=1.0,
+                        help="multiplies traffic target speeds and lane speed limits (1.0)")
+    parser.add_argument("--lidar", default="hdl64e", help="lidar_sim preset (hdl64e)")
+    parser.add_argument("--detector", default="pointrcnn-like",
+                        help="simulated detector preset: pointrcnn-like, perfect, noisy")
+    parser.add_argument("--seed", type=int, default=0, help="master random seed (0)")
+    parser.add_argument("--val-fraction", type=float, default=0.5,
+                        help="share of sequences in the val split (0.5)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="parallel processes, one sequence each (1)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    print("flowmot simulate: not yet implemented", file=sys.stderr)
-    return 2
+    from flowmot.datasets import SimulationSettings, simulate_dataset
+
+    settings = SimulationSettings(
+        env=args.env, sequences=args.sequences, frames=args.frames, hz=args.hz,
+        speed_scale=args.speed_scale, lidar=args.lidar, detector=args.detector,
+        seed=args.seed, val_fraction=args.val_fraction,
+    )
+    command = "flowmot simulate " + " ".join(shlex.quote(a) for a in _argv_after("simulate"))
+    sequences = simulate_dataset(args.out, settings, workers=args.workers, command=command,
+                                 show_progress=not args.no_progress)
+    print(f"wrote {len(sequences)} sequences x {args.frames} frames to {args.out}")
+    return 0
+
+
+def _argv_after(name: str) -> list[str]:
+    argv = sys.argv[1:]
+    return argv[argv.index(name) + 1:] if name in argv else argv

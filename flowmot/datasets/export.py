@@ -1,0 +1,194 @@
+"""Simulated sequences written in the KITTI tracking layout (what ``flowmot simulate`` does).
+
+One sequence = one episode of a :class:`envs.lidar_env.LidarTrafficEnv`,
+written frame by frame into ``<root>/.flowmot/partial/SSSS/`` (a mirror of
+the final layout) and moved into place when complete (:mod:`.layout`)::
+
+    training/velodyne/SSSS/FFFFFF.bin   x, y, z, intensity float32
+    training/calib/SSSS.txt             flowmot.kitti.default_calib(), tracking spelling
+    training/label_02/SSSS.txt          objects in the camera view (see .labels)
+    training/oxts/SSSS.txt              ego poses from a fixed geodetic origin
+    scene_flow/SSSS/FFFFFF.npz          pair F -> F+1: pos1, pos2, flow, instance1/2, ground1/2
+    detection/<detector>_<Category>_<split>/SSSS.txt   AB3DMOT format, camera view only
+
+``pos1`` holds all points of velodyne frame F in file order, ``pos2`` all
+points of frame F+1, ``flow`` the exact scene flow of pos1 into frame F+1's
+LiDAR frame (DESIGN.md's convention).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flowmot.datasets.labels import (
+    in_camera_view,
+    occlusion_levels,
+    truncation_levels,
+    visible_fractions,
+)
+from flowmot.datasets.npz import save_npz
+from flowmot.detect import DETECTED_CATEGORIES, SimulatedDetector, get_preset
+
+# Geodetic origin of every simulated sequence (Karlsruhe, where KITTI drove).
+ORIGIN_LAT_LON_ALT = (49.011, 8.4237, 112.0)
+MIN_LABEL_POINTS = 1  # objects with fewer LiDAR points are not labelled
+IDLE = 1  # highway-env's IDLE meta-action (ignored by the autopilot ego)
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """What a dataset is generated from (all of it is recorded in the root).
+
+    Attributes:
+        env: scenario name; sequences, frames: counts; hz: frame rate [Hz];
+        speed_scale: traffic speed factor []; lidar: lidar_sim preset;
+        detector: flowmot.detect preset; seed: master seed;
+        val_fraction: share of sequences in the val split [];
+        env_config: further :data:`envs.config.DEFAULT_CONFIG` overrides.
+    """
+
+    env: str = "highway"
+    sequences: int = 4
+    frames: int = 100
+    hz: float = 10.0
+    speed_scale: float = 1.0
+    lidar: str = "hdl64e"
+    detector: str = "pointrcnn-like"
+    seed: int = 0
+    val_fraction: float = 0.5
+    env_config: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def env_overrides(self) -> dict[str, Any]:
+        """The env config of every sequence."""
+        return {
+            **self.env_config,
+            "lidar": self.lidar,
+            "frame_rate": float(self.hz),
+            "speed_scale": float(self.speed_scale),
+            "duration": self.frames / float(self.hz),
+        }
+
+
+def sequence_name(index: int) -> str:
+    return f"{index:04d}"
+
+
+def split_of(index: int, val_fraction: float) -> str:
+    """``val`` for an evenly spread ``val_fraction`` of sequence indices, else ``train``."""
+    f = float(val_fraction)
+    return "val" if np.floor((index + 1) * f + 1e-9) > np.floor(index * f + 1e-9) else "train"
+
+
+def sequence_seeds(seed: int, index: int) -> tuple[int, int]:
+    """(env seed, detector seed) of sequence ``index``, independent of every other sequence."""
+    state = np.random.SeedSequence([int(seed), int(index)]).generate_state(2)
+    return int(state[0]), int(state[1])
+
+
+def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSettings,
+                      progress: Callable[[int], None] | None = None) -> None:
+    """Simulate sequence ``index`` and write it under ``partial_dir`` (layout above)."""
+    from envs.lidar_env import LidarTrafficEnv
+    from flowmot import kitti
+
+    seq = sequence_name(index)
+    split = split_of(index, settings.val_fraction)
+    env_seed, det_seed = sequence_seeds(settings.seed, index)
+    env = LidarTrafficEnv(settings.env, settings.env_overrides())
+    detector = SimulatedDetector(get_preset(settings.detector), seed=det_seed)
+    calib = kitti.default_calib()
+    lidar = env.lidar
+    ray_dirs = lidar.ray_directions()
+    ground_z = -float(env.config["lidar_height"] or lidar.mount_height)
+
+    training = partial_dir / "training"
+    velodyne_dir = training / "velodyne" / seq
+    flow_dir = partial_dir / "scene_flow" / seq
+    for folder in (velodyne_dir, flow_dir, training / "calib", training / "label_02",
+                   training / "oxts"):
+        folder.mkdir(parents=True, exist_ok=True)
+
+    label_parts, det_parts, poses = [], [], []
+    previous: dict[str, np.ndarray] | None = None
+    _, info = env.reset(seed=env_seed)
+    for frame in range(settings.frames):
+        if frame > 0:
+            _, _, _, _, info = env.step(IDLE)
+        scan = info["lidar"]
+        points = scan["points"]
+        kitti.write_velodyne(velodyne_dir / f"{frame:06d}.bin", points)
+        label_parts.append(_frame_labels(frame, info, calib, ray_dirs, lidar.n_beams))
+        det_parts.append(_frame_detections(frame, info, calib, detector, ground_z))
+        poses.append(info["ego_pose"])
+        current = {"xyz": np.ascontiguousarray(points[:, :3]), "instance": scan["instance"],
+                   "ground": scan["ground"]}
+        if previous is not None:
+            save_npz(flow_dir / f"{frame - 1:06d}.npz", {
+                "pos1": previous["xyz"], "pos2": current["xyz"],
+                "flow": np.asarray(info["flow"], dtype=np.float32),
+                "instance1": previous["instance"], "instance2": current["instance"],
+                "ground1": previous["ground"], "ground2": current["ground"],
+            }, stored=("pos1", "pos2"))
+        previous = current
+        if progress is not None:
+            progress(1)
+    env.close()
+
+    kitti.write_calib(training / "calib" / f"{seq}.txt", calib)
+    kitti.write_tracking(training / "label_02" / f"{seq}.txt",
+                         kitti.TrackingRows.concat(label_parts))
+    imu_poses = kitti.lidar_poses_to_imu_poses(np.stack(poses), calib)
+    kitti.write_oxts(training / "oxts" / f"{seq}.txt",
+                     kitti.poses_to_oxts(imu_poses, ORIGIN_LAT_LON_ALT, hz=settings.hz))
+    detections = kitti.Detections.concat(det_parts)
+    for category in DETECTED_CATEGORIES:
+        folder = partial_dir / "detection" / kitti.detection_folder_name(
+            settings.detector, category, split)
+        folder.mkdir(parents=True, exist_ok=True)
+        kitti.write_detections(folder / f"{seq}.txt", detections.of_type(category))
+
+
+def _frame_labels(frame: int, info: dict[str, Any], calib: Any, ray_dirs: np.ndarray,
+                  n_beams: int) -> Any:
+    """Label rows of one frame: objects in the camera view with LiDAR points on them."""
+    from flowmot import kitti
+
+    boxes, ids = info["boxes"], info["track_ids"]
+    _, visible = in_camera_view(boxes, calib)
+    keep = visible & (info["num_points"] >= MIN_LABEL_POINTS)
+    boxes, ids = boxes[keep], ids[keep]
+    categories = [c for c, k in zip(info["categories"], keep, strict=True) if k]
+    truncated, _ = truncation_levels(boxes, calib)
+    scan = info["lidar"]
+    ray_index = scan["azimuth_index"].astype(np.int64) * n_beams + scan["ring"]
+    fractions, _ = visible_fractions(boxes, ids, ray_dirs, n_beams, scan["instance"],
+                                     scan["range"], ray_index)
+    return kitti.TrackingRows.from_lidar_boxes(
+        frame, ids, categories, boxes, calib,
+        truncated=truncated, occluded=occlusion_levels(fractions),
+    )
+
+
+def _frame_detections(frame: int, info: dict[str, Any], calib: Any,
+                      detector: SimulatedDetector, ground_z: float) -> Any:
+    """Simulated detections of one frame, kept where they appear in the camera view."""
+    from flowmot import kitti
+
+    scan = info["lidar"]
+    dets = detector.detect(info["boxes"], info["categories"], info["num_points"],
+                           info["track_ids"], scan["points"], scan["instance"], scan["ground"],
+                           ground_z=ground_z)
+    if len(dets) == 0:
+        return kitti.Detections.empty()
+    _, visible = in_camera_view(dets.boxes, calib)
+    categories = [c for c, v in zip(dets.categories, visible, strict=True) if v]
+    return kitti.Detections.from_lidar_boxes(frame, categories, dets.boxes[visible],
+                                             dets.scores[visible], calib)
