@@ -77,7 +77,7 @@ class DetectorPreset:
     fp_on_structures: float = 0.4
     fp_categories: tuple[float, float, float] = (0.6, 0.25, 0.15)
     tp_score: tuple[float, float, float] = (1.0, 6.0, 1.6)
-    fp_score: tuple[float, float] = (0.5, 1.3)
+    fp_score: tuple[float, float] = (1.0, 1.8)
     score_floor: float = -0.85
 
 
@@ -92,7 +92,7 @@ PRESETS: dict[str, DetectorPreset] = {
         "noisy", min_points=8, miss_floor=0.1, n_half={"Car": 60.0, "Pedestrian": 25.0,
                                                        "Cyclist": 30.0},
         pos_sigma=(0.2, 0.3), sparse_sigma=1.2, z_sigma=0.12, size_sigma=0.1, yaw_sigma=0.1,
-        flip_prob=0.08, fp_rate=4.0, tp_score=(0.5, 4.0, 1.8), fp_score=(1.0, 1.5),
+        flip_prob=0.08, fp_rate=4.0, tp_score=(0.5, 4.0, 1.8), fp_score=(1.2, 1.8),
     ),
 }  # fmt: skip
 

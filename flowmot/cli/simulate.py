@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 
 ENVS = ("highway", "merge", "roundabout", "intersection", "two-way")
 
@@ -45,13 +44,18 @@ def run(args: argparse.Namespace) -> int:
         speed_scale=args.speed_scale, lidar=args.lidar, detector=args.detector,
         seed=args.seed, val_fraction=args.val_fraction,
     )
-    command = "flowmot simulate " + " ".join(shlex.quote(a) for a in _argv_after("simulate"))
+    command = canonical_command(args)
     sequences = simulate_dataset(args.out, settings, workers=args.workers, command=command,
                                  show_progress=not args.no_progress)
     print(f"wrote {len(sequences)} sequences x {args.frames} frames to {args.out}")
     return 0
 
 
-def _argv_after(name: str) -> list[str]:
-    argv = sys.argv[1:]
-    return argv[argv.index(name) + 1:] if name in argv else argv
+def canonical_command(args: argparse.Namespace) -> str:
+    """The command with every flag that shapes the output, in a fixed order (for the README;
+    --workers and --no-progress change nothing on disk and are left out)."""
+    flags = [("--out", args.out), ("--env", args.env), ("--sequences", args.sequences),
+             ("--frames", args.frames), ("--hz", args.hz), ("--speed-scale", args.speed_scale),
+             ("--lidar", args.lidar), ("--detector", args.detector), ("--seed", args.seed),
+             ("--val-fraction", args.val_fraction)]
+    return "flowmot simulate " + " ".join(f"{k} {shlex.quote(str(v))}" for k, v in flags)

@@ -98,6 +98,7 @@ def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSetting
     """Simulate sequence ``index`` and write it under ``partial_dir`` (layout above)."""
     from envs.lidar_env import LidarTrafficEnv
     from flowmot import kitti
+    from flowmot.kitti import layout
 
     seq = sequence_name(index)
     split = split_of(index, settings.val_fraction)
@@ -109,12 +110,11 @@ def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSetting
     ray_dirs = lidar.ray_directions()
     ground_z = -float(env.config["lidar_height"] or lidar.mount_height)
 
-    training = partial_dir / "training"
-    velodyne_dir = training / "velodyne" / seq
-    flow_dir = partial_dir / "scene_flow" / seq
-    for folder in (velodyne_dir, flow_dir, training / "calib", training / "label_02",
-                   training / "oxts"):
-        folder.mkdir(parents=True, exist_ok=True)
+    velodyne_dir = layout.velodyne_dir(partial_dir, seq)
+    for path in (velodyne_dir / "x", layout.scene_flow_path(partial_dir, seq, 0),
+                 layout.calib_path(partial_dir, seq), layout.label_path(partial_dir, seq),
+                 layout.oxts_path(partial_dir, seq)):
+        path.parent.mkdir(parents=True, exist_ok=True)
 
     label_parts, det_parts, poses = [], [], []
     previous: dict[str, np.ndarray] | None = None
@@ -124,14 +124,14 @@ def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSetting
             _, _, _, _, info = env.step(IDLE)
         scan = info["lidar"]
         points = scan["points"]
-        kitti.write_velodyne(velodyne_dir / f"{frame:06d}.bin", points)
+        kitti.write_velodyne(layout.velodyne_path(partial_dir, seq, frame), points)
         label_parts.append(_frame_labels(frame, info, calib, ray_dirs, lidar.n_beams))
         det_parts.append(_frame_detections(frame, info, calib, detector, ground_z))
         poses.append(info["ego_pose"])
         current = {"xyz": np.ascontiguousarray(points[:, :3]), "instance": scan["instance"],
                    "ground": scan["ground"]}
         if previous is not None:
-            save_npz(flow_dir / f"{frame - 1:06d}.npz", {
+            save_npz(layout.scene_flow_path(partial_dir, seq, frame - 1), {
                 "pos1": previous["xyz"], "pos2": current["xyz"],
                 "flow": np.asarray(info["flow"], dtype=np.float32),
                 "instance1": previous["instance"], "instance2": current["instance"],
@@ -142,18 +142,18 @@ def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSetting
             progress(1)
     env.close()
 
-    kitti.write_calib(training / "calib" / f"{seq}.txt", calib)
-    kitti.write_tracking(training / "label_02" / f"{seq}.txt",
+    kitti.write_calib(layout.calib_path(partial_dir, seq), calib)
+    kitti.write_tracking(layout.label_path(partial_dir, seq),
                          kitti.TrackingRows.concat(label_parts))
     imu_poses = kitti.lidar_poses_to_imu_poses(np.stack(poses), calib)
-    kitti.write_oxts(training / "oxts" / f"{seq}.txt",
+    kitti.write_oxts(layout.oxts_path(partial_dir, seq),
                      kitti.poses_to_oxts(imu_poses, ORIGIN_LAT_LON_ALT, hz=settings.hz))
     detections = kitti.Detections.concat(det_parts)
     for category in DETECTED_CATEGORIES:
-        folder = partial_dir / "detection" / kitti.detection_folder_name(
-            settings.detector, category, split)
-        folder.mkdir(parents=True, exist_ok=True)
-        kitti.write_detections(folder / f"{seq}.txt", detections.of_type(category))
+        name = kitti.detection_folder_name(settings.detector, category, split)
+        path = layout.detection_path(partial_dir, name, seq)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        kitti.write_detections(path, detections.of_type(category))
 
 
 def _frame_labels(frame: int, info: dict[str, Any], calib: Any, ray_dirs: np.ndarray,

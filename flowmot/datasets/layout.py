@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 import shutil
 from collections.abc import Callable
@@ -39,13 +40,15 @@ def sequence_pieces(seq: str, settings: SimulationSettings) -> list[str]:
     """Paths (relative to the root) of everything one sequence owns."""
     from flowmot.detect import DETECTED_CATEGORIES
     from flowmot.kitti import detection_folder_name
+    from flowmot.kitti import layout as kl
 
     split = split_of(int(seq), settings.val_fraction)
-    pieces = [f"training/velodyne/{seq}", f"training/calib/{seq}.txt",
-              f"training/label_02/{seq}.txt", f"training/oxts/{seq}.txt", f"scene_flow/{seq}"]
-    pieces += [f"detection/{detection_folder_name(settings.detector, c, split)}/{seq}.txt"
+    here = Path()
+    pieces = [kl.velodyne_dir(here, seq), kl.calib_path(here, seq), kl.label_path(here, seq),
+              kl.oxts_path(here, seq), kl.scene_flow_path(here, seq, 0).parent]
+    pieces += [kl.detection_path(here, detection_folder_name(settings.detector, c, split), seq)
                for c in DETECTED_CATEGORIES]
-    return pieces
+    return [str(p) for p in pieces]
 
 
 def claim_root(root: Path, settings: SimulationSettings) -> None:
@@ -113,12 +116,13 @@ def run_sequence(root: Path, index: int, settings: SimulationSettings,
 def finish_root(root: Path, settings: SimulationSettings, command: str) -> None:
     """Write ``splits/`` and ``README`` once every sequence is complete."""
     from flowmot.kitti import write_split_file
+    from flowmot.kitti.layout import split_path
 
     names = [sequence_name(i) for i in range(settings.sequences)]
     for split in ("train", "val"):
         chosen = [s for i, s in enumerate(names) if split_of(i, settings.val_fraction) == split]
-        (root / "splits").mkdir(exist_ok=True)
-        write_split_file(root / "splits" / f"{split}.txt", chosen)
+        split_path(root, split).parent.mkdir(exist_ok=True)
+        write_split_file(split_path(root, split), chosen)
     _write_text(root / "README", readme_text(settings, command))
     _remove(root / STATE / "partial")
 
@@ -224,6 +228,8 @@ def _check_settings(settings: SimulationSettings, workers: int) -> None:
     if settings.sequences < 1 or settings.frames < 2:
         raise InputError(f"need at least 1 sequence and 2 frames, got {settings.sequences} "
                          f"sequences of {settings.frames} frames")
+    if not (math.isfinite(settings.hz) and settings.hz > 0):
+        raise InputError(f"frame rate must be a positive number of Hz, got --hz {settings.hz}")
     if not 0.0 <= settings.val_fraction <= 1.0:
         raise InputError(f"val fraction must be in [0, 1], got {settings.val_fraction}")
     if workers < 1:
