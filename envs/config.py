@@ -25,6 +25,13 @@ VEHICLE_TYPES: dict[str, dict[str, Any]] = {
     "Van": {"p": 0.13, "lwh": (5.1, 1.95, 2.2), "spread": 0.06, "shape": "van"},
     "Truck": {"p": 0.07, "lwh": (8.5, 2.5, 3.2), "spread": 0.10, "shape": "truck"},
 }
+# Tight urban layouts: IDM/MOBIL mishandle long trucks cutting in (measured crashes), so
+# roundabout and intersection traffic has fewer and shorter trucks.
+TOWN_VEHICLE_TYPES: dict[str, dict[str, Any]] = {
+    "Car": {"p": 0.85, "lwh": (4.2, 1.75, 1.55), "spread": 0.08, "shape": "car"},
+    "Van": {"p": 0.13, "lwh": (5.1, 1.95, 2.2), "spread": 0.06, "shape": "van"},
+    "Truck": {"p": 0.02, "lwh": (6.5, 2.4, 3.0), "spread": 0.06, "shape": "truck"},
+}
 VRU_TYPES: dict[str, dict[str, Any]] = {
     "Pedestrian": {"lwh": (0.8, 0.65, 1.75), "spread": 0.08, "shape": "pedestrian",
                    "speed": (0.8, 1.8)},  # walking speed range [m/s]
@@ -65,9 +72,11 @@ ENV_OVERRIDES: dict[str, dict[str, Any]] = {
         "traffic": {"lanes_count": 4, "vehicles_count": 30, "vehicles_density": 1.4},
     },
     "merge": {},
-    "roundabout": {"parked_density": 0.2, "cyclists": 2},
+    "roundabout": {"parked_density": 0.2, "cyclists": 2, "ego_lane_change": False,
+                   "vehicle_types": TOWN_VEHICLE_TYPES},
     "intersection": {
         "guard_rails": False,
+        "vehicle_types": TOWN_VEHICLE_TYPES,
         "crossing_pedestrians": 2,
         "traffic": {"spawn_probability": 0.6},
     },

@@ -19,9 +19,11 @@ from flowmot.boxes import wrap_angle
 
 
 class TrafficIDMVehicle(IDMVehicle):
-    """IDM/MOBIL vehicle whose speed cap follows the speed scale (highway-env caps at 40 m/s)."""
+    """IDM/MOBIL vehicle whose speed cap follows the speed scale (highway-env caps at 40 m/s)
+    and that never reverses (highway-env's IDM brakes through zero to -40 m/s)."""
 
     MAX_SPEED = 80.0  # [m/s]
+    MIN_SPEED = 0.0  # [m/s]
 
 
 class IntersectionIDMVehicle(TrafficIDMVehicle):

@@ -38,6 +38,7 @@ from flowmot.detect import DETECTED_CATEGORIES, SimulatedDetector, get_preset
 ORIGIN_LAT_LON_ALT = (49.011, 8.4237, 112.0)
 MIN_LABEL_POINTS = 1  # objects with fewer LiDAR points are not labelled
 IDLE = 1  # highway-env's IDLE meta-action (ignored by the autopilot ego)
+MAX_ATTEMPTS = 8  # episodes drawn per sequence before one whose ego crashes is kept
 
 
 @dataclass(frozen=True)
@@ -87,22 +88,59 @@ def split_of(index: int, val_fraction: float) -> str:
     return "val" if np.floor((index + 1) * f + 1e-9) > np.floor(index * f + 1e-9) else "train"
 
 
-def sequence_seeds(seed: int, index: int) -> tuple[int, int]:
+def sequence_seeds(seed: int, index: int, attempt: int = 0) -> tuple[int, int]:
     """(env seed, detector seed) of sequence ``index``, independent of every other sequence."""
-    state = np.random.SeedSequence([int(seed), int(index)]).generate_state(2)
+    key = [int(seed), int(index)] + ([int(attempt)] if attempt else [])
+    state = np.random.SeedSequence(key).generate_state(2)
     return int(state[0]), int(state[1])
 
 
+class _EgoCrashed(Exception):
+    """The ego collided: the episode is redrawn (see :func:`simulate_sequence`)."""
+
+
 def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSettings,
-                      progress: Callable[[int], None] | None = None) -> None:
-    """Simulate sequence ``index`` and write it under ``partial_dir`` (layout above)."""
+                      progress: Callable[[int], None] | None = None) -> int:
+    """Simulate sequence ``index`` and write it under ``partial_dir`` (layout above).
+
+    highway-env's IDM/MOBIL traffic occasionally runs into the ego at merges,
+    roundabouts and junctions. An episode whose ego crashes is abandoned and
+    redrawn with the next attempt's seeds (deterministic), up to
+    :data:`MAX_ATTEMPTS`; the last attempt is kept whatever happens.
+
+    Returns:
+        The attempt kept (0 = the first episode drawn).
+    """
+    import shutil
+
+    for attempt in range(MAX_ATTEMPTS):
+        done = [0]
+
+        def counted(n: int, done: list[int] = done) -> None:
+            done[0] += n
+            if progress is not None:
+                progress(n)
+
+        try:
+            _simulate_attempt(partial_dir, index, settings, attempt,
+                              allow_crash=attempt == MAX_ATTEMPTS - 1, progress=counted)
+            return attempt
+        except _EgoCrashed:
+            shutil.rmtree(partial_dir, ignore_errors=True)
+            if progress is not None:
+                progress(-done[0])
+    raise AssertionError("unreachable")
+
+
+def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSettings, attempt: int,
+                      allow_crash: bool, progress: Callable[[int], None]) -> None:
     from envs.lidar_env import LidarTrafficEnv
     from flowmot import kitti
     from flowmot.kitti import layout
 
     seq = sequence_name(index)
     split = split_of(index, settings.val_fraction)
-    env_seed, det_seed = sequence_seeds(settings.seed, index)
+    env_seed, det_seed = sequence_seeds(settings.seed, index, attempt)
     env = LidarTrafficEnv(settings.env, settings.env_overrides())
     detector = SimulatedDetector(get_preset(settings.detector), seed=det_seed)
     calib = kitti.default_calib()
@@ -122,6 +160,9 @@ def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSetting
     for frame in range(settings.frames):
         if frame > 0:
             _, _, _, _, info = env.step(IDLE)
+            if info["crashed"] and not allow_crash:
+                env.close()
+                raise _EgoCrashed
         scan = info["lidar"]
         points = scan["points"]
         kitti.write_velodyne(layout.velodyne_path(partial_dir, seq, frame), points)
@@ -138,8 +179,7 @@ def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSetting
                 "ground1": previous["ground"], "ground2": current["ground"],
             }, stored=("pos1", "pos2"))
         previous = current
-        if progress is not None:
-            progress(1)
+        progress(1)
     env.close()
 
     kitti.write_calib(layout.calib_path(partial_dir, seq), calib)

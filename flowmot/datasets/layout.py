@@ -97,13 +97,13 @@ def run_sequence(root: Path, index: int, settings: SimulationSettings,
     partial = root / STATE / "partial" / seq
     _remove(partial)
     try:
-        simulate_sequence(partial, index, settings, progress)
+        attempt = simulate_sequence(partial, index, settings, progress)
         for piece in sequence_pieces(seq, settings):
             target = root / piece
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(partial / piece, target)
         (root / STATE / "complete").mkdir(parents=True, exist_ok=True)
-        _write_text(root / STATE / "complete" / seq, "complete\n")
+        _write_text(root / STATE / "complete" / seq, f"complete, episode attempt {attempt}\n")
     except OSError as error:
         if error.errno == errno.ENOSPC:
             raise FlowMOTError(f"{root}: disk full while writing sequence {seq}; it is left "

@@ -1,0 +1,73 @@
+"""Registration, config validation and gymnasium's env checker on every id."""
+
+from __future__ import annotations
+
+import importlib
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import envs
+from envs.config import make_config, simulation_frequency
+from flowmot.errors import InputError
+
+FAST = {"lidar": "vlp16", "duration": 2.0}
+
+
+def test_import_registers_every_id_idempotently():
+    importlib.reload(envs)  # a second registration must not raise or duplicate
+    envs.register_envs()
+    for env_id in envs.ENV_IDS:
+        assert env_id in gym.registry
+    assert len([k for k in gym.registry if k.startswith("flowmot/")]) == len(envs.ENV_IDS)
+
+
+@pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS))
+def test_check_env(env_id):
+    env = gym.make(env_id, config=FAST)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert obs["count"] == len(info["lidar"]["points"]) > 1000
+    np.testing.assert_array_equal(obs["points"][: obs["count"]], info["lidar"]["points"])
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "rate, expected",
+    [(10.0, (10.0, 1)), (5.0, (10.0, 2)), (2.5, (10.0, 4)), (3.0, (12.0, 4)), (20.0, (20.0, 1))],
+)
+def test_simulation_frequency_is_an_integer_multiple(rate, expected):
+    sim, substeps = simulation_frequency(rate, 10.0)
+    assert (sim, substeps) == expected
+    assert int(sim // rate) == substeps  # what highway-env computes
+
+
+@pytest.mark.parametrize("rate", [0.0, -1.0, float("nan")])
+def test_bad_frame_rate_is_an_input_error(rate):
+    with pytest.raises(InputError, match="frame rate"):
+        make_config("highway", {"frame_rate": rate})
+
+
+def test_unknown_names_list_the_valid_ones():
+    with pytest.raises(InputError, match="highway, merge, roundabout, intersection, two-way"):
+        make_config("racetrack")
+    with pytest.raises(InputError, match="unknown config key 'lanes'"):
+        make_config("highway", {"lanes": 3})
+    with pytest.raises(InputError, match="hdl64e"):
+        gym.make("flowmot/HighwayLidar-v0", config={"lidar": "hdl65"})
+
+
+def test_frame_rate_sets_the_step_duration():
+    env = gym.make("flowmot/TwoWayLidar-v0", config={**FAST, "frame_rate": 2.5})
+    env.reset(seed=1)
+    u = env.unwrapped
+    x0 = u.traffic.vehicle.position.copy()
+    _, _, _, _, info = env.step(1)
+    assert info["time"] == pytest.approx(0.4)
+    assert u.traffic.config["simulation_frequency"] == 10
+    speed = u.traffic.vehicle.speed
+    # ~0.4 s of driving at about the ego's speed
+    assert np.linalg.norm(u.traffic.vehicle.position - x0) == pytest.approx(0.4 * speed, rel=0.1)
