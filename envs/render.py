@@ -12,10 +12,10 @@ VIEW_HALF = 60.0  # [m] half extent of the view around the sensor
 
 
 def _instance_colours(instance: np.ndarray, ground: np.ndarray) -> np.ndarray:
-    """RGB per point: grey ground, dark background, one hue per track id."""
+    """RGB per point: dark grey ground, light grey structures, one hue per track id."""
     colours = np.empty((len(instance), 3))
-    colours[:] = (0.35, 0.35, 0.35)
-    colours[ground] = (0.2, 0.2, 0.2)
+    colours[:] = (0.75, 0.75, 0.75)
+    colours[ground] = (0.3, 0.3, 0.3)
     objects = instance >= 0
     hue = (instance[objects] * 0.61803398875) % 1.0
     import matplotlib.colors as mcolors
