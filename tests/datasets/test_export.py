@@ -113,6 +113,12 @@ def test_same_seed_and_flags_give_identical_bytes(dataset, tmp_path):
     assert tree_digest(other) == tree_digest(dataset)
 
 
+def test_parallel_workers_write_the_same_bytes(dataset, tmp_path):
+    other = tmp_path / "parallel"
+    simulate_dataset(other, SETTINGS, workers=2, command="test", show_progress=False)
+    assert tree_digest(other) == tree_digest(dataset)
+
+
 def test_rerun_skips_complete_and_redoes_incomplete(tmp_path, monkeypatch):
     settings = SimulationSettings(sequences=2, frames=2, lidar="vlp16", seed=1)
     root = tmp_path / "r"
