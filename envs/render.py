@@ -35,13 +35,12 @@ def render_bev(scan: Any, info: dict[str, Any], prev_scan: Any = None,
     flow says they are now (``p + flow``): they show each object's own motion
     over one frame and end on this scan's points of that object.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     half = min(VIEW_HALF, float(max_range))
-    fig = plt.figure(figsize=(size_px / 100, size_px / 100), dpi=100)
+    fig = Figure(figsize=(size_px / 100, size_px / 100), dpi=100)  # no pyplot: no global state
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_axes([0, 0, 1, 1])
     ax.set_facecolor("black")
     pts = scan.points
@@ -74,7 +73,5 @@ def render_bev(scan: Any, info: dict[str, Any], prev_scan: Any = None,
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    fig.canvas.draw()
-    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return image
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()

@@ -207,3 +207,15 @@ def test_cli_writes_a_dataset(tmp_path, capsys):
     assert code == 0
     assert "flowmot simulate --out" in (tmp_path / "c" / "README").read_text()
     assert kitti.split_sequences(tmp_path / "c", "all") == ["0000"]
+
+
+@pytest.mark.slow
+def test_hdl64e_demo_sized_sequence_reads_back(tmp_path):
+    settings = SimulationSettings(sequences=1, frames=10, seed=0)
+    simulate_dataset(tmp_path / "hdl", settings, show_progress=False)
+    seq = kitti.KittiSequence(tmp_path / "hdl", "0000", detections="pointrcnn-like_Car_train")
+    frame = seq[5]
+    assert 90_000 < len(frame.points) <= 128_000  # KITTI-like ~100-125k points
+    assert len(frame.labels) > 3 and frame.detections is not None
+    pair = np.load(tmp_path / "hdl" / "scene_flow" / "0000" / "000005.npz")
+    assert len(pair["pos1"]) == len(frame.points)

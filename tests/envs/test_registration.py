@@ -71,3 +71,21 @@ def test_frame_rate_sets_the_step_duration():
     speed = u.traffic.vehicle.speed
     # ~0.4 s of driving at about the ego's speed
     assert np.linalg.norm(u.traffic.vehicle.position - x0) == pytest.approx(0.4 * speed, rel=0.1)
+
+
+def test_rl_controlled_ego_follows_actions():
+    config = {**FAST, "ego_controller": "action", "parked_vehicles": False,
+              "traffic": {"vehicles_count": 3, "initial_lane_id": 1}}
+    env = gym.make("flowmot/HighwayLidar-v0", config=config)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert type(u.traffic.vehicle).__name__ == "MDPVehicle"
+    y0 = u.traffic.vehicle.position[1]
+    rewards = []
+    for _ in range(15):
+        _, reward, _, _, _ = env.step(0)  # LANE_LEFT: highway-env's lane id decreases
+        rewards.append(reward)
+    assert u.traffic.vehicle.lane_index[2] == 0
+    assert u.traffic.vehicle.position[1] < y0  # highway-env y shrinks to the left ...
+    assert any(r != 0 for r in rewards)  # highway-env's own reward is passed through
