@@ -52,9 +52,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def canonical_command(args: argparse.Namespace) -> str:
-    """The command with every flag that shapes the output, in a fixed order (for the README;
-    --workers and --no-progress change nothing on disk and are left out)."""
-    flags = [("--out", args.out), ("--env", args.env), ("--sequences", args.sequences),
+    """The command with every flag that shapes the output, in a fixed order, for the README.
+
+    ``--out`` is written as ``ROOT`` (the folder holding the README), and
+    ``--workers``/``--no-progress`` change nothing on disk, so the same
+    settings give the same bytes wherever and however they are run.
+    """
+    flags = [("--out", "ROOT"), ("--env", args.env), ("--sequences", args.sequences),
              ("--frames", args.frames), ("--hz", args.hz), ("--speed-scale", args.speed_scale),
              ("--lidar", args.lidar), ("--detector", args.detector), ("--seed", args.seed),
              ("--val-fraction", args.val_fraction)]

@@ -205,7 +205,8 @@ def test_cli_writes_a_dataset(tmp_path, capsys):
     code = main(["simulate", "--out", str(tmp_path / "c"), "--sequences", "1", "--frames", "2",
                  "--lidar", "vlp16", "--env", "two-way", "--no-progress"])
     assert code == 0
-    assert "flowmot simulate --out" in (tmp_path / "c" / "README").read_text()
+    assert "flowmot simulate --out ROOT --env two-way --sequences 1 --frames 2" in (
+        tmp_path / "c" / "README").read_text()
     assert kitti.split_sequences(tmp_path / "c", "all") == ["0000"]
 
 
