@@ -58,6 +58,9 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "guard_rails": True,  # barriers along the road edges, outside the parked cars (unlabelled)
     "guard_rail_offset": 5.0,  # [m] from the road edge to the rail
     "guard_rail_height": 0.8,  # [m]
+    "buildings": True,  # box buildings set back from the road edges (unlabelled structures)
+    "building_setback": 10.0,  # [m] from the road edge to the facade
+    "building_density": 0.6,  # [] fraction of 18 m frontage slots holding a building
     "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
     "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
     "cyclists": 3,  # [] scripted cyclists riding on the road shoulder
@@ -167,6 +170,8 @@ def validate_config(config: dict[str, Any]) -> None:
     for key in ("speed_scale", "duration", "max_range"):
         if not float(config[key]) > 0:
             raise InputError(f"{key} must be > 0, got {config[key]!r}")
+    if not 0.0 <= float(config["building_density"]) <= 1.0:
+        raise InputError(f"building_density must be in [0, 1], got {config['building_density']!r}")
     if not 0.0 <= float(config["parked_density"]) <= 1.0:
         raise InputError(f"parked_density must be in [0, 1], got {config['parked_density']!r}")
     for key in ("pedestrians", "crossing_pedestrians", "cyclists"):

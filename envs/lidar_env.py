@@ -224,6 +224,8 @@ class LidarTrafficEnv(gym.Env):
         rails: list[Any] = []
         for line in self.world.rail_polylines_world:
             rails.extend(lidar_sim.barrier_segments(line, height=height, first_id=len(rails)))
+        for box in self.world.buildings_world:
+            rails.append(lidar_sim.Actor(len(rails), "Building", box))
         for obj in getattr(road, "objects", []):  # e.g. the obstacle closing merge's ramp
             x, y = hw_to_world_xy(obj.position)
             size = (float(obj.LENGTH), float(obj.WIDTH), 1.0)

@@ -91,12 +91,14 @@ def footprints(centres: np.ndarray, headings: np.ndarray, length: np.ndarray,
 
 @dataclass
 class EdgeSlots:
-    """Candidate places along road edges: plane centres ``(N, 2)``, headings ``(N,)`` and
-    ``group (N,)``: one group per (lane, side), in order along the lane."""
+    """Candidate places along road edges: plane centres ``(N, 2)``, headings ``(N,)``,
+    ``group (N,)`` (one group per (lane, side), in order along the lane) and ``outward (N, 2)``
+    unit vectors pointing away from the slot's lane."""
 
     centres: np.ndarray
     headings: np.ndarray
     group: np.ndarray
+    outward: np.ndarray
 
 
 def edge_slots(lanes: list[Any], offset: float, step: float, centre_hw: np.ndarray,
@@ -106,8 +108,8 @@ def edge_slots(lanes: list[Any], offset: float, step: float, centre_hw: np.ndarr
     Inner borders (between adjacent lanes) are returned too; callers drop
     every candidate whose footprint touches the road.
     """
-    centres, headings, groups = [], [], []
-    for lane in lanes:
+    centres, headings, groups, outward = [], [], [], []
+    for lane_number, lane in enumerate(lanes):
         s0, s1 = lane_s_range(lane, centre_hw, radius)
         if s1 - s0 < step:
             continue
@@ -115,15 +117,21 @@ def edge_slots(lanes: list[Any], offset: float, step: float, centre_hw: np.ndarr
         if rng is not None:
             s = s + rng.uniform(-0.15, 0.15, s.shape) * step
         half = lane.width_at(s0) / 2
-        for side in (-1.0, 1.0):
-            centres.append(lane_points(lane, s, side * (half + offset)))
+        for side_number, side in enumerate((-1.0, 1.0)):
+            here = lane_points(lane, s, side * (half + offset))
+            further = lane_points(lane, s, side * (half + offset + 1.0))
+            centres.append(here)
+            outward.append((further - here) / np.linalg.norm(further - here, axis=1,
+                                                             keepdims=True))
             headings.append(lane_headings(lane, s))
-            groups.append(np.full(len(s), len(groups)))
+            groups.append(np.full(len(s), 2 * lane_number + side_number))
     if not centres:
-        return EdgeSlots(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int64))
+        return EdgeSlots(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int64),
+                         np.zeros((0, 2)))
     centres_all, headings_all = np.concatenate(centres), np.concatenate(headings)
     near = np.linalg.norm(centres_all - centre_hw, axis=1) <= radius
-    return EdgeSlots(centres_all[near], headings_all[near], np.concatenate(groups)[near])
+    return EdgeSlots(centres_all[near], headings_all[near], np.concatenate(groups)[near],
+                     np.concatenate(outward)[near])
 
 
 def runs(mask: np.ndarray, group: np.ndarray) -> list[np.ndarray]:

@@ -27,6 +27,7 @@ from envs.traffic import (
 )
 
 EGO_TRACK_ID = 0
+BUILDING_SLOT = 18.0  # [m] frontage slot along the road edge
 
 
 @dataclass
@@ -71,6 +72,7 @@ class TrafficWorld:
     parked: list[StaticObject] = field(default_factory=list)
     agents: list[ScriptedAgent] = field(default_factory=list)
     rail_polylines_world: list[np.ndarray] = field(default_factory=list)
+    buildings_world: list[np.ndarray] = field(default_factory=list)
     next_id: int = EGO_TRACK_ID + 1
     _sizes: dict[int, tuple[str, np.ndarray, str]] = field(default_factory=dict)
 
@@ -119,7 +121,35 @@ class TrafficWorld:
             self._place_parked(lanes, road_poly, centre_hw, radius, taken)
         if cfg["guard_rails"]:
             self._place_rails(lanes, road_poly, centre_hw, radius, taken)
+        if cfg["buildings"] and cfg["building_density"] > 0:
+            self._place_buildings(lanes, road_poly, centre_hw, radius, taken)
         self._place_agents(lanes, road_poly, ego, taken)
+
+    def _place_buildings(self, lanes, road_poly, centre_hw, radius, taken) -> None:
+        """Box buildings facing the road: frontage 8-16 m, depth 8-14 m, height 4-14 m, the
+        facade ``building_setback`` metres from the edge; dropped where they would come
+        within 2 m of any road (junctions) or overlap a parked car or another building."""
+        cfg = self.config
+        setback = float(cfg["building_setback"])
+        slots = roadside.edge_slots(lanes, setback + 7.0, BUILDING_SLOT, centre_hw, radius)
+        n = len(slots.headings)
+        frontage = self.rng.uniform(8.0, 16.0, n)
+        depth = self.rng.uniform(8.0, 14.0, n)
+        height = self.rng.uniform(4.0, 14.0, n)
+        occupied = self.rng.uniform(size=n) < float(cfg["building_density"])
+        # shift each centre outwards so the facade stays at the setback whatever the depth
+        centres = slots.centres + slots.outward * (depth - 14.0)[:, None] / 2
+        polys = roadside.footprints(centres, slots.headings, frontage, depth)
+        keep = occupied & roadside.free_of_road(road_poly, polys, 2.0)
+        keep = roadside.non_overlapping(polys, keep, taken)
+        xy = hw_to_world_xy(centres[keep])
+        yaw = np.reshape(hw_to_world_yaw(slots.headings[keep]), -1)
+        self.buildings_world = [
+            np.array([x, y, h / 2, f, d, h, a])
+            for (x, y), f, d, h, a in zip(xy, frontage[keep], depth[keep], height[keep], yaw,
+                                          strict=True)
+        ]
+        taken.extend(polys[keep])
 
     def _place_parked(self, lanes, road_poly, centre_hw, radius, taken) -> None:
         cfg = self.config

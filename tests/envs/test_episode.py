@@ -78,14 +78,21 @@ def test_roadside_objects_stay_off_the_road(env_id):
     # back to highway-env's plane (y flips) to compare with its lanes
     polys = roadside.footprints(boxes[:, :2] * [1, -1], -boxes[:, 6], boxes[:, 3], boxes[:, 4])
     assert not shapely.intersects(surface, polys).any()
-    assert len(u._structures) > 0  # guard rails
+    buildings = np.array(u.world.buildings_world)
+    assert len(buildings) > 5
+    houses = roadside.footprints(buildings[:, :2] * [1, -1], -buildings[:, 6], buildings[:, 3],
+                                 buildings[:, 4])
+    assert not shapely.intersects(shapely.buffer(surface, 1.9), houses).any()
+    assert not shapely.intersects(shapely.union_all(polys), houses).any()
+    assert len(u._structures) > len(buildings)  # guard rails too
     categories = {a.category for a in u.world.agents}
     assert categories == {"Pedestrian", "Cyclist"}
 
 
 def test_guard_rails_are_unlabelled_non_ground_points():
     env = gym.make("flowmot/HighwayLidar-v0",
-                   config={"lidar": "vlp16", "parked_vehicles": False, "lidar_noise": False})
+                   config={"lidar": "vlp16", "parked_vehicles": False, "lidar_noise": False,
+                           "buildings": False})
     _, info = env.reset(seed=0)
     scan = info["lidar"]
     rail = (scan["instance"] == -1) & ~scan["ground"]
@@ -120,3 +127,16 @@ def test_render_rgb_array_draws_the_scene():
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
     coloured = (image.max(axis=2) - image.min(axis=2)) > 60
     assert coloured.mean() > 0.001  # instance colours and boxes, not a blank frame
+
+
+def test_buildings_return_tall_unlabelled_points():
+    env = gym.make("flowmot/TwoWayLidar-v0", config={"lidar": "vlp16", "guard_rails": False})
+    _, info = env.reset(seed=0)
+    scan = info["lidar"]
+    walls = (scan["instance"] == -1) & ~scan["ground"]
+    assert (scan["points"][walls, 2] + 1.73 > 2.0).sum() > 100  # above any rail or car roof
+    off = gym.make("flowmot/TwoWayLidar-v0",
+                   config={"lidar": "vlp16", "guard_rails": False, "buildings": False})
+    _, info = off.reset(seed=0)
+    scan = info["lidar"]
+    assert not ((scan["instance"] == -1) & ~scan["ground"]).any()
