@@ -78,6 +78,17 @@ def road_polygon(lanes: list[Any], centre_hw: np.ndarray, radius: float) -> Any:
     return shapely.union_all(strips)
 
 
+def fill_holes(geometry: Any) -> Any:
+    """The road polygon with its holes filled (a roundabout's island, a merge's gore).
+
+    A 1 m morphological closing first seals the slivers between adjacent lane
+    strips, which would otherwise connect an island to the outside.
+    """
+    closed = shapely.buffer(shapely.buffer(geometry, 1.0), -1.0)
+    parts = getattr(closed, "geoms", [closed])
+    return shapely.union_all([shapely.Polygon(p.exterior) for p in parts if not p.is_empty])
+
+
 def footprints(centres: np.ndarray, headings: np.ndarray, length: np.ndarray,
                width: np.ndarray) -> np.ndarray:
     """Rotated rectangles as an array of shapely polygons."""

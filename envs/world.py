@@ -140,7 +140,7 @@ class TrafficWorld:
         # shift each centre outwards so the facade stays at the setback whatever the depth
         centres = slots.centres + slots.outward * (depth - 14.0)[:, None] / 2
         polys = roadside.footprints(centres, slots.headings, frontage, depth)
-        keep = occupied & roadside.free_of_road(road_poly, polys, 2.0)
+        keep = occupied & roadside.free_of_road(roadside.fill_holes(road_poly), polys, 2.0)
         keep = roadside.non_overlapping(polys, keep, taken)
         xy = hw_to_world_xy(centres[keep])
         yaw = np.reshape(hw_to_world_yaw(slots.headings[keep]), -1)
@@ -165,7 +165,7 @@ class TrafficWorld:
         widths = np.array([d[1][1] for d in drawn]).reshape(-1)
         headings = slots.headings + np.where(flip, np.pi, 0.0)
         polys = roadside.footprints(slots.centres, headings, lengths, widths)
-        keep = occupied & roadside.free_of_road(road_poly, polys, 0.3)
+        keep = occupied & roadside.free_of_road(roadside.fill_holes(road_poly), polys, 0.3)
         keep = roadside.non_overlapping(polys, keep, taken)
         for i in np.flatnonzero(keep):
             category, size, shape = drawn[i]
