@@ -48,7 +48,8 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "min_simulation_frequency": 10.0,  # [Hz] sim frequency = frame_rate * ceil(this / frame_rate)
     "duration": 10.0,  # [s] episode length (truncation)
     "speed_scale": 1.0,  # [] multiplies traffic target speeds and lane speed limits
-    "ego_speed": None,  # [m/s] ego target speed; None = the scenario's default * speed_scale
+    "ego_speed": None,  # [m/s] ego target speed (the IDM ego keeps to lane speed limits,
+    # which speed_scale scales); None = the scenario's default * speed_scale
     "ego_controller": "idm",  # "idm" (autopilot, never crashes in practice) | "action" | "constant"
     "ego_lane_change": True,  # the IDM ego may change lanes (MOBIL)
     "vehicle_types": VEHICLE_TYPES,

@@ -33,16 +33,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="share of sequences in the val split (0.5)")
     parser.add_argument("--workers", type=int, default=1,
                         help="parallel processes, one sequence each (1)")
+    parser.add_argument("--ego-speed", type=float, default=None, metavar="M/S",
+                        help="ego target speed in m/s (default: the scenario's, times "
+                             "--speed-scale); the IDM ego keeps to the lanes' speed limits, "
+                             "which --speed-scale scales")
+    parser.add_argument("--parked-density", type=float, default=None, metavar="FRACTION",
+                        help="share of roadside parking slots holding a parked car "
+                             "(default 0.35; 0 for none)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
     from flowmot.datasets import SimulationSettings, simulate_dataset
 
+    env_config = {}
+    if args.ego_speed is not None:
+        env_config["ego_speed"] = args.ego_speed
+    if args.parked_density is not None:
+        env_config["parked_density"] = args.parked_density
     settings = SimulationSettings(
         env=args.env, sequences=args.sequences, frames=args.frames, hz=args.hz,
         speed_scale=args.speed_scale, lidar=args.lidar, detector=args.detector,
-        seed=args.seed, val_fraction=args.val_fraction,
+        seed=args.seed, val_fraction=args.val_fraction, env_config=env_config,
     )
     command = canonical_command(args)
     sequences = simulate_dataset(args.out, settings, workers=args.workers, command=command,
@@ -62,4 +74,6 @@ def canonical_command(args: argparse.Namespace) -> str:
              ("--frames", args.frames), ("--hz", args.hz), ("--speed-scale", args.speed_scale),
              ("--lidar", args.lidar), ("--detector", args.detector), ("--seed", args.seed),
              ("--val-fraction", args.val_fraction)]
+    flags += [(k, v) for k, v in (("--ego-speed", args.ego_speed),
+                                  ("--parked-density", args.parked_density)) if v is not None]
     return "flowmot simulate " + " ".join(f"{k} {shlex.quote(str(v))}" for k, v in flags)

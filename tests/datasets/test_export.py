@@ -193,6 +193,8 @@ def test_an_episode_whose_ego_crashes_is_redrawn(tmp_path, monkeypatch):
     (["--lidar", "hdl32"], "hdl64e"),
     (["--hz", "0"], "frame rate"),
     (["--frames", "1"], "2 frames"),
+    (["--ego-speed", "-3"], "ego_speed"),
+    (["--parked-density", "1.5"], "parked_density"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, flags, message):
     code = main(["simulate", "--out", str(tmp_path / "x"), "--no-progress", *flags])
@@ -203,8 +205,11 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, flags, message):
 
 def test_cli_writes_a_dataset(tmp_path, capsys):
     code = main(["simulate", "--out", str(tmp_path / "c"), "--sequences", "1", "--frames", "2",
-                 "--lidar", "vlp16", "--env", "two-way", "--no-progress"])
+                 "--lidar", "vlp16", "--env", "two-way", "--no-progress", "--ego-speed", "8",
+                 "--parked-density", "0"])
     assert code == 0
+    marker = (tmp_path / "c" / "flowmot_dataset.json").read_text()
+    assert '"ego_speed": 8.0' in marker and '"parked_density": 0.0' in marker
     assert "flowmot simulate --out ROOT --env two-way --sequences 1 --frames 2" in (
         tmp_path / "c" / "README").read_text()
     assert kitti.split_sequences(tmp_path / "c", "all") == ["0000"]
