@@ -60,6 +60,7 @@ class _Tracklet:
     offset_lidar: np.ndarray = field(default_factory=lambda: np.zeros(3))
     obs_frames: list[int] = field(default_factory=list)
     obs_yaws: list[float] = field(default_factory=list)
+    yaw_rate: float = 0.0  # [rad/frame step], refitted at each match
 
 
 class FlowMOTTracker:
@@ -187,11 +188,8 @@ class FlowMOTTracker:
             self.fallback_used += len(boxes)
         predicted = boxes.copy()
         predicted[:, 0:3] += translation
-        for i, tracklet in enumerate(self._tracklets):
-            frames = tracklet.obs_frames[-self.yaw_window :]
-            yaws = tracklet.obs_yaws[-self.yaw_window :]
-            # one step from the box's frame (t-1) to this one
-            predicted[i, 6] += yaw_rate(np.asarray(frames), np.asarray(yaws))
+        # one step from the box's frame (t-1) to this one
+        predicted[:, 6] += [t.yaw_rate for t in self._tracklets]
         predicted[:, 6] = wrap_angle(predicted[:, 6])
         bad = ~np.isfinite(predicted).all(axis=1)
         predicted[bad] = boxes[bad]
@@ -212,8 +210,10 @@ class FlowMOTTracker:
             tracklet.misses = 0
             tracklet.hits += 1
             tracklet.confirmed = tracklet.confirmed or tracklet.hits >= self.min_det
-            tracklet.obs_frames.append(self._frame)
-            tracklet.obs_yaws.append(float(new_box[6]))
+            tracklet.obs_frames = tracklet.obs_frames[1 - self.yaw_window :] + [self._frame]
+            tracklet.obs_yaws = tracklet.obs_yaws[1 - self.yaw_window :] + [float(new_box[6])]
+            tracklet.yaw_rate = yaw_rate(np.asarray(tracklet.obs_frames),
+                                         np.asarray(tracklet.obs_yaws))
             matched_det[tracklet.track_id] = int(det_row)
         dead = set()
         for track_index in unmatched_tracks:

@@ -15,54 +15,95 @@ import numpy as np
 HALF_PI = np.pi / 2
 
 
-def points_in_each_box(points_lidar: np.ndarray, boxes_lidar: np.ndarray) -> list[np.ndarray]:
-    """Indices of the points inside each box, every box on its own.
+_CELL = 1.0  # [m] smallest cell of the search grid
+_GRID_CELLS = 512  # at most this many cells along an axis (coarser cells beyond)
+
+
+def box_point_pairs(
+    points_lidar: np.ndarray, boxes_lidar: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every (box, point) pair with the point inside the box, each box on its own.
 
     Unlike :func:`flowmot.boxes.points_in_boxes` (one box per point, lowest
-    index wins), a point inside two overlapping boxes is listed for both: two
+    index wins), a point inside two overlapping boxes pairs with both: two
     tracklets on one object should both see its flow. Points on a face count
-    as inside, as there. The points are sorted by x once and each box only
-    tests the points in its bounding x-slab, so the cost is about
-    ``O(P log P + sum of slab sizes)`` instead of ``O(P * T)``.
+    as inside, as there; NaN points are inside nothing.
+
+    Why not ``points_in_boxes``: it tests all ``P x T`` pairs, ~3 ms a frame
+    for 20k points and 30 boxes. Here each box's bounding square is
+    rasterised into a coarse bird's-eye grid over the boxes' extent (cells
+    of 1 m, coarser if the boxes spread over more than 512 cells); each
+    point looks up its cell and is tested only against the boxes listed
+    there, all in one vectorised pass: cost ``O(P + candidate pairs)``.
 
     Args:
         points_lidar: ``(P, >=3)`` points, LiDAR frame.
         boxes_lidar: ``(T, 7)`` boxes, same frame (finite, positive sizes).
 
     Returns:
-        ``T`` int64 index arrays into ``points_lidar``, each ascending.
+        ``(K,)`` box indices and ``(K,)`` point indices (int64), in no set order.
     """
     boxes = np.asarray(boxes_lidar, dtype=np.float64).reshape(-1, 7)
     points = np.asarray(points_lidar, dtype=np.float64)
-    if len(boxes) == 0:
-        return []
-    empty = np.zeros(0, dtype=np.int64)
-    if len(points) == 0:
-        return [empty] * len(boxes)
-    xyz = points[:, :3]
-    order = np.argsort(xyz[:, 0], kind="stable")
-    sorted_x = xyz[order, 0]
+    none = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    if len(boxes) == 0 or len(points) == 0:
+        return none
     radius = 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
-    low = np.searchsorted(sorted_x, boxes[:, 0] - radius, side="left")
-    high = np.searchsorted(sorted_x, boxes[:, 0] + radius, side="right")
-    cos, sin = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
-    half = boxes[:, 3:6] / 2
-    result = []
-    for i in range(len(boxes)):
-        if high[i] <= low[i]:
-            result.append(empty)
-            continue
-        cand = order[low[i] : high[i]]
-        d = xyz[cand] - boxes[i, 0:3]
-        local_x = cos[i] * d[:, 0] + sin[i] * d[:, 1]
-        local_y = -sin[i] * d[:, 0] + cos[i] * d[:, 1]
-        inside = (
-            (np.abs(local_x) <= half[i, 0])
-            & (np.abs(local_y) <= half[i, 1])
-            & (np.abs(d[:, 2]) <= half[i, 2])
-        )
-        result.append(np.sort(cand[inside]))
-    return result
+    low = boxes[:, 0:2] - radius[:, None]
+    high = boxes[:, 0:2] + radius[:, None]
+    origin = low.min(axis=0)
+    extent = high.max(axis=0) - origin
+    cell = max(_CELL, float(extent.max()) / (_GRID_CELLS - 1))
+    shape = (extent / cell).astype(np.int64) + 1  # cells along x, y
+    first = ((low - origin) / cell).astype(np.int64)
+    last = np.minimum(((high - origin) / cell).astype(np.int64), shape - 1)
+    # (cell, box) pairs of every cell a box's square touches, grouped by cell
+    span = last - first + 1
+    per_box = span[:, 0] * span[:, 1]
+    pair_box = np.repeat(np.arange(len(boxes)), per_box)
+    k = np.arange(len(pair_box)) - np.repeat(np.cumsum(per_box) - per_box, per_box)
+    pair_cell = ((first[pair_box, 0] + k // span[pair_box, 1]) * shape[1]
+                 + first[pair_box, 1] + k % span[pair_box, 1])
+    by_cell = np.argsort(pair_cell, kind="stable")
+    pair_box = pair_box[by_cell]
+    counts = np.bincount(pair_cell, minlength=int(shape[0] * shape[1]))
+    starts = np.cumsum(counts) - counts
+
+    with np.errstate(invalid="ignore"):
+        ix = np.floor((points[:, 0] - origin[0]) / cell)
+        iy = np.floor((points[:, 1] - origin[1]) / cell)
+        on_grid = (ix >= 0) & (ix < shape[0]) & (iy >= 0) & (iy < shape[1])  # NaN: False
+    point_ids = np.flatnonzero(on_grid)
+    point_cell = ix[point_ids].astype(np.int64) * shape[1] + iy[point_ids].astype(np.int64)
+    n_cand = counts[point_cell]
+    hit = n_cand > 0
+    point_ids, point_cell, n_cand = point_ids[hit], point_cell[hit], n_cand[hit]
+    total = int(n_cand.sum())
+    if total == 0:
+        return none
+    offsets = np.arange(total) - np.repeat(np.cumsum(n_cand) - n_cand, n_cand)
+    cand = np.repeat(point_ids, n_cand)
+    cand_box = pair_box[np.repeat(starts[point_cell], n_cand) + offsets]
+
+    xyz = points[cand, :3]
+    cos, sin = np.cos(boxes[:, 6])[cand_box], np.sin(boxes[:, 6])[cand_box]
+    dx = xyz[:, 0] - boxes[cand_box, 0]
+    dy = xyz[:, 1] - boxes[cand_box, 1]
+    half_l, half_w, half_h = (boxes[:, 3:6] / 2).T
+    inside = np.abs(cos * dx + sin * dy) <= half_l[cand_box]
+    inside &= np.abs(cos * dy - sin * dx) <= half_w[cand_box]
+    inside &= np.abs(xyz[:, 2] - boxes[cand_box, 2]) <= half_h[cand_box]
+    return cand_box[inside], cand[inside]
+
+
+def points_in_each_box(points_lidar: np.ndarray, boxes_lidar: np.ndarray) -> list[np.ndarray]:
+    """Indices of the points inside each box (see :func:`box_point_pairs`), each ascending."""
+    n_boxes = len(np.asarray(boxes_lidar).reshape(-1, 7))
+    box_index, point_index = box_point_pairs(points_lidar, boxes_lidar)
+    sort = np.lexsort((point_index, box_index))
+    box_index, point_index = box_index[sort], point_index[sort]
+    bounds = np.searchsorted(box_index, np.arange(n_boxes + 1))
+    return [point_index[bounds[i] : bounds[i + 1]] for i in range(n_boxes)]
 
 
 def mean_flow_in_boxes(
@@ -81,21 +122,18 @@ def mean_flow_in_boxes(
         ``(T, 3)`` mean flow (zeros where a box holds no point) and ``(T,)``
         the number of points averaged.
     """
-    points = np.asarray(points_prev_lidar, dtype=np.float64)
-    flow = np.asarray(flow, dtype=np.float64)
     n_boxes = len(np.asarray(boxes_prev_lidar).reshape(-1, 7))
-    offsets = np.zeros((n_boxes, 3))
-    counts = np.zeros(n_boxes, dtype=np.int64)
-    if len(points) == 0 or n_boxes == 0:
-        return offsets, counts
-    finite = np.isfinite(points[:, :3]).all(axis=1) & np.isfinite(flow).all(axis=1)
-    keep = np.flatnonzero(finite)
-    points, flow = points[keep], flow[keep]
-    for i, inside in enumerate(points_in_each_box(points, boxes_prev_lidar)):
-        counts[i] = len(inside)
-        if len(inside):
-            offsets[i] = flow[inside].mean(axis=0)
-    return offsets, counts
+    box_index, point_index = box_point_pairs(points_prev_lidar, boxes_prev_lidar)
+    rows = np.asarray(flow)[point_index].astype(np.float64)
+    good = np.isfinite(rows).all(axis=1)
+    if not good.all():
+        box_index, rows = box_index[good], rows[good]
+    counts = np.bincount(box_index, minlength=n_boxes)
+    sums = np.zeros((n_boxes, 3))
+    for k in range(3):
+        sums[:, k] = np.bincount(box_index, weights=rows[:, k], minlength=n_boxes)
+    offsets = sums / np.maximum(counts, 1)[:, None]
+    return offsets, counts.astype(np.int64)
 
 
 def half_turn_difference(to_angle: np.ndarray | float, from_angle: np.ndarray | float):
