@@ -1,15 +1,273 @@
-"""`flowmot track`: not yet implemented."""
+"""`flowmot track`: run FlowMOT or AB3DMOT over a KITTI-layout root, online, frame by frame.
+
+Per sequence of the split: read the kept frames (``--hz`` down-samples a
+10 Hz sequence; 5 Hz keeps the even frames), convert the category's
+detections to the LiDAR frame, preprocess each cloud (expanded field of view,
+RANSAC ground label; flow uses the non-ground points inside the expanded
+view), estimate scene flow between consecutive kept frames through the
+on-disk cache, step the tracker, and write every output tracklet with its
+score in KITTI tracking format (18 columns) to ``RESULTS/data/SSSS.txt``,
+plus ``RESULTS/run.json`` (configuration, kept frames per sequence,
+tracker-only timing with flow time apart). See ``docs/tracking.md``.
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
+import json
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+TRACKERS = ("flowmot", "ab3dmot", "ab3dmot-dt")
+FLOWS = ("flownet3d", "nn", "zero", "oracle")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    parser.add_argument("--data", required=True, type=Path, help="KITTI-layout root")
+    parser.add_argument("--out", required=True, type=Path, help="results folder (RESULTS)")
+    parser.add_argument("--split", default="val", help="train | val | all (default val)")
+    parser.add_argument("--tracker", default="flowmot", choices=TRACKERS,
+                        help="ab3dmot-dt: AB3DMOT told the frame step (not in the original)")
+    parser.add_argument("--flow", default="flownet3d", choices=FLOWS,
+                        help="scene-flow estimator for FlowMOT; oracle uses label_02 + oxts")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="FlowNet3D checkpoint (default: the shipped one)")
+    parser.add_argument("--device", default="cpu", help="torch device for FlowNet3D")
+    parser.add_argument("--category", default="Car", help="Car | Pedestrian | Cyclist")
+    parser.add_argument("--detections", default=None,
+                        help="detection folder under ROOT/detection (default: the one "
+                             "named *_<category>_<split>)")
+    parser.add_argument("--hz", type=float, default=10.0,
+                        help="frame rate to track at (10 Hz data: 10, 5, 2.5, ...)")
+    parser.add_argument("--fov-margin", type=float, default=None,
+                        help="degrees added to each side of the camera field of view "
+                             "(default: flowmot.preprocess's)")
+    parser.add_argument("--cache", type=Path, default=None,
+                        help="scene-flow cache folder (default ROOT/cache/scene_flow)")
+    parser.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def default_detection_name(root: Path, category: str, split: str) -> str:
+    """The one folder under ``ROOT/detection`` named ``*_<category>_<split>``.
+
+    Raises:
+        InputError: none or several match (the message lists what exists).
+    """
+    from flowmot.errors import InputError
+
+    folder = root / "detection"
+    present = sorted(p.name for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
+    matching = [name for name in present if name.endswith(f"_{category}_{split}")]
+    if len(matching) == 1:
+        return matching[0]
+    what = "no detection folder" if not matching else "several detection folders"
+    raise InputError(
+        f"{what} named *_{category}_{split}; pass --detections NAME "
+        f"(present: {', '.join(present) or 'none'})", folder,
+    )
+
+
+def _flow_estimator(args: argparse.Namespace):
+    """The estimator for --flow (None for oracle, which is built per frame pair)."""
+    if args.flow == "oracle":
+        return None
+    try:
+        from flowmot.flow import make_estimator
+    except ImportError:
+        if args.flow != "zero":
+            from flowmot.errors import InputError
+
+            raise InputError(
+                f"--flow {args.flow} needs flowmot.flow, which is not installed") from None
+        return _ZeroFlow()
+    return make_estimator(args.flow, checkpoint=args.checkpoint, device=args.device)
+
+
+class _ZeroFlow:
+    """Zero flow, used only where flowmot.flow is unavailable."""
+
+    cache_key = "zero"
+
+    def estimate(self, pc1, pc2):
+        import numpy as np
+
+        return np.zeros((len(pc1), 3), np.float32)
+
+
+def _label_boxes(frame, calib):
+    """Ground-truth boxes (LiDAR) and track ids of a frame, DontCare and bad rows dropped."""
+    import numpy as np
+
+    labels = frame.labels.without_dontcare()
+    boxes = labels.boxes_lidar(calib)
+    ok = np.isfinite(boxes).all(axis=1) & (boxes[:, 3:6] > 0).all(axis=1)
+    return boxes[ok], labels.track_id[ok]
+
+
+def _git_hash() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _frame_rows(kitti, tracklets, frame_index: int, calib):
+    """Tracklets of one frame -> KITTI tracking rows (2D box and alpha from the detection)."""
+    import numpy as np
+
+    dims, location, rotation_y, alpha_box = kitti.lidar_boxes_to_camera(
+        tracklets.boxes_lidar, calib)
+    bbox = tracklets.bbox_2d.copy()
+    unknown = (bbox == -1).all(axis=1)  # no 2D box in the detections: use the projection
+    if unknown.any():
+        bbox[unknown] = kitti.image_boxes(tracklets.boxes_lidar[unknown], calib)[0]
+    alpha = np.where(tracklets.alpha == -10, alpha_box, tracklets.alpha)
+    n = len(tracklets)
+    return kitti.TrackingRows(
+        frame=np.full(n, frame_index), track_id=tracklets.track_ids, type=tracklets.categories,
+        truncated=np.zeros(n), occluded=np.zeros(n), alpha=alpha, bbox=bbox, dims_hwl=dims,
+        location=location, rotation_y=rotation_y, score=tracklets.scores,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    print("flowmot track: not yet implemented", file=sys.stderr)
-    return 2
+    import numpy as np
+    from tqdm import tqdm
+
+    from flowmot import kitti, preprocess
+    from flowmot.cache import FlowCache
+    from flowmot.errors import InputError
+    from flowmot.track import BoxOracleFlow, FrameDetections, ego_motion, make_tracker
+
+    root = Path(args.data)
+    if not root.is_dir():
+        raise InputError("data root not found", root)
+    if args.category not in kitti.TYPE_IDS:
+        raise InputError(f"--category must be one of {sorted(kitti.TYPE_IDS)}, got "
+                         f"{args.category!r}")
+    sequences = kitti.split_sequences(root, args.split)
+    det_name = args.detections or default_detection_name(root, args.category, args.split)
+    keep_every = kitti.keep_every_for_hz(args.hz)
+    uses_flow = args.tracker == "flowmot"
+    estimator = _flow_estimator(args) if uses_flow else None
+    margin = preprocess.DEFAULT_FOV_MARGIN_DEG if args.fov_margin is None else args.fov_margin
+    cache = FlowCache(None if args.no_cache else (args.cache or root / "cache" / "scene_flow"))
+
+    readers = [kitti.KittiSequence(root, seq, detections=det_name, load_points=False)
+               for seq in sequences]
+    kept = {r.sequence: kitti.downsample_frames(r.frame_ids, keep_every) for r in readers}
+    if uses_flow and args.flow == "oracle" and any(r.labels is None for r in readers):
+        missing = next(r for r in readers if r.labels is None)
+        raise InputError("--flow oracle needs ground-truth labels",
+                         kitti.label_path(root, missing.sequence))
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".data.tmp-", dir=args.out))
+    record = {"sequences": {}, "kept_frames": {}}
+    totals = {"frames": 0, "tracker_s": 0.0, "preprocess_s": 0.0, "read_s": 0.0}
+    tracker_config: dict = {}
+    progress = tqdm(total=sum(len(v) for v in kept.values()), desc=f"track {args.tracker}",
+                    unit="frame", disable=args.quiet)
+    try:
+        for reader in readers:
+            seq = reader.sequence
+            tracker = make_tracker(args.tracker, keep_every=keep_every)
+            tracker_config = tracker.config()
+            half_fov = preprocess.camera_half_fov_deg(reader.calib)
+            parts, missing_bins, invalid = [], [], 0
+            prev = None  # (frame index, non-ground points, KittiFrame)
+            for frame_index in kept[seq].tolist():
+                start = time.perf_counter()
+                frame = reader[frame_index]
+                dets = frame.detections.of_type(args.category)
+                detections = FrameDetections.from_boxes(
+                    dets.boxes_lidar(reader.calib), dets.score, args.category, dets.bbox,
+                    dets.alpha)
+                invalid += int((~detections.valid_mask()).sum())
+                points = flow = None
+                if uses_flow:
+                    path = reader.velodyne_path(frame_index)
+                    if path.is_file():
+                        points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
+                    else:
+                        missing_bins.append(frame_index)
+                totals["read_s"] += time.perf_counter() - start
+                if points is not None:
+                    start = time.perf_counter()
+                    points = points[preprocess.expanded_fov_mask(points, half_fov, margin)]
+                    points = points[~preprocess.ground_mask_ransac(points, seed=0)]
+                    totals["preprocess_s"] += time.perf_counter() - start
+                if prev is not None and prev[1] is not None and points is not None \
+                        and len(prev[1]) and len(points):
+                    pair_estimator = estimator
+                    if args.flow == "oracle":
+                        pair_estimator = BoxOracleFlow(
+                            *_label_boxes(prev[2], reader.calib),
+                            *_label_boxes(frame, reader.calib),
+                            None if frame.pose_world_lidar is None
+                            else ego_motion(prev[2].pose_world_lidar, frame.pose_world_lidar))
+                    flow = cache.flow(pair_estimator, seq, prev[0], frame_index, prev[1], points)
+                tracklets = tracker.update(
+                    detections, points=points, flow=flow if points is not None else None)
+                if len(tracklets):
+                    parts.append(_frame_rows(kitti, tracklets, frame_index, reader.calib))
+                prev = (frame_index, points, frame)
+                progress.update(1)
+            rows = kitti.TrackingRows.concat(parts) if parts else kitti.TrackingRows.empty(True)
+            kitti.write_tracking(staging / f"{seq}.txt", rows)
+            totals["frames"] += tracker.timing.frames
+            totals["tracker_s"] += tracker.timing.tracker_s
+            record["kept_frames"][seq] = kept[seq].tolist()
+            record["sequences"][seq] = {
+                "frames_total": int(reader.n_frames), "frames_kept": len(kept[seq]),
+                "rows": len(rows), "tracks": int(len(set(rows.track_id.tolist()))),
+                "invalid_detections_dropped": invalid, "missing_velodyne": missing_bins,
+            }
+        _publish(staging, args.out / "data")
+    finally:
+        progress.close()
+        shutil.rmtree(staging, ignore_errors=True)
+
+    record["config"] = {
+        "data": str(root.resolve()), "split": args.split, "sequences": sequences,
+        "category": args.category, "detections": det_name, "hz": args.hz,
+        "keep_every": keep_every, "tracker": tracker_config or {"tracker": args.tracker},
+        "flow": args.flow if uses_flow else None,
+        "flow_cache_key": getattr(estimator, "cache_key", "oracle-boxes-v1" if uses_flow
+                                  and args.flow == "oracle" else None),
+        "checkpoint": None if args.checkpoint is None else str(args.checkpoint),
+        "preprocess": {"half_fov_deg": "from calib P2", "fov_margin_deg": margin,
+                       "ground": "ground_mask_ransac(seed=0)"},
+        "cache": None if cache.root is None else str(cache.root), "git": _git_hash(),
+    }
+    frames = max(totals["frames"], 1)
+    record["timing"] = {
+        "frames": totals["frames"], "tracker_s": totals["tracker_s"],
+        "tracker_fps": totals["frames"] / totals["tracker_s"] if totals["tracker_s"] else None,
+        "flow_s": cache.stats.compute_s, "flow_pairs_computed": cache.stats.misses,
+        "flow_pairs_cached": cache.stats.hits, "preprocess_s": totals["preprocess_s"],
+        "read_s": totals["read_s"], "tracker_ms_per_frame": 1e3 * totals["tracker_s"] / frames,
+    }
+    kitti.atomic_write_text(args.out / "run.json", json.dumps(record, indent=2) + "\n")
+    print(f"flowmot track: {len(sequences)} sequences, {totals['frames']} frames -> "
+          f"{args.out / 'data'}; tracker {record['timing']['tracker_ms_per_frame']:.2f} ms/frame, "
+          f"flow {cache.stats.compute_s:.1f} s ({cache.stats.misses} computed, "
+          f"{cache.stats.hits} cached)")
+    return 0
+
+
+def _publish(staging: Path, target: Path) -> None:
+    """Move the finished results folder into place, replacing an older one."""
+    old = None
+    if target.exists():
+        old = target.with_name(f".{target.name}.old-{time.time_ns()}")
+        target.rename(old)
+    staging.rename(target)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

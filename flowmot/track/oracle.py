@@ -50,6 +50,7 @@ class BoxOracleFlow:
     """
 
     cache_key = "oracle-boxes-v1"
+    cacheable = False  # built per pair from labels: cheap, and never worth storing
 
     def __init__(
         self,
