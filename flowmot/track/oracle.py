@@ -44,9 +44,9 @@ class BoxOracleFlow:
         ids_t1: ``(B,)`` their track ids.
         t1_from_t: ``(4, 4)`` ego motion, frame t LiDAR -> frame t1 LiDAR
             (see :func:`ego_motion`); identity for a static sensor.
-        margin: metres added to l, w and h when deciding which points a box
-            holds, since LiDAR returns lie on (and noise puts them just
-            outside) the tight box surface.
+        margin: metres added to l, w and h (the bottom face stays) when
+            deciding which points a box holds, since LiDAR returns lie on (and
+            noise puts them just outside) the tight box surface.
     """
 
     cache_key = "oracle-boxes-v1"
@@ -69,8 +69,9 @@ class BoxOracleFlow:
         where_t1 = {int(i): k for k, i in enumerate(ids_t1)}
         both = [k for k, i in enumerate(ids_t) if int(i) in where_t1]
         self._boxes_t = boxes_t[both]
-        grown = self._boxes_t.copy()
+        grown = self._boxes_t.copy()  # grown sideways and upwards, never below the bottom face
         grown[:, 3:6] += margin
+        grown[:, 2] += margin / 2
         self._grown_t = grown
         pose_t = _box_poses(self._boxes_t)
         pose_t1 = _box_poses(boxes_t1[[where_t1[int(ids_t[k])] for k in both]])
