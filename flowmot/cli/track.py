@@ -39,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--category", default="Car", help="Car | Pedestrian | Cyclist")
     parser.add_argument("--detections", default=None,
                         help="detection folder under ROOT/detection (default: the one "
-                             "named *_<category>_<split>)")
+                             "named *_<category>_<split>, else per sequence the one "
+                             "*_<category>_* folder holding it)")
     parser.add_argument("--hz", type=float, default=10.0,
                         help="frame rate to track at (10 Hz data: 10, 5, 2.5, ...)")
     parser.add_argument("--fov-margin", type=float, default=None,
@@ -51,24 +52,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def default_detection_name(root: Path, category: str, split: str) -> str:
-    """The one folder under ``ROOT/detection`` named ``*_<category>_<split>``.
+def detection_names(root: Path, category: str, split: str, sequences: list[str]) -> dict[str, str]:
+    """Detection folder of each sequence when ``--detections`` is not given.
+
+    The one folder under ``ROOT/detection`` named ``*_<category>_<split>``
+    serves every sequence. Without one (e.g. ``--split all`` on a simulated
+    root, whose detections sit in ``*_Car_train`` and ``*_Car_val``), each
+    sequence takes the one ``*_<category>_*`` folder holding its file.
 
     Raises:
-        InputError: none or several match (the message lists what exists).
+        InputError: none or several folders fit (the message lists what exists).
     """
     from flowmot.errors import InputError
 
     folder = root / "detection"
     present = sorted(p.name for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
+    listing = f"present: {', '.join(present) or 'none'}"
     matching = [name for name in present if name.endswith(f"_{category}_{split}")]
     if len(matching) == 1:
-        return matching[0]
-    what = "no detection folder" if not matching else "several detection folders"
-    raise InputError(
-        f"{what} named *_{category}_{split}; pass --detections NAME "
-        f"(present: {', '.join(present) or 'none'})", folder,
-    )
+        return {seq: matching[0] for seq in sequences}
+    if len(matching) > 1:
+        raise InputError(f"several detection folders named *_{category}_{split}; pass "
+                         f"--detections NAME ({listing})", folder)
+    of_category = [name for name in present if f"_{category}_" in name]
+    names = {}
+    for seq in sequences:
+        holding = [name for name in of_category if (folder / name / f"{seq}.txt").is_file()]
+        if len(holding) != 1:
+            what = "no detection folder" if not holding else "several detection folders"
+            raise InputError(f"{what} named *_{category}_{split} (or *_{category}_* holding "
+                             f"{seq}.txt); pass --detections NAME ({listing})", folder)
+        names[seq] = holding[0]
+    return names
 
 
 def _flow_estimator(args: argparse.Namespace):
@@ -152,14 +167,15 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--category must be one of {sorted(kitti.TYPE_IDS)}, got "
                          f"{args.category!r}")
     sequences = kitti.split_sequences(root, args.split)
-    det_name = args.detections or default_detection_name(root, args.category, args.split)
+    det_names = ({seq: args.detections for seq in sequences} if args.detections
+                 else detection_names(root, args.category, args.split, sequences))
     keep_every = kitti.keep_every_for_hz(args.hz)
     uses_flow = args.tracker == "flowmot"
     estimator = _flow_estimator(args) if uses_flow else None
     margin = preprocess.DEFAULT_FOV_MARGIN_DEG if args.fov_margin is None else args.fov_margin
     cache = FlowCache(None if args.no_cache else (args.cache or root / "cache" / "scene_flow"))
 
-    readers = [kitti.KittiSequence(root, seq, detections=det_name, load_points=False)
+    readers = [kitti.KittiSequence(root, seq, detections=det_names[seq], load_points=False)
                for seq in sequences]
     kept = {r.sequence: kitti.downsample_frames(r.frame_ids, keep_every) for r in readers}
     if uses_flow and args.flow == "oracle" and any(r.labels is None for r in readers):
@@ -239,7 +255,8 @@ def run(args: argparse.Namespace) -> int:
 
     record["config"] = {
         "data": str(root.resolve()), "split": args.split, "sequences": sequences,
-        "category": args.category, "detections": det_name, "hz": args.hz,
+        "category": args.category, "detections": sorted(set(det_names.values())),
+        "hz": args.hz,
         "keep_every": keep_every, "tracker": tracker_config or {"tracker": args.tracker},
         "flow": args.flow if uses_flow else None,
         "flow_cache_key": getattr(estimator, "cache_key", "oracle-boxes-v1" if uses_flow

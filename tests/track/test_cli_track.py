@@ -55,7 +55,7 @@ def test_both_trackers_write_results_that_kitti_reads_back(root, tmp_path, track
     record = json.loads((tmp_path / "run.json").read_text())
     assert record["kept_frames"] == {"0000": list(range(12))}
     assert record["config"]["tracker"]["tracker"] == tracker
-    assert record["config"]["detections"] == DETECTIONS
+    assert record["config"]["detections"] == [DETECTIONS]
     assert record["timing"]["frames"] == 12 and record["timing"]["tracker_s"] > 0
     assert not list(tmp_path.glob(".data*"))
 
@@ -124,6 +124,17 @@ def test_detection_folder_choice_errors_list_what_exists(tmp_path, capsys):
     assert _track(tmp_path, tmp_path / "out", "--flow", "zero", "--category", "Cyclist") == 2
     assert "no detection folder" in capsys.readouterr().err
     assert _track(tmp_path, tmp_path / "out", "--flow", "zero", "--detections", DETECTIONS) == 0
+
+
+def test_split_all_takes_each_sequences_own_folder(tmp_path):
+    write_root(tmp_path, {"0000": {"frames": 2}, "0001": {"frames": 2}})
+    detection = tmp_path / "detection"
+    (detection / "sim_Car_train").mkdir()
+    (detection / DETECTIONS / "0001.txt").rename(detection / "sim_Car_train" / "0001.txt")
+    assert _track(tmp_path, tmp_path / "out", "--flow", "zero", "--split", "all") == 0
+    record = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert record["config"]["detections"] == [DETECTIONS, "sim_Car_train"]
+    assert len(kitti.read_tracking(tmp_path / "out" / "data" / "0001.txt")) == 6  # 2 frames
 
 
 def test_nan_in_a_detection_file_names_file_and_line(tmp_path, capsys):
