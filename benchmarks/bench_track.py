@@ -3,9 +3,11 @@
 ~30 objects a frame under a unicycle model, noisy detections with misses and
 false positives, ~20k non-ground points a frame whose exact flow is computed
 *before* timing (flow estimation is excluded, as in AB3DMOT's FPS). Prints
-frames per second of ``update`` for each tracker and their ratio.
+frames per second of ``update`` for each tracker (best of ``--repeats`` runs,
+wall clock and process CPU time, the latter less disturbed by a shared
+machine) and their ratio.
 
-    python benchmarks/bench_track.py [--frames 300] [--objects 30] [--points 20000]
+    PYTHONPATH=. python benchmarks/bench_track.py [--frames 300] [--objects 30] [--points 20000]
 """
 
 from __future__ import annotations
@@ -49,20 +51,26 @@ def make_sequence(frames: int, objects: int, points: int, seed: int):
         state[:, 2] += turn
         state[:, 0] += speed * np.cos(state[:, 2])
         state[:, 1] += speed * np.sin(state[:, 2])
+        # an object leaving the 80 m x 80 m area re-enters on the other side (a birth and a
+        # death for the trackers), so the scene keeps ~30 objects in range
+        state[:, 0] = np.mod(state[:, 0], 80.0)
+        state[:, 1] = np.mod(state[:, 1] + 40.0, 80.0) - 40.0
     flows = [None]
     ids = np.arange(objects)
     for f in range(1, frames):
+        # a wrapped object's flow is a jump across the area: its next box holds no points
         est = BoxOracleFlow(seq[f - 1][0], ids, seq[f][0], ids)
         flows.append(est.estimate(seq[f - 1][1], seq[f][1]))
     return seq, flows
 
 
-def time_tracker(tracker, seq, flows) -> tuple[float, int]:
+def time_tracker(tracker, seq, flows) -> tuple[float, float, int]:
+    """Wall and CPU seconds of ``update`` over the sequence, and the tracklets output."""
     outputs = 0
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     for (_, cloud, dets), flow in zip(seq, flows, strict=True):
         outputs += len(tracker.update(dets, points=cloud, flow=flow))
-    return time.perf_counter() - start, outputs
+    return time.perf_counter() - start, time.process_time() - start_cpu, outputs
 
 
 def main() -> None:
@@ -71,6 +79,7 @@ def main() -> None:
     parser.add_argument("--objects", type=int, default=30)
     parser.add_argument("--points", type=int, default=20000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=3, help="runs per tracker (best kept)")
     args = parser.parse_args()
     seq, flows = make_sequence(args.frames, args.objects, args.points, args.seed)
     n_det = np.mean([len(d) for _, _, d in seq])
@@ -79,15 +88,19 @@ def main() -> None:
     results = {}
     for name, make in (("FlowMOT", FlowMOTTracker), ("AB3DMOT", AB3DMOTTracker)):
         time_tracker(make(), seq[:20], flows[:20])  # warm-up
-        seconds, outputs = time_tracker(tracker := make(), seq, flows)
-        results[name] = args.frames / seconds
+        best_wall = best_cpu = float("inf")
+        for _ in range(args.repeats):  # best of: the least disturbed by other processes
+            wall, cpu, outputs = time_tracker(tracker := make(), seq, flows)
+            best_wall, best_cpu = min(best_wall, wall), min(best_cpu, cpu)
+        results[name] = (args.frames / best_wall, args.frames / best_cpu)
         extra = ""
         if isinstance(tracker, FlowMOTTracker):
             extra = f", flow offsets {tracker.flow_points_used}, fallback {tracker.fallback_used}"
-        ms = 1e3 * seconds / args.frames
-        print(f"{name:8s} {results[name]:8.1f} frames/s  ({ms:.2f} ms/frame,"
-              f" {outputs / args.frames:.1f} tracklets out/frame{extra})")
-    print(f"ratio FlowMOT/AB3DMOT speed: {results['FlowMOT'] / results['AB3DMOT']:.2f}")
+        print(f"{name:8s} {results[name][0]:7.1f} frames/s wall, {results[name][1]:7.1f} "
+              f"frames/s CPU ({1e3 * best_wall / args.frames:.2f} ms/frame wall, "
+              f"{outputs / args.frames:.1f} tracklets out/frame{extra})")
+    print(f"ratio FlowMOT/AB3DMOT speed: {results['FlowMOT'][0] / results['AB3DMOT'][0]:.2f} "
+          f"wall, {results['FlowMOT'][1] / results['AB3DMOT'][1]:.2f} CPU")
 
 
 if __name__ == "__main__":

@@ -197,48 +197,54 @@ class FlowMOTTracker:
 
     def _apply(self, matches, unmatched_tracks, unmatched_dets, predicted, dets) -> dict[int, int]:
         """Update, birth and death. Returns {track id: detection row} of this frame's matches."""
+        det_boxes, det_bbox = dets.boxes_lidar.copy(), dets.bbox_2d.copy()
+        scores, alphas = dets.scores.tolist(), dets.alpha.tolist()
+        yaws = det_boxes[:, 6].tolist()
+        tracks, rows = matches[:, 0], matches[:, 1]
+        old_boxes = np.array([self._tracklets[i].box_lidar for i in tracks]).reshape(-1, 7)
+        offsets = det_boxes[rows, 0:3] - old_boxes[:, 0:3]
         matched_det: dict[int, int] = {}
-        for track_index, det_row in matches:
+        keep_obs = 1 - self.yaw_window
+        for k, (track_index, row) in enumerate(zip(tracks.tolist(), rows.tolist(), strict=True)):
             tracklet = self._tracklets[track_index]
-            new_box = dets.boxes_lidar[det_row].copy()
-            tracklet.offset_lidar = new_box[0:3] - tracklet.box_lidar[0:3]
-            tracklet.box_lidar = new_box
-            tracklet.score = float(dets.scores[det_row])
-            tracklet.category = dets.categories[det_row]
-            tracklet.bbox_2d = dets.bbox_2d[det_row].copy()
-            tracklet.alpha = float(dets.alpha[det_row])
+            tracklet.offset_lidar = offsets[k]
+            tracklet.box_lidar = det_boxes[row]
+            tracklet.score = scores[row]
+            tracklet.category = dets.categories[row]
+            tracklet.bbox_2d = det_bbox[row]
+            tracklet.alpha = alphas[row]
             tracklet.misses = 0
             tracklet.hits += 1
             tracklet.confirmed = tracklet.confirmed or tracklet.hits >= self.min_det
-            tracklet.obs_frames = tracklet.obs_frames[1 - self.yaw_window :] + [self._frame]
-            tracklet.obs_yaws = tracklet.obs_yaws[1 - self.yaw_window :] + [float(new_box[6])]
-            tracklet.yaw_rate = yaw_rate(np.asarray(tracklet.obs_frames),
-                                         np.asarray(tracklet.obs_yaws))
-            matched_det[tracklet.track_id] = int(det_row)
+            tracklet.obs_frames = tracklet.obs_frames[keep_obs:] + [self._frame]
+            tracklet.obs_yaws = tracklet.obs_yaws[keep_obs:] + [yaws[row]]
+            tracklet.yaw_rate = yaw_rate(tracklet.obs_frames, tracklet.obs_yaws)
+            matched_det[tracklet.track_id] = row
         dead = set()
-        for track_index in unmatched_tracks:
+        for track_index in unmatched_tracks.tolist():
             tracklet = self._tracklets[track_index]
             tracklet.offset_lidar = predicted[track_index, 0:3] - tracklet.box_lidar[0:3]
             tracklet.box_lidar = predicted[track_index].copy()
             tracklet.misses += 1
             if not tracklet.confirmed or tracklet.misses > self.max_mis:
-                dead.add(int(track_index))
-        self._tracklets = [t for i, t in enumerate(self._tracklets) if i not in dead]
-        for det_row in unmatched_dets:
+                dead.add(track_index)
+        if dead:
+            self._tracklets = [t for i, t in enumerate(self._tracklets) if i not in dead]
+        for row in unmatched_dets.tolist():
             tracklet = _Tracklet(
                 track_id=self._next_id,
-                box_lidar=dets.boxes_lidar[det_row].copy(),
-                score=float(dets.scores[det_row]),
-                category=dets.categories[det_row],
-                bbox_2d=dets.bbox_2d[det_row].copy(),
-                alpha=float(dets.alpha[det_row]),
+                box_lidar=det_boxes[row],
+                score=scores[row],
+                category=dets.categories[row],
+                bbox_2d=det_bbox[row],
+                alpha=alphas[row],
                 confirmed=self.min_det <= 1,
                 obs_frames=[self._frame],
-                obs_yaws=[float(dets.boxes_lidar[det_row, 6])],
+                obs_yaws=[yaws[row]],
             )
             self._next_id += 1
             self._tracklets.append(tracklet)
-            matched_det[tracklet.track_id] = int(det_row)
+            matched_det[tracklet.track_id] = row
         return matched_det
 
     def _output(self, matched_det: dict[int, int], det_index: np.ndarray) -> FrameTracklets:

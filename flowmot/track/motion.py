@@ -10,13 +10,16 @@ over the tracklet's observed headings.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 
 HALF_PI = np.pi / 2
 
 
 _CELL = 1.0  # [m] smallest cell of the search grid
-_GRID_CELLS = 512  # at most this many cells along an axis (coarser cells beyond)
+_GRID_CELLS = 128  # at most this many cells along an axis (coarser cells beyond)
 
 
 def box_point_pairs(
@@ -32,7 +35,7 @@ def box_point_pairs(
     Why not ``points_in_boxes``: it tests all ``P x T`` pairs, ~3 ms a frame
     for 20k points and 30 boxes. Here each box's bounding square is
     rasterised into a coarse bird's-eye grid over the boxes' extent (cells
-    of 1 m, coarser if the boxes spread over more than 512 cells); each
+    of 1 m, coarser if the boxes spread over more than 128 m); each
     point looks up its cell and is tested only against the boxes listed
     there, all in one vectorised pass: cost ``O(P + candidate pairs)``.
 
@@ -69,12 +72,15 @@ def box_point_pairs(
     counts = np.bincount(pair_cell, minlength=int(shape[0] * shape[1]))
     starts = np.cumsum(counts) - counts
 
+    # cell of every point; truncation maps points up to one cell below the grid onto its
+    # first cell (the exact test rejects them), NaN/inf cast to a negative int: off the grid
+    inv = 1.0 / cell
     with np.errstate(invalid="ignore"):
-        ix = np.floor((points[:, 0] - origin[0]) / cell)
-        iy = np.floor((points[:, 1] - origin[1]) / cell)
-        on_grid = (ix >= 0) & (ix < shape[0]) & (iy >= 0) & (iy < shape[1])  # NaN: False
+        ix = ((points[:, 0] - origin[0]) * inv).astype(np.intp)
+        iy = ((points[:, 1] - origin[1]) * inv).astype(np.intp)
+    on_grid = (ix.view(np.uintp) < shape[0]) & (iy.view(np.uintp) < shape[1])
     point_ids = np.flatnonzero(on_grid)
-    point_cell = ix[point_ids].astype(np.int64) * shape[1] + iy[point_ids].astype(np.int64)
+    point_cell = ix[point_ids] * shape[1] + iy[point_ids]
     n_cand = counts[point_cell]
     hit = n_cand > 0
     point_ids, point_cell, n_cand = point_ids[hit], point_cell[hit], n_cand[hit]
@@ -85,14 +91,14 @@ def box_point_pairs(
     cand = np.repeat(point_ids, n_cand)
     cand_box = pair_box[np.repeat(starts[point_cell], n_cand) + offsets]
 
-    xyz = points[cand, :3]
-    cos, sin = np.cos(boxes[:, 6])[cand_box], np.sin(boxes[:, 6])[cand_box]
-    dx = xyz[:, 0] - boxes[cand_box, 0]
-    dy = xyz[:, 1] - boxes[cand_box, 1]
-    half_l, half_w, half_h = (boxes[:, 3:6] / 2).T
-    inside = np.abs(cos * dx + sin * dy) <= half_l[cand_box]
-    inside &= np.abs(cos * dy - sin * dx) <= half_w[cand_box]
-    inside &= np.abs(xyz[:, 2] - boxes[cand_box, 2]) <= half_h[cand_box]
+    # two gathers (candidate points, per-box parameters), then column arithmetic
+    params = np.column_stack([boxes[:, 0:3], np.cos(boxes[:, 6]), np.sin(boxes[:, 6]),
+                              boxes[:, 3:6] / 2])[cand_box]
+    d = points[cand, 0:3] - params[:, 0:3]
+    cos, sin = params[:, 3], params[:, 4]
+    inside = np.abs(cos * d[:, 0] + sin * d[:, 1]) <= params[:, 5]
+    inside &= np.abs(cos * d[:, 1] - sin * d[:, 0]) <= params[:, 6]
+    inside &= np.abs(d[:, 2]) <= params[:, 7]
     return cand_box[inside], cand[inside]
 
 
@@ -125,13 +131,13 @@ def mean_flow_in_boxes(
     n_boxes = len(np.asarray(boxes_prev_lidar).reshape(-1, 7))
     box_index, point_index = box_point_pairs(points_prev_lidar, boxes_prev_lidar)
     rows = np.asarray(flow)[point_index].astype(np.float64)
-    good = np.isfinite(rows).all(axis=1)
+    good = np.isfinite(rows.sum(axis=1))  # a NaN or inf anywhere in the row
     if not good.all():
         box_index, rows = box_index[good], rows[good]
     counts = np.bincount(box_index, minlength=n_boxes)
-    sums = np.zeros((n_boxes, 3))
-    for k in range(3):
-        sums[:, k] = np.bincount(box_index, weights=rows[:, k], minlength=n_boxes)
+    # one bincount over (box, axis) slots of the flattened rows
+    slots = (box_index[:, None] * 3 + np.arange(3)).ravel()
+    sums = np.bincount(slots, weights=rows.ravel(), minlength=3 * n_boxes).reshape(n_boxes, 3)
     offsets = sums / np.maximum(counts, 1)[:, None]
     return offsets, counts.astype(np.int64)
 
@@ -147,21 +153,21 @@ def half_turn_difference(to_angle: np.ndarray | float, from_angle: np.ndarray | 
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
-def yaw_rate(frames: np.ndarray, yaws: np.ndarray) -> float:
+def yaw_rate(frames: Sequence[int], yaws: Sequence[float]) -> float:
     """Constant angular velocity (radians per frame step) from observed headings.
 
     The rate is the total heading change over the observations divided by the
     number of frame steps they span, each consecutive change taken modulo pi
     (see :func:`half_turn_difference`). With fewer than two observations the
-    rate is 0.
+    rate is 0. Plain floats: it runs once per match on a handful of values.
 
     Args:
-        frames: ``(K,)`` increasing frame counters of the observations.
-        yaws: ``(K,)`` observed headings (radians).
+        frames: ``K`` increasing frame counters of the observations.
+        yaws: ``K`` observed headings (radians).
     """
-    frames = np.asarray(frames, dtype=np.float64)
-    yaws = np.asarray(yaws, dtype=np.float64)
     if len(frames) < 2 or frames[-1] <= frames[0]:
         return 0.0
-    total = float(np.sum(half_turn_difference(yaws[1:], yaws[:-1])))
+    total = 0.0
+    for before, after in zip(yaws[:-1], yaws[1:], strict=True):
+        total += (after - before + HALF_PI) % math.pi - HALF_PI
     return total / float(frames[-1] - frames[0])
