@@ -150,7 +150,7 @@ class FlowMOTTracker:
             flow = self.estimator.estimate(prev[:, :3], points_now[:, :3])
             flow_seconds = time.perf_counter() - flow_start
         if flow is not None:
-            flow = np.asarray(flow, dtype=np.float64)
+            flow = np.asarray(flow)  # float32 from estimators is fine: means are taken in float64
             if prev is None:
                 flow = None  # no previous points to attach it to (first frame)
             elif flow.shape != (len(prev), 3):

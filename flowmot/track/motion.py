@@ -112,6 +112,15 @@ def points_in_each_box(points_lidar: np.ndarray, boxes_lidar: np.ndarray) -> lis
     return [point_index[bounds[i] : bounds[i + 1]] for i in range(n_boxes)]
 
 
+def _sum_by_box(box_index: np.ndarray, rows: np.ndarray, n_boxes: int):
+    """Per-box sums ``(T, 3)`` of ``rows`` and counts ``(T,)`` (bincounts on contiguous axes)."""
+    counts = np.bincount(box_index, minlength=n_boxes)
+    by_axis = np.ascontiguousarray(rows.T, dtype=np.float64)
+    sums = np.stack([np.bincount(box_index, weights=by_axis[k], minlength=n_boxes)
+                     for k in range(3)], axis=1)
+    return sums.reshape(n_boxes, 3), counts
+
+
 def mean_flow_in_boxes(
     points_prev_lidar: np.ndarray, flow: np.ndarray, boxes_prev_lidar: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -130,14 +139,11 @@ def mean_flow_in_boxes(
     """
     n_boxes = len(np.asarray(boxes_prev_lidar).reshape(-1, 7))
     box_index, point_index = box_point_pairs(points_prev_lidar, boxes_prev_lidar)
-    rows = np.asarray(flow)[point_index].astype(np.float64)
-    good = np.isfinite(rows.sum(axis=1))  # a NaN or inf anywhere in the row
-    if not good.all():
-        box_index, rows = box_index[good], rows[good]
-    counts = np.bincount(box_index, minlength=n_boxes)
-    # one bincount over (box, axis) slots of the flattened rows
-    slots = (box_index[:, None] * 3 + np.arange(3)).ravel()
-    sums = np.bincount(slots, weights=rows.ravel(), minlength=3 * n_boxes).reshape(n_boxes, 3)
+    rows = np.asarray(flow)[point_index]
+    sums, counts = _sum_by_box(box_index, rows, n_boxes)
+    if not np.isfinite(sums).all():  # rare: drop the points whose flow is NaN/inf, sum again
+        good = np.isfinite(rows.sum(axis=1))
+        sums, counts = _sum_by_box(box_index[good], rows[good], n_boxes)
     offsets = sums / np.maximum(counts, 1)[:, None]
     return offsets, counts.astype(np.int64)
 
