@@ -76,12 +76,16 @@ def test_orientation_correction_properties(pred, obs):
     assert abs(turns - round(turns)) < 1e-9
 
 
-def test_perfect_detections_constant_velocity_zero_switches():
+@pytest.mark.parametrize("turning", [False, True])
+def test_perfect_detections_zero_switches(turning):
     starts = [(10.0, 0.0, 0.0), (20.0, 6.0, np.pi / 2), (15.0, -8.0, -2.5)]
-    scn = moving_objects(25, starts, speeds=[1.5, 1.0, 0.8])
-    mapping = gt_to_track(scn, run(AB3DMOTTracker(), scn, flow="none"))
+    rates = [0.08, -0.1, 0.05] if turning else None
+    scn = moving_objects(25, starts, speeds=[1.5, 1.0, 0.8], yaw_rates=rates)
+    outputs = run(AB3DMOTTracker(), scn, flow="none")
+    mapping = gt_to_track(scn, outputs)
     assert id_switches(mapping) == 0
     assert all(set(m) == {0, 1, 2} for m in mapping)
+    assert all((out.detection_index >= 0).all() for out in outputs)
 
 
 @pytest.mark.parametrize("gap, kept", [(1, True), (2, False)])

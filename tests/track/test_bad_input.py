@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flowmot.track import AB3DMOTTracker, FlowMOTTracker, FrameDetections
 from tests.track.scenarios import moving_objects
@@ -78,3 +80,31 @@ def test_nan_points_and_flow_are_ignored():
         out = tracker.update(FrameDetections.from_boxes(scn.boxes[f]), points=points, flow=flow)
         assert _finite(out)
     assert out.track_ids.tolist() == [1] and tracker.flow_points_used > 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_random_streams_keep_the_output_invariants(seed):
+    """Random births, deaths, jitter, misses, NaN rows: ids unique, boxes finite, rows mapped."""
+    rng = np.random.default_rng(seed)
+    trackers = [FlowMOTTracker(), AB3DMOTTracker()]
+    objects = rng.uniform([0, -20, -np.pi], [60, 20, np.pi], (6, 3))
+    for f in range(15):
+        objects[:, :2] += rng.normal(0, 1.0, (6, 2))
+        shown = objects[rng.random(6) < 0.8]
+        boxes = np.c_[shown[:, :2], np.zeros(len(shown)), np.tile([4, 1.8, 1.5], (len(shown), 1)),
+                      shown[:, 2]]
+        if f % 5 == 2 and len(boxes):
+            boxes[0, 0] = np.nan
+        dets = FrameDetections.from_boxes(boxes, scores=rng.random(len(boxes)))
+        points = rng.uniform(-5, 60, (200, 3)) if f % 4 else None
+        flow = rng.normal(0, 1, (200, 3)) if f % 4 and (f - 1) % 4 else None
+        for tracker in trackers:
+            out = tracker.update(dets, points=points, flow=flow)
+            assert len(set(out.track_ids.tolist())) == len(out) and _finite(out)
+            matched = out.detection_index >= 0
+            assert (out.detection_index < len(dets)).all()
+            assert np.isfinite(dets.boxes_lidar[out.detection_index[matched]]).all()
+            if isinstance(tracker, FlowMOTTracker):  # matched tracklets carry the detection's box
+                np.testing.assert_array_equal(out.boxes_lidar[matched],
+                                              dets.boxes_lidar[out.detection_index[matched]])
