@@ -95,7 +95,8 @@ def main() -> None:
         results[name] = (args.frames / best_wall, args.frames / best_cpu)
         extra = ""
         if isinstance(tracker, FlowMOTTracker):
-            extra = f", flow offsets {tracker.flow_points_used}, fallback {tracker.fallback_used}"
+            extra = (f", predicted from flow {tracker.flow_predictions}, "
+                     f"by fallback {tracker.fallback_predictions}")
         print(f"{name:8s} {results[name][0]:7.1f} frames/s wall, {results[name][1]:7.1f} "
               f"frames/s CPU ({1e3 * best_wall / args.frames:.2f} ms/frame wall, "
               f"{outputs / args.frames:.1f} tracklets out/frame{extra})")

@@ -245,9 +245,10 @@ def run(args: argparse.Namespace) -> int:
                 "rows": len(rows), "tracks": int(len(set(rows.track_id.tolist()))),
                 "invalid_detections_dropped": invalid, "missing_velodyne": missing_bins,
             }
-            if hasattr(tracker, "flow_points_used"):
-                record["sequences"][seq]["predictions_from_flow"] = tracker.flow_points_used
-                record["sequences"][seq]["predictions_by_fallback"] = tracker.fallback_used
+            if hasattr(tracker, "flow_predictions"):
+                record["sequences"][seq]["predictions_from_flow"] = tracker.flow_predictions
+                record["sequences"][seq]["predictions_by_fallback"] = (
+                    tracker.fallback_predictions)
         _publish(staging, args.out / "data")
     finally:
         progress.close()

@@ -113,8 +113,8 @@ class FlowMOTTracker:
         self._points_prev: np.ndarray | None = None
         self._frame = 0
         self._next_id = 1
-        self.flow_points_used = 0  # tracklets predicted from flow, over the run
-        self.fallback_used = 0  # tracklets predicted by the fallback, over the run
+        self.flow_predictions = 0  # tracklets predicted from flow, over the run
+        self.fallback_predictions = 0  # tracklets predicted by the fallback, over the run
 
     def update(
         self,
@@ -136,13 +136,18 @@ class FlowMOTTracker:
             The tracklets output for this frame (see the module's output rule).
 
         Raises:
-            InputError: ``flow`` does not have one row per previous point.
+            InputError: ``points`` is not ``(N, >=3)``, or ``flow`` does not
+                have one row per previous point.
         """
         start = time.perf_counter()
         flow_seconds = 0.0
         self._frame += 1
         dets, det_index = detections.sanitized()
         points_now = None if points is None else np.asarray(points, dtype=np.float64)
+        if points_now is not None and (points_now.ndim != 2 or points_now.shape[1] < 3):
+            if points_now.size:
+                raise InputError(f"points: expected an (N, >=3) array, got {points_now.shape}")
+            points_now = np.zeros((0, 3))
         prev = self._points_prev
         if flow is None and self.estimator is not None and prev is not None and len(prev) \
                 and points_now is not None and len(points_now) and self._tracklets:
@@ -182,10 +187,10 @@ class FlowMOTTracker:
             mean_flow, counts = mean_flow_in_boxes(points_prev, flow, boxes)
             use_flow = counts >= self.min_points
             translation[use_flow] = mean_flow[use_flow]
-            self.flow_points_used += int(use_flow.sum())
-            self.fallback_used += int((~use_flow).sum())
+            self.flow_predictions += int(use_flow.sum())
+            self.fallback_predictions += int((~use_flow).sum())
         else:
-            self.fallback_used += len(boxes)
+            self.fallback_predictions += len(boxes)
         predicted = boxes.copy()
         predicted[:, 0:3] += translation
         # one step from the box's frame (t-1) to this one

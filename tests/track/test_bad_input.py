@@ -64,7 +64,7 @@ def test_detections_far_outside_the_cloud_use_the_fallback():
                              points=points, flow=flow)
         assert _finite(out)
     assert out.track_ids.tolist() == [1]
-    assert tracker.flow_points_used == 0
+    assert tracker.flow_predictions == 0
 
 
 def test_nan_points_and_flow_are_ignored():
@@ -79,7 +79,7 @@ def test_nan_points_and_flow_are_ignored():
             flow[::5] = np.nan
         out = tracker.update(FrameDetections.from_boxes(scn.boxes[f]), points=points, flow=flow)
         assert _finite(out)
-    assert out.track_ids.tolist() == [1] and tracker.flow_points_used > 0
+    assert out.track_ids.tolist() == [1] and tracker.flow_predictions > 0
 
 
 @settings(max_examples=30, deadline=None)

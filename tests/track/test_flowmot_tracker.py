@@ -83,7 +83,7 @@ def test_fallback_uses_last_offset_when_box_is_empty():
     outputs = run(tracker, scn, flow="none", drop=drop)
     for f in (9, 10):
         np.testing.assert_allclose(outputs[f].boxes_lidar[0, :3], scn.boxes[f][0, :3], atol=1e-9)
-    assert tracker.flow_points_used == 0 and tracker.fallback_used > 0
+    assert tracker.flow_predictions == 0 and tracker.fallback_predictions > 0
 
 
 def test_estimator_is_called_and_timed_apart():
