@@ -155,6 +155,7 @@ class AB3DMOTTracker:
         matched = np.full(len(self._ids), -1, dtype=np.int64)
         if len(tracks):
             z = boxes_to_measurements(dets.boxes_lidar[rows])
+            z[:, 3] = wrap_angle(z[:, 3])  # the correction compares wrapped headings
             x_m = self._x[tracks]
             x_m[:, 3] = correct_orientation(x_m[:, 3], z[:, 3])
             x_m, p_m = kalman.update(x_m, self._p[tracks], z)

@@ -142,3 +142,14 @@ def test_fast_object_is_lost_at_first_association():
     scn = moving_objects(10, [(5.0, 0.0, 0.1)], speeds=[6.0])
     outputs = run(AB3DMOTTracker(), scn, flow="none")
     assert all(len(out) == 0 for out in outputs[3:])
+
+
+def test_unwrapped_detection_heading_does_not_spin_the_filter():
+    tracker = AB3DMOTTracker()
+    box = np.array([10.0, 0, 0, 4, 2, 1.5, 0.2])
+    for k in range(5):
+        yaw = 0.2 + (2 * np.pi if k % 2 else 0.0) + (np.pi if k == 3 else 0.0)
+        out = tracker.update(FrameDetections.from_boxes(box + [0, 0, 0, 0, 0, 0, yaw - 0.2]))
+    # headings 0.2, 0.2 + 2pi, 0.2 + pi (flipped) are one orientation: the state stays at 0.2
+    assert abs(float(out.boxes_lidar[0, 6]) - 0.2) < 1e-6 or \
+        abs(abs(float(out.boxes_lidar[0, 6]) - 0.2) - np.pi) < 1e-6
