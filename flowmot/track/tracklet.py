@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flowmot.boxes import wrap_angle
 from flowmot.errors import InputError
 
 NO_BBOX_2D = -1.0  # placeholder for an unknown 2D box corner (KITTI's convention)
@@ -107,7 +108,7 @@ class FrameDetections:
         )
 
     def sanitized(self) -> tuple[FrameDetections, np.ndarray]:
-        """Drop unusable rows (NaN/inf box or score, non-positive size).
+        """Drop unusable rows (NaN/inf box or score, non-positive size); wrap yaw to [-pi, pi).
 
         Non-finite 2D boxes and alphas are replaced by KITTI's placeholders
         rather than dropping the row, since trackers never read them.
@@ -117,9 +118,11 @@ class FrameDetections:
         """
         keep = np.flatnonzero(self.valid_mask())
         clean = self.select(keep)
+        boxes = clean.boxes_lidar.copy()
+        boxes[:, 6] = wrap_angle(boxes[:, 6])
         bbox = np.where(np.isfinite(clean.bbox_2d), clean.bbox_2d, NO_BBOX_2D)
         alpha = np.where(np.isfinite(clean.alpha), clean.alpha, NO_ALPHA)
-        return FrameDetections(clean.boxes_lidar, clean.scores, clean.categories, bbox, alpha), keep
+        return FrameDetections(boxes, clean.scores, clean.categories, bbox, alpha), keep
 
 
 @dataclass(frozen=True)

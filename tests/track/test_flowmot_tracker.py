@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from flowmot.boxes import wrap_angle
 from flowmot.errors import InputError
 from flowmot.track import FlowMOTTracker, FrameDetections
 from tests.track.scenarios import gt_to_track, id_switches, moving_objects, run
@@ -23,7 +24,9 @@ def test_perfect_detections_zero_switches_tracked_after_min_det(flow, turning):
     assert len({t for m in mapping for t in m.values()}) == len(STARTS)
     # matched tracklets take the detection's box exactly
     for f, out in enumerate(outputs):
-        np.testing.assert_allclose(out.boxes_lidar, scn.boxes[f][out.detection_index])
+        expected = scn.boxes[f][out.detection_index]
+        np.testing.assert_allclose(out.boxes_lidar[:, :6], expected[:, :6])
+        np.testing.assert_allclose(out.boxes_lidar[:, 6], wrap_angle(expected[:, 6]))
 
 
 def test_new_object_output_from_its_min_det_th_frame():
