@@ -93,12 +93,14 @@ def _flow_estimator(args: argparse.Namespace):
     try:
         from flowmot.flow import make_estimator
     except ImportError:
-        if args.flow != "zero":
+        try:
+            from flowmot.flow.estimators import make_estimator
+        except ImportError as error:
+            if args.flow == "zero":
+                return _ZeroFlow()
             from flowmot.errors import InputError
 
-            raise InputError(
-                f"--flow {args.flow} needs flowmot.flow, which is not installed") from None
-        return _ZeroFlow()
+            raise InputError(f"--flow {args.flow} needs flowmot.flow ({error})") from None
     return make_estimator(args.flow, checkpoint=args.checkpoint, device=args.device)
 
 

@@ -148,3 +148,15 @@ def test_nan_in_a_detection_file_names_file_and_line(tmp_path, capsys):
     assert _track(tmp_path, tmp_path / "out", "--flow", "zero") == 2
     assert f"{path}:2" in capsys.readouterr().err
     assert not (tmp_path / "out" / "data").exists()
+
+
+def test_nn_flow_from_flowmot_flow_is_cached_under_its_key(root, tmp_path):
+    pytest.importorskip("flowmot.flow.estimators")
+    path, _ = root
+    args = ["--flow", "nn", "--cache", str(tmp_path / "cache")]
+    assert _track(path, tmp_path / "a", *args) == 0
+    record = json.loads((tmp_path / "a" / "run.json").read_text())
+    assert record["config"]["flow_cache_key"] == "nn"
+    assert record["timing"]["flow_pairs_computed"] == 11
+    assert (tmp_path / "cache" / "nn" / "0000" / "000000_000001.npz").is_file()
+    assert record["sequences"]["0000"]["predictions_from_flow"] > 0
