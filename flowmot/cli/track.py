@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "*_<category>_* folder holding it)")
     parser.add_argument("--hz", type=float, default=10.0,
                         help="frame rate to track at (10 Hz data: 10, 5, 2.5, ...)")
+    parser.add_argument("--drop-frames", default="",
+                        help="comma-separated frame ids to drop from every sequence "
+                             "(simulated sensor drop-outs; applied after --hz)")
     parser.add_argument("--fov-margin", type=float, default=None,
                         help="degrees added to each side of the camera field of view "
                              "(default: flowmot.preprocess's)")
@@ -125,6 +128,24 @@ def _label_boxes(frame, calib):
     return boxes[ok], labels.track_id[ok]
 
 
+def _parse_frame_list(text: str) -> list[int]:
+    """``"177,178, 179"`` -> ``[177, 178, 179]``.
+
+    Raises:
+        InputError: an entry is not a non-negative integer.
+    """
+    from flowmot.errors import InputError
+
+    frames = []
+    for token in (t.strip() for t in text.split(",")):
+        if not token:
+            continue
+        if not token.isdigit():
+            raise InputError(f"--drop-frames: {token!r} is not a frame number")
+        frames.append(int(token))
+    return sorted(set(frames))
+
+
 def _git_hash() -> str | None:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
@@ -172,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
     det_names = ({seq: args.detections for seq in sequences} if args.detections
                  else detection_names(root, args.category, args.split, sequences))
     keep_every = kitti.keep_every_for_hz(args.hz)
+    drop = _parse_frame_list(args.drop_frames)
     uses_flow = args.tracker == "flowmot"
     estimator = _flow_estimator(args) if uses_flow else None
     margin = preprocess.DEFAULT_FOV_MARGIN_DEG if args.fov_margin is None else args.fov_margin
@@ -179,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
 
     readers = [kitti.KittiSequence(root, seq, detections=det_names[seq], load_points=False)
                for seq in sequences]
-    kept = {r.sequence: kitti.downsample_frames(r.frame_ids, keep_every) for r in readers}
+    kept = {r.sequence: kitti.downsample_frames(r.frame_ids, keep_every, drop) for r in readers}
     if uses_flow and args.flow == "oracle" and any(r.labels is None for r in readers):
         missing = next(r for r in readers if r.labels is None)
         raise InputError("--flow oracle needs ground-truth labels",
@@ -231,8 +253,10 @@ def run(args: argparse.Namespace) -> int:
                             None if frame.pose_world_lidar is None
                             else ego_motion(prev[2].pose_world_lidar, frame.pose_world_lidar))
                     flow = cache.flow(pair_estimator, seq, prev[0], frame_index, prev[1], points)
-                tracklets = tracker.update(
-                    detections, points=points, flow=flow if points is not None else None)
+                gap = frame_index - prev[0] if prev is not None else keep_every
+                tracklets = tracker.update(detections, points=points,
+                                           flow=flow if points is not None else None,
+                                           frame_gap=gap)
                 if len(tracklets):
                     parts.append(_frame_rows(kitti, tracklets, frame_index, reader.calib))
                 prev = (frame_index, points, frame)
@@ -260,7 +284,8 @@ def run(args: argparse.Namespace) -> int:
         "data": str(root.resolve()), "split": args.split, "sequences": sequences,
         "category": args.category, "detections": sorted(set(det_names.values())),
         "hz": args.hz,
-        "keep_every": keep_every, "tracker": tracker_config or {"tracker": args.tracker},
+        "keep_every": keep_every, "drop_frames": drop,
+        "tracker": tracker_config or {"tracker": args.tracker},
         "flow": args.flow if uses_flow else None,
         "flow_cache_key": getattr(estimator, "cache_key", "oracle-boxes-v1" if uses_flow
                                   and args.flow == "oracle" else None),

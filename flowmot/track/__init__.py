@@ -33,7 +33,8 @@ def make_tracker(name: str, estimator=None, keep_every: int = 1):
     Args:
         name: tracker name.
         estimator: scene-flow estimator for FlowMOT (ignored by AB3DMOT).
-        keep_every: 10 Hz frames per kept frame; only ``ab3dmot-dt`` uses it.
+        keep_every: source frames per kept frame; only ``ab3dmot-dt`` uses it (as its
+            step when ``update`` is not told ``frame_gap``).
     """
     from flowmot.errors import InputError
 
@@ -42,5 +43,5 @@ def make_tracker(name: str, estimator=None, keep_every: int = 1):
     if name == "ab3dmot":
         return AB3DMOTTracker()
     if name == "ab3dmot-dt":
-        return AB3DMOTTracker(frame_dt=float(keep_every))
+        return AB3DMOTTracker(frame_dt=float(keep_every), told_frame_gap=True)
     raise InputError(f"unknown tracker {name!r} (choose flowmot, ab3dmot, ab3dmot-dt)")

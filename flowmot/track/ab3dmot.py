@@ -19,9 +19,12 @@ We run it in the LiDAR frame instead of KITTI's camera frame: the filter is
 linear and frame-agnostic, and the orientation correction only compares
 headings, so this changes nothing but the I/O.
 
-``AB3DMOTTracker(frame_dt=2.0)`` is the *told-Δt* variant (CLI
-``--tracker ab3dmot-dt``): its transition uses the real number of 10 Hz
-frame steps between updates. It is not part of the original.
+``AB3DMOTTracker(told_frame_gap=True)`` is the *told-Δt* variant (CLI
+``--tracker ab3dmot-dt``, not part of the original): its transition uses the
+real number of source frames since the previous update (``frame_gap``), so
+after a dropped frame it predicts two steps ahead. With a constant gap (plain
+5 Hz) it behaves almost like the original, since a unit-step filter just
+learns its velocity per update; it differs where gaps vary (frame drops).
 """
 
 from __future__ import annotations
@@ -90,8 +93,10 @@ class AB3DMOTTracker:
         max_age: a track dies once this many updates passed without a match.
         min_hits: matches (in total) before a track is output.
         iou_min: smallest 3D IoU accepted in association.
-        frame_dt: frame steps per update used by the motion model; 1 is the
-            original (never told the frame rate), 2 at 5 Hz gives the told-Δt variant.
+        frame_dt: frame steps per update of the motion model when no gap is
+            told; 1 is the original (never told the frame rate).
+        told_frame_gap: use ``update(..., frame_gap=k)`` as the time step
+            (the told-Δt variant); the original ignores it.
     """
 
     def __init__(
@@ -101,6 +106,7 @@ class AB3DMOTTracker:
         min_hits: int = 3,
         iou_min: float = 0.01,
         frame_dt: float = 1.0,
+        told_frame_gap: bool = False,
     ) -> None:
         if max_age < 1 or min_hits < 0 or not frame_dt > 0:
             raise InputError("AB3DMOTTracker: need max_age >= 1, min_hits >= 0, frame_dt > 0")
@@ -108,15 +114,17 @@ class AB3DMOTTracker:
         self.min_hits = int(min_hits)
         self.iou_min = float(iou_min)
         self.frame_dt = float(frame_dt)
+        self.told_frame_gap = bool(told_frame_gap)
         self._f = kalman.transition_matrix(self.frame_dt)
         self.timing = TrackerTiming()
         self.reset()
 
     def config(self) -> dict:
         """The parameters, for run records."""
-        name = "ab3dmot" if self.frame_dt == 1.0 else "ab3dmot-dt"
+        name = "ab3dmot-dt" if self.told_frame_gap or self.frame_dt != 1.0 else "ab3dmot"
         return {"tracker": name, "max_age": self.max_age, "min_hits": self.min_hits,
                 "iou_min": self.iou_min, "frame_dt": self.frame_dt,
+                "told_frame_gap": self.told_frame_gap,
                 "P0_diag": np.diag(kalman.P0).tolist(), "Q_diag": np.diag(kalman.Q).tolist(),
                 "R_diag": np.diag(kalman.R).tolist(), "ego_compensation": False}
 
@@ -139,14 +147,25 @@ class AB3DMOTTracker:
         detections: FrameDetections,
         points: np.ndarray | None = None,
         flow: np.ndarray | None = None,
+        frame_gap: int | None = None,
     ) -> FrameTracklets:
-        """Advance one frame. ``points`` and ``flow`` are accepted and ignored."""
-        del points, flow  # same signature as FlowMOTTracker; AB3DMOT uses boxes only
+        """Advance one frame.
+
+        ``points`` and ``flow`` are accepted and ignored (AB3DMOT uses boxes
+        only). ``frame_gap`` (source frames since the previous update) is used
+        only by the told-Δt variant.
+        """
+        del points, flow
         start = time.perf_counter()
         self._frame += 1
         dets, det_index = detections.sanitized()
 
-        self._x, self._p = kalman.predict(self._x, self._p, self._f)
+        transition = self._f
+        if self.told_frame_gap and frame_gap is not None and frame_gap != self.frame_dt:
+            if not frame_gap > 0:
+                raise InputError(f"frame_gap must be positive, got {frame_gap}")
+            transition = kalman.transition_matrix(float(frame_gap))
+        self._x, self._p = kalman.predict(self._x, self._p, transition)
         self._x[:, 3] = wrap_angle(self._x[:, 3])
         self._since_update += 1
 

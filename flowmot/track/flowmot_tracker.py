@@ -121,6 +121,7 @@ class FlowMOTTracker:
         detections: FrameDetections,
         points: np.ndarray | None = None,
         flow: np.ndarray | None = None,
+        frame_gap: int | None = None,
     ) -> FrameTracklets:
         """Advance one frame.
 
@@ -131,6 +132,8 @@ class FlowMOTTracker:
             flow: ``(N_prev, 3)`` scene flow of the previous call's ``points``
                 into this frame; if ``None`` it is estimated with
                 ``estimator`` when there is one and both clouds are non-empty.
+            frame_gap: accepted for a uniform interface and ignored: FlowMOT
+                is never told time; the flow of the actual frame pair carries it.
 
         Returns:
             The tracklets output for this frame (see the module's output rule).
@@ -139,6 +142,7 @@ class FlowMOTTracker:
             InputError: ``points`` is not ``(N, >=3)``, or ``flow`` does not
                 have one row per previous point.
         """
+        del frame_gap
         start = time.perf_counter()
         flow_seconds = 0.0
         self._frame += 1

@@ -153,3 +153,17 @@ def test_unwrapped_detection_heading_does_not_spin_the_filter():
     # headings 0.2, 0.2 + 2pi, 0.2 + pi (flipped) are one orientation: the state stays at 0.2
     assert abs(float(out.boxes_lidar[0, 6]) - 0.2) < 1e-6 or \
         abs(abs(float(out.boxes_lidar[0, 6]) - 0.2) - np.pi) < 1e-6
+
+
+def test_told_variant_steps_over_a_dropped_frame():
+    # 1 m a frame; after frame 9 one frame is dropped: the told variant predicts 2 m ahead
+    predictions = {}
+    for told in (False, True):
+        tracker = AB3DMOTTracker(told_frame_gap=told)
+        box = np.array([10.0, 0, 0, 4, 2, 1.5, 0])
+        for k in range(10):
+            tracker.update(FrameDetections.from_boxes(box + [k, 0, 0, 0, 0, 0, 0]), frame_gap=1)
+        coast = tracker.update(FrameDetections.empty(), frame_gap=2)
+        predictions[told] = float(coast.boxes_lidar[0, 0])
+    assert abs(predictions[True] - 21.0) < 0.05
+    assert abs(predictions[False] - 20.0) < 0.05

@@ -94,6 +94,22 @@ def test_5hz_keeps_even_frames_and_second_run_hits_the_cache(root, tmp_path):
     assert set(rows.frame.tolist()) <= set(range(0, 12, 2))
 
 
+def test_drop_frames_are_left_out_and_recorded(root, tmp_path, capsys):
+    path, _ = root
+    for tracker in ("flowmot", "ab3dmot-dt"):
+        out = tmp_path / tracker
+        assert _track(path, out, "--flow", "zero", "--tracker", tracker,
+                      "--drop-frames", "4, 5,30") == 0
+        record = json.loads((out / "run.json").read_text())
+        assert record["kept_frames"]["0000"] == [0, 1, 2, 3, 6, 7, 8, 9, 10, 11]
+        assert record["config"]["drop_frames"] == [4, 5, 30]
+        rows = kitti.read_tracking(out / "data" / "0000.txt")
+        assert not set(rows.frame.tolist()) & {4, 5}
+        assert len(set(rows.track_id[rows.frame >= 6].tolist())) == 3
+    assert _track(path, tmp_path / "bad", "--flow", "zero", "--drop-frames", "4,x") == 2
+    assert "--drop-frames" in capsys.readouterr().err
+
+
 def test_bad_input_root_tracks_on(tmp_path):
     write_root(tmp_path / "r", {
         "0000": {"frames": 10, "skip_detection_frames": (4, 5), "empty_bin_frames": (6,),
