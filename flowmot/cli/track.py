@@ -19,6 +19,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 TRACKERS = ("flowmot", "ab3dmot", "ab3dmot-dt")
@@ -174,14 +175,83 @@ def _frame_rows(kitti, tracklets, frame_index: int, calib):
     )
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class _Settings:
+    category: str
+    tracker: str
+    flow: str | None  # None: the tracker takes no flow
+    estimator: object
+    cache: object
+    keep_every: int
+    fov_margin_deg: float
+
+
+def _track_sequence(reader, frame_ids: list[int], settings: _Settings, totals: dict, tick):
+    """Track one sequence's kept frames; returns its rows, its run.json summary, the tracker."""
     import numpy as np
+
+    from flowmot import kitti, preprocess
+    from flowmot.track import BoxOracleFlow, FrameDetections, ego_motion, make_tracker
+
+    tracker = make_tracker(settings.tracker, keep_every=settings.keep_every)
+    half_fov = preprocess.camera_half_fov_deg(reader.calib)
+    parts, missing_bins, invalid = [], [], 0
+    prev = None  # (frame index, non-ground points, KittiFrame) of the previous kept frame
+    for frame_index in frame_ids:
+        start = time.perf_counter()
+        frame = reader[frame_index]
+        dets = frame.detections.of_type(settings.category)
+        detections = FrameDetections.from_boxes(
+            dets.boxes_lidar(reader.calib), dets.score, settings.category, dets.bbox, dets.alpha)
+        invalid += int((~detections.valid_mask()).sum())
+        points = flow = None
+        if settings.flow is not None:
+            path = reader.velodyne_path(frame_index)
+            if path.is_file():
+                points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
+            else:
+                missing_bins.append(frame_index)
+        totals["read_s"] += time.perf_counter() - start
+        if points is not None:
+            start = time.perf_counter()
+            points = points[preprocess.expanded_fov_mask(points, half_fov,
+                                                         settings.fov_margin_deg)]
+            points = points[~preprocess.ground_mask_ransac(points, seed=0)]
+            totals["preprocess_s"] += time.perf_counter() - start
+        if prev is not None and prev[1] is not None and points is not None \
+                and len(prev[1]) and len(points):
+            estimator = settings.estimator
+            if settings.flow == "oracle":
+                estimator = BoxOracleFlow(
+                    *_label_boxes(prev[2], reader.calib), *_label_boxes(frame, reader.calib),
+                    None if frame.pose_world_lidar is None
+                    else ego_motion(prev[2].pose_world_lidar, frame.pose_world_lidar))
+            flow = settings.cache.flow(estimator, reader.sequence, prev[0], frame_index,
+                                       prev[1], points)
+        gap = frame_index - prev[0] if prev is not None else settings.keep_every
+        tracklets = tracker.update(detections, points=points, flow=flow, frame_gap=gap)
+        if len(tracklets):
+            parts.append(_frame_rows(kitti, tracklets, frame_index, reader.calib))
+        prev = (frame_index, points, frame)
+        tick(1)
+    rows = kitti.TrackingRows.concat(parts) if parts else kitti.TrackingRows.empty(True)
+    summary = {
+        "frames_total": int(reader.n_frames), "frames_kept": len(frame_ids),
+        "rows": len(rows), "tracks": len(set(rows.track_id.tolist())),
+        "invalid_detections_dropped": invalid, "missing_velodyne": missing_bins,
+    }
+    if hasattr(tracker, "flow_predictions"):
+        summary["predictions_from_flow"] = tracker.flow_predictions
+        summary["predictions_by_fallback"] = tracker.fallback_predictions
+    return rows, summary, tracker
+
+
+def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from flowmot import kitti, preprocess
     from flowmot.cache import FlowCache
     from flowmot.errors import InputError
-    from flowmot.track import BoxOracleFlow, FrameDetections, ego_motion, make_tracker
 
     root = Path(args.data)
     if not root.is_dir():
@@ -214,67 +284,19 @@ def run(args: argparse.Namespace) -> int:
     tracker_config: dict = {}
     progress = tqdm(total=sum(len(v) for v in kept.values()), desc=f"track {args.tracker}",
                     unit="frame", disable=args.quiet)
+    settings = _Settings(args.category, args.tracker, args.flow if uses_flow else None,
+                         estimator, cache, keep_every, margin)
     try:
         for reader in readers:
             seq = reader.sequence
-            tracker = make_tracker(args.tracker, keep_every=keep_every)
-            tracker_config = tracker.config()
-            half_fov = preprocess.camera_half_fov_deg(reader.calib)
-            parts, missing_bins, invalid = [], [], 0
-            prev = None  # (frame index, non-ground points, KittiFrame)
-            for frame_index in kept[seq].tolist():
-                start = time.perf_counter()
-                frame = reader[frame_index]
-                dets = frame.detections.of_type(args.category)
-                detections = FrameDetections.from_boxes(
-                    dets.boxes_lidar(reader.calib), dets.score, args.category, dets.bbox,
-                    dets.alpha)
-                invalid += int((~detections.valid_mask()).sum())
-                points = flow = None
-                if uses_flow:
-                    path = reader.velodyne_path(frame_index)
-                    if path.is_file():
-                        points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
-                    else:
-                        missing_bins.append(frame_index)
-                totals["read_s"] += time.perf_counter() - start
-                if points is not None:
-                    start = time.perf_counter()
-                    points = points[preprocess.expanded_fov_mask(points, half_fov, margin)]
-                    points = points[~preprocess.ground_mask_ransac(points, seed=0)]
-                    totals["preprocess_s"] += time.perf_counter() - start
-                if prev is not None and prev[1] is not None and points is not None \
-                        and len(prev[1]) and len(points):
-                    pair_estimator = estimator
-                    if args.flow == "oracle":
-                        pair_estimator = BoxOracleFlow(
-                            *_label_boxes(prev[2], reader.calib),
-                            *_label_boxes(frame, reader.calib),
-                            None if frame.pose_world_lidar is None
-                            else ego_motion(prev[2].pose_world_lidar, frame.pose_world_lidar))
-                    flow = cache.flow(pair_estimator, seq, prev[0], frame_index, prev[1], points)
-                gap = frame_index - prev[0] if prev is not None else keep_every
-                tracklets = tracker.update(detections, points=points,
-                                           flow=flow if points is not None else None,
-                                           frame_gap=gap)
-                if len(tracklets):
-                    parts.append(_frame_rows(kitti, tracklets, frame_index, reader.calib))
-                prev = (frame_index, points, frame)
-                progress.update(1)
-            rows = kitti.TrackingRows.concat(parts) if parts else kitti.TrackingRows.empty(True)
+            rows, summary, tracker = _track_sequence(reader, kept[seq].tolist(), settings,
+                                                     totals, progress.update)
             kitti.write_tracking(staging / f"{seq}.txt", rows)
+            tracker_config = tracker.config()
             totals["frames"] += tracker.timing.frames
             totals["tracker_s"] += tracker.timing.tracker_s
             record["kept_frames"][seq] = kept[seq].tolist()
-            record["sequences"][seq] = {
-                "frames_total": int(reader.n_frames), "frames_kept": len(kept[seq]),
-                "rows": len(rows), "tracks": int(len(set(rows.track_id.tolist()))),
-                "invalid_detections_dropped": invalid, "missing_velodyne": missing_bins,
-            }
-            if hasattr(tracker, "flow_predictions"):
-                record["sequences"][seq]["predictions_from_flow"] = tracker.flow_predictions
-                record["sequences"][seq]["predictions_by_fallback"] = (
-                    tracker.fallback_predictions)
+            record["sequences"][seq] = summary
         _publish(staging, args.out / "data")
     finally:
         progress.close()
