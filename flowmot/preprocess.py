@@ -125,3 +125,19 @@ def ground_mask_ransac(
     signed = xyz[:, :3] @ plane[:3] + plane[3]
     with np.errstate(invalid="ignore"):
         return np.nan_to_num(signed, nan=np.inf) < inlier_distance
+
+
+def flow_input_points(
+    points_lidar: np.ndarray,
+    half_fov_deg: float = KITTI_HALF_FOV_DEG,
+    margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
+    seed: int = 0,
+) -> np.ndarray:
+    """The points FlowMOT estimates flow on: non-ground xyz inside the expanded field of view.
+
+    One function so that the tracker, the flow cache and the pictures all see
+    the same clouds (the cache checks a digest of them).
+    """
+    xyz = np.asarray(points_lidar, dtype=np.float64)[:, :3]
+    xyz = xyz[expanded_fov_mask(xyz, half_fov_deg, margin_deg)]
+    return xyz[~ground_mask_ransac(xyz, seed=seed)]

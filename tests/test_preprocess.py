@@ -9,6 +9,7 @@ from flowmot.preprocess import (
     camera_half_fov_deg,
     expanded_fov_mask,
     fit_ground_plane_ransac,
+    flow_input_points,
     ground_mask_ransac,
 )
 
@@ -69,3 +70,13 @@ def test_ground_mask_degenerate_inputs():
 def test_same_seed_same_labels():
     points, _ = make_scene(np.random.default_rng(9))
     assert (ground_mask_ransac(points, seed=4) == ground_mask_ransac(points, seed=4)).all()
+
+
+def test_flow_input_points_are_non_ground_in_the_expanded_view():
+    points, truth = make_scene(np.random.default_rng(2))
+    kept = flow_input_points(points, 41.2, 10.0)
+    azimuth = np.degrees(np.arctan2(kept[:, 1], kept[:, 0]))
+    assert np.all(np.abs(azimuth) <= 51.2)
+    assert len(kept) > 0
+    # Only object points survive: every kept point is at least 0.15 m above the ground.
+    assert np.all(kept[:, 2] > -1.73 + 0.15)

@@ -214,9 +214,7 @@ def _track_sequence(reader, frame_ids: list[int], settings: _Settings, totals: d
         totals["read_s"] += time.perf_counter() - start
         if points is not None:
             start = time.perf_counter()
-            points = points[preprocess.expanded_fov_mask(points, half_fov,
-                                                         settings.fov_margin_deg)]
-            points = points[~preprocess.ground_mask_ransac(points, seed=0)]
+            points = preprocess.flow_input_points(points, half_fov, settings.fov_margin_deg)
             totals["preprocess_s"] += time.perf_counter() - start
         if prev is not None and prev[1] is not None and points is not None \
                 and len(prev[1]) and len(points):
