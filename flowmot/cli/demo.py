@@ -1,15 +1,47 @@
-"""`flowmot demo`: not yet implemented."""
+"""`flowmot demo`: simulate, track with FlowMOT and AB3DMOT at 10 and 5 Hz, evaluate, draw."""
 
 from __future__ import annotations
 
 import argparse
-import sys
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("flowmot-demo"),
+        help="output folder (a fresh run-N subfolder if it is not empty)",
+    )
+    parser.add_argument("--env", default="highway", help="environment to simulate")
+    parser.add_argument("--sequences", type=int, default=2, help="simulated sequences")
+    parser.add_argument("--frames", type=int, default=40, help="frames per sequence at 10 Hz")
+    parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
+    parser.add_argument(
+        "--flow",
+        default="flownet3d",
+        help="FlowMOT's scene-flow estimator (flownet3d | nn | zero | oracle)",
+    )
+    parser.add_argument("--seed", type=int, default=0)
 
 
 def run(args: argparse.Namespace) -> int:
-    print("flowmot demo: not yet implemented", file=sys.stderr)
-    return 2
+    import time
+
+    from flowmot.experiments.demo import DemoConfig, format_table, run_demo
+
+    config = DemoConfig(
+        env=args.env,
+        sequences=args.sequences,
+        frames=args.frames,
+        lidar=args.lidar,
+        flow=args.flow,
+        seed=args.seed,
+    )
+    start = time.perf_counter()
+    run_dir, table = run_demo(args.out, config)
+    print()
+    print(format_table(table, config))
+    print(f"\npictures: {run_dir / 'pictures'}  (PNG frames and an animated GIF)")
+    print(f"everything in {run_dir}  ({time.perf_counter() - start:.0f} s)")
+    return 0
