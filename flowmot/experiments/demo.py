@@ -151,7 +151,7 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
         labels = reader.labels.at_frame(frame_id).without_dontcare().of_types(config.category)
         gt_boxes = labels.boxes_lidar(reader.calib)
         fig, axes = plt.subplots(1, 2, figsize=(12, 6.5))
-        for ax, (name, rows) in zip(axes, results.items()):
+        for ax, (name, rows) in zip(axes, results.items(), strict=True):
             tracks = rows.at_frame(frame_id)
             setup_bev_axes(
                 ax,
