@@ -84,7 +84,7 @@ class DetectorPreset:
 PRESETS: dict[str, DetectorPreset] = {
     "pointrcnn-like": DetectorPreset("pointrcnn-like"),
     "perfect": DetectorPreset(
-        "perfect", min_points=1, miss_floor=0.0, n_half={}, pos_sigma=(0.0, 0.0),
+        "perfect", min_points=5, miss_floor=0.0, n_half={}, pos_sigma=(0.0, 0.0),
         sparse_sigma=0.0, z_sigma=0.0, size_sigma=0.0, yaw_sigma=0.0, flip_prob=0.0,
         fp_rate=0.0, tp_score=(5.0, 9.0, 0.0), score_floor=-np.inf,
     ),

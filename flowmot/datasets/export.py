@@ -36,7 +36,12 @@ from flowmot.detect import DETECTED_CATEGORIES, SimulatedDetector, get_preset
 
 # Geodetic origin of every simulated sequence (Karlsruhe, where KITTI drove).
 ORIGIN_LAT_LON_ALT = (49.011, 8.4237, 112.0)
-MIN_LABEL_POINTS = 1  # objects with fewer LiDAR points are not labelled
+# What is labelled, as KITTI's annotations and AB3DMOT's PointRCNN detections cover it:
+# objects in the camera view, within 70 m (PointRCNN's KITTI range is x <= 70.4 m; KITTI
+# annotations beyond are rare), with at least 5 LiDAR points (a box needs a few points to
+# be placed; fewer and every LiDAR detector misses it). Detections keep the same range.
+LABEL_RANGE = 70.0  # [m] ground distance from the LiDAR
+MIN_LABEL_POINTS = 5
 IDLE = 1  # highway-env's IDLE meta-action (ignored by the autopilot ego)
 MAX_ATTEMPTS = 8  # episodes drawn per sequence before one whose ego crashes is kept
 
@@ -203,7 +208,8 @@ def _frame_labels(frame: int, info: dict[str, Any], calib: Any, ray_dirs: np.nda
 
     boxes, ids = info["boxes"], info["track_ids"]
     _, visible = in_camera_view(boxes, calib)
-    keep = visible & (info["num_points"] >= MIN_LABEL_POINTS)
+    near = np.linalg.norm(boxes[:, :2], axis=1) <= LABEL_RANGE
+    keep = visible & near & (info["num_points"] >= MIN_LABEL_POINTS)
     boxes, ids = boxes[keep], ids[keep]
     categories = [c for c, k in zip(info["categories"], keep, strict=True) if k]
     truncated, _ = truncation_levels(boxes, calib)
@@ -219,7 +225,7 @@ def _frame_labels(frame: int, info: dict[str, Any], calib: Any, ray_dirs: np.nda
 
 def _frame_detections(frame: int, info: dict[str, Any], calib: Any,
                       detector: SimulatedDetector, ground_z: float) -> Any:
-    """Simulated detections of one frame, kept where they appear in the camera view."""
+    """Simulated detections of one frame, kept in the camera view and the label range."""
     from flowmot import kitti
 
     scan = info["lidar"]
@@ -229,6 +235,7 @@ def _frame_detections(frame: int, info: dict[str, Any], calib: Any,
     if len(dets) == 0:
         return kitti.Detections.empty()
     _, visible = in_camera_view(dets.boxes, calib)
+    visible &= np.linalg.norm(dets.boxes[:, :2], axis=1) <= LABEL_RANGE
     categories = [c for c, v in zip(dets.categories, visible, strict=True) if v]
     return kitti.Detections.from_lidar_boxes(frame, categories, dets.boxes[visible],
                                              dets.scores[visible], calib)

@@ -2,8 +2,8 @@
 
 - **In view**: KITTI labels only objects seen by the left colour camera; an
   object is kept when its projected 3D box overlaps the image
-  (:func:`flowmot.kitti.image_boxes`) and at least ``min_points`` LiDAR points
-  fall on it (annotators label what the scan shows).
+  (:func:`flowmot.kitti.image_boxes`); the exporter also asks for a range and
+  a point count (:mod:`flowmot.datasets.export`).
 - **Truncation** (KITTI tracking: integer 0/1/2): the share of the box's
   volume, sampled on a 5x5x5 grid, that projects outside the image or lies
   behind the camera; < 5% -> 0, < 50% -> 1, else 2.

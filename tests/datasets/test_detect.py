@@ -22,7 +22,7 @@ def _objects(n: int, points: int, category: str = "Car"):
 
 def test_perfect_returns_the_truth_for_observed_objects():
     boxes, cats, npts = _objects(10, 50)
-    npts[3] = 0  # no LiDAR point: even a perfect detector cannot see it
+    npts[3] = 4  # under 5 LiDAR points: not labelled, and not detected even by "perfect"
     cats[5] = "Van"  # not a KITTI detection class
     out = SimulatedDetector("perfect", seed=0).detect(boxes, cats, npts, np.arange(100, 110))
     expected = [i for i in range(10) if i not in (3, 5)]
