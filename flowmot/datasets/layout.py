@@ -196,9 +196,12 @@ def _run_parallel(root: Path, todo: list[int], settings: SimulationSettings, wor
     import queue
     from concurrent.futures import ProcessPoolExecutor
 
-    manager = mp.Manager()
+    # spawn, not fork: forking a parent that already runs threads (torch, OpenMP, a notebook
+    # kernel) can deadlock the children; the workers re-import the project (~2 s each).
+    context = mp.get_context("spawn")
+    manager = context.Manager()
     counter = manager.Queue()
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context) as pool:
         futures = [pool.submit(_worker, str(root), i, settings, counter) for i in todo]
         pending = set(futures)
         while pending:
