@@ -77,7 +77,11 @@ def _int_if_integral(value: float) -> float | int:
 
 
 def lidar_spec_from_config(config: dict[str, Any]) -> lidar_sim.LidarSpec:
-    """The lidar_sim preset named in ``config`` (noise off when ``lidar_noise`` is False)."""
+    """The lidar_sim preset named in ``config``.
+
+    Raises:
+        InputError: an unknown preset (the message lists the valid ones).
+    """
     try:
         spec = lidar_sim.get_lidar_spec(config["lidar"])
     except lidar_sim.LidarSimError as error:
@@ -138,6 +142,9 @@ class LidarTrafficEnv(gym.Env):
         })
         self.world: TrafficWorld | None = None
         self._last: dict[str, Any] = {}
+        self._last_info: dict[str, Any] = {}
+        self._static_actors: tuple = ()
+        self._structures: tuple = ()
 
     # ----------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
