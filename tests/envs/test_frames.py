@@ -115,3 +115,49 @@ def test_lidar_frame_boxes_are_world_boxes_seen_from_the_sensor():
         np.testing.assert_allclose(centre, world[:3], atol=1e-9)
         yaw_world = np.arctan2(pose[1, 0], pose[0, 0]) + box[6]
         assert np.cos(yaw_world - world[6]) == pytest.approx(1.0)
+
+
+def test_simulation_frequency_property():
+    from hypothesis import given
+    from hypothesis import strategies as st
+
+    from envs.config import simulation_frequency
+
+    @given(st.sampled_from([0.5, 1, 2, 2.5, 3, 4, 5, 6, 7.5, 10, 12, 15, 20, 25, 30]))
+    def check(rate):
+        sim, substeps = simulation_frequency(rate, 10.0)
+        assert sim >= 10.0 - 1e-9 and int(sim // rate) == substeps
+        assert sim / rate == pytest.approx(substeps)
+        assert substeps == 1 or rate * (substeps - 1) < 10.0  # the smallest such multiple
+
+    check()
+
+
+def test_lidar_frame_matches_the_reference_formula():
+    """Reference §1: relative to the ego (xe, ye, he) in highway-env's plane,
+    x = cos(he) dx + sin(he) dy, y = -(-sin(he) dx + cos(he) dy), yaw = -(h - he)."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from flowmot.boxes import transform_boxes
+    from lidar_sim import sensor_pose
+
+    coord = st.floats(-500, 500)
+    angle = st.floats(-np.pi, np.pi)
+
+    @settings(max_examples=200, deadline=None)
+    @given(coord, coord, angle, coord, coord, angle)
+    def check(xe, ye, he, xv, yv, hv):
+        # world boxes as the env builds them (envs.traffic conversion), seen from the LiDAR
+        ex, ey = hw_to_world_xy(np.array([xe, ye]))
+        vx, vy = hw_to_world_xy(np.array([xv, yv]))
+        pose = sensor_pose(ex, ey, hw_to_world_yaw(he), 1.73)
+        box_world = np.array([[vx, vy, 0.8, 4.0, 1.8, 1.6, hw_to_world_yaw(hv)]])
+        box = transform_boxes(box_world, np.linalg.inv(pose))[0]
+        dx, dy = xv - xe, yv - ye
+        expected_x = np.cos(he) * dx + np.sin(he) * dy
+        expected_y = -(-np.sin(he) * dx + np.cos(he) * dy)
+        np.testing.assert_allclose(box[:2], [expected_x, expected_y], atol=1e-7)
+        assert np.cos(box[6] - (-(hv - he))) == pytest.approx(1.0, abs=1e-9)
+
+    check()
