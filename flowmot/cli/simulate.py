@@ -1,15 +1,79 @@
-"""`flowmot simulate`: not yet implemented."""
+"""``flowmot simulate``: highway-env traffic + ray-cast LiDAR -> a KITTI-layout root.
+
+Writes velodyne scans, calib, labels (camera view), oxts, scene-flow pairs,
+simulated detections and train/val splits (docs/simulation.md). Re-running
+the same command skips finished sequences; same flags and seed give the same
+bytes.
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
+import shlex
+
+ENVS = ("highway", "merge", "roundabout", "intersection", "two-way")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    parser.add_argument("--out", required=True, metavar="ROOT", help="output dataset folder")
+    parser.add_argument("--env", default="highway", metavar="NAME",
+                        help=f"scenario: {', '.join(ENVS)} (default highway)")
+    parser.add_argument("--sequences", type=int, default=4, help="number of sequences (4)")
+    parser.add_argument("--frames", type=int, default=100, help="frames per sequence (100)")
+    parser.add_argument("--hz", type=float, default=10.0,
+                        help="frame rate in Hz (10); the traffic simulation runs at the smallest "
+                             "integer multiple of it that is >= 10 Hz")
+    parser.add_argument("--speed-scale", type=float, default=1.0,
+                        help="multiplies traffic target speeds and lane speed limits (1.0)")
+    parser.add_argument("--lidar", default="hdl64e", help="lidar_sim preset (hdl64e)")
+    parser.add_argument("--detector", default="pointrcnn-like",
+                        help="simulated detector preset: pointrcnn-like, perfect, noisy")
+    parser.add_argument("--seed", type=int, default=0, help="master random seed (0)")
+    parser.add_argument("--val-fraction", type=float, default=0.5,
+                        help="share of sequences in the val split (0.5)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="parallel processes, one sequence each (1)")
+    parser.add_argument("--ego-speed", type=float, default=None, metavar="M/S",
+                        help="ego target speed in m/s (default: the scenario's, times "
+                             "--speed-scale); the IDM ego keeps to the lanes' speed limits, "
+                             "which --speed-scale scales")
+    parser.add_argument("--parked-density", type=float, default=None, metavar="FRACTION",
+                        help="share of roadside parking slots holding a parked car "
+                             "(default 0.35; 0 for none)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    print("flowmot simulate: not yet implemented", file=sys.stderr)
-    return 2
+    from flowmot.datasets import SimulationSettings, simulate_dataset
+
+    env_config = {}
+    if args.ego_speed is not None:
+        env_config["ego_speed"] = args.ego_speed
+    if args.parked_density is not None:
+        env_config["parked_density"] = args.parked_density
+    settings = SimulationSettings(
+        env=args.env, sequences=args.sequences, frames=args.frames, hz=args.hz,
+        speed_scale=args.speed_scale, lidar=args.lidar, detector=args.detector,
+        seed=args.seed, val_fraction=args.val_fraction, env_config=env_config,
+    )
+    command = canonical_command(args)
+    sequences = simulate_dataset(args.out, settings, workers=args.workers, command=command,
+                                 show_progress=not args.no_progress)
+    print(f"wrote {len(sequences)} sequences x {args.frames} frames to {args.out}")
+    return 0
+
+
+def canonical_command(args: argparse.Namespace) -> str:
+    """The command with every flag that shapes the output, in a fixed order, for the README.
+
+    ``--out`` is written as ``ROOT`` (the folder holding the README), and
+    ``--workers``/``--no-progress`` change nothing on disk, so the same
+    settings give the same bytes wherever and however they are run.
+    """
+    flags = [("--out", "ROOT"), ("--env", args.env), ("--sequences", args.sequences),
+             ("--frames", args.frames), ("--hz", args.hz), ("--speed-scale", args.speed_scale),
+             ("--lidar", args.lidar), ("--detector", args.detector), ("--seed", args.seed),
+             ("--val-fraction", args.val_fraction)]
+    flags += [(k, v) for k, v in (("--ego-speed", args.ego_speed),
+                                  ("--parked-density", args.parked_density)) if v is not None]
+    return "flowmot simulate " + " ".join(f"{k} {shlex.quote(str(v))}" for k, v in flags)
