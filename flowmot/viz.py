@@ -36,7 +36,7 @@ def draw_points(
     ax: Axes,
     points_lidar: np.ndarray,
     instance: np.ndarray | None = None,
-    size: float = 0.3,
+    size: float = 1.5,
 ) -> None:
     """Scatter points, grey for background (-1), coloured by instance id otherwise."""
     if len(points_lidar) == 0:

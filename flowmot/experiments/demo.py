@@ -118,7 +118,6 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
     from flowmot import kitti, preprocess
     from flowmot.boxes import points_in_boxes
     from flowmot.cache import FlowCache
-    from flowmot.flow import make_estimator
     from flowmot.viz import (
         draw_boxes,
         draw_flow,
@@ -139,7 +138,11 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
         )
         for name, (tracker, _) in METHODS.items()
     }
-    estimator = make_estimator(config.flow) if config.flow != "oracle" else None
+    estimator = None  # the per-pair oracle is not cached: no arrows for it
+    if config.flow != "oracle":
+        from flowmot.flow import make_estimator
+
+        estimator = make_estimator(config.flow)
     cache = FlowCache(root / "cache" / "scene_flow")
     half_fov = preprocess.camera_half_fov_deg(reader.calib)
     pictures = run / "pictures"
