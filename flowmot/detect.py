@@ -65,7 +65,7 @@ class DetectorPreset:
     min_points: int = 5
     miss_floor: float = 0.04
     n_half: dict[str, float] = field(
-        default_factory=lambda: {"Car": 30.0, "Pedestrian": 12.0, "Cyclist": 15.0}
+        default_factory=lambda: {"Car": 10.0, "Pedestrian": 5.0, "Cyclist": 6.0}
     )
     pos_sigma: tuple[float, float] = (0.08, 0.12)
     sparse_sigma: float = 0.6

@@ -44,14 +44,15 @@ def test_same_seed_same_detections_other_seed_differs():
 def test_miss_probability_grows_as_points_fall():
     preset = get_preset("pointrcnn-like")
     rates = []
-    for points in (6, 15, 40, 300):
+    for points in (6, 10, 40, 300):
         boxes, cats, npts = _objects(3000, points)
         det = SimulatedDetector(replace(preset, fp_rate=0.0, score_floor=-np.inf), seed=1)
         found = len(det.detect(boxes, cats, npts)) / 3000
-        expected = 1 - (preset.miss_floor + (1 - preset.miss_floor) * np.exp(-points / 30.0))
+        n_half = preset.n_half["Car"]
+        expected = 1 - (preset.miss_floor + (1 - preset.miss_floor) * np.exp(-points / n_half))
         assert found == pytest.approx(expected, abs=0.03)
         rates.append(found)
-    assert rates == sorted(rates) and rates[0] < 0.35 and rates[-1] > 0.9
+    assert rates == sorted(rates) and rates[0] < 0.5 and rates[-1] > 0.9
     boxes, cats, npts = _objects(100, preset.min_points - 1)
     quiet = SimulatedDetector(replace(preset, fp_rate=0.0), seed=0)
     assert len(quiet.detect(boxes, cats, npts)) == 0  # below min_points: never found
