@@ -19,15 +19,15 @@ run never leaves a half-written entry; an unreadable entry counts as a miss.
 from __future__ import annotations
 
 import hashlib
-import os
 import re
-import tempfile
 import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from flowmot.kitti.atomic import atomic_open
 
 
 def cloud_digest(pc1: np.ndarray, pc2: np.ndarray) -> str:
@@ -98,15 +98,8 @@ class FlowCache:
         if self.root is None:
             return
         path = self.path(cache_key, sequence, frame_a, frame_b)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        handle, temp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-        try:
-            with os.fdopen(handle, "wb") as stream:
-                np.savez(stream, flow=np.asarray(flow, dtype=np.float32), digest=np.str_(digest))
-            os.replace(temp, path)
-        except BaseException:
-            Path(temp).unlink(missing_ok=True)
-            raise
+        with atomic_open(path, "wb") as stream:
+            np.savez(stream, flow=np.asarray(flow, dtype=np.float32), digest=np.str_(digest))
 
     def flow(
         self, estimator, sequence: str, frame_a: int, frame_b: int,
