@@ -1,15 +1,45 @@
-"""`flowmot eval-flow`: not yet implemented."""
+"""`flowmot eval-flow`: EPE3D, Acc3DS, Acc3DR, Outliers of a scene-flow estimator."""
 
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    parser.add_argument("--data", required=True, help="root holding scene_flow/ (and splits/)")
+    parser.add_argument("--split", default="val")
+    parser.add_argument("--estimator", choices=["flownet3d", "nn", "zero", "oracle"],
+                        default="flownet3d")
+    parser.add_argument("--checkpoint", help="FlowNet3D checkpoint (default: the shipped one)")
+    parser.add_argument("--json", help="write the metrics to this JSON file")
+    parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    parser.add_argument("--n-points", type=int, default=6000,
+                        help="FlowNet3D: points sampled per frame (default 6000, as FlowMOT)")
+    parser.add_argument("--seed", type=int, default=0, help="FlowNet3D sampling seed")
+    parser.add_argument("--max-pairs", type=int, default=0, help="0: all pairs of the split")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
 
 
 def run(args: argparse.Namespace) -> int:
-    print("flowmot eval-flow: not yet implemented", file=sys.stderr)
-    return 2
+    import json
+    import os
+
+    import torch
+
+    from flowmot.flow.estimators import make_estimator
+    from flowmot.flow.evaluate import evaluate_estimator, format_table
+
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    est = make_estimator(args.estimator, args.checkpoint, device=args.device,
+                         n_points=args.n_points, seed=args.seed)
+    res = evaluate_estimator(est, args.data, args.split, max_pairs=args.max_pairs)
+    print(f"{res['pairs']} pairs of split '{args.split}' in {args.data}; "
+          f"{res['seconds_per_pair']:.3f} s per pair")
+    print(format_table([res]))
+    if args.json:
+        tmp = args.json + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(res, f, indent=2)
+        os.replace(tmp, args.json)
+    return 0

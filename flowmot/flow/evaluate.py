@@ -1,0 +1,59 @@
+"""Evaluate a scene-flow estimator over a root's pair files (used by ``flowmot eval-flow``).
+
+Each pair goes through FlowMOT's input preprocessing (:func:`flowmot.flow.data.prepare_pair`:
+expanded FoV, ground dropped), the estimator sees the remaining pc1/pc2, and metrics are
+pooled over those (non-ground, in-view) pc1 points, also split into moving and static.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from flowmot.flow.data import load_pair, pair_files, prepare_pair
+from flowmot.flow.estimators import Estimator, OracleEstimator
+from flowmot.flow.metrics import SplitMetrics
+
+
+def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val",
+                       max_pairs: int = 0, margin_deg: float = 10.0,
+                       progress: bool = True) -> dict:
+    """Metrics dict: DESIGN.md's flat keys (all points) plus "moving", "static", timing."""
+    files = pair_files(root, split)
+    if max_pairs > 0:
+        files = files[:max_pairs]
+    acc = SplitMetrics()
+    seconds = 0.0
+    for path in tqdm(files, desc=f"eval-flow {estimator.cache_key}", disable=not progress,
+                     leave=False):
+        item = prepare_pair(load_pair(path), margin_deg=margin_deg)
+        if isinstance(estimator, OracleEstimator):
+            estimator.provide(item.pc1, item.flow)
+        t0 = time.perf_counter()
+        pred = estimator.estimate(item.pc1, item.pc2)
+        seconds += time.perf_counter() - t0
+        acc.add(pred, item.flow, item.moving)
+    res = acc.as_dict()
+    out = {"estimator": estimator.cache_key.split("-")[0], "cache_key": estimator.cache_key,
+           "pairs": len(files), **{k: res["all"][k] for k in ("EPE3D", "Acc3DS", "Acc3DR",
+                                                                "Outliers")},
+           "points": res["all"]["points"], "moving": res["moving"], "static": res["static"],
+           "seconds_per_pair": seconds / max(1, len(files))}
+    return out
+
+
+def format_table(results: list[dict]) -> str:
+    """Human-readable table (EPE in metres, rates in percent) of one or more results."""
+    head = (f"{'estimator':<12}{'subset':<8}{'EPE3D[m]':>10}{'Acc3DS%':>9}{'Acc3DR%':>9}"
+            f"{'Outl.%':>8}{'points':>10}")
+    lines = [head, "-" * len(head)]
+    for r in results:
+        for subset, m in (("all", r), ("moving", r["moving"]), ("static", r["static"])):
+            if not m.get("points"):
+                continue
+            lines.append(f"{r['estimator']:<12}{subset:<8}{m['EPE3D']:>10.4f}"
+                         f"{100 * m['Acc3DS']:>9.2f}{100 * m['Acc3DR']:>9.2f}"
+                         f"{100 * m['Outliers']:>8.2f}{m['points']:>10d}")
+    return "\n".join(lines)

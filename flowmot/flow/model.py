@@ -1,0 +1,260 @@
+"""FlowNet3D (Liu, Qi, Guibas, CVPR 2019) as an ``nn.Module``, with its layer table as config.
+
+The default :class:`FlowNet3DConfig` is the published training model (set conv 1024/256 ->
+flow embedding -> set conv 64/16 -> three set upconv -> feature propagation -> head). With
+``in_features=3`` (colour, as on FlyingThings3D) it has 1,235,075 parameters, the published
+count. FlowMOT feeds xyz only (``in_features=0``). :func:`small_config` is the narrower,
+lighter variant that a CPU can train.
+
+Shapes: points are (B, N, 3) in any metric frame; both clouds are shifted by frame 1's mean
+inside :meth:`FlowNet3D.forward`, so callers pass raw LiDAR-frame coordinates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+
+import torch
+from torch import nn
+
+from flowmot.flow import ops
+from flowmot.flow.bn import bn_relu
+
+
+@dataclass(frozen=True)
+class SetConvSpec:
+    """One set-abstraction (set conv) layer: FPS to ``npoint``, ball query, shared MLP, max."""
+
+    npoint: int
+    radius: float
+    nsample: int
+    mlp: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class UpConvSpec:
+    """One set upconv layer: k-NN from the coarse set, MLP, max-pool, concat skip, MLP2."""
+
+    nsample: int
+    mlp: tuple[int, ...]
+    mlp2: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class FlowNet3DConfig:
+    """FlowNet3D layer table (defaults: the published ``model_concat_upsa`` layers)."""
+
+    in_features: int = 0
+    sa1: SetConvSpec = SetConvSpec(1024, 0.5, 16, (32, 32, 64))
+    sa2: SetConvSpec = SetConvSpec(256, 1.0, 16, (64, 64, 128))
+    fe_nsample: int = 64
+    fe_mlp: tuple[int, ...] = (128, 128, 128)
+    sa3: SetConvSpec = SetConvSpec(64, 2.0, 8, (128, 128, 256))
+    sa4: SetConvSpec = SetConvSpec(16, 4.0, 8, (256, 256, 512))
+    up1: UpConvSpec = UpConvSpec(8, (), (256, 256))
+    up2: UpConvSpec = UpConvSpec(8, (128, 128, 256), (256,))
+    up3: UpConvSpec = UpConvSpec(8, (128, 128, 256), (256,))
+    fp_mlp: tuple[int, ...] = (256, 256)
+    head_mlp: tuple[int, ...] = (128,)
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """Plain-dict form, stored in checkpoints."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FlowNet3DConfig:
+        """Inverse of :meth:`to_dict`; raises ``TypeError``/``KeyError`` on a foreign dict."""
+        d = dict(d)
+        for key in ("sa1", "sa2", "sa3", "sa4"):
+            s = dict(d[key])
+            d[key] = SetConvSpec(int(s["npoint"]), float(s["radius"]), int(s["nsample"]),
+                                 tuple(s["mlp"]))
+        for key in ("up1", "up2", "up3"):
+            s = dict(d[key])
+            d[key] = UpConvSpec(int(s["nsample"]), tuple(s["mlp"]), tuple(s["mlp2"]))
+        for key in ("fe_mlp", "fp_mlp", "head_mlp"):
+            d[key] = tuple(d[key])
+        return cls(**d)
+
+
+def small_config(width: float = 0.5, npoint_scale: float = 1.0) -> FlowNet3DConfig:
+    """The published table with MLPs ``width`` times as wide and ``npoint_scale`` as many points.
+
+    Radii and neighbour counts are unchanged, so the receptive fields stay metric.
+    """
+    base = FlowNet3DConfig()
+
+    def w(t: tuple[int, ...]) -> tuple[int, ...]:
+        return tuple(max(8, int(round(c * width))) for c in t)
+
+    def sa(s: SetConvSpec) -> SetConvSpec:
+        npoint = max(4, int(round(s.npoint * npoint_scale)))
+        return SetConvSpec(npoint, s.radius, s.nsample, w(s.mlp))
+
+    def up(u: UpConvSpec) -> UpConvSpec:
+        return UpConvSpec(u.nsample, w(u.mlp), w(u.mlp2))
+
+    return replace(base, sa1=sa(base.sa1), sa2=sa(base.sa2), sa3=sa(base.sa3), sa4=sa(base.sa4),
+                   fe_mlp=w(base.fe_mlp), up1=up(base.up1), up2=up(base.up2), up3=up(base.up3),
+                   fp_mlp=w(base.fp_mlp), head_mlp=w(base.head_mlp))
+
+
+class SharedMLP(nn.Module):
+    """Per-point Linear + BatchNorm + ReLU layers on the last axis (a 1x1 conv stack)."""
+
+    def __init__(self, c_in: int, widths: tuple[int, ...]):
+        super().__init__()
+        layers: list[nn.Module] = []
+        for c in widths:
+            layers += [nn.Linear(c_in, c), nn.BatchNorm1d(c), nn.ReLU(inplace=True)]
+            c_in = c
+        self.layers = nn.ModuleList(layers)
+        self.out_channels = c_in
+
+    def forward(self, x: torch.Tensor, skip_first_linear: bool = False) -> torch.Tensor:
+        """Apply the layers; with ``skip_first_linear`` the input is already the first
+        Linear's output (see :func:`_split_linear`)."""
+        shape = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        for i in range(0, len(self.layers), 3):
+            lin, bn = self.layers[i], self.layers[i + 1]
+            if not (skip_first_linear and i == 0):
+                x = lin(x)
+            x = bn_relu(x, bn)
+        return x.reshape(*shape, x.shape[-1])
+
+    def first_linear(self) -> nn.Linear:
+        return self.layers[0]
+
+
+def _split_linear(lin: nn.Linear, sizes: list[int]) -> list[torch.Tensor]:
+    """Column blocks of a Linear's weight, one per concatenated input part.
+
+    A shared MLP's first layer on a group ``[a[idx], b]`` equals ``(a W_a)[idx] + b W_b``:
+    applying the weight blocks per point *before* grouping is exact and avoids building the
+    wide (B, M, K, C) concatenation, the costliest tensor in FlowNet3D.
+    """
+    return list(torch.split(lin.weight, sizes, dim=1))
+
+
+class SetConv(nn.Module):
+    """Set abstraction: FPS centres, ball-query groups of (relative xyz, features), MLP, max."""
+
+    def __init__(self, spec: SetConvSpec, c_in: int):
+        super().__init__()
+        self.spec = spec
+        self.mlp = SharedMLP(c_in + 3, spec.mlp)
+
+    def forward(self, xyz: torch.Tensor, feat: torch.Tensor | None):
+        s = self.spec
+        centre_idx = ops.farthest_point_sample(xyz, s.npoint)
+        new_xyz = ops.gather_points(xyz, centre_idx)
+        idx = ops.ball_query(new_xyz, xyz, s.radius, s.nsample)
+        lin = self.mlp.first_linear()
+        if feat is None:
+            w_xyz = lin.weight
+            per_point = xyz @ w_xyz.t() + lin.bias
+        else:
+            w_xyz, w_feat = _split_linear(lin, [3, feat.shape[-1]])
+            per_point = xyz @ w_xyz.t() + feat @ w_feat.t() + lin.bias
+        pre = ops.group(per_point, idx) - (new_xyz @ w_xyz.t()).unsqueeze(2)
+        return new_xyz, self.mlp(pre, skip_first_linear=True).max(2).values
+
+
+class FlowEmbedding(nn.Module):
+    """For each frame-1 point: k-NN in frame 2, MLP on [f2, f1, p2 - p1], max-pool."""
+
+    def __init__(self, nsample: int, c_feat: int, widths: tuple[int, ...]):
+        super().__init__()
+        self.nsample = nsample
+        self.mlp = SharedMLP(2 * c_feat + 3, widths)
+
+    def forward(self, xyz1, feat1, xyz2, feat2):
+        _, idx = ops.knn(xyz1, xyz2, self.nsample)
+        lin = self.mlp.first_linear()
+        c = feat1.shape[-1]
+        w_f2, w_f1, w_xyz = _split_linear(lin, [c, c, 3])
+        per_point2 = feat2 @ w_f2.t() + xyz2 @ w_xyz.t()
+        per_point1 = feat1 @ w_f1.t() - xyz1 @ w_xyz.t() + lin.bias
+        pre = ops.group(per_point2, idx) + per_point1.unsqueeze(2)
+        return self.mlp(pre, skip_first_linear=True).max(2).values
+
+
+class SetUpConv(nn.Module):
+    """Set upconv: group coarse features by k-NN of the fine points, MLP, max, skip, MLP2."""
+
+    def __init__(self, spec: UpConvSpec, c_coarse: int, c_skip: int):
+        super().__init__()
+        self.nsample = spec.nsample
+        self.mlp = SharedMLP(c_coarse + 3, spec.mlp)
+        self.mlp2 = SharedMLP(self.mlp.out_channels + c_skip, spec.mlp2)
+
+    def forward(self, fine_xyz, coarse_xyz, coarse_feat, skip_feat):
+        _, idx = ops.knn(fine_xyz, coarse_xyz, self.nsample)
+        if not self.mlp.layers:
+            rel = ops.group(coarse_xyz, idx) - fine_xyz.unsqueeze(2)
+            x = torch.cat([ops.group(coarse_feat, idx), rel], -1).max(2).values
+        else:
+            lin = self.mlp.first_linear()
+            w_feat, w_xyz = _split_linear(lin, [coarse_feat.shape[-1], 3])
+            per_point = coarse_feat @ w_feat.t() + coarse_xyz @ w_xyz.t() + lin.bias
+            pre = ops.group(per_point, idx) - (fine_xyz @ w_xyz.t()).unsqueeze(2)
+            x = self.mlp(pre, skip_first_linear=True).max(2).values
+        return self.mlp2(torch.cat([x, skip_feat], -1))
+
+
+class FlowNet3D(nn.Module):
+    """FlowNet3D: ``forward(pos1 (B,N1,3), pos2 (B,N2,3)) -> flow (B,N1,3)``."""
+
+    def __init__(self, config: FlowNet3DConfig | None = None):
+        super().__init__()
+        cfg = config or FlowNet3DConfig()
+        self.config = cfg
+        c0 = cfg.in_features
+        self.sa1 = SetConv(cfg.sa1, c0)
+        c1 = cfg.sa1.mlp[-1]
+        self.sa2 = SetConv(cfg.sa2, c1)
+        c2 = cfg.sa2.mlp[-1]
+        self.fe = FlowEmbedding(cfg.fe_nsample, c2, cfg.fe_mlp)
+        cfe = cfg.fe_mlp[-1]
+        self.sa3 = SetConv(cfg.sa3, cfe)
+        c3 = cfg.sa3.mlp[-1]
+        self.sa4 = SetConv(cfg.sa4, c3)
+        c4 = cfg.sa4.mlp[-1]
+        self.up1 = SetUpConv(cfg.up1, c4, c3)
+        self.up2 = SetUpConv(cfg.up2, self.up1.mlp2.out_channels, c2 + cfe)
+        self.up3 = SetUpConv(cfg.up3, self.up2.mlp2.out_channels, c1)
+        self.fp = SharedMLP(self.up3.mlp2.out_channels + c0, cfg.fp_mlp)
+        self.head = SharedMLP(self.fp.out_channels, cfg.head_mlp)
+        self.out = nn.Linear(self.head.out_channels, 3)
+
+    def forward(
+        self,
+        pos1: torch.Tensor,
+        pos2: torch.Tensor,
+        feat1: torch.Tensor | None = None,
+        feat2: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Predict the scene flow of every ``pos1`` point (same frame and units as inputs)."""
+        centre = pos1.mean(1, keepdim=True)
+        p1, p2 = pos1 - centre, pos2 - centre
+        l1_xyz1, l1_f1 = self.sa1(p1, feat1)
+        l2_xyz1, l2_f1 = self.sa2(l1_xyz1, l1_f1)
+        l1_xyz2, l1_f2 = self.sa1(p2, feat2)
+        l2_xyz2, l2_f2 = self.sa2(l1_xyz2, l1_f2)
+        emb = self.fe(l2_xyz1, l2_f1, l2_xyz2, l2_f2)
+        l3_xyz, l3_f = self.sa3(l2_xyz1, emb)
+        l4_xyz, l4_f = self.sa4(l3_xyz, l3_f)
+        u3 = self.up1(l3_xyz, l4_xyz, l4_f, l3_f)
+        u2 = self.up2(l2_xyz1, l3_xyz, u3, torch.cat([l2_f1, emb], -1))
+        u1 = self.up3(l1_xyz1, l2_xyz1, u2, l1_f1)
+        x = ops.three_nn_interpolate(p1, l1_xyz1, u1)
+        if feat1 is not None:
+            x = torch.cat([x, feat1], -1)
+        return self.out(self.head(self.fp(x)))
+
+
+def count_parameters(model: nn.Module) -> int:
+    """Number of trainable parameters (weights, biases, BN gamma/beta)."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
