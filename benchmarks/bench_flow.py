@@ -1,0 +1,121 @@
+"""Speed of flowmot.flow: point ops (torch vs scipy), fused BN, FlowNet3D forward/training
+step, estimator per pair at 6000 + 6000 points, training throughput.
+
+Run: ``python benchmarks/bench_flow.py [--threads 2] [--skip-full-train] [--device cuda]``.
+Prints one line per figure; ratios come from the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from flowmot.flow import ops
+from flowmot.flow.bn import bn_relu
+from flowmot.flow.estimators import FlowNet3DEstimator, make_estimator
+from flowmot.flow.model import FlowNet3D, FlowNet3DConfig, small_config
+
+
+def best_of(fn, repeat: int = 3) -> float:
+    """Minimum wall time of ``repeat`` calls after one warm-up (seconds)."""
+    fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def lidar_like(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(3, 50, n)
+    a = rng.uniform(-0.9, 0.9, n)
+    return np.stack([r * np.cos(a), r * np.sin(a), rng.uniform(-1.5, 2, n)], 1).astype(np.float32)
+
+
+def bench_ops(dev: torch.device) -> None:
+    pts = torch.from_numpy(lidar_like(6000, 0))[None].to(dev)
+    q = pts[:, :1024]
+    for backend in (["kdtree", "dense"] if dev.type == "cpu" else ["dense"]):
+        t = best_of(lambda b=backend: ops.knn(q, pts, 16, backend=b))
+        print(f"knn 1024 queries in 6000, k=16, {backend:>6}: {1e3 * t:8.2f} ms")
+    q2, r2 = pts[:, :256], pts[:, :1024]
+    for backend in (["kdtree", "dense"] if dev.type == "cpu" else ["dense"]):
+        t = best_of(lambda b=backend: ops.knn(q2, r2, 64, backend=b))
+        print(f"knn 256 queries in 1024, k=64, {backend:>6}: {1e3 * t:8.2f} ms")
+    t_fps = best_of(lambda: ops.farthest_point_sample(pts, 1024))
+    print(f"FPS 6000 -> 1024 (default path, {dev.type}): {1e3 * t_fps:8.2f} ms")
+    t_fps_t = best_of(lambda: ops._fps_torch(pts, 1024), repeat=1)
+    print(f"FPS 6000 -> 1024 (torch loop): {1e3 * t_fps_t:8.2f} ms "
+          f"(ratio torch/default {t_fps_t / t_fps:.1f}x)")
+    if dev.type == "cpu":
+        x = torch.randn(16 * 256 * 64 // 4, 128, requires_grad=True)
+        bn = torch.nn.BatchNorm1d(128)
+        t_std = best_of(lambda: torch.relu(bn(x)).sum().backward(), repeat=2)
+        t_fused = best_of(lambda: bn_relu(x, bn).sum().backward(), repeat=2)
+        print(f"BN+ReLU fwd+bwd on ({x.shape[0]}, 128): torch {1e3 * t_std:.0f} ms, "
+              f"fused {1e3 * t_fused:.0f} ms ({t_std / t_fused:.1f}x)")
+
+
+def bench_model(dev: torch.device, skip_full_train: bool) -> None:
+    for name, cfg in (("full", FlowNet3DConfig()), ("small", small_config())):
+        model = FlowNet3D(cfg).to(dev).eval()
+        for n in (2048, 6000):
+            p1 = torch.from_numpy(lidar_like(n, 1))[None].to(dev)
+            p2 = torch.from_numpy(lidar_like(n, 2))[None].to(dev)
+            with torch.no_grad():
+                t = best_of(lambda m=model, a=p1, b=p2: m(a, b))
+            print(f"forward {name:>5}, B=1, N={n}: {1e3 * t:8.1f} ms")
+    steps = [("small", small_config(), 8, 4096)]
+    if not skip_full_train:
+        steps.insert(0, ("full", FlowNet3DConfig(), 16, 2048))
+    for name, cfg, b, n in steps:
+        model = FlowNet3D(cfg).to(dev).train()
+        opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+        p1 = torch.randn(b, n, 3, device=dev) * 10
+        p2 = p1 + 0.5
+
+        def step(m=model, o=opt, a=p1, c=p2):
+            loss = (m(a, c) - 0.5).norm(dim=-1).mean()
+            o.zero_grad()
+            loss.backward()
+            o.step()
+        t = best_of(step, repeat=2)
+        print(f"train step {name:>5}, B={b}, N={n}: {t:6.2f} s ({b / t:.2f} pairs/s)")
+
+
+def bench_estimator(dev: torch.device) -> None:
+    pc1, pc2 = lidar_like(12000, 3), lidar_like(12000, 4)
+    try:
+        est = make_estimator("flownet3d", device=dev.type)
+        label = "shipped checkpoint"
+    except Exception:  # no checkpoint yet: time an untrained small model
+        est = FlowNet3DEstimator(FlowNet3D(small_config()), device=dev.type)
+        label = "untrained small model"
+    t = best_of(lambda: est.estimate(pc1, pc2))
+    print(f"estimate, {label}, 6000 + 6000 sampled of 12000 + 12000: {1e3 * t:8.1f} ms/pair")
+    full = FlowNet3DEstimator(FlowNet3D(FlowNet3DConfig()), device=dev.type)
+    t = best_of(lambda: full.estimate(pc1, pc2))
+    print(f"estimate, full-size model, 6000 + 6000: {1e3 * t:8.1f} ms/pair")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--skip-full-train", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    dev = torch.device(args.device)
+    print(f"torch {torch.__version__}, {args.threads} threads, device {dev}")
+    bench_ops(dev)
+    bench_estimator(dev)
+    bench_model(dev, args.skip_full_train)
+
+
+if __name__ == "__main__":
+    main()

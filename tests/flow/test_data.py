@@ -1,0 +1,94 @@
+"""Pair files, preprocessing, moving labels, dataset sampling; synthetic generator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowmot.errors import InputError
+from flowmot.flow.data import (
+    FlowPairDataset,
+    load_pair,
+    moving_mask,
+    pair_files,
+    prepare_pair,
+    sample_indices,
+    split_sequences,
+)
+from flowmot.flow.synthetic import generate_sequence
+from tests.flow.conftest import TINY_SENSOR
+
+
+def test_layout_and_splits(tiny_root):
+    assert split_sequences(tiny_root, "train") == ["0000", "0001"]
+    assert split_sequences(tiny_root, "val") == ["0002"]
+    assert len(pair_files(tiny_root, "all")) == 6
+    pair = load_pair(pair_files(tiny_root, "val")[0])
+    assert pair.pos1.dtype == np.float32 and pair.flow.shape == pair.pos1.shape
+    assert pair.ground1.dtype == bool and pair.instance1.dtype == np.int32
+
+
+def test_synthetic_is_deterministic_and_rigid():
+    a = generate_sequence(TINY_SENSOR, 2, seed=3)[0]
+    b = generate_sequence(TINY_SENSOR, 2, seed=3)[0]
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    # every instance moves rigidly: pairwise distances are preserved by the flow
+    inst = a["instance1"]
+    for i in np.unique(inst[inst >= 0])[:3]:
+        p = a["pos1"][inst == i][:50].astype(np.float64)
+        q = p + a["flow"][inst == i][:50]
+        dp = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        dq = np.linalg.norm(q[:, None] - q[None], axis=-1)
+        np.testing.assert_allclose(dp, dq, atol=1e-3)
+
+
+def test_moving_mask_recovers_instances():
+    pair = generate_sequence(TINY_SENSOR, 2, seed=4)[0]
+    moving = moving_mask(pair["pos1"], pair["flow"], pair["ground1"])
+    static_bg = (pair["instance1"] < 0)
+    assert not moving[static_bg].any()  # background and ground follow the ego motion
+    assert moving.any()
+
+
+def test_prepare_pair_drops_ground_and_crops(tiny_root):
+    pair = load_pair(pair_files(tiny_root, "val")[0])
+    item = prepare_pair(pair)
+    assert len(item.pc1) < len(pair.pos1)
+    az = np.degrees(np.arctan2(item.pc1[:, 1], item.pc1[:, 0]))
+    assert np.abs(az).max() <= 40.7 + 10.0 + 1e-6
+    assert item.moving is not None and item.moving.shape == (len(item.pc1),)
+
+
+def test_missing_key_names_file_and_key(tmp_path):
+    bad = tmp_path / "000000.npz"
+    np.savez(bad, pos1=np.zeros((3, 3), np.float32), pos2=np.zeros((3, 3), np.float32))
+    with pytest.raises(InputError, match=r"000000\.npz: missing key 'flow'"):
+        load_pair(bad)
+    junk = tmp_path / "000001.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(InputError, match=r"000001\.npz"):
+        load_pair(junk)
+    shape = tmp_path / "000002.npz"
+    np.savez(shape, pos1=np.zeros((3, 3)), pos2=np.zeros((3, 3)), flow=np.zeros((2, 3)))
+    with pytest.raises(InputError, match="'flow' has shape"):
+        load_pair(shape)
+
+
+def test_sample_indices_small_and_large():
+    rng = np.random.default_rng(0)
+    i = sample_indices(10, 4, rng)
+    assert len(set(i.tolist())) == 4
+    j = sample_indices(3, 8, rng)
+    assert len(j) == 8 and set(j.tolist()) == {0, 1, 2}
+
+
+def test_dataset_reproducible_and_augmentation_keeps_rigidity(tiny_root):
+    ds = FlowPairDataset(pair_files(tiny_root, "train"), n_points=256, augment=True, seed=1)
+    a, b = ds[0], FlowPairDataset(ds.files, 256, augment=True, seed=1)[0]
+    for x, y in zip(a, b, strict=True):
+        assert (x == y).all()
+    ds.set_epoch(1)
+    assert not (ds[0][0] == a[0]).all()  # another epoch: another sample
+    p, _, f = ds[0]
+    assert p.shape == (256, 3) and f.shape == (256, 3)

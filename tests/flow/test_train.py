@@ -1,0 +1,115 @@
+"""Training: loss goes down, checkpoints round-trip, resume is exact, bad checkpoints, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from flowmot.cli import main
+from flowmot.errors import InputError
+from flowmot.flow.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+from flowmot.flow.data import FlowPairDataset, pair_files
+from flowmot.flow.losses import self_supervised_loss, supervised_loss
+from flowmot.flow.model import FlowNet3D
+from flowmot.flow.train import TrainConfig, model_config, train
+
+TINY = dict(model="tiny", n_points=256, batch_size=2, val_pairs=1, augment=True)
+
+
+def test_few_steps_lower_the_loss(tiny_root):
+    torch.manual_seed(0)
+    model = FlowNet3D(model_config("tiny")).train()
+    ds = FlowPairDataset(pair_files(tiny_root, "train")[:2], n_points=256)
+    p1, p2, gt = (torch.stack(x) for x in zip(*[ds[0], ds[1]], strict=True))
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(12):
+        loss = supervised_loss(model(p1, p2), gt)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.7 * losses[0]
+
+
+def test_self_supervised_loss_is_finite_and_differentiable(tiny_root):
+    model = FlowNet3D(model_config("tiny")).train()
+    ds = FlowPairDataset(pair_files(tiny_root, "train")[:1], n_points=128)
+    p1, p2, _ = (x.unsqueeze(0) for x in ds[0])
+    loss = self_supervised_loss(model, p1, p2, model(p1, p2))
+    loss.backward()
+    assert torch.isfinite(loss) and model.out.weight.grad.abs().sum() > 0
+
+
+def test_checkpoint_round_trip_and_resume_is_exact(tiny_root, tmp_path):
+    straight, part = tmp_path / "straight.pt", tmp_path / "part.pt"
+    train(tiny_root, straight, TrainConfig(epochs=2, **TINY), log=lambda *_: None)
+    train(tiny_root, part, TrainConfig(epochs=1, **TINY), log=lambda *_: None)
+    ck1 = load_checkpoint(part)
+    assert ck1["epoch"] == 1 and "git_commit" in ck1 and "val" in ck1["history"][0]
+    # resume from epoch 1 with epochs=2 stored? the stored config says 1: extend it
+    ck1["train_config"]["epochs"] = 2
+    save_checkpoint(part, {k: v for k, v in ck1.items() if k not in ("format",
+                                                                     "format_version")})
+    train(tiny_root, part, TrainConfig(), resume=part, log=lambda *_: None)
+    a, b = load_checkpoint(straight), load_checkpoint(part)
+    assert [h["batch_losses"] for h in a["history"]] == [h["batch_losses"] for h in b["history"]]
+    for k, v in a["state_dict"].items():
+        torch.testing.assert_close(b["state_dict"][k], v, atol=0, rtol=0)
+    # save -> load -> identical outputs
+    m1, m2 = model_from_checkpoint(a).eval(), model_from_checkpoint(b).eval()
+    x1, x2 = torch.randn(1, 300, 3) * 5, torch.randn(1, 300, 3) * 5
+    with torch.no_grad():
+        assert torch.equal(m1(x1, x2), m2(x1, x2))
+
+
+def test_init_fine_tunes_from_checkpoint(tiny_root, tmp_path):
+    base, tuned = tmp_path / "base.pt", tmp_path / "tuned.pt"
+    train(tiny_root, base, TrainConfig(epochs=1, **TINY), log=lambda *_: None)
+    train(tiny_root, tuned, TrainConfig(epochs=1, lr=1e-9, **TINY), init=base,
+          log=lambda *_: None)
+    a, b = load_checkpoint(base)["state_dict"], load_checkpoint(tuned)["state_dict"]
+    w = "out.weight"
+    assert torch.allclose(a[w], b[w], atol=1e-5)  # tiny lr: starts from the init weights
+
+
+def test_bad_checkpoints(tmp_path):
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x00garbage" * 10)
+    with pytest.raises(InputError, match="corrupt.pt: not a readable checkpoint"):
+        load_checkpoint(corrupt)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {}}, foreign)
+    with pytest.raises(InputError, match="not a FlowNet3D checkpoint"):
+        load_checkpoint(foreign)
+    other = tmp_path / "other.pt"
+    tiny = FlowNet3D(model_config("tiny"))
+    save_checkpoint(other, {"model_config": model_config("small").to_dict(),
+                            "state_dict": tiny.state_dict()})
+    with pytest.raises(InputError, match="do not match the FlowNet3D architecture"):
+        model_from_checkpoint(load_checkpoint(other), other)
+
+
+def test_cli_train_and_eval(tiny_root, tmp_path, capsys):
+    ck = tmp_path / "cli.pt"
+    assert main(["train-flow", "--data", str(tiny_root), "--out", str(ck), "--epochs", "1",
+                 "--model", "tiny", "--n-points", "256", "--batch-size", "2",
+                 "--val-pairs", "1"]) == 0
+    out = tmp_path / "m.json"
+    for est in ("flownet3d", "nn", "zero", "oracle"):
+        assert main(["eval-flow", "--data", str(tiny_root), "--estimator", est,
+                     "--checkpoint", str(ck), "--json", str(out), "--n-points", "512"]) == 0
+        res = json.loads(out.read_text())
+        assert res["estimator"] == est and res["pairs"] == 2
+        assert {"EPE3D", "Acc3DS", "Acc3DR", "Outliers"} <= set(res)
+        if est == "oracle":
+            assert res["EPE3D"] == 0 and res["Acc3DS"] == 1
+        if est == "zero":
+            assert res["Acc3DS"] < 0.5 and res["moving"]["points"] > 0
+    assert "moving" in capsys.readouterr().out
+    assert main(["eval-flow", "--data", str(tmp_path / "nowhere")]) == 2
+    assert main(["eval-flow", "--data", str(tiny_root), "--checkpoint",
+                 str(tmp_path / "none.pt")]) == 2
+    assert "train-flow" in capsys.readouterr().err
