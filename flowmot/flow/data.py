@@ -19,11 +19,16 @@ import numpy as np
 import torch
 
 from flowmot.errors import InputError
+from flowmot.preprocess import (
+    DEFAULT_FOV_MARGIN_DEG,
+    KITTI_HALF_FOV_DEG,
+    expanded_fov_mask,
+    ground_mask_ransac,
+)
 
 REQUIRED_KEYS = ("pos1", "pos2", "flow")
 KITTI_VAL = ("0001", "0006", "0008", "0010", "0012", "0013", "0014", "0015", "0016", "0018",
              "0019")
-KITTI_HALF_FOV_DEG = 40.7  # atan(621 / 721.5): half the horizontal FoV of KITTI's camera 2
 MOVING_THRESHOLD = 0.1  # [m] per frame pair; a point moves if its flow departs from ego flow
 
 
@@ -107,13 +112,8 @@ def pair_files(root: str | Path, split: str) -> list[Path]:
 
 
 def fov_mask(points_lidar: np.ndarray, half_fov_deg: float = KITTI_HALF_FOV_DEG,
-             margin_deg: float = 10.0) -> np.ndarray:
-    """Points in front of the sensor within the camera's half FoV plus a margin (azimuth)."""
-    try:  # the project's own preprocessing, when it is there
-        from flowmot.preprocess import expanded_fov_mask
-    except ImportError:
-        az = np.degrees(np.arctan2(points_lidar[:, 1], points_lidar[:, 0]))
-        return np.abs(az) <= half_fov_deg + margin_deg
+             margin_deg: float = DEFAULT_FOV_MARGIN_DEG) -> np.ndarray:
+    """Points within the camera's half FoV plus a margin (``flowmot.preprocess``)."""
     return expanded_fov_mask(points_lidar, half_fov_deg=half_fov_deg, margin_deg=margin_deg)
 
 
@@ -147,8 +147,17 @@ class NetworkInput:
 
 
 def prepare_pair(pair: FlowPair, half_fov_deg: float = KITTI_HALF_FOV_DEG,
-                 margin_deg: float = 10.0, drop_ground: bool = True) -> NetworkInput:
-    """Crop to the expanded FoV, drop ground (if labelled) and label moving points."""
+                 margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
+                 drop_ground: bool = True) -> NetworkInput:
+    """Crop to the expanded FoV, drop ground and label moving points.
+
+    Ground comes from the file's ``ground1/2``; a file without them gets
+    ``flowmot.preprocess.ground_mask_ransac`` labels.
+    """
+    if pair.ground1 is None:
+        pair.ground1 = ground_mask_ransac(pair.pos1)
+    if pair.ground2 is None:
+        pair.ground2 = ground_mask_ransac(pair.pos2)
     moving = None
     if pair.ground1 is not None:
         moving = moving_mask(pair.pos1, pair.flow, pair.ground1)
@@ -182,7 +191,8 @@ class FlowPairDataset(torch.utils.data.Dataset):
     """
 
     def __init__(self, files: list[Path], n_points: int = 6000, augment: bool = False,
-                 seed: int = 0, yaw_deg: float = 10.0, margin_deg: float = 10.0):
+                 seed: int = 0, yaw_deg: float = 10.0,
+                 margin_deg: float = DEFAULT_FOV_MARGIN_DEG):
         self.files = list(files)
         self.n_points = n_points
         self.augment = augment

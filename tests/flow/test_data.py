@@ -56,7 +56,7 @@ def test_prepare_pair_drops_ground_and_crops(tiny_root):
     item = prepare_pair(pair)
     assert len(item.pc1) < len(pair.pos1)
     az = np.degrees(np.arctan2(item.pc1[:, 1], item.pc1[:, 0]))
-    assert np.abs(az).max() <= 40.7 + 10.0 + 1e-6
+    assert np.abs(az).max() <= 41.2 + 10.0 + 1e-6
     assert item.moving is not None and item.moving.shape == (len(item.pc1),)
 
 
