@@ -16,6 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", choices=["full", "small", "tiny"], default="small",
                         help="full: published FlowNet3D table; "
                         "small: half-width MLPs, published point counts")
+    parser.add_argument("--radius-scale", type=float, default=1.0,
+                        help="multiply every ball-query radius (LiDAR scenes: 2)")
     parser.add_argument("--n-points", type=int, default=2048, help="points per frame")
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--lr", type=float, default=1e-3)
@@ -43,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
                       lr_step_epochs=args.lr_step_epochs, lr_gamma=args.lr_gamma,
                       n_points=args.n_points, loss=args.loss,
                       self_supervised=args.self_supervised, augment=not args.no_augment,
-                      seed=args.seed, model=args.model, val_pairs=args.val_pairs,
+                      seed=args.seed, model=args.model, radius_scale=args.radius_scale,
+                      val_pairs=args.val_pairs,
                       max_pairs=args.max_pairs, amp=not args.no_amp)
     train(args.data, args.out, cfg, device=args.device, split=args.split, init=args.init,
           resume=args.resume)

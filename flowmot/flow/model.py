@@ -78,10 +78,10 @@ class FlowNet3DConfig:
         return cls(**d)
 
 
-def small_config(width: float = 0.5, npoint_scale: float = 1.0) -> FlowNet3DConfig:
-    """The published table with MLPs ``width`` times as wide and ``npoint_scale`` as many points.
-
-    Radii and neighbour counts are unchanged, so the receptive fields stay metric.
+def small_config(width: float = 0.5, npoint_scale: float = 1.0,
+                 radius_scale: float = 1.0) -> FlowNet3DConfig:
+    """The published table with MLPs ``width`` times as wide, ``npoint_scale`` as many points
+    and ball-query radii ``radius_scale`` times as large (neighbour counts unchanged).
     """
     base = FlowNet3DConfig()
 
@@ -90,7 +90,7 @@ def small_config(width: float = 0.5, npoint_scale: float = 1.0) -> FlowNet3DConf
 
     def sa(s: SetConvSpec) -> SetConvSpec:
         npoint = max(4, int(round(s.npoint * npoint_scale)))
-        return SetConvSpec(npoint, s.radius, s.nsample, w(s.mlp))
+        return SetConvSpec(npoint, s.radius * radius_scale, s.nsample, w(s.mlp))
 
     def up(u: UpConvSpec) -> UpConvSpec:
         return UpConvSpec(u.nsample, w(u.mlp), w(u.mlp2))

@@ -36,7 +36,8 @@ class SyntheticConfig:
     n_movers: tuple[int, int] = (4, 12)  # boxes with their own motion (inclusive range)
     parked_fraction: float = 0.2  # movers that stand still
     mover_speed: tuple[float, float] = (2.0, 30.0)  # [m/s]
-    yaw_rate: float = 0.3  # [rad/s] max |yaw rate| of movers and ego
+    yaw_rate: float = 0.1  # [rad/s] max |yaw rate| of movers and ego
+    ego_lane_half_width: float = 3.5  # [m] movers start outside |y| < this (no collisions)
     ego_speed: tuple[float, float] = (0.0, 25.0)  # [m/s]
     n_static: tuple[int, int] = (6, 16)  # walls, buildings, poles
 
@@ -79,8 +80,9 @@ class _Scene:
             truck = rng.random() < 0.2
             l, w, h = (rng.uniform(7, 12), rng.uniform(2.3, 2.6), rng.uniform(2.8, 3.8)) if truck \
                 else (rng.uniform(3.6, 5.0), rng.uniform(1.6, 2.0), rng.uniform(1.4, 1.8))
-            x, y = rng.uniform(-5, 60), rng.choice([-1, 1]) * rng.uniform(0, 11)
-            heading = (0.0 if rng.random() < 0.7 else np.pi) + rng.normal(0, 0.15)
+            x = rng.uniform(-5, 60)
+            y = rng.choice([-1, 1]) * rng.uniform(cfg.ego_lane_half_width + w / 2, 11)
+            heading = (0.0 if rng.random() < 0.7 else np.pi) + rng.normal(0, 0.05)
             speed = 0.0 if rng.random() < cfg.parked_fraction else rng.uniform(*cfg.mover_speed)
             movers.append([x, y, h / 2, l, w, h, heading])
             vel.append([speed, rng.uniform(-cfg.yaw_rate, cfg.yaw_rate) * (speed > 0)])
@@ -103,7 +105,7 @@ class _Scene:
             statics.append([x, y, h / 2, l, w, h, rng.normal(0, 0.05)])
         self.statics = np.array(statics, dtype=np.float64).reshape(-1, 7)
         self.ego_speed = rng.uniform(*cfg.ego_speed)
-        self.ego_yaw_rate = rng.uniform(-cfg.yaw_rate, cfg.yaw_rate) / 3.0
+        self.ego_yaw_rate = rng.uniform(-cfg.yaw_rate, cfg.yaw_rate) / 2.0
 
     @staticmethod
     def _advance(x, y, yaw, speed, yaw_rate, t):

@@ -54,20 +54,21 @@ class TrainConfig:
     augment: bool = True
     seed: int = 0
     model: str = "small"  # "full" (published table) or "small" (see model.small_config)
+    radius_scale: float = 1.0  # multiplies every ball-query radius of the named model
     val_pairs: int = 32  # pairs of the val split scored after each epoch (0: none)
     max_pairs: int = 0  # use only the first max_pairs training pairs (0: all)
     amp: bool = True  # mixed precision on CUDA
     num_workers: int = 0
 
 
-def model_config(name: str) -> FlowNet3DConfig:
-    """Named model configurations."""
+def model_config(name: str, radius_scale: float = 1.0) -> FlowNet3DConfig:
+    """Named model configurations, with ball-query radii scaled by ``radius_scale``."""
     if name == "full":
-        return FlowNet3DConfig()
+        return small_config(width=1.0, radius_scale=radius_scale)
     if name == "small":
-        return small_config()
+        return small_config(radius_scale=radius_scale)
     if name == "tiny":  # for tests only
-        return small_config(width=0.25, npoint_scale=1 / 16)
+        return small_config(width=0.25, npoint_scale=1 / 16, radius_scale=radius_scale)
     raise InputError(f"unknown model '{name}' (full, small, tiny)")
 
 
@@ -138,7 +139,7 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
         model = model_from_checkpoint(load_checkpoint(init), init)
     else:
         torch.manual_seed(cfg.seed)
-        model = FlowNet3D(model_config(cfg.model))
+        model = FlowNet3D(model_config(cfg.model, cfg.radius_scale))
     model.to(dev)
 
     files = pair_files(data_root, split)

@@ -92,3 +92,15 @@ def test_dataset_reproducible_and_augmentation_keeps_rigidity(tiny_root):
     assert not (ds[0][0] == a[0]).all()  # another epoch: another sample
     p, _, f = ds[0]
     assert p.shape == (256, 3) and f.shape == (256, 3)
+
+
+def test_synthetic_flow_lands_on_the_next_scan():
+    """The flow convention check: pos1 + flow lies on frame 2's surfaces (most points)."""
+    from scipy.spatial import cKDTree
+    pair = generate_sequence(TINY_SENSOR, 2, seed=6)[0]
+    keep = ~pair["ground1"]
+    tree = cKDTree(pair["pos2"])
+    d_warped, _ = tree.query(pair["pos1"][keep] + pair["flow"][keep])
+    d_wrong, _ = tree.query(pair["pos1"][keep] - pair["flow"][keep])  # opposite convention
+    assert np.median(d_warped) < 0.5 * np.median(d_wrong)
+    assert np.median(d_warped) < 0.25
