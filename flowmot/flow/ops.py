@@ -123,18 +123,20 @@ def ball_query(
 
 
 def _fps_numpy(xyz: np.ndarray, npoint: int) -> np.ndarray:
-    n = xyz.shape[0]
-    out = np.empty(npoint, dtype=np.int64)
-    best = np.full(n, np.inf, dtype=np.float32)
+    """Batched FPS on (B, N, 3): one serial loop for all clouds (vectorised over B)."""
+    b, n, _ = xyz.shape
+    out = np.empty((b, npoint), dtype=np.int64)
+    best = np.full((b, n), np.inf, dtype=np.float32)
     diff = np.empty_like(xyz)
-    d = np.empty(n, dtype=np.float32)
-    far = 0
+    d = np.empty((b, n), dtype=np.float32)
+    rows = np.arange(b)
+    far = np.zeros(b, dtype=np.int64)
     for i in range(npoint):
-        out[i] = far
-        np.subtract(xyz, xyz[far], out=diff)
-        np.einsum("ij,ij->i", diff, diff, out=d)
+        out[:, i] = far
+        np.subtract(xyz, xyz[rows, far][:, None, :], out=diff)
+        np.einsum("bij,bij->bi", diff, diff, out=d)
         np.minimum(best, d, out=best)
-        far = int(best.argmax())
+        far = best.argmax(1)
     return out
 
 
@@ -169,8 +171,7 @@ def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
         idx = torch.arange(npoint, device=xyz.device) % n
         return idx.unsqueeze(0).expand(b, -1).contiguous()
     if xyz.device.type == "cpu":
-        pts = xyz.detach().float().numpy()
-        return torch.from_numpy(np.stack([_fps_numpy(pts[i], npoint) for i in range(b)]))
+        return torch.from_numpy(_fps_numpy(xyz.detach().float().numpy(), npoint))
     return _fps_torch(xyz.detach().float(), npoint)
 
 
