@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -113,3 +114,15 @@ def test_cli_train_and_eval(tiny_root, tmp_path, capsys):
     assert main(["eval-flow", "--data", str(tiny_root), "--checkpoint",
                  str(tmp_path / "none.pt")]) == 2
     assert "train-flow" in capsys.readouterr().err
+
+
+def test_cli_bad_pair_file_names_file_and_key(tmp_path, capsys):
+    seq = tmp_path / "scene_flow" / "0000"
+    seq.mkdir(parents=True)
+    np.savez(seq / "000000.npz", pos1=np.zeros((5, 3), np.float32),
+             flow=np.zeros((5, 3), np.float32))
+    assert main(["eval-flow", "--data", str(tmp_path), "--split", "all",
+                 "--estimator", "zero"]) == 2
+    err = capsys.readouterr().err
+    errors = [ln for ln in err.replace("\r", "\n").splitlines() if "error" in ln]
+    assert len(errors) == 1 and errors[0].endswith("000000.npz: missing key 'pos2'")
