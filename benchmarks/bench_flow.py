@@ -1,4 +1,4 @@
-"""Speed of flowmot.flow: point ops (torch vs scipy), fused BN, FlowNet3D forward/training
+"""Speed of flowmot.flow: point ops (torch vs scipy), FlowNet3D forward/training
 step, estimator per pair at 6000 + 6000 points, training throughput.
 
 Run: ``python benchmarks/bench_flow.py [--threads 2] [--skip-full-train] [--device cuda]``.
@@ -14,7 +14,6 @@ import numpy as np
 import torch
 
 from flowmot.flow import ops
-from flowmot.flow.bn import bn_relu
 from flowmot.flow.estimators import FlowNet3DEstimator, make_estimator
 from flowmot.flow.model import FlowNet3D, FlowNet3DConfig, small_config
 
@@ -52,13 +51,6 @@ def bench_ops(dev: torch.device) -> None:
     t_fps_t = best_of(lambda: ops._fps_torch(pts, 1024), repeat=1)
     print(f"FPS 6000 -> 1024 (torch loop): {1e3 * t_fps_t:8.2f} ms "
           f"(ratio torch/default {t_fps_t / t_fps:.1f}x)")
-    if dev.type == "cpu":
-        x = torch.randn(16 * 256 * 64 // 4, 128, requires_grad=True)
-        bn = torch.nn.BatchNorm1d(128)
-        t_std = best_of(lambda: torch.relu(bn(x)).sum().backward(), repeat=2)
-        t_fused = best_of(lambda: bn_relu(x, bn).sum().backward(), repeat=2)
-        print(f"BN+ReLU fwd+bwd on ({x.shape[0]}, 128): torch {1e3 * t_std:.0f} ms, "
-              f"fused {1e3 * t_fused:.0f} ms ({t_std / t_fused:.1f}x)")
 
 
 def bench_model(dev: torch.device, skip_full_train: bool) -> None:

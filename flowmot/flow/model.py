@@ -18,7 +18,6 @@ import torch
 from torch import nn
 
 from flowmot.flow import ops
-from flowmot.flow.bn import bn_relu
 
 
 @dataclass(frozen=True)
@@ -121,7 +120,7 @@ class SharedMLP(nn.Module):
             lin, bn = self.layers[i], self.layers[i + 1]
             if not (skip_first_linear and i == 0):
                 x = lin(x)
-            x = bn_relu(x, bn)
+            x = torch.relu(bn(x))
         return x.reshape(*shape, x.shape[-1])
 
     def first_linear(self) -> nn.Linear:

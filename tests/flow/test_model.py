@@ -6,7 +6,6 @@ import numpy as np
 import torch
 
 from flowmot.flow import ops
-from flowmot.flow.bn import bn_relu
 from flowmot.flow.model import FlowNet3D, FlowNet3DConfig, count_parameters, small_config
 from flowmot.flow.train import model_config
 
@@ -55,28 +54,6 @@ def test_factorised_first_layer_equals_concatenation():
                      ops.group(x2, idx) - x1.unsqueeze(2)], -1)
     torch.testing.assert_close(fe(x1, f1, x2, f2), fe.mlp(cat).max(2).values,
                                atol=1e-4, rtol=1e-4)
-
-
-def test_fused_bn_relu_matches_torch():
-    torch.manual_seed(0)
-    x = (torch.randn(3000, 12) * 3 + 1).requires_grad_(True)
-    bn1, bn2 = torch.nn.BatchNorm1d(12), torch.nn.BatchNorm1d(12)
-    with torch.no_grad():
-        bn1.weight.uniform_(0.5, 2)
-        bn1.bias.uniform_(-1, 1)
-    bn2.load_state_dict(bn1.state_dict())
-    dy = torch.randn(3000, 12)
-    y1 = torch.relu(bn1(x))
-    (y1 * dy).sum().backward()
-    g1, gw1 = x.grad.clone(), bn1.weight.grad.clone()
-    x.grad = None
-    y2 = bn_relu(x, bn2)
-    (y2 * dy).sum().backward()
-    torch.testing.assert_close(y2, y1, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(x.grad, g1, atol=1e-5, rtol=1e-4)
-    torch.testing.assert_close(bn2.weight.grad, gw1, atol=1e-3, rtol=1e-4)
-    torch.testing.assert_close(bn2.running_var, bn1.running_var)
-    torch.testing.assert_close(bn2.running_mean, bn1.running_mean)
 
 
 def test_output_shape_and_translation_invariance():
