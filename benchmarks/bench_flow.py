@@ -49,8 +49,21 @@ def bench_ops(dev: torch.device) -> None:
     t_fps = best_of(lambda: ops.farthest_point_sample(pts, 1024))
     print(f"FPS 6000 -> 1024 (default path, {dev.type}): {1e3 * t_fps:8.2f} ms")
     t_fps_t = best_of(lambda: ops._fps_torch(pts, 1024), repeat=1)
-    print(f"FPS 6000 -> 1024 (torch loop): {1e3 * t_fps_t:8.2f} ms "
+    print(f"FPS 6000 -> 1024 (plain torch loop): {1e3 * t_fps_t:8.2f} ms "
           f"(ratio torch/default {t_fps_t / t_fps:.1f}x)")
+    if dev.type == "cpu":
+        x = pts[0].numpy()
+
+        def plain_numpy_fps():
+            best = np.full(len(x), np.inf, np.float32)
+            far = 0
+            for _ in range(1024):
+                d = x - x[far]
+                best = np.minimum(best, np.einsum("ij,ij->i", d, d))
+                far = int(best.argmax())
+        t_np = best_of(plain_numpy_fps)
+        print(f"FPS 6000 -> 1024 (plain NumPy loop): {1e3 * t_np:8.2f} ms "
+              f"(ratio plain/default {t_np / t_fps:.1f}x)")
 
 
 def bench_model(dev: torch.device, skip_full_train: bool) -> None:

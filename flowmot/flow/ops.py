@@ -11,8 +11,9 @@ Design choices (measured in ``benchmarks/bench_flow.py``):
 * Ball query returns the ``k`` *nearest* points within the radius (nearest first), padded
   with the nearest point, rather than the CUDA op's "first ``k`` in index order". This makes
   grouping independent of the input point order and lets ball query share the k-NN code.
-* Farthest point sampling starts at index 0 (as the CUDA op does). On CPU the serial loop
-  runs in NumPy, which has a much smaller per-iteration overhead than torch.
+* Farthest point sampling starts at index 0 (as the CUDA op does). On CPU each step updates
+  only the points within the current farthest distance of the new centre (KD-tree ball
+  query): exact, and 2-3x faster than the plain serial loop.
 """
 
 from __future__ import annotations
@@ -122,21 +123,26 @@ def ball_query(
     return torch.where(outside, idx[..., :1].expand_as(idx), idx)
 
 
-def _fps_numpy(xyz: np.ndarray, npoint: int) -> np.ndarray:
-    """Batched FPS on (B, N, 3): one serial loop for all clouds (vectorised over B)."""
-    b, n, _ = xyz.shape
-    out = np.empty((b, npoint), dtype=np.int64)
-    best = np.full((b, n), np.inf, dtype=np.float32)
-    diff = np.empty_like(xyz)
-    d = np.empty((b, n), dtype=np.float32)
-    rows = np.arange(b)
-    far = np.zeros(b, dtype=np.int64)
-    for i in range(npoint):
-        out[:, i] = far
-        np.subtract(xyz, xyz[rows, far][:, None, :], out=diff)
-        np.einsum("bij,bij->bi", diff, diff, out=d)
-        np.minimum(best, d, out=best)
-        far = best.argmax(1)
+def _fps_kdtree(xyz: np.ndarray, npoint: int) -> np.ndarray:
+    """Exact FPS of one (N, 3) cloud, updating only the points the new centre can affect.
+
+    A point's distance to the chosen set can only shrink if the new centre is closer than
+    its current distance, which is at most the current farthest distance r; so each step
+    updates only the points within r of the new centre (a KD-tree ball query). Same output
+    as the plain loop, 2-3x faster on CPU at 6000 -> 1024 (benchmarks/bench_flow.py).
+    """
+    tree = cKDTree(xyz)
+    out = np.empty(npoint, dtype=np.int64)
+    d0 = xyz - xyz[0]
+    best = np.einsum("ij,ij->i", d0, d0).astype(np.float32)
+    out[0] = 0
+    for i in range(1, npoint):
+        far = int(best.argmax())
+        out[i] = far
+        sel = np.asarray(tree.query_ball_point(xyz[far], float(np.sqrt(best[far]))),
+                         dtype=np.int64)
+        diff = xyz[sel] - xyz[far]
+        best[sel] = np.minimum(best[sel], np.einsum("ij,ij->i", diff, diff))
     return out
 
 
@@ -171,7 +177,8 @@ def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
         idx = torch.arange(npoint, device=xyz.device) % n
         return idx.unsqueeze(0).expand(b, -1).contiguous()
     if xyz.device.type == "cpu":
-        return torch.from_numpy(_fps_numpy(xyz.detach().float().numpy(), npoint))
+        pts = xyz.detach().float().numpy()
+        return torch.from_numpy(np.stack([_fps_kdtree(pts[i], npoint) for i in range(b)]))
     return _fps_torch(xyz.detach().float(), npoint)
 
 

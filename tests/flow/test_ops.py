@@ -139,3 +139,21 @@ def test_knn_permutation_equivariance():
     _, i1 = ops.knn(torch.from_numpy(q), torch.from_numpy(r), 6)
     _, i2 = ops.knn(torch.from_numpy(q), torch.from_numpy(r[:, perm]), 6)
     np.testing.assert_array_equal(perm[i2.numpy()], i1.numpy())
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 80), st.integers(1, 30), st.integers(0, 10**6), st.booleans())
+def test_kdtree_fps_equals_plain_loop(n, npoint, seed, duplicates):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 3)).astype(np.float32)
+    if duplicates:
+        x[n // 2:] = x[: n - n // 2]
+    npoint = min(npoint, n - 1) or 1
+    best = np.full(n, np.inf, np.float32)
+    far, ref = 0, []
+    for _ in range(npoint):
+        ref.append(far)
+        d = x - x[far]
+        best = np.minimum(best, np.einsum("ij,ij->i", d, d))
+        far = int(best.argmax())
+    np.testing.assert_array_equal(ops._fps_kdtree(x, npoint), ref)
