@@ -1,0 +1,333 @@
+"""Ray casting a :class:`Scene` with Embree (embreex), with per-point labels.
+
+How a scan is made:
+
+* Every actor within reach (bounding sphere closer than ``max_range``) and every
+  structure is one Embree triangle geometry, so a hit's ``geomID`` is its instance.
+  Geometry is moved into the **sensor frame** before casting: Embree is float32 and
+  world x reaches kilometres, while sensor-frame coordinates stay within ``max_range``.
+* The ground is the analytic plane ``z = ground_z`` (exact and free): its distance
+  along each ray is the initial ``tfar`` given to Embree, so Embree only reports
+  geometry in front of the ground, and a ray with no geometry hit but a finite ground
+  distance is a ground return.
+* Each Embree hit's range is recomputed in float64 from the hit triangle's plane, so
+  points lie on the mesh to float64 precision (Embree's float32 answer only picks the
+  triangle).
+* Range noise (Gaussian, ``range_noise_sigma``, along the ray) and dropout come from
+  the ``rng`` given; returns outside ``[min_range, max_range]`` (after noise) are
+  discarded.
+
+Intensity model: ``reflectance * |cos(incidence)|``, clipped to [0, 1], where
+``reflectance`` is the actor's material value (per category by default, see
+``scene.REFLECTANCE``; ground 0.15) and the incidence angle is between the ray and the
+surface normal.
+
+Sensor inside an actor: Embree sees back faces, so a sensor inside a (not excluded)
+actor's mesh gets that actor's inside walls on every ray: returns beyond ``min_range``
+are kept and labelled with that actor's id. Pass the ego's id in ``exclude_ids`` so
+its own body never appears; ``Scan.sensor_inside`` lists the actors (not excluded)
+whose box contains the sensor, so callers can detect the case.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from embreex import mesh_construction, rtcore_scene
+
+from lidar_sim.errors import LidarSimError
+from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
+from lidar_sim.shapes import shape_template
+from lidar_sim.spec import LidarSpec
+from lidar_sim.transforms import apply_rigid
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """One LiDAR revolution, sensor frame (x forward, y left, z up).
+
+    Points are in firing order (azimuth step, then beam).
+
+    Attributes:
+        points: ``(N, 4)`` float32 x, y, z [m], intensity in [0, 1].
+        instance: ``(N,)`` int32 actor id, -1 for ground and structures.
+        ground: ``(N,)`` bool, True for ground-plane returns.
+        ring: ``(N,)`` int16 beam index into ``spec.elevations_deg``.
+        azimuth_index: ``(N,)`` int32 firing step (0 .. azimuth_steps - 1).
+        range: ``(N,)`` float32 measured range [m] (with noise).
+        time_offset: ``(N,)`` float32 firing time relative to the forward-facing step [s].
+        sensor_inside: ids of actors (not excluded) whose box contains the sensor.
+        deskewed: rolling-shutter scans only (else None): ``(N, 3)`` float32, where each
+            point's surface is at the scan's reference time, in the reference sensor
+            frame (ego and object motion during the sweep removed).
+    """
+
+    points: np.ndarray
+    instance: np.ndarray
+    ground: np.ndarray
+    ring: np.ndarray
+    azimuth_index: np.ndarray
+    range: np.ndarray
+    time_offset: np.ndarray
+    sensor_inside: tuple[int, ...] = ()
+    deskewed: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def xyz(self) -> np.ndarray:
+        """``(N, 3)`` float32 point coordinates, sensor frame."""
+        return self.points[:, :3]
+
+
+def check_pose(pose: np.ndarray, what: str = "sensor pose") -> np.ndarray:
+    """Validate a 4x4 rigid transform and return it as float64."""
+    try:
+        t = np.asarray(pose, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise LidarSimError(f"{what} is not numeric") from None
+    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+        raise LidarSimError(f"{what} must be a finite 4x4 matrix, got shape {t.shape}")
+    rot = t[:3, :3]
+    if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
+        raise LidarSimError(f"{what}: the 3x3 block is not a rotation")
+    if not np.allclose(t[3], [0, 0, 0, 1]):
+        raise LidarSimError(f"{what}: last row must be [0, 0, 0, 1]")
+    return t
+
+
+def _as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, (int, np.integer)):
+        return np.random.default_rng(rng)
+    raise LidarSimError(
+        f"rng must be a numpy Generator or an integer seed, got {type(rng).__name__}"
+    )
+
+
+def _reachable(actors: Sequence[Actor], origin: np.ndarray, max_range: float) -> list[Actor]:
+    """Actors whose bounding sphere comes within ``max_range`` of ``origin``."""
+    if not actors:
+        return []
+    boxes = np.stack([a.box for a in actors])
+    gap = np.linalg.norm(boxes[:, :3] - origin, axis=1) - 0.5 * np.linalg.norm(
+        boxes[:, 3:6], axis=1
+    )
+    return [actors[i] for i in np.flatnonzero(gap <= max_range)]
+
+
+def _sensor_meshes(geoms: list[Actor], origin: np.ndarray, rot: np.ndarray):
+    """Vertices of every geometry in the sensor frame (list of (V, 3) float64), faces, and the
+    planes (unit normal (T, 3), offset (T,)) of all triangles, concatenated in geometry order."""
+    verts: list[np.ndarray] = [None] * len(geoms)  # type: ignore[list-item]
+    by_shape: dict[str, list[int]] = {}
+    for i, a in enumerate(geoms):
+        by_shape.setdefault(a.shape, []).append(i)
+    for shape, members in by_shape.items():
+        v_unit, _ = shape_template(shape)
+        boxes = np.stack([geoms[i].box for i in members])
+        c, s = np.cos(boxes[:, 6]), np.sin(boxes[:, 6])
+        local = v_unit[None] * boxes[:, None, 3:6]  # (K, V, 3)
+        world = np.stack(
+            [c[:, None] * local[..., 0] - s[:, None] * local[..., 1],
+             s[:, None] * local[..., 0] + c[:, None] * local[..., 1], local[..., 2]], axis=-1,
+        ) + boxes[:, None, :3]  # fmt: skip
+        sensor = apply_rigid(rot.T, -(rot.T @ origin), world.reshape(-1, 3))  # R^T (v - o)
+        sensor = sensor.reshape(world.shape)
+        for k, i in enumerate(members):
+            verts[i] = sensor[k]
+    faces = [a.faces for a in geoms]
+    tris = np.concatenate([v[f] for v, f in zip(verts, faces, strict=True)])  # (T, 3, 3)
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d = np.einsum("ij,ij->i", n, tris[:, 0])
+    offsets = np.cumsum([0] + [len(f) for f in faces])
+    return verts, faces, n, d, offsets
+
+
+@dataclass(frozen=True, eq=False)
+class _Rays:
+    """Per-ray arrays of a spec, cached (columns kept separate: gathers are 2x faster)."""
+
+    dirs: np.ndarray  # (R, 3) float64 unit directions, sensor frame
+    cols: tuple[np.ndarray, np.ndarray, np.ndarray]  # x, y, z of dirs, float64
+    cols32: tuple[np.ndarray, np.ndarray, np.ndarray]  # the same, float32
+    dirs32: np.ndarray  # (R, 3) float32 for Embree
+    zeros32: np.ndarray  # (R, 3) float32 origins for Embree
+    ring: np.ndarray  # (R,) int16
+    azimuth: np.ndarray  # (R,) int32
+    time: np.ndarray  # (R,) float32 firing time offset [s]
+
+
+@lru_cache(maxsize=8)
+def _ray_arrays(spec: LidarSpec) -> _Rays:
+    dirs = spec.ray_directions()
+    az, ring = np.divmod(np.arange(len(dirs)), spec.n_beams)
+    cols = tuple(np.ascontiguousarray(dirs[:, k]) for k in range(3))
+    return _Rays(
+        dirs=dirs,
+        cols=cols,
+        cols32=tuple(c.astype(np.float32) for c in cols),
+        dirs32=np.ascontiguousarray(dirs, np.float32),
+        zeros32=np.zeros((len(dirs), 3), np.float32),
+        ring=ring.astype(np.int16),
+        azimuth=az.astype(np.int32),
+        time=spec.time_offsets()[az].astype(np.float32),
+    )
+
+
+def _empty_scan(inside: tuple[int, ...], deskewed: bool = False) -> Scan:
+    return Scan(
+        np.zeros((0, 4), np.float32), np.zeros(0, np.int32), np.zeros(0, bool),
+        np.zeros(0, np.int16), np.zeros(0, np.int32), np.zeros(0, np.float32),
+        np.zeros(0, np.float32), inside, np.zeros((0, 3), np.float32) if deskewed else None,
+    )  # fmt: skip
+
+
+def cast_scan(
+    scene: Scene,
+    spec: LidarSpec,
+    sensor_pose_world: np.ndarray,
+    rng: np.random.Generator | int | None,
+    exclude_ids: Iterable[int] = (),
+) -> Scan:
+    """Cast one full revolution of ``spec`` from ``sensor_pose_world`` into ``scene``.
+
+    Args:
+        scene: actors, ground and structures (world frame).
+        spec: the sensor.
+        sensor_pose_world: ``(4, 4)`` world-from-sensor transform.
+        rng: numpy Generator (or integer seed) for range noise and dropout; the same
+            seed gives the same bytes.
+        exclude_ids: actor ids that are not drawn (the ego's own body).
+
+    Returns:
+        The scan; empty (N = 0) when nothing is hit.
+    """
+    if not isinstance(scene, Scene):
+        raise LidarSimError(f"scene must be a lidar_sim.Scene, got {type(scene).__name__}")
+    if not isinstance(spec, LidarSpec):
+        raise LidarSimError(f"spec must be a lidar_sim.LidarSpec, got {type(spec).__name__}")
+    pose = check_pose(sensor_pose_world)
+    gen = _as_rng(rng)
+    rot, origin = pose[:3, :3], pose[:3, 3]
+    excluded = {int(i) for i in exclude_ids}
+
+    actors = [a for a in scene.actors if a.actor_id not in excluded]
+    inside = tuple(
+        a.actor_id for a in actors
+        if np.all(np.abs(world_to_box(a.box, origin[None])[0]) <= a.box[3:6] / 2)
+    )  # fmt: skip
+    geoms = _reachable(actors, origin, spec.max_range)
+    labels = [a.actor_id for a in geoms]
+    structs = _reachable(scene.structures, origin, spec.max_range)
+    geoms += structs
+    labels += [-1] * len(structs)
+
+    rays = _ray_arrays(spec)  # sensor frame
+    n_rays = len(rays.dirs)
+    # Ground plane n.x = d in the sensor frame: n = world +z seen from the sensor.
+    # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
+    if scene.ground_z is not None:
+        n_g = rot[2]  # no `@`: see transforms.apply_rigid
+        cx, cy, cz = rays.cols
+        cos_all = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_all = (scene.ground_z - origin[2]) / cos_all
+        ground_hit = (t_all > 0) & (t_all <= spec.max_range)
+        tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
+    else:
+        cos_all = np.zeros(n_rays)
+        t_all = np.full(n_rays, np.inf)
+        ground_hit = np.zeros(n_rays, bool)
+        tmax = np.full(n_rays, spec.max_range, np.float32)
+
+    if geoms:
+        verts, faces, plane_n, plane_d, offsets = _sensor_meshes(geoms, origin, rot)
+        e_scene = rtcore_scene.EmbreeScene()
+        for v, f in zip(verts, faces, strict=True):
+            mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
+        # Embree searches only in front of the ground (tfar = ground distance).
+        res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
+        geom_id = res["geomID"]
+        hit = np.flatnonzero(geom_id >= 0)
+        # Exact float64 range from the hit triangle's plane (Embree only picks it).
+        tri = offsets[geom_id[hit]] + res["primID"][hit]
+        cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_hit = plane_d[tri] / cos_hit
+        t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, res["tfar"][hit])
+        cos_all[hit] = cos_hit
+        returned = ground_hit | (geom_id >= 0)
+    else:
+        geom_id = np.full(n_rays, -1, np.int32)
+        returned = ground_hit
+    refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
+    label_of = np.array(labels + [-1], np.int32)
+    return assemble_scan(spec, gen, returned, t_all, cos_all, geom_id, refl, label_of, inside)
+
+
+def assemble_scan(
+    spec: LidarSpec,
+    gen: np.random.Generator,
+    returned: np.ndarray,
+    t_all: np.ndarray,
+    cos_all: np.ndarray,
+    geom_id: np.ndarray,
+    refl: np.ndarray,
+    label_of: np.ndarray,
+    inside: tuple[int, ...],
+    deskew=None,
+) -> Scan:
+    """Noise, dropout, range limits and the :class:`Scan` arrays from per-ray hit results.
+
+    Args:
+        returned: ``(R,)`` bool, the ray hit something; ``t_all`` its exact range,
+            ``cos_all`` cos(incidence), ``geom_id`` the geometry index (-1 ground).
+        refl, label_of: reflectance and instance label per geometry, ground last.
+        deskew: optional ``f(ray_idx, range, geom_idx) -> (N, 3)`` for rolling-shutter scans.
+    """
+    rays = _ray_arrays(spec)
+    idx = np.flatnonzero(returned)
+    if len(idx) == 0:
+        return _empty_scan(inside, deskew is not None)
+
+    g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
+    rng_m = np.take(t_all, idx)
+    intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
+    intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
+    np.minimum(intensity, 1.0, out=intensity)
+
+    drop = np.asarray(spec.dropout_prob, np.float64)
+    keep = None
+    if np.any(drop > 0):
+        p_drop = drop if drop.ndim == 0 else drop[np.take(rays.ring, idx)]
+        keep = gen.random(len(idx)) >= p_drop
+    if spec.range_noise_sigma > 0:
+        rng_m = rng_m + spec.range_noise_sigma * gen.standard_normal(len(idx), np.float32)
+    in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
+    keep = in_range if keep is None else keep & in_range
+    if not keep.all():
+        idx, rng_m, g, intensity = idx[keep], rng_m[keep], g[keep], intensity[keep]
+
+    points = np.empty((len(idx), 4), np.float32)
+    r32 = rng_m.astype(np.float32)
+    for k in range(3):  # float32 product: within 2 ulp of the float64 point
+        np.multiply(np.take(rays.cols32[k], idx), r32, out=points[:, k])
+    points[:, 3] = intensity
+    return Scan(
+        points=points,
+        instance=np.take(label_of, g),
+        ground=g < 0,
+        ring=np.take(rays.ring, idx),
+        azimuth_index=np.take(rays.azimuth, idx),
+        range=r32,
+        time_offset=np.take(rays.time, idx),
+        sensor_inside=inside,
+        deskewed=None if deskew is None else deskew(idx, rng_m, g).astype(np.float32),
+    )
