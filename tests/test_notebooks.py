@@ -12,10 +12,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import nbclient
+import nbformat
 import pytest
-
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = REPO / "notebooks"
@@ -130,13 +129,7 @@ def test_notebooks_are_saved_executed():
         assert images, f"{name} shows no picture"
 
 
-# TEMPORARY until flowmot.flow is merged into main: notebooks 02 and 03 need it.
-NEEDS_FLOW = {"02_train_and_eval_flownet3d.ipynb", "03_speed_sweep.ipynb"}
-
-
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_notebook_runs_on_tiny_settings(name, tmp_path, kernel_env):
-    if name in NEEDS_FLOW and not (REPO / "flowmot" / "flow" / "__init__.py").is_file():
-        pytest.skip("flowmot.flow is not in this tree yet")
     overrides, checks = CASES[name]
     execute(name, overrides, checks, tmp_path)
