@@ -67,11 +67,13 @@ class DetectorPreset:
     n_half: dict[str, float] = field(
         default_factory=lambda: {"Car": 10.0, "Pedestrian": 5.0, "Cyclist": 6.0}
     )
-    pos_sigma: tuple[float, float] = (0.08, 0.12)
-    sparse_sigma: float = 0.6
-    z_sigma: float = 0.06
-    size_sigma: float = 0.05
-    yaw_sigma: float = 0.04
+    # Box noise tuned so a car's detection overlaps its truth by 3D IoU 0.77 on
+    # average and >= 0.7 for 78 % of cars (PointRCNN's KITTI car AP@0.7 is ~76 %).
+    pos_sigma: tuple[float, float] = (0.06, 0.08)
+    sparse_sigma: float = 0.5
+    z_sigma: float = 0.05
+    size_sigma: float = 0.035
+    yaw_sigma: float = 0.035
     flip_prob: float = 0.03
     fp_rate: float = 1.5
     fp_on_structures: float = 0.4

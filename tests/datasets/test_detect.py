@@ -59,8 +59,13 @@ def test_miss_probability_grows_as_points_fall():
 
 
 def test_noise_and_yaw_flips():
-    preset = replace(get_preset("pointrcnn-like"), fp_rate=0.0, miss_floor=0.0,
-                     score_floor=-np.inf, flip_prob=0.1)
+    preset = replace(
+        get_preset("pointrcnn-like"),
+        fp_rate=0.0,
+        miss_floor=0.0,
+        score_floor=-np.inf,
+        flip_prob=0.1,
+    )
     boxes, cats, npts = _objects(4000, 10_000)
     out = SimulatedDetector(preset, seed=2).detect(boxes, cats, npts)
     truth = boxes[out.track_ids]
@@ -93,8 +98,9 @@ def test_false_positives_on_structures():
     points = np.concatenate([rail, np.zeros((200, 1))], axis=1).astype(np.float32)
     instance = np.full(200, -1, np.int32)
     ground = np.zeros(200, bool)
-    out = SimulatedDetector(preset, seed=0).detect(np.zeros((0, 7)), [], np.zeros(0), None,
-                                                   points, instance, ground, ground_z=-1.73)
+    out = SimulatedDetector(preset, seed=0).detect(
+        np.zeros((0, 7)), [], np.zeros(0), None, points, instance, ground, ground_z=-1.73
+    )
     assert len(out) > 10 and (out.track_ids == -1).all()
     np.testing.assert_allclose(out.boxes[:, 1], -6.0)
     assert out.boxes[:, 0].min() >= 10 and out.boxes[:, 0].max() <= 40
@@ -105,3 +111,38 @@ def test_unknown_preset_lists_the_valid_ones():
     with pytest.raises(InputError, match="pointrcnn-like, perfect, noisy"):
         SimulatedDetector("pointpillars")
     assert set(PRESETS) == {"pointrcnn-like", "perfect", "noisy"}
+
+
+def test_pointrcnn_like_box_accuracy_is_near_pointrcnn():
+    """Detected cars overlap their truth about as PointRCNN's do (car AP@0.7 ~ 76 %)."""
+    from flowmot.boxes import iou3d
+
+    rng = np.random.default_rng(0)
+    n = 2000
+    rng_m, azimuth = rng.uniform(5, 70, n), rng.uniform(-0.7, 0.7, n)
+    boxes = np.column_stack(
+        [
+            rng_m * np.cos(azimuth),
+            rng_m * np.sin(azimuth),
+            np.full(n, -0.95),
+            np.full(n, 3.9),
+            np.full(n, 1.6),
+            np.full(n, 1.56),
+            rng.uniform(-3, 3, n),
+        ]
+    )
+    points = np.clip(8e4 / rng_m**1.5 * rng.uniform(0.3, 1, n), 5, 3000)
+    preset = replace(
+        get_preset("pointrcnn-like"),
+        fp_rate=0.0,
+        miss_floor=0.0,
+        n_half={"Car": 1e-9},
+        flip_prob=0.0,
+        score_floor=-np.inf,
+    )
+    out = SimulatedDetector(preset, seed=1).detect(
+        boxes, ["Car"] * n, points, track_ids=np.arange(n)
+    )
+    overlap = iou3d(out.boxes, boxes[out.track_ids]).diagonal()
+    assert 0.72 < overlap.mean() < 0.82
+    assert 0.70 < (overlap >= 0.7).mean() < 0.86
