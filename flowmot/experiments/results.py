@@ -50,6 +50,8 @@ PAPER = {
         "FlowMOT": (74.58, 29.73, 53.23, 66.97),
     },
 }
+#: Fewer ground-truth boxes than this make a table row meaningless (reported as such).
+MIN_GT_BOXES = 100
 COLUMNS = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG")
 TRACKERS = {"AB3DMOT": ("ab3dmot", "zero"), "FlowMOT": ("flowmot", "flownet3d")}
 
@@ -130,7 +132,11 @@ def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) 
         ]
         for key in sorted(keys, key=lambda k: k[2]):
             for name, metrics in table[key].items():
-                ours = [_fmt(c, metrics.get(c)) for c in COLUMNS]
+                n_gt = metrics.get("n_gt", MIN_GT_BOXES)
+                if n_gt < MIN_GT_BOXES:
+                    ours = [f"too few ground-truth boxes ({n_gt})"] + [""] * (len(COLUMNS) - 1)
+                else:
+                    ours = [_fmt(c, metrics.get(c)) for c in COLUMNS]
                 lines.append(f"| {name} | {key[2]:g} | ours (sim) | " + " | ".join(ours) + " |")
                 paper = PAPER.get(key, {}).get(name)
                 if paper:
