@@ -61,26 +61,32 @@ def _has_category(root: Path, category: str) -> bool:
     return any(f" {category} " in path.read_text() for path in labels)
 
 
-def run_tables(work: Path, sim_flags: dict, flow: str = "flownet3d") -> dict:
-    """Simulate, track and evaluate every table cell; returns ``{(cat, hz, iou): {name: m}}``."""
-    root = simulate(work / "data", **sim_flags)
+def run_tables(
+    work: Path, sim_flags: dict, flow: str = "flownet3d", pedestrian_env: str = "intersection"
+) -> dict:
+    """Simulate, track and evaluate every table cell; returns ``{(cat, hz, iou): {name: m}}``.
+
+    Cars come from ``sim_flags["env"]``; pedestrians from a second root of
+    ``pedestrian_env`` (highway-env's highways have few people beside them).
+    """
+    roots = {"Car": simulate(work / "data", **sim_flags)}
+    ped_flags = {**sim_flags, "env": pedestrian_env}
+    roots["Pedestrian"] = (
+        roots["Car"]
+        if pedestrian_env == sim_flags.get("env")
+        else simulate(work / f"data_{pedestrian_env}", **ped_flags)
+    )
     cells = [("Car", hz, iou) for hz in (10, 5) for iou in (0.25, 0.7)]
-    if _has_category(root, "Pedestrian"):
+    if _has_category(roots["Pedestrian"], "Pedestrian"):
         cells += [("Pedestrian", hz, 0.25) for hz in (10, 5)]
     table = {}
     for category, hz, iou in cells:
+        root = roots[category]
         for name, (tracker, tracker_flow) in TRACKERS.items():
             tracker_flow = flow if tracker == "flowmot" else tracker_flow
-            results = work / "results" / f"{tracker}_{tracker_flow}_{category}_{hz}hz"
+            results = work / "results" / f"{root.name}_{tracker}_{tracker_flow}_{category}_{hz}hz"
             metrics = track_and_evaluate(
-                root,
-                results,
-                tracker,
-                tracker_flow,
-                hz,
-                split=sim_flags.get("split", "val"),
-                category=category,
-                iou=iou,
+                root, results, tracker, tracker_flow, hz, split="val", category=category, iou=iou
             )
             table.setdefault((category, hz, iou), {})[name] = metrics
     return table
@@ -98,7 +104,8 @@ def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) 
         "",
         f"Regenerate with `{command}` "
         f"({seconds / 60:.1f} min on {platform.processor() or platform.machine()}, "
-        f"{platform.python_version()}). Simulation: "
+        f"{platform.python_version()}). Simulation (Car; Pedestrian from a second root of the "
+        "`--pedestrian-env` scene): "
         + ", ".join(f"`--{k.replace('_', '-')} {v}`" for k, v in sim_flags.items())
         + ". Our numbers come from `flowmot track` + `flowmot evaluate` on the simulated "
         "val split; the paper's are KITTI val with PointRCNN detections, shown for reference.",
@@ -163,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--flow", default="flownet3d", help="FlowMOT's estimator")
+    parser.add_argument(
+        "--pedestrian-env",
+        default="intersection",
+        help="environment simulated for the Pedestrian table",
+    )
     args = parser.parse_args(argv)
     sim_flags = {
         "env": args.env,
