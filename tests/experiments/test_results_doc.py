@@ -1,0 +1,36 @@
+"""docs/results.md formatting: our rows beside the paper's, too-small categories flagged."""
+
+from flowmot.experiments.results import format_markdown
+
+
+def metrics(value, n_gt=500):
+    return {
+        "sAMOTA": value,
+        "AMOTA": value / 2,
+        "AMOTP": 0.7,
+        "MOTA": value,
+        "MOTP": 0.75,
+        "IDS": 3,
+        "FRAG": 7,
+        "n_gt": n_gt,
+    }
+
+
+def test_tables_hold_ours_and_the_papers_numbers():
+    table = {
+        ("Car", 10, 0.25): {"AB3DMOT": metrics(0.9), "FlowMOT": metrics(0.8)},
+        ("Pedestrian", 5, 0.25): {
+            "AB3DMOT": metrics(0.5, n_gt=12),
+            "FlowMOT": metrics(0.6, n_gt=12),
+        },
+    }
+    text = format_markdown(table, "python -m flowmot.experiments.results", {"env": "highway"}, 60.0)
+    assert "## Table I — Car, 10 Hz" in text
+    assert "| AB3DMOT | 0.25 | ours (sim) | 90.00 | 45.00 | 70.00 | 90.00 | 75.00 | 3 | 7 |" in text
+    assert (
+        "| FlowMOT | 0.25 | paper (KITTI) | 90.56 | 43.51 | 76.08 | 85.13 | 79.37 | 1 | 26 |"
+        in text
+    )
+    assert "## Table III — Pedestrian, 5 Hz" in text
+    assert "too few ground-truth boxes (12)" in text
+    assert "Table II —" not in text  # no 5 Hz car cells were given
