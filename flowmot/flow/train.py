@@ -31,7 +31,7 @@ from flowmot.flow.checkpoint import (
     model_from_checkpoint,
     save_checkpoint,
 )
-from flowmot.flow.data import FlowPairDataset, pair_files
+from flowmot.flow.data import FlowPairDataset, pair_files, sample_indices
 from flowmot.flow.losses import self_supervised_loss, supervised_loss
 from flowmot.flow.metrics import SplitMetrics
 from flowmot.flow.model import FlowNet3D, FlowNet3DConfig, small_config
@@ -88,7 +88,6 @@ def evaluate_model(model: FlowNet3D, dataset: FlowPairDataset, device: torch.dev
         for i in range(n):
             item = dataset.prepared(i)
             rng = np.random.default_rng([dataset.seed, 7919, i])
-            from flowmot.flow.data import sample_indices
             i1 = sample_indices(len(item.pc1), dataset.n_points, rng)
             i2 = sample_indices(len(item.pc2), dataset.n_points, rng)
             p1 = torch.from_numpy(item.pc1[i1]).unsqueeze(0).to(device)
