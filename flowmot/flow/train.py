@@ -166,6 +166,7 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
             model, device_ids=[dev.index] if dev.type == "cuda" else None)
 
     payload: dict = {}
+    commit = git_commit()  # the code that starts (or resumes) the run
     for epoch in range(start_epoch, cfg.epochs):
         t0 = time.perf_counter()
         model.train()
@@ -201,7 +202,7 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
         history.append(record)
         if rank == 0:
             payload = {"model_config": model.config.to_dict(), "train_config": asdict(cfg),
-                       "epoch": epoch + 1, "git_commit": git_commit(), "history": history,
+                       "epoch": epoch + 1, "git_commit": commit, "history": history,
                        "data_root": str(data_root), "split": split,
                        "init": None if init is None else str(init)}
             save_checkpoint(out, {**payload, "state_dict": model.state_dict(),
