@@ -21,7 +21,11 @@ from flowmot.flow.model import FlowNet3D, FlowNet3DConfig
 
 FORMAT = "flowmot.flownet3d"
 FORMAT_VERSION = 1
-SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "flownet3d_synthetic.pt"
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+#: The default FlowNet3D checkpoint: the synthetic-data model fine-tuned on `flowmot simulate`.
+SHIPPED = CHECKPOINT_DIR / "flownet3d_sim.pt"
+#: The model trained on `flowmot.flow.synthetic` pairs only (the fine-tune's starting point).
+SYNTHETIC = CHECKPOINT_DIR / "flownet3d_synthetic.pt"
 
 
 def git_commit() -> str:

@@ -158,7 +158,7 @@ def make_estimator(name: str, checkpoint: str | Path | None = None, device: str 
     """Build an estimator by name: "flownet3d", "nn", "zero" or "oracle".
 
     For "flownet3d", ``checkpoint`` defaults to the shipped one
-    (``flowmot/flow/checkpoints/flownet3d_synthetic.pt``).
+    (``flowmot/flow/checkpoints/flownet3d_sim.pt``).
     """
     if name == "zero":
         return ZeroEstimator()
