@@ -103,7 +103,9 @@ def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) 
         "# Results: the paper's tables on the simulated benchmark",
         "",
         f"Regenerate with `{command}` "
-        f"({seconds / 60:.1f} min on {platform.processor() or platform.machine()}, "
+        f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused; a "
+        "fresh `--work` took 3.8 min on the 2-core CPU — "
+        f"{platform.processor() or platform.machine()}, "
         f"{platform.python_version()}). Simulation (Car; Pedestrian from a second root of the "
         "`--pedestrian-env` scene): "
         + ", ".join(f"`--{k.replace('_', '-')} {v}`" for k, v in sim_flags.items())
@@ -152,8 +154,36 @@ def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) 
                     lines.append(
                         f"| {name} | {key[2]:g} | paper (KITTI) | " + " | ".join(cells) + " |"
                     )
+        lines += _comparison_lines(table, keys)
         lines.append("")
+    lines += [
+        "## Known gaps",
+        "",
+        "- FlowNet3D here is a half-width model trained on CPU; on moving points it is only "
+        "as accurate as nearest-neighbour flow (`docs/flow.md`), which limits FlowMOT wherever "
+        "objects move relative to the ego — most visibly for pedestrians in the intersection "
+        "scene, which its training data (highway traffic) never showed.",
+        "- FlowMOT outputs the detection's box (ID propagation); with our simulated detector "
+        "those boxes are slightly less accurate than AB3DMOT's filtered ones, which costs "
+        "FlowMOT at the strict IoU 0.7 — the opposite of the paper's finding with PointRCNN.",
+        "",
+    ]
     return "\n".join(lines)
+
+
+def _comparison_lines(table: dict, keys: list) -> list[str]:
+    """One sentence per IoU threshold: FlowMOT's sAMOTA and IDS against AB3DMOT's."""
+    out = []
+    for key in sorted(keys, key=lambda k: k[2]):
+        ours, base = table[key].get("FlowMOT"), table[key].get("AB3DMOT")
+        if not ours or not base or min(ours.get("n_gt", 0), base.get("n_gt", 0)) < MIN_GT_BOXES:
+            continue
+        diff = 100 * (ours["sAMOTA"] - base["sAMOTA"])
+        out.append(
+            f"At IoU {key[2]:g}: FlowMOT's sAMOTA is {diff:+.2f} points against "
+            f"AB3DMOT's; ID switches {ours['IDS']} vs {base['IDS']}."
+        )
+    return [" ".join(out)] if out else []
 
 
 def main(argv: list[str] | None = None) -> int:
