@@ -13,19 +13,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
     parser.add_argument("--split", default="train")
-    parser.add_argument("--model", choices=["full", "small", "tiny"], default="small",
-                        help="full: published FlowNet3D table; "
-                        "small: half-width MLPs, published point counts")
-    parser.add_argument("--radius-scale", type=float, default=1.0,
-                        help="multiply every ball-query radius (LiDAR scenes: 2)")
+    parser.add_argument(
+        "--model",
+        choices=["full", "small", "tiny"],
+        default="small",
+        help="full: published FlowNet3D table; small: half-width MLPs, published point counts",
+    )
+    parser.add_argument(
+        "--radius-scale",
+        type=float,
+        default=1.0,
+        help="multiply every ball-query radius (LiDAR scenes: 2)",
+    )
     parser.add_argument("--n-points", type=int, default=2048, help="points per frame")
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--lr-step-epochs", type=int, default=10)
     parser.add_argument("--lr-gamma", type=float, default=0.7)
     parser.add_argument("--loss", choices=["huber", "l2", "epe"], default="huber")
-    parser.add_argument("--self-supervised", action="store_true",
-                        help="NN + cycle + smoothness loss instead of ground truth")
+    parser.add_argument(
+        "--moving-weight",
+        type=float,
+        default=1.0,
+        help="loss weight of world-moving points (static points weigh 1)",
+    )
+    parser.add_argument(
+        "--self-supervised",
+        action="store_true",
+        help="NN + cycle + smoothness loss instead of ground truth",
+    )
     parser.add_argument("--no-augment", action="store_true")
     parser.add_argument("--val-pairs", type=int, default=32)
     parser.add_argument("--max-pairs", type=int, default=0, help="0: all training pairs")
@@ -41,13 +57,31 @@ def run(args: argparse.Namespace) -> int:
 
     if args.threads > 0:
         torch.set_num_threads(args.threads)
-    cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                      lr_step_epochs=args.lr_step_epochs, lr_gamma=args.lr_gamma,
-                      n_points=args.n_points, loss=args.loss,
-                      self_supervised=args.self_supervised, augment=not args.no_augment,
-                      seed=args.seed, model=args.model, radius_scale=args.radius_scale,
-                      val_pairs=args.val_pairs,
-                      max_pairs=args.max_pairs, amp=not args.no_amp)
-    train(args.data, args.out, cfg, device=args.device, split=args.split, init=args.init,
-          resume=args.resume)
+    cfg = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        lr_step_epochs=args.lr_step_epochs,
+        lr_gamma=args.lr_gamma,
+        n_points=args.n_points,
+        loss=args.loss,
+        moving_weight=args.moving_weight,
+        self_supervised=args.self_supervised,
+        augment=not args.no_augment,
+        seed=args.seed,
+        model=args.model,
+        radius_scale=args.radius_scale,
+        val_pairs=args.val_pairs,
+        max_pairs=args.max_pairs,
+        amp=not args.no_amp,
+    )
+    train(
+        args.data,
+        args.out,
+        cfg,
+        device=args.device,
+        split=args.split,
+        init=args.init,
+        resume=args.resume,
+    )
     return 0

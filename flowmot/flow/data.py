@@ -27,8 +27,7 @@ from flowmot.preprocess import (
 )
 
 REQUIRED_KEYS = ("pos1", "pos2", "flow")
-KITTI_VAL = ("0001", "0006", "0008", "0010", "0012", "0013", "0014", "0015", "0016", "0018",
-             "0019")
+KITTI_VAL = ("0001", "0006", "0008", "0010", "0012", "0013", "0014", "0015", "0016", "0018", "0019")
 MOVING_THRESHOLD = 0.1  # [m] per frame pair; a point moves if its flow departs from ego flow
 
 
@@ -77,9 +76,15 @@ def load_pair(path: str | Path) -> FlowPair:
             raise InputError(f"key '{key}' has {a.shape[0]} entries, expected {n}", path)
         return a.astype(dtype, copy=False)
 
-    return FlowPair(pos1, pos2, flow, optional("instance1", len(pos1), np.int32),
-                    optional("ground1", len(pos1), bool), optional("ground2", len(pos2), bool),
-                    str(path))
+    return FlowPair(
+        pos1,
+        pos2,
+        flow,
+        optional("instance1", len(pos1), np.int32),
+        optional("ground1", len(pos1), bool),
+        optional("ground2", len(pos2), bool),
+        str(path),
+    )
 
 
 def split_sequences(root: str | Path, split: str) -> list[str]:
@@ -111,14 +116,18 @@ def pair_files(root: str | Path, split: str) -> list[Path]:
     return files
 
 
-def fov_mask(points_lidar: np.ndarray, half_fov_deg: float = KITTI_HALF_FOV_DEG,
-             margin_deg: float = DEFAULT_FOV_MARGIN_DEG) -> np.ndarray:
+def fov_mask(
+    points_lidar: np.ndarray,
+    half_fov_deg: float = KITTI_HALF_FOV_DEG,
+    margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
+) -> np.ndarray:
     """Points within the camera's half FoV plus a margin (``flowmot.preprocess``)."""
     return expanded_fov_mask(points_lidar, half_fov_deg=half_fov_deg, margin_deg=margin_deg)
 
 
-def moving_mask(pos1: np.ndarray, flow: np.ndarray, static_ref: np.ndarray,
-                threshold: float = MOVING_THRESHOLD) -> np.ndarray | None:
+def moving_mask(
+    pos1: np.ndarray, flow: np.ndarray, static_ref: np.ndarray, threshold: float = MOVING_THRESHOLD
+) -> np.ndarray | None:
     """Points whose flow departs by more than ``threshold`` from the ego-motion flow.
 
     The ego motion is the rigid transform (Kabsch fit) that maps the ``static_ref`` points
@@ -146,9 +155,12 @@ class NetworkInput:
     moving: np.ndarray | None
 
 
-def prepare_pair(pair: FlowPair, half_fov_deg: float = KITTI_HALF_FOV_DEG,
-                 margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
-                 drop_ground: bool = True) -> NetworkInput:
+def prepare_pair(
+    pair: FlowPair,
+    half_fov_deg: float = KITTI_HALF_FOV_DEG,
+    margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
+    drop_ground: bool = True,
+) -> NetworkInput:
     """Crop to the expanded FoV, drop ground and label moving points.
 
     Ground comes from the file's ``ground1/2``; a file without them gets
@@ -169,8 +181,12 @@ def prepare_pair(pair: FlowPair, half_fov_deg: float = KITTI_HALF_FOV_DEG,
         keep1 &= ~pair.ground1
     if drop_ground and pair.ground2 is not None:
         keep2 &= ~pair.ground2
-    return NetworkInput(pair.pos1[keep1], pair.pos2[keep2], pair.flow[keep1],
-                        None if moving is None else moving[keep1])
+    return NetworkInput(
+        pair.pos1[keep1],
+        pair.pos2[keep2],
+        pair.flow[keep1],
+        None if moving is None else moving[keep1],
+    )
 
 
 def sample_indices(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -181,7 +197,12 @@ def sample_indices(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
 
 
 class FlowPairDataset(torch.utils.data.Dataset):
-    """Training pairs: ``(pos1 (N,3), pos2 (N,3), flow (N,3))`` float32 tensors.
+    """Training pairs: ``(pos1 (N,3), pos2 (N,3), flow (N,3), weight (N,))`` float32 tensors.
+
+    ``weight`` is ``moving_weight`` on world-moving points and 1 elsewhere: moving points
+    are ~15 % of a highway scene and their flow differs from the ego motion the rest
+    shares, so up-weighting them in the loss keeps the network from regressing them
+    towards the ego flow.
 
     Randomness (sampling, augmentation) depends only on ``(seed, epoch, index)``, so a run
     is reproducible and resumable whatever the number of loader workers. Augmentation
@@ -190,10 +211,18 @@ class FlowPairDataset(torch.utils.data.Dataset):
     stay rigid, so the ground truth stays exact).
     """
 
-    def __init__(self, files: list[Path], n_points: int = 6000, augment: bool = False,
-                 seed: int = 0, yaw_deg: float = 10.0,
-                 margin_deg: float = DEFAULT_FOV_MARGIN_DEG):
+    def __init__(
+        self,
+        files: list[Path],
+        n_points: int = 6000,
+        augment: bool = False,
+        seed: int = 0,
+        yaw_deg: float = 10.0,
+        margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
+        moving_weight: float = 1.0,
+    ):
         self.files = list(files)
+        self.moving_weight = float(moving_weight)
         self.n_points = n_points
         self.augment = augment
         self.seed = seed
@@ -222,6 +251,9 @@ class FlowPairDataset(torch.utils.data.Dataset):
         i1 = sample_indices(len(item.pc1), self.n_points, rng)
         i2 = sample_indices(len(item.pc2), self.n_points, rng)
         p1, p2, f = item.pc1[i1], item.pc2[i2], item.flow[i1]
+        weight = np.ones(len(i1), dtype=np.float32)
+        if item.moving is not None:
+            weight[item.moving[i1]] = self.moving_weight
         if self.augment:
             a = math.radians(rng.uniform(-self.yaw_deg, self.yaw_deg))
             c, s = math.cos(a), math.sin(a)
@@ -229,6 +261,9 @@ class FlowPairDataset(torch.utils.data.Dataset):
             if rng.random() < 0.5:
                 rot = rot @ np.diag([1, -1, 1]).astype(np.float32)
             p1, p2, f = p1 @ rot.T, p2 @ rot.T, f @ rot.T
-        return (torch.from_numpy(np.ascontiguousarray(p1, dtype=np.float32)),
-                torch.from_numpy(np.ascontiguousarray(p2, dtype=np.float32)),
-                torch.from_numpy(np.ascontiguousarray(f, dtype=np.float32)))
+        return (
+            torch.from_numpy(np.ascontiguousarray(p1, dtype=np.float32)),
+            torch.from_numpy(np.ascontiguousarray(p2, dtype=np.float32)),
+            torch.from_numpy(np.ascontiguousarray(f, dtype=np.float32)),
+            torch.from_numpy(weight),
+        )

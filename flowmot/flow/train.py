@@ -50,6 +50,7 @@ class TrainConfig:
     n_points: int = 2048  # per frame, sampled at random
     loss: str = "huber"
     huber_delta: float = 1.0  # [m]
+    moving_weight: float = 1.0  # loss weight of world-moving points (static points: 1)
     self_supervised: bool = False
     augment: bool = True
     seed: int = 0
@@ -78,8 +79,9 @@ def _dist_info() -> tuple[int, int]:
     return rank, world
 
 
-def evaluate_model(model: FlowNet3D, dataset: FlowPairDataset, device: torch.device,
-                   max_pairs: int = 0) -> dict:
+def evaluate_model(
+    model: FlowNet3D, dataset: FlowPairDataset, device: torch.device, max_pairs: int = 0
+) -> dict:
     """All/moving/static metrics of the model on sampled points of a dataset's pairs."""
     model.eval()
     acc = SplitMetrics()
@@ -97,9 +99,16 @@ def evaluate_model(model: FlowNet3D, dataset: FlowPairDataset, device: torch.dev
     return acc.as_dict()
 
 
-def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str = "cpu",
-          split: str = "train", init: str | Path | None = None,
-          resume: str | Path | None = None, log=print) -> dict:
+def train(
+    data_root: str | Path,
+    out: str | Path,
+    cfg: TrainConfig,
+    device: str = "cpu",
+    split: str = "train",
+    init: str | Path | None = None,
+    resume: str | Path | None = None,
+    log=print,
+) -> dict:
     """Train (or resume, or fine-tune) and write a checkpoint after every epoch.
 
     Args:
@@ -119,11 +128,15 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
         device = "cpu"
     if world > 1:
         import torch.distributed as dist
+
         dist.init_process_group("nccl" if device == "cuda" else "gloo")
         if device == "cuda":
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
-    dev = torch.device(device, torch.cuda.current_device()) if device == "cuda" \
+    dev = (
+        torch.device(device, torch.cuda.current_device())
+        if device == "cuda"
         else torch.device("cpu")
+    )
 
     start_epoch, history = 0, []
     state = None
@@ -144,12 +157,15 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
     files = pair_files(data_root, split)
     if cfg.max_pairs > 0:
         files = files[: cfg.max_pairs]
-    train_set = FlowPairDataset(files, cfg.n_points, augment=cfg.augment, seed=cfg.seed)
+    train_set = FlowPairDataset(
+        files, cfg.n_points, augment=cfg.augment, seed=cfg.seed, moving_weight=cfg.moving_weight
+    )
     val_set = None
     if cfg.val_pairs > 0 and rank == 0:
         try:
-            val_set = FlowPairDataset(pair_files(data_root, "val")[: cfg.val_pairs],
-                                      cfg.n_points, seed=cfg.seed)
+            val_set = FlowPairDataset(
+                pair_files(data_root, "val")[: cfg.val_pairs], cfg.n_points, seed=cfg.seed
+            )
         except InputError:
             log("no val split: skipping validation")
 
@@ -163,7 +179,8 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[dev.index] if dev.type == "cuda" else None)
+            model, device_ids=[dev.index] if dev.type == "cuda" else None
+        )
 
     payload: dict = {}
     commit = git_commit()  # the code that starts (or resumes) the run
@@ -175,17 +192,20 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
         order = order[rank::world]
         n_batches = max(1, len(order) // cfg.batch_size)
         losses = []
-        bar = tqdm(range(n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}",
-                   disable=rank != 0, leave=False)
+        bar = tqdm(
+            range(n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=rank != 0, leave=False
+        )
         for b in bar:
-            batch = [train_set[int(i)] for i in order[b * cfg.batch_size:(b + 1) * cfg.batch_size]]
-            p1, p2, gt = (torch.stack(x).to(dev) for x in zip(*batch, strict=True))
+            batch = [
+                train_set[int(i)] for i in order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
+            ]
+            p1, p2, gt, weight = (torch.stack(x).to(dev) for x in zip(*batch, strict=True))
             with torch.autocast("cuda", enabled=use_amp):
                 pred = net(p1, p2)
                 if cfg.self_supervised:
                     loss = self_supervised_loss(net, p1, p2, pred.float())
                 else:
-                    loss = supervised_loss(pred.float(), gt, cfg.loss, cfg.huber_delta)
+                    loss = supervised_loss(pred.float(), gt, cfg.loss, cfg.huber_delta, mask=weight)
             opt.zero_grad(set_to_none=True)
             scaler.scale(loss).backward()
             scaler.step(opt)
@@ -193,20 +213,37 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
             losses.append(float(loss.detach()))
             bar.set_postfix(loss=f"{losses[-1]:.4f}")
         sched.step()
-        record = {"epoch": epoch + 1, "train_loss": float(np.mean(losses)),
-                  "lr": opt.param_groups[0]["lr"], "seconds": time.perf_counter() - t0,
-                  "pairs_per_s": n_batches * cfg.batch_size * world / (time.perf_counter() - t0),
-                  "batch_losses": losses}
+        record = {
+            "epoch": epoch + 1,
+            "train_loss": float(np.mean(losses)),
+            "lr": opt.param_groups[0]["lr"],
+            "seconds": time.perf_counter() - t0,
+            "pairs_per_s": n_batches * cfg.batch_size * world / (time.perf_counter() - t0),
+            "batch_losses": losses,
+        }
         if val_set is not None:
             record["val"] = evaluate_model(model, val_set, dev)
         history.append(record)
         if rank == 0:
-            payload = {"model_config": model.config.to_dict(), "train_config": asdict(cfg),
-                       "epoch": epoch + 1, "git_commit": commit, "history": history,
-                       "data_root": str(data_root), "split": split,
-                       "init": None if init is None else str(init)}
-            save_checkpoint(out, {**payload, "state_dict": model.state_dict(),
-                                  "optimizer": opt.state_dict(), "scheduler": sched.state_dict()})
+            payload = {
+                "model_config": model.config.to_dict(),
+                "train_config": asdict(cfg),
+                "epoch": epoch + 1,
+                "git_commit": commit,
+                "history": history,
+                "data_root": str(data_root),
+                "split": split,
+                "init": None if init is None else str(init),
+            }
+            save_checkpoint(
+                out,
+                {
+                    **payload,
+                    "state_dict": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "scheduler": sched.state_dict(),
+                },
+            )
             msg = f"epoch {epoch + 1}/{cfg.epochs} loss {record['train_loss']:.4f}"
             if "val" in record:
                 v = record["val"]
@@ -216,6 +253,7 @@ def train(data_root: str | Path, out: str | Path, cfg: TrainConfig, device: str 
             log(msg + f" | {record['pairs_per_s']:.2f} pairs/s")
     if world > 1:
         import torch.distributed as dist
+
         dist.barrier()
         dist.destroy_process_group()
     return payload

@@ -90,8 +90,8 @@ def test_dataset_reproducible_and_augmentation_keeps_rigidity(tiny_root):
         assert (x == y).all()
     ds.set_epoch(1)
     assert not (ds[0][0] == a[0]).all()  # another epoch: another sample
-    p, _, f = ds[0]
-    assert p.shape == (256, 3) and f.shape == (256, 3)
+    p, _, f, w = ds[0]
+    assert p.shape == (256, 3) and f.shape == (256, 3) and w.shape == (256,)
 
 
 def test_synthetic_flow_lands_on_the_next_scan():

@@ -23,7 +23,7 @@ def test_few_steps_lower_the_loss(tiny_root):
     torch.manual_seed(0)
     model = FlowNet3D(model_config("tiny")).train()
     ds = FlowPairDataset(pair_files(tiny_root, "train")[:2], n_points=256)
-    p1, p2, gt = (torch.stack(x) for x in zip(*[ds[0], ds[1]], strict=True))
+    p1, p2, gt, _ = (torch.stack(x) for x in zip(*[ds[0], ds[1]], strict=True))
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(12):
@@ -38,7 +38,7 @@ def test_few_steps_lower_the_loss(tiny_root):
 def test_self_supervised_loss_is_finite_and_differentiable(tiny_root):
     model = FlowNet3D(model_config("tiny")).train()
     ds = FlowPairDataset(pair_files(tiny_root, "train")[:1], n_points=128)
-    p1, p2, _ = (x.unsqueeze(0) for x in ds[0])
+    p1, p2, _, _ = (x.unsqueeze(0) for x in ds[0])
     loss = self_supervised_loss(model, p1, p2, model(p1, p2))
     loss.backward()
     assert torch.isfinite(loss) and model.out.weight.grad.abs().sum() > 0
@@ -52,8 +52,7 @@ def test_checkpoint_round_trip_and_resume_is_exact(tiny_root, tmp_path):
     assert ck1["epoch"] == 1 and "git_commit" in ck1 and "val" in ck1["history"][0]
     # resume from epoch 1 with epochs=2 stored? the stored config says 1: extend it
     ck1["train_config"]["epochs"] = 2
-    save_checkpoint(part, {k: v for k, v in ck1.items() if k not in ("format",
-                                                                     "format_version")})
+    save_checkpoint(part, {k: v for k, v in ck1.items() if k not in ("format", "format_version")})
     train(tiny_root, part, TrainConfig(), resume=part, log=lambda *_: None)
     a, b = load_checkpoint(straight), load_checkpoint(part)
     assert [h["batch_losses"] for h in a["history"]] == [h["batch_losses"] for h in b["history"]]
@@ -69,8 +68,7 @@ def test_checkpoint_round_trip_and_resume_is_exact(tiny_root, tmp_path):
 def test_init_fine_tunes_from_checkpoint(tiny_root, tmp_path):
     base, tuned = tmp_path / "base.pt", tmp_path / "tuned.pt"
     train(tiny_root, base, TrainConfig(epochs=1, **TINY), log=lambda *_: None)
-    train(tiny_root, tuned, TrainConfig(epochs=1, lr=1e-9, **TINY), init=base,
-          log=lambda *_: None)
+    train(tiny_root, tuned, TrainConfig(epochs=1, lr=1e-9, **TINY), init=base, log=lambda *_: None)
     a, b = load_checkpoint(base)["state_dict"], load_checkpoint(tuned)["state_dict"]
     w = "out.weight"
     assert torch.allclose(a[w], b[w], atol=1e-5)  # tiny lr: starts from the init weights
@@ -87,21 +85,57 @@ def test_bad_checkpoints(tmp_path):
         load_checkpoint(foreign)
     other = tmp_path / "other.pt"
     tiny = FlowNet3D(model_config("tiny"))
-    save_checkpoint(other, {"model_config": model_config("small").to_dict(),
-                            "state_dict": tiny.state_dict()})
+    save_checkpoint(
+        other, {"model_config": model_config("small").to_dict(), "state_dict": tiny.state_dict()}
+    )
     with pytest.raises(InputError, match="do not match the FlowNet3D architecture"):
         model_from_checkpoint(load_checkpoint(other), other)
 
 
 def test_cli_train_and_eval(tiny_root, tmp_path, capsys):
     ck = tmp_path / "cli.pt"
-    assert main(["train-flow", "--data", str(tiny_root), "--out", str(ck), "--epochs", "1",
-                 "--model", "tiny", "--n-points", "256", "--batch-size", "2",
-                 "--val-pairs", "1"]) == 0
+    assert (
+        main(
+            [
+                "train-flow",
+                "--data",
+                str(tiny_root),
+                "--out",
+                str(ck),
+                "--epochs",
+                "1",
+                "--model",
+                "tiny",
+                "--n-points",
+                "256",
+                "--batch-size",
+                "2",
+                "--val-pairs",
+                "1",
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "m.json"
     for est in ("flownet3d", "nn", "zero", "oracle"):
-        assert main(["eval-flow", "--data", str(tiny_root), "--estimator", est,
-                     "--checkpoint", str(ck), "--json", str(out), "--n-points", "512"]) == 0
+        assert (
+            main(
+                [
+                    "eval-flow",
+                    "--data",
+                    str(tiny_root),
+                    "--estimator",
+                    est,
+                    "--checkpoint",
+                    str(ck),
+                    "--json",
+                    str(out),
+                    "--n-points",
+                    "512",
+                ]
+            )
+            == 0
+        )
         res = json.loads(out.read_text())
         assert res["estimator"] == est and res["pairs"] == 2
         assert {"EPE3D", "Acc3DS", "Acc3DR", "Outliers"} <= set(res)
@@ -111,18 +145,36 @@ def test_cli_train_and_eval(tiny_root, tmp_path, capsys):
             assert res["Acc3DS"] < 0.5 and res["moving"]["points"] > 0
     assert "moving" in capsys.readouterr().out
     assert main(["eval-flow", "--data", str(tmp_path / "nowhere")]) == 2
-    assert main(["eval-flow", "--data", str(tiny_root), "--checkpoint",
-                 str(tmp_path / "none.pt")]) == 2
+    assert (
+        main(["eval-flow", "--data", str(tiny_root), "--checkpoint", str(tmp_path / "none.pt")])
+        == 2
+    )
     assert "train-flow" in capsys.readouterr().err
 
 
 def test_cli_bad_pair_file_names_file_and_key(tmp_path, capsys):
     seq = tmp_path / "scene_flow" / "0000"
     seq.mkdir(parents=True)
-    np.savez(seq / "000000.npz", pos1=np.zeros((5, 3), np.float32),
-             flow=np.zeros((5, 3), np.float32))
-    assert main(["eval-flow", "--data", str(tmp_path), "--split", "all",
-                 "--estimator", "zero"]) == 2
+    np.savez(
+        seq / "000000.npz", pos1=np.zeros((5, 3), np.float32), flow=np.zeros((5, 3), np.float32)
+    )
+    assert (
+        main(["eval-flow", "--data", str(tmp_path), "--split", "all", "--estimator", "zero"]) == 2
+    )
     err = capsys.readouterr().err
     errors = [ln for ln in err.replace("\r", "\n").splitlines() if "error" in ln]
     assert len(errors) == 1 and errors[0].endswith("000000.npz: missing key 'pos2'")
+
+
+def test_moving_points_get_the_moving_weight(tiny_root):
+    from flowmot.flow.data import load_pair, prepare_pair
+
+    files = pair_files(tiny_root, "train")[:1]
+    heavy = FlowPairDataset(files, n_points=256, moving_weight=4.0)
+    _, _, _, weight = heavy[0]
+    item = prepare_pair(load_pair(files[0]))
+    assert set(weight.unique().tolist()) <= {1.0, 4.0}
+    if item.moving is not None and item.moving.any():
+        assert (weight == 4.0).any()
+    _, _, _, plain = FlowPairDataset(files, n_points=256)[0]
+    assert (plain == 1.0).all()
