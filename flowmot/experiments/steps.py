@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -62,6 +63,8 @@ def track_and_evaluate(
 ) -> dict:
     """Track then evaluate one configuration; returns the category's metrics dict."""
     metrics_path = results / f"metrics_iou{iou:g}.json"
+    if results_are_stale(results, tracker, flow):
+        shutil.rmtree(results, ignore_errors=True)  # our own results folder, made by a past run
     if not (results / "run.json").exists():
         run_step(
             [
@@ -102,3 +105,21 @@ def track_and_evaluate(
             ]
         )
     return json.loads(metrics_path.read_text())[category]
+
+
+def results_are_stale(results: Path, tracker: str, flow: str) -> bool:
+    """Whether a finished results folder was made with another flow estimator or checkpoint.
+
+    The folder's ``run.json`` records the estimator's cache key (which names the
+    checkpoint's content hash), so a study re-run after the shipped checkpoint
+    changed recomputes FlowMOT's cells instead of reusing old ones.
+    """
+    run = results / "run.json"
+    if not run.exists() or tracker != "flowmot" or flow == "oracle":
+        return False
+    recorded = json.loads(run.read_text()).get("config", {}).get("flow_cache_key")
+    if recorded is None:
+        return False
+    from flowmot.flow import make_estimator
+
+    return make_estimator(flow).cache_key != recorded

@@ -66,3 +66,18 @@ def test_table_round_trip_and_plots(tmp_path):
     paths = plot_sweep(rows, tmp_path)
     assert [p.name for p in paths] == ["sweep_highway_vs_hz.png"]
     assert paths[0].stat().st_size > 10_000
+
+
+def test_results_made_with_another_checkpoint_are_stale(tmp_path):
+    import json
+
+    from flowmot.experiments.steps import results_are_stale
+    from flowmot.flow import make_estimator
+
+    current = make_estimator("nn").cache_key
+    (tmp_path / "run.json").write_text(json.dumps({"config": {"flow_cache_key": current}}))
+    assert not results_are_stale(tmp_path, "flowmot", "nn")
+    (tmp_path / "run.json").write_text(json.dumps({"config": {"flow_cache_key": "old-key"}}))
+    assert results_are_stale(tmp_path, "flowmot", "nn")
+    assert not results_are_stale(tmp_path, "ab3dmot", "zero")
+    assert not results_are_stale(tmp_path / "missing", "flowmot", "nn")
