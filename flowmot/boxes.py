@@ -232,23 +232,31 @@ def _height_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.maximum(top - bottom, 0.0)
 
 
+def _overlap_ratio(inter: np.ndarray, union: np.ndarray, a: np.ndarray, b: np.ndarray):
+    """IoU from intersection and union, clipped to [0, 1]; exactly 1.0 for identical boxes."""
+    iou = np.clip(inter / union, 0.0, 1.0)
+    return np.where(_identical(a, b), 1.0, iou)
+
+
+def _volume_overlap(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """3D intersection and union volumes ``(N, M)`` of validated boxes."""
+    inter = _pairwise_intersection(a, b) * _height_overlap(a, b)
+    return inter, box_volume(a)[:, None] + box_volume(b)[None, :] - inter
+
+
 def bev_iou(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
     """Bird's-eye-view (rotated rectangle) IoU matrix ``(N, M)`` in [0, 1]."""
     a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
     inter = _pairwise_intersection(a, b)
     area_a, area_b = a[:, 3] * a[:, 4], b[:, 3] * b[:, 4]
-    union = area_a[:, None] + area_b[None, :] - inter
-    iou = np.clip(inter / union, 0.0, 1.0)
-    return np.where(_identical(a, b), 1.0, iou)
+    return _overlap_ratio(inter, area_a[:, None] + area_b[None, :] - inter, a, b)
 
 
 def iou3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
     """3D IoU matrix ``(N, M)``: BEV intersection x height overlap over the union volume."""
     a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
-    inter = _pairwise_intersection(a, b) * _height_overlap(a, b)
-    union = box_volume(a)[:, None] + box_volume(b)[None, :] - inter
-    iou = np.clip(inter / union, 0.0, 1.0)
-    return np.where(_identical(a, b), 1.0, iou)
+    inter, union = _volume_overlap(a, b)
+    return _overlap_ratio(inter, union, a, b)
 
 
 def _hull_area_of_pairs(points: np.ndarray) -> np.ndarray:
@@ -299,9 +307,8 @@ def giou3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
     n, m = len(a), len(b)
     if n == 0 or m == 0:
         return np.zeros((n, m), dtype=np.float64)
-    inter = _pairwise_intersection(a, b) * _height_overlap(a, b)
-    union = box_volume(a)[:, None] + box_volume(b)[None, :] - inter
-    iou = np.clip(inter / union, 0.0, 1.0)
+    inter, union = _volume_overlap(a, b)
+    iou = _overlap_ratio(inter, union, a, b)
     quads_a, quads_b = bev_corners(a), bev_corners(b)
     rows, cols = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
     rows, cols = rows.ravel(), cols.ravel()

@@ -153,9 +153,9 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
         )
         labels = reader.labels.at_frame(frame_id).without_dontcare().of_types(config.category)
         gt_boxes = labels.boxes_lidar(reader.calib)
+        tracks_by_method = {name: rows.at_frame(frame_id) for name, rows in results.items()}
         fig, axes = plt.subplots(1, 2, figsize=(12, 6.5))
-        for ax, (name, rows) in zip(axes, results.items(), strict=True):
-            tracks = rows.at_frame(frame_id)
+        for ax, (name, tracks) in zip(axes, tracks_by_method.items(), strict=True):
             setup_bev_axes(
                 ax,
                 x_range=(-5.0, 75.0),
@@ -173,7 +173,7 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
         axes[0].plot([], [], "k--", label="ground truth")
         axes[0].plot([], [], color="crimson", label="scene flow of tracked points")
         axes[0].legend(loc="lower left", fontsize=8)
-        flowmot_tracks = results["FlowMOT"].at_frame(frame_id)
+        flowmot_tracks = tracks_by_method["FlowMOT"]
         prev = (
             frame_id,
             points,
