@@ -6,7 +6,14 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, help="root holding scene_flow/ and splits/")
+    parser.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        metavar="ROOT",
+        help="root(s) holding scene_flow/ and splits/; several roots pool their training pairs "
+        "and the first with a val split validates",
+    )
     parser.add_argument("--out", required=True, help="checkpoint written after every epoch")
     parser.add_argument("--init", help="checkpoint to fine-tune from (weights + model config)")
     parser.add_argument("--resume", help="checkpoint of an interrupted run to continue exactly")

@@ -18,6 +18,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -99,8 +100,20 @@ def evaluate_model(
     return acc.as_dict()
 
 
+def _first_val_split(roots: list[str | Path]) -> list[Path]:
+    """The val pairs of the first root that has any (empty when none has)."""
+    for root in roots:
+        try:
+            files = pair_files(root, "val")
+        except InputError:
+            continue
+        if files:
+            return files
+    return []
+
+
 def train(
-    data_root: str | Path,
+    data_root: str | Path | Sequence[str | Path],
     out: str | Path,
     cfg: TrainConfig,
     device: str = "cpu",
@@ -112,7 +125,8 @@ def train(
     """Train (or resume, or fine-tune) and write a checkpoint after every epoch.
 
     Args:
-        data_root: root holding ``scene_flow/`` and ``splits/``.
+        data_root: root holding ``scene_flow/`` and ``splits/``, or several roots (their
+            training pairs are pooled; validation uses the first root that has a val split).
         out: checkpoint path written after each epoch (atomically).
         cfg: hyper-parameters; ignored in favour of the stored ones when resuming.
         device: "cpu" or "cuda" (falls back to CPU with a message when CUDA is absent).
@@ -154,7 +168,10 @@ def train(
         model = FlowNet3D(model_config(cfg.model, cfg.radius_scale))
     model.to(dev)
 
-    files = pair_files(data_root, split)
+    roots = [data_root] if isinstance(data_root, str | Path) else list(data_root)
+    if not roots:
+        raise InputError("no data root given")
+    files = [f for root in roots for f in pair_files(root, split)]
     if cfg.max_pairs > 0:
         files = files[: cfg.max_pairs]
     train_set = FlowPairDataset(
@@ -162,11 +179,10 @@ def train(
     )
     val_set = None
     if cfg.val_pairs > 0 and rank == 0:
-        try:
-            val_set = FlowPairDataset(
-                pair_files(data_root, "val")[: cfg.val_pairs], cfg.n_points, seed=cfg.seed
-            )
-        except InputError:
+        val_files = _first_val_split(roots)
+        if val_files:
+            val_set = FlowPairDataset(val_files[: cfg.val_pairs], cfg.n_points, seed=cfg.seed)
+        else:
             log("no val split: skipping validation")
 
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -231,7 +247,7 @@ def train(
                 "epoch": epoch + 1,
                 "git_commit": commit,
                 "history": history,
-                "data_root": str(data_root),
+                "data_root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
                 "split": split,
                 "init": None if init is None else str(init),
             }

@@ -74,6 +74,30 @@ def test_init_fine_tunes_from_checkpoint(tiny_root, tmp_path):
     assert torch.allclose(a[w], b[w], atol=1e-5)  # tiny lr: starts from the init weights
 
 
+def test_several_roots_pool_their_training_pairs(tiny_root, tmp_path):
+    one, two = tmp_path / "one.pt", tmp_path / "two.pt"
+    cfg = dict(TINY, val_pairs=0)
+    train(tiny_root, one, TrainConfig(epochs=1, **cfg), log=lambda *_: None)
+    train([tiny_root, tiny_root], two, TrainConfig(epochs=1, **cfg), log=lambda *_: None)
+    n_one = len(load_checkpoint(one)["history"][0]["batch_losses"])
+    ck_two = load_checkpoint(two)
+    assert len(ck_two["history"][0]["batch_losses"]) == 2 * n_one
+    assert ck_two["data_root"] == [str(tiny_root), str(tiny_root)]
+
+
+def test_validation_comes_from_the_first_root_with_a_val_split(tiny_root, tmp_path):
+    no_val = tmp_path / "no_val"
+    (no_val / "scene_flow" / "0000").mkdir(parents=True)
+    src = pair_files(tiny_root, "train")[0]
+    (no_val / "scene_flow" / "0000" / src.name).write_bytes(src.read_bytes())
+    (no_val / "splits").mkdir()
+    (no_val / "splits" / "train.txt").write_text("0000\n")
+    (no_val / "splits" / "val.txt").write_text("")
+    out = tmp_path / "v.pt"
+    train([no_val, tiny_root], out, TrainConfig(epochs=1, **TINY), log=lambda *_: None)
+    assert "val" in load_checkpoint(out)["history"][0]
+
+
 def test_bad_checkpoints(tmp_path):
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"\x00garbage" * 10)
