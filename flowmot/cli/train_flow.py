@@ -45,6 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="loss weight of world-moving points (static points weigh 1)",
     )
     parser.add_argument(
+        "--ego-yaw-deg",
+        type=float,
+        default=0.0,
+        help="augmentation: turn frame 2 of half the pairs by up to this many degrees about the "
+        "sensor's z axis, truth adjusted (0: off)",
+    )
+    parser.add_argument(
         "--self-supervised",
         action="store_true",
         help="NN + cycle + smoothness loss instead of ground truth",
@@ -73,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         n_points=args.n_points,
         loss=args.loss,
         moving_weight=args.moving_weight,
+        ego_yaw_deg=args.ego_yaw_deg,
         self_supervised=args.self_supervised,
         augment=not args.no_augment,
         seed=args.seed,

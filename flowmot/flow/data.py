@@ -196,6 +196,12 @@ def sample_indices(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
     return np.concatenate([rng.permutation(n), rng.choice(n, k - n, replace=True)])
 
 
+def _yaw_matrix(angle: float) -> np.ndarray:
+    """Rotation about z by ``angle`` radians (float32)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float32)
+
+
 class FlowPairDataset(torch.utils.data.Dataset):
     """Training pairs: ``(pos1 (N,3), pos2 (N,3), flow (N,3), weight (N,))`` float32 tensors.
 
@@ -208,7 +214,11 @@ class FlowPairDataset(torch.utils.data.Dataset):
     is reproducible and resumable whatever the number of loader workers. Augmentation
     (``augment=True``): one random rotation about z (|angle| <= ``yaw_deg``) and, with
     probability 1/2, a mirror y -> -y, applied to both frames and to the flow (rigid motions
-    stay rigid, so the ground truth stays exact).
+    stay rigid, so the ground truth stays exact). ``ego_yaw_deg > 0`` adds, to half the pairs,
+    a turn of frame 2 alone about the sensor's z axis (|angle| <= ``ego_yaw_deg``), as if the
+    ego had yawed that much more between the scans: ``pos2 <- R pos2``,
+    ``flow <- R (pos1 + flow) - pos1``, exact as well. It widens the ego yaw rates the
+    network sees (highway-env's lane changes reach ~9 degrees a frame at 10 Hz).
     """
 
     def __init__(
@@ -220,8 +230,10 @@ class FlowPairDataset(torch.utils.data.Dataset):
         yaw_deg: float = 10.0,
         margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
         moving_weight: float = 1.0,
+        ego_yaw_deg: float = 0.0,
     ):
         self.files = list(files)
+        self.ego_yaw_deg = float(ego_yaw_deg)
         self.moving_weight = float(moving_weight)
         self.n_points = n_points
         self.augment = augment
@@ -255,12 +267,13 @@ class FlowPairDataset(torch.utils.data.Dataset):
         if item.moving is not None:
             weight[item.moving[i1]] = self.moving_weight
         if self.augment:
-            a = math.radians(rng.uniform(-self.yaw_deg, self.yaw_deg))
-            c, s = math.cos(a), math.sin(a)
-            rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float32)
+            rot = _yaw_matrix(math.radians(rng.uniform(-self.yaw_deg, self.yaw_deg)))
             if rng.random() < 0.5:
                 rot = rot @ np.diag([1, -1, 1]).astype(np.float32)
             p1, p2, f = p1 @ rot.T, p2 @ rot.T, f @ rot.T
+            if self.ego_yaw_deg > 0 and rng.random() < 0.5:
+                turn = _yaw_matrix(math.radians(rng.uniform(-self.ego_yaw_deg, self.ego_yaw_deg)))
+                p2, f = p2 @ turn.T, (p1 + f) @ turn.T - p1
         return (
             torch.from_numpy(np.ascontiguousarray(p1, dtype=np.float32)),
             torch.from_numpy(np.ascontiguousarray(p2, dtype=np.float32)),

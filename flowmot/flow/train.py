@@ -52,6 +52,7 @@ class TrainConfig:
     loss: str = "huber"
     huber_delta: float = 1.0  # [m]
     moving_weight: float = 1.0  # loss weight of world-moving points (static points: 1)
+    ego_yaw_deg: float = 0.0  # extra frame-2 turn on half the pairs (augmentation; 0: off)
     self_supervised: bool = False
     augment: bool = True
     seed: int = 0
@@ -175,7 +176,12 @@ def train(
     if cfg.max_pairs > 0:
         files = files[: cfg.max_pairs]
     train_set = FlowPairDataset(
-        files, cfg.n_points, augment=cfg.augment, seed=cfg.seed, moving_weight=cfg.moving_weight
+        files,
+        cfg.n_points,
+        augment=cfg.augment,
+        seed=cfg.seed,
+        moving_weight=cfg.moving_weight,
+        ego_yaw_deg=cfg.ego_yaw_deg,
     )
     val_set = None
     if cfg.val_pairs > 0 and rank == 0:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from flowmot.errors import InputError
 from flowmot.flow.data import (
@@ -92,6 +93,33 @@ def test_dataset_reproducible_and_augmentation_keeps_rigidity(tiny_root):
     assert not (ds[0][0] == a[0]).all()  # another epoch: another sample
     p, _, f, w = ds[0]
     assert p.shape == (256, 3) and f.shape == (256, 3) and w.shape == (256,)
+
+
+def test_ego_yaw_augmentation_turns_frame_two_and_its_truth_together(tiny_root):
+    """Frame 1 is untouched; frame 2 and pos1 + flow turn by one rotation about z, <= limit."""
+    files = pair_files(tiny_root, "train")
+    plain = FlowPairDataset(files, n_points=256, augment=True, seed=3)
+    turned = FlowPairDataset(files, n_points=256, augment=True, seed=3, ego_yaw_deg=20.0)
+    angles = []
+    for i in range(len(files)):
+        for epoch in range(4):
+            plain.set_epoch(epoch)
+            turned.set_epoch(epoch)
+            (p1, p2, f, _), (q1, q2, g, _) = plain[i], turned[i]
+            assert torch.equal(p1, q1)
+            a, b = p2.double().numpy(), q2.double().numpy()
+            angle = np.arctan2(
+                (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum(), (a[:, :2] * b[:, :2]).sum()
+            )
+            c, s = np.cos(angle), np.sin(angle)
+            rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+            np.testing.assert_allclose(b, a @ rot.T, atol=1e-3)
+            warped = (p1 + f).double().numpy() @ rot.T
+            np.testing.assert_allclose((q1 + g).double().numpy(), warped, atol=1e-3)
+            angles.append(abs(np.degrees(angle)))
+    angles = np.array(angles)
+    assert angles.max() <= 20.0 + 1e-6
+    assert (angles < 1e-6).any() and (angles > 1.0).any()  # about half the pairs turn
 
 
 def test_synthetic_flow_lands_on_the_next_scan():
