@@ -159,10 +159,11 @@ def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) 
     lines += [
         "## Known gaps",
         "",
-        "- FlowNet3D here is a half-width model trained on CPU; on moving points it is only "
-        "as accurate as nearest-neighbour flow (`docs/flow.md`), which limits FlowMOT wherever "
-        "objects move relative to the ego — most visibly for pedestrians in the intersection "
-        "scene, which its training data (highway traffic) never showed.",
+        "- FlowNet3D here is a half-width model trained on CPU on simulated roots of all five "
+        "scenes (`docs/flow.md`). Its moving-point error at the intersection (~0.43 m a frame) "
+        "is large against a pedestrian, which is where FlowMOT still trails AB3DMOT at 10 Hz; "
+        "with oracle flow FlowMOT scored 59.0 % sAMOTA on the same Pedestrian split "
+        "(`flowmot track --flow oracle`).",
         "- FlowMOT outputs the detection's box (ID propagation); with our simulated detector "
         "those boxes are slightly less accurate than AB3DMOT's filtered ones, which costs "
         "FlowMOT at the strict IoU 0.7 — the opposite of the paper's finding with PointRCNN.",
