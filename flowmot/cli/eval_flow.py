@@ -16,6 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n-points", type=int, default=6000,
                         help="FlowNet3D: points sampled per frame (default 6000, as FlowMOT)")
     parser.add_argument("--seed", type=int, default=0, help="FlowNet3D sampling seed")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--max-pairs", type=int, default=0, help="0: all pairs of the split")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
 
@@ -33,7 +34,9 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     est = make_estimator(args.estimator, args.checkpoint, device=args.device,
                          n_points=args.n_points, seed=args.seed)
-    res = evaluate_estimator(est, args.data, args.split, max_pairs=args.max_pairs)
+    res = evaluate_estimator(
+        est, args.data, args.split, max_pairs=args.max_pairs, progress=not args.no_progress
+    )
     print(f"{res['pairs']} pairs of split '{args.split}' in {args.data}; "
           f"{res['seconds_per_pair']:.3f} s per pair")
     print(format_table([res]))

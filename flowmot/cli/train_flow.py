@@ -61,6 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-pairs", type=int, default=0, help="0: all training pairs")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-amp", action="store_true", help="no mixed precision on CUDA")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
 
 
@@ -98,5 +99,6 @@ def run(args: argparse.Namespace) -> int:
         split=args.split,
         init=args.init,
         resume=args.resume,
+        progress=not args.no_progress,
     )
     return 0

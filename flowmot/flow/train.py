@@ -122,6 +122,7 @@ def train(
     init: str | Path | None = None,
     resume: str | Path | None = None,
     log=print,
+    progress: bool = True,
 ) -> dict:
     """Train (or resume, or fine-tune) and write a checkpoint after every epoch.
 
@@ -133,6 +134,7 @@ def train(
         device: "cpu" or "cuda" (falls back to CPU with a message when CUDA is absent).
         init: checkpoint whose weights (and model config) start a fine-tuning run.
         resume: checkpoint of an interrupted run to continue exactly.
+        progress: show a progress bar per epoch (rank 0 only).
 
     Returns:
         The last checkpoint's payload (without weights): epoch, history, configs.
@@ -215,7 +217,10 @@ def train(
         n_batches = max(1, len(order) // cfg.batch_size)
         losses = []
         bar = tqdm(
-            range(n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=rank != 0, leave=False
+            range(n_batches),
+            desc=f"epoch {epoch + 1}/{cfg.epochs}",
+            disable=rank != 0 or not progress,
+            leave=False,
         )
         for b in bar:
             batch = [

@@ -202,3 +202,15 @@ def test_moving_points_get_the_moving_weight(tiny_root):
         assert (weight == 4.0).any()
     _, _, _, plain = FlowPairDataset(files, n_points=256)[0]
     assert (plain == 1.0).all()
+
+
+def test_no_progress_silences_the_bars(tiny_root, tmp_path, capsys):
+    ck = tmp_path / "quiet.pt"
+    train_args = ["train-flow", "--data", str(tiny_root), "--out", str(ck), "--epochs", "1"]
+    train_args += ["--model", "tiny", "--n-points", "128", "--batch-size", "2", "--val-pairs", "0"]
+    eval_args = ["eval-flow", "--data", str(tiny_root), "--estimator", "nn"]
+    assert main(train_args) == 0 and main(eval_args) == 0
+    assert "it/s" in capsys.readouterr().err  # bars are on by default
+    assert main([*train_args, "--no-progress"]) == 0
+    assert main([*eval_args, "--no-progress"]) == 0
+    assert "it/s" not in capsys.readouterr().err
