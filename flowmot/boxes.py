@@ -38,6 +38,12 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     return wrapped
 
 
+def rotation_z(angle: float) -> np.ndarray:
+    """3x3 rotation about the z axis by ``angle`` radians (counter-clockwise seen from above)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def as_boxes(boxes: np.ndarray, name: str = "boxes") -> np.ndarray:
     """Return ``boxes`` as a validated ``(N, 7)`` float64 array.
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from flowmot.boxes import rotation_z
 from flowmot.errors import InputError
 from flowmot.preprocess import (
     DEFAULT_FOV_MARGIN_DEG,
@@ -196,12 +197,6 @@ def sample_indices(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
     return np.concatenate([rng.permutation(n), rng.choice(n, k - n, replace=True)])
 
 
-def _yaw_matrix(angle: float) -> np.ndarray:
-    """Rotation about z by ``angle`` radians (float32)."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=np.float32)
-
-
 class FlowPairDataset(torch.utils.data.Dataset):
     """Training pairs: ``(pos1 (N,3), pos2 (N,3), flow (N,3), weight (N,))`` float32 tensors.
 
@@ -267,12 +262,14 @@ class FlowPairDataset(torch.utils.data.Dataset):
         if item.moving is not None:
             weight[item.moving[i1]] = self.moving_weight
         if self.augment:
-            rot = _yaw_matrix(math.radians(rng.uniform(-self.yaw_deg, self.yaw_deg)))
+            angle = math.radians(rng.uniform(-self.yaw_deg, self.yaw_deg))
+            rot = rotation_z(angle).astype(np.float32)
             if rng.random() < 0.5:
                 rot = rot @ np.diag([1, -1, 1]).astype(np.float32)
             p1, p2, f = p1 @ rot.T, p2 @ rot.T, f @ rot.T
             if self.ego_yaw_deg > 0 and rng.random() < 0.5:
-                turn = _yaw_matrix(math.radians(rng.uniform(-self.ego_yaw_deg, self.ego_yaw_deg)))
+                angle = math.radians(rng.uniform(-self.ego_yaw_deg, self.ego_yaw_deg))
+                turn = rotation_z(angle).astype(np.float32)
                 p2, f = p2 @ turn.T, (p1 + f) @ turn.T - p1
         return (
             torch.from_numpy(np.ascontiguousarray(p1, dtype=np.float32)),

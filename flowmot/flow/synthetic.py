@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flowmot.boxes import rotation_z
+
 
 @dataclass(frozen=True)
 class SyntheticConfig:
@@ -42,21 +44,16 @@ class SyntheticConfig:
     n_static: tuple[int, int] = (6, 16)  # walls, buildings, poles
 
 
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _pose(x: float, y: float, z: float, yaw: float) -> np.ndarray:
     t = np.eye(4)
-    t[:3, :3] = _rot_z(yaw)
+    t[:3, :3] = rotation_z(yaw)
     t[:3, 3] = (x, y, z)
     return t
 
 
 def _ray_box(origin: np.ndarray, dirs: np.ndarray, box: np.ndarray) -> np.ndarray:
     """Hit distance of rays (R,3 unit) from ``origin`` against an oriented box; inf if none."""
-    rot_t = _rot_z(box[6]).T
+    rot_t = rotation_z(box[6]).T
     o = rot_t @ (origin - box[:3])
     d = dirs @ rot_t.T
     half = box[3:6] / 2.0

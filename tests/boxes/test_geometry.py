@@ -116,3 +116,12 @@ def test_as_boxes_errors():
     with pytest.raises(InputError, match="non-finite"):
         as_boxes(np.array([[0, 0, np.inf, 1, 1, 1, 0]]))
     assert as_boxes(np.array([0, 0, 0, 1, 1, 1, 0])).shape == (1, 7)
+
+
+def test_rotation_z_turns_x_onto_y_and_is_orthonormal():
+    from flowmot.boxes import rotation_z as rotation_3x3
+
+    np.testing.assert_allclose(rotation_3x3(np.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    r = rotation_3x3(0.3)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert np.isclose(np.linalg.det(r), 1.0) and r[2, 2] == 1.0
