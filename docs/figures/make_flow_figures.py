@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 from flowmot.flow.checkpoint import load_checkpoint  # noqa: E402
 from flowmot.flow.data import load_pair, pair_files, prepare_pair  # noqa: E402
 from flowmot.flow.estimators import make_estimator  # noqa: E402
+from flowmot.viz import save_figure  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -39,7 +40,7 @@ def training_curve(ckpt_path: str, out: Path) -> None:
     ax[1].set(xlabel="epoch", ylabel="EPE3D [m]", title="validation EPE3D (sampled points)")
     ax[1].legend()
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    save_figure(fig, out, dpi=120)
 
 
 def bev(ckpt_path: str, root: str, out: Path, pair_index: int = 0) -> None:
@@ -59,7 +60,7 @@ def bev(ckpt_path: str, root: str, out: Path, pair_index: int = 0) -> None:
                xlim=(0, 50), ylim=(-25, 25))
     axes[0].set_ylabel("y [m]")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    save_figure(fig, out, dpi=110)
 
 
 def main() -> None:

@@ -23,12 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    import os
 
     import torch
 
     from flowmot.flow.estimators import make_estimator
     from flowmot.flow.evaluate import evaluate_estimator, format_table
+    from flowmot.kitti.atomic import atomic_write_text
 
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -41,8 +41,5 @@ def run(args: argparse.Namespace) -> int:
           f"{res['seconds_per_pair']:.3f} s per pair")
     print(format_table([res]))
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(res, f, indent=2)
-        os.replace(tmp, args.json)
+        atomic_write_text(args.json, json.dumps(res, indent=2))
     return 0

@@ -10,7 +10,6 @@ resumable checkpoints). Loading uses ``weights_only=True``: no code runs from th
 from __future__ import annotations
 
 import hashlib
-import os
 import subprocess
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import torch
 
 from flowmot.errors import InputError
 from flowmot.flow.model import FlowNet3D, FlowNet3DConfig
+from flowmot.kitti.atomic import atomic_open
 
 FORMAT = "flowmot.flownet3d"
 FORMAT_VERSION = 1
@@ -43,11 +43,8 @@ def git_commit() -> str:
 
 def save_checkpoint(path: str | Path, payload: dict) -> None:
     """Write ``payload`` (plus format tags) to ``path`` via a temporary file and rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, **payload}, tmp)
-    os.replace(tmp, path)
+    with atomic_open(path, "wb") as handle:
+        torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, **payload}, handle)
 
 
 def load_checkpoint(path: str | Path) -> dict:

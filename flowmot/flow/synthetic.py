@@ -14,13 +14,15 @@ Run: ``python -m flowmot.flow.synthetic --out ROOT --sequences 8 --frames 11 --s
 from __future__ import annotations
 
 import argparse
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from flowmot.boxes import rotation_z
+from flowmot.kitti.atomic import atomic_open
+from flowmot.kitti.layout import split_path
+from flowmot.kitti.splits import write_split_file
 
 
 @dataclass(frozen=True)
@@ -199,7 +201,6 @@ def write_dataset(root: str | Path, n_sequences: int, n_frames: int, seed: int =
     """
     cfg = cfg or SyntheticConfig()
     root = Path(root)
-    (root / "splits").mkdir(parents=True, exist_ok=True)
     n_val = int(round(val_fraction * n_sequences))
     if n_sequences > 1 and val_fraction > 0:
         n_val = max(1, n_val)
@@ -207,16 +208,14 @@ def write_dataset(root: str | Path, n_sequences: int, n_frames: int, seed: int =
     written = []
     for i, seq in enumerate(seqs):
         out_dir = root / "scene_flow" / seq
-        out_dir.mkdir(parents=True, exist_ok=True)
         for k, pair in enumerate(generate_sequence(cfg, n_frames, seed * 100003 + i)):
             path = out_dir / f"{k:06d}.npz"
-            tmp = out_dir / f".{k:06d}.tmp.npz"
-            np.savez_compressed(tmp, **pair)
-            os.replace(tmp, path)
+            with atomic_open(path, "wb") as handle:
+                np.savez_compressed(handle, **pair)
             written.append(path)
     split = {"train": seqs[: n_sequences - n_val], "val": seqs[n_sequences - n_val:]}
     for name, ids in split.items():
-        (root / "splits" / f"{name}.txt").write_text("".join(s + "\n" for s in ids))
+        write_split_file(split_path(root, name), ids)
     return written
 
 
