@@ -20,6 +20,8 @@ import torch
 
 from flowmot.boxes import rotation_z
 from flowmot.errors import InputError
+from flowmot.kitti.layout import split_path
+from flowmot.kitti.splits import split_sequences as kitti_split_sequences
 from flowmot.preprocess import (
     DEFAULT_FOV_MARGIN_DEG,
     KITTI_HALF_FOV_DEG,
@@ -28,7 +30,6 @@ from flowmot.preprocess import (
 )
 
 REQUIRED_KEYS = ("pos1", "pos2", "flow")
-KITTI_VAL = ("0001", "0006", "0008", "0010", "0012", "0013", "0014", "0015", "0016", "0018", "0019")
 MOVING_THRESHOLD = 0.1  # [m] per frame pair; a point moves if its flow departs from ego flow
 
 
@@ -89,19 +90,13 @@ def load_pair(path: str | Path) -> FlowPair:
 
 
 def split_sequences(root: str | Path, split: str) -> list[str]:
-    """Sequence ids of a split: ``splits/<split>.txt`` if present, else KITTI's standard split."""
+    """Sequence ids of a split, as :func:`flowmot.kitti.split_sequences` gives them
+    (``splits/<split>.txt``, else KITTI's standard split), except that ``all`` without a
+    split file means every sequence folder under ``scene_flow/``."""
     root = Path(root)
-    present = sorted(p.name for p in (root / "scene_flow").glob("*") if p.is_dir())
-    if split == "all":
-        return present
-    split_file = root / "splits" / f"{split}.txt"
-    if split_file.exists():
-        return [s.strip() for s in split_file.read_text().splitlines() if s.strip()]
-    if split == "val":
-        return [s for s in present if s in KITTI_VAL]
-    if split == "train":
-        return [s for s in present if s not in KITTI_VAL]
-    raise InputError(f"unknown split '{split}' (no {split_file})", root)
+    if split == "all" and not split_path(root, "all").is_file():
+        return sorted(p.name for p in (root / "scene_flow").glob("*") if p.is_dir())
+    return kitti_split_sequences(root, split)
 
 
 def pair_files(root: str | Path, split: str) -> list[Path]:
@@ -115,15 +110,6 @@ def pair_files(root: str | Path, split: str) -> list[Path]:
     if not files:
         raise InputError(f"no scene-flow pairs in split '{split}'", root / "scene_flow")
     return files
-
-
-def fov_mask(
-    points_lidar: np.ndarray,
-    half_fov_deg: float = KITTI_HALF_FOV_DEG,
-    margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
-) -> np.ndarray:
-    """Points within the camera's half FoV plus a margin (``flowmot.preprocess``)."""
-    return expanded_fov_mask(points_lidar, half_fov_deg=half_fov_deg, margin_deg=margin_deg)
 
 
 def moving_mask(
@@ -176,8 +162,8 @@ def prepare_pair(
         moving = moving_mask(pair.pos1, pair.flow, pair.ground1)
     if moving is None and pair.instance1 is not None:
         moving = moving_mask(pair.pos1, pair.flow, pair.instance1 < 0)
-    keep1 = fov_mask(pair.pos1, half_fov_deg, margin_deg)
-    keep2 = fov_mask(pair.pos2, half_fov_deg, margin_deg)
+    keep1 = expanded_fov_mask(pair.pos1, half_fov_deg=half_fov_deg, margin_deg=margin_deg)
+    keep2 = expanded_fov_mask(pair.pos2, half_fov_deg=half_fov_deg, margin_deg=margin_deg)
     if drop_ground and pair.ground1 is not None:
         keep1 &= ~pair.ground1
     if drop_ground and pair.ground2 is not None:
