@@ -44,6 +44,10 @@ class FlowMetrics:
         err, rel = point_errors(pred, gt)
         if mask is not None:
             err, rel = err[mask], rel[mask]
+        self.add_errors(err, rel)
+
+    def add_errors(self, err: np.ndarray, rel: np.ndarray) -> None:
+        """Pool points whose ``(err, rel)`` come from :func:`point_errors`."""
         self.n += len(err)
         self.sum_err += float(err.sum())
         self.n_strict += int(((err < 0.05) | (rel < 0.05)).sum())
@@ -74,10 +78,11 @@ class SplitMetrics:
         self.all, self.moving, self.static = FlowMetrics(), FlowMetrics(), FlowMetrics()
 
     def add(self, pred: np.ndarray, gt: np.ndarray, moving: np.ndarray | None) -> None:
-        self.all.add(pred, gt)
+        err, rel = point_errors(pred, gt)
+        self.all.add_errors(err, rel)
         if moving is not None:
-            self.moving.add(pred, gt, moving)
-            self.static.add(pred, gt, ~moving)
+            self.moving.add_errors(err[moving], rel[moving])
+            self.static.add_errors(err[~moving], rel[~moving])
 
     def as_dict(self) -> dict:
         return {"all": self.all.as_dict(), "moving": self.moving.as_dict(),
