@@ -20,6 +20,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from flowmot.errors import FlowMOTError, InputError
+from flowmot.flow import ops
 from flowmot.flow.checkpoint import SHIPPED, file_hash, load_checkpoint, model_from_checkpoint
 from flowmot.flow.data import sample_indices
 from flowmot.flow.model import FlowNet3D
@@ -141,16 +142,17 @@ class FlowNet3DEstimator(Estimator):
 
 
 def _propagate(src_xyz: np.ndarray, src_flow: np.ndarray, dst_xyz: np.ndarray) -> np.ndarray:
-    """Inverse-distance 3-NN interpolation of flow from sampled points to all points."""
-    uniq, first = np.unique(src_xyz, axis=0, return_index=True)  # drop repeats
-    flow_u = src_flow[first]
-    k = min(3, len(uniq))
-    d, j = cKDTree(uniq).query(dst_xyz, k=k)
-    if k == 1:
-        d, j = d[:, None], j[:, None]
-    w = 1.0 / (d + 1e-8)
-    w /= w.sum(1, keepdims=True)
-    return (flow_u[j] * w[..., None]).sum(1)
+    """Inverse-distance 3-NN interpolation of flow from sampled points to all points.
+
+    Repeated samples are dropped first, so a point drawn twice does not count twice.
+    """
+    uniq, first = np.unique(src_xyz, axis=0, return_index=True)
+    flow = ops.three_nn_interpolate(
+        torch.from_numpy(np.ascontiguousarray(dst_xyz))[None],
+        torch.from_numpy(uniq)[None],
+        torch.from_numpy(np.ascontiguousarray(src_flow[first]))[None],
+    )
+    return flow[0].numpy()
 
 
 def make_estimator(name: str, checkpoint: str | Path | None = None, device: str = "cpu",
