@@ -4,7 +4,7 @@ Left: one ``hdl64e`` scan of the benchmark highway scene (sensor frame), coloure
 instance (ground light grey, guard rails dark grey), with the actors' boxes and arrows
 of their object motion over one frame (``compensate_ego=True`` flow, 1 in 25 points).
 Right: a close-up of the actor with the largest yaw change: its points at t (blue),
-the same points moved by the scene flow (orange, DESIGN.md convention: into the sensor
+the same points moved by the scene flow (orange, docs/architecture.md convention: into the sensor
 frame of t+1) and the scan actually cast at t+1 (black dots) — orange must lie on black.
 
 Run: python benchmarks/plot_lidar_scan.py [--out docs/img/lidar_bev.png]

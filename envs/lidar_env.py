@@ -7,7 +7,7 @@ at the instant after the step (no rolling shutter).
 
 Observation: ``{"points": (P, 4) float32 padded with zeros, "count": ()
 int64}``, P = the sensor's rays per revolution. Labels travel in ``info``
-(DESIGN.md, "The gymnasium env's info"):
+(docs/architecture.md, "The gymnasium env's info"):
 
 - ``info["lidar"]``: ``points (N, 4) float32``, ``instance (N,) int32`` track id
   or -1, ``ground (N,) bool``, and per point its ``ring``, ``azimuth_index``

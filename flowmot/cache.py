@@ -1,4 +1,4 @@
-"""On-disk cache of scene-flow estimates (DESIGN.md "Python seams").
+"""On-disk cache of scene-flow estimates (docs/architecture.md "Python seams").
 
 Scene flow is the expensive step (~0.5 s a pair on CPU), so ``track``,
 ``sweep`` and ``demo`` keep each estimate on disk and a second tracker,
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flowmot.kitti.atomic import atomic_open
+from flowmot.io import atomic_open
 
 
 def cloud_digest(pc1: np.ndarray, pc2: np.ndarray) -> str:

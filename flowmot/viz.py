@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 
 from flowmot.boxes import bev_corners  # noqa: E402
-from flowmot.kitti.atomic import atomic_open  # noqa: E402
+from flowmot.io import atomic_open  # noqa: E402
 
 _PALETTE = plt.get_cmap("tab20").colors
 

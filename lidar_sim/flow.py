@@ -5,7 +5,7 @@ For a point p of scan t (sensor frame t) on actor k, with actor k's box
 
     p_w  = S_t p                              # S = world-from-sensor pose
     p_w' = c1 + Rz(yaw1 - yaw0) (p_w - c0)    # the same surface point at t+1
-    flow = S_{t+1}^-1 p_w' - p                # DESIGN.md: lands in sensor frame t+1
+    flow = S_{t+1}^-1 p_w' - p                # docs/architecture.md: lands in sensor frame t+1
 
 Ground and structure points (instance -1) are static in the world: p_w' = p_w, so their
 flow is pure ego motion. With ``compensate_ego=True`` the flow is
@@ -69,7 +69,7 @@ def scene_flow(
         scene_t, scene_t1: the scene at the two times (actors matched by ``actor_id``).
         sensor_pose_t, sensor_pose_t1: ``(4, 4)`` world-from-sensor poses.
         compensate_ego: False (default) gives flow into sensor frame t+1 (includes ego
-            motion, DESIGN.md's convention); True gives object motion only, frame-t axes.
+            motion, docs/architecture.md's convention); True gives object motion only, frame-t axes.
         return_valid: also return an ``(N,)`` bool mask, False for points of actors
             missing from ``scene_t1`` (whose flow falls back to static).
 

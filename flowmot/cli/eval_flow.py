@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     from flowmot.flow.estimators import make_estimator
     from flowmot.flow.evaluate import evaluate_estimator, format_table
-    from flowmot.kitti.atomic import atomic_write_text
+    from flowmot.io import atomic_write_text
 
     if args.threads > 0:
         torch.set_num_threads(args.threads)

@@ -2,7 +2,7 @@
 
 Prints a table like the paper's (percentages), writes a summary text and a
 PNG of MOTA and sMOTA against recall (``--out``, default ``RESULTS/eval``)
-and, with ``--json``, the numbers as fractions (DESIGN.md). When the results
+and, with ``--json``, the numbers as fractions (docs/architecture.md). When the results
 were produced on down-sampled frames (``flowmot track --hz``), only the kept
 frames are scored: the kept frames come from ``RESULTS/run.json`` or
 ``--frames-every K``.

@@ -250,6 +250,7 @@ def run(args: argparse.Namespace) -> int:
     from flowmot import kitti, preprocess
     from flowmot.cache import FlowCache
     from flowmot.errors import InputError
+    from flowmot.io import atomic_write_text
 
     root = Path(args.data)
     if not root.is_dir():
@@ -322,7 +323,7 @@ def run(args: argparse.Namespace) -> int:
         "flow_pairs_cached": cache.stats.hits, "preprocess_s": totals["preprocess_s"],
         "read_s": totals["read_s"], "tracker_ms_per_frame": 1e3 * totals["tracker_s"] / frames,
     }
-    kitti.atomic_write_text(args.out / "run.json", json.dumps(record, indent=2) + "\n")
+    atomic_write_text(args.out / "run.json", json.dumps(record, indent=2) + "\n")
     print(f"flowmot track: {len(sequences)} sequences, {totals['frames']} frames -> "
           f"{args.out / 'data'}; tracker {record['timing']['tracker_ms_per_frame']:.2f} ms/frame, "
           f"flow {cache.stats.compute_s:.1f} s ({cache.stats.misses} computed, "

@@ -13,7 +13,7 @@ the final layout) and moved into place when complete (:mod:`.layout`)::
 
 ``pos1`` holds all points of velodyne frame F in file order, ``pos2`` all
 points of frame F+1, ``flow`` the exact scene flow of pos1 into frame F+1's
-LiDAR frame (DESIGN.md's convention).
+LiDAR frame (docs/architecture.md's convention).
 """
 
 from __future__ import annotations

@@ -150,7 +150,7 @@ The same command and seed give byte-identical files.
 
 
 def _write_text(path: Path, text: str) -> None:
-    from flowmot.kitti import atomic_write_text
+    from flowmot.io import atomic_write_text
 
     atomic_write_text(path, text)
 

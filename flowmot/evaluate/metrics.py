@@ -36,7 +36,7 @@ class CategoryResult:
     hota: HotaResult | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON entry (DESIGN.md keys first; rates as fractions in [0, 1])."""
+        """The JSON entry (docs/architecture.md keys first; rates as fractions in [0, 1])."""
         out: dict[str, Any] = {
             "iou_threshold": self.iou_threshold,
             "similarity": "iou3d" if self.metric == "3d" else "iou2d",

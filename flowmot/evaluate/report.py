@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from flowmot.evaluate.metrics import STATUS_OK, CategoryResult
-from flowmot.kitti.atomic import atomic_open, atomic_write_text
+from flowmot.io import atomic_open, atomic_write_text
 
 _COLUMNS = (
     ("sAMOTA", "sAMOTA", True), ("AMOTA", "AMOTA", True), ("AMOTP", "AMOTP", True),
@@ -77,7 +77,7 @@ def format_summary(results: list[CategoryResult], notes: list[str] = ()) -> str:
 
 
 def results_dict(results: list[CategoryResult]) -> dict:
-    """The ``--json`` content: one entry per category (DESIGN.md)."""
+    """The ``--json`` content: one entry per category (docs/architecture.md)."""
     return {r.category: r.to_dict() for r in results}
 
 

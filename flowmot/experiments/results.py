@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from flowmot.experiments.steps import simulate, track_and_evaluate
-from flowmot.kitti.atomic import atomic_write_text
+from flowmot.io import atomic_write_text
 
 #: The paper's KITTI val numbers (Zhai et al., Tables I-III): sAMOTA, AMOTA, AMOTP, MOTA
 #: [, MOTP, IDS, FRAG] in percent / counts.

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from flowmot.errors import InputError
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
-from flowmot.kitti.atomic import atomic_write_text
+from flowmot.io import atomic_write_text
 
 #: Named frame-drop patterns (frame ids removed from every sequence before tracking).
 #: ``kitti0001`` mimics KITTI sequence 0001, whose frames 177-180 are missing —

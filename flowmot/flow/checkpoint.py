@@ -17,7 +17,7 @@ import torch
 
 from flowmot.errors import InputError
 from flowmot.flow.model import FlowNet3D, FlowNet3DConfig
-from flowmot.kitti.atomic import atomic_open
+from flowmot.io import atomic_open
 
 FORMAT = "flowmot.flownet3d"
 FORMAT_VERSION = 1

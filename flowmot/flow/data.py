@@ -1,6 +1,6 @@
 """Scene-flow pair files: reading, FlowMOT's input preprocessing, moving-point labels, Dataset.
 
-Pair files are ``<root>/scene_flow/SSSS/FFFFFF.npz`` (DESIGN.md) with ``pos1``, ``pos2``,
+Pair files are ``<root>/scene_flow/SSSS/FFFFFF.npz`` (docs/architecture.md) with ``pos1``, ``pos2``,
 ``flow`` and optional ``instance1/2``, ``ground1/2``. The network input follows FlowMOT
 (paper Sec. III-A): points in the camera's field of view expanded by a margin, ground points
 excluded from the input (they stay in the files). Sampling N points per frame is random and

@@ -1,4 +1,4 @@
-"""Scene-flow estimators behind DESIGN.md's seam ``estimate(pc1, pc2) -> (N1, 3)``.
+"""Scene-flow estimators behind docs/architecture.md's seam ``estimate(pc1, pc2) -> (N1, 3)``.
 
 All estimators take LiDAR-frame (N, 3) arrays and return float32 (N1, 3) flow in pc1's
 order, and carry a ``cache_key`` string naming the estimator and (for FlowNet3D) the
@@ -24,8 +24,11 @@ from flowmot.flow import ops
 from flowmot.flow.checkpoint import SHIPPED, file_hash, load_checkpoint, model_from_checkpoint
 from flowmot.flow.data import sample_indices
 from flowmot.flow.model import FlowNet3D
+from flowmot.registry import Registry
 
-ESTIMATORS = ("flownet3d", "nn", "zero", "oracle")
+#: Flow estimators by name. Capabilities: ``needs_truth`` (needs the true flow of each pair
+#: through ``provide``: only for simulated roots), ``learned`` (has a checkpoint).
+ESTIMATORS: Registry[Estimator] = Registry("flow estimator", needs_truth=False, learned=False)
 
 
 def _as_xyz(a, name: str) -> np.ndarray:
@@ -155,21 +158,10 @@ def _propagate(src_xyz: np.ndarray, src_flow: np.ndarray, dst_xyz: np.ndarray) -
     return flow[0].numpy()
 
 
-def make_estimator(name: str, checkpoint: str | Path | None = None, device: str = "cpu",
-                   n_points: int = 6000, seed: int = 0, shuffle_times: int = 1) -> Estimator:
-    """Build an estimator by name: "flownet3d", "nn", "zero" or "oracle".
-
-    For "flownet3d", ``checkpoint`` defaults to the shipped one
-    (``flowmot/flow/checkpoints/flownet3d_sim.pt``).
-    """
-    if name == "zero":
-        return ZeroEstimator()
-    if name == "nn":
-        return NearestNeighbourEstimator()
-    if name == "oracle":
-        return OracleEstimator()
-    if name != "flownet3d":
-        raise InputError(f"unknown estimator '{name}' (choose from {', '.join(ESTIMATORS)})")
+def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
+                   n_points: int = 6000, seed: int = 0, shuffle_times: int = 1,
+                   **_: object) -> FlowNet3DEstimator:
+    """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_sim.pt``)."""
     path = Path(checkpoint) if checkpoint is not None else SHIPPED
     if not path.exists():
         raise InputError("FlowNet3D checkpoint not found; train one with `python -m flowmot "
@@ -180,3 +172,23 @@ def make_estimator(name: str, checkpoint: str | Path | None = None, device: str 
     model = model_from_checkpoint(ckpt, path)
     return FlowNet3DEstimator(model, n_points=n_points, seed=seed, device=device,
                               checkpoint_hash=file_hash(path), shuffle_times=shuffle_times)
+
+
+ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,
+                    summary="FlowNet3D (shipped or --checkpoint), sampled and propagated")
+ESTIMATORS.register("nn", lambda **_: NearestNeighbourEstimator(),
+                    summary="each point moves to its nearest neighbour in the next scan")
+ESTIMATORS.register("zero", lambda **_: ZeroEstimator(), summary="zero flow everywhere")
+ESTIMATORS.register("oracle", lambda **_: OracleEstimator(), needs_truth=True,
+                    summary="ground-truth flow of simulated roots (scene_flow/*.npz)")
+
+
+def make_estimator(name: str, checkpoint: str | Path | None = None, device: str = "cpu",
+                   n_points: int = 6000, seed: int = 0, shuffle_times: int = 1) -> Estimator:
+    """Build a registered estimator by name (see ``ESTIMATORS.names()``).
+
+    Options an estimator does not use are ignored (only FlowNet3D reads ``checkpoint``,
+    ``device``, ``n_points``, ``seed`` and ``shuffle_times``).
+    """
+    return ESTIMATORS.create(name, checkpoint=checkpoint, device=device, n_points=n_points,
+                             seed=seed, shuffle_times=shuffle_times)

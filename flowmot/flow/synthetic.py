@@ -4,7 +4,7 @@ It exists so that ``flowmot.flow`` can be tested and trained before (or without)
 highway-env simulator: a flat ground plane, static structures (walls, buildings, poles) and
 moving boxes (cars, trucks, some parked) with constant speed and yaw rate, seen by a
 LiDAR-like sensor (elevation beams x azimuth steps, ray-cast analytically against boxes and
-the plane, range noise) mounted on an ego vehicle that also moves. Flow follows DESIGN.md:
+the plane, range noise) mounted on an ego vehicle that also moves. Flow follows docs/architecture.md:
 ``pos1 + flow`` is the same surface point at t+1 in the LiDAR frame of t+1 (ego motion
 included). Files: ``<root>/scene_flow/SSSS/FFFFFF.npz`` and ``<root>/splits/{train,val}.txt``.
 
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from flowmot.boxes import rotation_z
-from flowmot.kitti.atomic import atomic_open
+from flowmot.io import atomic_open
 from flowmot.kitti.layout import split_path
 from flowmot.kitti.splits import write_split_file
 

@@ -5,7 +5,6 @@ inside this package; the rest of the code base sees LiDAR-frame ``(N, 7)``
 boxes (:mod:`flowmot.boxes`). See ``docs/kitti.md`` for the formats and frames.
 """
 
-from flowmot.kitti.atomic import atomic_open, atomic_write_bytes, atomic_write_text
 from flowmot.kitti.calib import (
     DEFAULT_IMAGE_SIZE,
     Calib,
@@ -82,9 +81,6 @@ __all__ = [
     "KittiSequence",
     "SeqmapEntry",
     "TrackingRows",
-    "atomic_open",
-    "atomic_write_bytes",
-    "atomic_write_text",
     "camera_boxes_to_lidar",
     "default_calib",
     "detection_folder_name",

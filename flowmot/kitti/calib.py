@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from flowmot.errors import InputError, KittiFormatError
+from flowmot.io import atomic_write_text
 from flowmot.kitti._text import PathLike, data_lines, read_lines, to_float
-from flowmot.kitti.atomic import atomic_write_text
 
 DEFAULT_IMAGE_SIZE = (1242, 375)  # (width, height) of KITTI's image_02, pixels
 

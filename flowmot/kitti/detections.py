@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from flowmot.errors import InputError, KittiFormatError
+from flowmot.io import atomic_write_text
 from flowmot.kitti._text import PathLike, check_columns, data_lines, read_lines, to_float, to_int
-from flowmot.kitti.atomic import atomic_write_text
 from flowmot.kitti.calib import Calib
 from flowmot.kitti.convert import camera_boxes_to_lidar, image_boxes, lidar_boxes_to_camera
 

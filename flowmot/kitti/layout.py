@@ -1,4 +1,4 @@
-"""Paths of the KITTI tracking layout (DESIGN.md), in one place.
+"""Paths of the KITTI tracking layout (docs/architecture.md), in one place.
 
 Readers here and writers elsewhere (``flowmot.datasets.export``, the tracker's
 results writer) build paths with these functions so the layout is spelled

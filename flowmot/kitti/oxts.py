@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from flowmot.errors import InputError
+from flowmot.io import atomic_write_text
 from flowmot.kitti._text import PathLike, check_columns, data_lines, read_lines, to_float, to_int
-from flowmot.kitti.atomic import atomic_write_text
 from flowmot.kitti.calib import Calib
 
 OXTS_FIELDS = (

@@ -11,8 +11,8 @@ from collections.abc import Iterable, Mapping
 from typing import NamedTuple
 
 from flowmot.errors import InputError, KittiFormatError
+from flowmot.io import atomic_write_text
 from flowmot.kitti._text import PathLike, check_columns, data_lines, read_lines, to_int
-from flowmot.kitti.atomic import atomic_write_text
 
 
 class SeqmapEntry(NamedTuple):

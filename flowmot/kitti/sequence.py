@@ -1,6 +1,6 @@
 """Frame-by-frame reader of one sequence of a KITTI-layout root.
 
-Layout (see DESIGN.md)::
+Layout (see docs/architecture.md)::
 
     <root>/training/velodyne/SSSS/FFFFFF.bin
     <root>/training/calib/SSSS.txt

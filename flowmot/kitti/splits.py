@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from flowmot.errors import InputError, KittiFormatError
+from flowmot.io import atomic_write_text
 from flowmot.kitti._text import PathLike, data_lines, read_lines
-from flowmot.kitti.atomic import atomic_write_text
 from flowmot.kitti.layout import normalise_sequence, split_path
 
 KITTI_VAL_SEQUENCES: tuple[str, ...] = tuple(

@@ -13,8 +13,8 @@ import stat
 import numpy as np
 
 from flowmot.errors import InputError, KittiFormatError
+from flowmot.io import atomic_open
 from flowmot.kitti._text import PathLike
-from flowmot.kitti.atomic import atomic_open
 
 POINT_DTYPE = np.dtype("<f4")
 POINT_BYTES = 4 * POINT_DTYPE.itemsize

@@ -2,7 +2,7 @@
 
 The translation of a tracklet between frames t-1 and t is the mean scene flow
 of the previous frame's points inside its box (paper Eq. 2). Scene flow here
-follows DESIGN.md: ``p + f`` is the point in frame t's LiDAR frame, so ego
+follows docs/architecture.md: ``p + f`` is the point in frame t's LiDAR frame, so ego
 motion is included and ``box_{t-1} + mean flow`` lands in frame t's
 coordinates. The heading change comes from a constant angular-velocity model
 over the tracklet's observed headings.
@@ -130,7 +130,7 @@ def mean_flow_in_boxes(
 
     Args:
         points_prev_lidar: ``(P, >=3)`` points of frame t-1, LiDAR frame t-1.
-        flow: ``(P, 3)`` their scene flow into frame t (DESIGN.md convention).
+        flow: ``(P, 3)`` their scene flow into frame t (docs/architecture.md convention).
         boxes_prev_lidar: ``(T, 7)`` tracklet boxes of frame t-1.
 
     Returns:

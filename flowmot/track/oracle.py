@@ -4,7 +4,7 @@ For any frame pair (t, t+k) with ground-truth boxes and track ids in both
 frames and the ego motion between them, each point of frame t inside a box
 whose track id exists in both frames moves rigidly with that box; every other
 point is taken as static and moves by the inverse ego motion. The flow follows
-DESIGN.md's convention (``p + f`` in frame t+k's LiDAR frame). It is exact for
+docs/architecture.md's convention (``p + f`` in frame t+k's LiDAR frame). It is exact for
 rigid objects whose box is labelled in both frames, so it works for 10 Hz and
 5 Hz pairs alike, on our simulated roots and on real KITTI labels (where
 objects outside the labelled camera field of view are treated as static).

@@ -101,8 +101,8 @@ def test_propagation_exact_at_samples_and_idw_between():
 def test_missing_checkpoint_says_how_to_train(tmp_path):
     with pytest.raises(InputError, match="train-flow"):
         make_estimator("flownet3d", tmp_path / "none.pt")
-    with pytest.raises(InputError, match="unknown estimator"):
-        make_estimator("icp")
+    with pytest.raises(InputError, match="unknown flow estimator 'no-such'"):
+        make_estimator("no-such")
 
 
 def test_estimator_runs_on_model_directly():

@@ -9,7 +9,7 @@ file is removed and the target is left untouched.
 Used by every writer in :mod:`flowmot.kitti` and meant for reuse across the
 project (datasets export, checkpoints, JSON results)::
 
-    from flowmot.kitti.atomic import atomic_open, atomic_write_text
+    from flowmot.io import atomic_open, atomic_write_text
 
     atomic_write_text("out/summary.json", json.dumps(result))
     with atomic_open("out/cloud.bin", "wb") as handle:

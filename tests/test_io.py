@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from flowmot.kitti import atomic_open, atomic_write_bytes, atomic_write_text
+from flowmot.io import atomic_open, atomic_write_bytes, atomic_write_text
 
 
 def test_text_and_bytes(tmp_path):
