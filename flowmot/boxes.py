@@ -265,6 +265,25 @@ def iou3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
     return _overlap_ratio(inter, union, a, b)
 
 
+def iou3d_pairs(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """3D IoU of row-paired boxes ``(K,)``: ``iou3d(a, b)`` diagonal without the matrix."""
+    a, b = as_boxes(boxes_a, "boxes_a"), as_boxes(boxes_b, "boxes_b")
+    if len(a) != len(b):
+        raise InputError(f"iou3d_pairs: {len(a)} and {len(b)} boxes")
+    inter = np.zeros(len(a))
+    reach = 0.5 * (np.hypot(a[:, 3], a[:, 4]) + np.hypot(b[:, 3], b[:, 4]))
+    near = np.flatnonzero(np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1]) < reach)
+    if len(near):
+        inter[near] = _intersection_area_pairs(bev_corners(a[near]), bev_corners(b[near]))
+    top = np.minimum(a[:, 2] + a[:, 5] / 2, b[:, 2] + b[:, 5] / 2)
+    bottom = np.maximum(a[:, 2] - a[:, 5] / 2, b[:, 2] - b[:, 5] / 2)
+    inter = inter * np.maximum(top - bottom, 0.0)
+    union = box_volume(a) + box_volume(b) - inter
+    iou = np.clip(inter / union, 0.0, 1.0)
+    same = (a[:, :6] == b[:, :6]).all(axis=1) & (wrap_angle(a[:, 6] - b[:, 6]) == 0)
+    return np.where(same, 1.0, iou)
+
+
 def _hull_area_of_pairs(points: np.ndarray) -> np.ndarray:
     """Convex-hull area of each small point set ``(K, P, 2)``: Jarvis march, vectorised over K.
 

@@ -24,6 +24,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("flowmot.cli.evaluate", "3D MOT evaluation (sAMOTA, AMOTA, MOTA, ...)"),
     "sweep": ("flowmot.cli.sweep", "frame-rate / speed robustness sweep"),
     "demo": ("flowmot.cli.demo", "simulate, track with both trackers, evaluate, draw pictures"),
+    "detect": ("flowmot.cli.detect", "replay a simulated detector on a root's labels"),
+    "detector-stats": ("flowmot.cli.detector_stats",
+                       "how detections err vs labels: recall, miss runs, error autocorrelation"),
+    "fit-detector": ("flowmot.cli.fit_detector",
+                     "fit the stateful detector model to a root's own detections"),
 }
 
 

@@ -26,8 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed-scale", type=float, default=1.0,
                         help="multiplies traffic target speeds and lane speed limits (1.0)")
     parser.add_argument("--lidar", default="hdl64e", help="lidar_sim preset (hdl64e)")
-    parser.add_argument("--detector", default="pointrcnn-like",
-                        help="simulated detector preset: pointrcnn-like, perfect, noisy")
+    from flowmot.detector import DEFAULT_DETECTOR, DETECTORS
+
+    parser.add_argument("--detector", default=DEFAULT_DETECTOR, metavar="PRESET|FILE",
+                        help=f"simulated detector: a preset ({', '.join(DETECTORS.names())}; "
+                             f"default {DEFAULT_DETECTOR}) or a model JSON from fit-detector")
     parser.add_argument("--seed", type=int, default=0, help="master random seed (0)")
     parser.add_argument("--val-fraction", type=float, default=0.5,
                         help="share of sequences in the val split (0.5)")

@@ -32,7 +32,7 @@ from flowmot.datasets.labels import (
     visible_fractions,
 )
 from flowmot.datasets.npz import save_npz
-from flowmot.detect import DETECTED_CATEGORIES, SimulatedDetector, get_preset
+from flowmot.detector import DEFAULT_DETECTOR, DETECTED_CATEGORIES, detector_name, make_detector
 
 # Geodetic origin of every simulated sequence (Karlsruhe, where KITTI drove).
 ORIGIN_LAT_LON_ALT = (49.011, 8.4237, 112.0)
@@ -53,7 +53,7 @@ class SimulationSettings:
     Attributes:
         env: scenario name; sequences, frames: counts; hz: frame rate [Hz];
         speed_scale: traffic speed factor []; lidar: lidar_sim preset;
-        detector: flowmot.detect preset; seed: master seed;
+        detector: flowmot.detector preset name or model JSON path; seed: master seed;
         val_fraction: share of sequences in the val split [];
         env_config: further :data:`envs.config.DEFAULT_CONFIG` overrides.
     """
@@ -64,7 +64,7 @@ class SimulationSettings:
     hz: float = 10.0
     speed_scale: float = 1.0
     lidar: str = "hdl64e"
-    detector: str = "pointrcnn-like"
+    detector: str = DEFAULT_DETECTOR
     seed: int = 0
     val_fraction: float = 0.5
     env_config: dict[str, Any] = field(default_factory=dict)
@@ -147,7 +147,7 @@ def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSetting
     split = split_of(index, settings.val_fraction)
     env_seed, det_seed = sequence_seeds(settings.seed, index, attempt)
     env = LidarTrafficEnv(settings.env, settings.env_overrides())
-    detector = SimulatedDetector(get_preset(settings.detector), seed=det_seed)
+    detector = make_detector(settings.detector, seed=det_seed)
     calib = kitti.default_calib()
     lidar = env.lidar
     ray_dirs = lidar.ray_directions()
@@ -171,8 +171,9 @@ def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSetting
         scan = info["lidar"]
         points = scan["points"]
         kitti.write_velodyne(layout.velodyne_path(partial_dir, seq, frame), points)
-        label_parts.append(_frame_labels(frame, info, calib, ray_dirs, lidar.n_beams))
-        det_parts.append(_frame_detections(frame, info, calib, detector, ground_z))
+        levels = _levels(info, calib, ray_dirs, lidar.n_beams)
+        label_parts.append(_frame_labels(frame, info, calib, levels))
+        det_parts.append(_frame_detections(frame, info, calib, detector, ground_z, levels))
         poses.append(info["ego_pose"])
         current = {"xyz": np.ascontiguousarray(points[:, :3]), "instance": scan["instance"],
                    "ground": scan["ground"]}
@@ -195,14 +196,25 @@ def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSetting
                      kitti.poses_to_oxts(imu_poses, ORIGIN_LAT_LON_ALT, hz=settings.hz))
     detections = kitti.Detections.concat(det_parts)
     for category in DETECTED_CATEGORIES:
-        name = kitti.detection_folder_name(settings.detector, category, split)
+        name = kitti.detection_folder_name(detector_name(settings.detector), category, split)
         path = layout.detection_path(partial_dir, name, seq)
         path.parent.mkdir(parents=True, exist_ok=True)
         kitti.write_detections(path, detections.of_type(category))
 
 
-def _frame_labels(frame: int, info: dict[str, Any], calib: Any, ray_dirs: np.ndarray,
-                  n_beams: int) -> Any:
+def _levels(info: dict[str, Any], calib: Any, ray_dirs: np.ndarray, n_beams: int
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """KITTI (truncated, occluded) levels of every object of the frame."""
+    boxes, scan = info["boxes"], info["lidar"]
+    truncated, _ = truncation_levels(boxes, calib)
+    ray_index = scan["azimuth_index"].astype(np.int64) * n_beams + scan["ring"]
+    fractions, _ = visible_fractions(boxes, info["track_ids"], ray_dirs, n_beams,
+                                     scan["instance"], scan["range"], ray_index)
+    return truncated, occlusion_levels(fractions)
+
+
+def _frame_labels(frame: int, info: dict[str, Any], calib: Any,
+                  levels: tuple[np.ndarray, np.ndarray]) -> Any:
     """Label rows of one frame: objects in the camera view with LiDAR points on them."""
     from flowmot import kitti
 
@@ -210,28 +222,23 @@ def _frame_labels(frame: int, info: dict[str, Any], calib: Any, ray_dirs: np.nda
     _, visible = in_camera_view(boxes, calib)
     near = np.linalg.norm(boxes[:, :2], axis=1) <= LABEL_RANGE
     keep = visible & near & (info["num_points"] >= MIN_LABEL_POINTS)
-    boxes, ids = boxes[keep], ids[keep]
     categories = [c for c, k in zip(info["categories"], keep, strict=True) if k]
-    truncated, _ = truncation_levels(boxes, calib)
-    scan = info["lidar"]
-    ray_index = scan["azimuth_index"].astype(np.int64) * n_beams + scan["ring"]
-    fractions, _ = visible_fractions(boxes, ids, ray_dirs, n_beams, scan["instance"],
-                                     scan["range"], ray_index)
     return kitti.TrackingRows.from_lidar_boxes(
-        frame, ids, categories, boxes, calib,
-        truncated=truncated, occluded=occlusion_levels(fractions),
+        frame, ids[keep], categories, boxes[keep], calib,
+        truncated=levels[0][keep], occluded=levels[1][keep],
     )
 
 
-def _frame_detections(frame: int, info: dict[str, Any], calib: Any,
-                      detector: SimulatedDetector, ground_z: float) -> Any:
+def _frame_detections(frame: int, info: dict[str, Any], calib: Any, detector: Any,
+                      ground_z: float, levels: tuple[np.ndarray, np.ndarray]) -> Any:
     """Simulated detections of one frame, kept in the camera view and the label range."""
     from flowmot import kitti
 
     scan = info["lidar"]
     dets = detector.detect(info["boxes"], info["categories"], info["num_points"],
                            info["track_ids"], scan["points"], scan["instance"], scan["ground"],
-                           ground_z=ground_z)
+                           ground_z=ground_z, truncated=levels[0], occluded=levels[1],
+                           pose_world_lidar=info["ego_pose"])
     if len(dets) == 0:
         return kitti.Detections.empty()
     _, visible = in_camera_view(dets.boxes, calib)

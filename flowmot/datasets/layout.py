@@ -38,7 +38,7 @@ STATE = ".flowmot"
 
 def sequence_pieces(seq: str, settings: SimulationSettings) -> list[str]:
     """Paths (relative to the root) of everything one sequence owns."""
-    from flowmot.detect import DETECTED_CATEGORIES
+    from flowmot.detector import DETECTED_CATEGORIES, detector_name
     from flowmot.kitti import detection_folder_name
     from flowmot.kitti import layout as kl
 
@@ -46,7 +46,8 @@ def sequence_pieces(seq: str, settings: SimulationSettings) -> list[str]:
     here = Path()
     pieces = [kl.velodyne_dir(here, seq), kl.calib_path(here, seq), kl.label_path(here, seq),
               kl.oxts_path(here, seq), kl.scene_flow_path(here, seq, 0).parent]
-    pieces += [kl.detection_path(here, detection_folder_name(settings.detector, c, split), seq)
+    name = detector_name(settings.detector)
+    pieces += [kl.detection_path(here, detection_folder_name(name, c, split), seq)
                for c in DETECTED_CATEGORIES]
     return [str(p) for p in pieces]
 
@@ -224,7 +225,7 @@ def _worker(root: str, index: int, settings: SimulationSettings, counter: Any) -
 def _check_settings(settings: SimulationSettings, workers: int) -> None:
     from envs.config import env_names, make_config
     from envs.lidar_env import lidar_spec_from_config
-    from flowmot.detect import get_preset
+    from flowmot.detector import detector_model
 
     if settings.env not in env_names():
         raise InputError(f"unknown env {settings.env!r}; valid: {', '.join(env_names())}")
@@ -239,6 +240,6 @@ def _check_settings(settings: SimulationSettings, workers: int) -> None:
         raise InputError(f"workers must be >= 1, got {workers}")
     if settings.sequences > 10000:
         raise InputError("at most 10000 sequences (4-digit KITTI ids)")
-    get_preset(settings.detector)
+    detector_model(settings.detector)  # an unknown preset or a bad model file fails here
     config = make_config(settings.env, settings.env_overrides())  # checks hz, speed, ...
     lidar_spec_from_config(config)

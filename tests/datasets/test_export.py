@@ -49,7 +49,7 @@ def test_layout_and_splits(dataset):
     assert not (dataset / ".flowmot" / "partial").exists()
     for seq, split in (("0000", "train"), ("0001", "val")):
         for category in ("Car", "Pedestrian", "Cyclist"):
-            path = dataset / "detection" / f"pointrcnn-like_{category}_{split}" / f"{seq}.txt"
+            path = dataset / "detection" / f"pointrcnn-kitti_{category}_{split}" / f"{seq}.txt"
             dets = kitti.read_detections(path)  # parses
             assert set(dets.type) <= {category}
     assert kitti.read_calib(dataset / "training" / "calib" / "0000.txt").allclose(
@@ -58,7 +58,7 @@ def test_layout_and_splits(dataset):
 
 def test_labels_equal_the_env_boxes_after_the_camera_round_trip(dataset):
     infos = _env_infos(0)
-    sequence = kitti.KittiSequence(dataset, "0000", detections="pointrcnn-like_Car_train")
+    sequence = kitti.KittiSequence(dataset, "0000", detections="pointrcnn-kitti_Car_train")
     assert len(sequence) == SETTINGS.frames
     width, height = sequence.calib.image_size
     labelled = 0
@@ -189,7 +189,7 @@ def test_an_episode_whose_ego_crashes_is_redrawn(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("flags, message", [
     (["--env", "racetrack"], "valid: highway, merge"),
-    (["--detector", "yolo"], "pointrcnn-like, perfect, noisy"),
+    (["--detector", "yolo"], "pointrcnn-kitti, pointrcnn-iid, perfect, noisy"),
     (["--lidar", "hdl32"], "hdl64e"),
     (["--hz", "0"], "frame rate"),
     (["--frames", "1"], "2 frames"),
@@ -219,7 +219,7 @@ def test_cli_writes_a_dataset(tmp_path, capsys):
 def test_hdl64e_demo_sized_sequence_reads_back(tmp_path):
     settings = SimulationSettings(sequences=1, frames=10, seed=0)
     simulate_dataset(tmp_path / "hdl", settings, show_progress=False)
-    seq = kitti.KittiSequence(tmp_path / "hdl", "0000", detections="pointrcnn-like_Car_train")
+    seq = kitti.KittiSequence(tmp_path / "hdl", "0000", detections="pointrcnn-kitti_Car_train")
     frame = seq[5]
     assert 90_000 < len(frame.points) <= 128_000  # KITTI-like ~100-125k points
     assert len(frame.labels) > 3 and frame.detections is not None

@@ -1,4 +1,4 @@
-"""Simulated 3D object detector: ground-truth boxes -> scored detections.
+"""The i.i.d. simulated detector (preset ``pointrcnn-iid``): every frame errs independently.
 
 A stand-in for PointRCNN on simulated scans, so trackers meet the errors a
 real front end makes (AB3DMOT ships PointRCNN detections for KITTI):
@@ -84,7 +84,7 @@ class DetectorPreset:
 
 
 PRESETS: dict[str, DetectorPreset] = {
-    "pointrcnn-like": DetectorPreset("pointrcnn-like"),
+    "pointrcnn-iid": DetectorPreset("pointrcnn-iid"),
     "perfect": DetectorPreset(
         "perfect", min_points=5, miss_floor=0.0, n_half={}, pos_sigma=(0.0, 0.0),
         sparse_sigma=0.0, z_sigma=0.0, size_sigma=0.0, yaw_sigma=0.0, flip_prob=0.0,
@@ -106,7 +106,7 @@ def get_preset(name: str) -> DetectorPreset:
         InputError: unknown name (the message lists the presets).
     """
     if name not in PRESETS:
-        raise InputError(f"unknown detector {name!r}; valid: {', '.join(PRESETS)}")
+        raise InputError(f"unknown i.i.d. detector preset {name!r}; valid: {', '.join(PRESETS)}")
     return PRESETS[name]
 
 
@@ -136,7 +136,7 @@ class SimulatedDetector:
         seed: random seed; the same seed and inputs give the same detections.
     """
 
-    def __init__(self, preset: str | DetectorPreset = "pointrcnn-like", seed: int = 0) -> None:
+    def __init__(self, preset: str | DetectorPreset = "pointrcnn-iid", seed: int = 0) -> None:
         self.preset = get_preset(preset) if isinstance(preset, str) else preset
         self.rng = np.random.default_rng(seed)
 
@@ -150,8 +150,12 @@ class SimulatedDetector:
         instance: np.ndarray | None = None,
         ground: np.ndarray | None = None,
         ground_z: float = -1.73,
+        occluded: np.ndarray | None = None,
+        truncated: np.ndarray | None = None,
+        pose_world_lidar: np.ndarray | None = None,
     ) -> SimDetections:
-        """Detections for one frame.
+        """Detections for one frame (``occluded``, ``truncated``, ``pose_world_lidar``: unused,
+        accepted so every detector is called alike; visibility acts through ``num_points``).
 
         Args:
             boxes_lidar: ``(M, 7)`` ground-truth boxes, LiDAR frame.

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from flowmot.detect import PRESETS, SimulatedDetector, get_preset
+from flowmot.detector.iid import PRESETS, SimulatedDetector, get_preset
 from flowmot.errors import InputError
 
 
@@ -42,7 +42,7 @@ def test_same_seed_same_detections_other_seed_differs():
 
 
 def test_miss_probability_grows_as_points_fall():
-    preset = get_preset("pointrcnn-like")
+    preset = get_preset("pointrcnn-iid")
     rates = []
     for points in (6, 10, 40, 300):
         boxes, cats, npts = _objects(3000, points)
@@ -60,7 +60,7 @@ def test_miss_probability_grows_as_points_fall():
 
 def test_noise_and_yaw_flips():
     preset = replace(
-        get_preset("pointrcnn-like"),
+        get_preset("pointrcnn-iid"),
         fp_rate=0.0,
         miss_floor=0.0,
         score_floor=-np.inf,
@@ -78,7 +78,7 @@ def test_noise_and_yaw_flips():
 
 
 def test_scores_separate_true_and_false_positives_imperfectly():
-    preset = replace(get_preset("pointrcnn-like"), fp_rate=20.0, score_floor=-np.inf)
+    preset = replace(get_preset("pointrcnn-iid"), fp_rate=20.0, score_floor=-np.inf)
     boxes, cats, npts = _objects(200, 80)
     det = SimulatedDetector(preset, seed=5)
     tp, fp = [], []
@@ -108,9 +108,9 @@ def test_false_positives_on_structures():
 
 
 def test_unknown_preset_lists_the_valid_ones():
-    with pytest.raises(InputError, match="pointrcnn-like, perfect, noisy"):
+    with pytest.raises(InputError, match="pointrcnn-iid, perfect, noisy"):
         SimulatedDetector("pointpillars")
-    assert set(PRESETS) == {"pointrcnn-like", "perfect", "noisy"}
+    assert set(PRESETS) == {"pointrcnn-iid", "perfect", "noisy"}
 
 
 def test_pointrcnn_like_box_accuracy_is_near_pointrcnn():
@@ -133,7 +133,7 @@ def test_pointrcnn_like_box_accuracy_is_near_pointrcnn():
     )
     points = np.clip(8e4 / rng_m**1.5 * rng.uniform(0.3, 1, n), 5, 3000)
     preset = replace(
-        get_preset("pointrcnn-like"),
+        get_preset("pointrcnn-iid"),
         fp_rate=0.0,
         miss_floor=0.0,
         n_half={"Car": 1e-9},

@@ -1,0 +1,53 @@
+"""``flowmot detector-stats``: how a root's detections err against its labels (docs/detector.md).
+
+The statistics of ``shared/reference/pointrcnn_kitti_stats.md`` with exactly its
+definitions, printed as a table (``--reference`` adds PointRCNN's numbers and the issue-13
+tolerances), written as JSON (``--json``) and drawn as a PNG (``--plot``, default next to
+the JSON): recall vs range, the miss-run histogram, the error autocorrelation.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+CATEGORIES = ("Car", "Pedestrian", "Cyclist")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, metavar="ROOT",
+                        help="root with training/label_02 (or label_02/ and calib/ itself)")
+    parser.add_argument("--detections", required=True, metavar="NAME",
+                        help="detector name: reads detection/NAME_<Category>_<split>/")
+    parser.add_argument("--detections-root", metavar="DIR", default=None,
+                        help="folder holding detection/ (default ROOT)")
+    parser.add_argument("--category", nargs="+", default=["Car"], choices=CATEGORIES,
+                        metavar="CAT", help="Car, Pedestrian, Cyclist (default Car)")
+    parser.add_argument("--split", default="val", help="train, val, all or a split name (val)")
+    parser.add_argument("--json", metavar="OUT", help="write the statistics to this JSON file")
+    parser.add_argument("--plot", metavar="PNG", help="PNG path (default: the JSON's, .png)")
+    parser.add_argument("--reference", action="store_true",
+                        help="compare with PointRCNN's KITTI statistics and the tolerances")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from flowmot.detector import report
+    from flowmot.detector.data import load_category
+    from flowmot.detector.stats import match, statistics
+    from flowmot.io import atomic_write_text
+
+    out = {}
+    for category in args.category:
+        boxes = load_category(args.data, category, args.split, args.detections,
+                              args.detections_root)
+        out[category] = statistics(match(boxes))
+        print(report.format_table(out[category], category, reference=args.reference), end="")
+    if args.json:
+        atomic_write_text(args.json, json.dumps(out, indent=1) + "\n")
+    plot = args.plot or (str(Path(args.json).with_suffix(".png")) if args.json else None)
+    if plot:
+        report.plot(plot, out, title=f"{args.detections} on {args.data} ({args.split})")
+        print(f"wrote {plot}")
+    return 0

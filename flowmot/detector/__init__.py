@@ -1,0 +1,104 @@
+"""Simulated 3D object detectors: ground-truth boxes -> scored detections, and their statistics.
+
+Presets live in :data:`DETECTORS` (a :class:`flowmot.registry.Registry`); an entry's
+capabilities say whether it keeps per-track state (``stateful``) and whether it can replay
+on labels alone, without LiDAR points (``replays_labels``). A ``--detector`` value is a
+preset name or the path of a model JSON written by ``flowmot fit-detector``::
+
+    from flowmot.detector import make_detector
+    det = make_detector("pointrcnn-kitti", seed=0)       # the default: stateful
+    det = make_detector("my_model.json", seed=0)         # a fitted model
+    det = make_detector("pointrcnn-iid", seed=0)         # the i.i.d. model, for comparison
+
+Modules: :mod:`.iid` (per-frame independent errors), :mod:`.stateful` and :mod:`.model`
+(the stateful model and its JSON), :mod:`.stats` (``detector-stats``), :mod:`.fit`
+(``fit-detector``), :mod:`.replay` (``flowmot detect`` on a root's labels).
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+from flowmot.detector.iid import (
+    DETECTED_CATEGORIES,
+    FP_SIZES,
+    PRESETS,
+    DetectorPreset,
+    SimDetections,
+    SimulatedDetector,
+)
+from flowmot.detector.model import DetectorModel, read_model
+from flowmot.detector.stateful import StatefulDetector
+from flowmot.registry import Registry
+
+DEFAULT_DETECTOR = "pointrcnn-kitti"
+_PRESET_DIR = Path(__file__).with_name("presets")
+
+DETECTORS: Registry[Any] = Registry("detector preset", stateful=False, replays_labels=False)
+
+
+@cache
+def _bundled(name: str) -> DetectorModel:
+    return read_model(_PRESET_DIR / f"{name}.json")
+
+
+DETECTORS.register(
+    "pointrcnn-kitti", lambda seed=0: StatefulDetector(_bundled("pointrcnn-kitti"), seed),
+    summary="stateful: AR(1) box errors, Markov misses, ghost FPs; fitted to PointRCNN on "
+            "KITTI (docs/detector.md)", stateful=True, replays_labels=True)
+for _name in PRESETS:
+    DETECTORS.register(_name, lambda seed=0, _n=_name: SimulatedDetector(PRESETS[_n], seed),
+                       summary=f"i.i.d. per-frame errors ({_name})")
+
+
+def is_model_file(spec: str) -> bool:
+    """Whether a ``--detector`` value names a model JSON file rather than a preset."""
+    return spec.endswith(".json")
+
+
+def detector_model(spec: str) -> DetectorModel | None:
+    """The stateful model a ``--detector`` value stands for (None for i.i.d. presets).
+
+    Raises:
+        InputError: unknown preset, or a model file that is missing or invalid.
+    """
+    if is_model_file(spec):
+        return read_model(spec)
+    entry = DETECTORS.entry(spec)
+    return _bundled(spec) if entry.stateful else None
+
+
+def detector_name(spec: str) -> str:
+    """The name detections are filed under (``detection/<name>_<Category>_<split>``)."""
+    model = detector_model(spec) if is_model_file(spec) else None
+    return model.name if model is not None else spec
+
+
+def make_detector(spec: str | DetectorModel, seed: int = 0
+                  ) -> StatefulDetector | SimulatedDetector:
+    """A detector from a preset name, a model JSON path or a :class:`DetectorModel`, seeded."""
+    if isinstance(spec, DetectorModel):
+        return StatefulDetector(spec, seed)
+    if is_model_file(spec):
+        return StatefulDetector(read_model(spec), seed)
+    return DETECTORS.create(spec, seed=seed)
+
+
+__all__ = [
+    "DEFAULT_DETECTOR",
+    "DETECTED_CATEGORIES",
+    "DETECTORS",
+    "FP_SIZES",
+    "PRESETS",
+    "DetectorModel",
+    "DetectorPreset",
+    "SimDetections",
+    "SimulatedDetector",
+    "StatefulDetector",
+    "detector_model",
+    "detector_name",
+    "is_model_file",
+    "make_detector",
+]

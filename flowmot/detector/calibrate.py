@@ -1,0 +1,172 @@
+"""Derive the default preset ``pointrcnn-kitti`` from the published PointRCNN statistics.
+
+The real detection files are not redistributable, only their statistics
+(:data:`~flowmot.detector.reference.REFERENCE`) and the real labels. So the default model is
+*calibrated*, not fitted: on the real train labels,
+
+1. the detection log-odds per range bin and occlusion level are solved so the model's
+   expected recall per range bin and per occlusion level equals the reference on exactly
+   these labels (:func:`~flowmot.detector.fit.logistic_fit` with target counts); the
+   truncation effect is not published and is a fixed prior (:data:`TRUNCATION_PRIOR`);
+2. the centre-error stds start at the reference's per-range dx / dy stds, phi at the
+   reference lag-1 values, half the size-error variance is per-track bias;
+3. then a few rounds of replay -> ``detector-stats`` adjust the miss chain's stickiness
+   (mean miss run and share >= 3), the centre-error stds (dx / dy std per range), the
+   size / z error scale (mean IoU), phi (lag-1) and the FP rates (FP/frame, persistence)
+   until the replayed statistics sit on the reference.
+
+Run ``python -m flowmot.detector.calibrate ROOT`` (ROOT = the real train labels) to rewrite
+``flowmot/detector/presets/pointrcnn-kitti.json``; docs/detector.md shows the result.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from flowmot.detector.data import read_labels, replayed_boxes, root_sequences
+from flowmot.detector.fit import design, logistic_fit, split_logits
+from flowmot.detector.model import (
+    N_RANGE,
+    RANGE_EDGES,
+    CategoryModel,
+    DetectorModel,
+    write_model,
+)
+from flowmot.detector.reference import REFERENCE
+from flowmot.detector.stats import ERROR_BINS, match, statistics
+
+NAME = "pointrcnn-kitti"
+TRUNCATION_PRIOR = (0.0, -0.3, -1.0)  # log-odds of truncation 0-2 [] (not published)
+GHOST_SURVIVAL = 0.8  # not published: ghosts live 5 frames on average
+FP_RANGE = (3.0, 50.0)  # [m] not published
+BIAS_SHARE = 0.5  # share of the size-error variance that is a per-track bias
+
+
+def _labels(root: str, category: str, split: str):
+    rng, occ, trunc = [], [], []
+    for seq in root_sequences(root, split):
+        sequence, rows = read_labels(root, seq)
+        labels = rows.of_types(category)
+        boxes = labels.boxes_lidar(sequence.calib)
+        rng.append(np.hypot(boxes[:, 0], boxes[:, 1]))
+        occ.append(labels.occluded)
+        trunc.append(labels.truncated)
+    return np.concatenate(rng), np.concatenate(occ), np.concatenate(trunc)
+
+
+def _error_bin(range_bin_index: int) -> str:
+    """The reference's error bin (0-20, 20-40, 40-80 m) that a model range bin falls in."""
+    lo = RANGE_EDGES[range_bin_index]
+    return next(f"{a:.0f}-{b:.0f}" for a, b in ERROR_BINS if a <= lo < b or b == ERROR_BINS[-1][1])
+
+
+def _per_bin(stats: dict, key: str) -> tuple[float, ...]:
+    """A per-error-bin std (dx or dy) spread over the model's range bins."""
+    return tuple(float(stats["error_std_by_range"][_error_bin(b)][key]) for b in range(N_RANGE))
+
+
+def initial_category(root: str, category: str, split: str = "train") -> CategoryModel:
+    """Steps 1-2 of the module doc: the model before the replay rounds."""
+    ref = REFERENCE[category]
+    rng, occ, trunc = _labels(root, category, split)
+    x = design(rng, occ, trunc)[:, :N_RANGE + 3]
+    bins = x[:, :N_RANGE].argmax(axis=1)
+    counts = []
+    for b in range(N_RANGE):
+        r = ref["recall_by_range"][b]
+        counts.append((ref["recall"] if r is None else r) * np.sum(bins == b))
+    for o in (1, 2, 3):
+        r = ref["recall_by_occlusion"][o]
+        counts.append((ref["recall"] if r is None else r) * np.sum(occ == o))
+    offset = np.asarray(TRUNCATION_PRIOR)[np.clip(trunc, 0, 2)]
+    w = logistic_fit(x, counts=np.asarray(counts), offset=offset)
+    logit_r, logit_o, _ = split_logits(np.concatenate([w, [0.0, 0.0]]))
+    logit_r = tuple(float(np.clip(v, -12, 12)) for v in logit_r)
+    logit_o = tuple(float(np.clip(v, -12, 12)) for v in logit_o)
+
+    sx, sy = _per_bin(ref, "dx"), _per_bin(ref, "dy")
+    size_std = 0.06
+    fp = ref["fp_per_frame"]
+    ghosts = ref["fp_persistence"] * fp / GHOST_SURVIVAL
+    return CategoryModel(
+        logit_range=logit_r, logit_occlusion=logit_o, logit_truncation=TRUNCATION_PRIOR,
+        miss_stickiness=(0.5, 0.5), sigma_radial=sx, sigma_lateral=sy,
+        phi_radial=ref["lag1"]["dx"], phi_lateral=ref["lag1"]["dy"],
+        size_bias_std=size_std * np.sqrt(BIAS_SHARE),
+        size_noise_std=size_std * np.sqrt(1 - BIAS_SHARE),
+        phi_size=float(np.clip((ref["lag1"]["dl"] - BIAS_SHARE) / (1 - BIAS_SHARE), 0, 0.98)),
+        z_std=0.08, yaw_std=ref["error_std"]["yaw"], flip_prob=ref["yaw_flips"],
+        fp_transient_rate=fp - ghosts, ghost_birth_rate=ghosts * (1 - GHOST_SURVIVAL),
+        ghost_survival=GHOST_SURVIVAL, ghost_jitter=0.1, fp_range=FP_RANGE,
+        score_tp=tuple(ref["score_tp"]), score_fp=tuple(ref["score_fp"]),
+    )
+
+
+def refine(root: str, category: str, model: CategoryModel, split: str = "train",
+           rounds: int = 6, verbose: bool = True) -> CategoryModel:
+    """Step 3: replay, measure, nudge each parameter toward its reference statistic."""
+    ref = REFERENCE[category]
+    for k in range(rounds):
+        full = DetectorModel(NAME, {category: model})
+        stats = statistics(match(replayed_boxes(root, full, category, split)))
+        runs, lag = stats["miss_runs"]["mean"], stats["lag1"]
+        if verbose:
+            print(f"{category} round {k}: recall {stats['recall']:.3f} runs {runs:.2f} "
+                  f"iou {stats['mean_iou']:.3f} lag1 {lag['dx']:.2f}/{lag['dy']:.2f}/"
+                  f"{lag['dl']:.2f} fp/frame {stats['fp_per_frame']:.2f} "
+                  f"persistence {stats['fp_persistence']:.2f}", file=sys.stderr)
+        # mean run ~ 1 / ((1 - m)(1 - rho)): move (1 - rho) by the ratio of the runs (half a
+        # step in log: runs are noisy); too many long runs -> spread rho apart (flicker-like
+        # misses of visible objects, long gaps of poorly visible ones)
+        shrink = np.sqrt(runs / ref["miss_runs"]["mean"])
+        spread = 0.5 * (stats["miss_runs"]["share_ge3"] - ref["miss_runs"]["share_ge3"])
+        rho0, rho1 = model.miss_stickiness
+        rho = (float(np.clip(1 - (1 - rho0) * shrink - spread, 0.0, 0.97)),
+               float(np.clip(1 - (1 - rho1) * shrink + spread, 0.0, 0.97)))
+        e = stats["error_std_by_range"]
+        gain = {k: {a: (ref["error_std_by_range"][k][a] / e[k][a]) if e[k][a] else 1.0
+                    for a in ("dx", "dy")} for k in e}
+        sig_r = tuple(float(np.clip(v * gain[_error_bin(b)]["dx"], 0.0, 10.0))
+                      for b, v in enumerate(model.sigma_radial))
+        sig_l = tuple(float(np.clip(v * gain[_error_bin(b)]["dy"], 0.0, 10.0))
+                      for b, v in enumerate(model.sigma_lateral))
+        iou_gap = stats["mean_iou"] - ref["mean_iou"]
+        fp_scale = ref["fp_per_frame"] / max(stats["fp_per_frame"], 1e-6)
+        pers_ratio = ref["fp_persistence"] / max(stats["fp_persistence"], 1e-6)
+        total = (model.fp_transient_rate + model.ghost_birth_rate / (1 - model.ghost_survival))
+        ghosts = model.ghost_birth_rate / (1 - model.ghost_survival) * pers_ratio * fp_scale
+        ghosts = min(ghosts, 0.95 * total * fp_scale)
+        grow = float(np.exp(6.0 * iou_gap))  # IoU too high -> larger size and z errors
+        model = replace(
+            model, miss_stickiness=rho, sigma_radial=sig_r, sigma_lateral=sig_l,
+            size_bias_std=float(np.clip(model.size_bias_std * grow, 0.0, 0.5)),
+            size_noise_std=float(np.clip(model.size_noise_std * grow, 0.0, 0.5)),
+            z_std=float(np.clip(model.z_std * grow, 0.0, 1.0)),
+            phi_radial=_nudge(model.phi_radial, ref["lag1"]["dx"] - lag["dx"]),
+            phi_lateral=_nudge(model.phi_lateral, ref["lag1"]["dy"] - lag["dy"]),
+            phi_size=_nudge(model.phi_size, ref["lag1"]["dl"] - lag["dl"]),
+            fp_transient_rate=max(total * fp_scale - ghosts, 0.0),
+            ghost_birth_rate=ghosts * (1 - model.ghost_survival),
+        )
+    return model
+
+
+def _nudge(phi: float, gap: float | None) -> float:
+    return float(np.clip(phi + (gap or 0.0), 0.0, 0.97))
+
+
+def calibrate(root: str, split: str = "train", rounds: int = 8) -> DetectorModel:
+    """The default preset: every category calibrated on the real labels under ``root``."""
+    return DetectorModel(NAME, {c: refine(root, c, initial_category(root, c, split), split,
+                                          rounds) for c in REFERENCE})
+
+
+if __name__ == "__main__":
+    out = Path(__file__).with_name("presets") / f"{NAME}.json"
+    out.parent.mkdir(exist_ok=True)
+    write_model(out, calibrate(sys.argv[1]))
+    print(f"wrote {out}")

@@ -1,0 +1,212 @@
+"""Fit the stateful detector model to matched labels and detections (``flowmot fit-detector``).
+
+Each parameter comes from the statistic it controls (:class:`~flowmot.detector.model.
+CategoryModel` has the meanings):
+
+- detection log-odds: logistic regression (Newton, small ridge) of "label matched" on
+  one-hot range bin, occlusion and truncation level; the miss chain's stickiness (two
+  values, linear in the miss rate) by maximum likelihood over consecutive labelled frames
+  of a track, given those rates;
+- centre-error std per range bin of the radial / lateral errors; ``phi``: the lag-1
+  autocorrelation of the errors divided by their bin's std;
+- size: the per-track bias variance is the autocovariance of the relative size error at a
+  long lag (10 frames, where the AR part has died out), the rest is AR(1) noise whose
+  ``phi_size`` makes the lag-1 autocovariance come out as measured;
+- false positives: FP/frame ``F``, persistence ``P`` and ghost survival ``s`` (share of FPs
+  linked to the previous frame that are also linked to the next) give the ghost count
+  ``G = P F / s``, birth rate ``G (1 - s)`` and transient rate ``F - G``;
+- scores: means and stds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flowmot.detector.model import (
+    N_OCCLUSION,
+    N_RANGE,
+    N_TRUNCATION,
+    CategoryModel,
+    DetectorModel,
+)
+from flowmot.detector.stateful import miss_probability, range_bin
+from flowmot.detector.stats import Matches, lag_pairs, tp_errors
+
+LONG_LAG = 10
+RIDGE = 1e-2
+
+
+def design(range_m: np.ndarray, occluded: np.ndarray, truncated: np.ndarray) -> np.ndarray:
+    """One-hot features ``(N, 7 + 3 + 2)``: range bin, occlusion 1-3, truncation 1-2."""
+    n = len(range_m)
+    x = np.zeros((n, N_RANGE + N_OCCLUSION - 1 + N_TRUNCATION - 1))
+    x[np.arange(n), range_bin(range_m)] = 1.0
+    occ, trunc = np.clip(occluded, 0, 3), np.clip(truncated, 0, 2)
+    x[occ > 0, N_RANGE + occ[occ > 0] - 1] = 1.0
+    x[trunc > 0, N_RANGE + N_OCCLUSION - 1 + trunc[trunc > 0] - 1] = 1.0
+    return x
+
+
+def logistic_fit(x: np.ndarray, target: np.ndarray | None = None, *,
+                 counts: np.ndarray | None = None, offset: np.ndarray | float = 0.0,
+                 iterations: int = 100) -> np.ndarray:
+    """Coefficients ``w`` with ``X^T sigmoid(X w + offset) = X^T target`` (+ a small ridge).
+
+    With 0/1 ``target`` this is the maximum-likelihood logistic regression; with ``counts``
+    (the feature sums to reach, e.g. published recall x labels per range bin) it calibrates
+    the model to those marginals on the given rows.
+    """
+    w = np.zeros(x.shape[1])
+    goal = x.T @ target if counts is None else np.asarray(counts, dtype=np.float64)
+    for _ in range(iterations):
+        p = 1.0 / (1.0 + np.exp(-np.clip(x @ w + offset, -30, 30)))
+        grad = goal - x.T @ p - RIDGE * w
+        hess = (x * (p * (1 - p))[:, None]).T @ x + RIDGE * np.eye(len(w))
+        step = np.linalg.solve(hess, grad)
+        w += step
+        if np.max(np.abs(step)) < 1e-8:
+            break
+    return np.clip(w, -30.0, 30.0)
+
+
+def split_logits(w: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    """(logit_range, logit_occlusion, logit_truncation) from the design's coefficients."""
+    r = tuple(float(v) for v in w[:N_RANGE])
+    o = (0.0,) + tuple(float(v) for v in w[N_RANGE:N_RANGE + N_OCCLUSION - 1])
+    t = (0.0,) + tuple(float(v) for v in w[N_RANGE + N_OCCLUSION - 1:])
+    return r, o, t
+
+
+def fit_stickiness(m: Matches, p_miss: np.ndarray) -> tuple[float, float]:
+    """Maximum-likelihood (rho at m = 0, rho at m = 1) of the miss chain over consecutive
+    labelled frames of each track, given the stationary miss rates (coarse-to-fine grid)."""
+    i, j = lag_pairs(m.seq, m.track, m.frame, 1)
+    missed = m.det < 0
+    prev, now, pm = missed[i], missed[j], p_miss[j]
+
+    def loglik(rho: tuple[float, float]) -> float:
+        q = np.clip(miss_probability(pm, rho, prev), 1e-9, 1 - 1e-9)
+        return float(np.sum(np.where(now, np.log(q), np.log1p(-q))))
+
+    best, step = (0.5, 0.5), 0.25
+    while step > 0.004:
+        grid = [(a, b) for a in np.clip(best[0] + step * np.arange(-4, 5), 0, 0.98)
+                for b in np.clip(best[1] + step * np.arange(-4, 5), 0, 0.98)]
+        best = max(grid, key=loglik)
+        step /= 3
+    return float(best[0]), float(best[1])
+
+
+def binned_std(values: np.ndarray, range_m: np.ndarray, min_count: int = 5
+               ) -> tuple[float, ...]:
+    """Std of ``values`` per range bin; bins with fewer than ``min_count`` rows take the
+    nearest filled bin's value (0 when none)."""
+    bins = range_bin(range_m)
+    std = np.full(N_RANGE, np.nan)
+    for b in range(N_RANGE):
+        sel = bins == b
+        if sel.sum() >= min_count:
+            std[b] = np.std(values[sel])
+    filled = np.flatnonzero(np.isfinite(std))
+    if not len(filled):
+        return (0.0,) * N_RANGE
+    for b in np.flatnonzero(~np.isfinite(std)):
+        std[b] = std[filled[np.argmin(np.abs(filled - b))]]
+    return tuple(float(v) for v in std)
+
+
+def _lag_cov(e: dict[str, np.ndarray], values: np.ndarray, lag: int) -> float:
+    i, j = lag_pairs(e["seq"], e["track"], e["frame"], lag)
+    if len(i) < 3:
+        return 0.0
+    mu = values.mean()
+    return float(np.mean((values[i] - mu) * (values[j] - mu)))
+
+
+def _corr_phi(value: float | None) -> float:
+    return float(np.clip(0.0 if value is None or not np.isfinite(value) else value, 0.0, 0.99))
+
+
+def fit_category(m: Matches) -> CategoryModel:
+    """The :class:`CategoryModel` that best explains one category's matches."""
+    matched = (m.det >= 0).astype(np.float64)
+    x = design(m.range, m.occluded, m.truncated)
+    w = logistic_fit(x, matched)
+    logit_r, logit_o, logit_t = split_logits(w)
+    p_miss = 1.0 / (1.0 + np.exp(np.clip(x @ w, -30, 30)))
+    rho = fit_stickiness(m, p_miss)
+
+    e = tp_errors(m)
+    sig_r = binned_std(e["radial"], e["range"])
+    sig_l = binned_std(e["lateral"], e["range"])
+    i, j = lag_pairs(e["seq"], e["track"], e["frame"], 1)
+
+    def lag1(v: np.ndarray) -> float:
+        ok = len(i) > 2 and np.std(v[i]) > 0 and np.std(v[j]) > 0
+        return float(np.corrcoef(v[i], v[j])[0, 1]) if ok else 0.0
+
+    # scale-free AR state: divide by the fitted std at the label's range
+    bins = range_bin(e["range"])
+    radial = e["radial"] / np.maximum(np.asarray(sig_r)[bins], 1e-9)
+    lateral = e["lateral"] / np.maximum(np.asarray(sig_l)[bins], 1e-9)
+    rel = e["rel_size"] - e["rel_size"].mean(axis=0) if len(e["rel_size"]) else e["rel_size"]
+    var = float(np.mean(rel**2)) if len(rel) else 0.0
+    bias_var = float(np.clip(np.mean([_lag_cov(e, rel[:, k], LONG_LAG) for k in range(3)])
+                             if len(rel) else 0.0, 0.0, var))
+    noise_var = max(var - bias_var, 1e-12)
+    c1 = np.mean([_lag_cov(e, rel[:, k], 1) for k in range(3)]) if len(rel) else 0.0
+    phi_size = _corr_phi((c1 - bias_var) / noise_var)
+
+    fp = ~m.det_tp
+    n_fp = int(fp.sum())
+    fp_rate = n_fp / max(m.n_frames, 1)
+    base = int(m.fp_has_prev.sum())
+    persistence = float((fp & m.fp_prev & m.fp_has_prev).sum()) / base if base else 0.0
+    linked = fp & m.fp_prev
+    survival = float((linked & m.fp_next).sum() / linked.sum()) if linked.sum() else 0.0
+    survival = float(np.clip(survival, 0.0, 0.98))
+    ghosts = min(persistence * fp_rate / survival, fp_rate) if survival > 0 else 0.0
+    fp_range = np.hypot(m.det_boxes[fp, 0], m.det_boxes[fp, 1])
+    if len(fp_range) > 1:  # a uniform band with the FP ranges' mean and std
+        near = max(0.0, fp_range.mean() - np.sqrt(3) * fp_range.std())
+        far = max(near + 1.0, fp_range.mean() + np.sqrt(3) * fp_range.std())
+    else:
+        near, far = 5.0, 60.0
+    tp_s, fp_s = e["score"], m.det_score[fp]
+    return CategoryModel(
+        logit_range=logit_r, logit_occlusion=logit_o, logit_truncation=logit_t,
+        miss_stickiness=rho, sigma_radial=sig_r, sigma_lateral=sig_l,
+        phi_radial=_corr_phi(lag1(radial)), phi_lateral=_corr_phi(lag1(lateral)),
+        size_bias_std=float(np.sqrt(bias_var)), size_noise_std=float(np.sqrt(noise_var)),
+        phi_size=phi_size, z_std=float(np.std(e["dz"])) if len(e["dz"]) else 0.0,
+        yaw_std=float(np.std(e["yaw"][~e["flip"]])) if (~e["flip"]).sum() > 1 else 0.0,
+        flip_prob=float(e["flip"].mean()) if len(e["flip"]) else 0.0,
+        fp_transient_rate=float(fp_rate - ghosts), ghost_birth_rate=float(ghosts * (1 - survival)),
+        ghost_survival=survival, ghost_jitter=_ghost_jitter(m),
+        fp_range=(float(near), float(far)),
+        score_tp=(float(tp_s.mean()), float(tp_s.std())) if len(tp_s) else (0.0, 0.0),
+        score_fp=(float(fp_s.mean()), float(fp_s.std())) if len(fp_s) else (0.0, 0.0),
+    )
+
+
+def _ghost_jitter(m: Matches) -> float:
+    """Per-axis std of a persistent FP's centre: its frame-to-frame steps / sqrt(2)."""
+    from flowmot.boxes import iou3d
+
+    steps = []
+    fp = np.flatnonzero(~m.det_tp & m.fp_prev)
+    for k in fp[:2000]:  # a sample is plenty for one std
+        prev = np.flatnonzero((m.det_seq == m.det_seq[k]) & (m.det_frame == m.det_frame[k] - 1)
+                              & ~m.det_tp)
+        if len(prev):
+            best = prev[np.argmax(iou3d(m.det_boxes[k:k + 1], m.det_boxes[prev])[0])]
+            steps.append(m.det_boxes[k, :2] - m.det_boxes[best, :2])
+    if not steps:
+        return 0.0
+    return float(np.clip(np.std(np.asarray(steps)) / np.sqrt(2.0), 0.0, 5.0))
+
+
+
+def fit_model(matches: dict[str, Matches], name: str) -> DetectorModel:
+    """A :class:`DetectorModel` named ``name``, one fitted category per entry of ``matches``."""
+    return DetectorModel(name, {c: fit_category(m) for c, m in matches.items()})
