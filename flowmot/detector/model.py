@@ -123,7 +123,8 @@ def _check_value(key: str, value: Any, where: str) -> Any:
         raise InputError(f"key '{where}{key}' must be {shape}, got {value!r}")
     for v in values:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise InputError(f"key '{where}{key}' must be finite numbers, got {value!r}")
+            what = "a finite number" if length is None else "finite numbers"
+            raise InputError(f"key '{where}{key}' must be {what}, got {value!r}")
         if v < low or v > high or (v == high and not closed):
             bracket = "]" if closed else ")"
             raise InputError(f"key '{where}{key}' = {value!r} is out of range "

@@ -1,0 +1,60 @@
+"""fit-detector recovers the parameters a replayed root was made with."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowmot.detector.fit import fit_category
+from flowmot.detector.model import N_RANGE
+from flowmot.detector.stateful import StatefulDetector, detection_probability, range_bin
+from flowmot.detector.stats import SequenceBoxes, match
+
+from .conftest import lane_tracks, model_of, simple_model
+
+
+def _replayed(model, n_tracks=20, n_frames=800, seed=0) -> SequenceBoxes:
+    frame, track, boxes = lane_tracks(n_tracks, n_frames, seed)
+    occluded = (track % 3).astype(np.int64)
+    det = StatefulDetector(model_of(model), seed=seed)
+    d_frame, d_boxes, d_score = [], [], []
+    for f in range(n_frames):
+        sel = frame == f
+        out = det.detect(boxes[sel], ["Car"] * int(sel.sum()), None, track[sel],
+                         occluded=occluded[sel])
+        d_frame.append(np.full(len(out), f))
+        d_boxes.append(out.boxes)
+        d_score.append(out.scores)
+    return SequenceBoxes(n_frames, frame, track, boxes, occluded, np.zeros(len(frame), np.int64),
+                         np.concatenate(d_frame), np.concatenate(d_boxes),
+                         np.concatenate(d_score))
+
+
+def test_fit_recovers_the_model_parameters():
+    truth = simple_model(logit_range=(3.0, 3.0, 2.5, 2.0, 1.5, 1.0, 0.0),
+                         miss_stickiness=(0.4, 0.8), ghost_jitter=0.05)
+    seq = _replayed(truth)
+    fit = fit_category(match([seq]))
+    rng = np.hypot(seq.label_boxes[:, 0], seq.label_boxes[:, 1])
+    p_true = detection_probability(truth, rng, seq.occluded, seq.truncated)
+    p_fit = detection_probability(fit, rng, seq.occluded, seq.truncated)
+    bins = range_bin(rng)
+    for b in np.unique(bins):  # the recall each implies per range bin (issue: +/- 0.05)
+        assert p_fit[bins == b].mean() == pytest.approx(p_true[bins == b].mean(), abs=0.05)
+    rho_true = np.asarray(truth.miss_stickiness)
+    assert np.abs(np.asarray(fit.miss_stickiness).mean() - rho_true.mean()) < 0.1
+    for key in ("phi_radial", "phi_lateral"):
+        assert getattr(fit, key) == pytest.approx(getattr(truth, key), abs=0.06)
+    filled = [b for b in range(N_RANGE) if np.sum((rng >= 10 * b) & (rng < 10 * b + 10)) > 500]
+    for b in filled[:4]:
+        assert fit.sigma_radial[b] == pytest.approx(truth.sigma_radial[b], rel=0.15)
+        # FPs that happen to overlap a label by IoU >= 0.25 count as TPs with large errors
+        assert fit.sigma_lateral[b] == pytest.approx(truth.sigma_lateral[b], rel=0.2)
+    rate = truth.fp_transient_rate + truth.ghost_birth_rate / (1 - truth.ghost_survival)
+    fit_rate = fit.fp_transient_rate + fit.ghost_birth_rate / max(1 - fit.ghost_survival, 1e-9)
+    assert fit_rate == pytest.approx(rate, rel=0.1)
+    assert fit.ghost_survival == pytest.approx(truth.ghost_survival, abs=0.08)
+    assert fit.score_tp[0] == pytest.approx(truth.score_tp[0], abs=0.2)
+    assert fit.score_fp[0] == pytest.approx(truth.score_fp[0], abs=0.2)
+    total_size = np.hypot(truth.size_bias_std, truth.size_noise_std)
+    assert np.hypot(fit.size_bias_std, fit.size_noise_std) == pytest.approx(total_size, rel=0.2)

@@ -1,0 +1,57 @@
+"""The model JSON: round trip, and one-line errors naming the bad key."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from flowmot.cli import main
+from flowmot.detector import DETECTORS, detector_model
+from flowmot.detector.model import model_from_dict, read_model, write_model
+from flowmot.errors import InputError
+
+from .conftest import model_of, simple_model
+
+
+def test_round_trip(tmp_path):
+    model = model_of(simple_model())
+    write_model(tmp_path / "m.json", model)
+    back = read_model(tmp_path / "m.json")
+    assert back.name == "toy" and back.categories["Car"] == model.categories["Car"]
+
+
+def test_bundled_default_loads():
+    for name in DETECTORS.names(stateful=True):
+        assert set(detector_model(name).categories) == {"Car", "Pedestrian", "Cyclist"}
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["categories"]["Car"].pop("phi_radial"), "categories.Car.phi_radial' is missing"),
+    (lambda d: d["categories"]["Car"].update(phi_radial=1.0), "categories.Car.phi_radial' = 1.0"),
+    (lambda d: d["categories"]["Car"].update(ghost_survival=-0.1), "ghost_survival"),
+    (lambda d: d["categories"]["Car"].update(sigma_radial=[0.1]), "sigma_radial' must be a list"),
+    (lambda d: d["categories"]["Car"].update(z_std="big"), "z_std' must be a finite number"),
+    (lambda d: d["categories"]["Car"].update(extra=1), "categories.Car.extra' is unknown"),
+    (lambda d: d["categories"].update(Truck={}), "categories.Truck' is not one of"),
+    (lambda d: d.pop("format"), "key 'format'"),
+    (lambda d: d["categories"]["Car"].update(fp_range=[50.0, 5.0]), "fp_range"),
+])
+def test_bad_model_names_the_key(edit, message):
+    data = json.loads(json.dumps(model_of(simple_model()).as_dict()))
+    edit(data)
+    with pytest.raises(InputError, match=message.replace(".", r"\.").replace("[", r"\[")):
+        model_from_dict(data, "m.json")
+
+
+def test_cli_rejects_a_bad_model_file_in_one_line(tmp_path, capsys):
+    data = model_of(simple_model()).as_dict()
+    del data["categories"]["Car"]["miss_stickiness"]
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    for argv in (["simulate", "--out", str(tmp_path / "sim"), "--no-progress"],
+                 ["detect", "--data", str(tmp_path), "--no-progress"]):
+        code = main([*argv, "--detector", str(tmp_path / "bad.json")])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and len(err.splitlines()) == 1
+        assert "bad.json" in err and "miss_stickiness" in err
+    assert not (tmp_path / "sim").exists()

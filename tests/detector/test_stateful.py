@@ -1,0 +1,101 @@
+"""The stateful detector's processes against their analytic values, measured directly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowmot.detector import DEFAULT_DETECTOR, DETECTORS, make_detector
+from flowmot.detector.model import N_RANGE
+from flowmot.detector.stateful import StatefulDetector
+
+from .conftest import lane_tracks, model_of, simple_model
+
+
+def _run(model, n_tracks=8, n_frames=600, seed=0, poses=None):
+    frame, track, boxes = lane_tracks(n_tracks, n_frames)
+    det = StatefulDetector(model_of(model), seed=seed)
+    outs = []
+    for f in range(n_frames):
+        sel = frame == f
+        pose = None if poses is None else poses[f]
+        outs.append(det.detect(boxes[sel], ["Car"] * int(sel.sum()), None, track[sel],
+                               pose_world_lidar=pose))
+    return frame, track, boxes, outs
+
+
+def test_same_seed_same_detections_other_seed_others():
+    model = simple_model()
+    a = _run(model, n_frames=30, seed=3)[3]
+    b = _run(model, n_frames=30, seed=3)[3]
+    c = _run(model, n_frames=30, seed=4)[3]
+    assert all(np.array_equal(x.boxes, y.boxes) and np.array_equal(x.scores, y.scores)
+               for x, y in zip(a, b, strict=True))
+    assert not all(len(x) == len(y) and np.array_equal(x.boxes, y.boxes)
+                   for x, y in zip(a, c, strict=True))
+
+
+def test_box_error_is_ar1_with_the_model_phi_and_std():
+    model = simple_model(logit_range=(30.0,) * N_RANGE, fp_transient_rate=0.0,
+                         ghost_birth_rate=0.0, phi_radial=0.8, phi_lateral=0.3)
+    frame, track, boxes, outs = _run(model)
+    err = np.full((len(outs), 8, 2), np.nan)
+    for f, out in enumerate(outs):
+        truth = boxes[frame == f][out.track_ids]
+        r = np.hypot(truth[:, 0], truth[:, 1])
+        ux, uy = truth[:, 0] / r, truth[:, 1] / r
+        d = out.boxes[:, :2] - truth[:, :2]
+        err[f, out.track_ids, 0] = d[:, 0] * ux + d[:, 1] * uy
+        err[f, out.track_ids, 1] = -d[:, 0] * uy + d[:, 1] * ux
+    for k, (phi, sigma) in enumerate(((0.8, 0.15), (0.3, 0.08))):
+        e = err[..., k]
+        assert np.nanstd(e) == pytest.approx(sigma, rel=0.08)
+        lag1 = np.corrcoef(e[1:].ravel(), e[:-1].ravel())[0, 1]
+        assert lag1 == pytest.approx(phi, abs=0.05)
+
+
+def test_miss_chain_has_the_stationary_rate_and_the_run_length_of_its_rho():
+    m, rho = 0.2, 0.6  # sigmoid(logit) = 1 - m
+    logit = float(np.log((1 - m) / m))
+    model = simple_model(logit_range=(logit,) * N_RANGE, miss_stickiness=(rho, rho),
+                         fp_transient_rate=0.0, ghost_birth_rate=0.0)
+    frame, track, _, outs = _run(model, n_frames=1500)
+    found = np.zeros((len(outs), 8), bool)
+    for f, out in enumerate(outs):
+        found[f, out.track_ids] = True
+    assert 1 - found.mean() == pytest.approx(m, abs=0.015)
+    runs = []
+    for t in range(8):
+        flags = np.concatenate([[False], ~found[:, t], [False]]).astype(int)
+        edges = np.flatnonzero(np.diff(flags))
+        runs += (edges[1::2] - edges[::2]).tolist()
+    assert np.mean(runs) == pytest.approx(1 / ((1 - m) * (1 - rho)), rel=0.08)
+
+
+def test_ghosts_live_geometric_lives_and_stay_put_in_the_world():
+    birth, survival = 0.5, 0.75
+    model = simple_model(fp_transient_rate=0.0, ghost_birth_rate=birth, ghost_survival=survival,
+                         ghost_jitter=0.0, logit_range=(-30.0,) * N_RANGE)
+    n = 2000
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 0, 3] = 0.5 * np.arange(n)  # ego drives 0.5 m a frame along x
+    _, _, _, outs = _run(model, n_frames=n, poses=poses)
+    counts = np.array([len(o) for o in outs])
+    assert counts[100:].mean() == pytest.approx(birth / (1 - survival), rel=0.08)
+    # in the world, a surviving ghost is exactly where it was: sensor x drops by 0.5 m
+    moved = []
+    for f in range(1, 200):
+        prev, now = outs[f - 1].boxes, outs[f].boxes
+        if len(prev) and len(now):
+            d = np.abs(now[:, None, :2] - (prev[None, :, :2] - [0.5, 0.0])).sum(axis=2)
+            moved.append(d.min(axis=1))
+    assert np.mean(np.concatenate(moved) < 1e-9) > 0.5
+
+
+def test_registry_has_the_stateful_default_and_the_iid_model():
+    assert DETECTORS.entry(DEFAULT_DETECTOR).stateful
+    assert DETECTORS.names(replays_labels=True) == (DEFAULT_DETECTOR,)
+    assert "pointrcnn-iid" in DETECTORS.names(stateful=False)
+    iid = make_detector("pointrcnn-iid", seed=0)
+    out = iid.detect(np.array([[10, 0, -0.9, 4, 1.8, 1.6, 0.0]]), ["Car"], np.array([500]))
+    assert len(out) >= 1
