@@ -27,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="PNG", help="PNG path (default: the JSON's, .png)")
     parser.add_argument("--reference", action="store_true",
                         help="compare with PointRCNN's KITTI statistics and the tolerances")
+    parser.add_argument("--compare", metavar="JSON", default=None,
+                        help="compare with another run's --json instead (same tolerances)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,14 +38,26 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.detector import report
     from flowmot.detector.data import load_category
     from flowmot.detector.stats import match, statistics
+    from flowmot.errors import InputError
     from flowmot.io import atomic_write_text
 
+    other = None
+    if args.compare:
+        try:
+            other = json.loads(Path(args.compare).read_text())
+        except (OSError, ValueError) as error:
+            raise InputError(f"cannot read statistics JSON ({error})", args.compare) from None
     out = {}
     for category in args.category:
         boxes = load_category(args.data, category, args.split, args.detections,
                               args.detections_root)
         out[category] = statistics(match(boxes))
-        print(report.format_table(out[category], category, reference=args.reference), end="")
+        if other is not None and category not in other:
+            raise InputError(f"has no {category} statistics", args.compare)
+        print(report.format_table(out[category], category, reference=args.reference,
+                                  compare=None if other is None else other[category],
+                                  compare_name="PointRCNN" if other is None else "compare"),
+              end="")
     if args.json:
         atomic_write_text(args.json, json.dumps(out, indent=1) + "\n")
     plot = args.plot or (str(Path(args.json).with_suffix(".png")) if args.json else None)

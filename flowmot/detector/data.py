@@ -74,9 +74,13 @@ def read_labels(root: str | Path, seq: str) -> tuple[kitti.KittiSequence, kitti.
 
 def read_sequence_detections(det_root: str | Path, name: str, category: str, split: str,
                              seq: str, n_frames: int) -> kitti.Detections:
-    """A sequence's detections of one category, frames and sizes checked."""
-    folder = kitti.detection_folder_name(name, category, split)
-    path = kitti.detection_path(det_root, folder, seq)
+    """A sequence's detections of one category, frames and sizes checked; from
+    ``NAME_<Category>_<split>``, else the one ``NAME_<Category>_*`` folder holding the
+    sequence."""
+    path = kitti.detection_path(det_root, kitti.detection_folder_name(name, category, split), seq)
+    if not path.is_file():  # e.g. --split all on a simulated root: the sequence's own split
+        held = sorted(Path(det_root).glob(f"detection/{name}_{category}_*/{seq}.txt"))
+        path = held[0] if len(held) == 1 else path
     everything = kitti.read_detections(path)
     bad = np.flatnonzero((everything.frame < 0) | (everything.frame >= n_frames))
     if len(bad):

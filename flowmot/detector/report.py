@@ -22,10 +22,11 @@ def _get(stats: dict, path: tuple) -> float | None:
     return value
 
 
-def comparison_rows(stats: dict, category: str) -> list[tuple[str, float | None, float | None,
-                                                               str, bool | None]]:
-    """(statistic, measured, reference, tolerance, within?) for every targeted statistic."""
-    ref = REFERENCE[category]
+def comparison_rows(stats: dict, category: str, ref: dict | None = None
+                    ) -> list[tuple[str, float | None, float | None, str, bool | None]]:
+    """(statistic, measured, reference, tolerance, within?) for every targeted statistic;
+    ``ref`` defaults to PointRCNN's (:data:`REFERENCE`)."""
+    ref = REFERENCE[category] if ref is None else ref
     factor = 1.0 if category == "Car" else 2.0
     rows = []
 
@@ -60,8 +61,10 @@ def _fmt(value: float | None) -> str:
     return "–" if value is None else f"{value:.3f}"
 
 
-def format_table(stats: dict, category: str, reference: bool = False) -> str:
-    """A plain-text table of the statistics (with the reference and tolerances if asked)."""
+def format_table(stats: dict, category: str, reference: bool = False,
+                 compare: dict | None = None, compare_name: str = "PointRCNN") -> str:
+    """A plain-text table of the statistics; with ``reference`` the targeted ones beside
+    PointRCNN's (or ``compare``'s, another run's statistics) and the tolerances."""
     s = stats
     lines = [f"{category}: {s['labels']} labels, {s['tp']} TP, {s['fp']} FP, {s['frames']} frames",
              f"  recall {_fmt(s['recall'])}  precision {_fmt(s['precision'])}  "
@@ -86,9 +89,9 @@ def format_table(stats: dict, category: str, reference: bool = False) -> str:
     if s["score_tp"] and s["score_fp"]:
         lines.append(f"  scores TP {s['score_tp'][0]:.2f} ({s['score_tp'][1]:.2f}) / FP "
                      f"{s['score_fp'][0]:.2f} ({s['score_fp'][1]:.2f})")
-    if reference:
-        rows = comparison_rows(stats, category)
-        lines.append(f"  {'statistic':<28} {'measured':>9} {'PointRCNN':>9} {'tol':>6}  ok")
+    if reference or compare is not None:
+        rows = comparison_rows(stats, category, compare)
+        lines.append(f"  {'statistic':<28} {'measured':>9} {compare_name[:9]:>9} {'tol':>6}  ok")
         for name, measured, ref, tol, ok in rows:
             mark = "–" if ok is None else ("yes" if ok else "NO")
             lines.append(f"  {name:<28} {_fmt(measured):>9} {_fmt(ref):>9} {tol:>6}  {mark}")

@@ -29,6 +29,9 @@ from flowmot.detector.model import RANGE_EDGES, CategoryModel, DetectorModel
 from flowmot.errors import InputError
 
 FOV_HALF_ANGLE = np.deg2rad(40.0)  # false positives are drawn in front of the sensor [rad]
+# With a point count (live env, simulate), objects with fewer LiDAR points are never found:
+# they are not labelled either (flowmot.datasets.export.MIN_LABEL_POINTS), as in KITTI.
+MIN_POINTS = 5
 
 
 def range_bin(range_m: np.ndarray) -> np.ndarray:
@@ -93,7 +96,9 @@ class StatefulDetector:
         Args:
             boxes_lidar: ``(M, 7)`` ground-truth boxes, LiDAR frame.
             categories: M KITTI names (others than the model's categories are never found).
-            num_points: unused (visibility comes from ``occluded``/``truncated`` and range).
+            num_points: ``(M,)`` LiDAR points per object, or None (replay on labels): objects
+                with fewer than :data:`MIN_POINTS` are never found; otherwise visibility
+                comes from ``occluded`` / ``truncated`` and range.
             track_ids: ``(M,)`` ground-truth track ids (default 0..M-1): the state key.
             points_lidar, instance, ground: the scan; ghosts are born on static non-ground
                 points when given, else anywhere in front of the sensor.
@@ -109,11 +114,13 @@ class StatefulDetector:
         if not (len(categories) == len(ids) == len(occ) == len(trunc) == m):
             raise InputError(f"detect: {m} boxes, {len(categories)} categories, {len(ids)} ids, "
                              f"{len(occ)} occlusion and {len(trunc)} truncation levels")
+        visible = (np.ones(m, bool) if num_points is None
+                   else np.asarray(num_points).reshape(-1) >= MIN_POINTS)
         out_boxes, out_cats, out_scores, out_ids = [], [], [], []
         for category, params in self.model.categories.items():
             rows = np.flatnonzero([c == category for c in categories])
             tp, tp_ids, tp_scores = self._true_positives(params, boxes[rows], ids[rows],
-                                                         occ[rows], trunc[rows])
+                                                         occ[rows], trunc[rows], visible[rows])
             fp = self._false_positives(category, params, points_lidar, instance, ground,
                                        ground_z, pose_world_lidar)
             fp_scores = params.score_fp[0] + self.rng.normal(size=len(fp)) * params.score_fp[1]
@@ -126,7 +133,7 @@ class StatefulDetector:
                              np.concatenate(out_ids) if out_ids else np.zeros(0, np.int64))
 
     def _true_positives(self, p: CategoryModel, boxes: np.ndarray, ids: np.ndarray,
-                        occ: np.ndarray, trunc: np.ndarray):
+                        occ: np.ndarray, trunc: np.ndarray, visible: np.ndarray):
         rng, n = self.rng, len(boxes)
         u, fresh, step = rng.uniform(size=n), rng.normal(size=(n, 8)), rng.normal(size=(n, 5))
         noise = rng.normal(size=(n, 2))
@@ -151,7 +158,7 @@ class StatefulDetector:
         for k in range(n):
             self._tracks[int(ids[k])] = state[k]
 
-        found = ~missed
+        found = ~missed & visible  # the chain runs on; too few points hide the object
         tp, s = boxes[found].copy(), state[found]
         r = np.maximum(range_m[found], 1e-6)
         ux, uy = tp[:, 0] / r, tp[:, 1] / r

@@ -99,3 +99,13 @@ def test_registry_has_the_stateful_default_and_the_iid_model():
     iid = make_detector("pointrcnn-iid", seed=0)
     out = iid.detect(np.array([[10, 0, -0.9, 4, 1.8, 1.6, 0.0]]), ["Car"], np.array([500]))
     assert len(out) >= 1
+
+
+def test_objects_with_too_few_points_are_never_found():
+    model = simple_model(logit_range=(30.0,) * N_RANGE, fp_transient_rate=0.0,
+                         ghost_birth_rate=0.0)
+    det = StatefulDetector(model_of(model), seed=0)
+    boxes = np.array([[10, 0, -0.9, 4, 1.8, 1.6, 0.0], [20, 5, -0.9, 4, 1.8, 1.6, 0.0]])
+    for _ in range(5):
+        out = det.detect(boxes, ["Car", "Car"], np.array([4, 5]), np.array([7, 8]))
+        assert out.track_ids.tolist() == [8]
