@@ -1,4 +1,4 @@
-"""The README's newcomer commands and CI agree; the CLI lists docs/architecture.md's sub-commands."""
+"""The README's newcomer commands and CI agree; the CLI lists the architecture doc's commands."""
 
 from pathlib import Path
 

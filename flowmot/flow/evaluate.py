@@ -20,7 +20,7 @@ from flowmot.flow.metrics import SplitMetrics
 def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val",
                        max_pairs: int = 0, margin_deg: float = 10.0,
                        progress: bool = True) -> dict:
-    """Metrics dict: docs/architecture.md's flat keys (all points) plus "moving", "static", timing."""
+    """Metrics dict: the architecture doc's flat keys (all points), "moving", "static", timing."""
     files = pair_files(root, split)
     if max_pairs > 0:
         files = files[:max_pairs]
