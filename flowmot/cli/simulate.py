@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import shlex
 
+from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
+
 ENVS = ("highway", "merge", "roundabout", "intersection", "two-way")
 
 
@@ -31,8 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="master random seed (0)")
     parser.add_argument("--val-fraction", type=float, default=0.5,
                         help="share of sequences in the val split (0.5)")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="parallel processes, one sequence each (1)")
     parser.add_argument("--ego-speed", type=float, default=None, metavar="M/S",
                         help="ego target speed in m/s (default: the scenario's, times "
                              "--speed-scale); the IDM ego keeps to the lanes' speed limits, "
@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="share of roadside parking slots holding a parked car "
                              "(default 0.35; 0 for none)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,8 +58,9 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, val_fraction=args.val_fraction, env_config=env_config,
     )
     command = canonical_command(args)
-    sequences = simulate_dataset(args.out, settings, workers=args.workers, command=command,
-                                 show_progress=not args.no_progress)
+    sequences = simulate_dataset(args.out, settings, command=command,
+                                 show_progress=not args.no_progress,
+                                 backend=backend_from_args(args))
     print(f"wrote {len(sequences)} sequences x {args.frames} frames to {args.out}")
     return 0
 
@@ -67,7 +69,7 @@ def canonical_command(args: argparse.Namespace) -> str:
     """The command with every flag that shapes the output, in a fixed order, for the README.
 
     ``--out`` is written as ``ROOT`` (the folder holding the README), and
-    ``--workers``/``--no-progress`` change nothing on disk, so the same
+    ``--workers``/``--backend``/``--address``/``--no-progress`` change nothing on disk, so the same
     settings give the same bytes wherever and however they are run.
     """
     flags = [("--out", "ROOT"), ("--env", args.env), ("--sequences", args.sequences),

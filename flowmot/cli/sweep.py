@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="sweep folder (resumes if present)")
@@ -18,7 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--speed-scale", nargs="+", type=float, default=[1.0, 1.5, 2.0], help="traffic speed scales"
     )
-    parser.add_argument("--seeds", type=int, default=3, help="number of seeds per setting")
+    parser.add_argument("--seeds", type=int, default=3, help="number of seeds per setting (3)")
+    parser.add_argument("--seed-base", type=int, default=0, metavar="N",
+                        help="first seed (0): the seeds are N, N+1, ... N+seeds-1; they are "
+                             "recorded in sweep.json")
     parser.add_argument(
         "--env",
         nargs="+",
@@ -42,19 +47,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sequences", type=int, default=2, help="sequences per simulated root")
     parser.add_argument("--frames", type=int, default=60, help="frames per sequence (at 10 Hz)")
     parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
-    parser.add_argument("--workers", type=int, default=1, help="parallel processes")
+    add_backend_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from flowmot.errors import InputError
     from flowmot.experiments.plots import plot_sweep
     from flowmot.experiments.sweep import make_cells, run_sweep
 
-    cells = make_cells(
-        args.env, args.speed_scale, args.seeds, args.hz, args.drop, args.tracker, args.flow
-    )
+    if args.seeds < 1:
+        raise InputError(f"--seeds must be >= 1, got {args.seeds}")
+    seeds = range(args.seed_base, args.seed_base + args.seeds)
+    cells = make_cells(args.env, args.speed_scale, seeds, args.hz, args.drop, args.tracker,
+                       args.flow)
+    backend = backend_from_args(args)
     sim_flags = {"sequences": args.sequences, "frames": args.frames, "lidar": args.lidar, "hz": 10}
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = run_sweep(args.out, cells, sim_flags, workers=args.workers)
+    rows = run_sweep(args.out, cells, sim_flags, backend=backend)
     plots = plot_sweep(rows, args.out)
     print(format_sweep_table(rows))
     print(

@@ -21,8 +21,8 @@ import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
+from flowmot.backends import Backend, run_tasks
 from flowmot.datasets.export import (
     SimulationSettings,
     sequence_name,
@@ -163,62 +163,42 @@ def _remove(path: Path) -> None:
 
 
 def simulate_dataset(root: str | os.PathLike[str], settings: SimulationSettings,
-                     workers: int = 1, command: str = "", show_progress: bool = True) -> list[str]:
+                     workers: int = 1, command: str = "", show_progress: bool = True,
+                     backend: Backend | None = None) -> list[str]:
     """Simulate every sequence of ``settings`` into ``root``; returns the sequence ids.
 
     Args:
         root: output folder (created; refused if it holds something else).
         settings: what to simulate.
-        workers: parallel processes (one sequence each at a time).
+        workers: parallel processes (one sequence each at a time); ignored when
+            ``backend`` is given.
         command: the command line, recorded in the README.
         show_progress: a tqdm bar counting frames.
+        backend: where the sequences run (:mod:`flowmot.backends`); default a local pool
+            of ``workers`` processes. The bytes written do not depend on it.
     """
     from tqdm import tqdm
 
     root = Path(root)
-    _check_settings(settings, workers)
+    backend = backend or Backend("local", workers)
+    _check_settings(settings, backend.workers)
     claim_root(root, settings)
     todo = [i for i in range(settings.sequences) if not is_complete(root, sequence_name(i))]
     total = len(todo) * settings.frames
     with tqdm(total=total, unit="frame", desc="simulate", disable=not show_progress) as bar:
-        if workers <= 1 or len(todo) <= 1:
+        if backend.name == "local" and (backend.workers <= 1 or len(todo) <= 1):
             for index in todo:
                 run_sequence(root, index, settings, bar.update)
-        else:
-            _run_parallel(root, todo, settings, workers, bar)
+        else:  # progress counts finished sequences
+            run_tasks(_worker, [(str(root), i, settings) for i in todo], backend,
+                      on_done=lambda index, seq: bar.update(settings.frames))
     finish_root(root, settings, command)
     return [sequence_name(i) for i in range(settings.sequences)]
 
 
-def _run_parallel(root: Path, todo: list[int], settings: SimulationSettings, workers: int,
-                  bar: Any) -> None:
-    import multiprocessing as mp
-    import queue
-    from concurrent.futures import ProcessPoolExecutor
-
-    # spawn, not fork: forking a parent that already runs threads (torch, OpenMP, a notebook
-    # kernel) can deadlock the children; the workers re-import the project (~2 s each).
-    context = mp.get_context("spawn")
-    manager = context.Manager()
-    counter = manager.Queue()
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context) as pool:
-        futures = [pool.submit(_worker, str(root), i, settings, counter) for i in todo]
-        pending = set(futures)
-        while pending:
-            try:
-                bar.update(counter.get(timeout=0.2))
-            except queue.Empty:
-                pass
-            for future in [f for f in pending if f.done()]:
-                pending.discard(future)
-                future.result()  # re-raise a worker's error here
-        while not counter.empty():
-            bar.update(counter.get())
-    manager.shutdown()
-
-
-def _worker(root: str, index: int, settings: SimulationSettings, counter: Any) -> str:
-    return run_sequence(Path(root), index, settings, counter.put)
+def _worker(root: str, index: int, settings: SimulationSettings) -> str:
+    """One sequence, in a pool or Ray worker (a module-level function, so it pickles)."""
+    return run_sequence(Path(root), index, settings, lambda frames: None)
 
 
 def _check_settings(settings: SimulationSettings, workers: int) -> None:

@@ -4,14 +4,14 @@ A *cell* is one (env, speed scale, seed, frame rate, drop pattern, tracker,
 flow estimator) combination. Cells sharing (env, speed scale, seed) share one
 simulated root, simulated once. Every finished cell is written as
 ``cells/<key>.json``; a re-run skips those, so an interrupted sweep resumes
-where it stopped. ``--workers N`` runs the simulated roots' cell groups in N
-processes.
+where it stopped.
 
-Scaling beyond one machine: the unit of work is :func:`run_group` (one root
-and its cells), a pure function of its arguments writing only under
-``out``; submitting it with ``dask.distributed.Client.map`` or Ray's
-``ray.remote`` over a shared filesystem is all it takes — nothing here needs
-changing.
+The unit of work is :func:`run_group` (one simulated root and its cells), a function of
+its arguments that writes only under ``out`` and skips what is finished there. The groups
+run on a :class:`flowmot.backends.Backend`: this process, a local process pool
+(``--workers N``) or Ray tasks (``--backend ray [--address ADDR]``, several machines over
+a shared filesystem; docs/distributed.md). Results are collected in grid order, so
+``sweep.csv``/``sweep.json`` have the same bytes whatever the backend.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ import csv
 import itertools
 import json
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
+from flowmot.backends import Backend, run_tasks
 from flowmot.errors import InputError
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
 from flowmot.io import atomic_write_text
@@ -75,18 +75,22 @@ def dropped_frames(pattern: str, n_frames: int) -> list[int]:
 def make_cells(
     envs: Sequence[str],
     speed_scales: Sequence[float],
-    seeds: int,
+    seeds: int | Sequence[int],
     hzs: Sequence[float],
     drops: Sequence[str],
     trackers: Sequence[str],
     flows: Sequence[str],
 ) -> list[Cell]:
-    """The grid. AB3DMOT uses no flow, so it gets one cell per setting (flow ``-``)."""
+    """The grid. AB3DMOT uses no flow, so it gets one cell per setting (flow ``-``).
+
+    ``seeds`` is a count (seeds ``0 .. seeds-1``) or the seeds themselves.
+    """
     for drop in drops:
         dropped_frames(drop, 10)  # validates the name
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     cells = []
     for env, speed, seed, hz, drop in itertools.product(
-        envs, speed_scales, range(seeds), hzs, drops
+        envs, speed_scales, seed_list, hzs, drops
     ):
         for tracker in trackers:
             for flow in flows if tracker == "flowmot" else ["-"]:
@@ -131,24 +135,22 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
     return rows
 
 
-def run_sweep(out: Path, cells: Sequence[Cell], sim_flags: dict, workers: int = 1) -> list[dict]:
-    """Run every cell (resuming finished ones) and write ``sweep.csv`` / ``sweep.json``."""
+def run_sweep(out: Path, cells: Sequence[Cell], sim_flags: dict, workers: int = 1,
+              backend: Backend | None = None) -> list[dict]:
+    """Run every cell (resuming finished ones) and write ``sweep.csv`` / ``sweep.json``.
+
+    ``backend`` (default: a local pool of ``workers`` processes) runs one task per
+    simulated root; rows come back in grid order whatever the backend.
+    """
+    backend = backend or Backend("local", workers)
     groups: dict[str, list[Cell]] = {}
     for cell in cells:
         groups.setdefault(cell.data_key, []).append(cell)
-    rows: list[dict] = []
-    progress = tqdm(total=len(cells), desc="sweep cells", unit="cell")
-    if workers <= 1:
-        for group in groups.values():
-            rows += run_group(out, group, sim_flags)
-            progress.update(len(group))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [(pool.submit(run_group, out, g, sim_flags), g) for g in groups.values()]
-            for future, group in futures:
-                rows += future.result()
-                progress.update(len(group))
-    progress.close()
+    group_list = list(groups.values())
+    with tqdm(total=len(cells), desc="sweep cells", unit="cell") as progress:
+        results = run_tasks(run_group, [(out, g, sim_flags) for g in group_list], backend,
+                            on_done=lambda index, rows: progress.update(len(group_list[index])))
+    rows = [row for group_rows in results for row in group_rows]
     write_table(out, rows)
     return rows
 
@@ -162,7 +164,9 @@ def write_table(out: Path, rows: Sequence[dict]) -> None:
     for row in rows:
         lines.append(",".join(_csv_value(row[f]) for f in fields))
     atomic_write_text(out / "sweep.csv", "\n".join(lines) + "\n")
-    atomic_write_text(out / "sweep.json", json.dumps(list(rows), indent=1))
+    seeds = sorted({int(row["seed"]) for row in rows})
+    atomic_write_text(out / "sweep.json",
+                      json.dumps({"seeds": seeds, "cells": list(rows)}, indent=1))
 
 
 def _csv_value(value) -> str:

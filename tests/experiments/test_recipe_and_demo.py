@@ -199,7 +199,9 @@ def test_sweep_resumes_without_recomputing(tmp_path):
         "vlp16",
     ]
     assert main(argv) == 0
-    rows = json.loads((tmp_path / "sweep.json").read_text())
+    record = json.loads((tmp_path / "sweep.json").read_text())
+    assert record["seeds"] == [0]
+    rows = record["cells"]
     assert len(rows) == 4  # 2 rates x (FlowMOT nn + AB3DMOT)
     cells = sorted((tmp_path / "cells").glob("*.json"))
     stamps = [c.stat().st_mtime_ns for c in cells]

@@ -51,7 +51,8 @@ def fake_rows():
 
 def test_aggregate_means_and_spread():
     curves = aggregate(fake_rows(), "hz", "sAMOTA", {"env": "highway"})
-    xs, mean, std = curves["AB3DMOT"]
+    xs, mean, std, n_seeds = curves["AB3DMOT"]
+    assert n_seeds == 3
     np.testing.assert_allclose(xs, [5, 10])
     np.testing.assert_allclose(mean, [0.8 - 0.25 + 0.01, 0.8 + 0.01])
     np.testing.assert_allclose(std, np.std([0, 0.01, 0.02]))
@@ -81,3 +82,53 @@ def test_results_made_with_another_checkpoint_are_stale(tmp_path):
     assert results_are_stale(tmp_path, "flowmot", "nn")
     assert not results_are_stale(tmp_path, "ab3dmot", "zero")
     assert not results_are_stale(tmp_path / "missing", "flowmot", "nn")
+
+
+def test_seed_base_gives_the_seeds_asked_for():
+    cells = make_cells(["highway"], [1.0], range(9173, 9175), [10], ["none"], ["ab3dmot"], ["nn"])
+    assert sorted(c.seed for c in cells) == [9173, 9174]
+    assert {c.data_key for c in cells} == {"highway_x1_s9173", "highway_x1_s9174"}
+
+
+def test_sweep_json_records_the_seeds(tmp_path):
+    import json
+
+    write_table(tmp_path, fake_rows())
+    record = json.loads((tmp_path / "sweep.json").read_text())
+    assert record["seeds"] == [0, 1, 2]
+    assert len(record["cells"]) == len(fake_rows())
+
+
+def _captured_figures(monkeypatch):
+    import flowmot.experiments.plots as plots
+
+    figures = []
+
+    def keep(fig, path):
+        figures.append(fig)
+        return path
+
+    monkeypatch.setattr(plots, "save_figure", keep)
+    return figures
+
+
+def test_plots_draw_every_drop_pattern_and_error_bars_only_with_two_seeds(tmp_path, monkeypatch):
+    rows = fake_rows() + [{**r, "drop": "kitti0001", "sAMOTA": r["sAMOTA"] - 0.1}
+                          for r in fake_rows() if r["seed"] == 0]
+    figures = _captured_figures(monkeypatch)
+    plot_sweep(rows, tmp_path)
+    ax = figures[0].axes[0]
+    labels = sorted(c.get_label() for c in ax.containers)
+    assert labels == ["AB3DMOT, drop kitti0001", "AB3DMOT, drop none",
+                      "FlowMOT (nn), drop kitti0001", "FlowMOT (nn), drop none"]
+    bars = {c.get_label(): c.has_yerr for c in ax.containers}
+    assert bars["AB3DMOT, drop none"] and not bars["AB3DMOT, drop kitti0001"]
+    assert "1/3 seeds" in figures[0]._suptitle.get_text()
+
+
+def test_one_seed_title_says_so_and_draws_no_error_bars(tmp_path, monkeypatch):
+    rows = [r for r in fake_rows() if r["seed"] == 0]
+    figures = _captured_figures(monkeypatch)
+    plot_sweep(rows, tmp_path)
+    assert figures[0]._suptitle.get_text() == "1 seed per point (no error bars)"
+    assert not any(c.has_yerr for c in figures[0].axes[0].containers)

@@ -1,0 +1,163 @@
+"""Where independent units of work run: in this process, a local process pool, or Ray.
+
+``simulate`` (one sequence a unit) and ``sweep`` (one simulated root and its cells a unit)
+hand their units to :func:`run_tasks`, which returns the results in task order whatever
+the order they finished in, so the bytes a study writes do not depend on the backend. Each
+unit writes its own files atomically and skips what is already on disk, so a unit that runs
+twice (Ray retries a task whose worker died) gives the same files as one that ran once.
+
+- ``local``: ``workers == 1`` runs in this process; more use a spawn-context process pool.
+- ``ray``: Ray tasks (``ray.remote``) on a local Ray started here (``num_cpus=workers``) or,
+  with ``address``, on an existing cluster (``ray start --head`` ... ; ``"auto"`` finds a
+  cluster started on this machine). Files are written where the task runs, so ``--out``
+  must be a path that every node sees (a shared filesystem); see ``docs/distributed.md``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from flowmot.errors import InputError
+
+BACKENDS = ("local", "ray")
+
+#: How often Ray re-runs a task whose worker process died (a node lost, a worker killed).
+RAY_MAX_RETRIES = 3
+
+
+@dataclass(frozen=True)
+class Backend:
+    """Where :func:`run_tasks` runs its units.
+
+    Args:
+        name: ``"local"`` or ``"ray"``.
+        workers: parallel processes (local pool size, or the CPUs of a Ray started here).
+        address: an existing Ray cluster (``"auto"``, ``"ray://host:10001"``, ``host:6379``);
+            ``None`` starts a private one (``ray`` backend only).
+    """
+
+    name: str = "local"
+    workers: int = 1
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in BACKENDS:
+            raise InputError(f"--backend must be one of {', '.join(BACKENDS)}, got {self.name!r}")
+        if self.workers < 1:
+            raise InputError(f"--workers must be >= 1, got {self.workers}")
+        if self.address is not None and self.name != "ray":
+            raise InputError("--address needs --backend ray")
+
+
+def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], backend: Backend,
+              on_done: Callable[[int, Any], None] | None = None) -> list[Any]:
+    """``[fn(*task) for task in tasks]``, run on ``backend``; results in task order.
+
+    ``on_done(index, result)`` is called in this process as each task finishes (feeds a
+    progress bar). A task's exception is re-raised here; the other tasks' finished files
+    stay on disk, so a rerun resumes.
+    """
+    done = on_done or (lambda index, result: None)
+    if not tasks:
+        return []
+    if backend.name == "ray":
+        return _run_ray(fn, tasks, backend, done)
+    if backend.workers <= 1 or len(tasks) == 1:
+        results = []
+        for index, task in enumerate(tasks):
+            results.append(fn(*task))
+            done(index, results[-1])
+        return results
+    return _run_pool(fn, tasks, backend.workers, done)
+
+
+def _run_pool(fn, tasks, workers, done) -> list[Any]:
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    # spawn, not fork: forking a parent that already runs threads (torch, OpenMP, a notebook
+    # kernel) can deadlock the children; the workers re-import the project (~2 s each).
+    context = mp.get_context("spawn")
+    results: list[Any] = [None] * len(tasks)
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context,
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
+        index_of = {pool.submit(fn, *task): i for i, task in enumerate(tasks)}
+        pending = set(index_of)
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                results[index_of[future]] = future.result()
+                done(index_of[future], results[index_of[future]])
+    return results
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this worker process end when its parent does (a pool initializer).
+
+    A SIGKILLed parent cannot clean up, and pool workers would go on writing into the output
+    folder as orphans. On Linux the kernel sends SIGTERM on the parent's death
+    (``prctl(PR_SET_PDEATHSIG)``); if the parent died before that call, exit now.
+    """
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        pr_set_pdeathsig = 1
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+def _run_ray(fn, tasks, backend: Backend, done) -> list[Any]:
+    try:
+        import ray
+    except ImportError:  # pragma: no cover - ray is a dependency
+        raise InputError("--backend ray needs Ray: pip install 'ray>=2.9'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        _init_ray(ray, backend)
+    try:
+        remote = ray.remote(max_retries=RAY_MAX_RETRIES, num_cpus=1)(_call)
+        refs = [remote.remote(fn, *task) for task in tasks]
+        index_of = {ref: i for i, ref in enumerate(refs)}
+        results: list[Any] = [None] * len(tasks)
+        pending = list(refs)
+        while pending:
+            finished, pending = ray.wait(pending, num_returns=1)
+            for ref in finished:
+                results[index_of[ref]] = ray.get(ref)  # re-raises the task's error
+                done(index_of[ref], results[index_of[ref]])
+        return results
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _call(fn: Callable[..., Any], *args: Any) -> Any:
+    """The Ray task body: any picklable callable, builtins included."""
+    return fn(*args)
+
+
+def _init_ray(ray, backend: Backend) -> None:
+    """Start (or connect to) Ray so that its workers import this very copy of the project."""
+    import flowmot
+
+    code_root = str(Path(flowmot.__file__).resolve().parents[1])
+    path = os.pathsep.join(p for p in (code_root, os.environ.get("PYTHONPATH", "")) if p)
+    runtime_env = {"env_vars": {"PYTHONPATH": path, "TQDM_DISABLE": "1"}}
+    options: dict[str, Any] = {"runtime_env": runtime_env, "include_dashboard": False,
+                               "log_to_driver": False, "configure_logging": False}
+    if backend.address is None:
+        options["num_cpus"] = backend.workers
+    else:
+        options["address"] = backend.address
+    try:
+        ray.init(**options)
+    except ConnectionError as error:
+        raise InputError(f"--address {backend.address}: no Ray cluster there ({error})") from None
