@@ -113,3 +113,15 @@ def test_recipe_local_multi_process_cluster(tmp_path):
     finally:
         subprocess.run(["ray", "stop", "--force"], capture_output=True, env=env, timeout=120)
         time.sleep(1)
+
+
+@pytest.mark.slow
+def test_simulate_on_ray_writes_the_same_bytes_as_one_process(tmp_path):
+    from flowmot.datasets import SimulationSettings, simulate_dataset
+    from tests.datasets.test_export import tree_digest
+
+    settings = SimulationSettings(env="highway", sequences=2, frames=4, lidar="vlp16", seed=11)
+    simulate_dataset(tmp_path / "one", settings, command="test", show_progress=False)
+    simulate_dataset(tmp_path / "ray", settings, command="test", show_progress=False,
+                     backend=Backend("ray", 2))
+    assert tree_digest(tmp_path / "ray") == tree_digest(tmp_path / "one")

@@ -1,16 +1,17 @@
-"""DDP through torchrun on CPU (gloo): two ranks train one epoch and write one checkpoint."""
+"""DDP through torchrun on CPU (gloo): two ranks train one epoch and write one checkpoint.
+
+In the default suite (~8 s on 2 cores): the multi-node recipe of docs/distributed.md is
+this command with ``--nnodes``/``--rdzv-endpoint`` instead of ``--standalone``.
+"""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 
-import pytest
-
 from flowmot.flow.checkpoint import load_checkpoint
 
 
-@pytest.mark.slow
 def test_torchrun_two_ranks(tiny_root, tmp_path):
     out = tmp_path / "ddp.pt"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
