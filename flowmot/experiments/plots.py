@@ -112,5 +112,5 @@ def _same_cell(a: dict, b: dict) -> bool:
 def _seed_title(seed_counts: list[int]) -> str:
     if seed_counts == [1]:
         return "1 seed per point (no error bars)"
-    counts = "/".join(map(str, seed_counts))
-    return f"Mean over {counts} seeds per point; error bars: std over seeds"
+    counts = " or ".join(map(str, seed_counts))
+    return f"Mean over {counts} seeds per point; error bars: std over seeds (where >= 2)"

@@ -123,7 +123,7 @@ def test_plots_draw_every_drop_pattern_and_error_bars_only_with_two_seeds(tmp_pa
                       "FlowMOT (nn), drop kitti0001", "FlowMOT (nn), drop none"]
     bars = {c.get_label(): c.has_yerr for c in ax.containers}
     assert bars["AB3DMOT, drop none"] and not bars["AB3DMOT, drop kitti0001"]
-    assert "1/3 seeds" in figures[0]._suptitle.get_text()
+    assert "1 or 3 seeds per point" in figures[0]._suptitle.get_text()
 
 
 def test_one_seed_title_says_so_and_draws_no_error_bars(tmp_path, monkeypatch):
