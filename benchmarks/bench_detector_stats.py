@@ -11,23 +11,15 @@ from __future__ import annotations
 
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from bench_kitti_io import best_of  # sibling script: run from the repo root as documented
 
 from flowmot.detector.data import load_category, replay_root
 from flowmot.detector.stats import match, statistics
 
 REAL = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
         / "kitti-tracking-train-labels")
-
-
-def best_of(fn, repeat: int = 3) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def main() -> int:
@@ -39,10 +31,10 @@ def main() -> int:
         total = 0.0
         for category in ("Car", "Pedestrian", "Cyclist"):
             boxes = load_category(REAL, category, "train", "bench", tmp)
-            read = best_of(lambda c=category: load_category(REAL, c, "train", "bench", tmp))
-            matched = best_of(lambda b=boxes: match(b))
+            read = best_of(lambda c=category: load_category(REAL, c, "train", "bench", tmp), 3)
+            matched = best_of(lambda b=boxes: match(b), 3)
             m = match(boxes)
-            summary = best_of(lambda m=m: statistics(m))
+            summary = best_of(lambda m=m: statistics(m), 3)
             frames = sum(b.n_frames for b in boxes)
             n_labels, n_dets = len(m.det), len(m.det_tp)
             total += read + matched + summary

@@ -13,16 +13,21 @@ import argparse
 CATEGORIES = ("Car", "Pedestrian", "Cyclist")
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_source_arguments(parser: argparse.ArgumentParser) -> None:
+    """--data, --detections, --detections-root, --split (shared with fit-detector)."""
     parser.add_argument("--data", required=True, metavar="ROOT",
                         help="root with training/label_02 (or label_02/ and calib/ itself)")
     parser.add_argument("--detections", required=True, metavar="NAME",
                         help="detector name: reads detection/NAME_<Category>_<split>/")
     parser.add_argument("--detections-root", metavar="DIR", default=None,
                         help="folder holding detection/ (default ROOT)")
+    parser.add_argument("--split", default="val", help="train, val, all or a split name (val)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_source_arguments(parser)
     parser.add_argument("--category", nargs="+", default=["Car"], choices=CATEGORIES,
                         metavar="CAT", help="Car, Pedestrian, Cyclist (default Car)")
-    parser.add_argument("--split", default="val", help="train, val, all or a split name (val)")
     parser.add_argument("--json", metavar="OUT", help="write the statistics to this JSON file")
     parser.add_argument("--plot", metavar="PNG", help="PNG path (default: the JSON's, .png)")
     parser.add_argument("--reference", action="store_true",

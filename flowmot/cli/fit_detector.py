@@ -13,13 +13,9 @@ MIN_LABELS = 20  # fewer labelled objects of a category cannot pin its parameter
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, metavar="ROOT",
-                        help="root with training/label_02 (or label_02/ and calib/ itself)")
-    parser.add_argument("--detections", required=True, metavar="NAME",
-                        help="detector name: reads detection/NAME_<Category>_<split>/")
-    parser.add_argument("--detections-root", metavar="DIR", default=None,
-                        help="folder holding detection/ (default ROOT)")
-    parser.add_argument("--split", default="val", help="train, val, all or a split name (val)")
+    from flowmot.cli.detector_stats import add_source_arguments
+
+    add_source_arguments(parser)
     parser.add_argument("--category", nargs="+", default=list(CATEGORIES), choices=CATEGORIES,
                         metavar="CAT", help="categories to fit (default all three)")
     parser.add_argument("--out", required=True, metavar="MODEL.json", help="model file")

@@ -114,8 +114,9 @@ def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) 
         "",
         "**What differs from the paper.** The scenes are highway-env traffic ray-cast with a "
         "simulated HDL-64E, not KITTI's urban drives; detections come from our simulated "
-        "`pointrcnn-like` detector (noise, misses that grow with occlusion and range, false "
-        "positives), not PointRCNN; FlowNet3D is our pure-PyTorch re-implementation with the "
+        "`pointrcnn-kitti` detector (stateful: box errors that persist, misses in runs, false "
+        "positives that return; calibrated to PointRCNN's KITTI statistics, `docs/detector.md`), "
+        "not PointRCNN; FlowNet3D is our pure-PyTorch re-implementation with the "
         "shipped checkpoint trained on simulated flow (see `docs/flow.md`), where the paper "
         "used the FlyingThings3D-trained original; the ground is labelled by a RANSAC plane, "
         "not RandLA-Net. Absolute numbers are therefore not comparable; the comparison that "
