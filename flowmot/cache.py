@@ -21,12 +21,14 @@ from __future__ import annotations
 import hashlib
 import re
 import time
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from flowmot.errors import FlowMOTWarning, InputError
 from flowmot.io import atomic_open
 
 
@@ -67,6 +69,7 @@ class FlowCache:
     def __init__(self, root: str | Path | None) -> None:
         self.root = None if root is None else Path(root)
         self.stats = CacheStats()
+        self.writable = self.root is not None  # False after a failed write: read-only cache
 
     def path(self, cache_key: str, sequence: str, frame_a: int, frame_b: int) -> Path:
         """Where the entry of one pair lives."""
@@ -94,12 +97,22 @@ class FlowCache:
         self, cache_key: str, sequence: str, frame_a: int, frame_b: int, digest: str,
         flow: np.ndarray,
     ) -> None:
-        """Write an entry atomically (temporary file in the same folder, then rename)."""
-        if self.root is None:
+        """Write an entry atomically (temporary file in the same folder, then rename).
+
+        A cache that cannot be written (read-only, not permitted, full) is not
+        an error: one FlowMOTWarning names it, and the run goes on without
+        storing (entries already there are still read).
+        """
+        if self.root is None or not self.writable:
             return
         path = self.path(cache_key, sequence, frame_a, frame_b)
-        with atomic_open(path, "wb") as stream:
-            np.savez(stream, flow=np.asarray(flow, dtype=np.float32), digest=np.str_(digest))
+        try:
+            with atomic_open(path, "wb") as stream:
+                np.savez(stream, flow=np.asarray(flow, dtype=np.float32), digest=np.str_(digest))
+        except InputError as error:
+            self.writable = False
+            warnings.warn(f"scene-flow cache {self.root} is not writable ({error.reason}); "
+                          "continuing without storing flow", FlowMOTWarning, stacklevel=2)
 
     def flow(
         self, estimator, sequence: str, frame_a: int, frame_b: int,

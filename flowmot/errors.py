@@ -31,3 +31,10 @@ class InputError(FlowMOTError):
 
 class KittiFormatError(InputError):
     """A KITTI-format file (calib, label, result, detection, .bin, oxts) is malformed."""
+
+
+class FlowMOTWarning(UserWarning):
+    """Degraded but usable input or output (a read-only cache, fallback predictions).
+
+    The CLI prints these as one ``flowmot CMD: warning: ...`` line each.
+    """

@@ -12,8 +12,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
-from flowmot.errors import FlowMOTError
+from flowmot.errors import FlowMOTError, FlowMOTWarning
 
 # sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -47,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    _show_warnings_as_lines(f"flowmot {args.command}")
     try:
         return int(args._run(args) or 0)
     except FlowMOTError as error:
@@ -58,6 +60,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"flowmot {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+_DEFAULT_SHOWWARNING = warnings.showwarning
+
+
+def _show_warnings_as_lines(prefix: str) -> None:
+    """Print each FlowMOTWarning as one ``PREFIX: warning: message`` line on stderr."""
+    default = _DEFAULT_SHOWWARNING
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, FlowMOTWarning):
+            print(f"{prefix}: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
 
 
 if __name__ == "__main__":

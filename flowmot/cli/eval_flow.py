@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from flowmot.cli.args import int_range, non_negative_int, positive_int, seed_int
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="root holding scene_flow/ (and splits/)")
@@ -13,23 +15,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", help="FlowNet3D checkpoint (default: the shipped one)")
     parser.add_argument("--json", help="write the metrics to this JSON file")
     parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
-    parser.add_argument("--n-points", type=int, default=6000,
+    parser.add_argument("--n-points", type=positive_int, default=6000,
                         help="FlowNet3D: points sampled per frame (default 6000, as FlowMOT)")
-    parser.add_argument("--seed", type=int, default=0, help="FlowNet3D sampling seed")
+    parser.add_argument("--seed", type=seed_int, default=0, help="FlowNet3D sampling seed")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--max-pairs", type=int, default=0, help="0: all pairs of the split")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
+    parser.add_argument("--max-pairs", type=non_negative_int, default=0, help="0: all pairs of the split")
+    parser.add_argument("--threads", type=int_range(0, 1024), default=0, help="torch CPU threads (0: default)")
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
     import torch
 
     from flowmot.flow.estimators import make_estimator
     from flowmot.flow.evaluate import evaluate_estimator, format_table
-    from flowmot.io import atomic_write_text
+    from flowmot.io import atomic_write_json, check_output_file
 
+    if args.json:
+        check_output_file(args.json, "--json")  # before minutes of evaluation, not after
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     est = make_estimator(args.estimator, args.checkpoint, device=args.device,
@@ -41,5 +43,5 @@ def run(args: argparse.Namespace) -> int:
           f"{res['seconds_per_pair']:.3f} s per pair")
     print(format_table([res]))
     if args.json:
-        atomic_write_text(args.json, json.dumps(res, indent=2))
+        atomic_write_json(args.json, res)
     return 0

@@ -14,7 +14,7 @@ tracker-only timing with flow time apart). See ``docs/tracking.md``.
 from __future__ import annotations
 
 import argparse
-import json
+import hashlib
 import shutil
 import subprocess
 import tempfile
@@ -22,8 +22,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from flowmot.cli.args import finite_float, positive_float
+
 TRACKERS = ("flowmot", "ab3dmot", "ab3dmot-dt")
 FLOWS = ("flownet3d", "nn", "zero", "oracle")
+#: A fallback share of FlowMOT's motion predictions above this is printed (issue 16).
+FALLBACK_WARN_SHARE = 0.05
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,17 +46,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="detection folder under ROOT/detection (default: the one "
                              "named *_<category>_<split>, else per sequence the one "
                              "*_<category>_* folder holding it)")
-    parser.add_argument("--hz", type=float, default=10.0,
+    parser.add_argument("--hz", type=positive_float, default=10.0,
                         help="frame rate to track at (10 Hz data: 10, 5, 2.5, ...)")
     parser.add_argument("--drop-frames", default="",
                         help="comma-separated frame ids to drop from every sequence "
                              "(simulated sensor drop-outs; applied after --hz)")
-    parser.add_argument("--fov-margin", type=float, default=None,
-                        help="degrees added to each side of the camera field of view "
-                             "(default: flowmot.preprocess's)")
+    parser.add_argument("--fov-margin", type=finite_float(0.0, 180.0), default=None,
+                        help="degrees added to each side of the camera field of view, "
+                             "0..180 (default: flowmot.preprocess's)")
     parser.add_argument("--cache", type=Path, default=None,
                         help="scene-flow cache folder (default ROOT/cache/scene_flow)")
     parser.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    parser.add_argument("--allow-missing-lidar", action="store_true",
+                        help="FlowMOT: go on when kept frames have no usable scan (missing "
+                             "or 0-byte .bin, or the previous frame's scan repeated); those "
+                             "frames predict every tracklet from the fallback")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -184,6 +192,35 @@ class _Settings:
     cache: object
     keep_every: int
     fov_margin_deg: float
+    allow_missing_lidar: bool = False
+
+
+def _unusable_scan(path: Path, what: str, allow: bool) -> None:
+    """A kept frame without a usable scan: an error unless --allow-missing-lidar."""
+    from flowmot.errors import InputError
+
+    if not allow:
+        raise InputError(f"{what}; FlowMOT would predict this frame from the fallback only "
+                         "(pass --allow-missing-lidar to go on)", path)
+
+
+def _check_scans(readers, kept: dict, allow: bool) -> None:
+    """Before any work: every kept frame of a flow-using tracker has a non-empty ``.bin``."""
+    from flowmot.errors import InputError
+
+    for reader in readers:
+        if not reader.velodyne_dir.is_dir():
+            if not allow:
+                raise InputError("velodyne folder not found: FlowMOT has no scans to compute "
+                                 "flow from (pass --allow-missing-lidar to go on with the "
+                                 "fallback only)", reader.velodyne_dir)
+            continue
+        for frame in kept[reader.sequence].tolist():
+            path = reader.velodyne_path(frame)
+            if not path.is_file():
+                _unusable_scan(path, "velodyne file not found", allow)
+            elif path.stat().st_size == 0:
+                _unusable_scan(path, "is empty (0 bytes)", allow)
 
 
 def _track_sequence(reader, frame_ids: list[int], settings: _Settings, totals: dict, tick):
@@ -196,6 +233,7 @@ def _track_sequence(reader, frame_ids: list[int], settings: _Settings, totals: d
     tracker = make_tracker(settings.tracker, keep_every=settings.keep_every)
     half_fov = preprocess.camera_half_fov_deg(reader.calib)
     parts, missing_bins, invalid = [], [], 0
+    last_digest = None  # SHA-1 of the previous kept frame's scan
     prev = None  # (frame index, non-ground points, KittiFrame) of the previous kept frame
     for frame_index in frame_ids:
         start = time.perf_counter()
@@ -209,6 +247,14 @@ def _track_sequence(reader, frame_ids: list[int], settings: _Settings, totals: d
             path = reader.velodyne_path(frame_index)
             if path.is_file():
                 points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
+                digest = hashlib.sha1(points.tobytes()).digest()
+                if len(points) == 0 or digest == last_digest:  # 0-byte, or a repeated scan
+                    _unusable_scan(path, "is empty (0 points)" if len(points) == 0 else
+                                   "holds the same scan as the previous kept frame",
+                                   settings.allow_missing_lidar)
+                    missing_bins.append(frame_index)
+                    points = None
+                last_digest = digest
             else:
                 missing_bins.append(frame_index)
         totals["read_s"] += time.perf_counter() - start
@@ -250,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
     from flowmot import kitti, preprocess
     from flowmot.cache import FlowCache
     from flowmot.errors import InputError
-    from flowmot.io import atomic_write_text
+    from flowmot.io import atomic_write_json, check_output_dir, make_output_dir, remove_empty_dirs
 
     root = Path(args.data)
     if not root.is_dir():
@@ -258,6 +304,10 @@ def run(args: argparse.Namespace) -> int:
     if args.category not in kitti.TYPE_IDS:
         raise InputError(f"--category must be one of {sorted(kitti.TYPE_IDS)}, got "
                          f"{args.category!r}")
+    check_output_dir(args.out, "--out")
+    if args.cache is not None and not args.no_cache and args.cache.exists() \
+            and not args.cache.is_dir():
+        raise InputError("--cache: exists and is a file, not a folder", args.cache)
     sequences = kitti.split_sequences(root, args.split)
     det_names = ({seq: args.detections for seq in sequences} if args.detections
                  else detection_names(root, args.category, args.split, sequences))
@@ -275,8 +325,10 @@ def run(args: argparse.Namespace) -> int:
         missing = next(r for r in readers if r.labels is None)
         raise InputError("--flow oracle needs ground-truth labels",
                          kitti.label_path(root, missing.sequence))
+    if uses_flow:
+        _check_scans(readers, kept, args.allow_missing_lidar)
 
-    args.out.mkdir(parents=True, exist_ok=True)
+    out_created = make_output_dir(args.out, "--out")  # checked: writable, not a file, not full
     staging = Path(tempfile.mkdtemp(prefix=".data.tmp-", dir=args.out))
     record = {"sequences": {}, "kept_frames": {}}
     totals = {"frames": 0, "tracker_s": 0.0, "preprocess_s": 0.0, "read_s": 0.0}
@@ -284,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
     progress = tqdm(total=sum(len(v) for v in kept.values()), desc=f"track {args.tracker}",
                     unit="frame", disable=args.quiet)
     settings = _Settings(args.category, args.tracker, args.flow if uses_flow else None,
-                         estimator, cache, keep_every, margin)
+                         estimator, cache, keep_every, margin, args.allow_missing_lidar)
     try:
         for reader in readers:
             seq = reader.sequence
@@ -297,6 +349,10 @@ def run(args: argparse.Namespace) -> int:
             record["kept_frames"][seq] = kept[seq].tolist()
             record["sequences"][seq] = summary
         _publish(staging, args.out / "data")
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        remove_empty_dirs(out_created)  # a failed run leaves no empty --out it made
+        raise
     finally:
         progress.close()
         shutil.rmtree(staging, ignore_errors=True)
@@ -323,12 +379,31 @@ def run(args: argparse.Namespace) -> int:
         "flow_pairs_cached": cache.stats.hits, "preprocess_s": totals["preprocess_s"],
         "read_s": totals["read_s"], "tracker_ms_per_frame": 1e3 * totals["tracker_s"] / frames,
     }
-    atomic_write_text(args.out / "run.json", json.dumps(record, indent=2) + "\n")
+    atomic_write_json(args.out / "run.json", record)
+    _report_fallback(record["sequences"])
     print(f"flowmot track: {len(sequences)} sequences, {totals['frames']} frames -> "
           f"{args.out / 'data'}; tracker {record['timing']['tracker_ms_per_frame']:.2f} ms/frame, "
           f"flow {cache.stats.compute_s:.1f} s ({cache.stats.misses} computed, "
           f"{cache.stats.hits} cached)")
     return 0
+
+
+def _report_fallback(sequences: dict) -> None:
+    """Print FlowMOT's fallback share (predictions made without flow) when above a few %."""
+    import warnings
+
+    from flowmot.errors import FlowMOTWarning
+
+    by_flow = sum(s.get("predictions_from_flow", 0) for s in sequences.values())
+    by_fallback = sum(s.get("predictions_by_fallback", 0) for s in sequences.values())
+    missing = sum(len(s.get("missing_velodyne", [])) for s in sequences.values())
+    total = by_flow + by_fallback
+    if total and by_fallback / total > FALLBACK_WARN_SHARE:
+        warnings.warn(f"{by_fallback} of {total} motion predictions "
+                      f"({100 * by_fallback / total:.1f}%) came from the fallback, not from "
+                      f"scene flow ({missing} kept frames without a usable scan; the rest: "
+                      "too few flow points in the box); see run.json", FlowMOTWarning,
+                      stacklevel=2)
 
 
 def _publish(staging: Path, target: Path) -> None:

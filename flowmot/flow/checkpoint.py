@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import hashlib
 import subprocess
+from io import BytesIO
 from pathlib import Path
 
 import torch
 
 from flowmot.errors import InputError
 from flowmot.flow.model import FlowNet3D, FlowNet3DConfig
-from flowmot.io import atomic_open
+from flowmot.io import atomic_write_bytes
 
 FORMAT = "flowmot.flownet3d"
 FORMAT_VERSION = 1
@@ -42,9 +43,16 @@ def git_commit() -> str:
 
 
 def save_checkpoint(path: str | Path, payload: dict) -> None:
-    """Write ``payload`` (plus format tags) to ``path`` via a temporary file and rename."""
-    with atomic_open(path, "wb") as handle:
-        torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, **payload}, handle)
+    """Write ``payload`` (plus format tags) to ``path`` via a temporary file and rename.
+
+    The checkpoint is serialised in memory first: ``torch.save`` into a file on a
+    full disk fails with an opaque ``RuntimeError`` (``unexpected pos``), while a
+    plain write fails with ``ENOSPC``, which :mod:`flowmot.io` reports as an
+    InputError naming the path.
+    """
+    buffer = BytesIO()
+    torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, **payload}, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
 
 
 def load_checkpoint(path: str | Path) -> dict:

@@ -22,6 +22,7 @@ from flowmot.boxes import rotation_z
 from flowmot.errors import InputError
 from flowmot.kitti.layout import split_path
 from flowmot.kitti.splits import split_sequences as kitti_split_sequences
+from flowmot.kitti.velodyne import check_coordinates
 from flowmot.preprocess import (
     DEFAULT_FOV_MARGIN_DEG,
     KITTI_HALF_FOV_DEG,
@@ -64,7 +65,9 @@ def load_pair(path: str | Path) -> FlowPair:
         a = arrays[key]
         if a.ndim != 2 or a.shape[1] != 3:
             raise InputError(f"key '{key}' has shape {a.shape}, expected (N, 3)", path)
-        return a.astype(np.float32, copy=False)
+        a = a.astype(np.float32, copy=False)
+        check_coordinates(a, path, f"key '{key}': row")  # NaN/inf/3e38 break SVD and KD-trees
+        return a
 
     pos1, pos2, flow = xyz("pos1"), xyz("pos2"), xyz("flow")
     if flow.shape != pos1.shape:

@@ -17,9 +17,10 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -113,16 +114,51 @@ def _first_val_split(roots: list[str | Path]) -> list[Path]:
     return []
 
 
+def _root_names(data_root: str | Path | Sequence[str | Path]) -> str | list[str]:
+    """The data root(s) as a checkpoint stores them (``data_root``)."""
+    roots = [data_root] if isinstance(data_root, str | Path) else list(data_root)
+    return str(roots[0]) if len(roots) == 1 else [str(r) for r in roots]
+
+
+def check_resume(state: Mapping[str, Any], path: str | Path,
+                 requested: Mapping[str, Any]) -> None:
+    """Refuse to resume with settings other than the checkpoint's.
+
+    Resuming continues a run exactly, so a different ``--lr``, ``--model``,
+    ``--seed``, ``--data`` (compared as resolved paths), ... would be silently
+    replaced by the stored value; instead each mismatch is named.
+
+    Raises:
+        InputError: naming the checkpoint and every mismatching setting.
+    """
+    stored = dict(state.get("train_config", {}))
+    stored["split"] = state.get("split", requested.get("split"))
+    stored["data"] = state.get("data_root", requested.get("data"))
+
+    def same(key: str, a: Any, b: Any) -> bool:
+        if key == "data":
+            paths = [[a] if isinstance(a, str) else list(a), [b] if isinstance(b, str) else list(b)]
+            return [Path(x).resolve() for x in paths[0]] == [Path(x).resolve() for x in paths[1]]
+        return a == b
+
+    diffs = [f"{key} {stored[key]!r} (asked {value!r})" for key, value in requested.items()
+             if key in stored and not same(key, stored[key], value)]
+    if diffs:
+        raise InputError("--resume continues a run with its own settings; the checkpoint has "
+                         + ", ".join(diffs) + ": drop those flags or start a new run", path)
+
+
 def train(
     data_root: str | Path | Sequence[str | Path],
     out: str | Path,
     cfg: TrainConfig,
     device: str = "cpu",
-    split: str = "train",
+    split: str | None = "train",
     init: str | Path | None = None,
     resume: str | Path | None = None,
     log=print,
     progress: bool = True,
+    requested: Mapping[str, Any] | None = None,
 ) -> dict:
     """Train (or resume, or fine-tune) and write a checkpoint after every epoch.
 
@@ -135,6 +171,9 @@ def train(
         init: checkpoint whose weights (and model config) start a fine-tuning run.
         resume: checkpoint of an interrupted run to continue exactly.
         progress: show a progress bar per epoch (rank 0 only).
+        requested: with ``resume``, the settings the user asked for explicitly
+            (TrainConfig field names, plus ``data`` and ``split``); each must equal
+            the checkpoint's (:func:`check_resume`), never silently replaced.
 
     Returns:
         The last checkpoint's payload (without weights): epoch, history, configs.
@@ -162,14 +201,21 @@ def train(
         if "optimizer" not in state:
             raise InputError("checkpoint has no optimizer state; cannot resume", resume)
         cfg = TrainConfig(**state["train_config"])
+        split = state.get("split", "train") if split is None else split
+        check_resume(state, resume, {**(requested or {}), "split": split,
+                                     "data": _root_names(data_root)})
         model = model_from_checkpoint(state, resume)
         start_epoch, history = int(state["epoch"]), list(state.get("history", []))
+        if start_epoch >= cfg.epochs:
+            raise InputError(f"the checkpoint already holds all {cfg.epochs} epochs of its "
+                             "run; nothing to resume", resume)
     elif init is not None:
         model = model_from_checkpoint(load_checkpoint(init), init)
     else:
         torch.manual_seed(cfg.seed)
         model = FlowNet3D(model_config(cfg.model, cfg.radius_scale))
     model.to(dev)
+    split = "train" if split is None else split
 
     roots = [data_root] if isinstance(data_root, str | Path) else list(data_root)
     if not roots:

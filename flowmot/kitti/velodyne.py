@@ -18,6 +18,9 @@ from flowmot.kitti._text import PathLike
 
 POINT_DTYPE = np.dtype("<f4")
 POINT_BYTES = 4 * POINT_DTYPE.itemsize
+#: [m] no LiDAR measures beyond this; a larger (finite) coordinate, e.g. 3e38, is a corrupt
+#: file, and would overflow squared distances downstream (cKDTree: "data must be finite").
+MAX_ABS_COORDINATE_M = 1.0e4
 
 
 def read_velodyne(path: PathLike) -> np.ndarray:
@@ -25,7 +28,8 @@ def read_velodyne(path: PathLike) -> np.ndarray:
 
     Raises:
         KittiFormatError: the file is missing, its size is not a multiple of
-            16 bytes, or it holds NaN/inf values.
+            16 bytes, or it holds NaN/inf values or a coordinate beyond
+            :data:`MAX_ABS_COORDINATE_M`.
     """
     try:
         info = os.stat(path)
@@ -54,7 +58,23 @@ def read_velodyne(path: PathLike) -> np.ndarray:
         raise KittiFormatError(
             f"point {index} has a non-finite value {points[index].tolist()}", path
         )
+    check_coordinates(points[:, :3], path)
     return points
+
+
+def check_coordinates(xyz: np.ndarray, path: PathLike, what: str = "point") -> None:
+    """Raise unless every row of ``xyz`` lies within :data:`MAX_ABS_COORDINATE_M` (finite).
+
+    Raises:
+        KittiFormatError: naming ``path``, the first bad row and its value.
+    """
+    bad = ~(np.abs(xyz) <= MAX_ABS_COORDINATE_M).all(axis=1)  # NaN compares False: bad too
+    if bad.any():
+        index = int(np.flatnonzero(bad)[0])
+        raise KittiFormatError(
+            f"{what} {index} has a coordinate that is not finite or beyond "
+            f"{MAX_ABS_COORDINATE_M:g} m: {np.asarray(xyz[index]).tolist()}", path
+        )
 
 
 def write_velodyne(path: PathLike, points: np.ndarray) -> None:
