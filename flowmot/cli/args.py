@@ -96,3 +96,7 @@ fraction = finite_float(0.0, 1.0)
 positive_int = int_range(1)
 non_negative_int = int_range(0)
 seed_int = int_range(0, 2**32 - 1)
+sequence_count = int_range(1, 10000)  # 4-digit KITTI sequence ids
+frame_count = int_range(2)  # a sequence needs two frames for one flow pair
+worker_count = int_range(1, 256)
+thread_count = int_range(0, 1024)  # 0: torch's default

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from flowmot.cli.args import frame_count, seed_int, sequence_count
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -14,15 +16,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output folder (a fresh run-N subfolder if it is not empty)",
     )
     parser.add_argument("--env", default="highway", help="environment to simulate")
-    parser.add_argument("--sequences", type=int, default=2, help="simulated sequences")
-    parser.add_argument("--frames", type=int, default=40, help="frames per sequence at 10 Hz")
+    parser.add_argument("--sequences", type=sequence_count, default=2, help="simulated sequences")
+    parser.add_argument("--frames", type=frame_count, default=40, 
+                        help="frames per sequence at 10 Hz")
     parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
     parser.add_argument(
         "--flow",
         default="flownet3d",
         help="FlowMOT's scene-flow estimator (flownet3d | nn | zero | oracle)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_int, default=0)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from flowmot.cli.args import int_range, non_negative_int, positive_int, seed_int
+from flowmot.cli.args import non_negative_int, positive_int, seed_int, thread_count
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,8 +19,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="FlowNet3D: points sampled per frame (default 6000, as FlowMOT)")
     parser.add_argument("--seed", type=seed_int, default=0, help="FlowNet3D sampling seed")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--max-pairs", type=non_negative_int, default=0, help="0: all pairs of the split")
-    parser.add_argument("--threads", type=int_range(0, 1024), default=0, help="torch CPU threads (0: default)")
+    parser.add_argument("--max-pairs", type=non_negative_int, default=0,
+                        help="0: all pairs of the split")
+    parser.add_argument("--threads", type=thread_count, default=0,
+                        help="torch CPU threads (0: default)")
 
 
 def run(args: argparse.Namespace) -> int:

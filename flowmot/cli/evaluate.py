@@ -14,6 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from flowmot.cli.args import finite_float, positive_int
+
 CATEGORY_CHOICES = ("Car", "Pedestrian", "Cyclist", "all")
 
 
@@ -24,8 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="val", help="train, val, all, or a split file name")
     parser.add_argument("--category", nargs="+", default=["Car"], metavar="CAT",
                         help="Car, Pedestrian, Cyclist, or all (default Car)")
-    parser.add_argument("--iou", type=float, default=None,
-                        help="IoU threshold (default 0.25 for 3D, 0.5 for 2D)")
+    parser.add_argument("--iou", type=finite_float(0.0, 1.0, lo_open=True), default=None,
+                        help="IoU threshold in (0, 1] (default 0.25 for 3D, 0.5 for 2D)")
     parser.add_argument("--metric", choices=("3d", "2d"), default="3d",
                         help="similarity: 3D box IoU (default) or 2D image-box IoU")
     parser.add_argument("--iou-2d", dest="metric", action="store_const", const="2d",
@@ -33,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="OUT", help="write the numbers to this JSON file")
     parser.add_argument("--out", metavar="DIR",
                         help="folder for summary text and PNG (default RESULTS/eval)")
-    parser.add_argument("--frames-every", type=int, metavar="K", default=None,
+    parser.add_argument("--frames-every", type=positive_int, metavar="K", default=None,
                         help="score only frames with id %% K == 0 (overrides run.json)")
     parser.add_argument("--allow-missing-scores", action="store_true",
                         help="accept 17-column results (no score): every score taken as 1")
@@ -50,7 +52,13 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.evaluate.kitti_adapter import IgnoreRules
     from flowmot.evaluate.kitti_eval import evaluate_kitti
     from flowmot.evaluate.metrics import STATUS_OK
+    from flowmot.io import check_output_dir, check_output_file
 
+    # output places first: a read-only or full place fails in a line, before the evaluation
+    out = Path(args.out) if args.out else Path(args.results) / "eval"
+    check_output_dir(out, "--out" if args.out else "--out (default RESULTS/eval)")
+    if args.json:
+        check_output_file(args.json, "--json")
     run_result = evaluate_kitti(
         args.data, args.results, split=args.split, categories=args.category,
         iou_threshold=args.iou, metric=args.metric, frames_every=args.frames_every,
@@ -67,7 +75,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"note: {note}", file=sys.stderr)
 
     iou = evaluated[0].iou_threshold
-    out = Path(args.out) if args.out else Path(args.results) / "eval"
     tag = f"{args.metric}_iou{iou:g}"
     report.write_text(out / f"summary_{tag}.txt", report.format_summary(evaluated, notes))
     if not args.no_plot:

@@ -11,6 +11,16 @@ from __future__ import annotations
 import argparse
 import shlex
 
+from flowmot.cli.args import (
+    fraction,
+    frame_count,
+    non_negative_float,
+    positive_float,
+    seed_int,
+    sequence_count,
+    worker_count,
+)
+
 ENVS = ("highway", "merge", "roundabout", "intersection", "two-way")
 
 
@@ -18,26 +28,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="ROOT", help="output dataset folder")
     parser.add_argument("--env", default="highway", metavar="NAME",
                         help=f"scenario: {', '.join(ENVS)} (default highway)")
-    parser.add_argument("--sequences", type=int, default=4, help="number of sequences (4)")
-    parser.add_argument("--frames", type=int, default=100, help="frames per sequence (100)")
-    parser.add_argument("--hz", type=float, default=10.0,
+    parser.add_argument("--sequences", type=sequence_count, default=4,
+                        help="number of sequences (4)")
+    parser.add_argument("--frames", type=frame_count, default=100, help="frames per sequence (100)")
+    parser.add_argument("--hz", type=positive_float, default=10.0,
                         help="frame rate in Hz (10); the traffic simulation runs at the smallest "
                              "integer multiple of it that is >= 10 Hz")
-    parser.add_argument("--speed-scale", type=float, default=1.0,
+    parser.add_argument("--speed-scale", type=positive_float, default=1.0,
                         help="multiplies traffic target speeds and lane speed limits (1.0)")
     parser.add_argument("--lidar", default="hdl64e", help="lidar_sim preset (hdl64e)")
     parser.add_argument("--detector", default="pointrcnn-like",
                         help="simulated detector preset: pointrcnn-like, perfect, noisy")
-    parser.add_argument("--seed", type=int, default=0, help="master random seed (0)")
-    parser.add_argument("--val-fraction", type=float, default=0.5,
+    parser.add_argument("--seed", type=seed_int, default=0, help="master random seed (0)")
+    parser.add_argument("--val-fraction", type=fraction, default=0.5,
                         help="share of sequences in the val split (0.5)")
-    parser.add_argument("--workers", type=int, default=1,
+    parser.add_argument("--workers", type=worker_count, default=1,
                         help="parallel processes, one sequence each (1)")
-    parser.add_argument("--ego-speed", type=float, default=None, metavar="M/S",
+    parser.add_argument("--ego-speed", type=non_negative_float, default=None, metavar="M/S",
                         help="ego target speed in m/s (default: the scenario's, times "
                              "--speed-scale); the IDM ego keeps to the lanes' speed limits, "
                              "which --speed-scale scales")
-    parser.add_argument("--parked-density", type=float, default=None, metavar="FRACTION",
+    parser.add_argument("--parked-density", type=fraction, default=None, metavar="FRACTION",
                         help="share of roadside parking slots holding a parked car "
                              "(default 0.35; 0 for none)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -45,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from flowmot.datasets import SimulationSettings, simulate_dataset
+    from flowmot.io import check_output_dir
+
+    check_output_dir(args.out, "--out")
 
     env_config = {}
     if args.ego_speed is not None:

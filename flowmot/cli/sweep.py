@@ -5,20 +5,29 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from flowmot.cli.args import (
+    frame_count,
+    positive_float,
+    positive_int,
+    sequence_count,
+    worker_count,
+)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="sweep folder (resumes if present)")
     parser.add_argument(
         "--hz",
         nargs="+",
-        type=float,
+        type=positive_float,
         default=[10.0, 5.0, 2.5],
         help="frame rates to track at (the simulation runs at the first base rate)",
     )
     parser.add_argument(
-        "--speed-scale", nargs="+", type=float, default=[1.0, 1.5, 2.0], help="traffic speed scales"
+        "--speed-scale", nargs="+", type=positive_float, default=[1.0, 1.5, 2.0],
+        help="traffic speed scales"
     )
-    parser.add_argument("--seeds", type=int, default=3, help="number of seeds per setting")
+    parser.add_argument("--seeds", type=positive_int, default=3, help="number of seeds per setting")
     parser.add_argument(
         "--env",
         nargs="+",
@@ -39,23 +48,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=["flownet3d", "nn", "oracle"],
         help="flow estimators for FlowMOT",
     )
-    parser.add_argument("--sequences", type=int, default=2, help="sequences per simulated root")
-    parser.add_argument("--frames", type=int, default=60, help="frames per sequence (at 10 Hz)")
+    parser.add_argument("--sequences", type=sequence_count, default=2,
+                        help="sequences per simulated root")
+    parser.add_argument("--frames", type=frame_count, default=60,
+                        help="frames per sequence (at 10 Hz)")
     parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
-    parser.add_argument("--workers", type=int, default=1, help="parallel processes")
+    parser.add_argument("--workers", type=worker_count, default=1, help="parallel processes")
 
 
 def run(args: argparse.Namespace) -> int:
     from flowmot.experiments.plots import plot_sweep
     from flowmot.experiments.sweep import make_cells, run_sweep
+    from flowmot.io import output_dir
 
     cells = make_cells(
         args.env, args.speed_scale, args.seeds, args.hz, args.drop, args.tracker, args.flow
     )
     sim_flags = {"sequences": args.sequences, "frames": args.frames, "lidar": args.lidar, "hz": 10}
-    args.out.mkdir(parents=True, exist_ok=True)
-    rows = run_sweep(args.out, cells, sim_flags, workers=args.workers)
-    plots = plot_sweep(rows, args.out)
+    with output_dir(args.out, "--out"):  # checked first; removed again if it stays empty
+        rows = run_sweep(args.out, cells, sim_flags, workers=args.workers)
+        plots = plot_sweep(rows, args.out)
     print(format_sweep_table(rows))
     print(
         f"\nwrote {args.out / 'sweep.csv'}, {args.out / 'sweep.json'} and "

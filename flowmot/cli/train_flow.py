@@ -6,11 +6,11 @@ import argparse
 
 from flowmot.cli.args import (
     finite_float,
-    int_range,
     non_negative_int,
     positive_float,
     positive_int,
     seed_int,
+    thread_count,
 )
 
 # flag dest -> TrainConfig field, for the flags whose default is TrainConfig's. Their argparse
@@ -85,7 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=seed_int, default=None, help="(0)")
     parser.add_argument("--no-amp", action="store_true", help="no mixed precision on CUDA")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--threads", type=int_range(0, 1024), default=0,
+    parser.add_argument("--threads", type=thread_count, default=0,
                         help="torch CPU threads (0: default)")
 
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from flowmot.evaluate.metrics import STATUS_OK, CategoryResult
-from flowmot.io import atomic_open, atomic_write_text
+from flowmot.io import atomic_open, atomic_write_json, atomic_write_text
 
 _COLUMNS = (
     ("sAMOTA", "sAMOTA", True), ("AMOTA", "AMOTA", True), ("AMOTP", "AMOTP", True),
@@ -82,8 +81,8 @@ def results_dict(results: list[CategoryResult]) -> dict:
 
 
 def write_json(path: str | Path, results: list[CategoryResult]) -> None:
-    """Write the JSON file atomically."""
-    atomic_write_text(path, json.dumps(results_dict(results), indent=2) + "\n")
+    """Write the JSON file atomically, as strict JSON (an undefined metric is ``null``)."""
+    atomic_write_json(path, results_dict(results))
 
 
 def write_text(path: str | Path, text: str) -> None:

@@ -14,13 +14,12 @@ numbers beside them.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from pathlib import Path
 
 from flowmot.experiments.steps import simulate, track_and_evaluate
-from flowmot.io import atomic_write_text
+from flowmot.io import atomic_write_text, json_text
 
 #: The paper's KITTI val numbers (Zhai et al., Tables I-III): sAMOTA, AMOTA, AMOTP, MOTA
 #: [, MOTP, IDS, FRAG] in percent / counts.
@@ -222,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(args.out, text)
     atomic_write_text(
         args.work / "results.json",
-        json.dumps({"|".join(map(str, k)): v for k, v in table.items()}, indent=1),
+        json_text({"|".join(map(str, k)): v for k, v in table.items()}, indent=1),
     )
     print(text)
     return 0

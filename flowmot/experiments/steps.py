@@ -32,6 +32,8 @@ def run_step(argv: Sequence[str], quiet: bool = True) -> str:
     redirect = contextlib.redirect_stdout(out) if quiet else contextlib.nullcontext()
     with redirect, contextlib.redirect_stderr(err):
         status = main([str(a) for a in argv])
+    if status == 130:  # the sub-command saw Ctrl-C: the study is interrupted, not failed
+        raise KeyboardInterrupt
     if status != 0:
         reason = err.getvalue().strip().splitlines()
         raise StepFailed(

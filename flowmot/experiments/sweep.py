@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from flowmot.errors import InputError
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
-from flowmot.io import atomic_write_text
+from flowmot.io import atomic_write_text, json_text
 
 #: Named frame-drop patterns (frame ids removed from every sequence before tracking).
 #: ``kitti0001`` mimics KITTI sequence 0001, whose frames 177-180 are missing —
@@ -126,7 +126,7 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
             extra_track_args=extra,
         )
         row = {**asdict(cell), **{k: metrics.get(k) for k in METRIC_KEYS}}
-        atomic_write_text(cell_path, json.dumps(row, indent=1))
+        atomic_write_text(cell_path, json_text(row, indent=1))
         rows.append(row)
     return rows
 
@@ -162,7 +162,7 @@ def write_table(out: Path, rows: Sequence[dict]) -> None:
     for row in rows:
         lines.append(",".join(_csv_value(row[f]) for f in fields))
     atomic_write_text(out / "sweep.csv", "\n".join(lines) + "\n")
-    atomic_write_text(out / "sweep.json", json.dumps(list(rows), indent=1))
+    atomic_write_text(out / "sweep.json", json_text(list(rows), indent=1))
 
 
 def _csv_value(value) -> str:
