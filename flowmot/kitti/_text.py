@@ -38,6 +38,12 @@ def data_lines(lines: Sequence[str]) -> Iterator[tuple[int, str]]:
             yield number, text
 
 
+def data_line_numbers(path: PathLike, what: str) -> list[int]:
+    """1-based line numbers of the non-blank lines: row ``k`` of a parsed file is on line
+    ``data_line_numbers(path)[k]`` (for errors found after parsing)."""
+    return [number for number, _ in data_lines(read_lines(path, what))]
+
+
 def to_float(token: str, column: str, path: PathLike, line: int) -> float:
     """Parse a finite float, or raise naming the column."""
     try:

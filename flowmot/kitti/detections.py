@@ -173,7 +173,7 @@ def read_detections(path: PathLike) -> Detections:
 
     Raises:
         KittiFormatError: missing file, not 15 columns, a non-number, NaN/inf,
-            a non-integer frame, or a type_id other than 1/2/3 (path:line).
+            a negative or non-integer frame, or a type_id other than 1/2/3 (path:line).
     """
     frames: list[int] = []
     type_ids: list[int] = []
@@ -182,6 +182,8 @@ def read_detections(path: PathLike) -> Detections:
         tokens = [t.strip() for t in text.split(",")]
         check_columns(tokens, (DETECTION_COLUMNS,), path, number)
         frames.append(to_int(tokens[0], "frame", path, number))
+        if frames[-1] < 0:
+            raise KittiFormatError(f"frame must be >= 0, got {tokens[0]}", path, number)
         type_id = to_int(tokens[1], "type_id", path, number)
         if type_id not in TYPE_NAMES:
             raise KittiFormatError(

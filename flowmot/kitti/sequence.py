@@ -25,12 +25,12 @@ import numpy as np
 
 from flowmot.errors import KittiFormatError
 from flowmot.kitti import layout
-from flowmot.kitti._text import PathLike
+from flowmot.kitti._text import PathLike, data_line_numbers
 from flowmot.kitti.calib import DEFAULT_IMAGE_SIZE, Calib, read_calib
 from flowmot.kitti.detections import Detections, read_detections
 from flowmot.kitti.oxts import oxts_to_lidar_poses, read_oxts
 from flowmot.kitti.splits import normalise_sequence
-from flowmot.kitti.tracking import TrackingRows, read_tracking
+from flowmot.kitti.tracking import TrackingRows, check_label_types, read_tracking
 from flowmot.kitti.velodyne import read_velodyne
 
 
@@ -99,6 +99,8 @@ class KittiSequence:
         self.labels: TrackingRows | None = (
             read_tracking(label_path) if label_path.is_file() else None
         )
+        if self.labels is not None:
+            check_label_types(self.labels, label_path)
         oxts_path = layout.oxts_path(root, self.sequence, subset)
         self.oxts: np.ndarray | None = read_oxts(oxts_path) if oxts_path.is_file() else None
         self.detections: Detections | None = None
@@ -118,6 +120,9 @@ class KittiSequence:
         self.n_frames = max(candidates)
         self.poses_world_lidar: np.ndarray | None = None
         if self.oxts is not None:
+            # frames the scans and poses both lack: the label file is at fault
+            self._check_labels_within(label_path, max(len(self.oxts), max(bin_ids or [-1]) + 1),
+                                      oxts_path)
             if len(self.oxts) < self.n_frames:
                 raise KittiFormatError(
                     f"oxts has {len(self.oxts)} lines but the sequence has {self.n_frames} frames",
@@ -126,6 +131,9 @@ class KittiSequence:
             self.n_frames = len(self.oxts)
             if self.calib.Tr_imu_velo is not None:
                 self.poses_world_lidar = oxts_to_lidar_poses(self.oxts, self.calib)
+        if self.detections is not None:
+            self._check_detections_within(
+                layout.detection_path(root, detections, self.sequence))
         all_ids = np.arange(self.n_frames, dtype=np.int64)
         self.frame_ids = all_ids if frame_ids is None else np.asarray(list(frame_ids), np.int64)
         outside = self.frame_ids[(self.frame_ids < 0) | (self.frame_ids >= self.n_frames)]
@@ -134,6 +142,30 @@ class KittiSequence:
                 f"frame {int(outside[0])} is outside the sequence (0..{self.n_frames - 1})",
                 self.velodyne_dir,
             )
+
+    def _check_labels_within(self, label_path: Path, n_frames: int, oxts_path: Path) -> None:
+        """A label frame past both the oxts' last line and the last scan is the label file's
+        fault (named with its line), not the oxts file's."""
+        if self.labels is None or not len(self.labels):
+            return
+        beyond = np.flatnonzero(self.labels.frame >= n_frames)
+        if len(beyond):
+            line = data_line_numbers(label_path, "label")[int(beyond[0])]
+            raise KittiFormatError(
+                f"frame {int(self.labels.frame[beyond[0]])} is beyond the sequence's "
+                f"{n_frames} frames (0..{n_frames - 1}: {oxts_path.name} poses and velodyne "
+                f"scans); {len(beyond)} label rows are outside", label_path, line)
+
+    def _check_detections_within(self, path: Path) -> None:
+        """Detections for frames the sequence does not have are an error (never ignored)."""
+        assert self.detections is not None
+        beyond = np.flatnonzero(self.detections.frame >= self.n_frames)
+        if len(beyond):
+            line = data_line_numbers(path, "detection")[int(beyond[0])]
+            raise KittiFormatError(
+                f"frame {int(self.detections.frame[beyond[0]])} is outside sequence "
+                f"{self.sequence} (frames 0..{self.n_frames - 1}); {len(beyond)} detection rows "
+                "are outside", path, line)
 
     def _bin_ids(self) -> list[int] | None:
         if not self.velodyne_dir.is_dir():

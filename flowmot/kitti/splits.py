@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -29,6 +30,7 @@ KITTI_TRAIN_SEQUENCES: tuple[str, ...] = tuple(
     f"{s:04d}" for s in range(21) if f"{s:04d}" not in KITTI_VAL_SEQUENCES
 )
 _STANDARD = {"train": KITTI_TRAIN_SEQUENCES, "val": KITTI_VAL_SEQUENCES}
+_SEQUENCE_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 
 
 def read_split_file(path: PathLike) -> list[str]:
@@ -40,6 +42,9 @@ def read_split_file(path: PathLike) -> list[str]:
             continue
         if len(text.split()) != 1:
             raise KittiFormatError(f"expected one sequence id, found {text!r}", path, number)
+        if not _SEQUENCE_ID.fullmatch(text):  # e.g. ../../etc: a path, never looked up
+            raise KittiFormatError(f"{text!r} is not a sequence id (digits, like 0001, or "
+                                   "letters, digits, '_' and '-')", path, number)
         sequences.append(normalise_sequence(text))
     return sequences
 

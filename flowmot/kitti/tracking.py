@@ -20,7 +20,15 @@ import numpy as np
 
 from flowmot.errors import InputError, KittiFormatError
 from flowmot.io import atomic_write_text
-from flowmot.kitti._text import PathLike, check_columns, data_lines, read_lines, to_float, to_int
+from flowmot.kitti._text import (
+    PathLike,
+    check_columns,
+    data_line_numbers,
+    data_lines,
+    read_lines,
+    to_float,
+    to_int,
+)
 from flowmot.kitti.calib import Calib
 from flowmot.kitti.convert import camera_boxes_to_lidar, image_boxes, lidar_boxes_to_camera
 
@@ -47,6 +55,11 @@ COLUMN_NAMES = (
     "score",
 )
 DONTCARE = "DontCare"
+#: Object types of KITTI tracking labels (devkit, plus ``Person``, which the tracking
+#: labels use). An unknown type in ``label_02`` is refused, not dropped: see
+#: :func:`check_label_types`.
+LABEL_TYPES = frozenset({"Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Person",
+                         "Cyclist", "Tram", "Misc", DONTCARE})
 
 
 @dataclass(eq=False)
@@ -244,6 +257,11 @@ def _parse(lines: list[str], path: PathLike) -> TrackingRows:
                 f"found {len(tokens)} columns but earlier lines have {columns}", path, number
             )
         ints.append([to_int(tokens[i], COLUMN_NAMES[i], path, number) for i in (0, 1, 3, 4)])
+        if ints[-1][0] < 0:
+            raise KittiFormatError(f"frame must be >= 0, got {tokens[0]}", path, number)
+        if ints[-1][1] < -1:
+            raise KittiFormatError(f"track_id must be >= 0 (or -1, DontCare), got {tokens[1]}",
+                                   path, number)
         floats.append(
             [to_float(tokens[i], COLUMN_NAMES[i], path, number) for i in range(5, len(tokens))]
         )
@@ -278,6 +296,27 @@ def read_tracking(path: PathLike) -> TrackingRows:
             (message ``path:line: reason``).
     """
     return _parse(read_lines(path, "tracking"), path)
+
+
+def check_label_types(rows: TrackingRows, path: PathLike) -> None:
+    """Refuse a ``label_02`` file holding an object type KITTI does not define.
+
+    Rejected rather than warned about: the evaluator picks ground truth by type,
+    so a misspelt type (``car``, ``Cars``) would silently remove objects from the
+    ground truth and raise sAMOTA. The message names the first row's file:line
+    and counts the rows.
+
+    Raises:
+        KittiFormatError: ``path:line: unknown object type ...``.
+    """
+    unknown = [k for k, name in enumerate(rows.type) if name not in LABEL_TYPES]
+    if unknown:
+        lines = data_line_numbers(path, "label")
+        names = sorted({rows.type[k] for k in unknown})
+        raise KittiFormatError(
+            f"unknown object type {rows.type[unknown[0]]!r} ({len(unknown)} rows with "
+            f"{', '.join(map(repr, names))}); KITTI types: {', '.join(sorted(LABEL_TYPES))}",
+            path, lines[unknown[0]])
 
 
 def format_tracking(rows: TrackingRows, decimals: int = 6) -> str:

@@ -117,9 +117,12 @@ def test_bad_input_root_tracks_on(tmp_path):
         "0001": {"frames": 1},
     })
     out = tmp_path / "out"
-    assert _track(tmp_path / "r", out, "--flow", "zero") == 0
+    # FlowMOT without usable scans is refused (issue 16) unless asked to go on
+    assert _track(tmp_path / "r", out, "--flow", "zero") == 2
+    assert not out.exists()
+    assert _track(tmp_path / "r", out, "--flow", "zero", "--allow-missing-lidar") == 0
     record = json.loads((out / "run.json").read_text())
-    assert record["sequences"]["0000"]["missing_velodyne"] == [7]
+    assert record["sequences"]["0000"]["missing_velodyne"] == [6, 7]  # 0-byte, missing
     assert record["kept_frames"]["0001"] == [0]
     one = kitti.read_tracking(out / "data" / "0001.txt")
     assert len(one) == 3  # a one-frame sequence outputs its detections (first-frames rule)
