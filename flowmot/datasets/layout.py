@@ -5,20 +5,29 @@
   (never mix datasets).
 - Each sequence is written under ``<root>/.flowmot/partial/SSSS/`` and, once
   complete, its pieces are renamed into place and
-  ``<root>/.flowmot/complete/SSSS`` is written last. A re-run skips complete
-  sequences and redoes the others (leftover pieces of an interrupted
-  sequence are removed first). A crash or a full disk therefore never leaves
-  a sequence that looks complete.
+  ``<root>/.flowmot/complete/SSSS`` is written last: a JSON manifest of every
+  file the sequence owns with its size. A re-run skips sequences whose
+  manifest still matches the files (present, same sizes) and redoes the
+  others, saying which file was missing or damaged (leftover pieces are
+  removed first). A crash or a full disk therefore never leaves a sequence
+  that looks complete. Sizes, not hashes: a truncated or deleted file is
+  caught without reading gigabytes of scans; a same-size bit flip is not.
+- One run at a time writes a root (``.flowmot/lock``, an ``flock``); worker
+  processes die with the run that started them (``PR_SET_PDEATHSIG`` on
+  Linux, and a watch on the parent pid elsewhere), so a killed run leaves no
+  process writing into the root and a re-run cannot race with leftovers.
 - ``splits/{train,val}.txt`` and ``README`` are written after all sequences.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import math
 import os
 import shutil
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -29,7 +38,7 @@ from flowmot.datasets.export import (
     simulate_sequence,
     split_of,
 )
-from flowmot.errors import FlowMOTError, InputError
+from flowmot.errors import FlowMOTError, FlowMOTWarning, InputError
 
 MARKER = "flowmot_dataset.json"
 FORMAT = "flowmot-simulate-1"
@@ -82,15 +91,51 @@ def claim_root(root: Path, settings: SimulationSettings) -> None:
     _write_text(marker, json.dumps(wanted, indent=2, sort_keys=True) + "\n")
 
 
-def is_complete(root: Path, seq: str) -> bool:
-    return (root / STATE / "complete" / seq).is_file()
+def _manifest(root: Path, seq: str, settings: SimulationSettings) -> dict[str, int]:
+    """``{relative path: size}`` of every file the sequence owns, as it is on disk now."""
+    files = {}
+    for piece in sequence_pieces(seq, settings):
+        path = root / piece
+        found = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        for file in found:
+            if file.is_file():
+                files[file.relative_to(root).as_posix()] = file.stat().st_size
+    return files
+
+
+def completion_problem(root: Path, seq: str, settings: SimulationSettings) -> str | None:
+    """None when ``seq`` is complete and its files match the manifest; else what is wrong."""
+    marker = root / STATE / "complete" / seq
+    if not marker.is_file():
+        return "not complete"
+    try:
+        manifest = json.loads(marker.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"its completion record {marker} has no file manifest"
+    for name, size in manifest.items():
+        path = root / name
+        if not path.is_file():
+            return f"{name} is missing"
+        if path.stat().st_size != size:
+            return f"{name} has {path.stat().st_size} bytes, not {size}"
+    extra = set(_manifest(root, seq, settings)) - set(manifest)
+    if extra:
+        return f"{sorted(extra)[0]} is not in its manifest"
+    return None
+
+
+def is_complete(root: Path, seq: str, settings: SimulationSettings | None = None) -> bool:
+    """True when the sequence was finished (and, given ``settings``, its files still match)."""
+    if settings is None:
+        return (root / STATE / "complete" / seq).is_file()
+    return completion_problem(root, seq, settings) is None
 
 
 def run_sequence(root: Path, index: int, settings: SimulationSettings,
                  progress: Callable[[int], None] | None = None) -> str:
     """Simulate one sequence into ``root`` atomically (see module doc); returns its id."""
     seq = sequence_name(index)
-    if is_complete(root, seq):
+    if is_complete(root, seq, settings):
         return seq
     for piece in sequence_pieces(seq, settings):  # leftovers of an interrupted run
         _remove(root / piece)
@@ -103,7 +148,8 @@ def run_sequence(root: Path, index: int, settings: SimulationSettings,
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(partial / piece, target)
         (root / STATE / "complete").mkdir(parents=True, exist_ok=True)
-        _write_text(root / STATE / "complete" / seq, f"complete, episode attempt {attempt}\n")
+        record = {"attempt": attempt, "files": _manifest(root, seq, settings)}
+        _write_text(root / STATE / "complete" / seq, json.dumps(record, indent=1) + "\n")
     except OSError as error:
         if error.errno == errno.ENOSPC:
             raise FlowMOTError(f"{root}: disk full while writing sequence {seq}; it is left "
@@ -178,16 +224,47 @@ def simulate_dataset(root: str | os.PathLike[str], settings: SimulationSettings,
     root = Path(root)
     _check_settings(settings, workers)
     claim_root(root, settings)
-    todo = [i for i in range(settings.sequences) if not is_complete(root, sequence_name(i))]
-    total = len(todo) * settings.frames
-    with tqdm(total=total, unit="frame", desc="simulate", disable=not show_progress) as bar:
-        if workers <= 1 or len(todo) <= 1:
-            for index in todo:
-                run_sequence(root, index, settings, bar.update)
-        else:
-            _run_parallel(root, todo, settings, workers, bar)
-    finish_root(root, settings, command)
+    with _root_lock(root):
+        todo = []
+        for i in range(settings.sequences):
+            problem = completion_problem(root, sequence_name(i), settings)
+            if problem is not None and problem != "not complete":
+                warnings.warn(f"sequence {sequence_name(i)} was marked complete but {problem}; "
+                              "simulating it again", FlowMOTWarning, stacklevel=2)
+                (root / STATE / "complete" / sequence_name(i)).unlink()
+            if problem is not None:
+                todo.append(i)
+        total = len(todo) * settings.frames
+        with tqdm(total=total, unit="frame", desc="simulate", disable=not show_progress) as bar:
+            if workers <= 1 or len(todo) <= 1:
+                for index in todo:
+                    run_sequence(root, index, settings, bar.update)
+            else:
+                _run_parallel(root, todo, settings, workers, bar)
+        finish_root(root, settings, command)
     return [sequence_name(i) for i in range(settings.sequences)]
+
+
+@contextlib.contextmanager
+def _root_lock(root: Path):
+    """Hold ``<root>/.flowmot/lock`` (``flock``) for the run: a second run on the same root
+    stops with an error instead of mixing its writes with the first's."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        yield
+        return
+    (root / STATE).mkdir(parents=True, exist_ok=True)
+    with open(root / STATE / "lock", "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError("another `flowmot simulate` is writing into this root; wait for "
+                             "it to finish (or stop it) and run again", root) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _run_parallel(root: Path, todo: list[int], settings: SimulationSettings, workers: int,
@@ -199,9 +276,13 @@ def _run_parallel(root: Path, todo: list[int], settings: SimulationSettings, wor
     # spawn, not fork: forking a parent that already runs threads (torch, OpenMP, a notebook
     # kernel) can deadlock the children; the workers re-import the project (~2 s each).
     context = mp.get_context("spawn")
-    manager = context.Manager()
+    from multiprocessing.managers import SyncManager
+
+    manager = SyncManager(ctx=context)
+    manager.start(die_with_parent, (os.getpid(),))  # the Manager too dies with us
     counter = manager.Queue()
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context) as pool:
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context,
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(_worker, str(root), i, settings, counter) for i in todo]
         pending = set(futures)
         while pending:
@@ -215,6 +296,38 @@ def _run_parallel(root: Path, todo: list[int], settings: SimulationSettings, wor
         while not counter.empty():
             bar.update(counter.get())
     manager.shutdown()
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Pool initializer: end this worker when the process that started it dies.
+
+    On Linux the kernel sends SIGKILL at the parent's death (``prctl(PR_SET_PDEATHSIG)``,
+    through ctypes); the race where the parent died before the call is closed by comparing
+    ``os.getppid()``. Elsewhere a daemon thread polls the parent pid. Without this a
+    SIGKILLed ``simulate --workers 2`` leaves its workers writing into the root for minutes.
+    """
+    import signal
+    import sys
+    import threading
+    import time
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            return
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
 
 
 def _worker(root: str, index: int, settings: SimulationSettings, counter: Any) -> str:

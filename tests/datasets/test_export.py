@@ -191,10 +191,10 @@ def test_an_episode_whose_ego_crashes_is_redrawn(tmp_path, monkeypatch):
     (["--env", "racetrack"], "valid: highway, merge"),
     (["--detector", "yolo"], "pointrcnn-like, perfect, noisy"),
     (["--lidar", "hdl32"], "hdl64e"),
-    (["--hz", "0"], "frame rate"),
-    (["--frames", "1"], "2 frames"),
-    (["--ego-speed", "-3"], "ego_speed"),
-    (["--parked-density", "1.5"], "parked_density"),
+    (["--hz", "0"], "--hz: must be a finite number > 0"),
+    (["--frames", "1"], "--frames: must be an integer >= 2"),
+    (["--ego-speed", "-3"], "--ego-speed: must be a finite number >= 0"),
+    (["--parked-density", "1.5"], "--parked-density: must be a finite number >= 0 and <= 1"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, flags, message):
     code = main(["simulate", "--out", str(tmp_path / "x"), "--no-progress", *flags])
