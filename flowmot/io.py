@@ -144,19 +144,22 @@ def output_error(error: OSError, path: str | os.PathLike[str], flag: str | None 
     return InputError(f"{prefix}cannot write: {reason}", path)
 
 
-def _probe_writable(folder: Path, flag: str | None) -> None:
-    """Create and remove a file in ``folder``: the only honest writability test (root
-    ignores mode bits, a read-only mount refuses everyone)."""
+def _probe_writable(folder: Path, flag: str | None, target: Path) -> None:
+    """Create and remove a file in ``folder`` (where ``target`` would be made): the only
+    honest writability test (root ignores mode bits, a read-only mount refuses everyone)."""
+    where = "" if folder == target else f" (in {folder})"
     try:
         fd, name = tempfile.mkstemp(prefix=".flowmot-probe-", dir=folder)
         os.close(fd)
         os.unlink(name)
     except OSError as error:
-        raise output_error(error, folder, flag) from None
+        reason = _REASONS.get(error.errno or -1, error.strerror or str(error))
+        raise InputError(f"{flag + ': ' if flag else ''}cannot write{where}: {reason}",
+                         target) from None
     with contextlib.suppress(OSError):
         if os.statvfs(folder).f_bavail == 0:
-            raise InputError(f"{flag + ': ' if flag else ''}cannot write: no space left "
-                             "on the device", folder)
+            raise InputError(f"{flag + ': ' if flag else ''}cannot write{where}: no space left "
+                             "on the device", target)
 
 
 def _nearest_existing(path: Path, flag: str | None) -> Path:
@@ -181,7 +184,7 @@ def check_output_dir(path: str | os.PathLike[str], flag: str | None = None) -> N
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{flag + ': ' if flag else ''}exists and is a file, not a folder",
                          folder)
-    _probe_writable(_nearest_existing(folder, flag), flag)
+    _probe_writable(_nearest_existing(folder, flag), flag, folder)
 
 
 def check_output_file(path: str | os.PathLike[str], flag: str | None = None) -> None:
@@ -194,7 +197,10 @@ def check_output_file(path: str | os.PathLike[str], flag: str | None = None) -> 
     target = Path(path)
     if target.is_dir():
         raise InputError(f"{flag + ': ' if flag else ''}is a folder, not a file", target)
-    check_output_dir(target.parent, flag)
+    if target.parent.exists() and not target.parent.is_dir():
+        raise InputError(f"{flag + ': ' if flag else ''}cannot write: {target.parent} is a "
+                         "file, not a folder", target)
+    _probe_writable(_nearest_existing(target.parent, flag), flag, target)
 
 
 def make_output_dir(path: str | os.PathLike[str], flag: str | None = None) -> list[Path]:
