@@ -39,6 +39,7 @@ from flowmot.datasets.export import (
     split_of,
 )
 from flowmot.errors import FlowMOTError, FlowMOTWarning, InputError
+from flowmot.io import json_text
 
 MARKER = "flowmot_dataset.json"
 FORMAT = "flowmot-simulate-1"
@@ -77,10 +78,10 @@ def claim_root(root: Path, settings: SimulationSettings) -> None:
         except (OSError, ValueError):
             raise InputError("unreadable dataset marker; delete the folder or pick another --out",
                              marker) from None
-        if found != json.loads(json.dumps(wanted)):
+        if found != json.loads(json_text(wanted)):
             old = found.get("settings", {}) if isinstance(found, dict) else {}
             diffs = [f"{k} {old.get(k)!r} -> {v!r}" for k, v in wanted["settings"].items()
-                     if old.get(k) != json.loads(json.dumps(v))]
+                     if old.get(k) != json.loads(json_text(v))]
             raise InputError("holds a dataset made with other settings ("
                              + ", ".join(diffs or ["format"]) + "); pick another --out", root)
         return
@@ -88,7 +89,7 @@ def claim_root(root: Path, settings: SimulationSettings) -> None:
         raise InputError("folder is not empty and is not a flowmot simulate dataset; "
                          "refusing to mix (pick an empty or new --out)", root)
     root.mkdir(parents=True, exist_ok=True)
-    _write_text(marker, json.dumps(wanted, indent=2, sort_keys=True) + "\n")
+    _write_text(marker, json_text(wanted, indent=2, sort_keys=True) + "\n")
 
 
 def _manifest(root: Path, seq: str, settings: SimulationSettings) -> dict[str, int]:
@@ -149,7 +150,7 @@ def run_sequence(root: Path, index: int, settings: SimulationSettings,
             os.replace(partial / piece, target)
         (root / STATE / "complete").mkdir(parents=True, exist_ok=True)
         record = {"attempt": attempt, "files": _manifest(root, seq, settings)}
-        _write_text(root / STATE / "complete" / seq, json.dumps(record, indent=1) + "\n")
+        _write_text(root / STATE / "complete" / seq, json_text(record, indent=1) + "\n")
     except OSError as error:
         if error.errno == errno.ENOSPC:
             raise FlowMOTError(f"{root}: disk full while writing sequence {seq}; it is left "
@@ -175,7 +176,7 @@ def finish_root(root: Path, settings: SimulationSettings, command: str) -> None:
 
 def readme_text(settings: SimulationSettings, command: str) -> str:
     """The root's README: how it was made and what is where."""
-    cfg = json.dumps(settings.as_dict(), indent=2, sort_keys=True)
+    cfg = json_text(settings.as_dict(), indent=2, sort_keys=True)
     return f"""Simulated LiDAR tracking dataset (flowmot simulate)
 
 Command: {command}

@@ -64,10 +64,19 @@ from flowmot.kitti.splits import (
     split_sequences,
     write_split_file,
 )
-from flowmot.kitti.tracking import TrackingRows, format_tracking, read_tracking, write_tracking
+from flowmot.kitti.tracking import (
+    LABEL_TYPES,
+    TrackingRows,
+    check_label_types,
+    format_tracking,
+    read_tracking,
+    write_tracking,
+)
 from flowmot.kitti.velodyne import read_velodyne, write_velodyne
 
 __all__ = [
+    "LABEL_TYPES",
+    "check_label_types",
     "DEFAULT_IMAGE_SIZE",
     "KITTI_TRAIN_SEQUENCES",
     "KITTI_VAL_SEQUENCES",
