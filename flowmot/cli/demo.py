@@ -32,6 +32,9 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from flowmot.experiments.demo import DemoConfig, format_table, run_demo
+    from flowmot.io import check_output_dir
+
+    check_output_dir(args.out, "--out")
 
     config = DemoConfig(
         env=args.env,
