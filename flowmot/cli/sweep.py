@@ -5,13 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from flowmot.cli.args import (
-    frame_count,
-    positive_float,
-    positive_int,
-    sequence_count,
-    worker_count,
-)
+from flowmot.cli.args import frame_count, positive_float, positive_int, seed_int, sequence_count
+from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--speed-scale", nargs="+", type=positive_float, default=[1.0, 1.5, 2.0],
         help="traffic speed scales"
     )
-    parser.add_argument("--seeds", type=positive_int, default=3, help="number of seeds per setting")
+    parser.add_argument("--seeds", type=positive_int, default=3,
+                        help="number of seeds per setting (3)")
+    parser.add_argument("--seed-base", type=seed_int, default=0, metavar="N",
+                        help="first seed (0): the seeds are N, N+1, ... N+seeds-1; they are "
+                             "recorded in sweep.json")
     parser.add_argument(
         "--env",
         nargs="+",
@@ -53,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=frame_count, default=60,
                         help="frames per sequence (at 10 Hz)")
     parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
-    parser.add_argument("--workers", type=worker_count, default=1, help="parallel processes")
+    add_backend_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,12 +60,13 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.experiments.sweep import make_cells, run_sweep
     from flowmot.io import output_dir
 
-    cells = make_cells(
-        args.env, args.speed_scale, args.seeds, args.hz, args.drop, args.tracker, args.flow
-    )
+    seeds = range(args.seed_base, args.seed_base + args.seeds)
+    cells = make_cells(args.env, args.speed_scale, seeds, args.hz, args.drop, args.tracker,
+                       args.flow)
+    backend = backend_from_args(args)
     sim_flags = {"sequences": args.sequences, "frames": args.frames, "lidar": args.lidar, "hz": 10}
     with output_dir(args.out, "--out"):  # checked first; removed again if it stays empty
-        rows = run_sweep(args.out, cells, sim_flags, workers=args.workers)
+        rows = run_sweep(args.out, cells, sim_flags, backend=backend)
         plots = plot_sweep(rows, args.out)
     print(format_sweep_table(rows))
     print(

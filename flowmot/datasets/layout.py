@@ -12,9 +12,9 @@
   removed first). A crash or a full disk therefore never leaves a sequence
   that looks complete. Sizes, not hashes: a truncated or deleted file is
   caught without reading gigabytes of scans; a same-size bit flip is not.
-- One run at a time writes a root (``.flowmot/lock``, an ``flock``); worker
-  processes die with the run that started them (``PR_SET_PDEATHSIG`` on
-  Linux, and a watch on the parent pid elsewhere), so a killed run leaves no
+- One run at a time writes a root (``.flowmot/lock``, an ``flock`` held by the
+  parent); pool workers die with the run that started them
+  (:func:`flowmot.backends.die_with_parent`), so a killed run leaves no
   process writing into the root and a re-run cannot race with leftovers.
 - ``splits/{train,val}.txt`` and ``README`` are written after all sequences.
 """
@@ -30,8 +30,8 @@ import shutil
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
+from flowmot.backends import Backend, run_tasks
 from flowmot.datasets.export import (
     SimulationSettings,
     sequence_name,
@@ -210,20 +210,25 @@ def _remove(path: Path) -> None:
 
 
 def simulate_dataset(root: str | os.PathLike[str], settings: SimulationSettings,
-                     workers: int = 1, command: str = "", show_progress: bool = True) -> list[str]:
+                     workers: int = 1, command: str = "", show_progress: bool = True,
+                     backend: Backend | None = None) -> list[str]:
     """Simulate every sequence of ``settings`` into ``root``; returns the sequence ids.
 
     Args:
         root: output folder (created; refused if it holds something else).
         settings: what to simulate.
-        workers: parallel processes (one sequence each at a time).
+        workers: parallel processes (one sequence each at a time); ignored when
+            ``backend`` is given.
         command: the command line, recorded in the README.
         show_progress: a tqdm bar counting frames.
+        backend: where the sequences run (:mod:`flowmot.backends`); default a local pool
+            of ``workers`` processes. The bytes written do not depend on it.
     """
     from tqdm import tqdm
 
     root = Path(root)
-    _check_settings(settings, workers)
+    backend = backend or Backend("local", workers)
+    _check_settings(settings, backend.workers)
     claim_root(root, settings)
     with _root_lock(root):
         todo = []
@@ -237,11 +242,12 @@ def simulate_dataset(root: str | os.PathLike[str], settings: SimulationSettings,
                 todo.append(i)
         total = len(todo) * settings.frames
         with tqdm(total=total, unit="frame", desc="simulate", disable=not show_progress) as bar:
-            if workers <= 1 or len(todo) <= 1:
+            if backend.name == "local" and (backend.workers <= 1 or len(todo) <= 1):
                 for index in todo:
                     run_sequence(root, index, settings, bar.update)
-            else:
-                _run_parallel(root, todo, settings, workers, bar)
+            else:  # progress counts finished sequences
+                run_tasks(_worker, [(str(root), i, settings) for i in todo], backend,
+                          on_done=lambda index, seq: bar.update(settings.frames))
         finish_root(root, settings, command)
     return [sequence_name(i) for i in range(settings.sequences)]
 
@@ -268,71 +274,9 @@ def _root_lock(root: Path):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _run_parallel(root: Path, todo: list[int], settings: SimulationSettings, workers: int,
-                  bar: Any) -> None:
-    import multiprocessing as mp
-    import queue
-    from concurrent.futures import ProcessPoolExecutor
-
-    # spawn, not fork: forking a parent that already runs threads (torch, OpenMP, a notebook
-    # kernel) can deadlock the children; the workers re-import the project (~2 s each).
-    context = mp.get_context("spawn")
-    from multiprocessing.managers import SyncManager
-
-    manager = SyncManager(ctx=context)
-    manager.start(die_with_parent, (os.getpid(),))  # the Manager too dies with us
-    counter = manager.Queue()
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context,
-                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
-        futures = [pool.submit(_worker, str(root), i, settings, counter) for i in todo]
-        pending = set(futures)
-        while pending:
-            try:
-                bar.update(counter.get(timeout=0.2))
-            except queue.Empty:
-                pass
-            for future in [f for f in pending if f.done()]:
-                pending.discard(future)
-                future.result()  # re-raise a worker's error here
-        while not counter.empty():
-            bar.update(counter.get())
-    manager.shutdown()
-
-
-def die_with_parent(parent_pid: int) -> None:
-    """Pool initializer: end this worker when the process that started it dies.
-
-    On Linux the kernel sends SIGKILL at the parent's death (``prctl(PR_SET_PDEATHSIG)``,
-    through ctypes); the race where the parent died before the call is closed by comparing
-    ``os.getppid()``. Elsewhere a daemon thread polls the parent pid. Without this a
-    SIGKILLed ``simulate --workers 2`` leaves its workers writing into the root for minutes.
-    """
-    import signal
-    import sys
-    import threading
-    import time
-
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        PR_SET_PDEATHSIG = 1
-        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0:
-            if os.getppid() != parent_pid:
-                os._exit(1)
-            return
-
-    def watch() -> None:
-        while True:
-            if os.getppid() != parent_pid:
-                os._exit(1)
-            time.sleep(0.5)
-
-    threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
-
-
-def _worker(root: str, index: int, settings: SimulationSettings, counter: Any) -> str:
-    return run_sequence(Path(root), index, settings, counter.put)
+def _worker(root: str, index: int, settings: SimulationSettings) -> str:
+    """One sequence, in a pool or Ray worker (a module-level function, so it pickles)."""
+    return run_sequence(Path(root), index, settings, lambda frames: None)
 
 
 def _check_settings(settings: SimulationSettings, workers: int) -> None:

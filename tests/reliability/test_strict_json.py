@@ -60,9 +60,9 @@ def test_atomic_write_json(tmp_path):
 def test_sweep_table_with_an_undefined_metric_is_strict(tmp_path):
     from flowmot.experiments.sweep import write_table
 
-    write_table(tmp_path, [{"env": "highway", "sAMOTA": float("nan"), "MOTA": 0.5}])
-    assert strict_load((tmp_path / "sweep.json").read_text()) == [
-        {"env": "highway", "sAMOTA": None, "MOTA": 0.5}]
+    write_table(tmp_path, [{"env": "highway", "seed": 0, "sAMOTA": float("nan"), "MOTA": 0.5}])
+    assert strict_load((tmp_path / "sweep.json").read_text())["cells"] == [
+        {"env": "highway", "seed": 0, "sAMOTA": None, "MOTA": 0.5}]
 
 
 def test_track_and_evaluate_outputs_are_strict(track_root, tmp_path, capsys):
