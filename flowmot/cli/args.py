@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 
 def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> str:
@@ -27,23 +29,25 @@ def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool
 
 
 @dataclass(frozen=True)
-class FiniteFloat:
-    """A finite float within optional bounds (``lo_open``/``hi_open``: strict)."""
+class _Number:
+    """A number parsed by ``convert`` within optional bounds (``*_open``: strict)."""
 
     lo: float | None = None
     hi: float | None = None
     lo_open: bool = False
     hi_open: bool = False
+    noun: ClassVar[str] = "a number"
+    convert: ClassVar[Callable[[str], float]] = float
 
     @property
     def valid(self) -> str:
         """The valid range in words, e.g. ``a finite number > 0``."""
         bounds = _range_text(self.lo, self.hi, self.lo_open, self.hi_open)
-        return "a finite number" + (f" {bounds}" if bounds else "")
+        return self.noun + (f" {bounds}" if bounds else "")
 
-    def __call__(self, text: str) -> float:
+    def __call__(self, text: str):
         try:
-            value = float(text)
+            value = type(self).convert(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be {self.valid}, got {text!r}") from None
         bad = not math.isfinite(value)
@@ -56,27 +60,18 @@ class FiniteFloat:
         return value
 
 
-@dataclass(frozen=True)
-class BoundedInt:
+class FiniteFloat(_Number):
+    """A finite float within optional bounds."""
+
+    noun = "a finite number"
+    convert = float
+
+
+class BoundedInt(_Number):
     """An integer within optional inclusive bounds."""
 
-    lo: int | None = None
-    hi: int | None = None
-
-    @property
-    def valid(self) -> str:
-        """The valid range in words, e.g. ``an integer >= 1``."""
-        bounds = _range_text(self.lo, self.hi, False, False)
-        return "an integer" + (f" {bounds}" if bounds else "")
-
-    def __call__(self, text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {self.valid}, got {text!r}") from None
-        if (self.lo is not None and value < self.lo) or (self.hi is not None and value > self.hi):
-            raise argparse.ArgumentTypeError(f"must be {self.valid}, got {text!r}")
-        return value
+    noun = "an integer"
+    convert = int
 
 
 def finite_float(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
