@@ -57,34 +57,46 @@ def _wait_for(condition, timeout: float) -> bool:
     return False
 
 
-def test_sigkill_of_simulate_with_workers_leaves_no_orphans(tmp_path):
-    root = tmp_path / "root"
-    sim = ["simulate", "--out", root, "--sequences", "2", "--frames", "20", "--lidar",
-           "vlp16", "--no-progress"]
-    parent = _flowmot(*sim, "--workers", "2")
+SIM = ["--sequences", "2", "--frames", "20", "--lidar", "vlp16", "--no-progress"]
+
+
+def _kill_simulate_mid_run(root: Path) -> list[int]:
+    """Start `simulate --workers 2`, SIGKILL it while both workers write; returns the pids
+    of its processes still alive 10 s later (killed here, so they never leak)."""
+    parent = _flowmot("simulate", "--out", root, *SIM, "--workers", "2")
     try:
-        # two pool workers and the Manager up, and the workers simulating into the root
-        started = _wait_for(lambda: len(_descendants(parent.pid)) >= 3
+        # two pool workers up, and both simulating into the root
+        started = _wait_for(lambda: len(_descendants(parent.pid)) >= 2
                             and len(list((root / ".flowmot" / "partial").glob("*"))) == 2, 120)
         assert started, parent.stderr.read() if parent.poll() is not None else "no workers"
         children = _descendants(parent.pid)
         parent.kill()
         parent.wait()
-        gone = _wait_for(lambda: not any(_alive(pid) for pid in children), 10)
+        _wait_for(lambda: not any(_alive(pid) for pid in children), 10)
         left = [pid for pid in children if _alive(pid)]
     finally:
-        for pid in _descendants(parent.pid) if parent.poll() is None else []:
-            os.kill(pid, signal.SIGKILL)
-    for pid in left:  # do not leak them into the test session either
+        if parent.poll() is None:
+            parent.kill()
+    for pid in left:
         os.kill(pid, signal.SIGKILL)
-    assert gone, f"processes still running after their parent was killed: {left}"
-    assert not (root / ".flowmot" / "complete").exists() or len(
-        list((root / ".flowmot" / "complete").iterdir())) < 2
-    # a rerun finds no one else writing and completes the root
-    rerun = subprocess.run([sys.executable, "-m", "flowmot", *map(str, sim)], cwd=REPO,
-                           capture_output=True, text=True, timeout=300)
+    return left
+
+
+def test_sigkill_of_simulate_with_workers_leaves_no_orphans(tmp_path):
+    left = _kill_simulate_mid_run(tmp_path / "root")
+    assert left == [], f"processes still running after their parent was killed: {left}"
+
+
+@pytest.mark.slow
+def test_a_rerun_after_sigkill_completes_the_root(tmp_path):
+    root = tmp_path / "root"
+    assert _kill_simulate_mid_run(root) == []
+    complete = root / ".flowmot" / "complete"
+    assert not complete.exists() or len(list(complete.iterdir())) < 2
+    rerun = subprocess.run([sys.executable, "-m", "flowmot", "simulate", "--out", str(root),
+                            *SIM], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
-    assert sorted(p.name for p in (root / ".flowmot" / "complete").iterdir()) == ["0000", "0001"]
+    assert sorted(p.name for p in complete.iterdir()) == ["0000", "0001"]
     assert len(list((root / "training" / "velodyne" / "0001").glob("*.bin"))) == 20
 
 
