@@ -88,8 +88,14 @@ def claim_root(root: Path, settings: SimulationSettings) -> None:
     if root.is_dir() and any(root.iterdir()):
         raise InputError("folder is not empty and is not a flowmot simulate dataset; "
                          "refusing to mix (pick an empty or new --out)", root)
-    root.mkdir(parents=True, exist_ok=True)
-    _write_text(marker, json_text(wanted, indent=2, sort_keys=True) + "\n")
+    from flowmot.io import make_output_dir, remove_empty_dirs
+
+    created = make_output_dir(root, "--out")
+    try:
+        _write_text(marker, json_text(wanted, indent=2, sort_keys=True) + "\n")
+    except BaseException:
+        remove_empty_dirs(created)  # no empty --out left by a failed claim
+        raise
 
 
 def _manifest(root: Path, seq: str, settings: SimulationSettings) -> dict[str, int]:

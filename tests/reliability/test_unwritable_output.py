@@ -50,11 +50,18 @@ def test_out_folder_that_cannot_be_a_folder(command, kind, track_root, readonly_
         assert not out.exists()
 
 
-def test_track_on_a_full_disk(track_root, full_dir, capsys):
+@pytest.mark.parametrize("command", ["track", "simulate", "train-flow"])
+def test_out_on_a_full_disk(command, track_root, flow_root, full_dir, capsys):
     fill(full_dir)
-    code, _, err = run_cli(capsys, *_track(track_root, full_dir / "out"))
-    assert_one_line_error(code, err, str(full_dir), "no space left")
-    assert not (full_dir / "out").exists()
+    out = full_dir / "out"
+    argv = {"track": _track(track_root, out),
+            "simulate": ["simulate", "--out", out, "--sequences", "1", "--frames", "2",
+                         "--lidar", "vlp16", "--no-progress"],
+            "train-flow": ["train-flow", "--data", flow_root, "--out", out / "m.pt",
+                           "--epochs", "1", *TINY_TRAIN]}[command]
+    code, _, err = run_cli(capsys, *argv)
+    assert_one_line_error(code, err, str(out), "no space left")
+    assert not out.exists()
 
 
 def test_failed_track_leaves_no_empty_out_it_created(track_root, tmp_path, capsys):
