@@ -6,6 +6,12 @@ and, with ``--json``, the numbers as fractions (docs/architecture.md). When the 
 were produced on down-sampled frames (``flowmot track --hz``), only the kept
 frames are scored: the kept frames come from ``RESULTS/run.json`` or
 ``--frames-every K``.
+
+By default the numbers are those of AB3DMOT's evaluation script, artefacts
+included (``--protocol script``); ``--protocol corrected`` or the per-artefact
+options (``--score-average``, ``--iou-frame``, ``--sweep-state``,
+``--frame-set``) give the corrected variant (docs/evaluation.md). Values are
+checked in ``run`` so that a wrong one is a one-line error listing the valid ones.
 """
 
 from __future__ import annotations
@@ -40,6 +46,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--person-neighbour", action="store_true",
                         help="treat KITTI 'Person' as Pedestrian's neighbour class "
                              "(the original drops those rows)")
+    parser.add_argument("--protocol", default="script", metavar="{script,corrected}",
+                        help="AB3DMOT's evaluation script exactly (default, the published "
+                             "numbers) or the corrected variant; the options below override "
+                             "one aspect each")
+    parser.add_argument("--score-average", default=None, metavar="{script,once}",
+                        help="script: every pass re-averages the last pass's track means, "
+                             "round-off included; once: each track's mean computed once")
+    parser.add_argument("--iou-frame", default=None, metavar="{camera,lidar}",
+                        help="3D IoU of the boxes as written (camera frame, the script's) "
+                             "or in the LiDAR frame after calibration")
+    parser.add_argument("--sweep-state", default=None, metavar="{script,fresh}",
+                        help="script: matched flags carry over between passes and the best "
+                             "threshold is picked as the script does; fresh: every pass anew")
+    parser.add_argument("--frame-set", default=None, metavar="{sequence,kept}",
+                        help="with kept frames (5 Hz): every frame of the sequence counts, "
+                             "ground truth from the kept ones (the script's), or kept only")
     parser.add_argument("--no-hota", action="store_true", help="skip HOTA")
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
 
@@ -50,13 +72,17 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.evaluate.kitti_adapter import IgnoreRules
     from flowmot.evaluate.kitti_eval import evaluate_kitti
     from flowmot.evaluate.metrics import STATUS_OK
+    from flowmot.evaluate.protocol import Protocol
 
+    protocol = Protocol.preset(args.protocol, score_average=args.score_average,
+                               iou_frame=args.iou_frame, sweep_state=args.sweep_state,
+                               frame_set=args.frame_set)
     run_result = evaluate_kitti(
         args.data, args.results, split=args.split, categories=args.category,
         iou_threshold=args.iou, metric=args.metric, frames_every=args.frames_every,
         allow_missing_scores=args.allow_missing_scores,
         rules=IgnoreRules(person_is_neighbour=args.person_neighbour),
-        with_hota=not args.no_hota,
+        with_hota=not args.no_hota, protocol=protocol,
     )
     evaluated, notes = run_result.results, run_result.notes
     print(report.format_table(evaluated), end="")

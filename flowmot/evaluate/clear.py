@@ -201,8 +201,15 @@ class ClearEvaluator:
         return solve_component(self.e_gt[edges], self.e_trk[edges], 1.0 - self.e_sim[edges],
                                edges)
 
-    def evaluate(self, kept_tracks: np.ndarray) -> ClearResult:
-        """Counts when every track with ``kept_tracks[track]`` False is removed entirely."""
+    def evaluate(self, kept_tracks: np.ndarray, valid: np.ndarray | None = None) -> ClearResult:
+        """Counts when every track with ``kept_tracks[track]`` False is removed entirely.
+
+        Args:
+            kept_tracks: ``(n_tracks,)`` bool, the tracks left in.
+            valid: optional ``(n_trk_boxes,)`` bool, updated in place: the boxes
+                matched in an earlier pass. Such a box is never ignorable again
+                (AB3DMOT's never-reset ``valid`` flag); None: every pass fresh.
+        """
         d = self.data
         kept_tracks = np.asarray(kept_tracks, dtype=bool)
         matched_edges = self.match(kept_tracks)
@@ -211,19 +218,30 @@ class ClearEvaluator:
         gt_match[self.e_gt[matched_edges]] = self.e_trk[matched_edges]
         trk_matched = np.zeros(len(d.trk_track), bool)
         trk_matched[self.e_trk[matched_edges]] = True
+        ignorable = d.trk_ignorable if valid is None else d.trk_ignorable & ~valid
 
         tp = len(matched_edges)
         ignored_tp = int(np.count_nonzero(d.gt_ignored[self.e_gt[matched_edges]]))
         fn = int(np.count_nonzero((gt_match < 0) & ~d.gt_ignored))
-        fp = int(np.count_nonzero(present & ~trk_matched & ~d.trk_ignorable))
+        fp = int(np.count_nonzero(present & ~trk_matched & ~ignorable))
+        if valid is not None:
+            valid |= trk_matched
         track_of_gt = np.full(len(gt_match), -1, dtype=np.int64)
         track_of_gt[self.e_gt[matched_edges]] = d.trk_track[self.e_trk[matched_edges]]
         ids, frag, mt, pt, ml, n_traj = self._id_counts(track_of_gt[self.order])
         return ClearResult(
             TP=tp, FP=fp, FN=fn, IDS=ids, FRAG=frag, n_gt=d.n_gt, ignored_TP=ignored_tp,
             MT=mt, PT=pt, ML=ml, n_trajectories=n_traj,
-            iou_sum=float(self.e_sim[matched_edges].sum()), n_frames=d.n_frames,
+            iou_sum=self._iou_sum(matched_edges), n_frames=d.n_frames,
         )
+
+    def _iou_sum(self, edges: np.ndarray) -> float:
+        """Sum of the matches' IoU as the devkit forms it: ``1 - (1 - IoU)`` per match,
+        added left to right in ground-truth order (sequence, frame, row)."""
+        if len(edges) == 0:
+            return 0.0
+        ordered = edges[np.argsort(self.e_gt[edges], kind="stable")]
+        return float(np.cumsum(1.0 - (1.0 - self.e_sim[ordered]))[-1])
 
     def _id_counts(self, g: np.ndarray) -> tuple[int, int, int, int, int, int]:
         """IDS, FRAG, MT, PT, ML, counted trajectories, with the devkit's rules.

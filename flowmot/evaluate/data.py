@@ -92,7 +92,8 @@ class FlatData:
     trk_frame: np.ndarray
     trk_track: np.ndarray
     trk_ignorable: np.ndarray
-    track_score: np.ndarray
+    trk_score: np.ndarray  # (n_trk_boxes,) each row's score as given
+    track_score: np.ndarray  # (n_tracks,) each track's mean score, computed once
     edge_gt: np.ndarray
     edge_trk: np.ndarray
     edge_sim: np.ndarray
@@ -114,6 +115,10 @@ class FlatData:
     @property
     def n_tracks(self) -> int:
         return len(self.track_score)
+
+    @property
+    def n_trk_boxes(self) -> int:
+        return len(self.trk_track)
 
 
 def _global_ids(ids_per_frame: list[np.ndarray], offset: int) -> tuple[list[np.ndarray], int]:
@@ -147,10 +152,10 @@ def _track_means(track: np.ndarray, scores: np.ndarray, n_track: int) -> np.ndar
 def flatten(sequences: list[SequenceData]) -> FlatData:
     """Concatenate per-frame records into :class:`FlatData`.
 
-    Each tracker track's score is the mean of its rows' scores within its
-    sequence, computed here once (AB3DMOT re-averages these means on every
-    pass, and round-off can then drop a track at a threshold equal to its own
-    score; see docs/evaluation.md).
+    ``track_score`` is each tracker track's mean score within its sequence,
+    computed once (the ``once`` score average); the rows' own scores stay in
+    ``trk_score`` for the script's pass-by-pass re-averaging
+    (:mod:`flowmot.evaluate.script_scores`, docs/evaluation.md).
 
     Raises:
         InputError: a tracker id appears twice in one frame.
@@ -203,6 +208,7 @@ def flatten(sequences: list[SequenceData]) -> FlatData:
         trk_frame=np.repeat(np.arange(n_frames), trk_counts),
         trk_track=trk_track_arr,
         trk_ignorable=cat([fr.tracker_ignorable for fr in frames], bool),
+        trk_score=scores,
         track_score=track_score,
         edge_gt=cat(e_gt, np.int64),
         edge_trk=cat(e_trk, np.int64),

@@ -14,9 +14,17 @@ the KITTI devkit's rules as AB3DMOT's evaluation uses them:
   height is <= 25 px, or when more than half of its 2D area lies in a DontCare
   box (2D, the post-2020 behaviour).
 
-Similarities (3D IoU from :func:`flowmot.boxes.iou3d` on LiDAR-frame boxes, or
-2D IoU of the image boxes) are computed once per frame for every loaded box
-and sliced per category.
+Similarities are computed once per frame for every loaded box and sliced per
+category: 3D IoU from :func:`flowmot.boxes.iou3d`, on the boxes as written
+(rectified camera frame, what AB3DMOT's script does; ``iou_frame="camera"``) or
+after conversion to the LiDAR frame with the sequence's calibration
+(``"lidar"``), or the 2D IoU of the image boxes. Rows keep their file order
+within a frame, as the script reads them.
+
+With kept frames (5 Hz runs), ``frame_set="sequence"`` (the script's) scores
+every frame of the sequence with ground truth only from the kept frames, so
+result rows elsewhere meet no ground truth and the frame count is the
+sequence's; ``"kept"`` scores the kept frames only and drops other rows.
 """
 
 from __future__ import annotations
@@ -28,8 +36,15 @@ import numpy as np
 
 from flowmot.errors import InputError, KittiFormatError
 from flowmot.evaluate.data import FrameData, SequenceData
+from flowmot.evaluate.protocol import SCRIPT, Protocol
 
 CATEGORIES = ("Car", "Pedestrian", "Cyclist")
+
+# The rectified camera frame's own axes written as a LiDAR-style frame (x = z_cam
+# forward, y = -x_cam left, z = -y_cam up): a proper rotation, so IoU is unchanged,
+# and it lets flowmot.kitti's conversion and flowmot.boxes' IoU work on the boxes
+# exactly as written, with no calibration.
+_CAMERA_AXES = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -83,6 +98,20 @@ def iou2d(a: np.ndarray, b: np.ndarray, criterion: str = "union") -> np.ndarray:
     denom = area_a[:, None] + area_b[None, :] - inter if criterion == "union" else area_a[:, None]
     denom = np.broadcast_to(denom, inter.shape)
     return np.divide(inter, denom, out=np.zeros_like(inter), where=inter > 0)
+
+
+def boxes_camera_axes(rows) -> np.ndarray:
+    """``(N, 7)`` boxes of KITTI rows in the rectified camera frame's own axes.
+
+    The same boxes AB3DMOT's script intersects (bird's-eye view in camera x-z,
+    height along camera y), in :mod:`flowmot.boxes`' layout: IoU between them
+    equals the script's camera-frame IoU to round-off.
+    """
+    from flowmot.kitti import Calib
+    from flowmot.kitti.convert import camera_boxes_to_lidar
+
+    axes = Calib(P2=np.eye(3, 4), R_rect=np.eye(3), Tr_velo_cam=_CAMERA_AXES)
+    return camera_boxes_to_lidar(rows.dims_hwl, rows.location, rows.rotation_y, axes)
 
 
 def _type_masks(types: list[str], rule: ClassRule) -> tuple[np.ndarray, np.ndarray]:
@@ -196,6 +225,7 @@ def load_sequence(
     metric: str = "3d",
     allow_missing_scores: bool = False,
     keep_every: int = 1,
+    protocol: Protocol = SCRIPT,
 ) -> LoadedSequence:
     """Read one sequence's labels and results and compute its per-frame similarities.
 
@@ -207,6 +237,7 @@ def load_sequence(
         keep_every: without ``frame_ids``, evaluate frames with id % keep_every == 0.
         metric: ``"3d"`` (3D IoU) or ``"2d"`` (image-box IoU).
         allow_missing_scores: accept 17-column results, every score 1.
+        protocol: its ``iou_frame`` and ``frame_set`` act here (module doc).
 
     Raises:
         KittiFormatError: a missing or malformed file, results for frames the
@@ -247,21 +278,28 @@ def load_sequence(
     results = results.select(~negative)
 
     if frame_ids is None:
-        frames = np.arange(0, n_frames, int(keep_every))
+        kept = np.arange(0, n_frames, int(keep_every))
     else:
-        frames = np.unique(np.asarray(frame_ids, dtype=np.int64))
-        if len(frames) and (frames[0] < 0 or frames[-1] >= n_frames):
-            bad = int(frames[-1] if frames[-1] >= n_frames else frames[0])
+        kept = np.unique(np.asarray(frame_ids, dtype=np.int64))
+        if len(kept) and (kept[0] < 0 or kept[-1] >= n_frames):
+            bad = int(kept[-1] if kept[-1] >= n_frames else kept[0])
             raise InputError(f"kept frame {bad} is not in sequence {seq.sequence} "
                              f"(0..{n_frames - 1})")
-    outside = ~np.isin(results.frame, frames)
-    if outside.any():
+    outside = ~np.isin(results.frame, kept)
+    frames = kept
+    if len(kept) < n_frames and protocol.frame_set == "sequence":
+        frames = np.arange(n_frames)
+        if outside.any():
+            notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the kept "
+                         "frames scored against no ground truth (--frame-set sequence)")
+    elif outside.any():
         notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the "
                      "evaluated frames dropped")
         results = results.select(~outside)
-    gt = gt.select(np.isin(gt.frame, frames))
-    gt = gt.select(np.lexsort((gt.track_id, gt.frame)))
-    results = results.select(np.lexsort((results.track_id, results.frame)))
+    gt = gt.select(np.isin(gt.frame, kept))
+    dontcare = dontcare.select(np.isin(dontcare.frame, kept))
+    gt = gt.select(np.argsort(gt.frame, kind="stable"))
+    results = results.select(np.argsort(results.frame, kind="stable"))
 
     def slices(frame_col: np.ndarray) -> list[slice]:
         lo = np.searchsorted(frame_col, frames, side="left")
@@ -270,7 +308,10 @@ def load_sequence(
 
     gt_slices, trk_slices = slices(gt.frame), slices(results.frame)
     if metric == "3d":
-        gt_boxes, trk_boxes = gt.boxes_lidar(seq.calib), results.boxes_lidar(seq.calib)
+        if protocol.iou_frame == "camera":
+            gt_boxes, trk_boxes = boxes_camera_axes(gt), boxes_camera_axes(results)
+        else:
+            gt_boxes, trk_boxes = gt.boxes_lidar(seq.calib), results.boxes_lidar(seq.calib)
         similarity = [iou3d(gt_boxes[g], trk_boxes[t]) for g, t in zip(gt_slices, trk_slices,
                                                                           strict=True)]
     elif metric == "2d":

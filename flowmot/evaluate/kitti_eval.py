@@ -20,6 +20,7 @@ import numpy as np
 from flowmot.errors import InputError
 from flowmot.evaluate import kitti_adapter as ka
 from flowmot.evaluate.metrics import CategoryResult, evaluate_sequences
+from flowmot.evaluate.protocol import SCRIPT, Protocol
 
 
 @dataclass
@@ -91,6 +92,7 @@ def evaluate_kitti(
     rules: ka.IgnoreRules | None = None,
     with_hota: bool = True,
     progress: bool = True,
+    protocol: Protocol = SCRIPT,
 ) -> KittiEvaluation:
     """Read, check and evaluate every sequence of ``split`` for each category.
 
@@ -107,6 +109,8 @@ def evaluate_kitti(
         rules: KITTI's ignore parameters (default: the devkit's).
         with_hota: also compute HOTA.
         progress: show a progress bar while reading.
+        protocol: AB3DMOT's script exactly (default) or the corrected variant
+            (:class:`~flowmot.evaluate.protocol.Protocol`).
 
     Raises:
         InputError: unusable input (see docs/evaluation.md).
@@ -147,7 +151,7 @@ def evaluate_kitti(
                                  results / "run.json")
             frame_ids = np.asarray(kept[seq], dtype=np.int64)
         item = ka.load_sequence(root, seq, results, frame_ids, metric, allow_missing_scores,
-                                keep_every=every)
+                                keep_every=every, protocol=protocol)
         loaded.append(item)
         notes += item.notes
 
@@ -156,5 +160,5 @@ def evaluate_kitti(
         data = [item.category(name, rules) for item in loaded]
         has_output = any(item.has_tracks(name, rules) for item in loaded)
         out.append(evaluate_sequences(data, name, iou, metric, with_hota=with_hota,
-                                      has_output=has_output))
+                                      has_output=has_output, protocol=protocol))
     return KittiEvaluation(out, notes)

@@ -5,11 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from flowmot.evaluate.clear import ClearEvaluator
 from flowmot.evaluate.data import SequenceData, flatten
 from flowmot.evaluate.hota import HotaResult, hota
+from flowmot.evaluate.protocol import SCRIPT, Protocol
 from flowmot.evaluate.samota import SweepResult, sweep
 
 STATUS_OK = "ok"
@@ -34,6 +33,7 @@ class CategoryResult:
     n_gt: int
     sweep: SweepResult | None = None
     hota: HotaResult | None = None
+    protocol: Protocol = SCRIPT
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON entry (docs/architecture.md keys first; rates as fractions in [0, 1])."""
@@ -43,6 +43,7 @@ class CategoryResult:
             "status": self.status,
             "frames": self.frames,
             "n_gt": self.n_gt,
+            "protocol": self.protocol.to_dict(),
         }
         if self.sweep is None:
             return out
@@ -71,6 +72,7 @@ def evaluate_sequences(
     metric: str = "3d",
     with_hota: bool = True,
     has_output: bool = True,
+    protocol: Protocol = SCRIPT,
 ) -> CategoryResult:
     """sAMOTA/AMOTA/AMOTP, the best-MOTA counts and HOTA (at that threshold) of a category.
 
@@ -82,10 +84,13 @@ def evaluate_sequences(
         with_hota: also compute HOTA.
         has_output: False when the results hold no row of the category itself
             (only neighbour-class rows, say): reported as "no tracker output".
+        protocol: AB3DMOT's script (default) or the corrected variant; only its
+            ``score_average`` and ``sweep_state`` act here (the IoU frame and the
+            frame set are the adapter's).
     """
     data = flatten(sequences)
     result = CategoryResult(category, float(iou_threshold), metric, STATUS_OK,
-                            data.n_frames, data.n_gt)
+                            data.n_frames, data.n_gt, protocol=protocol)
     if data.n_gt == 0:
         result.status = STATUS_NO_GT
         return result
@@ -93,10 +98,7 @@ def evaluate_sequences(
         result.status = STATUS_NO_TRACKS
         return result
     evaluator = ClearEvaluator(data, iou_threshold)
-    result.sweep = sweep(data, iou_threshold, evaluator=evaluator)
+    result.sweep = sweep(data, iou_threshold, evaluator=evaluator, protocol=protocol)
     if with_hota:
-        threshold = result.sweep.best_threshold
-        kept = (np.ones(data.n_tracks, bool) if threshold is None
-                else data.track_score >= threshold)
-        result.hota = hota(evaluator, kept)
+        result.hota = hota(evaluator, result.sweep.best_kept)
     return result

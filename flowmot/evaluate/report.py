@@ -19,7 +19,7 @@ _COLUMNS = (
 def _header(results: list[CategoryResult]) -> str:
     r = results[0]
     kind = "3D IoU" if r.metric == "3d" else "2D IoU"
-    return f"{kind} >= {r.iou_threshold:g}, {r.frames} frames"
+    return f"{kind} >= {r.iou_threshold:g}, {r.frames} frames, protocol {r.protocol.name}"
 
 
 def format_table(results: list[CategoryResult]) -> str:
@@ -65,6 +65,8 @@ def format_summary(results: list[CategoryResult], notes: list[str] = ()) -> str:
         for key, value in r.to_dict().items():
             if key == "curve":
                 continue
+            if isinstance(value, dict):
+                value = ", ".join(f"{k}={v}" for k, v in value.items())
             if isinstance(value, float):
                 lines.append(f"{key:<16}{value:.6f}")
             else:

@@ -1,7 +1,8 @@
 """The recall sweep of AB3DMOT: sAMOTA, AMOTA, AMOTP and the best-MOTA operating point.
 
 1. With every track kept, collect the (mean track) score of every match;
-   ``N = TP + FN``.
+   ``N = TP + FN``. (Which mean, and what carries from pass to pass, is the
+   :class:`~flowmot.evaluate.protocol.Protocol`'s choice.)
 2. :func:`recall_thresholds` walks those scores in descending order and hands
    out one score threshold per recall target ``k / 40`` (at most one level per
    matched box; the ``c = 0`` entry is discarded; the last box always closes
@@ -20,8 +21,11 @@ import numpy as np
 
 from flowmot.evaluate.clear import ClearEvaluator, ClearResult
 from flowmot.evaluate.data import FlatData
+from flowmot.evaluate.protocol import SCRIPT, Protocol
+from flowmot.evaluate.script_scores import ScriptScores, sequential_sum
 
 NUM_RECALL_STEPS = 40
+SCRIPT_FIRST_THRESHOLD = -10000.0  # the script's first pass keeps tracks scoring at least this
 
 
 def recall_thresholds(
@@ -64,7 +68,10 @@ def recall_thresholds(
 
 @dataclass
 class SweepResult:
-    """Outcome of the sweep for one category and IoU threshold."""
+    """Outcome of the sweep for one category and IoU threshold.
+
+    ``best_kept`` is the set of tracks behind ``best`` (what HOTA is computed on).
+    """
 
     sAMOTA: float
     AMOTA: float
@@ -75,6 +82,7 @@ class SweepResult:
     thresholds: list[float] = field(default_factory=list)
     recalls: list[float] = field(default_factory=list)
     per_threshold: list[ClearResult] = field(default_factory=list)
+    best_kept: np.ndarray | None = None
 
     @property
     def curve(self) -> dict[str, list[float]]:
@@ -89,40 +97,83 @@ class SweepResult:
         }
 
 
+class _PassScores:
+    """The track scores of each pass: computed once, or re-averaged as the script does."""
+
+    def __init__(self, data: FlatData, score_average: str):
+        self.script = (ScriptScores(data.trk_track, data.trk_score, data.n_tracks)
+                       if score_average == "script" else None)
+        self.once = data.track_score
+
+    def first(self) -> np.ndarray:
+        return self.once if self.script is None else self.script.first()
+
+    def next(self) -> np.ndarray:
+        return self.once if self.script is None else self.script.next()
+
+
 def sweep(
     data: FlatData,
     iou_threshold: float,
     steps: int = NUM_RECALL_STEPS,
     evaluator: ClearEvaluator | None = None,
+    protocol: Protocol = SCRIPT,
 ) -> SweepResult:
-    """Run the full recall sweep (see module doc).
+    """Run the full recall sweep (see module doc) under ``protocol``.
 
-    The best single threshold is the first one of the sweep (highest score
-    first) with the highest MOTA; without any match it is "keep every track".
+    Passes run in the script's order: every track (the script's threshold
+    -10000 under ``sweep_state="script"``), then each recall level's threshold,
+    highest first. With ``score_average="script"`` each pass compares its
+    re-averaged track scores (:mod:`.script_scores`); with ``sweep_state=
+    "script"`` the matched flags carry over from pass to pass, and the best
+    threshold is the first with a MOTA strictly above every earlier one and
+    above 0 (none: keep every track), its counts taken from one more pass.
+    With ``sweep_state="fresh"`` it is the first threshold with the highest
+    MOTA; without any match, "keep every track".
     """
     ev = evaluator or ClearEvaluator(data, iou_threshold)
-    keep_all = np.ones(data.n_tracks, bool)
+    stateful = protocol.sweep_state == "script"
+    valid = np.zeros(data.n_trk_boxes, bool) if stateful else None
+    scores = _PassScores(data, protocol.score_average)
+    first = scores.first()
+    keep_all = first >= SCRIPT_FIRST_THRESHOLD if stateful else np.ones(data.n_tracks, bool)
     matched = ev.match(keep_all)
-    base = ev.evaluate(keep_all)
-    tp_scores = data.track_score[data.trk_track[ev.e_trk[matched]]]
+    base = ev.evaluate(keep_all, valid)
+    tp_scores = first[data.trk_track[ev.e_trk[matched]]]
     thresholds, recalls = recall_thresholds(tp_scores, base.TP + base.FN, steps)
 
+    cacheable = valid is None and scores.script is None
     cache: dict[float, ClearResult] = {}
     results: list[ClearResult] = []
+    kept_sets: list[np.ndarray] = []
     for threshold in thresholds:
-        if threshold not in cache:
-            cache[threshold] = ev.evaluate(data.track_score >= threshold)
-        results.append(cache[threshold])
-    samota = sum(r.smota(c) for r, c in zip(results, recalls, strict=True)) / steps
-    amota = sum(r.MOTA for r in results) / steps
-    amotp = sum(r.MOTP for r in results) / steps
-    if results:
+        kept = scores.next() >= threshold
+        if not cacheable:
+            results.append(ev.evaluate(kept, valid))
+        else:
+            if threshold not in cache:
+                cache[threshold] = ev.evaluate(kept)
+            results.append(cache[threshold])
+        kept_sets.append(kept)
+    samota = sequential_sum(r.smota(c) for r, c in zip(results, recalls, strict=True)) / steps
+    amota = sequential_sum(r.MOTA for r in results) / steps
+    amotp = sequential_sum(r.MOTP for r in results) / steps
+
+    best, best_threshold, best_kept = base, None, keep_all
+    if stateful:
+        best_mota = 0.0
+        for r, threshold in zip(results, thresholds, strict=True):
+            if r.MOTA > best_mota:
+                best_mota, best_threshold = r.MOTA, threshold
+        final = SCRIPT_FIRST_THRESHOLD if best_threshold is None else best_threshold
+        best_kept = scores.next() >= final
+        best = ev.evaluate(best_kept, valid)
+    elif results:
         best_index = int(np.argmax([r.MOTA for r in results]))
         best, best_threshold = results[best_index], thresholds[best_index]
-    else:
-        best, best_threshold = base, None
+        best_kept = kept_sets[best_index]
     return SweepResult(
         sAMOTA=float(samota), AMOTA=float(amota), AMOTP=float(amotp), best=best,
         best_threshold=best_threshold, all_tracks=base, thresholds=thresholds,
-        recalls=recalls, per_threshold=results,
+        recalls=recalls, per_threshold=results, best_kept=best_kept,
     )

@@ -11,16 +11,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flowmot.cli import main
+from flowmot.evaluate import CORRECTED, SCRIPT
 from flowmot.evaluate import kitti_adapter as ka
 from flowmot.evaluate.metrics import evaluate_sequences
 from flowmot.kitti import TrackingRows
 from tests.evaluate.kitti_files import as_results, car_box, dontcare, four_cars, rows, write_case
 
 
-def evaluate_dir(root, res, category="Car", iou=0.25, metric="3d", **kw):
-    loaded = [ka.load_sequence(root, "0000", res, metric=metric, **kw)]
+def evaluate_dir(root, res, category="Car", iou=0.25, metric="3d", protocol=SCRIPT, **kw):
+    loaded = [ka.load_sequence(root, "0000", res, metric=metric, protocol=protocol, **kw)]
     data = [item.category(category) for item in loaded]
-    return evaluate_sequences(data, category, iou, metric).to_dict()
+    return evaluate_sequences(data, category, iou, metric, protocol=protocol).to_dict()
 
 
 def test_iou2d_devkit_definition():
@@ -31,11 +32,14 @@ def test_iou2d_devkit_definition():
 
 
 @pytest.mark.parametrize("metric", ["3d", "2d"])
-def test_perfect_tracker_identical_boxes(tmp_path, metric):
+@pytest.mark.parametrize("protocol, score", [(SCRIPT, 0.5), (CORRECTED, 0.9)])
+def test_perfect_tracker_identical_boxes(tmp_path, metric, protocol, score):
+    # (the script protocol gives sAMOTA 0 at score 0.9: test_samota, test_script_protocol)
     gt = four_cars()
     root, res = write_case(tmp_path, {"0000": rows(gt, False)},
-                           {"0000": rows(as_results(gt, 0.9), True)})
-    d = evaluate_dir(root, res, metric=metric, iou=0.25 if metric == "3d" else 0.5)
+                           {"0000": rows(as_results(gt, score), True)})
+    d = evaluate_dir(root, res, metric=metric, iou=0.25 if metric == "3d" else 0.5,
+                     protocol=protocol)
     assert d["sAMOTA"] == 1.0 and d["MOTA"] == 1.0
     assert d["MOTP"] == 1.0  # identical boxes: IoU exactly 1, never NaN
     assert (d["IDS"], d["FRAG"], d["FP"], d["FN"], d["TP"]) == (0, 0, 0, 0, 120)
@@ -191,11 +195,15 @@ def test_cli_kept_frames_from_run_json(tmp_path, capsys):
     assert cli(root, res, "--json", str(out_json)) == 0
     assert json.loads(out_json.read_text())["Car"]["FN"] == 20  # odd frames all missed
     (res / "run.json").write_text(json.dumps({"kept_frames": {"0000": [0, 2, 4, 6, 8]}}))
-    assert cli(root, res, "--json", str(out_json)) == 0
+    assert cli(root, res, "--json", str(out_json), "--frame-set", "kept") == 0
     d = json.loads(out_json.read_text())["Car"]
     assert (d["FN"], d["MOTA"], d["frames"]) == (0, 1.0, 5)
-    (res / "run.json").write_text(json.dumps({"config": {"hz": 5, "keep_every": 2}}))
+    # the script's: every frame of the sequence is a frame, ground truth from the kept ones
     assert cli(root, res, "--json", str(out_json)) == 0
+    d = json.loads(out_json.read_text())["Car"]
+    assert (d["FN"], d["MOTA"], d["frames"], d["FAR"]) == (0, 1.0, 10, 0.0)
+    (res / "run.json").write_text(json.dumps({"config": {"hz": 5, "keep_every": 2}}))
+    assert cli(root, res, "--json", str(out_json), "--protocol", "corrected") == 0
     assert json.loads(out_json.read_text())["Car"]["frames"] == 5
     (res / "run.json").unlink()
     assert cli(root, res, "--json", str(out_json), "--frames-every", "2") == 0

@@ -1,4 +1,8 @@
-"""The fast core against a plain, frame-by-frame re-statement of the devkit's procedure.
+"""The fast core (corrected protocol) against a plain, frame-by-frame re-statement of the devkit.
+
+Pinned to ``CORRECTED`` (each track's mean once, every pass fresh): the
+script's own arithmetic is checked against ``script_reference`` in
+``test_script_protocol.py``.
 
 The reference below follows the written description (reference notes §3) as
 literally as possible: for every pass it rebuilds each frame's full cost
@@ -15,7 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
-from flowmot.evaluate import FrameData, SequenceData, flatten, sweep
+from flowmot.evaluate import CORRECTED, FrameData, SequenceData, flatten, sweep
 
 
 def reference_pass(sequences, track_mean, threshold, iou):
@@ -148,7 +152,7 @@ def test_core_equals_reference_loop(seed, iou):
     data = flatten(seqs)
     if data.n_gt == 0:
         return
-    got = sweep(data, iou)
+    got = sweep(data, iou, protocol=CORRECTED)
     samota, amota, amotp, best = reference_sweep(seqs, iou)
     assert got.sAMOTA == pytest.approx(samota, abs=1e-12)
     assert got.AMOTA == pytest.approx(amota, abs=1e-12)

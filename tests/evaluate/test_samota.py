@@ -1,23 +1,46 @@
-"""The recall sweep on hand-built sequences, with values the original script gives."""
+"""The recall sweep on hand-built sequences, with values the original script gives.
+
+Scores here are mostly exact in binary (0.5, 0.25, ...), where both protocols
+agree; where they are not, the corrected protocol is pinned and the script's
+result is checked against the literal re-statement in ``script_reference``.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from flowmot.evaluate import flatten, recall_thresholds, sweep
+from flowmot.evaluate import CORRECTED, SCRIPT, flatten, recall_thresholds, sweep
 from tests.evaluate.builders import cars, sequence
+from tests.evaluate.script_reference import script_evaluate
 
 
-def run(spec, iou=0.25):
-    return sweep(flatten([sequence(spec)]), iou)
+def run(spec, iou=0.25, protocol=SCRIPT):
+    return sweep(flatten([sequence(spec)]), iou, protocol=protocol)
+
+
+def assert_script_values(spec, iou=0.25):
+    """The script protocol gives what the literal re-statement of the script gives."""
+    got, ref = run(spec, iou), script_evaluate([sequence(spec)], iou)
+    assert (got.sAMOTA, got.AMOTA, got.AMOTP) == (ref["sAMOTA"], ref["AMOTA"], ref["AMOTP"])
+    assert got.thresholds == ref["thresholds"]
+    b = ref["best"]
+    assert (got.best.TP, got.best.FP, got.best.FN, got.best.IDS) == (
+        b["TP"], b["FP"], b["FN"], b["IDS"])
+    return got
 
 
 @pytest.mark.parametrize("score", [0.5, 0.9, 0.1, 1 / 3])
 def test_perfect_tracker_scores_one(score):
-    # The original gives sAMOTA 0.0 here for score 0.9 (re-averaged means drop just
-    # under their own threshold); we average once, so any constant score gives 1.
-    res = run(cars(score=score))
+    # Averaged once, any constant score gives 1. The script re-averages its
+    # averages and gives sAMOTA 0.0 for 0.9 (the means drop just under their
+    # own threshold) but 1.0 for the others here.
+    script = assert_script_values(cars(score=score))
+    assert (script.sAMOTA == 1.0) == (score != 0.9)
+    if score == 0.9:
+        assert script.sAMOTA < 1e-15 and script.best_threshold is None
+        assert script.best.MOTA == 1.0  # no pass beats MOTA 0: every track kept
+    res = run(cars(score=score), protocol=CORRECTED)
     assert res.sAMOTA == 1.0
     assert res.best.MOTA == 1.0
     assert res.best.IDS == res.best.FRAG == res.best.FP == res.best.FN == 0
@@ -63,7 +86,8 @@ def test_120_matched_boxes_reach_all_levels():
 def test_sweep_stops_early_unreached_levels_count_zero():
     # car 0 tracked for 40 frames, car 1 never: recall 0.5 at best -> 20 levels.
     spec = [{"gt": [0, 1], "trk": [(10, 0.7, 0)]} for _ in range(40)]
-    res = run(spec)
+    assert_script_values(spec)
+    res = run(spec, protocol=CORRECTED)
     assert len(res.recalls) == 20
     assert res.recalls[-1] == pytest.approx(0.5)
     assert res.sAMOTA == pytest.approx(0.5)  # 20 levels at sMOTA 1, 20 unreached
@@ -76,7 +100,8 @@ def test_threshold_drops_low_score_tracks():
     spec = [
         {"gt": [0, 1], "trk": [(1, 0.9, 0), (2, 0.3, 1), (3, 0.6, None)]} for _ in range(20)
     ]
-    res = run(spec)
+    assert_script_values(spec)
+    res = run(spec, protocol=CORRECTED)
     assert res.thresholds == [0.9] * 19 + [0.3] * 20
     assert res.recalls == pytest.approx([k / 40 for k in range(1, 40)])
     high, low = res.per_threshold[0], res.per_threshold[-1]
