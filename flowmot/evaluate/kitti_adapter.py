@@ -114,6 +114,51 @@ def boxes_camera_axes(rows) -> np.ndarray:
     return camera_boxes_to_lidar(rows.dims_hwl, rows.location, rows.rotation_y, axes)
 
 
+def frame_iou3d(
+    gt_boxes: np.ndarray, trk_boxes: np.ndarray, gt_slices: list[slice], trk_slices: list[slice]
+) -> list[np.ndarray]:
+    """Each frame's 3D IoU matrix ``(G_f, T_f)``, as :func:`flowmot.boxes.iou3d` gives it.
+
+    Computed for every frame at once: the within-frame pairs whose bounding
+    circles meet are listed, their IoU computed in one vectorised call (a
+    per-frame call costs more in overhead than in arithmetic), then scattered
+    into the matrices. Boxes are ``flowmot.boxes`` arrays, pre-validated.
+    """
+    from flowmot.boxes import (
+        _intersection_area_pairs,
+        as_boxes,
+        bev_corners,
+        box_volume,
+        wrap_angle,
+    )
+
+    a, b = as_boxes(gt_boxes, "ground-truth boxes"), as_boxes(trk_boxes, "result boxes")
+    g_lo = np.array([s.start for s in gt_slices], np.int64)
+    n_g = np.array([s.stop - s.start for s in gt_slices], np.int64)
+    t_lo = np.array([s.start for s in trk_slices], np.int64)
+    n_t = np.array([s.stop - s.start for s in trk_slices], np.int64)
+    n_pair = n_g * n_t
+    frame = np.repeat(np.arange(len(gt_slices)), n_pair)
+    k = np.arange(int(n_pair.sum())) - np.repeat(np.cumsum(n_pair) - n_pair, n_pair)
+    cols = np.maximum(n_t[frame], 1)
+    pg, pt = g_lo[frame] + k // cols, t_lo[frame] + k % cols
+    reach = 0.5 * (np.hypot(a[pg, 3], a[pg, 4]) + np.hypot(b[pt, 3], b[pt, 4]))
+    near = np.hypot(a[pg, 0] - b[pt, 0], a[pg, 1] - b[pt, 1]) < reach
+    frame, pg, pt = frame[near], pg[near], pt[near]
+    area = _intersection_area_pairs(bev_corners(a[pg]), bev_corners(b[pt])) if len(pg) else 0.0
+    top = np.minimum(a[pg, 2] + a[pg, 5] / 2, b[pt, 2] + b[pt, 5] / 2)
+    bottom = np.maximum(a[pg, 2] - a[pg, 5] / 2, b[pt, 2] - b[pt, 5] / 2)
+    inter = area * np.maximum(top - bottom, 0.0)
+    iou = np.clip(inter / (box_volume(a)[pg] + box_volume(b)[pt] - inter), 0.0, 1.0)
+    same = (a[pg, :6] == b[pt, :6]).all(axis=1) & (wrap_angle(a[pg, 6] - b[pt, 6]) == 0)
+    iou = np.where(same, 1.0, iou)
+    out = [np.zeros((int(g), int(t))) for g, t in zip(n_g, n_t, strict=True)]
+    for f, row, col, value in zip(frame.tolist(), (pg - g_lo[frame]).tolist(),
+                                  (pt - t_lo[frame]).tolist(), iou.tolist(), strict=True):
+        out[f][row, col] = value
+    return out
+
+
 def _type_masks(types: list[str], rule: ClassRule) -> tuple[np.ndarray, np.ndarray]:
     lower = [t.lower() for t in types]
     # substring match as the original ("car" is also inside "dontcare": excluded)
@@ -243,7 +288,6 @@ def load_sequence(
         KittiFormatError: a missing or malformed file, results for frames the
             sequence lacks, duplicate (frame, id) pairs, missing scores.
     """
-    from flowmot.boxes import iou3d
     from flowmot.kitti import KittiSequence, read_tracking
 
     root = Path(root)
@@ -312,8 +356,7 @@ def load_sequence(
             gt_boxes, trk_boxes = boxes_camera_axes(gt), boxes_camera_axes(results)
         else:
             gt_boxes, trk_boxes = gt.boxes_lidar(seq.calib), results.boxes_lidar(seq.calib)
-        similarity = [iou3d(gt_boxes[g], trk_boxes[t]) for g, t in zip(gt_slices, trk_slices,
-                                                                          strict=True)]
+        similarity = frame_iou3d(gt_boxes, trk_boxes, gt_slices, trk_slices)
     elif metric == "2d":
         similarity = [iou2d(gt.bbox[g], results.bbox[t]) for g, t in zip(gt_slices, trk_slices,
                                                                           strict=True)]

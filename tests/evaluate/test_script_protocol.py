@@ -301,3 +301,18 @@ def test_five_hz_rows_outside_the_kept_frames(tmp_path):
     corrected = evaluate_kitti(root, res, progress=False, with_hota=False, protocol=CORRECTED)
     d = corrected.results[0].to_dict()
     assert (d["frames"], d["TP"], d["FN"], d["FP"], d["FAR"]) == (10 // 2, 20, 0, 0, 0.0)
+
+
+def test_frame_iou3d_equals_per_frame_iou3d():
+    rng = np.random.default_rng(11)
+    a, b = random_camera_boxes(rng, 40), random_camera_boxes(rng, 45)
+    ba, bb = ka.boxes_camera_axes(camera_rows(a)), ka.boxes_camera_axes(camera_rows(b))
+    bb[7] = ba[3]  # an identical pair: exactly 1
+    gs = [slice(0, 0), slice(0, 9), slice(9, 9), slice(9, 25), slice(25, 40)]
+    ts = [slice(0, 4), slice(4, 16), slice(16, 20), slice(20, 20), slice(20, 45)]
+    got = ka.frame_iou3d(ba, bb, gs, ts)
+    for g, t, m in zip(gs, ts, got, strict=True):
+        assert m.shape == (g.stop - g.start, t.stop - t.start)
+        assert np.abs(m - iou3d(ba[g], bb[t])).max(initial=0.0) < 1e-12
+    assert got[1][3, 3] == 1.0
+    assert sum(int((m > 0).sum()) for m in got) > 20
