@@ -11,18 +11,27 @@ pass) -- checks that both give the same numbers, and prints the speed ratio.
 
     PYTHONPATH=. python benchmarks/bench_evaluate.py [--metric 3d|2d] [--iou 0.25]
         [--protocol script|corrected] [--reference-category Car] [--no-reference]
+
+With ``--real-labels DIR`` (``../shared/data/kitti-tracking-train-labels``) it
+instead measures the two protocols on real KITTI labels and calibrations: a
+tracker made by jittering the labelled cars (misses, box noise, an FP now
+and then, PointRCNN-like scores written with 6 decimals), scored under every
+protocol option, and the camera-vs-LiDAR IoU gap over all matched pairs.
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from flowmot.evaluate import kitti_adapter as ka
 from flowmot.evaluate.metrics import evaluate_sequences
-from flowmot.evaluate.protocol import Protocol
+from flowmot.evaluate.protocol import CHOICES, Protocol
 from flowmot.evaluate.report import format_table, write_json
 from flowmot.evaluate.synthetic import write_synthetic
 
@@ -54,6 +63,96 @@ def compare_with_reference(loaded, category: str, iou: float, t_load: float,
     print(f"  same numbers (sAMOTA, AMOTA, AMOTP, FP, FN, IDS bit for bit): {same}")
 
 
+def jittered_tracker(labels, rng):
+    """Car/Van labels turned into an imperfect tracker's rows (camera frame, as written)."""
+    from flowmot.kitti import TrackingRows
+
+    keep = np.array([t in ("Car", "Van") for t in labels.type]) & (rng.uniform(0, 1, len(labels))
+                                                                   < 0.92)
+    r = labels.select(keep)
+    n = len(r)
+    base = {int(t): rng.uniform(-0.8, 10.0) for t in np.unique(r.track_id)}
+    score = np.round([base[int(t)] + rng.normal(0, 0.6) for t in r.track_id], 6)
+    loc = r.location + rng.normal(0, [0.12, 0.03, 0.12], (n, 3))
+    dims = r.dims_hwl * rng.uniform(0.97, 1.03, (n, 3))
+    ry = r.rotation_y + rng.normal(0, 0.03, n)
+    bbox = r.bbox + rng.normal(0, 3.0, (n, 4))
+    fp = rng.uniform(0, 1, n) < 0.05  # a false positive beside some cars, its own track
+    loc_fp = loc[fp] + np.array([3.5, 0.0, 0.0])
+    return TrackingRows(
+        frame=np.concatenate([r.frame, r.frame[fp]]),
+        track_id=np.concatenate([r.track_id + 1000, 5000 + np.arange(int(fp.sum()))]),
+        type=["Car"] * (n + int(fp.sum())), truncated=np.zeros(n + int(fp.sum()), np.int64),
+        occluded=np.zeros(n + int(fp.sum()), np.int64),
+        alpha=np.concatenate([r.alpha, r.alpha[fp]]),
+        bbox=np.concatenate([bbox, bbox[fp] + np.array([60.0, 0, 60.0, 0])]),
+        dims_hwl=np.concatenate([dims, dims[fp]]), location=np.concatenate([loc, loc_fp]),
+        rotation_y=np.concatenate([ry, ry[fp]]),
+        score=np.concatenate([score, np.round(rng.uniform(-0.8, 3.0, int(fp.sum())), 6)]),
+    )
+
+
+def real_labels(labels_dir: Path, seed: int) -> None:
+    """Both protocols on real KITTI labels and calibrations with a jittered-label tracker."""
+    from flowmot.evaluate import CORRECTED, SCRIPT, evaluate_kitti
+    from flowmot.kitti import read_calib, read_tracking, write_tracking
+
+    rng = np.random.default_rng(seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        root, res = Path(tmp) / "root", Path(tmp) / "results"
+        for sub in ("label_02", "calib"):
+            (root / "training" / sub).mkdir(parents=True)
+        seqs = sorted(p.stem for p in (labels_dir / "label_02").glob("*.txt"))
+        gaps, n_pairs, cross = [], 0, {0.25: 0, 0.5: 0, 0.7: 0}
+        for seq in seqs:
+            for sub in ("label_02", "calib"):
+                shutil.copy(labels_dir / sub / f"{seq}.txt", root / "training" / sub)
+            labels = read_tracking(labels_dir / "label_02" / f"{seq}.txt")
+            trk = jittered_tracker(labels, rng)
+            write_tracking(res / "data" / f"{seq}.txt", trk)
+            gt = labels.select(np.array([t in ("Car", "Van") for t in labels.type]))
+            calib = read_calib(labels_dir / "calib" / f"{seq}.txt")
+            gt, trk = (x.select(np.argsort(x.frame, kind="stable")) for x in (gt, trk))
+            frames = np.union1d(gt.frame, trk.frame)
+
+            def slices(col, frames=frames):
+                return [slice(int(a), int(b)) for a, b in zip(
+                    np.searchsorted(col, frames), np.searchsorted(col, frames, "right"),
+                    strict=True)]
+
+            gs, ts = slices(gt.frame), slices(trk.frame)
+            cam = ka.frame_iou3d(ka.boxes_camera_axes(gt), ka.boxes_camera_axes(trk), gs, ts)
+            lid = ka.frame_iou3d(gt.boxes_lidar(calib), trk.boxes_lidar(calib), gs, ts)
+            for c, li in zip(cam, lid, strict=True):
+                both = (c > 0) | (li > 0)
+                n_pairs += int(both.sum())
+                gaps.append(np.abs(c - li)[both])
+                for t in cross:
+                    cross[t] += int(((c >= t) != (li >= t)).sum())
+        gap = np.concatenate(gaps)
+        print(f"real KITTI labels + calib: {len(seqs)} training sequences, {n_pairs} overlapping "
+              f"label/track pairs; |IoU camera - IoU LiDAR| max {gap.max():.4f}, mean "
+              f"{gap.mean():.5f}; pairs crossing 0.25 / 0.5 / 0.7: {cross[0.25]} / "
+              f"{cross[0.5]} / {cross[0.7]}")
+        options = [("script", SCRIPT), ("corrected", CORRECTED)] + [
+            (f"script but {k}={v[1]}", Protocol.preset("script", **{k: v[1]}))
+            for k, v in CHOICES.items() if k != "frame_set"]
+        for iou in (0.25, 0.7):
+            rows_ = []
+            for name, protocol in options:
+                d = evaluate_kitti(root, res, split="all", categories=["Car"], iou_threshold=iou,
+                                   with_hota=False, progress=False,
+                                   protocol=protocol).results[0].to_dict()
+                rows_.append((name, d))
+            print(f"Car, 3D IoU {iou:g} (percent; FP, FN counts):")
+            ref = rows_[0][1]
+            for name, d in rows_:
+                delta = 100 * (d["sAMOTA"] - ref["sAMOTA"])
+                print(f"  {name:<34} sAMOTA {100 * d['sAMOTA']:6.2f} ({delta:+.2f})"
+                      f"  AMOTA {100 * d['AMOTA']:6.2f}  AMOTP {100 * d['AMOTP']:6.2f}"
+                      f"  MOTA {100 * d['MOTA']:6.2f}  FP {d['FP']:5d}  FN {d['FN']:5d}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--metric", choices=("3d", "2d"), default="3d")
@@ -67,7 +166,12 @@ def main() -> None:
                         help="skip the literal script loop (about a minute)")
     parser.add_argument("--no-hota", action="store_true")
     parser.add_argument("--json", help="also write the metrics JSON here")
+    parser.add_argument("--real-labels", type=Path, metavar="DIR",
+                        help="measure the protocols on real KITTI labels instead (module doc)")
     args = parser.parse_args()
+    if args.real_labels:
+        real_labels(args.real_labels, args.seed)
+        return
     protocol = Protocol.preset(args.protocol)
     with tempfile.TemporaryDirectory() as tmp:
         root, results = Path(tmp) / "root", Path(tmp) / "results"
