@@ -138,25 +138,24 @@ def frame_iou3d(
     t_lo = np.array([s.start for s in trk_slices], np.int64)
     n_t = np.array([s.stop - s.start for s in trk_slices], np.int64)
     n_pair = n_g * n_t
+    start = np.cumsum(n_pair) - n_pair
     frame = np.repeat(np.arange(len(gt_slices)), n_pair)
-    k = np.arange(int(n_pair.sum())) - np.repeat(np.cumsum(n_pair) - n_pair, n_pair)
+    k = np.arange(int(n_pair.sum())) - start[frame]  # row-major within each frame's block
     cols = np.maximum(n_t[frame], 1)
     pg, pt = g_lo[frame] + k // cols, t_lo[frame] + k % cols
     reach = 0.5 * (np.hypot(a[pg, 3], a[pg, 4]) + np.hypot(b[pt, 3], b[pt, 4]))
-    near = np.hypot(a[pg, 0] - b[pt, 0], a[pg, 1] - b[pt, 1]) < reach
-    frame, pg, pt = frame[near], pg[near], pt[near]
+    near = np.flatnonzero(np.hypot(a[pg, 0] - b[pt, 0], a[pg, 1] - b[pt, 1]) < reach)
+    pg, pt = pg[near], pt[near]
     area = _intersection_area_pairs(bev_corners(a[pg]), bev_corners(b[pt])) if len(pg) else 0.0
     top = np.minimum(a[pg, 2] + a[pg, 5] / 2, b[pt, 2] + b[pt, 5] / 2)
     bottom = np.maximum(a[pg, 2] - a[pg, 5] / 2, b[pt, 2] - b[pt, 5] / 2)
     inter = area * np.maximum(top - bottom, 0.0)
     iou = np.clip(inter / (box_volume(a)[pg] + box_volume(b)[pt] - inter), 0.0, 1.0)
     same = (a[pg, :6] == b[pt, :6]).all(axis=1) & (wrap_angle(a[pg, 6] - b[pt, 6]) == 0)
-    iou = np.where(same, 1.0, iou)
-    out = [np.zeros((int(g), int(t))) for g, t in zip(n_g, n_t, strict=True)]
-    for f, row, col, value in zip(frame.tolist(), (pg - g_lo[frame]).tolist(),
-                                  (pt - t_lo[frame]).tolist(), iou.tolist(), strict=True):
-        out[f][row, col] = value
-    return out
+    flat = np.zeros(int(n_pair.sum()))
+    flat[near] = np.where(same, 1.0, iou)
+    return [flat[o:o + g * t].reshape(g, t)
+            for o, g, t in zip(start.tolist(), n_g.tolist(), n_t.tolist(), strict=True)]
 
 
 def _type_masks(types: list[str], rule: ClassRule) -> tuple[np.ndarray, np.ndarray]:
