@@ -37,6 +37,46 @@ def plain_sum(values) -> float:
     return total
 
 
+def reference_id_counts(g, ign):
+    """The devkit's per-trajectory IDS/FRAG/tracked rules, as a plain loop.
+
+    ``g`` is the matched tracker id per labelled frame (-1 unmatched), ``ign``
+    whether that frame's ground truth is ignored.
+    """
+    ids = frag = 0
+    last_id = g[0]
+    tracked = 1 if g[0] >= 0 else 0
+    f = 0
+    for f in range(1, len(g)):
+        if ign[f]:
+            last_id = -1
+            continue
+        if last_id != g[f] and last_id != -1 and g[f] != -1 and g[f - 1] != -1:
+            ids += 1
+        if (f < len(g) - 1 and g[f - 1] != g[f] and last_id != -1 and g[f] != -1
+                and g[f + 1] != -1):
+            frag += 1
+        if g[f] != -1:
+            tracked += 1
+            last_id = g[f]
+    if len(g) > 1 and g[f - 1] != g[f] and last_id != -1 and g[f] != -1 and not ign[f]:
+        frag += 1
+    return ids, frag, tracked
+
+
+def sequence_id_counts(traj: dict, ign_traj: dict) -> tuple[int, int]:
+    """IDS and FRAG of a sequence's trajectories (fully ignored or never matched: none)."""
+    ids = frag = 0
+    for gid, gl in traj.items():
+        ig = ign_traj[gid]
+        if all(ig) or all(x == -1 for x in gl):
+            continue
+        i, f = reference_id_counts(gl, ig)[:2]
+        ids += i
+        frag += f
+    return ids, frag
+
+
 class ScriptModel:
     """The script's evaluation object for one class: rows, flags and one pass at a time.
 
@@ -119,25 +159,9 @@ class ScriptModel:
                 fn += g - n_assoc - ignored_fn
                 fp += len(t) - tmp_tp - n_ignored_trk - ignored_tp
                 n_gt += g - ignored_fn - ignored_tp
-            for gid, gl in traj.items():
-                ig = ign_traj[gid]
-                if all(ig) or all(x == -1 for x in gl):
-                    continue
-                last = gl[0]
-                f = 0
-                for f in range(1, len(gl)):
-                    if ig[f]:
-                        last = -1
-                        continue
-                    if last != gl[f] and last != -1 and gl[f] != -1 and gl[f - 1] != -1:
-                        ids += 1
-                    if (f < len(gl) - 1 and gl[f - 1] != gl[f] and last != -1 and gl[f] != -1
-                            and gl[f + 1] != -1):
-                        frag += 1
-                    if gl[f] != -1:
-                        last = gl[f]
-                if len(gl) > 1 and gl[f - 1] != gl[f] and last != -1 and gl[f] != -1 and not ig[f]:
-                    frag += 1
+            i, fr_ = sequence_id_counts(traj, ign_traj)
+            ids += i
+            frag += fr_
         out = dict(TP=tp, FP=fp, FN=fn, IDS=ids, FRAG=frag, n_gt=n_gt, scores=scores)
         out["MOTA"] = 1 - (fn + fp + ids) / float(n_gt) if n_gt else -float("inf")
         out["sMOTA"] = (min(1, max(0, 1 - (fn + fp + ids - (1 - recall) * n_gt)

@@ -10,6 +10,7 @@ from scipy.optimize import linear_sum_assignment
 
 from flowmot.evaluate import ClearEvaluator, FrameData, SequenceData, flatten
 from tests.evaluate.builders import cars, frame, sequence
+from tests.evaluate.script_reference import reference_id_counts
 
 
 def counts(spec, iou=0.25):
@@ -99,29 +100,6 @@ def test_hungarian_prefers_more_matches_then_higher_iou():
 
 
 # ---------------------------------------------------------------- references
-def reference_id_counts(g, ign):
-    """The devkit's per-trajectory IDS/FRAG/tracked rules, as a plain loop."""
-    ids = frag = 0
-    last_id = g[0]
-    tracked = 1 if g[0] >= 0 else 0
-    f = 0
-    for f in range(1, len(g)):
-        if ign[f]:
-            last_id = -1
-            continue
-        if last_id != g[f] and last_id != -1 and g[f] != -1 and g[f - 1] != -1:
-            ids += 1
-        if (f < len(g) - 1 and g[f - 1] != g[f] and last_id != -1 and g[f] != -1
-                and g[f + 1] != -1):
-            frag += 1
-        if g[f] != -1:
-            tracked += 1
-            last_id = g[f]
-    if len(g) > 1 and g[f - 1] != g[f] and last_id != -1 and g[f] != -1 and not ign[f]:
-        frag += 1
-    return ids, frag, tracked
-
-
 trajectory = st.lists(
     st.tuples(st.integers(-1, 2), st.sampled_from([False, False, False, True])),
     min_size=1, max_size=12,

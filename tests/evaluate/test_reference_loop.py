@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from flowmot.evaluate import CORRECTED, FrameData, SequenceData, flatten, sweep
+from tests.evaluate.script_reference import sequence_id_counts
 
 
 def reference_pass(sequences, track_mean, threshold, iou):
@@ -57,25 +58,9 @@ def reference_pass(sequences, track_mean, threshold, iou):
                 traj.setdefault(int(gid), []).append(
                     int(t_ids[matched_trk[r]]) if matched_trk[r] >= 0 else -1)
                 ign_traj.setdefault(int(gid), []).append(bool(fr.gt_ignored[r]))
-        for gid, gl in traj.items():
-            ig = ign_traj[gid]
-            if all(ig) or all(x == -1 for x in gl):
-                continue
-            last = gl[0]
-            f = 0
-            for f in range(1, len(gl)):
-                if ig[f]:
-                    last = -1
-                    continue
-                if last != gl[f] and last != -1 and gl[f] != -1 and gl[f - 1] != -1:
-                    ids += 1
-                if (f < len(gl) - 1 and gl[f - 1] != gl[f] and last != -1 and gl[f] != -1
-                        and gl[f + 1] != -1):
-                    frag += 1
-                if gl[f] != -1:
-                    last = gl[f]
-            if len(gl) > 1 and gl[f - 1] != gl[f] and last != -1 and gl[f] != -1 and not ig[f]:
-                frag += 1
+        i, fr_ = sequence_id_counts(traj, ign_traj)
+        ids += i
+        frag += fr_
     mota = 1 - (fn + fp + ids) / n_gt
     motp = iou_sum / tp if tp else 0.0
     return dict(TP=tp, FP=fp, FN=fn, IDS=ids, FRAG=frag, n_gt=n_gt, MOTA=mota, MOTP=motp)
