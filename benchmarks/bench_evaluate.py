@@ -41,14 +41,18 @@ SCRIPT_SECONDS_CAR = 57.0  # AB3DMOT's script, KITTI val Car at 3D IoU 0.25, thi
 
 
 def compare_with_reference(loaded, category: str, iou: float, t_load: float,
-                           t_core: float, ours) -> None:
-    """Time the literal script loop on the same records; check it agrees with ours."""
+                           t_core: float, ours, cpu: tuple[float, float]) -> None:
+    """Time the literal script loop on the same records; check it agrees with ours.
+
+    ``cpu`` is our (read + IoU, category core) CPU time: wall time on a shared
+    machine moves with the load, CPU time much less.
+    """
     from tests.evaluate.script_reference import script_evaluate
 
     data = [item.category(category) for item in loaded]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ref = script_evaluate(data, iou)
-    t_ref = time.perf_counter() - t0
+    t_ref, c_ref = time.perf_counter() - t0, time.process_time() - c0
     d = ours.to_dict()
     same = (d["sAMOTA"], d["AMOTA"], d["AMOTP"], d["FP"], d["FN"], d["IDS"]) == (
         ref["sAMOTA"], ref["AMOTA"], ref["AMOTP"], ref["best"]["FP"], ref["best"]["FN"],
@@ -60,6 +64,9 @@ def compare_with_reference(loaded, category: str, iou: float, t_load: float,
     print(f"  ours, read + IoU + sweep + HOTA: {t_ours:.2f} s -> {t_ref / t_ours:.1f}x the loop, "
           f"{SCRIPT_SECONDS_CAR / t_ours:.0f}x the script's {SCRIPT_SECONDS_CAR:.0f} s on real "
           "KITTI val Car")
+    print(f"  CPU time: loop {c_ref:.2f} s; ours core {cpu[1]:.2f} s ({c_ref / cpu[1]:.0f}x), "
+          f"read + IoU + core {sum(cpu):.2f} s ({c_ref / sum(cpu):.1f}x the loop, "
+          f"{SCRIPT_SECONDS_CAR / sum(cpu):.0f}x the script's {SCRIPT_SECONDS_CAR:.0f} s)")
     print(f"  same numbers (sAMOTA, AMOTA, AMOTP, FP, FN, IDS bit for bit): {same}")
 
 
@@ -140,10 +147,16 @@ def real_labels(labels_dir: Path, seed: int) -> None:
         for iou in (0.25, 0.7):
             rows_ = []
             for name, protocol in options:
-                d = evaluate_kitti(root, res, split="all", categories=["Car"], iou_threshold=iou,
-                                   with_hota=False, progress=False,
-                                   protocol=protocol).results[0].to_dict()
-                rows_.append((name, d))
+                t0, c0 = time.perf_counter(), time.process_time()
+                result = evaluate_kitti(root, res, split="all", categories=["Car"],
+                                        iou_threshold=iou, with_hota=False, progress=False,
+                                        protocol=protocol).results[0]
+                if name == "script":
+                    print(f"Car at {iou:g}, script protocol, {result.frames} real frames, "
+                          f"{result.n_gt} counted labels: read + IoU + sweep "
+                          f"{time.perf_counter() - t0:.2f} s wall, "
+                          f"{time.process_time() - c0:.2f} s CPU")
+                rows_.append((name, result.to_dict()))
             print(f"Car, 3D IoU {iou:g} (percent; FP, FN counts):")
             ref = rows_[0][1]
             for name, d in rows_:
@@ -185,19 +198,20 @@ def main() -> None:
               f"{n_gt} object labels ({n_gt / sum(VAL_FRAMES.values()):.1f} a frame) + DontCare, "
               f"{n_trk} result rows (written in {t_gen:.1f} s); protocol {protocol.name}")
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ka.check_result_files(root, results, list(VAL_FRAMES))
         loaded = [ka.load_sequence(root, s, results, metric=args.metric, protocol=protocol)
                   for s in VAL_FRAMES]
-        t_load = time.perf_counter() - t0
+        t_load, c_load = time.perf_counter() - t0, time.process_time() - c0
         print(f"read labels + results, {args.metric} IoU matrices once per frame: {t_load:.2f} s")
-        out, t_core, t_of = [], 0.0, {}
+        out, t_core, t_of, c_of = [], 0.0, {}, {}
         for category in ka.CATEGORIES:
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             data = [item.category(category) for item in loaded]
             out.append(evaluate_sequences(data, category, args.iou, args.metric,
                                           with_hota=not args.no_hota, protocol=protocol))
             t_of[category] = time.perf_counter() - t1
+            c_of[category] = time.process_time() - c1
             t_core += t_of[category]
             levels = len(out[-1].sweep.recalls) if out[-1].sweep else 0
             print(f"  {category:<11} sweep ({levels} levels) + HOTA: {t_of[category]:.2f} s")
@@ -209,7 +223,7 @@ def main() -> None:
         if not args.no_reference and protocol.name == "script":
             cat = args.reference_category
             compare_with_reference(loaded, cat, args.iou, t_load, t_of[cat],
-                                   out[list(ka.CATEGORIES).index(cat)])
+                                   out[list(ka.CATEGORIES).index(cat)], (c_load, c_of[cat]))
 
 
 if __name__ == "__main__":
