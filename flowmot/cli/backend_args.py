@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from flowmot.cli.args import worker_count
+
 
 def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the flags that choose where independent units of work run."""
     from flowmot.backends import BACKENDS
 
-    parser.add_argument("--workers", type=int, default=1,
+    parser.add_argument("--workers", type=worker_count, default=1,
                         help="parallel processes (1): local pool size, or the CPUs of a Ray "
                              "started by this command")
     parser.add_argument("--backend", choices=BACKENDS, default="local",

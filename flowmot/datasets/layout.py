@@ -5,20 +5,29 @@
   (never mix datasets).
 - Each sequence is written under ``<root>/.flowmot/partial/SSSS/`` and, once
   complete, its pieces are renamed into place and
-  ``<root>/.flowmot/complete/SSSS`` is written last. A re-run skips complete
-  sequences and redoes the others (leftover pieces of an interrupted
-  sequence are removed first). A crash or a full disk therefore never leaves
-  a sequence that looks complete.
+  ``<root>/.flowmot/complete/SSSS`` is written last: a JSON manifest of every
+  file the sequence owns with its size. A re-run skips sequences whose
+  manifest still matches the files (present, same sizes) and redoes the
+  others, saying which file was missing or damaged (leftover pieces are
+  removed first). A crash or a full disk therefore never leaves a sequence
+  that looks complete. Sizes, not hashes: a truncated or deleted file is
+  caught without reading gigabytes of scans; a same-size bit flip is not.
+- One run at a time writes a root (``.flowmot/lock``, an ``flock`` held by the
+  parent); pool workers die with the run that started them
+  (:func:`flowmot.backends.die_with_parent`), so a killed run leaves no
+  process writing into the root and a re-run cannot race with leftovers.
 - ``splits/{train,val}.txt`` and ``README`` are written after all sequences.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import math
 import os
 import shutil
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -29,7 +38,8 @@ from flowmot.datasets.export import (
     simulate_sequence,
     split_of,
 )
-from flowmot.errors import FlowMOTError, InputError
+from flowmot.errors import FlowMOTError, FlowMOTWarning, InputError
+from flowmot.io import json_text
 
 MARKER = "flowmot_dataset.json"
 FORMAT = "flowmot-simulate-1"
@@ -68,29 +78,71 @@ def claim_root(root: Path, settings: SimulationSettings) -> None:
         except (OSError, ValueError):
             raise InputError("unreadable dataset marker; delete the folder or pick another --out",
                              marker) from None
-        if found != json.loads(json.dumps(wanted)):
+        if found != json.loads(json_text(wanted)):
             old = found.get("settings", {}) if isinstance(found, dict) else {}
             diffs = [f"{k} {old.get(k)!r} -> {v!r}" for k, v in wanted["settings"].items()
-                     if old.get(k) != json.loads(json.dumps(v))]
+                     if old.get(k) != json.loads(json_text(v))]
             raise InputError("holds a dataset made with other settings ("
                              + ", ".join(diffs or ["format"]) + "); pick another --out", root)
         return
     if root.is_dir() and any(root.iterdir()):
         raise InputError("folder is not empty and is not a flowmot simulate dataset; "
                          "refusing to mix (pick an empty or new --out)", root)
-    root.mkdir(parents=True, exist_ok=True)
-    _write_text(marker, json.dumps(wanted, indent=2, sort_keys=True) + "\n")
+    from flowmot.io import make_output_dir, remove_empty_dirs
+
+    created = make_output_dir(root, "--out")
+    try:
+        _write_text(marker, json_text(wanted, indent=2, sort_keys=True) + "\n")
+    except BaseException:
+        remove_empty_dirs(created)  # no empty --out left by a failed claim
+        raise
 
 
-def is_complete(root: Path, seq: str) -> bool:
-    return (root / STATE / "complete" / seq).is_file()
+def _manifest(root: Path, seq: str, settings: SimulationSettings) -> dict[str, int]:
+    """``{relative path: size}`` of every file the sequence owns, as it is on disk now."""
+    files = {}
+    for piece in sequence_pieces(seq, settings):
+        path = root / piece
+        found = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        for file in found:
+            if file.is_file():
+                files[file.relative_to(root).as_posix()] = file.stat().st_size
+    return files
+
+
+def completion_problem(root: Path, seq: str, settings: SimulationSettings) -> str | None:
+    """None when ``seq`` is complete and its files match the manifest; else what is wrong."""
+    marker = root / STATE / "complete" / seq
+    if not marker.is_file():
+        return "not complete"
+    try:
+        manifest = json.loads(marker.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"its completion record {marker} has no file manifest"
+    for name, size in manifest.items():
+        path = root / name
+        if not path.is_file():
+            return f"{name} is missing"
+        if path.stat().st_size != size:
+            return f"{name} has {path.stat().st_size} bytes, not {size}"
+    extra = set(_manifest(root, seq, settings)) - set(manifest)
+    if extra:
+        return f"{sorted(extra)[0]} is not in its manifest"
+    return None
+
+
+def is_complete(root: Path, seq: str, settings: SimulationSettings | None = None) -> bool:
+    """True when the sequence was finished (and, given ``settings``, its files still match)."""
+    if settings is None:
+        return (root / STATE / "complete" / seq).is_file()
+    return completion_problem(root, seq, settings) is None
 
 
 def run_sequence(root: Path, index: int, settings: SimulationSettings,
                  progress: Callable[[int], None] | None = None) -> str:
     """Simulate one sequence into ``root`` atomically (see module doc); returns its id."""
     seq = sequence_name(index)
-    if is_complete(root, seq):
+    if is_complete(root, seq, settings):
         return seq
     for piece in sequence_pieces(seq, settings):  # leftovers of an interrupted run
         _remove(root / piece)
@@ -103,7 +155,8 @@ def run_sequence(root: Path, index: int, settings: SimulationSettings,
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(partial / piece, target)
         (root / STATE / "complete").mkdir(parents=True, exist_ok=True)
-        _write_text(root / STATE / "complete" / seq, f"complete, episode attempt {attempt}\n")
+        record = {"attempt": attempt, "files": _manifest(root, seq, settings)}
+        _write_text(root / STATE / "complete" / seq, json_text(record, indent=1) + "\n")
     except OSError as error:
         if error.errno == errno.ENOSPC:
             raise FlowMOTError(f"{root}: disk full while writing sequence {seq}; it is left "
@@ -129,7 +182,7 @@ def finish_root(root: Path, settings: SimulationSettings, command: str) -> None:
 
 def readme_text(settings: SimulationSettings, command: str) -> str:
     """The root's README: how it was made and what is where."""
-    cfg = json.dumps(settings.as_dict(), indent=2, sort_keys=True)
+    cfg = json_text(settings.as_dict(), indent=2, sort_keys=True)
     return f"""Simulated LiDAR tracking dataset (flowmot simulate)
 
 Command: {command}
@@ -183,17 +236,48 @@ def simulate_dataset(root: str | os.PathLike[str], settings: SimulationSettings,
     backend = backend or Backend("local", workers)
     _check_settings(settings, backend.workers)
     claim_root(root, settings)
-    todo = [i for i in range(settings.sequences) if not is_complete(root, sequence_name(i))]
-    total = len(todo) * settings.frames
-    with tqdm(total=total, unit="frame", desc="simulate", disable=not show_progress) as bar:
-        if backend.name == "local" and (backend.workers <= 1 or len(todo) <= 1):
-            for index in todo:
-                run_sequence(root, index, settings, bar.update)
-        else:  # progress counts finished sequences
-            run_tasks(_worker, [(str(root), i, settings) for i in todo], backend,
-                      on_done=lambda index, seq: bar.update(settings.frames))
-    finish_root(root, settings, command)
+    with _root_lock(root):
+        todo = []
+        for i in range(settings.sequences):
+            problem = completion_problem(root, sequence_name(i), settings)
+            if problem is not None and problem != "not complete":
+                warnings.warn(f"sequence {sequence_name(i)} was marked complete but {problem}; "
+                              "simulating it again", FlowMOTWarning, stacklevel=2)
+                (root / STATE / "complete" / sequence_name(i)).unlink()
+            if problem is not None:
+                todo.append(i)
+        total = len(todo) * settings.frames
+        with tqdm(total=total, unit="frame", desc="simulate", disable=not show_progress) as bar:
+            if backend.name == "local" and (backend.workers <= 1 or len(todo) <= 1):
+                for index in todo:
+                    run_sequence(root, index, settings, bar.update)
+            else:  # progress counts finished sequences
+                run_tasks(_worker, [(str(root), i, settings) for i in todo], backend,
+                          on_done=lambda index, seq: bar.update(settings.frames))
+        finish_root(root, settings, command)
     return [sequence_name(i) for i in range(settings.sequences)]
+
+
+@contextlib.contextmanager
+def _root_lock(root: Path):
+    """Hold ``<root>/.flowmot/lock`` (``flock``) for the run: a second run on the same root
+    stops with an error instead of mixing its writes with the first's."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        yield
+        return
+    (root / STATE).mkdir(parents=True, exist_ok=True)
+    with open(root / STATE / "lock", "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError("another `flowmot simulate` is writing into this root; wait for "
+                             "it to finish (or stop it) and run again", root) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _worker(root: str, index: int, settings: SimulationSettings) -> str:
