@@ -17,6 +17,7 @@ Modules: :mod:`.iid` (per-frame independent errors), :mod:`.stateful` and :mod:`
 
 from __future__ import annotations
 
+import hashlib
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from flowmot.detector.iid import (
 )
 from flowmot.detector.model import DetectorModel, read_model
 from flowmot.detector.stateful import StatefulDetector
+from flowmot.errors import InputError
 from flowmot.registry import Registry
 
 DEFAULT_DETECTOR = "pointrcnn-kitti"
@@ -53,27 +55,53 @@ for _name in PRESETS:
                        summary=f"i.i.d. per-frame errors ({_name})")
 
 
+PIN = "#sha256="
+
+
 def is_model_file(spec: str) -> bool:
     """Whether a ``--detector`` value names a model JSON file rather than a preset."""
-    return spec.endswith(".json")
+    return spec.partition(PIN)[0].endswith(".json")
+
+
+def pin_model_file(spec: str) -> str:
+    """``model.json`` -> ``model.json#sha256=<digest>`` (presets unchanged).
+
+    ``simulate`` records the pinned value in the dataset's settings, so a re-run after the
+    file changed is refused as "other settings" instead of mixing two models in one root,
+    and a worker that finds another file there fails (:func:`_read_pinned`).
+    """
+    if not is_model_file(spec):
+        return spec
+    path = spec.partition(PIN)[0]
+    read_model(path)  # a bad file fails here, naming the key
+    return f"{path}{PIN}{hashlib.sha256(Path(path).read_bytes()).hexdigest()}"
+
+
+def _read_pinned(spec: str) -> DetectorModel:
+    path, _, digest = spec.partition(PIN)
+    model = read_model(path)
+    if digest and hashlib.sha256(Path(path).read_bytes()).hexdigest() != digest:
+        raise InputError("detector model changed since this dataset was started (sha256 "
+                         f"differs from {digest[:12]}...); restore it or pick another --out",
+                         path)
+    return model
 
 
 def detector_model(spec: str) -> DetectorModel | None:
     """The stateful model a ``--detector`` value stands for (None for i.i.d. presets).
 
     Raises:
-        InputError: unknown preset, or a model file that is missing or invalid.
+        InputError: unknown preset, or a model file that is missing, invalid or changed.
     """
     if is_model_file(spec):
-        return read_model(spec)
+        return _read_pinned(spec)
     entry = DETECTORS.entry(spec)
     return _bundled(spec) if entry.stateful else None
 
 
 def detector_name(spec: str) -> str:
     """The name detections are filed under (``detection/<name>_<Category>_<split>``)."""
-    model = detector_model(spec) if is_model_file(spec) else None
-    return model.name if model is not None else spec
+    return _read_pinned(spec).name if is_model_file(spec) else spec
 
 
 def make_detector(spec: str | DetectorModel, seed: int = 0
@@ -82,7 +110,7 @@ def make_detector(spec: str | DetectorModel, seed: int = 0
     if isinstance(spec, DetectorModel):
         return StatefulDetector(spec, seed)
     if is_model_file(spec):
-        return StatefulDetector(read_model(spec), seed)
+        return StatefulDetector(_read_pinned(spec), seed)
     return DETECTORS.create(spec, seed=seed)
 
 
@@ -101,4 +129,5 @@ __all__ = [
     "detector_name",
     "is_model_file",
     "make_detector",
+    "pin_model_file",
 ]

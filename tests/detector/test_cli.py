@@ -90,3 +90,18 @@ def test_bad_flags(label_root, tmp_path, capsys):
            "label_02")
     _fails(["fit-detector", "--data", str(label_root), "--detections", "x", "--out", "m.txt"],
            capsys, "--out")
+
+
+def test_simulate_accepts_a_model_file_and_files_under_its_name(tmp_path):
+    from flowmot.detector.model import write_model
+
+    from .conftest import model_of, simple_model
+
+    write_model(tmp_path / "mine.json", model_of(simple_model(), name="mine"))
+    argv = ["simulate", "--out", str(tmp_path / "sim"), "--sequences", "1", "--frames", "3",
+            "--lidar", "vlp16", "--detector", str(tmp_path / "mine.json"), "--no-progress"]
+    assert main(argv) == 0
+    path = tmp_path / "sim" / "detection" / "mine_Car_train" / "0000.txt"
+    first = path.read_bytes()
+    assert main([*argv[:2], str(tmp_path / "again"), *argv[3:]]) == 0
+    assert (tmp_path / "again" / "detection" / "mine_Car_train" / "0000.txt").read_bytes() == first

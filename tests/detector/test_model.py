@@ -55,3 +55,17 @@ def test_cli_rejects_a_bad_model_file_in_one_line(tmp_path, capsys):
         assert code == 2 and len(err.splitlines()) == 1
         assert "bad.json" in err and "miss_stickiness" in err
     assert not (tmp_path / "sim").exists()
+
+
+def test_simulate_pins_the_model_file_and_refuses_a_changed_one(tmp_path, capsys):
+    from flowmot.detector import make_detector, pin_model_file
+
+    path = tmp_path / "m.json"
+    write_model(path, model_of(simple_model()))
+    pinned = pin_model_file(str(path))
+    assert pinned.startswith(f"{path}#sha256=")
+    assert pin_model_file("pointrcnn-iid") == "pointrcnn-iid"
+    make_detector(pinned)  # the same file loads
+    write_model(path, model_of(simple_model(z_std=0.2)))
+    with pytest.raises(InputError, match="changed since"):
+        make_detector(pinned)
