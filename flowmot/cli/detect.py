@@ -12,6 +12,7 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from flowmot.cli.args import seed_int
     from flowmot.detector import DEFAULT_DETECTOR
 
     parser.add_argument("--data", required=True, metavar="ROOT",
@@ -24,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="all", help="train, val, all or a split name (all)")
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="folder that receives detection/ (default ROOT)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    parser.add_argument("--seed", type=seed_int, default=0, help="random seed (0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -32,11 +33,13 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.detector import detector_name
     from flowmot.detector.data import replay_root
     from flowmot.errors import InputError
+    from flowmot.io import check_output_dir
 
     name = args.name or detector_name(args.detector)
     if not name or "/" in name or "_" in name:
         raise InputError(f"--name must be non-empty without '/' or '_', got {name!r}")
     out = args.out or args.data
+    check_output_dir(out, "--out")
     sequences = replay_root(args.data, args.detector, name, args.split, out, seed=args.seed,
                             progress=not args.no_progress)
     print(f"wrote detections {name}_<Category>_{args.split} for {len(sequences)} sequences "

@@ -44,8 +44,12 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.detector.data import load_category
     from flowmot.detector.stats import match, statistics
     from flowmot.errors import InputError
-    from flowmot.io import atomic_write_text
+    from flowmot.io import atomic_write_json, check_output_file
 
+    plot = args.plot or (str(Path(args.json).with_suffix(".png")) if args.json else None)
+    for path, flag in ((args.json, "--json"), (plot, "--plot")):
+        if path:
+            check_output_file(path, flag)  # before the work, not after
     other = None
     if args.compare:
         try:
@@ -64,8 +68,7 @@ def run(args: argparse.Namespace) -> int:
                                   compare_name="PointRCNN" if other is None else "compare"),
               end="")
     if args.json:
-        atomic_write_text(args.json, json.dumps(out, indent=1) + "\n")
-    plot = args.plot or (str(Path(args.json).with_suffix(".png")) if args.json else None)
+        atomic_write_json(args.json, out, indent=1)
     if plot:
         report.plot(plot, out, title=f"{args.detections} on {args.data} ({args.split})")
         print(f"wrote {plot}")

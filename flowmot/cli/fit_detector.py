@@ -32,9 +32,11 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.detector.model import model_from_dict, write_model
     from flowmot.detector.stats import match
     from flowmot.errors import InputError
+    from flowmot.io import check_output_file
 
     if not args.out.endswith(".json"):
         raise InputError(f"--out must end in .json, got {args.out!r}")
+    check_output_file(args.out, "--out")
     name = args.name or Path(args.out).stem
     matches = {}
     for category in args.category:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from flowmot.errors import InputError
-from flowmot.io import atomic_write_text
+from flowmot.io import atomic_write_json
 
 FORMAT = "flowmot-detector-1"
 CATEGORIES = ("Car", "Pedestrian", "Cyclist")
@@ -193,4 +193,4 @@ def write_model(path: str | Path, model: DetectorModel) -> None:
         for key, value in params.items():
             params[key] = ([round(v, 6) for v in value] if isinstance(value, list | tuple)
                            else round(value, 6))
-    atomic_write_text(path, json.dumps(data, indent=1) + "\n")
+    atomic_write_json(path, data, indent=1)

@@ -90,6 +90,11 @@ def test_bad_flags(label_root, tmp_path, capsys):
            "label_02")
     _fails(["fit-detector", "--data", str(label_root), "--detections", "x", "--out", "m.txt"],
            capsys, "--out")
+    (tmp_path / "file").write_text("x")
+    _fails(["detector-stats", "--data", str(label_root), "--detections", "x", "--json",
+            str(tmp_path / "file" / "s.json")], capsys, "--json")
+    _fails(["detect", "--data", str(label_root), "--out", str(tmp_path / "file"),
+            "--no-progress"], capsys, "--out")
 
 
 def test_simulate_accepts_a_model_file_and_files_under_its_name(tmp_path):
