@@ -37,8 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed-scale", type=positive_float, default=1.0,
                         help="multiplies traffic target speeds and lane speed limits (1.0)")
     parser.add_argument("--lidar", default="hdl64e", help="lidar_sim preset (hdl64e)")
-    parser.add_argument("--detector", default="pointrcnn-like",
-                        help="simulated detector preset: pointrcnn-like, perfect, noisy")
+    from flowmot.detector import DEFAULT_DETECTOR, DETECTORS
+
+    parser.add_argument("--detector", default=DEFAULT_DETECTOR, metavar="PRESET|FILE",
+                        help=f"simulated detector: a preset ({', '.join(DETECTORS.names())}; "
+                             f"default {DEFAULT_DETECTOR}) or a model JSON from fit-detector")
     parser.add_argument("--seed", type=seed_int, default=0, help="master random seed (0)")
     parser.add_argument("--val-fraction", type=fraction, default=0.5,
                         help="share of sequences in the val split (0.5)")
@@ -55,6 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from flowmot.datasets import SimulationSettings, simulate_dataset
+    from flowmot.detector import pin_model_file
     from flowmot.io import check_output_dir
 
     check_output_dir(args.out, "--out")
@@ -66,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         env_config["parked_density"] = args.parked_density
     settings = SimulationSettings(
         env=args.env, sequences=args.sequences, frames=args.frames, hz=args.hz,
-        speed_scale=args.speed_scale, lidar=args.lidar, detector=args.detector,
+        speed_scale=args.speed_scale, lidar=args.lidar, detector=pin_model_file(args.detector),
         seed=args.seed, val_fraction=args.val_fraction, env_config=env_config,
     )
     command = canonical_command(args)
