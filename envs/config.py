@@ -1,8 +1,9 @@
 """Default configuration of the LiDAR traffic environments.
 
 A configuration is a plain mapping (HighwayEnv style) with units in comments.
-Every environment starts from :data:`DEFAULT_CONFIG`, applies its own
-overrides from :data:`ENV_OVERRIDES`, then the user's mapping. Keys:
+Every environment starts from :data:`DEFAULT_CONFIG`, applies its scenario
+class's ``default_config()`` (``envs.scenarios``, HighwayEnv style), then the
+user's mapping. Keys:
 
 - ``traffic`` is passed to the highway-env environment underneath (its own
   keys: ``vehicles_count``, ``vehicles_density``, ``lanes_count``, ...).
@@ -68,59 +69,57 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "vru_range": 120.0,  # [m] pedestrians/cyclists are placed within this distance of the ego
     "max_range": 120.0,  # [m] objects farther than this from the sensor are not labelled
     "traffic": {},  # passed to the highway-env environment (shallow update)
+    # --- what step() returns (docs/rl.md)
+    "observation": "points",  # "points" | "bev" | "truth" (envs.observation); "tracks": flowmot.rl
+    "cast_scan": None,  # cast the LiDAR every step; None = when the observation needs it
+    # (points, bev); otherwise the scan is cast on demand by labels() and render()
+    "objects_count": 8,  # [] K nearest objects in the truth/tracks rows (plus the ego row)
+    "objects_range": 100.0,  # [m] objects farther than this are absent from the rows
+    "objects_normalize": True,  # rows scaled to [-1, 1] (x, y / objects_range; v / 40 m/s)
+    "bev_range": 40.0,  # [m] half extent of the bev image around the ego
+    "bev_cells": 64,  # [] bev image width and height in cells
 }
 
-# Scenario: highway-env class and our overrides on top of DEFAULT_CONFIG.
-ENV_OVERRIDES: dict[str, dict[str, Any]] = {
-    "highway": {
-        "traffic": {"lanes_count": 4, "vehicles_count": 30, "vehicles_density": 1.4},
-    },
-    "merge": {},
-    "roundabout": {"parked_density": 0.2, "cyclists": 2, "ego_lane_change": False,
-                   "vehicle_types": TOWN_VEHICLE_TYPES},
-    "intersection": {
-        "guard_rails": False,
-        "vehicle_types": TOWN_VEHICLE_TYPES,
-        "crossing_pedestrians": 2,
-        "traffic": {"spawn_probability": 0.6},
-    },
-    "two-way": {"ego_lane_change": False, "cyclists": 4},
+# Overrides of the RL-facing ids (flowmot/<Scenario>Drive-v0): the action drives the
+# ego, highway-env's reward, a crash ends the episode, object rows observed.
+DRIVE_OVERRIDES: dict[str, Any] = {
+    "ego_controller": "action",
+    "observation": "truth",
+    "duration": 20.0,
 }
-
-ENV_CLASSES: dict[str, str] = {
-    "highway": "highway_env.envs.highway_env:HighwayEnv",
-    "merge": "highway_env.envs.merge_env:MergeEnv",
-    "roundabout": "highway_env.envs.roundabout_env:RoundaboutEnv",
-    "intersection": "highway_env.envs.intersection_env:IntersectionEnv",
-    "two-way": "highway_env.envs.two_way_env:TwoWayEnv",
-}
-
-# NPC classes: one IDM subclass per scenario, because intersection-v0 mutates
-# the class attributes of its vehicle type at every reset.
-NPC_CLASSES: dict[str, str] = {
-    "intersection": "envs.traffic.IntersectionIDMVehicle",
-}
-DEFAULT_NPC_CLASS = "envs.traffic.TrafficIDMVehicle"
 
 
 def env_names() -> list[str]:
     """Scenario names accepted by :func:`make_config`."""
-    return list(ENV_CLASSES)
+    from envs.scenarios import SCENARIOS
+
+    return list(SCENARIOS)
 
 
 def make_config(env_name: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Full configuration of scenario ``env_name`` with the user's ``overrides``.
-
-    ``traffic`` is merged one level deep; other keys are replaced.
+    """Full configuration of scenario ``env_name`` (its class's ``default_config()``)
+    with the user's ``overrides``.
 
     Raises:
         InputError: unknown scenario or key, or an unusable value.
     """
-    if env_name not in ENV_CLASSES:
+    from envs.scenarios import SCENARIOS
+
+    if env_name not in SCENARIOS:
         raise InputError(f"unknown env {env_name!r}; valid: {', '.join(env_names())}")
+    return SCENARIOS[env_name].make_config(overrides)
+
+
+def merge_config(*layers: dict[str, Any] | None) -> dict[str, Any]:
+    """:data:`DEFAULT_CONFIG` updated by each layer in turn: ``traffic`` is merged one
+    level deep, other keys are replaced (deep copies). Values are not checked.
+
+    Raises:
+        InputError: a key that is not in :data:`DEFAULT_CONFIG`.
+    """
     config = copy.deepcopy(DEFAULT_CONFIG)
-    for layer in (ENV_OVERRIDES[env_name], overrides or {}):
-        for key, value in layer.items():
+    for layer in layers:
+        for key, value in (layer or {}).items():
             if key not in DEFAULT_CONFIG:
                 raise InputError(
                     f"unknown config key {key!r}; valid: {', '.join(sorted(DEFAULT_CONFIG))}"
@@ -129,8 +128,6 @@ def make_config(env_name: str, overrides: dict[str, Any] | None = None) -> dict[
                 config["traffic"] = {**config["traffic"], **copy.deepcopy(value)}
             else:
                 config[key] = copy.deepcopy(value)
-    config["env"] = env_name
-    validate_config(config)
     return config
 
 
@@ -180,6 +177,20 @@ def validate_config(config: dict[str, Any]) -> None:
             raise InputError(f"{key} must be >= 0, got {config[key]!r}")
     if config["ego_speed"] is not None and not float(config["ego_speed"]) >= 0:
         raise InputError(f"ego_speed must be >= 0 m/s, got {config['ego_speed']!r}")
+    from envs.observation import OBSERVATION_MODES
+
+    if config["observation"] not in OBSERVATION_MODES:
+        raise InputError(f"observation {config['observation']!r}; valid: "
+                         f"{', '.join(OBSERVATION_MODES)} (tracks: flowmot.rl)")
+    for key in ("objects_count", "bev_cells"):
+        value = config[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InputError(f"{key} must be an integer >= 1, got {value!r}")
+    for key in ("objects_range", "bev_range"):
+        if not float(config[key]) > 0:
+            raise InputError(f"{key} must be > 0 m, got {config[key]!r}")
+    if config["cast_scan"] not in (None, True, False):
+        raise InputError(f"cast_scan must be None, True or False, got {config['cast_scan']!r}")
     total = sum(float(t["p"]) for t in config["vehicle_types"].values())
     if not total > 0:
         raise InputError("vehicle_types: probabilities must add up to more than 0")

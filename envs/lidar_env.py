@@ -5,71 +5,61 @@ equal to the frame rate and a simulation frequency that is an integer
 multiple of it (:func:`envs.config.simulation_frequency`). The scan is taken
 at the instant after the step (no rolling shutter).
 
-Observation: ``{"points": (P, 4) float32 padded with zeros, "count": ()
-int64}``, P = the sensor's rays per revolution. Labels travel in ``info``
-(docs/architecture.md, "The gymnasium env's info"):
+The observation is chosen by the config key ``observation``
+(:mod:`envs.observation`: ``points``, ``bev``, ``truth``). ``info`` holds only
+what vector envs can stack: ``ego_pose (4, 4)`` world-from-LiDAR, ``time``,
+``frame``, ``speed``, ``crashed``. The variable-length per-step data (the scan
+with per-point labels, boxes, track ids, flow) comes from the accessor
+:meth:`LidarTrafficEnv.labels` (``env.unwrapped.labels()``;
+``vector_env.call("labels")``), whose keys are those ``info`` had before
+(docs/rl.md, "Migrating"):
 
-- ``info["lidar"]``: ``points (N, 4) float32``, ``instance (N,) int32`` track id
+- ``lidar``: ``points (N, 4) float32``, ``instance (N,) int32`` track id
   or -1, ``ground (N,) bool``, and per point its ``ring``, ``azimuth_index``
   and measured ``range``;
-- ``info["boxes"] (M, 7)`` LiDAR frame, ``info["track_ids"] (M,)``,
-  ``info["categories"]`` (KITTI names), ``info["velocities"] (M, 3)`` (world
-  motion [m/s] in LiDAR axes), ``info["num_points"] (M,)``;
-- ``info["ego_pose"] (4, 4)`` world-from-LiDAR (right-handed world);
-- after a step, ``info["flow"] (N_prev, 3)``: scene flow of the previous
-  scan's points into this scan's frame, from the actual poses, and
-  ``info["flow_valid"]`` (False for points of vehicles that left the road).
+- ``boxes (M, 7)`` LiDAR frame, ``track_ids (M,)``, ``categories`` (KITTI
+  names), ``velocities (M, 3)`` (world motion [m/s] in LiDAR axes),
+  ``num_points (M,)``;
+- ``ego_pose``, ``time``, ``frame``, ``speed``, ``crashed`` as in ``info``;
+- after a step, ``flow (N_prev, 3)``: scene flow of the previous scan's points
+  into this scan's frame, from the actual poses, and ``flow_valid`` (False for
+  points of vehicles that left the road).
 
 Example:
     >>> import gymnasium as gym, envs
     >>> env = gym.make("flowmot/HighwayLidar-v0", config={"lidar": "vlp16"})
     >>> obs, info = env.reset(seed=0)
-    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-    >>> info["flow"].shape[0] == obs["count"]  # doctest: +SKIP
+    >>> obs, reward, terminated, truncated, info = env.step(1)
+    >>> labels = env.unwrapped.labels()  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
-from typing import Any
+import copy
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from highway_env import utils as hw_utils
 
 import lidar_sim
-from envs.config import (
-    DEFAULT_NPC_CLASS,
-    ENV_CLASSES,
-    NPC_CLASSES,
-    make_config,
-    simulation_frequency,
-)
+from envs import observation as obs_modes
+from envs.config import DEFAULT_CONFIG, merge_config, simulation_frequency, validate_config
 from envs.traffic import (
     hw_to_world_xy,
     hw_to_world_yaw,
     make_ego,
     scale_lane_speeds,
     scale_vehicle_speed,
+    traffic_class,
 )
-from envs.world import EGO_TRACK_ID, TrafficWorld
+from envs.world import EGO_TRACK_ID, ObjectTable, TrafficWorld
 from flowmot.boxes import transform_boxes
 from flowmot.errors import InputError
 
 SHAPE_FALLBACK = {"van": "car", "pedestrian": "box", "cyclist": "box"}
-
-
-def _no_observation() -> None:
-    """Stand-in for highway-env's observation, which we never use (it costs ~10 ms a step)."""
-    return None
-
-
-def _zero_reward(action: Any) -> float:
-    return 0.0
-
-
-def _empty_info(obs: Any, action: Any = None) -> dict:
-    return {}
+DEFAULT_NPC_CLASS = "envs.traffic.TrafficIDMVehicle"
 
 
 def _int_if_integral(value: float) -> float | int:
@@ -89,69 +79,116 @@ def lidar_spec_from_config(config: dict[str, Any]) -> lidar_sim.LidarSpec:
     return spec
 
 
+@dataclass
+class _Frame:
+    """One instant: the scene and the sensor pose, the scan once cast, derived labels."""
+
+    index: int
+    scene: Any
+    pose: np.ndarray
+    objects: ObjectTable
+    speed: float
+    crashed: bool
+    scan: Any = None
+    in_range: dict[str, Any] | None = None
+    labels: dict[str, Any] | None = None
+    flow: tuple[np.ndarray, np.ndarray] | None = None
+
+
 class LidarTrafficEnv(gym.Env):
     """highway-env scenario + roadside content + a ray-cast LiDAR (see module doc).
 
+    Abstract: a scenario subclass (:mod:`envs.scenarios`) names the highway-env
+    environment (``traffic_path``) and overrides :meth:`default_config`.
+
     Args:
-        env: scenario name ("highway", "merge", "roundabout", "intersection", "two-way").
-        config: overrides of :data:`envs.config.DEFAULT_CONFIG`.
+        config: overrides of the scenario's :meth:`default_config`.
         render_mode: None or "rgb_array" (bird's-eye view of the scan).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    scenario: ClassVar[str] = ""
+    traffic_path: ClassVar[str] = ""
+    npc_class: ClassVar[str] = DEFAULT_NPC_CLASS
 
-    def __init__(self, env: str = "highway", config: dict[str, Any] | None = None,
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        """The scenario's full default configuration (:data:`envs.config.DEFAULT_CONFIG`
+        with the subclass's overrides)."""
+        return copy.deepcopy(DEFAULT_CONFIG)
+
+    @classmethod
+    def make_config(cls, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        """:meth:`default_config` with ``overrides`` (``traffic`` merged one level deep),
+        checked.
+
+        Raises:
+            InputError: an unknown key or an unusable value.
+        """
+        config = merge_config(cls.default_config(), overrides)
+        config["env"] = cls.scenario
+        validate_config(config)
+        return config
+
+    def __init__(self, config: dict[str, Any] | None = None,
                  render_mode: str | None = None) -> None:
         super().__init__()
+        if not self.scenario:
+            raise TypeError("LidarTrafficEnv is abstract: use a scenario class of envs.scenarios")
         if render_mode not in (None, "rgb_array"):
             raise InputError(f"render_mode {render_mode!r}; valid: None, 'rgb_array'")
         self.render_mode = render_mode
-        self.config = make_config(env, config)
-        self.lidar = lidar_spec_from_config(self.config)
-        if not self.config.get("lidar_noise", True):
+        self.config = self.make_config(config)
+        cfg = self.config
+        self.lidar = lidar_spec_from_config(cfg)
+        if not cfg.get("lidar_noise", True):
             self.lidar = self.lidar.noiseless()
-        frame_rate = float(self.config["frame_rate"])
+        frame_rate = float(cfg["frame_rate"])
         sim_hz, self.substeps = simulation_frequency(frame_rate,
-                                                     float(self.config["min_simulation_frequency"]))
+                                                     float(cfg["min_simulation_frequency"]))
         self.metadata = {**self.metadata, "render_fps": frame_rate}
         self.dt = 1.0 / frame_rate
-        self.max_steps = max(1, int(round(float(self.config["duration"]) * frame_rate)))
+        self.max_steps = max(1, int(round(float(cfg["duration"]) * frame_rate)))
         traffic_config = {
-            **self.config["traffic"],
+            **cfg["traffic"],
             "simulation_frequency": _int_if_integral(sim_hz),  # intersection-v0 needs an int
             "policy_frequency": _int_if_integral(frame_rate),
             "duration": 1e9,  # truncation is ours (an integer step count)
-            "other_vehicles_type": NPC_CLASSES.get(env, DEFAULT_NPC_CLASS),
+            "other_vehicles_type": self.npc_class,
             "offscreen_rendering": True,
         }
-        traffic_cls = hw_utils.class_from_path(ENV_CLASSES[env].replace(":", "."))
-        self.traffic = traffic_cls(config=traffic_config)
-        if self.config["ego_controller"] != "action":
-            # highway-env's rewards and info read attributes of its RL vehicle (speed_index,
-            # target_speeds) that an autopilot ego lacks; with an autopilot, reward is 0.
-            self.traffic._reward = _zero_reward
-            self.traffic._info = _empty_info
+        self.traffic = traffic_class(self.traffic_path)(config=traffic_config)
+        # highway-env's reward and info read attributes of its RL vehicle (speed_index,
+        # target_speeds) that an autopilot ego lacks; with an autopilot, reward is 0.
+        self.traffic.rl_ego = cfg["ego_controller"] == "action"
         self.action_space = self.traffic.action_space
-        n = self.lidar.n_rays
+        self.mode = cfg["observation"]
+        self.eager_scan = (self.mode in ("points", "bev") if cfg["cast_scan"] is None
+                           else bool(cfg["cast_scan"]))
         reach = float(self.lidar.max_range) + 1.0
-        low = np.array([-reach, -reach, -reach, 0.0], dtype=np.float32)
-        high = np.array([reach, reach, reach, 1.0], dtype=np.float32)
-        self.observation_space = spaces.Dict({
-            "points": spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32),
-            "count": spaces.Box(0, n, shape=(), dtype=np.int64),
-        })
+        if self.mode == "points":
+            self.observation_space = obs_modes.points_space(self.lidar.n_rays, reach)
+        elif self.mode == "bev":
+            self.observation_space = obs_modes.bev_space(int(cfg["bev_cells"]))
+        else:
+            self.observation_space = obs_modes.objects_space(int(cfg["objects_count"]))
         self.world: TrafficWorld | None = None
-        self._last: dict[str, Any] = {}
-        self._last_info: dict[str, Any] = {}
+        self._frame: _Frame | None = None
+        self._prev: _Frame | None = None
         self._static_actors: tuple = ()
         self._structures: tuple = ()
+        self._scan_seed = 0
+        self._needs_reset = True
+        self._closed = False
 
     # ----------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode; ``reset(seed=s)`` is bit-for-bit reproducible."""
+        if self._closed:
+            raise gym.error.ClosedEnvironmentError("reset() after close()")
         super().reset(seed=seed)
         cfg = self.config
         self.traffic.reset(seed=int(self.np_random.integers(0, 2**31 - 1)))
-        self.traffic.observation_type.observe = _no_observation
         scale = float(cfg["speed_scale"])
         road = self.traffic.road
         scale_lane_speeds(road, scale)
@@ -170,35 +207,124 @@ class LidarTrafficEnv(gym.Env):
             for p in self.world.parked
         )
         self._structures = self._build_structures(road)
+        if not self.eager_scan:  # scans cast on demand draw their noise from per-frame seeds
+            self._scan_seed = int(self.np_random.integers(0, 2**63 - 1))
         self._steps = 0
-        scene, pose, objects = self._snapshot()
-        scan = self._cast(scene, pose)
-        self._last = {"scene": scene, "pose": pose, "scan": scan, "flow": None}
-        return self._observation(scan), self._info(scan, pose, objects)
+        self._prev = None
+        self._frame = self._snapshot()
+        self._needs_reset = False
+        return self._observation(), self._step_info()
 
     def step(self, action: Any):
-        if self.world is None:
-            raise RuntimeError("call reset() before step()")
+        """Advance one scan; ``action`` is checked against ``action_space`` first.
+
+        Raises:
+            InputError: an action of the wrong type, NaN or out of range.
+            gymnasium.error.ResetNeeded: before ``reset()``, or after the episode ended.
+            gymnasium.error.ClosedEnvironmentError: after ``close()``.
+        """
+        if self._closed:
+            raise gym.error.ClosedEnvironmentError("step() after close()")
+        if self._needs_reset:
+            raise gym.error.ResetNeeded(
+                "step() before reset() or after the episode ended (terminated or truncated): "
+                "call reset()")
+        action = self.check_action(action)
         inner_action = None if self.config["ego_controller"] == "constant" else action
-        _, reward, _, _, _ = self.traffic.step(inner_action)
+        _, reward, hw_terminated, _, _ = self.traffic.step(inner_action)
         for agent in self.world.agents:
             agent.step(self.dt)
         self.world.adopt_vehicles(self.traffic.road.vehicles, self.traffic.vehicle,
                                   on_new=self._on_new_vehicle)
         self._steps += 1
-        prev = self._last
-        scene, pose, objects = self._snapshot()
-        scan = self._cast(scene, pose)
-        flow, valid = lidar_sim.scene_flow(prev["scan"], prev["scene"], scene, prev["pose"], pose,
-                                           return_valid=True)
-        self._last = {"scene": scene, "pose": pose, "scan": scan, "flow": flow,
-                      "prev_scan": prev["scan"], "prev_pose": prev["pose"]}
-        info = self._info(scan, pose, objects)
-        info["flow"] = flow
-        info["flow_valid"] = valid
-        terminated = bool(self.traffic.vehicle.crashed)
+        self._prev = self._frame
+        self._prev.in_range = self._prev.labels = None  # only the scan is needed from now on
+        self._frame = self._snapshot()
+        # an autopilot ego's crash is reported in info only (simulate redraws such episodes)
+        terminated = self.traffic.rl_ego and (bool(hw_terminated) or self._frame.crashed)
         truncated = self._steps >= self.max_steps
-        return self._observation(scan), float(reward), terminated, truncated, info
+        self._needs_reset = terminated or truncated
+        return self._observation(), float(reward), terminated, truncated, self._step_info()
+
+    def check_action(self, action: Any) -> Any:
+        """``action`` as highway-env takes it, after checking it against ``action_space``.
+
+        Raises:
+            InputError: wrong type (a float, None, a string), NaN, or out of range;
+                the message lists the valid actions.
+        """
+        space = self.action_space
+        if isinstance(space, spaces.Discrete):
+            names = getattr(self.traffic.action_type, "actions", None) or {}
+            valid = ", ".join(f"{k} {names[k]}" if k in names else str(k)
+                              for k in range(int(space.start), int(space.start + space.n)))
+            value = action
+            if isinstance(value, np.ndarray) and value.size == 1 \
+                    and np.issubdtype(value.dtype, np.integer):
+                value = value.reshape(-1)[0]
+            if isinstance(value, np.integer):
+                value = int(value)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise InputError(f"action {action!r}: expected an integer action; valid: {valid}")
+            if not space.contains(value):
+                raise InputError(f"action {value} out of range; valid: {valid}")
+            return value
+        try:
+            value = np.asarray(action, dtype=space.dtype)
+        except (TypeError, ValueError):
+            raise InputError(f"action {action!r}: expected an array of shape {space.shape}") \
+                from None
+        if value.shape != space.shape or not np.isfinite(value).all() \
+                or not space.contains(value):
+            raise InputError(f"action {action!r}: expected finite values of shape "
+                             f"{space.shape} in [{space.low.min()}, {space.high.max()}]")
+        return value
+
+    def labels(self, flow: bool = True) -> dict[str, Any]:
+        """The current scan and its labels (keys in the module doc), cast if not cast yet.
+
+        Args:
+            flow: include ``flow`` and ``flow_valid`` after a step (computed on first use).
+
+        Raises:
+            gymnasium.error.ResetNeeded: before ``reset()``.
+        """
+        frame = self._require_frame()
+        if frame.labels is None:
+            scan = self._scan(frame)
+            objects = self._in_range(frame)
+            counts = np.bincount(np.clip(scan.instance, -1, None) + 1,
+                                 minlength=int(frame.objects.track_ids.max(initial=0)) + 2)
+            ids = objects["track_ids"]
+            num_points = counts[ids + 1] if len(ids) else np.zeros(0, dtype=np.int64)
+            frame.labels = {
+                "lidar": {"points": scan.points, "instance": scan.instance,
+                          "ground": scan.ground, "ring": scan.ring,
+                          "azimuth_index": scan.azimuth_index, "range": scan.range},
+                **objects,
+                "num_points": num_points.astype(np.int64),
+                **self._step_info(),
+            }
+        out = dict(frame.labels)
+        if flow and self._prev is not None:
+            out["flow"], out["flow_valid"] = self.scene_flow()
+        return out
+
+    def scene_flow(self) -> tuple[np.ndarray, np.ndarray]:
+        """Flow ``(N_prev, 3)`` of the previous scan's points into this frame and its
+        validity mask, from the actual poses (``lidar_sim.scene_flow``; computed once).
+
+        Raises:
+            gymnasium.error.ResetNeeded: before the first step of an episode.
+        """
+        frame = self._require_frame()
+        if self._prev is None:
+            raise gym.error.ResetNeeded("no scene flow before the first step of an episode")
+        if frame.flow is None:
+            prev = self._prev
+            frame.flow = lidar_sim.scene_flow(self._scan(prev), prev.scene, frame.scene,
+                                              prev.pose, frame.pose, return_valid=True)
+        return frame.flow
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
@@ -206,17 +332,28 @@ class LidarTrafficEnv(gym.Env):
             return None
         from envs.render import render_bev
 
-        last = self._last
-        if not last:
-            raise RuntimeError("call reset() before render()")
-        return render_bev(last["scan"], self._last_info, last.get("prev_scan"), last.get("flow"),
-                          last.get("prev_pose"), self.lidar.max_range)
+        frame = self._require_frame()
+        labels = self.labels()
+        prev = self._prev
+        return render_bev(self._scan(frame), labels, None if prev is None else self._scan(prev),
+                          labels.get("flow"), None if prev is None else prev.pose,
+                          self.lidar.max_range)
 
     def close(self) -> None:
-        self.traffic.close()
+        if not self._closed:
+            self.traffic.close()
+            self._closed = True
+            self._frame = self._prev = None
         super().close()
 
     # ----------------------------------------------------------------- helpers
+    def _require_frame(self) -> _Frame:
+        if self._closed:
+            raise gym.error.ClosedEnvironmentError("the env is closed")
+        if self._frame is None:
+            raise gym.error.ResetNeeded("call reset() first")
+        return self._frame
+
     def _on_new_vehicle(self, vehicle: Any) -> None:
         scale_vehicle_speed(vehicle, float(self.config["speed_scale"]))
 
@@ -249,7 +386,8 @@ class LidarTrafficEnv(gym.Env):
         y = ego_box[1] + offset * np.sin(ego_box[6])
         return lidar_sim.sensor_pose(x, y, ego_box[6], float(height))
 
-    def _snapshot(self):
+    def _snapshot(self) -> _Frame:
+        """The current instant; with an eager scan it is cast now (the seeded stream)."""
         ego = self.traffic.vehicle
         objects = self.world.objects(self.traffic.road.vehicles, ego)
         static_ids = {a.actor_id for a in self._static_actors}
@@ -262,41 +400,59 @@ class LidarTrafficEnv(gym.Env):
         ego_actor = lidar_sim.Actor(EGO_TRACK_ID, "Car", self.world.ego_box_world(ego), "car")
         scene = lidar_sim.Scene(actors=(ego_actor, *moving, *self._static_actors),
                                 ground_z=0.0, structures=self._structures)
-        return scene, self.sensor_pose(), objects
+        frame = _Frame(self._steps, scene, self.sensor_pose(), objects, float(ego.speed),
+                       bool(ego.crashed))
+        if self.eager_scan:
+            frame.scan = self._cast(frame, self.np_random)
+        return frame
 
-    def _cast(self, scene: Any, pose: np.ndarray) -> Any:
-        return lidar_sim.cast_scan(scene, self.lidar, pose, self.np_random,
+    def _scan(self, frame: _Frame) -> Any:
+        """The frame's scan, cast on first use with the frame's own noise seed."""
+        if frame.scan is None:
+            frame.scan = self._cast(frame, np.random.default_rng([self._scan_seed, frame.index]))
+        return frame.scan
+
+    def _cast(self, frame: _Frame, rng: np.random.Generator) -> Any:
+        return lidar_sim.cast_scan(frame.scene, self.lidar, frame.pose, rng,
                                    exclude_ids=(EGO_TRACK_ID,))
 
-    def _observation(self, scan: Any) -> dict[str, np.ndarray]:
-        points = np.zeros((self.lidar.n_rays, 4), dtype=np.float32)
-        n = len(scan.points)
-        points[:n] = scan.points
-        return {"points": points, "count": np.asarray(n, dtype=np.int64)}
+    def _in_range(self, frame: _Frame) -> dict[str, Any]:
+        """Objects within ``max_range``: LiDAR-frame boxes, ids, categories, velocities."""
+        if frame.in_range is None:
+            objects, pose = frame.objects, frame.pose
+            boxes = transform_boxes(objects.boxes_world, np.linalg.inv(pose))
+            keep = np.linalg.norm(boxes[:, :2], axis=1) <= float(self.config["max_range"])
+            frame.in_range = {
+                "boxes": boxes[keep],
+                "track_ids": objects.track_ids[keep],
+                "categories": [c for c, k in zip(objects.categories, keep, strict=True) if k],
+                "velocities": objects.velocities_world[keep] @ pose[:3, :3],
+            }
+        return frame.in_range
 
-    def _info(self, scan: Any, pose: np.ndarray, objects: Any) -> dict[str, Any]:
-        lidar_from_world = np.linalg.inv(pose)
-        boxes = transform_boxes(objects.boxes_world, lidar_from_world)
-        in_range = np.linalg.norm(boxes[:, :2], axis=1) <= float(self.config["max_range"])
-        ids = objects.track_ids[in_range]
-        velocities = objects.velocities_world[in_range] @ pose[:3, :3]
-        counts = np.bincount(np.clip(scan.instance, -1, None) + 1,
-                             minlength=int(objects.track_ids.max(initial=0)) + 2)
-        num_points = counts[ids + 1] if len(ids) else np.zeros(0, dtype=np.int64)
-        info = {
-            "lidar": {"points": scan.points, "instance": scan.instance, "ground": scan.ground,
-                      "ring": scan.ring, "azimuth_index": scan.azimuth_index,
-                      "range": scan.range},
-            "boxes": boxes[in_range],
-            "track_ids": ids,
-            "categories": [c for c, keep in zip(objects.categories, in_range, strict=True) if keep],
-            "velocities": velocities,
-            "num_points": num_points.astype(np.int64),
-            "ego_pose": pose,
-            "time": self._steps * self.dt,
-            "frame": self._steps,
-            "speed": float(self.traffic.vehicle.speed),
-            "crashed": bool(self.traffic.vehicle.crashed),
-        }
-        self._last_info = info
-        return info
+    def ego_velocity_lidar(self) -> np.ndarray:
+        """The ego's world motion [m/s] in the current LiDAR axes, ``(3,)``."""
+        frame = self._require_frame()
+        vx, vy = hw_to_world_xy(self.traffic.vehicle.velocity)
+        return np.array([vx, vy, 0.0]) @ frame.pose[:3, :3]
+
+    def _observation(self) -> Any:
+        frame = self._frame
+        cfg = self.config
+        if self.mode == "points":
+            return obs_modes.padded_points(frame.scan.points, self.lidar.n_rays)
+        if self.mode == "bev":
+            ground_z = -float(cfg["lidar_height"] or self.lidar.mount_height)
+            return obs_modes.bev_image(frame.scan.points, frame.scan.ground, ground_z,
+                                       float(cfg["bev_range"]), int(cfg["bev_cells"]))
+        objects = self._in_range(frame)
+        relative = objects["velocities"] - self.ego_velocity_lidar()
+        return obs_modes.object_rows(objects["boxes"], relative, frame.speed,
+                                     int(cfg["objects_count"]), float(cfg["objects_range"]),
+                                     bool(cfg["objects_normalize"]))
+
+    def _step_info(self) -> dict[str, Any]:
+        """What ``info`` holds: fixed-size entries that vector envs can stack."""
+        frame = self._frame
+        return {"ego_pose": frame.pose, "time": frame.index * self.dt, "frame": frame.index,
+                "speed": frame.speed, "crashed": frame.crashed}

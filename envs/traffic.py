@@ -12,6 +12,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+from highway_env import utils as hw_utils
+from highway_env.envs.common.observation import ObservationType
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -28,6 +31,49 @@ class TrafficIDMVehicle(IDMVehicle):
 
 class IntersectionIDMVehicle(TrafficIDMVehicle):
     """Separate class for intersection-v0, which rewrites its vehicle class's IDM constants."""
+
+
+class NoObservation(ObservationType):
+    """highway-env observation type that observes nothing: ours come from the LiDAR and
+    the object table, and highway-env's Kinematics costs ~10 ms a step."""
+
+    def space(self) -> spaces.Space:
+        return spaces.Box(0.0, 0.0, shape=(0,), dtype=np.float32)
+
+    def observe(self) -> np.ndarray:
+        return np.zeros(0, dtype=np.float32)
+
+
+class TrafficMixin:
+    """Our changes to a highway-env environment, as overrides in a subclass (no method is
+    replaced on an instance): no observation, and highway-env's reward and info only when
+    its RL vehicle drives the ego (``rl_ego``; they read attributes an autopilot lacks)."""
+
+    rl_ego: bool = True
+
+    def define_spaces(self) -> None:
+        super().define_spaces()
+        self.observation_type = NoObservation(self)
+        self.observation_space = self.observation_type.space()
+
+    def _reward(self, action: Any) -> float:
+        return float(super()._reward(action)) if self.rl_ego else 0.0
+
+    def _info(self, obs: Any, action: Any = None) -> dict:
+        return super()._info(obs, action) if self.rl_ego else {}
+
+
+_TRAFFIC_CLASSES: dict[str, type] = {}
+
+
+def traffic_class(path: str) -> type:
+    """Our subclass (:class:`TrafficMixin` first) of the highway-env class at ``path``
+    (``module:Class``), made once per class."""
+    if path not in _TRAFFIC_CLASSES:
+        base = hw_utils.class_from_path(path.replace(":", "."))
+        _TRAFFIC_CLASSES[path] = type(f"Lidar{base.__name__}", (TrafficMixin, base),
+                                      {"__module__": __name__})
+    return _TRAFFIC_CLASSES[path]
 
 
 def hw_to_world_xy(xy_hw: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ frame (x, -y of highway-env; z up; ground at z = 0).
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -75,6 +76,13 @@ class TrafficWorld:
     buildings_world: list[np.ndarray] = field(default_factory=list)
     next_id: int = EGO_TRACK_ID + 1
     _sizes: dict[int, tuple[str, np.ndarray, str]] = field(default_factory=dict)
+    # our own id mapping: nothing is stored on highway-env's objects
+    _ids: weakref.WeakKeyDictionary = field(default_factory=weakref.WeakKeyDictionary)
+    _lane_ids: dict[int, Any] = field(default_factory=dict)
+
+    def track_id(self, vehicle: Any) -> int | None:
+        """The track id given to a highway-env vehicle, None if not adopted yet."""
+        return self._ids.get(vehicle)
 
     # ---------------------------------------------------------------- vehicles
     def adopt_vehicles(self, vehicles: list[Any], ego: Any, on_new: Any = None) -> None:
@@ -82,25 +90,25 @@ class TrafficWorld:
 
         ``on_new(vehicle)`` runs once per new vehicle (speed scaling).
         """
-        if getattr(ego, "flowmot_track_id", None) is None:
-            ego.flowmot_track_id = EGO_TRACK_ID
+        if ego not in self._ids:
+            self._ids[ego] = EGO_TRACK_ID
             size = np.asarray(self.config["vehicle_types"]["Car"]["lwh"], dtype=np.float64)
             self._sizes[EGO_TRACK_ID] = ("Car", size, "car")
             set_vehicle_size(ego, size[0], size[1])
         for vehicle in vehicles:
-            if getattr(vehicle, "flowmot_track_id", None) is not None:
+            if vehicle in self._ids:
                 continue
-            vehicle.flowmot_track_id = self.next_id
+            self._ids[vehicle] = self.next_id
             self.next_id += 1
             category, size, shape = draw_vehicle_type(self.rng, self.config["vehicle_types"])
-            self._sizes[vehicle.flowmot_track_id] = (category, size, shape)
+            self._sizes[self._ids[vehicle]] = (category, size, shape)
             set_vehicle_size(vehicle, size[0], size[1])
             if on_new is not None:
                 on_new(vehicle)
 
     def vehicle_box_world(self, vehicle: Any) -> np.ndarray:
         """World box (7,) of a highway-env vehicle (centre at half its height)."""
-        _, size, _ = self._sizes[vehicle.flowmot_track_id]
+        _, size, _ = self._sizes[self._ids[vehicle]]
         x, y = hw_to_world_xy(vehicle.position)
         yaw = hw_to_world_yaw(vehicle.heading)
         return np.array([x, y, size[2] / 2, size[0], size[1], size[2], yaw])
@@ -112,8 +120,7 @@ class TrafficWorld:
         centre_hw = np.asarray(ego.position, dtype=np.float64)
         radius = min(3000.0, 150.0 + float(cfg["duration"]) * 45.0 * self.speed_scale)
         lanes_by_index = road.network.lanes_dict()
-        for index, lane in lanes_by_index.items():
-            lane._flowmot_index = index
+        self._lane_ids = {id(lane): index for index, lane in lanes_by_index.items()}
         lanes = list(lanes_by_index.values())
         road_poly = roadside.road_polygon(lanes, centre_hw, radius + 50.0)
         taken: list[Any] = []
@@ -251,7 +258,7 @@ class TrafficWorld:
         return None
 
     def _lane_index(self, lane: Any) -> Any:
-        return getattr(lane, "_flowmot_index", None)
+        return self._lane_ids.get(id(lane))
 
     # ---------------------------------------------------------------- objects
     def objects(self, vehicles: list[Any], ego: Any) -> ObjectTable:
@@ -260,8 +267,9 @@ class TrafficWorld:
         for vehicle in vehicles:
             if vehicle is ego:
                 continue
-            category, _, shape = self._sizes[vehicle.flowmot_track_id]
-            ids.append(vehicle.flowmot_track_id)
+            track_id = self._ids[vehicle]
+            category, _, shape = self._sizes[track_id]
+            ids.append(track_id)
             cats.append(category)
             boxes.append(self.vehicle_box_world(vehicle))
             vx, vy = hw_to_world_xy(vehicle.velocity)

@@ -139,14 +139,14 @@ def simulate_sequence(partial_dir: Path, index: int, settings: SimulationSetting
 
 def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSettings, attempt: int,
                       allow_crash: bool, progress: Callable[[int], None]) -> None:
-    from envs.lidar_env import LidarTrafficEnv
+    from envs import make_lidar_env
     from flowmot import kitti
     from flowmot.kitti import layout
 
     seq = sequence_name(index)
     split = split_of(index, settings.val_fraction)
     env_seed, det_seed = sequence_seeds(settings.seed, index, attempt)
-    env = LidarTrafficEnv(settings.env, settings.env_overrides())
+    env = make_lidar_env(settings.env, settings.env_overrides())
     detector = SimulatedDetector(get_preset(settings.detector), seed=det_seed)
     calib = kitti.default_calib()
     lidar = env.lidar
@@ -168,6 +168,7 @@ def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSetting
             if info["crashed"] and not allow_crash:
                 env.close()
                 raise _EgoCrashed
+        info = env.labels()  # the scan and its labels (info keeps only stackable entries)
         scan = info["lidar"]
         points = scan["points"]
         kitti.write_velodyne(layout.velodyne_path(partial_dir, seq, frame), points)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from envs.lidar_env import LidarTrafficEnv
+from envs import make_lidar_env
 from flowmot import kitti
 from flowmot.cli import main
 from flowmot.datasets import SimulationSettings, simulate_dataset
@@ -33,11 +34,12 @@ def dataset(tmp_path_factory) -> Path:
 
 
 def _env_infos(index: int) -> list[dict]:
-    env = LidarTrafficEnv(SETTINGS.env, SETTINGS.env_overrides())
-    _, info = env.reset(seed=sequence_seeds(SETTINGS.seed, index)[0])
-    infos = [info]
+    env = make_lidar_env(SETTINGS.env, SETTINGS.env_overrides())
+    env.reset(seed=sequence_seeds(SETTINGS.seed, index)[0])
+    infos = [env.labels()]
     for _ in range(SETTINGS.frames - 1):
-        infos.append(env.step(1)[4])
+        env.step(1)
+        infos.append(env.labels())
     return infos
 
 
