@@ -36,6 +36,7 @@ Example:
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -59,6 +60,8 @@ from flowmot.boxes import transform_boxes
 from flowmot.errors import InputError
 
 SHAPE_FALLBACK = {"van": "car", "pedestrian": "box", "cyclist": "box"}
+PER_POINT_FIELDS = ("points", "instance", "ground", "ring", "azimuth_index", "range",
+                    "time_offset", "deskewed")
 DEFAULT_NPC_CLASS = "envs.traffic.TrafficIDMVehicle"
 
 
@@ -310,9 +313,13 @@ class LidarTrafficEnv(gym.Env):
             out["flow"], out["flow_valid"] = self.scene_flow()
         return out
 
-    def scene_flow(self) -> tuple[np.ndarray, np.ndarray]:
+    def scene_flow(self, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Flow ``(N_prev, 3)`` of the previous scan's points into this frame and its
         validity mask, from the actual poses (``lidar_sim.scene_flow``; computed once).
+
+        Args:
+            mask: ``(N_prev,)`` bool: the flow of these points only (not cached; the
+                cost scales with their number).
 
         Raises:
             gymnasium.error.ResetNeeded: before the first step of an episode.
@@ -320,8 +327,15 @@ class LidarTrafficEnv(gym.Env):
         frame = self._require_frame()
         if self._prev is None:
             raise gym.error.ResetNeeded("no scene flow before the first step of an episode")
+        prev = self._prev
+        if mask is not None:
+            scan = self._scan(prev)
+            subset = dataclasses.replace(scan, **{
+                name: getattr(scan, name)[mask] for name in PER_POINT_FIELDS
+                if getattr(scan, name) is not None})
+            return lidar_sim.scene_flow(subset, prev.scene, frame.scene, prev.pose, frame.pose,
+                                        return_valid=True)
         if frame.flow is None:
-            prev = self._prev
             frame.flow = lidar_sim.scene_flow(self._scan(prev), prev.scene, frame.scene,
                                               prev.pose, frame.pose, return_valid=True)
         return frame.flow

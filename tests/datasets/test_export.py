@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envs.lidar_env import LidarTrafficEnv
 from envs import make_lidar_env
+from envs.lidar_env import LidarTrafficEnv
 from flowmot import kitti
 from flowmot.cli import main
 from flowmot.datasets import SimulationSettings, simulate_dataset

@@ -15,11 +15,13 @@ from envs import roadside
 
 def _digest(env_id: str, seed: int, steps: int = 4, config: dict | None = None) -> str:
     env = gym.make(env_id, config={"lidar": "vlp16", **(config or {})})
-    _, info = env.reset(seed=seed)
+    env.reset(seed=seed)
+    info = env.unwrapped.labels()
     h = hashlib.sha256()
     for i in range(steps + 1):
         if i:
-            _, _, _, _, info = env.step(1)
+            env.step(1)
+            info = env.unwrapped.labels()
             h.update(info["flow"].tobytes())
         for key in ("points", "instance", "ground"):
             h.update(np.ascontiguousarray(info["lidar"][key]).tobytes())
@@ -37,24 +39,28 @@ def test_reset_seed_is_bit_for_bit_reproducible(env_id):
 
 def test_reset_seed_reproducible_within_one_env():
     env = gym.make("flowmot/TwoWayLidar-v0", config={"lidar": "vlp16"})
-    _, a = env.reset(seed=3)
+    env.reset(seed=3)
+    a = env.unwrapped.labels()
     env.step(1)
-    _, b = env.reset(seed=3)
+    env.reset(seed=3)
+    b = env.unwrapped.labels()
     np.testing.assert_array_equal(a["lidar"]["points"], b["lidar"]["points"])
     np.testing.assert_array_equal(a["boxes"], b["boxes"])
 
 
 def test_track_ids_are_stable_and_parked_cars_static():
     env = gym.make("flowmot/HighwayLidar-v0", config={"lidar": "vlp16", "parked_density": 0.6})
-    _, info0 = env.reset(seed=1)
+    env.reset(seed=1)
+    info0 = env.unwrapped.labels()
     u = env.unwrapped
-    vehicles = {v.flowmot_track_id: v for v in u.traffic.road.vehicles}
+    vehicles = {u.world.track_id(v): v for v in u.traffic.road.vehicles}
     parked = {p.track_id: p.box_world.copy() for p in u.world.parked}
     assert len(parked) > 10
     for _ in range(5):
-        _, _, _, _, info = env.step(1)
+        env.step(1)
+        info = env.unwrapped.labels()
     for v in u.traffic.road.vehicles:
-        assert vehicles[v.flowmot_track_id] is v  # same object, same id
+        assert vehicles[u.world.track_id(v)] is v  # same object, same id
     for p in u.world.parked:
         np.testing.assert_array_equal(p.box_world, parked[p.track_id])
     ids = info["track_ids"]
@@ -93,7 +99,8 @@ def test_guard_rails_are_unlabelled_non_ground_points():
     env = gym.make("flowmot/HighwayLidar-v0",
                    config={"lidar": "vlp16", "parked_vehicles": False, "lidar_noise": False,
                            "buildings": False})
-    _, info = env.reset(seed=0)
+    env.reset(seed=0)
+    info = env.unwrapped.labels()
     scan = info["lidar"]
     rail = (scan["instance"] == -1) & ~scan["ground"]
     assert rail.sum() > 50
@@ -114,7 +121,8 @@ def test_speed_scale_and_ego_speed():
     npc_fast = [v.target_speed for v in fast.unwrapped.traffic.road.vehicles[1:]]
     assert np.mean(npc_fast) == pytest.approx(4 * np.mean(npc_slow), rel=0.2)
     for _ in range(10):
-        _, _, _, _, info = fast.step(1)
+        fast.step(1)
+        info = fast.unwrapped.labels()
     assert info["speed"] > 45.0  # above highway-env's own 40 m/s cap
 
 
@@ -131,12 +139,14 @@ def test_render_rgb_array_draws_the_scene():
 
 def test_buildings_return_tall_unlabelled_points():
     env = gym.make("flowmot/TwoWayLidar-v0", config={"lidar": "vlp16", "guard_rails": False})
-    _, info = env.reset(seed=0)
+    env.reset(seed=0)
+    info = env.unwrapped.labels()
     scan = info["lidar"]
     walls = (scan["instance"] == -1) & ~scan["ground"]
     assert (scan["points"][walls, 2] + 1.73 > 2.0).sum() > 100  # above any rail or car roof
     off = gym.make("flowmot/TwoWayLidar-v0",
                    config={"lidar": "vlp16", "guard_rails": False, "buildings": False})
-    _, info = off.reset(seed=0)
+    off.reset(seed=0)
+    info = off.unwrapped.labels()
     scan = info["lidar"]
     assert not ((scan["instance"] == -1) & ~scan["ground"]).any()

@@ -55,9 +55,10 @@ def test_flow_lands_on_the_same_surface(env_id, steps):
     u = env.unwrapped
     for _ in range(steps):
         env.step(1)
-    prev_scan = u._last["scan"]
-    _, _, _, _, info = env.step(1)
-    flow, scene_next, pose_next = info["flow"], u._last["scene"], info["ego_pose"]
+    prev_scan = u._frame.scan
+    env.step(1)
+    info = env.unwrapped.labels()
+    flow, scene_next, pose_next = info["flow"], u._frame.scene, info["ego_pose"]
     assert flow.shape == (len(prev_scan.points), 3) and flow.dtype == np.float32
     moved = prev_scan.points[:, :3].astype(np.float64) + flow
     lidar_from_world = np.linalg.inv(pose_next)
@@ -77,14 +78,16 @@ def test_flow_lands_on_the_same_surface(env_id, steps):
     assert max(speeds) > 0.5  # something really moved in the LiDAR frame
     # static world points move by the inverse ego motion only
     static = (prev_scan.instance == -1)
-    rigid = lidar_from_world @ u._last["prev_pose"]
+    rigid = lidar_from_world @ u._prev.pose
     expected = prev_scan.points[static, :3] @ rigid[:3, :3].T + rigid[:3, 3]
     np.testing.assert_allclose(moved[static], expected, atol=1e-4)
 
 
 def test_flow_absent_after_reset_and_valid_mask():
     env = gym.make("flowmot/IntersectionLidar-v0", config={"lidar": "vlp16"})
-    _, info = env.reset(seed=0)
+    env.reset(seed=0)
+    info = env.unwrapped.labels()
     assert "flow" not in info
-    _, _, _, _, info = env.step(1)
+    env.step(1)
+    info = env.unwrapped.labels()
     assert info["flow_valid"].dtype == bool and info["flow_valid"].shape == info["flow"].shape[:1]

@@ -40,8 +40,8 @@ def _place(u, lane_id: int, ahead: float, speed: float, heading: float = 0.0) ->
     return other
 
 
-def _box_of(info, vehicle):
-    index = np.flatnonzero(info["track_ids"] == vehicle.flowmot_track_id)
+def _box_of(info, vehicle, u):
+    index = np.flatnonzero(info["track_ids"] == u.world.track_id(vehicle))
     assert len(index) == 1
     return info["boxes"][index[0]]
 
@@ -58,16 +58,17 @@ def test_car_ahead_at_known_relative_speed():
     ego_speed = float(ego.speed)
     other = _place(u, lane_id=1, ahead=20.0, speed=ego_speed + 3.0)
     for _ in range(10):  # 1 s at 10 Hz
-        _, _, _, _, info = env.step(1)
-    box = _box_of(info, other)
+        env.step(1)
+        info = env.unwrapped.labels()
+    box = _box_of(info, other, u)
     np.testing.assert_allclose(box[:2], [20.0 + 3.0, 0.0], atol=1e-6)
     assert box[6] == pytest.approx(0.0, abs=1e-9)
     assert box[2] - box[5] / 2 == pytest.approx(-u.lidar.mount_height)  # stands on the ground
     # relative to the ego: (3 m/s forward) seen as world motion in LiDAR axes
-    np.testing.assert_allclose(info["velocities"][info["track_ids"] == other.flowmot_track_id],
+    np.testing.assert_allclose(info["velocities"][info["track_ids"] == u.world.track_id(other)],
                                [[ego_speed + 3.0, 0.0, 0.0]], atol=1e-9)
     # the scan agrees: the car's points lie in its box, behind its front face
-    pts = info["lidar"]["points"][info["lidar"]["instance"] == other.flowmot_track_id]
+    pts = info["lidar"]["points"][info["lidar"]["instance"] == u.world.track_id(other)]
     assert len(pts) > 20
     grown = box + np.array([0, 0, 0, 1e-3, 1e-3, 1e-3, 0])  # float32 points on the faces
     assert (points_in_boxes(pts[:, :3], grown[None]) == 0).all()
@@ -77,25 +78,28 @@ def test_car_ahead_at_known_relative_speed():
 def test_vehicle_in_the_left_lane_has_positive_y():
     env, u = _quiet_env()
     left = _place(u, lane_id=0, ahead=10.0, speed=float(u.traffic.vehicle.speed))
-    _, _, _, _, info = env.step(1)
-    box = _box_of(info, left)
+    env.step(1)
+    info = env.unwrapped.labels()
+    box = _box_of(info, left, u)
     assert box[1] == pytest.approx(4.0, abs=1e-6)  # lanes are 4 m apart
-    pts = info["lidar"]["points"][info["lidar"]["instance"] == left.flowmot_track_id]
+    pts = info["lidar"]["points"][info["lidar"]["instance"] == u.world.track_id(left)]
     assert len(pts) > 10 and (pts[:, 1] > 2.0).all()
 
 
 def test_vehicle_in_the_right_lane_has_negative_y_and_right_turn_negative_yaw():
     env, u = _quiet_env()
     right = _place(u, lane_id=2, ahead=15.0, speed=float(u.traffic.vehicle.speed), heading=0.2)
-    _, _, _, _, info = env.step(1)
-    box = _box_of(info, right)
+    env.step(1)
+    info = env.unwrapped.labels()
+    box = _box_of(info, right, u)
     assert box[1] < -3.0
     assert box[6] == pytest.approx(-0.2, abs=1e-9)  # clockwise in highway-env = right turn
 
 
 def test_ego_pose_is_right_handed_and_follows_the_ego():
     env, u = _quiet_env()
-    _, _, _, _, info = env.step(1)
+    env.step(1)
+    info = env.unwrapped.labels()
     pose = info["ego_pose"]
     assert np.linalg.det(pose[:3, :3]) == pytest.approx(1.0)
     ego = u.traffic.vehicle
@@ -105,7 +109,8 @@ def test_ego_pose_is_right_handed_and_follows_the_ego():
 
 def test_lidar_frame_boxes_are_world_boxes_seen_from_the_sensor():
     env = gym.make("flowmot/MergeLidar-v0", config={"lidar": "vlp16"})
-    _, info = env.reset(seed=2)
+    env.reset(seed=2)
+    info = env.unwrapped.labels()
     u = env.unwrapped
     objects = u.world.objects(u.traffic.road.vehicles, u.traffic.vehicle)
     pose = info["ego_pose"]

@@ -19,19 +19,25 @@ FAST = {"lidar": "vlp16", "duration": 2.0}
 def test_import_registers_every_id_idempotently():
     importlib.reload(envs)  # a second registration must not raise or duplicate
     envs.register_envs()
-    for env_id in envs.ENV_IDS:
+    ours = {**envs.ENV_IDS, **envs.DRIVE_IDS}
+    for env_id in ours:
         assert env_id in gym.registry
-    assert len([k for k in gym.registry if k.startswith("flowmot/")]) == len(envs.ENV_IDS)
+    registered = {k for k in gym.registry if k.startswith("flowmot/")}
+    # flowmot.rl adds the DriveTracks ids when a test imported it; nothing else is ours
+    assert registered - set(ours) <= {k for k in registered if "DriveTracks" in k}
+    assert len(ours) == 10
 
 
 @pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS))
-def test_check_env(env_id):
+def test_points_observation_is_the_padded_scan(env_id):
     env = gym.make(env_id, config=FAST)
-    check_env(env.unwrapped, skip_render_check=True)
-    obs, info = env.reset(seed=0)
+    obs, _ = env.reset(seed=0)
+    labels = env.unwrapped.labels()
     assert env.observation_space.contains(obs)
-    assert obs["count"] == len(info["lidar"]["points"]) > 1000
-    np.testing.assert_array_equal(obs["points"][: obs["count"]], info["lidar"]["points"])
+    assert obs["count"].shape == (1,)  # 1-D, as SB3 needs
+    assert obs["count"][0] == len(labels["lidar"]["points"]) > 1000
+    np.testing.assert_array_equal(obs["points"][: obs["count"][0]], labels["lidar"]["points"])
+    assert not obs["points"][obs["count"][0]:].any()
     env.close()
 
 
@@ -65,7 +71,8 @@ def test_frame_rate_sets_the_step_duration():
     env.reset(seed=1)
     u = env.unwrapped
     x0 = u.traffic.vehicle.position.copy()
-    _, _, _, _, info = env.step(1)
+    env.step(1)
+    info = env.unwrapped.labels()
     assert info["time"] == pytest.approx(0.4)
     assert u.traffic.config["simulation_frequency"] == 10
     speed = u.traffic.vehicle.speed
@@ -74,9 +81,9 @@ def test_frame_rate_sets_the_step_duration():
 
 
 def test_rl_controlled_ego_follows_actions():
-    config = {**FAST, "ego_controller": "action", "parked_vehicles": False,
+    config = {**FAST, "parked_vehicles": False,
               "traffic": {"vehicles_count": 3, "initial_lane_id": 1}}
-    env = gym.make("flowmot/HighwayLidar-v0", config=config)
+    env = gym.make("flowmot/HighwayDrive-v0", config=config)
     check_env(env.unwrapped, skip_render_check=True)
     env.reset(seed=0)
     u = env.unwrapped

@@ -1,0 +1,198 @@
+"""Perception in the loop: the ``tracks`` observation mode for the RL envs (docs/rl.md).
+
+:class:`TracksObservation` wraps an ``envs`` Drive env (``truth`` rows) and
+replaces its observation by the same rows built from a tracker instead of the
+ground truth: each step the scan and labels of the env
+(:meth:`envs.lidar_env.LidarTrafficEnv.labels`) go through the simulated
+detector (:class:`flowmot.detect.SimulatedDetector`), the tracker
+(:func:`flowmot.track.make_tracker`: FlowMOT by default, AB3DMOT selectable)
+is stepped one frame with this scan's non-ground points and a scene flow, and
+the K nearest tracklets fill the rows: position and heading from the
+tracklet's box, velocity from the tracklet's motion between its outputs.
+The same policy can therefore be trained and evaluated on ``truth`` and on
+``tracks``.
+
+Importing this module registers ``flowmot/<Scenario>DriveTracks-v0`` (idempotently).
+
+Example:
+    >>> import gymnasium as gym, flowmot.rl
+    >>> env = gym.make("flowmot/HighwayDriveTracks-v0", tracker="ab3dmot")
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.registration import register, registry
+
+from envs import DRIVE_SCENARIO_IDS, make_lidar_env
+from envs.observation import object_rows
+from flowmot.detect import SimulatedDetector
+from flowmot.errors import InputError
+from flowmot.flow.estimators import ESTIMATORS, make_estimator
+from flowmot.track import BoxOracleFlow, FrameDetections, ego_motion, make_tracker
+
+TRACKERS = ("flowmot", "ab3dmot")
+BOX_ORACLE = "box-oracle"  # flow built per frame pair from the ground-truth boxes (fast)
+TRACKS_IDS: dict[str, str] = {
+    env_id.replace("Drive-v0", "DriveTracks-v0"): scenario
+    for scenario, env_id in DRIVE_SCENARIO_IDS.items()
+}
+
+
+def flow_sources() -> tuple[str, ...]:
+    """Valid ``flow`` names: ``box-oracle`` and every registered flow estimator; estimators
+    that need the true flow (``oracle``) get the env's exact scene flow."""
+    return (BOX_ORACLE, *ESTIMATORS.names())
+
+
+class TracksObservation(gym.Wrapper):
+    """The ``tracks`` observation over an env whose observation is ``truth`` rows.
+
+    Args:
+        env: an ``envs`` env with ``observation="truth"`` (e.g. ``flowmot/HighwayDrive-v0``).
+        tracker: ``flowmot`` or ``ab3dmot``.
+        flow: see :func:`flow_sources`; only FlowMOT uses it.
+        detector: a :mod:`flowmot.detect` preset name.
+        roi_margin: the tracker gets only the non-ground points within this many metres
+            of a detection of this frame or a tracklet of the last (its regions of
+            interest; points elsewhere cannot move a tracklet), which keeps a step cheap.
+
+    Raises:
+        InputError: an unknown tracker, flow source or detector, or an env not in
+            ``truth`` mode.
+    """
+
+    def __init__(self, env: gym.Env, tracker: str = "flowmot", flow: str = BOX_ORACLE,
+                 detector: str = "pointrcnn-like", roi_margin: float = 2.0) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        if getattr(base, "mode", None) != "truth":
+            raise InputError("the tracks observation wraps an env with observation='truth'")
+        if tracker not in TRACKERS:
+            raise InputError(f"unknown tracker {tracker!r}; valid: {', '.join(TRACKERS)}")
+        if flow not in flow_sources():
+            raise InputError(f"unknown flow {flow!r}; valid: {', '.join(flow_sources())}")
+        self.tracker_name, self.flow_name, self.detector_name = tracker, flow, detector
+        self.detector = SimulatedDetector(detector)  # checks the name; reseeded at reset
+        needs_truth = flow != BOX_ORACLE and ESTIMATORS.entry(flow).needs_truth
+        estimator = None if flow == BOX_ORACLE or needs_truth else make_estimator(flow)
+        self._flow_from_env = needs_truth
+        self.tracker = make_tracker(tracker, estimator)
+        cfg = base.config
+        self.count = int(cfg["objects_count"])
+        self.max_range = float(cfg["objects_range"])
+        self.normalize = bool(cfg["objects_normalize"])
+        self.roi_margin = float(roi_margin)
+        self.dt = float(base.dt)
+        self._seeds = np.random.default_rng()
+        self._prev: dict[str, Any] | None = None
+        self._centres: dict[int, tuple[int, np.ndarray]] = {}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        _, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self._seeds = np.random.default_rng(seed)
+        self.detector = SimulatedDetector(self.detector_name,
+                                          seed=int(self._seeds.integers(0, 2**31 - 1)))
+        self.tracker.reset()
+        self._prev = None
+        self._centres = {}
+        self._last_boxes = np.zeros((0, 7))
+        return self._perceive(info), info
+
+    def step(self, action: Any):
+        _, reward, terminated, truncated, info = self.env.step(action)
+        return self._perceive(info), reward, terminated, truncated, info
+
+    def _perceive(self, info: dict[str, Any]) -> np.ndarray:
+        """Detect, track one frame, and build the rows of the K nearest tracklets."""
+        base = self.env.unwrapped
+        labels = base.labels(flow=False)
+        scan = labels["lidar"]
+        ground_z = -float(base.config["lidar_height"] or base.lidar.mount_height)
+        dets = self.detector.detect(labels["boxes"], labels["categories"], labels["num_points"],
+                                    labels["track_ids"], scan["points"], scan["instance"],
+                                    scan["ground"], ground_z=ground_z)
+        detections = FrameDetections.from_boxes(dets.boxes, dets.scores, dets.categories)
+        rois = np.concatenate([detections.boxes_lidar, self._last_boxes])
+        keep = ~scan["ground"]
+        keep[keep] = near_boxes(scan["points"][keep], rois, self.roi_margin)
+        points = scan["points"][keep, :3].astype(np.float64)
+        flow = None
+        if self.tracker_name == "flowmot" and self._prev is not None:
+            if self.flow_name == BOX_ORACLE:
+                prev = self._prev
+                seen = prev["num_points"] > 0  # a box without points owns none of them
+                oracle = BoxOracleFlow(prev["boxes"][seen], prev["track_ids"][seen],
+                                       labels["boxes"], labels["track_ids"],
+                                       ego_motion(prev["pose"], info["ego_pose"]))
+                flow = oracle.estimate(prev["points"], points)
+            elif self._flow_from_env:
+                flow = base.scene_flow(mask=self._prev["keep"])[0]
+        tracklets = self.tracker.update(detections, points=points, flow=flow)
+        self._prev = {"boxes": labels["boxes"], "track_ids": labels["track_ids"],
+                      "num_points": labels["num_points"], "pose": info["ego_pose"],
+                      "points": points, "keep": keep}
+        self._last_boxes = tracklets.boxes_lidar
+        frame = int(info["frame"])
+        velocities = np.zeros((len(tracklets), 2))
+        centres: dict[int, tuple[int, np.ndarray]] = {}
+        for k, (tid, box) in enumerate(zip(tracklets.track_ids, tracklets.boxes_lidar,
+                                           strict=True)):
+            last = self._centres.get(int(tid))
+            if last is not None and frame > last[0]:
+                velocities[k] = (box[:2] - last[1]) / ((frame - last[0]) * self.dt)
+            centres[int(tid)] = (frame, box[:2].copy())
+        self._centres = centres
+        return object_rows(tracklets.boxes_lidar, velocities, float(info["speed"]), self.count,
+                           self.max_range, self.normalize)
+
+
+def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float,
+               cell: float = 1.0) -> np.ndarray:
+    """Mask of the points whose x, y lie within ``margin`` of a box's circumscribed circle,
+    by rasterising the circles on a ``cell``-metre grid (conservative by up to one cell)."""
+    mask = np.zeros(len(points), dtype=bool)
+    if len(boxes) == 0 or len(points) == 0:
+        return mask
+    xy = np.asarray(points, dtype=np.float64)[:, :2]
+    origin = xy.min(axis=0) - cell
+    shape = np.floor((xy.max(axis=0) - origin) / cell).astype(np.int64) + 2
+    grid = np.zeros(shape, dtype=bool)
+    radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + margin + cell
+    for (cx, cy), r in zip(boxes[:, :2], radius, strict=True):
+        i0, j0 = np.floor((np.array([cx, cy]) - r - origin) / cell).astype(np.int64)
+        i1, j1 = np.floor((np.array([cx, cy]) + r - origin) / cell).astype(np.int64) + 1
+        i0, j0, i1, j1 = max(i0, 0), max(j0, 0), min(i1, shape[0]), min(j1, shape[1])
+        if i0 >= i1 or j0 >= j1:
+            continue
+        ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
+        centre_x = origin[0] + (ii + 0.5) * cell
+        centre_y = origin[1] + (jj + 0.5) * cell
+        grid[ii, jj] |= np.hypot(centre_x - cx, centre_y - cy) <= r
+    cells = np.floor((xy - origin) / cell).astype(np.int64)
+    return grid[cells[:, 0], cells[:, 1]]
+
+
+def make_tracks_env(scenario: str = "highway", config: dict[str, Any] | None = None,
+                    tracker: str = "flowmot", flow: str = BOX_ORACLE,
+                    detector: str = "pointrcnn-like",
+                    render_mode: str | None = None) -> TracksObservation:
+    """A Drive env of ``scenario`` observed through a tracker (the registered entry point)."""
+    env = make_lidar_env(scenario, {**(config or {}), "observation": "truth"}, render_mode,
+                         drive=True)
+    return TracksObservation(env, tracker=tracker, flow=flow, detector=detector)
+
+
+def register_tracks_envs() -> None:
+    """Register every id of :data:`TRACKS_IDS` not registered yet."""
+    for env_id, scenario in TRACKS_IDS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point="flowmot.rl:make_tracks_env",
+                     kwargs={"scenario": scenario}, disable_env_checker=True)
+
+
+register_tracks_envs()
