@@ -51,7 +51,6 @@ def test_reset_seed_reproducible_within_one_env():
 def test_track_ids_are_stable_and_parked_cars_static():
     env = gym.make("flowmot/HighwayLidar-v0", config={"lidar": "vlp16", "parked_density": 0.6})
     env.reset(seed=1)
-    info0 = env.unwrapped.labels()
     u = env.unwrapped
     vehicles = {u.world.track_id(v): v for v in u.traffic.road.vehicles}
     parked = {p.track_id: p.box_world.copy() for p in u.world.parked}

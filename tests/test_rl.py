@@ -1,0 +1,147 @@
+"""flowmot.rl: the tracks observation mode, the checkers on every registered id, and SB3
+PPO on every observation mode (tiny budgets)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from highway_env.vehicle.kinematics import Vehicle
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import envs
+import flowmot.rl as rl
+from envs import make_lidar_env
+from flowmot.errors import InputError
+
+FAST = {"lidar": "vlp16", "duration": 2.0}
+QUIET = {
+    "lidar": "hdl64e", "lidar_noise": False, "ego_controller": "constant",
+    "parked_vehicles": False, "guard_rails": False, "buildings": False, "pedestrians": 0,
+    "cyclists": 0, "crossing_pedestrians": 0,
+    "traffic": {"vehicles_count": 1, "initial_lane_id": 1},
+    "objects_normalize": False, "observation": "truth",
+}  # fmt: skip
+
+
+def test_tracks_ids_are_registered_idempotently():
+    rl.register_tracks_envs()
+    for env_id in rl.TRACKS_IDS:
+        assert gym.spec(env_id).entry_point == "flowmot.rl:make_tracks_env"
+    every = {k for k in gym.registry if k.startswith("flowmot/")}
+    assert every == {*envs.ENV_IDS, *envs.DRIVE_IDS, *rl.TRACKS_IDS}
+
+
+@pytest.mark.parametrize("env_id", sorted(rl.TRACKS_IDS))
+def test_checkers_pass_on_every_tracks_id(env_id):
+    env = gym.make(env_id, config=FAST)
+    gym_check_env(_inner(env), skip_render_check=True)
+    sb3_check_env(_inner(env), warn=True)
+
+
+def _inner(env):
+    """The TracksObservation under gym.make's wrappers."""
+    while not isinstance(env, rl.TracksObservation):
+        env = env.env
+    return env
+
+
+@pytest.mark.parametrize("tracker, flow", [("ab3dmot", "box-oracle"), ("flowmot", "oracle"),
+                                           ("flowmot", "nn")])
+def test_tracker_and_flow_are_selectable(tracker, flow):
+    env = gym.make("flowmot/TwoWayDriveTracks-v0", config=FAST, tracker=tracker, flow=flow)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(1)
+    assert env.observation_space.contains(obs)
+    inner = _inner(env)
+    assert inner.tracker_name == tracker and inner.flow_name == flow
+
+
+@pytest.mark.parametrize("kwargs, message", [({"tracker": "sort"}, "tracker"),
+                                             ({"flow": "magic"}, "flow"),
+                                             ({"detector": "yolo"}, "detector")])
+def test_bad_tracks_options_are_input_errors(kwargs, message):
+    with pytest.raises(InputError, match=message):
+        gym.make("flowmot/HighwayDriveTracks-v0", config=FAST, **kwargs)
+
+
+def test_tracks_wrap_only_truth_envs():
+    with pytest.raises(InputError, match="truth"):
+        rl.TracksObservation(make_lidar_env("highway", FAST))
+
+
+def test_near_boxes_against_brute_force():
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-30, 30, size=(4000, 3))
+    boxes = np.array([[5.0, 5, 0, 4, 2, 1.5, 0.3], [-10.0, 2, 0, 8, 2.5, 3, 0]])
+    mask = rl.near_boxes(points, boxes, margin=1.0, cell=0.5)
+    distance = np.linalg.norm(points[:, None, :2] - boxes[None, :, :2], axis=2)
+    radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + 1.0
+    inside = (distance <= radius).any(axis=1)
+    assert mask[inside].all()  # conservative: nothing within the margin is lost
+    outside = (distance > radius + 2 * 0.5 * np.sqrt(2)).all(axis=1)
+    assert not mask[outside].any()  # and at most ~two cells more
+    assert not rl.near_boxes(points, np.zeros((0, 7)), 1.0).any()
+
+
+@pytest.mark.parametrize("tracker", ["flowmot", "ab3dmot"])
+def test_tracks_rows_follow_the_conventions_and_match_truth(tracker):
+    """A car in the lane to the left, 4 m/s faster: y > 0, forward relative velocity."""
+    env = rl.TracksObservation(make_lidar_env("highway", QUIET), tracker=tracker,
+                               detector="perfect")
+    env.reset(seed=0)
+    base = env.unwrapped
+    road, ego = base.traffic.road, base.traffic.vehicle
+    lane = road.network.get_lane(("0", "1", 0))
+    s_ego, _ = lane.local_coordinates(ego.position)
+    other = Vehicle(road, lane.position(s_ego + 15.0, 0.0), heading=0.0, speed=ego.speed + 4.0)
+    road.vehicles[:] = [ego, other]
+    base.world.adopt_vehicles(road.vehicles, ego)
+    for _ in range(6):
+        obs, *_ = env.step(1)
+    truth = base._observation()
+    assert obs[1, 0] == 1 and not obs[2:, 0].any()  # one tracklet
+    assert obs[1, 2] == pytest.approx(4.0, abs=0.3)  # left: y > 0
+    assert obs[1, 1] == pytest.approx(truth[1, 1], abs=0.3)
+    assert obs[1, 3] == pytest.approx(4.0, abs=1.0)  # forward relative velocity, from motion
+    assert abs(obs[1, 4]) < 1.0 and obs[1, 5] == pytest.approx(1.0, abs=0.05)
+
+
+def test_tracks_episode_is_reproducible_and_differs_from_truth():
+    def run(seed):
+        env = gym.make("flowmot/HighwayDriveTracks-v0", config=FAST)
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for _ in range(4):
+            out.append(env.step(1)[0])
+        return np.stack(out)
+
+    np.testing.assert_array_equal(run(3), run(3))
+    truth_env = gym.make("flowmot/HighwayDrive-v0", config=FAST)
+    truth = [truth_env.reset(seed=3)[0]] + [truth_env.step(1)[0] for _ in range(4)]
+    assert not np.array_equal(run(3), np.stack(truth))  # perception errors show
+
+
+def _ppo(env_id: str, config: dict, policy: str) -> None:
+    env = gym.make(env_id, config={**FAST, **config})
+    model = PPO(policy, env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [16]} if policy != "CnnPolicy" else None)
+    model.learn(total_timesteps=128)
+    assert model.num_timesteps >= 128
+    action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
+    assert env.action_space.contains(int(action))
+
+
+@pytest.mark.parametrize("env_id", ["flowmot/HighwayDrive-v0", "flowmot/HighwayDriveTracks-v0"])
+def test_sb3_ppo_runs_on_truth_and_tracks(env_id):
+    _ppo(env_id, {}, "MlpPolicy")
+
+
+@pytest.mark.slow  # ~40 s each on the shared 2-core machine
+@pytest.mark.parametrize("config, policy", [({"observation": "points"}, "MultiInputPolicy"),
+                                            ({"observation": "bev"}, "CnnPolicy")])
+def test_sb3_ppo_runs_on_points_and_bev(config, policy):
+    _ppo("flowmot/HighwayDrive-v0", config, policy)
