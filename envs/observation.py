@@ -57,18 +57,23 @@ def bev_image(points: np.ndarray, ground: np.ndarray, ground_z: float, half_exte
     """
     image = np.zeros((len(BEV_CHANNELS), cells, cells), dtype=np.uint8)
     size = 2.0 * half_extent / cells
-    row = np.floor((half_extent - points[:, 0]) / size).astype(np.int64)
-    col = np.floor((half_extent - points[:, 1]) / size).astype(np.int64)
-    inside = (row >= 0) & (row < cells) & (col >= 0) & (col < cells)
+    near = (np.abs(points[:, 0]) < half_extent) & (np.abs(points[:, 1]) < half_extent)
+    xyz, ground = np.asarray(points[near, :3], dtype=np.float64), ground[near]
+    row = np.clip(np.floor((half_extent - xyz[:, 0]) / size).astype(np.int64), 0, cells - 1)
+    col = np.clip(np.floor((half_extent - xyz[:, 1]) / size).astype(np.int64), 0, cells - 1)
     flat = row * cells + col
-    obstacle = inside & ~ground
-    counts = np.bincount(flat[obstacle], minlength=cells * cells)
+    obstacle = flat[~ground]
+    counts = np.bincount(obstacle, minlength=cells * cells)
     image[0] = np.minimum(counts * 64, 255).reshape(cells, cells)
-    height = np.zeros(cells * cells)
-    above = np.clip((points[obstacle, 2] - ground_z) / BEV_HEIGHT_MAX, 0.0, 1.0)
-    np.maximum.at(height, flat[obstacle], above)
-    image[1] = np.round(height * 255).reshape(cells, cells)
-    seen = np.bincount(flat[inside & ground], minlength=cells * cells) > 0
+    if len(obstacle):  # highest point per cell: sort by cell, reduce each run
+        above = np.clip((xyz[~ground, 2] - ground_z) / BEV_HEIGHT_MAX, 0.0, 1.0)
+        order = np.argsort(obstacle, kind="stable")
+        sorted_cells = obstacle[order]
+        starts = np.flatnonzero(np.r_[True, sorted_cells[1:] != sorted_cells[:-1]])
+        height = np.zeros(cells * cells)
+        height[sorted_cells[starts]] = np.maximum.reduceat(above[order], starts)
+        image[1] = np.round(height * 255).reshape(cells, cells)
+    seen = np.bincount(flat[ground], minlength=cells * cells) > 0
     image[2] = np.where(seen, 255, 0).reshape(cells, cells)
     return image
 
@@ -101,7 +106,7 @@ def object_rows(boxes: np.ndarray, velocities: np.ndarray, ego_speed: float, cou
     k = len(near)
     rows[1:1 + k, 0] = 1.0
     rows[1:1 + k, 1:3] = boxes[near, :2]
-    rows[1:1 + k, 3:5] = np.asarray(velocities, dtype=np.float64).reshape(len(boxes), -1)[near, :2]
+    rows[1:1 + k, 3:5] = np.asarray(velocities, dtype=np.float64)[near, :2]
     rows[1:1 + k, 5] = np.cos(boxes[near, 6])
     rows[1:1 + k, 6] = np.sin(boxes[near, 6])
     if normalize:

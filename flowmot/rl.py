@@ -35,7 +35,10 @@ from flowmot.flow.estimators import ESTIMATORS, make_estimator
 from flowmot.track import BoxOracleFlow, FrameDetections, ego_motion, make_tracker
 
 TRACKERS = ("flowmot", "ab3dmot")
-BOX_ORACLE = "box-oracle"  # flow built per frame pair from the ground-truth boxes (fast)
+BOX_ORACLE = "box-oracle"  # flow built per frame pair from the ground-truth boxes
+# The default: the env's exact scene flow of the tracker's points (the registry's ``oracle``,
+# which needs the true flow); measured cheaper than box-oracle here (docs/rl.md, "Speed").
+DEFAULT_FLOW = "oracle"
 TRACKS_IDS: dict[str, str] = {
     env_id.replace("Drive-v0", "DriveTracks-v0"): scenario
     for scenario, env_id in DRIVE_SCENARIO_IDS.items()
@@ -54,7 +57,8 @@ class TracksObservation(gym.Wrapper):
     Args:
         env: an ``envs`` env with ``observation="truth"`` (e.g. ``flowmot/HighwayDrive-v0``).
         tracker: ``flowmot`` or ``ab3dmot``.
-        flow: see :func:`flow_sources`; only FlowMOT uses it.
+        flow: see :func:`flow_sources` (default ``oracle``: the exact scene flow); only
+            FlowMOT uses it.
         detector: a :mod:`flowmot.detect` preset name.
         roi_margin: the tracker gets only the non-ground points within this many metres
             of a detection of this frame or a tracklet of the last (its regions of
@@ -65,7 +69,7 @@ class TracksObservation(gym.Wrapper):
             ``truth`` mode.
     """
 
-    def __init__(self, env: gym.Env, tracker: str = "flowmot", flow: str = BOX_ORACLE,
+    def __init__(self, env: gym.Env, tracker: str = "flowmot", flow: str = DEFAULT_FLOW,
                  detector: str = "pointrcnn-like", roi_margin: float = 2.0) -> None:
         super().__init__(env)
         base = env.unwrapped
@@ -178,7 +182,7 @@ def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float,
 
 
 def make_tracks_env(scenario: str = "highway", config: dict[str, Any] | None = None,
-                    tracker: str = "flowmot", flow: str = BOX_ORACLE,
+                    tracker: str = "flowmot", flow: str = DEFAULT_FLOW,
                     detector: str = "pointrcnn-like",
                     render_mode: str | None = None) -> TracksObservation:
     """A Drive env of ``scenario`` observed through a tracker (the registered entry point)."""

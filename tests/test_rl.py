@@ -48,7 +48,7 @@ def _inner(env):
     return env
 
 
-@pytest.mark.parametrize("tracker, flow", [("ab3dmot", "box-oracle"), ("flowmot", "oracle"),
+@pytest.mark.parametrize("tracker, flow", [("ab3dmot", "oracle"), ("flowmot", "box-oracle"),
                                            ("flowmot", "nn")])
 def test_tracker_and_flow_are_selectable(tracker, flow):
     env = gym.make("flowmot/TwoWayDriveTracks-v0", config=FAST, tracker=tracker, flow=flow)

@@ -283,6 +283,8 @@ def test_object_rows_reference():
     scaled = object_rows(boxes, velocities, 20.0, 3, 100.0)
     np.testing.assert_allclose(scaled[2, :5], [1, 0.5, 0, 1 / 40, 0], atol=1e-6)
     assert scaled[0, 3] == pytest.approx(0.5)
+    empty = object_rows(np.zeros((0, 7)), np.zeros((0, 2)), 10.0, 2, 100.0)
+    assert empty.shape == (3, 7) and not empty[1:].any()  # nothing seen (a tracker at start)
 
 
 @pytest.mark.parametrize("key, value", [("observation", "tracks"), ("observation", "rgb"),

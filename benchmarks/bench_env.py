@@ -1,0 +1,115 @@
+"""Benchmark: ``env.step`` per observation mode, and memory over many steps with resets.
+
+Prints wall and CPU milliseconds per step (median and mean over ``--steps`` steps,
+resets excluded, after a warm-up) for ``flowmot/<Scenario>Drive-v0`` in the
+``points``, ``bev`` and ``truth`` modes and ``flowmot/<Scenario>DriveTracks-v0``
+with FlowMOT (the exact ``oracle`` flow, box-oracle flow, and ``icp`` where that
+estimator is registered) and AB3DMOT. CPU time is the steadier figure on a shared
+machine. Then ``--rss-steps`` steps in one mode with a reset at each episode end,
+printing the resident set size every 1,000 steps.
+
+Usage (one core, as the targets are stated):
+    taskset -c 0 python benchmarks/bench_env.py [--steps 100] [--scenario highway]
+        [--lidar hdl64e] [--rss-steps 5000] [--rss-mode truth]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import envs  # noqa: F401
+import flowmot.rl as rl
+from flowmot.flow.estimators import ESTIMATORS
+
+NAMES = {"highway": "Highway", "merge": "Merge", "roundabout": "Roundabout",
+         "intersection": "Intersection", "two-way": "TwoWay"}
+
+
+def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:
+    """(label, env id, config, make kwargs) of every case timed."""
+    drive = f"flowmot/{NAMES[scenario]}Drive-v0"
+    tracks = f"flowmot/{NAMES[scenario]}DriveTracks-v0"
+    out = [("points", drive, {"observation": "points"}, {}),
+           ("bev", drive, {"observation": "bev"}, {}),
+           ("truth", drive, {}, {}),
+           ("tracks flowmot oracle flow", tracks, {}, {}),
+           ("tracks flowmot box-oracle", tracks, {}, {"flow": "box-oracle"}),
+           ("tracks ab3dmot", tracks, {}, {"tracker": "ab3dmot"})]
+    if "icp" in ESTIMATORS:
+        out.append(("tracks flowmot icp", tracks, {}, {"flow": "icp"}))
+    return out
+
+
+def time_steps(env: gym.Env, steps: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and CPU seconds of each of ``steps`` steps (IDLE; resets not timed)."""
+    env.reset(seed=seed)
+    for _ in range(3):  # warm-up (first casts build caches)
+        env.step(1)
+    wall, cpu = [], []
+    while len(wall) < steps:
+        w0, c0 = time.perf_counter(), time.process_time()
+        _, _, terminated, truncated, _ = env.step(1)
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+        if terminated or truncated:
+            env.reset()
+    return np.array(wall), np.array(cpu)
+
+
+def rss_mib() -> float:
+    """Resident set size of this process [MiB] (Linux /proc)."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--scenario", default="highway", choices=sorted(NAMES))
+    parser.add_argument("--lidar", default="hdl64e")
+    parser.add_argument("--rss-steps", type=int, default=5000)
+    parser.add_argument("--rss-mode", default="truth",
+                        choices=["points", "bev", "truth", "tracks"])
+    args = parser.parse_args()
+    affinity = sorted(os.sched_getaffinity(0))
+    print(f"cores usable: {affinity}; load average {os.getloadavg()[0]:.1f}; "
+          f"{args.scenario}, {args.lidar}")
+    print(f"{'mode':30s} {'wall ms/step':>20s} {'CPU ms/step':>20s}")
+    print(f"{'':30s} {'median':>10s}{'mean':>10s} {'median':>10s}{'mean':>10s}")
+    for label, env_id, config, kwargs in cases(args.scenario):
+        env = gym.make(env_id, config={"lidar": args.lidar, **config}, **kwargs)
+        wall, cpu = time_steps(env, args.steps)
+        env.close()
+        print(f"{label:30s} {np.median(wall) * 1e3:10.1f}{wall.mean() * 1e3:10.1f} "
+              f"{np.median(cpu) * 1e3:10.1f}{cpu.mean() * 1e3:10.1f}", flush=True)
+    if args.rss_steps <= 0:
+        return
+    tracks = args.rss_mode == "tracks"
+    env_id = f"flowmot/{NAMES[args.scenario]}{'DriveTracks' if tracks else 'Drive'}-v0"
+    config = {"lidar": args.lidar} if tracks else {"lidar": args.lidar,
+                                                   "observation": args.rss_mode}
+    env = gym.make(env_id, config=config)
+    env.reset(seed=0)
+    resets, start = 0, rss_mib()
+    print(f"RSS over {args.rss_steps} steps ({env_id}, {args.rss_mode}): start {start:.0f} MiB")
+    for step in tqdm(range(1, args.rss_steps + 1), desc="rss", mininterval=5):
+        _, _, terminated, truncated, _ = env.step(int(step % 5))
+        if terminated or truncated:
+            env.reset()
+            resets += 1
+        if step % 1000 == 0:
+            tqdm.write(f"  step {step:5d}: RSS {rss_mib():7.1f} MiB after {resets} resets")
+    env.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,177 @@
+"""Closed-loop study: does the tracker's error change how a policy drives?
+
+1. Train PPO (stable-baselines3, MlpPolicy) on ``flowmot/HighwayDrive-v0`` with
+   the ``truth`` rows, and on ``flowmot/HighwayDriveTracks-v0`` with FlowMOT and
+   with AB3DMOT as the perception (``tracks`` rows), one training seed each, a
+   budget of ``--train-steps`` env steps.
+2. Evaluate each policy on its own observation, and the truth-trained policy
+   under every observation, at 10 and 5 Hz (the 5 Hz env keeps the same traffic
+   and simulation frequency; the policy and the tracker act every 0.2 s), over
+   ``--episodes`` evaluation seeds (the same seeds for every row). Baselines on
+   the same seeds: always IDLE, and uniform random actions.
+
+Metrics per episode: mean reward per step (highway-env's normalised reward, in
+[0, 1]; comparable across frame rates, unlike the return), crash (the episode
+ended by a collision), mean ego speed [m/s]. Prints a table, writes
+the results as JSON and a PNG.
+
+Usage:
+    python benchmarks/rl_closed_loop.py [--train-steps 1536] [--episodes 5]
+        [--duration 12] [--out docs/img/rl_closed_loop.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import envs  # noqa: F401
+import flowmot.rl  # noqa: F401  (registers the DriveTracks ids)
+from flowmot.io import atomic_write_text
+
+OBSERVATIONS = {  # label -> (env id, make kwargs)
+    "truth": ("flowmot/HighwayDrive-v0", {}),
+    "tracks FlowMOT": ("flowmot/HighwayDriveTracks-v0", {"tracker": "flowmot"}),
+    "tracks AB3DMOT": ("flowmot/HighwayDriveTracks-v0", {"tracker": "ab3dmot"}),
+}
+
+
+def make(label: str, hz: float, duration: float) -> gym.Env:
+    env_id, kwargs = OBSERVATIONS[label]
+    return gym.make(env_id, config={"frame_rate": hz, "duration": duration}, **kwargs)
+
+
+def train(label: str, steps: int, duration: float, seed: int):
+    from stable_baselines3 import PPO
+
+    env = make(label, 10.0, duration)
+    model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=5, gamma=0.9,
+                learning_rate=5e-4, policy_kwargs={"net_arch": [64, 64]}, seed=seed,
+                device="cpu", verbose=0)
+    start = time.perf_counter()
+    model.learn(total_timesteps=steps, progress_bar=False)
+    env.close()
+    return model, time.perf_counter() - start
+
+
+def evaluate(policy, label: str, hz: float, duration: float, seeds: list[int],
+             desc: str) -> dict[str, list[float]]:
+    """Per-episode mean reward, crash and mean speed of ``policy(obs) -> action``."""
+    env = make(label, hz, duration)
+    out: dict[str, list[float]] = {"reward": [], "crash": [], "speed": []}
+    for seed in tqdm(seeds, desc=desc, leave=False):
+        obs, info = env.reset(seed=seed)
+        rewards, speeds, crashed = [], [info["speed"]], False
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy(obs, seed))
+            rewards.append(reward)
+            speeds.append(info["speed"])
+            crashed = crashed or bool(info["crashed"])
+            if terminated or truncated:
+                break
+        out["reward"].append(float(np.mean(rewards)))
+        out["crash"].append(float(crashed))
+        out["speed"].append(float(np.mean(speeds)))
+    env.close()
+    return out
+
+
+def summary(result: dict[str, list[float]]) -> dict[str, float]:
+    return {f"{k}_{s}": float(f(v)) for k, v in result.items()
+            for s, f in (("mean", np.mean), ("std", np.std))}
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from flowmot.viz import save_figure
+
+    metrics = [("reward", "mean reward per step"), ("crash", "crash rate"),
+               ("speed", "mean ego speed [m/s]")]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    labels = [f"{r['policy']}\non {r['observation']} @ {r['hz']:g} Hz" for r in rows]
+    colours = ["#777777" if r["policy"] in ("IDLE", "random") else
+               {"truth": "#1f77b4", "tracks FlowMOT": "#2ca02c",
+                "tracks AB3DMOT": "#d62728"}[r["observation"]] for r in rows]
+    hatches = ["//" if r["hz"] == 5 else "" for r in rows]
+    y = np.arange(len(rows))
+    for ax, (key, title) in zip(axes, metrics, strict=True):
+        means = [r[f"{key}_mean"] for r in rows]
+        stds = [r[f"{key}_std"] for r in rows]
+        bars = ax.barh(y, means, xerr=stds, color=colours, capsize=3)
+        for bar, hatch in zip(bars, hatches, strict=True):
+            bar.set_hatch(hatch)
+        ax.set_yticks(y, labels if key == "reward" else [""] * len(rows), fontsize=7)
+        ax.invert_yaxis()
+        ax.set_title(title)
+        ax.grid(axis="x", alpha=0.3)
+    n = rows[0]["episodes"]
+    fig.suptitle(f"PPO on HighwayDrive: truth vs tracks perception ({n} eval episodes per row, "
+                 f"mean ± std; hatched = 5 Hz)", fontsize=11)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--train-steps", type=int, default=1536)
+    parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--duration", type=float, default=12.0, help="episode length [s]")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("docs/img/rl_closed_loop.png"))
+    args = parser.parse_args()
+    seeds = [1000 + args.seed * 100 + i for i in range(args.episodes)]
+    rng = np.random.default_rng(args.seed)
+    rows: list[dict] = []
+
+    def record(policy_name, obs_label, hz, result, **extra):
+        row = {"policy": policy_name, "observation": obs_label, "hz": hz,
+               "episodes": len(seeds), **summary(result), **extra}
+        rows.append(row)
+        print(f"{policy_name:22s} {obs_label:16s} {hz:4g} Hz  reward {row['reward_mean']:5.3f}"
+              f" ± {row['reward_std']:5.3f}  crash {row['crash_mean']:.2f}  speed "
+              f"{row['speed_mean']:5.1f} m/s", flush=True)
+
+    record("IDLE", "truth", 10.0, evaluate(lambda o, s: 1, "truth", 10.0, args.duration, seeds,
+                                           "IDLE"))
+    record("random", "truth", 10.0, evaluate(lambda o, s: int(rng.integers(5)), "truth", 10.0,
+                                             args.duration, seeds, "random"))
+    models = {}
+    for label in OBSERVATIONS:
+        model, seconds = train(label, args.train_steps, args.duration, args.seed)
+        models[label] = model
+        print(f"trained PPO on {label}: {args.train_steps} steps in {seconds:.0f} s", flush=True)
+
+        def act(obs, seed, model=model):
+            return int(model.predict(obs, deterministic=True)[0])
+
+        record(f"PPO({label})", label, 10.0,
+               evaluate(act, label, 10.0, args.duration, seeds, f"eval {label}"),
+               train_seconds=seconds, train_steps=args.train_steps)
+    truth_model = models["truth"]
+
+    def act_truth(obs, seed):
+        return int(truth_model.predict(obs, deterministic=True)[0])
+
+    for hz in (10.0, 5.0):
+        for label in OBSERVATIONS:
+            if hz == 10.0 and label == "truth":
+                continue  # already evaluated above
+            record("PPO(truth)", label, hz,
+                   evaluate(act_truth, label, hz, args.duration, seeds, f"{label} {hz:g} Hz"))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.out.with_suffix(".json"), json.dumps(
+        {"args": {k: str(v) for k, v in vars(args).items()}, "seeds": seeds, "rows": rows},
+        indent=1) + "\n")
+    plot(rows, args.out)
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
+
+
+if __name__ == "__main__":
+    main()
