@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 import envs  # noqa: F401
-import flowmot.rl as rl
+import flowmot.rl  # noqa: F401  (registers the DriveTracks ids)
 from flowmot.flow.estimators import ESTIMATORS
 
 NAMES = {"highway": "Highway", "merge": "Merge", "roundabout": "Roundabout",
