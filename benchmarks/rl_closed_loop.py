@@ -16,8 +16,8 @@ ended by a collision), mean ego speed [m/s]. Prints a table, writes
 the results as JSON and a PNG.
 
 Usage:
-    python benchmarks/rl_closed_loop.py [--train-steps 1536] [--episodes 5]
-        [--duration 12] [--out docs/img/rl_closed_loop.png]
+    python benchmarks/rl_closed_loop.py [--train-steps 768] [--episodes 3]
+        [--duration 8] [--out docs/img/rl_closed_loop.png]
 """
 
 from __future__ import annotations
@@ -120,9 +120,9 @@ def plot(rows: list[dict], path: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--train-steps", type=int, default=1536)
-    parser.add_argument("--episodes", type=int, default=5)
-    parser.add_argument("--duration", type=float, default=12.0, help="episode length [s]")
+    parser.add_argument("--train-steps", type=int, default=768)
+    parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--duration", type=float, default=8.0, help="episode length [s]")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("docs/img/rl_closed_loop.png"))
     args = parser.parse_args()

@@ -7,7 +7,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
-from highway_env.vehicle.kinematics import Vehicle
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -15,15 +14,11 @@ import envs
 import flowmot.rl as rl
 from envs import make_lidar_env
 from flowmot.errors import InputError
+from tests.envs.test_rl_ready import QUIET as ENV_QUIET
+from tests.envs.test_rl_ready import _place
 
 FAST = {"lidar": "vlp16", "duration": 2.0}
-QUIET = {
-    "lidar": "hdl64e", "lidar_noise": False, "ego_controller": "constant",
-    "parked_vehicles": False, "guard_rails": False, "buildings": False, "pedestrians": 0,
-    "cyclists": 0, "crossing_pedestrians": 0,
-    "traffic": {"vehicles_count": 1, "initial_lane_id": 1},
-    "objects_normalize": False, "observation": "truth",
-}  # fmt: skip
+QUIET = {**ENV_QUIET, "lidar": "hdl64e", "observation": "truth"}  # one car, no roadside
 
 
 def test_tracks_ids_are_registered_idempotently():
@@ -94,12 +89,7 @@ def test_tracks_rows_follow_the_conventions_and_match_truth(tracker):
                                detector="perfect")
     env.reset(seed=0)
     base = env.unwrapped
-    road, ego = base.traffic.road, base.traffic.vehicle
-    lane = road.network.get_lane(("0", "1", 0))
-    s_ego, _ = lane.local_coordinates(ego.position)
-    other = Vehicle(road, lane.position(s_ego + 15.0, 0.0), heading=0.0, speed=ego.speed + 4.0)
-    road.vehicles[:] = [ego, other]
-    base.world.adopt_vehicles(road.vehicles, ego)
+    _place(base, lane_id=0, ahead=15.0, speed=float(base.traffic.vehicle.speed) + 4.0)
     for _ in range(6):
         obs, *_ = env.step(1)
     truth = base._observation()

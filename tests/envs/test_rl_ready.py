@@ -15,6 +15,7 @@ import envs
 from envs import make_lidar_env
 from envs.observation import bev_image, object_rows
 from flowmot.errors import InputError
+from tests.envs.test_frames import _place
 
 FAST = {"lidar": "vlp16", "duration": 2.0}
 QUIET = {
@@ -203,16 +204,6 @@ def _quiet(mode: str):
     env = make_lidar_env("highway", {**QUIET, "observation": mode})
     env.reset(seed=0)
     return env
-
-
-def _place(u, lane_id: int, ahead: float, speed: float) -> Vehicle:
-    road, ego = u.traffic.road, u.traffic.vehicle
-    lane = road.network.get_lane(("0", "1", lane_id))
-    s_ego, _ = lane.local_coordinates(ego.position)
-    other = Vehicle(road, lane.position(s_ego + ahead, 0.0), heading=0.0, speed=speed)
-    road.vehicles[:] = [ego, other]
-    u.world.adopt_vehicles(road.vehicles, ego)
-    return other
 
 
 def test_truth_rows_left_lane_car_has_positive_y_and_faster_car_forward_velocity():
