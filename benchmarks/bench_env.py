@@ -6,7 +6,7 @@ resets excluded, after a warm-up) for ``flowmot/<Scenario>Drive-v0`` in the
 with FlowMOT (the exact ``oracle`` flow, box-oracle flow, and ``icp`` where that
 estimator is registered) and AB3DMOT. CPU time is the steadier figure on a shared
 machine. Then ``--rss-steps`` steps in one mode with a reset at each episode end,
-printing the resident set size every 1,000 steps.
+printing the resident set size ten times (at least every 100 steps).
 
 Usage (one core, as the targets are stated):
     taskset -c 0 python benchmarks/bench_env.py [--steps 100] [--scenario highway]
@@ -106,7 +106,7 @@ def main() -> None:
         if terminated or truncated:
             env.reset()
             resets += 1
-        if step % 1000 == 0:
+        if step % max(100, args.rss_steps // 10) == 0:
             tqdm.write(f"  step {step:5d}: RSS {rss_mib():7.1f} MiB after {resets} resets")
     env.close()
 
