@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from flowmot.cli.args import frame_count, positive_float, positive_int, seed_int, sequence_count
 from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
 
 
@@ -13,15 +14,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--hz",
         nargs="+",
-        type=float,
+        type=positive_float,
         default=[10.0, 5.0, 2.5],
         help="frame rates to track at (the simulation runs at the first base rate)",
     )
     parser.add_argument(
-        "--speed-scale", nargs="+", type=float, default=[1.0, 1.5, 2.0], help="traffic speed scales"
+        "--speed-scale", nargs="+", type=positive_float, default=[1.0, 1.5, 2.0],
+        help="traffic speed scales"
     )
-    parser.add_argument("--seeds", type=int, default=3, help="number of seeds per setting (3)")
-    parser.add_argument("--seed-base", type=int, default=0, metavar="N",
+    parser.add_argument("--seeds", type=positive_int, default=3,
+                        help="number of seeds per setting (3)")
+    parser.add_argument("--seed-base", type=seed_int, default=0, metavar="N",
                         help="first seed (0): the seeds are N, N+1, ... N+seeds-1; they are "
                              "recorded in sweep.json")
     parser.add_argument(
@@ -44,27 +47,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=["flownet3d", "nn", "oracle"],
         help="flow estimators for FlowMOT",
     )
-    parser.add_argument("--sequences", type=int, default=2, help="sequences per simulated root")
-    parser.add_argument("--frames", type=int, default=60, help="frames per sequence (at 10 Hz)")
+    parser.add_argument("--sequences", type=sequence_count, default=2,
+                        help="sequences per simulated root")
+    parser.add_argument("--frames", type=frame_count, default=60,
+                        help="frames per sequence (at 10 Hz)")
     parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
     add_backend_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    from flowmot.errors import InputError
     from flowmot.experiments.plots import plot_sweep
     from flowmot.experiments.sweep import make_cells, run_sweep
+    from flowmot.io import output_dir
 
-    if args.seeds < 1:
-        raise InputError(f"--seeds must be >= 1, got {args.seeds}")
     seeds = range(args.seed_base, args.seed_base + args.seeds)
     cells = make_cells(args.env, args.speed_scale, seeds, args.hz, args.drop, args.tracker,
                        args.flow)
     backend = backend_from_args(args)
     sim_flags = {"sequences": args.sequences, "frames": args.frames, "lidar": args.lidar, "hz": 10}
-    args.out.mkdir(parents=True, exist_ok=True)
-    rows = run_sweep(args.out, cells, sim_flags, backend=backend)
-    plots = plot_sweep(rows, args.out)
+    with output_dir(args.out, "--out"):  # checked first; removed again if it stays empty
+        rows = run_sweep(args.out, cells, sim_flags, backend=backend)
+        plots = plot_sweep(rows, args.out)
     print(format_sweep_table(rows))
     print(
         f"\nwrote {args.out / 'sweep.csv'}, {args.out / 'sweep.json'} and "
