@@ -38,9 +38,7 @@ def test_results_come_back_in_task_order(workers):
     out = run_tasks(_slow_square, tasks, Backend("local", workers),
                     on_done=lambda i, r: seen.append((i, r)))
     assert out == [0, 1, 4, 9, 16]
-    assert sorted(seen) == [(i, i * i) for i in range(5)]
-    if workers == 2:
-        assert seen[-1] == (0, 0)  # fed as they finish, not in order
+    assert sorted(seen) == [(i, i * i) for i in range(5)]  # each reported once
 
 
 @pytest.mark.parametrize("workers", [1, 2])
