@@ -247,7 +247,9 @@ class LidarTrafficEnv(gym.Env):
         offset = float(self.config["lidar_offset_x"])
         x = ego_box[0] + offset * np.cos(ego_box[6])
         y = ego_box[1] + offset * np.sin(ego_box[6])
-        return lidar_sim.sensor_pose(x, y, ego_box[6], float(height))
+        pose = lidar_sim.sensor_pose(x, y, ego_box[6], float(height))
+        pose[:3, :3] = pose[:3, :3] @ self.lidar.mount_rotation()  # mounting tilt
+        return pose
 
     def _snapshot(self):
         ego = self.traffic.vehicle

@@ -299,9 +299,12 @@ def assemble_scan(
 
     g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
     rng_m = np.take(t_all, idx)
-    intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
-    intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
-    np.minimum(intensity, 1.0, out=intensity)
+    if spec.returns is None:
+        intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
+        intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
+        np.minimum(intensity, 1.0, out=intensity)
+    else:
+        idx, g, rng_m, intensity = _sensor_returns(spec, gen, idx, g, rng_m, cos_all, refl)
 
     drop = np.asarray(spec.dropout_prob, np.float64)
     keep = None
@@ -331,3 +334,30 @@ def assemble_scan(
         sensor_inside=inside,
         deskewed=None if deskew is None else deskew(idx, rng_m, g).astype(np.float32),
     )
+
+
+def _sensor_returns(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, g: np.ndarray,
+                    rng_m: np.ndarray, cos_all: np.ndarray, refl: np.ndarray):
+    """The return model of ``spec.returns`` (see :class:`lidar_sim.spec.ReturnModel`): which
+    hits return, and their intensities. Draws ``2 N`` numbers from ``gen`` (N hits)."""
+    model = spec.returns
+    rays = _ray_arrays(spec)
+    rho_geom = refl.astype(np.float64) * model.reflectance_scale
+    rho_geom[-1] = model.ground_reflectance
+    rho = np.take(rho_geom, g)
+    cos_inc = np.abs(np.take(cos_all, idx))
+    power = rho * np.maximum(cos_inc, 0.05) * (model.power_range / np.maximum(rng_m, 1e-3)) ** 2
+    p_return = -np.expm1(-power)
+    keep = gen.random(len(idx)) < p_return
+    keep &= ~np.take(spec.shadow_mask(), idx)
+    texture = gen.standard_normal(len(idx))
+    idx, g, rng_m, rho, cos_inc, texture = (
+        a[keep] for a in (idx, g, rng_m, rho, cos_inc, texture)
+    )
+    a = model.incidence_floor
+    ring = np.take(rays.ring, idx)
+    falloff = np.exp(-np.maximum(rng_m - model.falloff_start, 0.0) / model.falloff_length)
+    value = rho * (a + (1.0 - a) * cos_inc) * np.take(np.asarray(model.gain), ring)
+    value *= np.exp(model.texture_sigma * texture) * falloff
+    intensity = np.floor(np.clip(value, 0.0, 1.0) / model.quantum) * model.quantum
+    return idx, g, rng_m, np.minimum(intensity, 1.0).astype(np.float32)

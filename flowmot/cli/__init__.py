@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "track": ("flowmot.cli.track", "run FlowMOT or AB3DMOT over a KITTI-layout root"),
     "evaluate": ("flowmot.cli.evaluate", "3D MOT evaluation (sAMOTA, AMOTA, MOTA, ...)"),
     "sweep": ("flowmot.cli.sweep", "frame-rate / speed robustness sweep"),
+    "scan-stats": ("flowmot.cli.scan_stats", "statistics of LiDAR scans, simulated or real"),
     "demo": ("flowmot.cli.demo", "simulate, track with both trackers, evaluate, draw pictures"),
 }
 

@@ -155,8 +155,8 @@ def test_far_world_coordinates_give_the_same_scan():
 
 def test_determinism_and_noise():
     scene = random_scene(2)
-    spec = get_lidar_spec("hdl64e").__class__(
-        **{**get_lidar_spec("hdl64e").__dict__, "dropout_prob": 0.05}
+    spec = get_lidar_spec("hdl64e-ideal").__class__(
+        **{**get_lidar_spec("hdl64e-ideal").__dict__, "dropout_prob": 0.05}
     )
     sp = pose(0, 0, 1.73, 0)
     a = cast_scan(scene, spec, sp, rng=np.random.default_rng(42))
@@ -165,7 +165,7 @@ def test_determinism_and_noise():
     assert a.points.tobytes() == b.points.tobytes()
     assert a.instance.tobytes() == b.instance.tobytes()
     assert a.points.tobytes() != c.points.tobytes()
-    exact = cast_scan(scene, HDL, sp, rng=0)
+    exact = cast_scan(scene, get_lidar_spec("hdl64e-ideal").noiseless(), sp, rng=0)
     assert 0.93 < len(a) / len(exact) < 0.97  # 5% dropout
 
 

@@ -7,12 +7,20 @@ from lidar_sim import PRESETS, LidarSimError, LidarSpec, get_lidar_spec
 def test_presets_exist_and_hdl64e_matches_kitti():
     assert {"hdl64e", "vlp32c", "vlp16"} <= set(PRESETS)
     assert any(s.n_beams == 128 for s in PRESETS.values())
-    s = get_lidar_spec("hdl64e")
+    s = get_lidar_spec("hdl64e-ideal")
     assert s.n_beams == 64 and s.azimuth_steps == 2000 and s.rotation_hz == 10.0
     assert max(s.elevations_deg) == pytest.approx(2.0)
     assert min(s.elevations_deg) == pytest.approx(-24.8)
-    assert s.max_range == 120.0 and s.mount_height == 1.73
+    assert s.max_range == 120.0 and s.mount_height == 1.73 and s.returns is None
     assert s.n_rays == 128_000 and s.period == pytest.approx(0.1)
+    # the KITTI-like default: the lasers as KITTI's unit fired them, 80 m, a return model
+    k = get_lidar_spec("hdl64e")
+    assert k.n_beams == 64 and k.azimuth_steps == 2000 and k.max_range == 80.0
+    assert max(k.elevations_deg) == pytest.approx(2.60)
+    assert min(k.elevations_deg) == pytest.approx(-23.61)
+    steps = -np.diff(k.elevations_deg)
+    assert np.all(steps > 0) and steps.max() / steps.min() > 2  # uneven, as the real unit
+    assert k.returns is not None and len(k.returns.gain) == 64
     assert get_lidar_spec("VLP16").n_beams == 16
     assert get_lidar_spec("vlp32c").n_beams == 32
 
