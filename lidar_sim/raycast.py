@@ -299,12 +299,19 @@ def assemble_scan(
 
     g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
     rng_m = np.take(t_all, idx)
+    sigma = spec.range_noise_sigma
     if spec.returns is None:
         intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
         intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
         np.minimum(intensity, 1.0, out=intensity)
     else:
-        idx, g, rng_m, intensity = _sensor_returns(spec, gen, idx, g, rng_m, cos_all, refl)
+        idx, g, rng_m, intensity, cos_inc = _sensor_returns(spec, gen, idx, g, rng_m,
+                                                            cos_all, refl)
+        if sigma > 0:  # the footprint on an inclined surface spreads the range
+            tan_inc = np.minimum(np.sqrt(1.0 - np.minimum(cos_inc, 1.0) ** 2)
+                                 / np.maximum(cos_inc, 1e-3), 20.0)
+            spread = 0.5e-3 * spec.returns.beam_divergence_mrad * rng_m * tan_inc
+            sigma = np.sqrt(sigma * sigma + spread * spread).astype(np.float32)
 
     drop = np.asarray(spec.dropout_prob, np.float64)
     keep = None
@@ -312,7 +319,7 @@ def assemble_scan(
         p_drop = drop if drop.ndim == 0 else drop[np.take(rays.ring, idx)]
         keep = gen.random(len(idx)) >= p_drop
     if spec.range_noise_sigma > 0:
-        rng_m = rng_m + spec.range_noise_sigma * gen.standard_normal(len(idx), np.float32)
+        rng_m = rng_m + sigma * gen.standard_normal(len(idx), np.float32)
     in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
     keep = in_range if keep is None else keep & in_range
     if not keep.all():
@@ -339,7 +346,8 @@ def assemble_scan(
 def _sensor_returns(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, g: np.ndarray,
                     rng_m: np.ndarray, cos_all: np.ndarray, refl: np.ndarray):
     """The return model of ``spec.returns`` (see :class:`lidar_sim.spec.ReturnModel`): which
-    hits return, and their intensities. Draws ``2 N`` numbers from ``gen`` (N hits)."""
+    hits return, their intensities and cos(incidence). Draws ``3 N`` numbers from ``gen``
+    (N hits)."""
     model = spec.returns
     rays = _ray_arrays(spec)
     rho_geom = refl.astype(np.float64) * model.reflectance_scale
@@ -351,13 +359,14 @@ def _sensor_returns(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, 
     keep = gen.random(len(idx)) < p_return
     keep &= ~np.take(spec.shadow_mask(), idx)
     texture = gen.standard_normal(len(idx))
-    idx, g, rng_m, rho, cos_inc, texture = (
-        a[keep] for a in (idx, g, rng_m, rho, cos_inc, texture)
+    dark = gen.random(len(idx)) < model.dark_prob
+    idx, g, rng_m, rho, cos_inc, texture, dark = (
+        a[keep] for a in (idx, g, rng_m, rho, cos_inc, texture, dark)
     )
     a = model.incidence_floor
     ring = np.take(rays.ring, idx)
     falloff = np.exp(-np.maximum(rng_m - model.falloff_start, 0.0) / model.falloff_length)
     value = rho * (a + (1.0 - a) * cos_inc) * np.take(np.asarray(model.gain), ring)
-    value *= np.exp(model.texture_sigma * texture) * falloff
+    value *= np.exp(model.texture_sigma * texture) * falloff * ~dark
     intensity = np.floor(np.clip(value, 0.0, 1.0) / model.quantum) * model.quantum
-    return idx, g, rng_m, np.minimum(intensity, 1.0).astype(np.float32)
+    return idx, g, rng_m, np.minimum(intensity, 1.0).astype(np.float32), cos_inc

@@ -24,7 +24,10 @@ class ReturnModel:
     ``falloff_start`` and ``exp(-(r - falloff_start) / falloff_length)`` beyond, clipped
     to [0, 1] and floored to multiples of ``quantum`` (KITTI stores 0.01 steps).
     Actor reflectances are scaled by ``reflectance_scale``; the ground uses
-    ``ground_reflectance``.
+    ``ground_reflectance``. A share ``dark_prob`` of returns reads intensity 0 (KITTI
+    stores 0 for about a fifth of its returns). The range noise grows with the beam's
+    footprint on an inclined surface: ``sd = sqrt(range_noise_sigma^2 + (r * div / 2 *
+    tan(incidence))^2)``, ``div = beam_divergence_mrad`` (tan capped at 20).
     """
 
     power_range: float
@@ -35,8 +38,10 @@ class ReturnModel:
     falloff_start: float = 35.0
     falloff_length: float = 8.0
     quantum: float = 0.01
-    reflectance_scale: float = 0.45
-    ground_reflectance: float = 0.22
+    reflectance_scale: float = 0.5
+    ground_reflectance: float = 0.26
+    dark_prob: float = 0.2
+    beam_divergence_mrad: float = 2.0
 
     def __post_init__(self) -> None:
         gain = tuple(float(g) for g in self.gain)
@@ -45,12 +50,14 @@ class ReturnModel:
         object.__setattr__(self, "shadow", shadow)
         values = (self.power_range, self.incidence_floor, self.texture_sigma,
                   self.falloff_start, self.falloff_length, self.quantum,
-                  self.reflectance_scale, self.ground_reflectance, *gain)
+                  self.reflectance_scale, self.ground_reflectance, self.dark_prob,
+                  self.beam_divergence_mrad, *gain)
         if not all(np.isfinite(v) and v >= 0 for v in values) or self.power_range <= 0:
             raise LidarSimError("return model: parameters must be finite and >= 0 "
                                 "(power_range > 0)")
-        if self.falloff_length <= 0 or self.incidence_floor > 1:
-            raise LidarSimError("return model: need falloff_length > 0, incidence_floor <= 1")
+        if self.falloff_length <= 0 or self.incidence_floor > 1 or self.dark_prob > 1:
+            raise LidarSimError("return model: need falloff_length > 0, incidence_floor <= 1, "
+                                "dark_prob <= 1")
 
 
 @dataclass(frozen=True)
@@ -272,7 +279,7 @@ PRESETS: dict[str, LidarSpec] = {
     "hdl64e": LidarSpec(
         "hdl64e", _HDL64E_ELEV, 2000, 10.0, min_range=1.0, max_range=80.0,
         mount_height=1.73, range_noise_sigma=0.02, dropout_prob=0.0,
-        returns=HDL64E_RETURNS, mount_pitch_deg=0.0, mount_roll_deg=0.0,
+        returns=HDL64E_RETURNS, mount_pitch_deg=0.9, mount_roll_deg=0.3,
     ),
     # The idealised HDL-64E (the default before issue 19): even beams, 120 m, every hit
     # returns, intensity = reflectance x |cos(incidence)|.
