@@ -39,7 +39,7 @@ import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
 from lidar_sim.errors import LidarSimError
-from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
+from lidar_sim.scene import GROUND_CATEGORIES, REFLECTANCE, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
 from lidar_sim.transforms import apply_rigid
@@ -234,11 +234,17 @@ def cast_scan(
     # Ground plane n.x = d in the sensor frame: n = world +z seen from the sensor.
     # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
     if scene.ground_z is not None:
-        n_g = rot[2]  # no `@`: see transforms.apply_rigid
+        # The ground n_w . p = offset (level: n_w = +z, offset = ground_z; or a sloped
+        # terrain), its normal seen from the sensor: n_g = R^T n_w.
+        if scene.terrain is None:
+            n_w, offset = np.array([0.0, 0.0, 1.0]), scene.ground_z
+        else:
+            n_w, offset = scene.terrain.plane(scene.ground_z)
+        n_g = rot.T @ n_w  # no `@` on the rays: see transforms.apply_rigid
         cx, cy, cz = rays.cols
         cos_all = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_all = (scene.ground_z - origin[2]) / cos_all
+            t_all = (offset - float(n_w @ origin)) / cos_all
         ground_hit = (t_all > 0) & (t_all <= spec.max_range)
         tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
     else:
@@ -269,7 +275,9 @@ def cast_scan(
         returned = ground_hit
     refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
     label_of = np.array(labels + [-1], np.int32)
-    return assemble_scan(spec, gen, returned, t_all, cos_all, geom_id, refl, label_of, inside)
+    ground_of = np.array([a.category in GROUND_CATEGORIES for a in geoms] + [True])
+    return assemble_scan(spec, gen, returned, t_all, cos_all, geom_id, refl, label_of, inside,
+                         ground_of=ground_of)
 
 
 def assemble_scan(
@@ -283,6 +291,7 @@ def assemble_scan(
     label_of: np.ndarray,
     inside: tuple[int, ...],
     deskew=None,
+    ground_of: np.ndarray | None = None,
 ) -> Scan:
     """Noise, dropout, range limits and the :class:`Scan` arrays from per-ray hit results.
 
@@ -291,6 +300,8 @@ def assemble_scan(
             ``cos_all`` cos(incidence), ``geom_id`` the geometry index (-1 ground).
         refl, label_of: reflectance and instance label per geometry, ground last.
         deskew: optional ``f(ray_idx, range, geom_idx) -> (N, 3)`` for rolling-shutter scans.
+        ground_of: per geometry (ground last), True where its points are ground; None:
+            only the ground itself.
     """
     rays = _ray_arrays(spec)
     idx = np.flatnonzero(returned)
@@ -333,7 +344,7 @@ def assemble_scan(
     return Scan(
         points=points,
         instance=np.take(label_of, g),
-        ground=g < 0,
+        ground=g < 0 if ground_of is None else np.take(ground_of, g),
         ring=np.take(rays.ring, idx),
         azimuth_index=np.take(rays.azimuth, idx),
         range=r32,

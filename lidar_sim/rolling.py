@@ -103,6 +103,9 @@ def cast_scan_rolling(
     Returns:
         A scan with ``points`` in the firing-time sensor frames and ``deskewed`` set.
     """
+    if getattr(scene_t, "terrain", None) is not None:
+        raise LidarSimError("cast_scan_rolling casts the flat ground only; the scene has a "
+                            "terrain (use cast_scan, or terrain=None)")
     for s in (scene_t, scene_t1):
         if not isinstance(s, Scene):
             raise LidarSimError(f"scenes must be lidar_sim.Scene, got {type(s).__name__}")

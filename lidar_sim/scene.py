@@ -9,6 +9,7 @@ import numpy as np
 
 from lidar_sim.errors import LidarSimError
 from lidar_sim.shapes import SHAPES, shape_template
+from lidar_sim.terrain import Terrain
 
 # Material reflectance in [0, 1] per category (used by the intensity model, see raycast).
 REFLECTANCE: dict[str, float] = {
@@ -16,6 +17,8 @@ REFLECTANCE: dict[str, float] = {
     "Barrier": 0.8, "Ground": 0.15,
 }  # fmt: skip
 DEFAULT_REFLECTANCE = 0.5
+# Structure categories whose points are labelled ground (their surface is walkable ground).
+GROUND_CATEGORIES = frozenset({"Sidewalk", "Curb"})
 
 
 @dataclass(frozen=True, eq=False)  # identity equality: boxes are arrays
@@ -107,12 +110,16 @@ class Scene:
         actors: labelled rigid actors (unique ``actor_id`` >= 0).
         ground_z: height of the flat ground plane (analytic, infinite); None for none.
         structures: static actors (guard rails, barriers); their points get instance -1,
-            ground False, and move by ego motion only in the scene flow.
+            ground False (True for categories in :data:`GROUND_CATEGORIES`, e.g. raised
+            sidewalks), and move by ego motion only in the scene flow.
+        terrain: slope and roughness of the ground (:class:`lidar_sim.terrain.Terrain`);
+            None: the flat plane ``z = ground_z``.
     """
 
     actors: Sequence[Actor] = ()
     ground_z: float | None = 0.0
     structures: Sequence[Actor] = ()
+    terrain: Terrain | None = None
     _index: dict[int, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -135,6 +142,9 @@ class Scene:
             if not np.isfinite(gz):
                 raise LidarSimError(f"ground_z must be finite or None, got {self.ground_z}")
             object.__setattr__(self, "ground_z", gz)
+        if self.terrain is not None and not isinstance(self.terrain, Terrain):
+            raise LidarSimError(f"terrain must be a lidar_sim.Terrain, got "
+                                f"{type(self.terrain).__name__}")
         object.__setattr__(self, "actors", actors)
         object.__setattr__(self, "structures", structures)
         object.__setattr__(self, "_index", {i: k for k, i in enumerate(ids)})
