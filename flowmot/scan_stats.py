@@ -246,7 +246,7 @@ def aggregate(per_scan: Iterable[dict[str, Any]]) -> dict[str, Any]:
     if not scans:
         raise InputError("no scans to summarise")
     out: dict[str, Any] = {"scans": len(scans)}
-    for key, value in scans[0].items():
+    for key in scans[0]:
         if key in ("bins", "hist"):
             continue
         values = np.array([s[key] for s in scans], np.float64)

@@ -18,9 +18,9 @@ from lidar_sim.flow import scene_flow
 from lidar_sim.raycast import Scan, cast_scan
 from lidar_sim.rolling import cast_scan_rolling
 from lidar_sim.scene import GROUND_CATEGORIES, REFLECTANCE, Actor, Scene, barrier_segments
-from lidar_sim.terrain import Terrain
 from lidar_sim.shapes import SHAPES
 from lidar_sim.spec import PRESETS, LidarSpec, ReturnModel, get_lidar_spec
+from lidar_sim.terrain import Terrain
 from lidar_sim.transforms import sensor_pose
 
 __all__ = [

@@ -44,7 +44,7 @@ def test_rings_from_kitti_order_and_from_elevation():
     az = np.linspace(0.5, 0.5 + 2 * np.pi, 500, endpoint=False)
     az = (az + np.pi) % (2 * np.pi) - np.pi  # each laser's sweep starts at 0.5 rad
     rows = []
-    for k, e in enumerate(elev):  # stored laser by laser, as KITTI
+    for e in elev:  # stored laser by laser, as KITTI
         d = 20.0
         rows.append(np.column_stack([d * np.cos(az), d * np.sin(az),
                                      np.full_like(az, d * np.tan(np.radians(e))),
@@ -87,9 +87,8 @@ def test_real_sample_reference(tmp_path):
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="real KITTI sample not present")
 def test_hdl64e_preset_elevations_match_the_real_lasers():
-    from lidar_sim import get_lidar_spec
-
     from flowmot.kitti.velodyne import read_velodyne
+    from lidar_sim import get_lidar_spec
 
     pts = read_velodyne(sorted((REAL / "velodyne_points" / "data").glob("*.bin"))[0])
     ring = ss.rings_of(pts)
