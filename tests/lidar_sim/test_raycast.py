@@ -233,3 +233,20 @@ def test_random_box_matches_slab_reference(x, y, yaw, l, w, h, sensor_yaw, senso
     agree = scan.instance == np.where(lab[ok] == 0, 3, -1)
     assert (~agree).sum() <= 2  # a ray exactly along an edge may go either way
     assert np.allclose(scan.range[agree], t_ref[ok][agree], atol=1e-4)
+
+
+def test_kitti_like_hdl64e_returns_are_seeded_shadowed_and_quantised():
+    spec = get_lidar_spec("hdl64e")
+    scene = random_scene(2)
+    sp = pose(0, 0, 1.73, 0)
+    a = cast_scan(scene, spec, sp, rng=np.random.default_rng(7))
+    b = cast_scan(scene, spec, sp, rng=np.random.default_rng(7))
+    assert a.points.tobytes() == b.points.tobytes()  # same seed, same bytes
+    shadow = spec.shadow_mask()
+    ray = a.azimuth_index.astype(np.int64) * spec.n_beams + a.ring
+    assert shadow.any() and not shadow[ray].any()  # the ego's body never returns
+    exact = cast_scan(scene, spec.noiseless(), sp, rng=0)
+    assert 0.5 < len(a) / len(exact) < 0.98  # fewer returns than hits
+    q = a.points[:, 3] / 0.01
+    assert np.allclose(q, np.round(q), atol=1e-3)  # KITTI's 0.01 intensity steps
+    assert (a.points[:, 3] == 0).mean() > 0.15  # dark returns
