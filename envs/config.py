@@ -62,6 +62,8 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "buildings": True,  # box buildings set back from the road edges (unlabelled structures)
     "building_setback": 10.0,  # [m] from the road edge to the facade
     "building_density": 0.6,  # [] fraction of 18 m frontage slots holding a building
+    "roadside_clutter": True,  # raised sidewalks, poles, signs, trees, hedges (unlabelled)
+    "terrain_roughness": 0.0,  # [m] sd of the ground heightfield (lidar_sim.Terrain); 0 = flat
     "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
     "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
     "cyclists": 3,  # [] scripted cyclists riding on the road shoulder
@@ -74,8 +76,9 @@ DEFAULT_CONFIG: dict[str, Any] = {
 ENV_OVERRIDES: dict[str, dict[str, Any]] = {
     "highway": {
         "traffic": {"lanes_count": 4, "vehicles_count": 30, "vehicles_density": 1.4},
+        "roadside_clutter": False,
     },
-    "merge": {},
+    "merge": {"roadside_clutter": False},
     "roundabout": {"parked_density": 0.2, "cyclists": 2, "ego_lane_change": False,
                    "vehicle_types": TOWN_VEHICLE_TYPES},
     "intersection": {
@@ -173,6 +176,9 @@ def validate_config(config: dict[str, Any]) -> None:
             raise InputError(f"{key} must be > 0, got {config[key]!r}")
     if not 0.0 <= float(config["building_density"]) <= 1.0:
         raise InputError(f"building_density must be in [0, 1], got {config['building_density']!r}")
+    if not 0.0 <= float(config["terrain_roughness"]) <= 0.3:
+        raise InputError(f"terrain_roughness must be in [0, 0.3] m, got "
+                         f"{config['terrain_roughness']!r}")
     if not 0.0 <= float(config["parked_density"]) <= 1.0:
         raise InputError(f"parked_density must be in [0, 1], got {config['parked_density']!r}")
     for key in ("pedestrians", "crossing_pedestrians", "cyclists"):

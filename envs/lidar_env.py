@@ -52,6 +52,7 @@ from envs.traffic import (
     scale_lane_speeds,
     scale_vehicle_speed,
 )
+from envs.roadside import CURB_HEIGHT, SIDEWALK_WIDTH
 from envs.world import EGO_TRACK_ID, TrafficWorld
 from flowmot.boxes import transform_boxes
 from flowmot.errors import InputError
@@ -145,6 +146,7 @@ class LidarTrafficEnv(gym.Env):
         self._last_info: dict[str, Any] = {}
         self._static_actors: tuple = ()
         self._structures: tuple = ()
+        self._terrain = None
 
     # ----------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -170,6 +172,10 @@ class LidarTrafficEnv(gym.Env):
             for p in self.world.parked
         )
         self._structures = self._build_structures(road)
+        rough = float(cfg["terrain_roughness"])  # world-anchored, seeded per episode
+        self._terrain = (lidar_sim.Terrain(roughness_sd=rough,
+                                           seed=int(self.np_random.integers(2**31)))
+                         if rough > 0 else None)
         self._steps = 0
         scene, pose, objects = self._snapshot()
         scan = self._cast(scene, pose)
@@ -233,6 +239,13 @@ class LidarTrafficEnv(gym.Env):
             rails.extend(lidar_sim.barrier_segments(line, height=height, first_id=len(rails)))
         for box in self.world.buildings_world:
             rails.append(lidar_sim.Actor(len(rails), "Building", box))
+        clutter = self.world.clutter
+        for line in clutter.sidewalk_polylines_world if clutter else ():
+            rails.extend(lidar_sim.barrier_segments(
+                line, height=CURB_HEIGHT, thickness=SIDEWALK_WIDTH, category="Sidewalk",
+                first_id=len(rails)))
+        for item in clutter.items if clutter else ():
+            rails.append(lidar_sim.Actor(len(rails), item.category, item.box_world, item.shape))
         for obj in getattr(road, "objects", []):  # e.g. the obstacle closing merge's ramp
             x, y = hw_to_world_xy(obj.position)
             size = (float(obj.LENGTH), float(obj.WIDTH), 1.0)
@@ -263,7 +276,8 @@ class LidarTrafficEnv(gym.Env):
         ]
         ego_actor = lidar_sim.Actor(EGO_TRACK_ID, "Car", self.world.ego_box_world(ego), "car")
         scene = lidar_sim.Scene(actors=(ego_actor, *moving, *self._static_actors),
-                                ground_z=0.0, structures=self._structures)
+                                ground_z=0.0, structures=self._structures,
+                                terrain=self._terrain)
         return scene, self.sensor_pose(), objects
 
     def _cast(self, scene: Any, pose: np.ndarray) -> Any:

@@ -1,4 +1,5 @@
-"""Roadside content that highway-env lacks: parked cars, guard rails, pedestrians, cyclists.
+"""Roadside content that highway-env lacks: parked cars, guard rails, pedestrians, cyclists,
+and the clutter of urban streets (raised sidewalks, poles, signs, trees, hedges).
 
 Everything here is placed in highway-env's plane coordinates (left-handed,
 see :mod:`envs.traffic`) next to the road network, and converted to the world
@@ -16,10 +17,23 @@ import numpy as np
 import shapely
 from highway_env.road.lane import CircularLane, SineLane, StraightLane
 
+from envs.traffic import hw_to_world_xy, hw_to_world_yaw
+
 SAMPLE_STEP = 2.0  # [m] spacing of lane samples for the road polygon
 SLOT_LENGTH = 7.0  # [m] one parking slot along the edge
 RAIL_SEGMENT = 4.0  # [m] length of one guard-rail box
 RAIL_WIDTH = 0.3  # [m]
+# Urban clutter (place_clutter): a raised sidewalk outside the parking strip, street
+# furniture at its front edge, trees on it, hedges behind it.
+SIDEWALK_WIDTH = 3.0  # [m]
+CURB_HEIGHT = 0.15  # [m] sidewalk top above the road
+SIDEWALK_STEP = 4.0  # [m] edge samples of the sidewalk polylines
+TREE_STEP = 12.0  # [m] tree slots along a sidewalk
+TREE_PROB = 0.6  # [] share of tree slots holding a tree
+POLE_STEP = 30.0  # [m] street-light slots
+SIGN_STEP = 40.0  # [m] sign slots
+HEDGE_STEP = 6.0  # [m] hedge slots behind the sidewalk
+HEDGE_PROB = 0.4
 
 
 def lane_points(lane: Any, s: np.ndarray, r: np.ndarray | float) -> np.ndarray:
@@ -178,3 +192,88 @@ def non_overlapping(polys: np.ndarray, keep: np.ndarray, taken: list[Any]) -> np
             continue
         tree_geoms.append(poly)
     return out
+
+
+@dataclass
+class ClutterItem:
+    """One static roadside object: category, lidar_sim shape, world box ``(7,)``."""
+
+    category: str
+    shape: str
+    box_world: np.ndarray
+
+
+@dataclass
+class Clutter:
+    """Urban roadside clutter, world frame: sidewalk centre polylines (build them with
+    ``lidar_sim.barrier_segments(line, height=CURB_HEIGHT, thickness=SIDEWALK_WIDTH,
+    category="Sidewalk")``; their points are ground) and static items (labelled
+    background)."""
+
+    sidewalk_polylines_world: list[np.ndarray]
+    items: list[ClutterItem]
+
+
+def _item_boxes(slots: EdgeSlots, keep: np.ndarray, lwh: np.ndarray, base_z: np.ndarray,
+                category: str, shape: str) -> list[ClutterItem]:
+    xy = hw_to_world_xy(slots.centres[keep]).reshape(-1, 2)
+    yaw = np.reshape(hw_to_world_yaw(slots.headings[keep]), -1)
+    size, z0 = lwh[keep], base_z[keep]
+    return [ClutterItem(category, shape, np.array([x, y, b + s[2] / 2, s[0], s[1], s[2], a]))
+            for (x, y), s, b, a in zip(xy, size, z0, yaw, strict=True)]
+
+
+def place_clutter(lanes: list[Any], road: Any, centre_hw: np.ndarray, radius: float,
+                  rng: np.random.Generator, taken: list[Any], kerb: float) -> Clutter:
+    """Sidewalks, street lights, signs, trees (trunk + porous crown) and hedges along every
+    road edge, ``kerb`` metres outside it (beyond the parking strip).
+
+    Every candidate is dropped where its footprint comes within 0.1 m of a road or
+    overlaps ``taken`` (parked cars, rails, buildings) or an item placed before it; the
+    footprints of the items kept are added to ``taken``. All draws come from ``rng``.
+    """
+    road_all = fill_holes(road)
+    # Sidewalks: runs of free edge samples, simplified into polylines (as guard rails).
+    walk = edge_slots(lanes, kerb + SIDEWALK_WIDTH / 2, SIDEWALK_STEP, centre_hw, radius)
+    n = len(walk.headings)
+    polys = footprints(walk.centres, walk.headings, np.full(n, SIDEWALK_STEP),
+                       np.full(n, SIDEWALK_WIDTH))
+    free = free_of_road(road_all, polys, 0.1)
+    lines = []
+    for run in runs(free, walk.group):
+        line = shapely.simplify(shapely.LineString(walk.centres[run]), 0.02)
+        lines.append(hw_to_world_xy(np.asarray(line.coords)))
+    on_walk = [p for p, k in zip(polys, free, strict=True) if k]
+
+    items: list[ClutterItem] = []
+    kinds = (
+        # category, shape, offset from the kerb, step, probability, l, w, h ranges, on walk
+        ("Pole", "box", 0.4, POLE_STEP, 1.0, (0.2, 0.2), (0.2, 0.2), (6.0, 8.0), True),
+        ("Sign", "sign", 0.3, SIGN_STEP, 0.7, (0.06, 0.08), (0.6, 0.9), (2.3, 3.0), True),
+        ("Trunk", "box", SIDEWALK_WIDTH - 0.9, TREE_STEP, TREE_PROB, (0.25, 0.4),
+         (0.25, 0.4), (1.8, 3.0), True),
+        ("Vegetation", "foliage", SIDEWALK_WIDTH + 0.9, HEDGE_STEP, HEDGE_PROB, (2.0, 5.0),
+         (1.0, 1.6), (0.8, 1.8), False),
+    )
+    for category, shape, offset, step, prob, l_rng, w_rng, h_rng, raised in kinds:
+        slots = edge_slots(lanes, kerb + offset, step, centre_hw, radius, rng)
+        n = len(slots.headings)
+        lwh = np.column_stack([rng.uniform(*l_rng, n), rng.uniform(*w_rng, n),
+                               rng.uniform(*h_rng, n)])
+        wanted = rng.uniform(size=n) < prob
+        polys = footprints(slots.centres, slots.headings, lwh[:, 0], lwh[:, 1])
+        keep = wanted & free_of_road(road_all, polys, 0.1)
+        keep = non_overlapping(polys, keep, taken)
+        base = np.full(n, CURB_HEIGHT if raised and on_walk else 0.0)
+        if raised and on_walk:  # on the sidewalk only where one was laid
+            grid = shapely.union_all(on_walk)
+            keep &= shapely.within(shapely.points(slots.centres), grid)
+        items += _item_boxes(slots, keep, lwh, base, category, shape)
+        taken.extend(polys[keep])
+        if category == "Trunk":  # a porous crown on each trunk
+            crown = np.column_stack([rng.uniform(2.5, 5.0, n), rng.uniform(2.5, 5.0, n),
+                                     rng.uniform(2.0, 4.0, n)])
+            crown[:, 1] = crown[:, 0] * rng.uniform(0.8, 1.0, n)
+            top = base + lwh[:, 2] - 0.3
+            items += _item_boxes(slots, keep, crown, top, "Vegetation", "foliage")
+    return Clutter(lines, items)

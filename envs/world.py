@@ -73,6 +73,7 @@ class TrafficWorld:
     agents: list[ScriptedAgent] = field(default_factory=list)
     rail_polylines_world: list[np.ndarray] = field(default_factory=list)
     buildings_world: list[np.ndarray] = field(default_factory=list)
+    clutter: roadside.Clutter | None = None  # sidewalks, poles, signs, vegetation
     next_id: int = EGO_TRACK_ID + 1
     _sizes: dict[int, tuple[str, np.ndarray, str]] = field(default_factory=dict)
 
@@ -124,6 +125,10 @@ class TrafficWorld:
         if cfg["buildings"] and cfg["building_density"] > 0:
             self._place_buildings(lanes, road_poly, centre_hw, radius, taken)
         self._place_agents(lanes, road_poly, ego, taken)
+        if cfg["roadside_clutter"]:  # after the agents: their draws stay as they were
+            kerb = float(cfg["parked_gap"]) + 2.6  # beyond the parking strip [m]
+            self.clutter = roadside.place_clutter(lanes, road_poly, centre_hw, radius,
+                                                  self.rng, taken, kerb)
 
     def _place_buildings(self, lanes, road_poly, centre_hw, radius, taken) -> None:
         """Box buildings facing the road: frontage 8-16 m, depth 8-14 m, height 4-14 m, the

@@ -245,6 +245,11 @@ def cast_scan(
         cos_all = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             t_all = (offset - float(n_w @ origin)) / cos_all
+        if scene.terrain is not None and scene.terrain.roughness_sd > 0:
+            d_w = np.column_stack([cx * rot[k, 0] + cy * rot[k, 1] + cz * rot[k, 2]
+                                   for k in range(3)])
+            t_all, cos_all = scene.terrain.intersect(origin, d_w, scene.ground_z,
+                                                     spec.max_range)
         ground_hit = (t_all > 0) & (t_all <= spec.max_range)
         tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
     else:
@@ -255,15 +260,26 @@ def cast_scan(
 
     if geoms:
         verts, faces, plane_n, plane_d, offsets = _sensor_meshes(geoms, origin, rot)
+        n_act = len(geoms) - len(structs)
         e_scene = rtcore_scene.EmbreeScene()
-        for v, f in zip(verts, faces, strict=True):
+        for v, f in zip(verts[:n_act], faces[:n_act], strict=True):
             mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
+        if structs:  # all structures in one Embree geometry (static, all labelled -1)
+            base = np.cumsum([0] + [len(v) for v in verts[n_act:-1]])
+            mesh_construction.TriangleMesh(
+                e_scene, np.concatenate(verts[n_act:]).astype(np.float32),
+                np.concatenate([f + b for f, b in zip(faces[n_act:], base, strict=True)]
+                               ).astype(np.int32))
         # Embree searches only in front of the ground (tfar = ground distance).
         res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
         geom_id = res["geomID"]
         hit = np.flatnonzero(geom_id >= 0)
         # Exact float64 range from the hit triangle's plane (Embree only picks it).
-        tri = offsets[geom_id[hit]] + res["primID"][hit]
+        prim = res["primID"][hit]
+        tri = offsets[np.minimum(geom_id[hit], n_act)] + prim
+        if structs:  # the structure a merged-geometry triangle belongs to
+            merged = np.flatnonzero(geom_id[hit] == n_act)
+            geom_id[hit[merged]] = np.searchsorted(offsets, tri[merged], side="right") - 1
         cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
         with np.errstate(divide="ignore", invalid="ignore"):
             t_hit = plane_d[tri] / cos_hit

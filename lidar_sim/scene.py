@@ -14,7 +14,8 @@ from lidar_sim.terrain import Terrain
 # Material reflectance in [0, 1] per category (used by the intensity model, see raycast).
 REFLECTANCE: dict[str, float] = {
     "Car": 0.6, "Van": 0.6, "Truck": 0.5, "Pedestrian": 0.4, "Cyclist": 0.5,
-    "Barrier": 0.8, "Ground": 0.15,
+    "Barrier": 0.8, "Ground": 0.15, "Sidewalk": 0.5, "Vegetation": 0.6, "Pole": 0.5,
+    "Sign": 0.9, "Trunk": 0.4,
 }  # fmt: skip
 DEFAULT_REFLECTANCE = 0.5
 # Structure categories whose points are labelled ground (their surface is walkable ground).

@@ -41,6 +41,25 @@ def _octagon(radius, z0, z1, x_centre=0.0, x_half=None) -> np.ndarray:
     return np.asarray([(x, y, z) for x, y in ring for z in (z0, z1)], dtype=np.float64)
 
 
+def _foliage(n: int = 18, side: float = 0.2, seed: int = 19) -> list[np.ndarray]:
+    """A porous crown: ``n`` small cubes scattered in the ellipsoid inscribed in the unit
+    box (a fixed draw), plus one cube against the middle of each face so the shape touches
+    all six. Rays pass through the gaps: a tree or hedge returns only part of its rays."""
+    rng = np.random.default_rng(seed)
+    h = side / 2
+    centres = []
+    while len(centres) < n:
+        c = rng.uniform(-0.5 + h, 0.5 - h, 3)
+        if np.sum((c / (0.5 - h)) ** 2) <= 1.0:
+            centres.append(c)
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            c = np.zeros(3)
+            c[axis] = sign * (0.5 - h)
+            centres.append(c)
+    return [_box_points(*(v for k in range(3) for v in (c[k] - h, c[k] + h))) for c in centres]
+
+
 # Convex pieces (point sets) per shape, unit-box coordinates.
 _PIECES: dict[str, list[np.ndarray]] = {
     "box": [_box_points(-0.5, 0.5, -0.5, 0.5, -0.5, 0.5)],
@@ -64,6 +83,13 @@ _PIECES: dict[str, list[np.ndarray]] = {
     "cyclist": [
         _box_points(-0.5, 0.5, -0.12, 0.12, -0.5, 0.0),
         _octagon(0.5, -0.1, 0.5, x_centre=-0.1, x_half=0.2),
+    ],
+    # Vegetation (tree crown, hedge): porous, see _foliage.
+    "foliage": _foliage(),
+    # Traffic sign: a thin post through the box's middle and a plate at the top.
+    "sign": [
+        _box_points(-0.5, 0.5, -0.06, 0.06, -0.5, 0.5),
+        _box_points(-0.5, 0.5, -0.5, 0.5, 0.2, 0.5),
     ],
 }  # fmt: skip
 

@@ -1,0 +1,93 @@
+"""lidar_sim.Terrain: sloped and rough ground met exactly, first hits, static flow."""
+
+import numpy as np
+import pytest
+
+from lidar_sim import (
+    Actor,
+    LidarSimError,
+    Scene,
+    Terrain,
+    cast_scan,
+    cast_scan_rolling,
+    get_lidar_spec,
+    scene_flow,
+    sensor_pose,
+)
+
+SPEC = get_lidar_spec("vlp16").noiseless()  # 28,800 rays: fast
+X0, Y0 = 5012.3, -48.7  # far from the origin: sensor-centred casting
+
+
+def _pose(terrain, x=X0, y=Y0, yaw=0.3):
+    return sensor_pose(x, y, yaw, 1.73 + terrain.height(np.array([[x, y]]))[0])
+
+
+def _world(scan, pose):
+    return scan.xyz.astype(np.float64) @ pose[:3, :3].T + pose[:3, 3]
+
+
+@pytest.mark.parametrize("terrain", [Terrain(0.02, -0.01), Terrain(0.01, 0.0, 0.04, 1.0, 5),
+                                     Terrain(0.0, 0.0, 0.1, 0.5, 2)])
+def test_ground_points_lie_on_the_terrain(terrain):
+    pose = _pose(terrain)
+    scan = cast_scan(Scene([], 0.0, terrain=terrain), SPEC, pose, rng=0)
+    assert len(scan) > 10_000 and scan.ground.all()
+    w = _world(scan, pose)
+    assert np.abs(w[:, 2] - terrain.height(w[:, :2])).max() < 1e-4
+
+
+def test_first_hit_matches_brute_force_march():
+    terrain = Terrain(0.0, 0.0, 0.05, 1.0, 7)
+    o = np.array([X0, Y0, 1.73 + terrain.height(np.array([[X0, Y0]]))[0]])
+    rng = np.random.default_rng(0)
+    el = np.radians(rng.uniform(-25, -1.5, 300))
+    az = rng.uniform(-np.pi, np.pi, 300)
+    d = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    t, _ = terrain.intersect(o, d, 0.0, 80.0)
+    for k in range(len(d)):
+        ts = np.arange(0.5, 80.0, 0.002)
+        p = o + ts[:, None] * d[k]
+        below = np.flatnonzero(p[:, 2] <= terrain.height(p[:, :2]))
+        if len(below) == 0:
+            assert not np.isfinite(t[k])
+            continue
+        assert t[k] == pytest.approx(ts[below[0]], abs=0.004)
+
+
+def test_actors_occlude_the_terrain_and_keep_their_labels():
+    terrain = Terrain(0.0, 0.0, 0.04, 1.0, 1)
+    z = terrain.height(np.array([[X0 + 10, Y0]]))[0]
+    car = Actor(3, "Car", [X0 + 10, Y0, z + 0.75, 4.0, 1.8, 1.5, 0.0], "car")
+    pose = _pose(terrain, yaw=0.0)
+    scan = cast_scan(Scene([car], 0.0, terrain=terrain), SPEC, pose, rng=0)
+    on_car = scan.instance == 3
+    assert on_car.sum() > 50
+    assert not (scan.ground & on_car).any()
+    assert (scan.ground == (scan.instance == -1)).all()
+
+
+def test_ground_flow_is_static_and_lands_on_the_terrain():
+    terrain = Terrain(0.01, 0.0, 0.04, 1.0, 9)
+    scene = Scene([], 0.0, terrain=terrain)
+    p0, p1 = _pose(terrain), _pose(terrain, X0 + 1.5, Y0 + 0.2, 0.35)
+    scan = cast_scan(scene, SPEC, p0, rng=0)
+    flow = scene_flow(scan, scene, scene, p0, p1)
+    moved = (scan.xyz + flow).astype(np.float64) @ p1[:3, :3].T + p1[:3, 3]
+    assert np.abs(moved - _world(scan, p0)).max() < 1e-4
+    assert np.abs(moved[:, 2] - terrain.height(moved[:, :2])).max() < 1e-4
+
+
+def test_same_seed_same_terrain_and_bad_values():
+    a, b = Terrain(roughness_sd=0.03, seed=4), Terrain(roughness_sd=0.03, seed=4)
+    xy = np.random.default_rng(1).uniform(-500, 500, (1000, 2))
+    assert np.array_equal(a.roughness(xy), b.roughness(xy))
+    assert 0.015 < a.roughness(xy).std() < 0.045
+    assert not np.array_equal(a.roughness(xy), Terrain(roughness_sd=0.03, seed=5).roughness(xy))
+    for kwargs in ({"slope_x": 0.5}, {"roughness_sd": -0.1}, {"roughness_sd": np.nan},
+                   {"cell": 0.0}):
+        with pytest.raises(LidarSimError):
+            Terrain(**kwargs)
+    with pytest.raises(LidarSimError, match="terrain"):
+        scene = Scene([], 0.0, terrain=a)
+        cast_scan_rolling(scene, scene, SPEC, np.eye(4), np.eye(4), rng=0)
