@@ -45,6 +45,7 @@ from envs.config import (
     make_config,
     simulation_frequency,
 )
+from envs.roadside import CURB_HEIGHT, SIDEWALK_WIDTH
 from envs.traffic import (
     hw_to_world_xy,
     hw_to_world_yaw,
@@ -52,7 +53,6 @@ from envs.traffic import (
     scale_lane_speeds,
     scale_vehicle_speed,
 )
-from envs.roadside import CURB_HEIGHT, SIDEWALK_WIDTH
 from envs.world import EGO_TRACK_ID, TrafficWorld
 from flowmot.boxes import transform_boxes
 from flowmot.errors import InputError
