@@ -8,6 +8,12 @@ Run (one core):  taskset -c 0 python benchmarks/bench_lidar.py [--lidar hdl64e]
 Prints ms per frame, rays per second and frame time / sensor period. With
 ``--compare-trimesh`` it also times trimesh's Embree convenience call on the same rays,
 with ``--rolling`` the rolling-shutter variant (``cast_scan_rolling``).
+
+``--parts`` times what the KITTI-like sensor costs, part by part, frame by frame in turn
+(so that a shared machine's load hits every variant alike), and prints the best-of-N CPU
+time of each: ``hdl64e-ideal``; ``hdl64e`` (real elevations, return model, intensity);
+plus urban clutter (sidewalks, street lights, trees with porous crowns, hedges along both
+road edges); plus a rough terrain (``Terrain(roughness_sd=0.03)``).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a plain
 from lidar_sim import (
     Actor,
     Scene,
+    Terrain,
     barrier_segments,
     cast_scan,
     cast_scan_rolling,
@@ -72,6 +79,67 @@ def highway_traffic(seed: int, n: int = 30, frames: int = 21, dt: float = 0.1):
     return scenes, ego_poses
 
 
+def urban_clutter(seed: int) -> list[Actor]:
+    """Static street furniture along both edges of the benchmark road (y = 0 and 16 m):
+    raised sidewalks (ground), street lights every 30 m, trees every 12 m (trunk and
+    porous crown), hedges every 6 m (40 %), between x = 4000 and 6000 m."""
+    rng = np.random.default_rng(seed)
+    out = list(barrier_segments([[4000, -3.0], [6000, -3.0]], height=0.15, thickness=3.0,
+                                category="Sidewalk"))
+    out += barrier_segments([[4000, 19.0], [6000, 19.0]], height=0.15, thickness=3.0,
+                            category="Sidewalk")
+    for side, y_in, sign in ((0, -1.9, -1.0), (1, 17.9, 1.0)):
+        for x in np.arange(4000.0, 6000.0, 30.0) + 7 * side:
+            out.append(Actor(0, "Pole", [x, y_in, 0.15 + 3.5, 0.2, 0.2, 7.0, 0.0]))
+        for x in np.arange(4003.0, 6000.0, 12.0) + 5 * side:
+            y = y_in + sign * 1.7
+            h = rng.uniform(1.8, 3.0)
+            out.append(Actor(0, "Trunk", [x, y, 0.15 + h / 2, 0.3, 0.3, h, 0.0]))
+            d, c = rng.uniform(2.5, 5.0), rng.uniform(2.0, 4.0)
+            out.append(Actor(0, "Vegetation", [x, y, 0.15 + h - 0.3 + c / 2, d, d, c, 0.0],
+                             "foliage"))
+        for x in np.arange(4001.0, 6000.0, 6.0):
+            if rng.uniform() < 0.4:
+                y = y_in + sign * 3.6
+                out.append(Actor(0, "Vegetation", [x, y, 0.65, 3.0, 1.3, 1.3, 0.0], "foliage"))
+    return out
+
+
+def time_parts(args) -> None:
+    """Best-of-N CPU time of a frame (cast + flow) for each part of the KITTI-like sensor."""
+    scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)
+    clutter = urban_clutter(args.seed)
+    rough = Terrain(roughness_sd=0.03, seed=args.seed)
+
+    def variant(extra, terrain):
+        return [Scene(s.actors, 0.0, tuple(s.structures) + tuple(extra), terrain)
+                for s in scenes]
+
+    variants = {
+        "hdl64e-ideal": (get_lidar_spec("hdl64e-ideal"), scenes),
+        "hdl64e (sensor model)": (get_lidar_spec("hdl64e"), scenes),
+        "+ urban clutter": (get_lidar_spec("hdl64e"), variant(clutter, None)),
+        "+ rough terrain": (get_lidar_spec("hdl64e"), variant(clutter, rough)),
+    }
+    cpu: dict[str, list[float]] = {k: [] for k in variants}
+    rng = np.random.default_rng(args.seed)
+    for spec, sc in variants.values():
+        cast_scan(sc[0], spec, poses[0], rng, exclude_ids=[0])  # warm-up
+    for f in range(args.frames):
+        for name, (spec, sc) in variants.items():
+            c0 = time.process_time()
+            scan = cast_scan(sc[f], spec, poses[f], rng, exclude_ids=[0])
+            scene_flow(scan, sc[f], sc[f + 1], poses[f], poses[f + 1])
+            cpu[name].append(time.process_time() - c0)
+    print(f"{args.frames} frames each, 30 actors, CPU time per frame (cast + flow), 1 thread")
+    base = None
+    for name, ts in cpu.items():
+        best, med = 1e3 * min(ts), 1e3 * float(np.median(ts))
+        extra = "" if base is None else f"  (+{best - base:5.2f} ms on the line above)"
+        print(f"{name:24s} best {best:6.2f} ms  median {med:6.2f} ms{extra}")
+        base = best
+
+
 def trimesh_time(scene: Scene, spec, pose: np.ndarray, exclude: int) -> float:
     """Seconds for trimesh's Embree ``intersects_first`` on the same geometry (no ground)."""
     import trimesh
@@ -98,7 +166,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--compare-trimesh", action="store_true")
     ap.add_argument("--rolling", action="store_true", help="also time rolling-shutter scans")
+    ap.add_argument("--parts", action="store_true",
+                    help="time the parts of the KITTI-like sensor (see the module doc)")
     args = ap.parse_args()
+    if args.parts:
+        time_parts(args)
+        return
 
     spec = get_lidar_spec(args.lidar)
     scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)

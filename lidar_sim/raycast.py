@@ -39,9 +39,10 @@ import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
 from lidar_sim.errors import LidarSimError
-from lidar_sim.scene import GROUND_CATEGORIES, REFLECTANCE, Actor, Scene, world_to_box
+from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
+from lidar_sim.static import cast_static, ground_flags, static_scene
 from lidar_sim.transforms import apply_rigid
 
 
@@ -225,15 +226,12 @@ def cast_scan(
     )  # fmt: skip
     geoms = _reachable(actors, origin, spec.max_range)
     labels = [a.actor_id for a in geoms]
-    structs = _reachable(scene.structures, origin, spec.max_range)
-    geoms += structs
-    labels += [-1] * len(structs)
 
     rays = _ray_arrays(spec)  # sensor frame
     n_rays = len(rays.dirs)
-    # Ground plane n.x = d in the sensor frame: n = world +z seen from the sensor.
+    rough = scene.terrain is not None and scene.terrain.roughness_sd > 0
     # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
-    if scene.ground_z is not None:
+    if scene.ground_z is not None and not rough:
         # The ground n_w . p = offset (level: n_w = +z, offset = ground_z; or a sloped
         # terrain), its normal seen from the sensor: n_g = R^T n_w.
         if scene.terrain is None:
@@ -245,53 +243,55 @@ def cast_scan(
         cos_all = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             t_all = (offset - float(n_w @ origin)) / cos_all
-        if scene.terrain is not None and scene.terrain.roughness_sd > 0:
-            d_w = np.column_stack([cx * rot[k, 0] + cy * rot[k, 1] + cz * rot[k, 2]
-                                   for k in range(3)])
-            t_all, cos_all = scene.terrain.intersect(origin, d_w, scene.ground_z,
-                                                     spec.max_range)
         ground_hit = (t_all > 0) & (t_all <= spec.max_range)
         tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
-    else:
+    else:  # no ground, or a rough terrain (cast with the static scene below)
         cos_all = np.zeros(n_rays)
         t_all = np.full(n_rays, np.inf)
         ground_hit = np.zeros(n_rays, bool)
         tmax = np.full(n_rays, spec.max_range, np.float32)
 
-    if geoms:
+    # Structures and a rough terrain: the cached world-anchored static scene.
+    n_act = len(geoms)
+    geom_id = np.full(n_rays, -1, np.int32)
+    static = static_scene(scene, origin, spec.max_range)
+    members: tuple[Actor, ...] = ()
+    if static is not None:
+        members = static.members
+        cx, cy, cz = rays.cols
+        d_w = np.column_stack([cx * rot[k, 0] + cy * rot[k, 1] + cz * rot[k, 2]
+                               for k in range(3)])  # world axes
+        hit, t_s, cos_s, owner = cast_static(static, origin, d_w, tmax)
+        t_all[hit], cos_all[hit] = t_s, cos_s
+        on_struct = owner[hit] >= 0
+        geom_id[hit[on_struct]] = n_act + owner[hit[on_struct]]
+        ground_hit[hit] = ~on_struct  # the terrain
+        ground_hit[hit[on_struct]] = False
+        tmax[hit] = np.minimum(tmax[hit], t_s.astype(np.float32))
+
+    if geoms:  # moving actors: moved into the sensor frame, one Embree geometry each
         verts, faces, plane_n, plane_d, offsets = _sensor_meshes(geoms, origin, rot)
-        n_act = len(geoms) - len(structs)
         e_scene = rtcore_scene.EmbreeScene()
-        for v, f in zip(verts[:n_act], faces[:n_act], strict=True):
+        for v, f in zip(verts, faces, strict=True):
             mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
-        if structs:  # all structures in one Embree geometry (static, all labelled -1)
-            base = np.cumsum([0] + [len(v) for v in verts[n_act:-1]])
-            mesh_construction.TriangleMesh(
-                e_scene, np.concatenate(verts[n_act:]).astype(np.float32),
-                np.concatenate([f + b for f, b in zip(faces[n_act:], base, strict=True)]
-                               ).astype(np.int32))
-        # Embree searches only in front of the ground (tfar = ground distance).
+        # Embree searches only in front of the ground and static hits (tfar).
         res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
-        geom_id = res["geomID"]
-        hit = np.flatnonzero(geom_id >= 0)
+        a_id = res["geomID"]
+        hit = np.flatnonzero(a_id >= 0)
         # Exact float64 range from the hit triangle's plane (Embree only picks it).
-        prim = res["primID"][hit]
-        tri = offsets[np.minimum(geom_id[hit], n_act)] + prim
-        if structs:  # the structure a merged-geometry triangle belongs to
-            merged = np.flatnonzero(geom_id[hit] == n_act)
-            geom_id[hit[merged]] = np.searchsorted(offsets, tri[merged], side="right") - 1
+        tri = offsets[a_id[hit]] + res["primID"][hit]
         cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
         with np.errstate(divide="ignore", invalid="ignore"):
             t_hit = plane_d[tri] / cos_hit
         t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, res["tfar"][hit])
         cos_all[hit] = cos_hit
-        returned = ground_hit | (geom_id >= 0)
-    else:
-        geom_id = np.full(n_rays, -1, np.int32)
-        returned = ground_hit
-    refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
-    label_of = np.array(labels + [-1], np.int32)
-    ground_of = np.array([a.category in GROUND_CATEGORIES for a in geoms] + [True])
+        geom_id[hit] = a_id[hit]
+        ground_hit[hit] = False
+    returned = ground_hit | (geom_id >= 0)
+    everything = list(geoms) + list(members)
+    refl = np.array([a.material_reflectance for a in everything] + [REFLECTANCE["Ground"]])
+    label_of = np.array(labels + [-1] * len(members) + [-1], np.int32)
+    ground_of = np.concatenate([np.zeros(n_act, bool), ground_flags(members), [True]])
     return assemble_scan(spec, gen, returned, t_all, cos_all, geom_id, refl, label_of, inside,
                          ground_of=ground_of)
 
@@ -335,10 +335,11 @@ def assemble_scan(
         idx, g, rng_m, intensity, cos_inc = _sensor_returns(spec, gen, idx, g, rng_m,
                                                             cos_all, refl)
         if sigma > 0:  # the footprint on an inclined surface spreads the range
-            tan_inc = np.minimum(np.sqrt(1.0 - np.minimum(cos_inc, 1.0) ** 2)
-                                 / np.maximum(cos_inc, 1e-3), 20.0)
-            spread = 0.5e-3 * spec.returns.beam_divergence_mrad * rng_m * tan_inc
-            sigma = np.sqrt(sigma * sigma + spread * spread).astype(np.float32)
+            c = np.minimum(cos_inc, np.float32(1.0))
+            tan_inc = np.minimum(np.sqrt(1 - c * c) / np.maximum(c, np.float32(1e-3)), 20)
+            spread = np.float32(0.5e-3 * spec.returns.beam_divergence_mrad) * tan_inc
+            spread *= rng_m.astype(np.float32)
+            sigma = np.sqrt(np.float32(sigma * sigma) + spread * spread)
 
     drop = np.asarray(spec.dropout_prob, np.float64)
     keep = None
@@ -373,27 +374,33 @@ def assemble_scan(
 def _sensor_returns(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, g: np.ndarray,
                     rng_m: np.ndarray, cos_all: np.ndarray, refl: np.ndarray):
     """The return model of ``spec.returns`` (see :class:`lidar_sim.spec.ReturnModel`): which
-    hits return, their intensities and cos(incidence). Draws ``3 N`` numbers from ``gen``
-    (N hits)."""
+    hits return, their intensities and cos(incidence). Draws one uniform per hit outside
+    the shadow (return, and dark given a return) and one normal per return (texture),
+    float32, from ``gen``."""
     model = spec.returns
     rays = _ray_arrays(spec)
-    rho_geom = refl.astype(np.float64) * model.reflectance_scale
+    lit = np.flatnonzero(~np.take(spec.shadow_mask(), idx))
+    idx, g, rng_m = np.take(idx, lit), np.take(g, lit), np.take(rng_m, lit)
+    rho_geom = (refl * model.reflectance_scale).astype(np.float32)
     rho_geom[-1] = model.ground_reflectance
     rho = np.take(rho_geom, g)
-    cos_inc = np.abs(np.take(cos_all, idx))
-    power = rho * np.maximum(cos_inc, 0.05) * (model.power_range / np.maximum(rng_m, 1e-3)) ** 2
+    cos_inc = np.abs(np.take(cos_all, idx)).astype(np.float32)
+    r32 = np.maximum(rng_m.astype(np.float32), np.float32(1e-3))
+    power = rho * np.maximum(cos_inc, np.float32(0.05)) * (np.float32(model.power_range) / r32) ** 2
     p_return = -np.expm1(-power)
-    keep = gen.random(len(idx)) < p_return
-    keep &= ~np.take(spec.shadow_mask(), idx)
-    texture = gen.standard_normal(len(idx))
-    dark = gen.random(len(idx)) < model.dark_prob
-    idx, g, rng_m, rho, cos_inc, texture, dark = (
-        a[keep] for a in (idx, g, rng_m, rho, cos_inc, texture, dark)
-    )
-    a = model.incidence_floor
-    ring = np.take(rays.ring, idx)
-    falloff = np.exp(-np.maximum(rng_m - model.falloff_start, 0.0) / model.falloff_length)
-    value = rho * (a + (1.0 - a) * cos_inc) * np.take(np.asarray(model.gain), ring)
-    value *= np.exp(model.texture_sigma * texture) * falloff * ~dark
-    intensity = np.floor(np.clip(value, 0.0, 1.0) / model.quantum) * model.quantum
-    return idx, g, rng_m, np.minimum(intensity, 1.0).astype(np.float32), cos_inc
+    u = gen.random(len(idx), dtype=np.float32)
+    keep = np.flatnonzero(u < p_return)
+    dark = np.take(u, keep) < np.take(p_return, keep) * np.float32(model.dark_prob)
+    idx, g, rng_m, rho, cos_inc, r32 = (np.take(a, keep) for a in (idx, g, rng_m, rho, cos_inc,
+                                                                      r32))
+    texture = gen.standard_normal(len(idx), dtype=np.float32)
+    a = np.float32(model.incidence_floor)
+    gain = np.take(np.asarray(model.gain, np.float32), np.take(rays.ring, idx))
+    value = rho * (a + (1 - a) * cos_inc) * gain
+    value *= np.exp(np.float32(model.texture_sigma) * texture
+                    - np.maximum(r32 - np.float32(model.falloff_start), 0)
+                    / np.float32(model.falloff_length))
+    value[dark] = 0
+    q = np.float32(model.quantum)
+    intensity = np.minimum(np.floor(np.minimum(value, 1) / q) * q, np.float32(1.0))
+    return idx, g, rng_m, intensity, cos_inc

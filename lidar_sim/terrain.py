@@ -7,11 +7,11 @@ with ``T`` a smooth periodic 256 x 256 random texture (unit sd, clipped to +/-3,
 ``seed``); each cell is split along its ``u + v = 1`` diagonal into two planar triangles.
 
 Being anchored in the world and piecewise planar, the ground is the same surface from
-every pose and is met exactly: a ray is marched cell by cell through the slab where the
-surface can be (``|r| <= 3 sd``), and in each cell intersected in closed form with its two
-triangles. Ground points therefore lie on the surface to float64 precision and, the
-ground being static, their scene flow is the ego motion only. Without roughness the
-ground is the sloped plane, met in one step.
+every pose and is met exactly: :mod:`lidar_sim.static` casts the lattice's triangles with
+Embree (built once per anchor, like the structures) and recomputes each range from the
+hit triangle's plane. Ground points therefore lie on the surface to float64 precision
+and, the ground being static, their scene flow is the ego motion only. Without
+roughness the ground is the sloped plane, met in closed form.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from lidar_sim.errors import LidarSimError
 
 TEXTURE = 256  # lattice vertices a side of the periodic texture
 CLIP = 3.0  # texture values are clipped to +/- CLIP sd
-MAX_CELLS = 64  # cells marched per ray at most (grazing rays far away)
 
 
 @dataclass(frozen=True)
@@ -77,90 +76,6 @@ class Terrain:
         i0, j0 = i & (TEXTURE - 1), j & (TEXTURE - 1)
         i1, j1 = (i0 + 1) & (TEXTURE - 1), (j0 + 1) & (TEXTURE - 1)
         return tex[i0, j0], tex[i1, j0], tex[i0, j1], tex[i1, j1]
-
-    def intersect(self, origin_world: np.ndarray, dirs_world: np.ndarray, ground_z: float,
-                  t_max: float) -> tuple[np.ndarray, np.ndarray]:
-        """First ground hit of every ray: range ``t`` (``inf`` where there is none within
-        ``t_max``) and cos(incidence) of the hit facet (negative: the ray goes down onto it).
-
-        Args:
-            origin_world: (3,) ray origin; dirs_world: (R, 3) unit directions, world frame.
-        """
-        o = np.asarray(origin_world, np.float64)
-        d = np.asarray(dirs_world, np.float64)
-        n_w, offset = self.plane(ground_z)
-        cos = d @ n_w
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_plane = (offset - o @ n_w) / cos
-        t = np.where((t_plane > 0) & (t_plane <= t_max), t_plane, np.inf)
-        if self.roughness_sd == 0.0:
-            return t, cos
-        # Height of the ray above the sloped plane: a + b t (b < 0 going down).
-        a = o[2] - (ground_z + self.slope_x * o[0] + self.slope_y * o[1])
-        b = d[:, 2] - self.slope_x * d[:, 0] - self.slope_y * d[:, 1]
-        r_max = CLIP * self.roughness_sd
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_lo = np.maximum((r_max - a) / b, 0.0)
-            t_hi = (-r_max - a) / b
-        live = np.flatnonzero((b < 0) & (t_lo <= t_max))
-        t = np.full(len(d), np.inf)
-        cos_hit = cos.copy()
-        self._march(o, d, a, b, t_lo, t_hi, t_max, live, t, cos_hit)
-        return t, cos_hit
-
-    def _march(self, o, d, a, b, t_lo, t_hi, t_max, live, t_out, cos_out) -> None:
-        """Cell-by-cell search of the first facet hit of the rays ``live`` (in place)."""
-        c = self.cell
-        t_in = t_lo[live]
-        k = live
-        for _ in range(MAX_CELLS):
-            if len(k) == 0:
-                break
-            dk = d[k]
-            p = o[None, :2] + dk[:, :2] * t_in[:, None] + 1e-9 * dk[:, :2]
-            ij = np.floor(p / c)
-            # where the ray leaves this cell (xy lattice lines)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                nxt = np.where(dk[:, :2] > 0, (ij + 1) * c, ij * c)
-                t_cross = (nxt - o[None, :2]) / dk[:, :2]
-            t_cross = np.where(np.abs(dk[:, :2]) > 1e-12, t_cross, np.inf)
-            t_out_cell = np.minimum(t_cross.min(axis=1), t_hi[k])
-            i, j = ij.T.astype(np.int64)
-            h00, h10, h01, h11 = self._corners(i, j)
-            x0, y0 = i * c, j * c
-            best = np.full(len(k), np.inf)
-            best_g = np.zeros((len(k), 2))
-            for lower in (True, False):
-                # facet r = e + gx (x - x0) + gy (y - y0); u = (x - x0)/c, v = (y - y0)/c
-                if lower:
-                    gx, gy, e = (h10 - h00) / c, (h01 - h00) / c, h00
-                else:
-                    gx, gy = (h11 - h01) / c, (h11 - h10) / c
-                    e = h11 - gx * c - gy * c
-                # a + b t = e + gx (ox + t dx - x0) + gy (oy + t dy - y0)
-                num = e + gx * (o[0] - x0) + gy * (o[1] - y0) - a
-                den = b[k] - gx * dk[:, 0] - gy * dk[:, 1]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    th = num / den
-                ok = np.isfinite(th) & (th >= t_in - 1e-9) & (th <= t_out_cell + 1e-9)
-                u = (o[0] + th * dk[:, 0] - x0) / c
-                v = (o[1] + th * dk[:, 1] - y0) / c
-                ok &= (u + v <= 1.0 + 1e-9) if lower else (u + v >= 1.0 - 1e-9)
-                better = ok & (th < best)
-                best = np.where(better, th, best)
-                best_g[better] = np.stack([gx, gy], axis=1)[better]
-            found = np.isfinite(best)
-            if found.any():
-                kf = k[found]
-                gx_t = best_g[found, 0] + self.slope_x
-                gy_t = best_g[found, 1] + self.slope_y
-                nrm = np.stack([-gx_t, -gy_t, np.ones(len(kf))], axis=1)
-                nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-                t_hit = best[found]
-                t_out[kf] = np.where(t_hit <= t_max, t_hit, np.inf)
-                cos_out[kf] = np.einsum("ij,ij->i", d[kf], nrm)
-            go_on = ~found & (t_out_cell < t_hi[k]) & (t_out_cell <= t_max)
-            k, t_in = k[go_on], t_out_cell[go_on]
 
 
 @lru_cache(maxsize=8)

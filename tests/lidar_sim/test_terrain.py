@@ -38,21 +38,19 @@ def test_ground_points_lie_on_the_terrain(terrain):
 
 
 def test_first_hit_matches_brute_force_march():
+    """Ranges of a rough-terrain scan against marching each ray in 2 mm steps."""
     terrain = Terrain(0.0, 0.0, 0.05, 1.0, 7)
-    o = np.array([X0, Y0, 1.73 + terrain.height(np.array([[X0, Y0]]))[0]])
-    rng = np.random.default_rng(0)
-    el = np.radians(rng.uniform(-25, -1.5, 300))
-    az = rng.uniform(-np.pi, np.pi, 300)
-    d = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    t, _ = terrain.intersect(o, d, 0.0, 80.0)
-    for k in range(len(d)):
-        ts = np.arange(0.5, 80.0, 0.002)
-        p = o + ts[:, None] * d[k]
+    pose = _pose(terrain)
+    scan = cast_scan(Scene([], 0.0, terrain=terrain), SPEC, pose, rng=0)
+    dirs = SPEC.ray_directions()
+    ray = scan.azimuth_index.astype(np.int64) * SPEC.n_beams + scan.ring
+    pick = np.random.default_rng(0).choice(len(scan), 150, replace=False)
+    ts = np.arange(0.5, SPEC.max_range + 0.01, 0.002)
+    for k in pick:
+        d = pose[:3, :3] @ dirs[ray[k]]
+        p = pose[:3, 3] + ts[:, None] * d
         below = np.flatnonzero(p[:, 2] <= terrain.height(p[:, :2]))
-        if len(below) == 0:
-            assert not np.isfinite(t[k])
-            continue
-        assert t[k] == pytest.approx(ts[below[0]], abs=0.004)
+        assert scan.range[k] == pytest.approx(ts[below[0]], abs=0.004)
 
 
 def test_actors_occlude_the_terrain_and_keep_their_labels():
