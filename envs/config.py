@@ -63,7 +63,8 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "building_setback": 10.0,  # [m] from the road edge to the facade
     "building_density": 0.6,  # [] fraction of 18 m frontage slots holding a building
     "roadside_clutter": True,  # raised sidewalks, poles, signs, trees, hedges (unlabelled)
-    "terrain_roughness": 0.0,  # [m] sd of the ground heightfield (lidar_sim.Terrain); 0 = flat
+    "terrain_roughness": 0.03,  # [m] sd of the ground's bumps (lidar_sim.Terrain); 0 = none
+    "terrain_undulation": 0.08,  # [m] sd of the ground's long swell (~10 m); 0 = none
     "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
     "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
     "cyclists": 3,  # [] scripted cyclists riding on the road shoulder
@@ -176,9 +177,9 @@ def validate_config(config: dict[str, Any]) -> None:
             raise InputError(f"{key} must be > 0, got {config[key]!r}")
     if not 0.0 <= float(config["building_density"]) <= 1.0:
         raise InputError(f"building_density must be in [0, 1], got {config['building_density']!r}")
-    if not 0.0 <= float(config["terrain_roughness"]) <= 0.3:
-        raise InputError(f"terrain_roughness must be in [0, 0.3] m, got "
-                         f"{config['terrain_roughness']!r}")
+    for key in ("terrain_roughness", "terrain_undulation"):
+        if not 0.0 <= float(config[key]) <= 0.3:
+            raise InputError(f"{key} must be in [0, 0.3] m, got {config[key]!r}")
     if not 0.0 <= float(config["parked_density"]) <= 1.0:
         raise InputError(f"parked_density must be in [0, 1], got {config['parked_density']!r}")
     for key in ("pedestrians", "crossing_pedestrians", "cyclists"):

@@ -172,10 +172,10 @@ class LidarTrafficEnv(gym.Env):
             for p in self.world.parked
         )
         self._structures = self._build_structures(road)
-        rough = float(cfg["terrain_roughness"])  # world-anchored, seeded per episode
-        self._terrain = (lidar_sim.Terrain(roughness_sd=rough,
+        rough, swell = float(cfg["terrain_roughness"]), float(cfg["terrain_undulation"])
+        self._terrain = (lidar_sim.Terrain(roughness_sd=rough, undulation_sd=swell,
                                            seed=int(self.np_random.integers(2**31)))
-                         if rough > 0 else None)
+                         if rough > 0 or swell > 0 else None)  # world-anchored, seeded
         self._steps = 0
         scene, pose, objects = self._snapshot()
         scan = self._cast(scene, pose)

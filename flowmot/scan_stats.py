@@ -26,7 +26,7 @@ RANGE_BINS: tuple[tuple[float, float], ...] = (
 )  # fmt: skip
 RANGE_EDGES = np.arange(0.0, 100.5, 0.5)  # range histogram [m]
 ELEV_EDGES = np.arange(-26.0, 6.01, 0.1)  # elevation histogram [deg]
-INT_EDGES = np.linspace(0.0, 1.0, 101)  # intensity histograms
+INT_EDGES = np.linspace(-0.005, 1.005, 102)  # intensity: 0.01 bins centred on KITTI's steps
 N_LASERS = 64
 RAYS_PER_SCAN = 64 * 2000  # HDL-64E: 64 lasers x 2000 firings a revolution (1.3 M pts/s, 10 Hz)
 GROUND_CELL = 2.0  # [m] BEV cell of the ground estimate
@@ -396,7 +396,7 @@ def plot_comparison(summaries: Sequence[dict[str, Any]], names: Sequence[str],
     centres = {
         "range": 0.5 * (RANGE_EDGES[1:] + RANGE_EDGES[:-1]),
         "elevation": 0.5 * (ELEV_EDGES[1:] + ELEV_EDGES[:-1]),
-        "intensity": 0.5 * (INT_EDGES[1:] + INT_EDGES[:-1]),
+        "intensity": 0.5 * (INT_EDGES[1:] + INT_EDGES[:-1]),  # 0, 0.01, ..., 1
     }
     panels = [
         (axes[0, 0], "range", "range", "range [m]", "share of points / 0.5 m", True),

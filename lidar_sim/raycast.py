@@ -229,7 +229,7 @@ def cast_scan(
 
     rays = _ray_arrays(spec)  # sensor frame
     n_rays = len(rays.dirs)
-    rough = scene.terrain is not None and scene.terrain.roughness_sd > 0
+    rough = scene.terrain is not None and scene.terrain.rough
     # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
     if scene.ground_z is not None and not rough:
         # The ground n_w . p = offset (level: n_w = +z, offset = ground_z; or a sloped

@@ -34,13 +34,13 @@ class ReturnModel:
     gain: tuple[float, ...]
     shadow: tuple[tuple[int, float, float], ...] = ()
     incidence_floor: float = 0.8
-    texture_sigma: float = 0.5
+    texture_sigma: float = 0.35
     falloff_start: float = 35.0
     falloff_length: float = 8.0
     quantum: float = 0.01
     reflectance_scale: float = 0.5
     ground_reflectance: float = 0.26
-    dark_prob: float = 0.2
+    dark_prob: float = 0.23
     beam_divergence_mrad: float = 2.0
 
     def __post_init__(self) -> None:
@@ -265,7 +265,7 @@ _HDL64E_SHADOW = (
 # 2000 firings a revolution: 1.3 M points/s / 10 Hz / 64 lasers (KITTI's description),
 # and 0.18 deg, the median azimuth gap between neighbouring returns of a laser on the
 # real sample.
-HDL64E_RETURNS = ReturnModel(power_range=150.0, gain=_HDL64E_GAIN, shadow=_HDL64E_SHADOW)
+HDL64E_RETURNS = ReturnModel(power_range=120.0, gain=_HDL64E_GAIN, shadow=_HDL64E_SHADOW)
 # VLP-32C: non-uniform pattern, dense around the horizon, +15 .. -25 deg (datasheet).
 _VLP32C_ELEV = (
     15.0, 10.333, 7.0, 4.667, 3.333, 2.333, 1.667, 1.333, 1.0, 0.667, 0.333, 0.0,

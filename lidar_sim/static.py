@@ -54,7 +54,7 @@ def anchor_of(origin_world: np.ndarray) -> np.ndarray:
 def static_scene(scene: Scene, origin_world: np.ndarray, max_range: float) -> StaticScene | None:
     """The cached static scene for a sensor at ``origin_world`` (None: nothing static to
     cast: no structure in reach and no rough terrain)."""
-    rough = scene.terrain if (scene.terrain is not None and scene.terrain.roughness_sd > 0
+    rough = scene.terrain if (scene.terrain is not None and scene.terrain.rough
                               and scene.ground_z is not None) else None
     anchor = anchor_of(origin_world)
     reach = max_range + SNAP

@@ -2,9 +2,11 @@
 
 The ground height at world ``(x, y)`` is ``ground_z + slope_x x + slope_y y + r(x, y)``.
 ``r`` is a triangulated heightfield on a world-anchored square lattice (spacing
-``cell``): vertex ``(i, j)`` at ``(i cell, j cell)`` has height ``roughness_sd * T[i, j]``
-with ``T`` a smooth periodic 256 x 256 random texture (unit sd, clipped to +/-3, fixed by
-``seed``); each cell is split along its ``u + v = 1`` diagonal into two planar triangles.
+``cell``): vertex ``(i, j)`` at ``(i cell, j cell)`` has height
+``roughness_sd * T1[i, j] + undulation_sd * T2[i, j]``, with ``T1`` and ``T2`` smooth
+periodic 256 x 256 random textures (unit sd, clipped to +/-3, fixed by ``seed``; ``T1``
+smoothed over about 1 cell, ``T2`` over about 8: bumps and a long swell); each cell is
+split along its ``u + v = 1`` diagonal into two planar triangles.
 
 Being anchored in the world and piecewise planar, the ground is the same surface from
 every pose and is met exactly: :mod:`lidar_sim.static` casts the lattice's triangles with
@@ -29,22 +31,31 @@ CLIP = 3.0  # texture values are clipped to +/- CLIP sd
 
 @dataclass(frozen=True)
 class Terrain:
-    """Slope [m/m] along world x and y, roughness sd [m], lattice spacing [m], seed."""
+    """Slope [m/m] along world x and y, roughness and undulation sd [m], lattice spacing
+    [m], seed."""
 
     slope_x: float = 0.0
     slope_y: float = 0.0
     roughness_sd: float = 0.0
     cell: float = 1.0
     seed: int = 0
+    undulation_sd: float = 0.0
+
+    @property
+    def rough(self) -> bool:
+        """True when the ground is a heightfield (not just a sloped plane)."""
+        return self.roughness_sd > 0 or self.undulation_sd > 0
 
     def __post_init__(self) -> None:
-        vals = (self.slope_x, self.slope_y, self.roughness_sd, self.cell)
+        vals = (self.slope_x, self.slope_y, self.roughness_sd, self.cell, self.undulation_sd)
         if not all(np.isfinite(v) for v in vals):
             raise LidarSimError("terrain: values must be finite")
         if abs(self.slope_x) > 0.2 or abs(self.slope_y) > 0.2:
             raise LidarSimError("terrain: slopes must be within +/-0.2 m/m")
-        if not (0.0 <= self.roughness_sd <= 0.3) or not (0.1 <= self.cell <= 10.0):
-            raise LidarSimError("terrain: need 0 <= roughness_sd <= 0.3 m, 0.1 <= cell <= 10 m")
+        if not (0.0 <= self.roughness_sd <= 0.3 and 0.0 <= self.undulation_sd <= 0.3
+                and 0.1 <= self.cell <= 10.0):
+            raise LidarSimError("terrain: need 0 <= roughness_sd, undulation_sd <= 0.3 m, "
+                                "0.1 <= cell <= 10 m")
 
     def plane(self, ground_z: float = 0.0) -> tuple[np.ndarray, float]:
         """The mean ground as ``n . p = offset``: unit normal (3,) (world, up), offset."""
@@ -55,7 +66,7 @@ class Terrain:
     def roughness(self, xy_world: np.ndarray) -> np.ndarray:
         """Heightfield ``r(x, y)`` [m] at ``(N, 2)`` world points."""
         xy = np.asarray(xy_world, np.float64)
-        if self.roughness_sd == 0.0:
+        if not self.rough:
             return np.zeros(len(xy))
         q = xy / self.cell
         ij = np.floor(q)
@@ -72,19 +83,21 @@ class Terrain:
         return ground_z + self.slope_x * xy[:, 0] + self.slope_y * xy[:, 1] + self.roughness(xy)
 
     def _corners(self, i: np.ndarray, j: np.ndarray):
-        tex = _texture(int(self.seed)) * self.roughness_sd
+        tex = (_texture(int(self.seed), 1.0) * self.roughness_sd
+               + _texture(int(self.seed) + 1, 8.0) * self.undulation_sd)
         i0, j0 = i & (TEXTURE - 1), j & (TEXTURE - 1)
         i1, j1 = (i0 + 1) & (TEXTURE - 1), (j0 + 1) & (TEXTURE - 1)
         return tex[i0, j0], tex[i1, j0], tex[i0, j1], tex[i1, j1]
 
 
 @lru_cache(maxsize=8)
-def _texture(seed: int) -> np.ndarray:
-    """A smooth periodic field on the lattice: unit sd, clipped to +/- CLIP (read-only)."""
+def _texture(seed: int, sigma: float) -> np.ndarray:
+    """A smooth periodic field on the lattice (Gaussian-smoothed over ``sigma`` texels):
+    unit sd, clipped to +/- CLIP (read-only)."""
     from scipy.ndimage import gaussian_filter
 
     noise = np.random.default_rng(seed).standard_normal((TEXTURE, TEXTURE))
-    field = gaussian_filter(noise, sigma=1.0, mode="wrap")
+    field = gaussian_filter(noise, sigma=sigma, mode="wrap")
     field = np.clip((field - field.mean()) / field.std(), -CLIP, CLIP)
     field.setflags(write=False)
     return field

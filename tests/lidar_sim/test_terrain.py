@@ -28,7 +28,8 @@ def _world(scan, pose):
 
 
 @pytest.mark.parametrize("terrain", [Terrain(0.02, -0.01), Terrain(0.01, 0.0, 0.04, 1.0, 5),
-                                     Terrain(0.0, 0.0, 0.1, 0.5, 2)])
+                                     Terrain(0.0, 0.0, 0.1, 0.5, 2),
+                                     Terrain(0.0, 0.01, 0.02, 2.0, 4, undulation_sd=0.15)])
 def test_ground_points_lie_on_the_terrain(terrain):
     pose = _pose(terrain)
     scan = cast_scan(Scene([], 0.0, terrain=terrain), SPEC, pose, rng=0)
