@@ -167,15 +167,16 @@ class LidarTrafficEnv(gym.Env):
         self.world = TrafficWorld(cfg, self.np_random, scale)
         self.world.adopt_vehicles(road.vehicles, ego, on_new=self._on_new_vehicle)
         self.world.decorate(road, ego)
-        self._static_actors = tuple(
-            lidar_sim.Actor(p.track_id, p.category, p.box_world, self._shape(p.shape))
-            for p in self.world.parked
-        )
-        self._structures = self._build_structures(road)
         rough, swell = float(cfg["terrain_roughness"]), float(cfg["terrain_undulation"])
         self._terrain = (lidar_sim.Terrain(roughness_sd=rough, undulation_sd=swell,
                                            seed=int(self.np_random.integers(2**31)))
                          if rough > 0 or swell > 0 else None)  # world-anchored, seeded
+        self._static_actors = tuple(
+            lidar_sim.Actor(p.track_id, p.category, self._lift(p.box_world)[0],
+                            self._shape(p.shape))
+            for p in self.world.parked
+        )
+        self._structures = self._build_structures(road)
         self._steps = 0
         scene, pose, objects = self._snapshot()
         scan = self._cast(scene, pose)
@@ -243,7 +244,7 @@ class LidarTrafficEnv(gym.Env):
         for line in clutter.sidewalk_polylines_world if clutter else ():
             rails.extend(lidar_sim.barrier_segments(
                 line, height=CURB_HEIGHT, thickness=SIDEWALK_WIDTH, category="Sidewalk",
-                first_id=len(rails)))
+                max_length=8.0, first_id=len(rails)))  # short: they follow the terrain
         for item in clutter.items if clutter else ():
             rails.append(lidar_sim.Actor(len(rails), item.category, item.box_world, item.shape))
         for obj in getattr(road, "objects", []):  # e.g. the obstacle closing merge's ramp
@@ -251,7 +252,14 @@ class LidarTrafficEnv(gym.Env):
             size = (float(obj.LENGTH), float(obj.WIDTH), 1.0)
             box = np.array([x, y, size[2] / 2, *size, hw_to_world_yaw(obj.heading)])
             rails.append(lidar_sim.Actor(len(rails), "Barrier", box))
-        return tuple(rails)
+        lifted = self._lift(np.array([a.box for a in rails]))  # onto the terrain
+        return tuple(lidar_sim.Actor(a.actor_id, a.category, box, a.shape)
+                     for a, box in zip(rails, lifted, strict=True))
+
+    def _lift(self, boxes_world: np.ndarray) -> np.ndarray:
+        """Boxes standing on z = 0 moved onto the terrain (unchanged on flat ground)."""
+        boxes = np.asarray(boxes_world, dtype=np.float64).reshape(-1, 7)
+        return boxes if self._terrain is None else self._terrain.lift(boxes)
 
     def sensor_pose(self) -> np.ndarray:
         """World-from-LiDAR (4, 4) of the current instant."""
@@ -260,13 +268,15 @@ class LidarTrafficEnv(gym.Env):
         offset = float(self.config["lidar_offset_x"])
         x = ego_box[0] + offset * np.cos(ego_box[6])
         y = ego_box[1] + offset * np.sin(ego_box[6])
-        pose = lidar_sim.sensor_pose(x, y, ego_box[6], float(height))
+        ground = 0.0 if self._terrain is None else float(self._terrain.height([[x, y]])[0])
+        pose = lidar_sim.sensor_pose(x, y, ego_box[6], float(height) + ground)
         pose[:3, :3] = pose[:3, :3] @ self.lidar.mount_rotation()  # mounting tilt
         return pose
 
     def _snapshot(self):
         ego = self.traffic.vehicle
         objects = self.world.objects(self.traffic.road.vehicles, ego)
+        objects.boxes_world = self._lift(objects.boxes_world)  # labels and actors alike
         static_ids = {a.actor_id for a in self._static_actors}
         moving = [
             lidar_sim.Actor(int(tid), cat, box, self._shape(shape))
@@ -274,7 +284,8 @@ class LidarTrafficEnv(gym.Env):
                                             objects.boxes_world, objects.shapes, strict=True)
             if int(tid) not in static_ids
         ]
-        ego_actor = lidar_sim.Actor(EGO_TRACK_ID, "Car", self.world.ego_box_world(ego), "car")
+        ego_actor = lidar_sim.Actor(EGO_TRACK_ID, "Car",
+                                    self._lift(self.world.ego_box_world(ego))[0], "car")
         scene = lidar_sim.Scene(actors=(ego_actor, *moving, *self._static_actors),
                                 ground_z=0.0, structures=self._structures,
                                 terrain=self._terrain)

@@ -82,6 +82,13 @@ class Terrain:
         xy = np.asarray(xy_world, np.float64)
         return ground_z + self.slope_x * xy[:, 0] + self.slope_y * xy[:, 1] + self.roughness(xy)
 
+    def lift(self, boxes_world: np.ndarray) -> np.ndarray:
+        """Boxes ``(M, 7)`` (standing on z = 0) moved up onto the terrain: ``z +=`` the
+        terrain's height at each box centre. Yaw-only boxes do not tilt with the ground."""
+        out = np.array(boxes_world, dtype=np.float64, copy=True).reshape(-1, 7)
+        out[:, 2] += self.height(out[:, :2])
+        return out
+
     def _corners(self, i: np.ndarray, j: np.ndarray):
         tex = (_texture(int(self.seed), 1.0) * self.roughness_sd
                + _texture(int(self.seed) + 1, 8.0) * self.undulation_sd)

@@ -16,7 +16,7 @@ def _env(name, **config):
 
 
 def test_clutter_off_the_road_seeded_and_background():
-    env, info = _env("two-way")
+    env, info = _env("two-way", terrain_roughness=0.0, terrain_undulation=0.0)
     clutter = env.world.clutter
     cats = {item.category for item in clutter.items}
     assert {"Pole", "Sign", "Trunk", "Vegetation"} <= cats
@@ -36,7 +36,7 @@ def test_clutter_off_the_road_seeded_and_background():
     z_world = lidar["points"][:, 2] + 1.73
     raised = lidar["ground"] & (np.abs(z_world - roadside.CURB_HEIGHT) < 0.05)
     assert raised.sum() > 100
-    again, _ = _env("two-way")
+    again, _ = _env("two-way", terrain_roughness=0.0, terrain_undulation=0.0)
     boxes = np.array([i.box_world for i in clutter.items])
     assert np.array_equal(boxes, np.array([i.box_world for i in again.world.clutter.items]))
     env.close()
@@ -49,4 +49,25 @@ def test_no_clutter_on_highways_or_when_off():
     env.close()
     env, _ = _env("two-way", roadside_clutter=False)
     assert env.world.clutter is None
+    env.close()
+
+
+def test_actors_and_labels_stand_on_the_terrain():
+    """With the default swell (sd 8 cm), every labelled actor's points stay within its
+    label box in height: actors, labels and sensor are all lifted onto the terrain."""
+    env, info = _env("two-way")
+    assert env._terrain is not None and env._terrain.undulation_sd > 0
+    lidar = info["lidar"]
+    checked = 0
+    for tid, box in zip(info["track_ids"], info["boxes"], strict=True):
+        z = lidar["points"][lidar["instance"] == tid, 2]
+        if len(z) < 20:
+            continue
+        bottom, top = box[2] - box[5] / 2, box[2] + box[5] / 2
+        assert z.min() > bottom - 0.1 and z.max() < top + 0.1  # tilt 0.9 deg: a few cm
+        checked += 1
+    assert checked >= 3
+    ground_z = lidar["points"][lidar["ground"], 2]
+    near = np.hypot(*lidar["points"][lidar["ground"], :2].T) < 6
+    assert abs(np.median(ground_z[near]) + 1.73) < 0.1  # the sensor rides 1.73 m up
     env.close()
