@@ -348,6 +348,9 @@ def assemble_scan(
         keep = gen.random(len(idx)) >= p_drop
     if spec.range_noise_sigma > 0:
         rng_m = rng_m + sigma * gen.standard_normal(len(idx), np.float32)
+        if spec.returns is not None and spec.returns.range_bias:  # per-laser bias
+            bias = np.asarray(spec.returns.range_bias)
+            rng_m = rng_m + np.take(bias, np.take(rays.ring, idx))
     in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
     keep = in_range if keep is None else keep & in_range
     if not keep.all():

@@ -27,7 +27,9 @@ class ReturnModel:
     ``ground_reflectance``. A share ``dark_prob`` of returns reads intensity 0 (KITTI
     stores 0 for about a fifth of its returns). The range noise grows with the beam's
     footprint on an inclined surface: ``sd = sqrt(range_noise_sigma^2 + (r * div / 2 *
-    tan(incidence))^2)``, ``div = beam_divergence_mrad`` (tan capped at 20).
+    tan(incidence))^2)``, ``div = beam_divergence_mrad`` (tan capped at 20). Each laser
+    adds its own constant ``range_bias[b]`` [m] (a multi-laser head's residual distance
+    calibration error; empty: none).
     """
 
     power_range: float
@@ -42,10 +44,15 @@ class ReturnModel:
     ground_reflectance: float = 0.26
     dark_prob: float = 0.23
     beam_divergence_mrad: float = 2.0
+    range_bias: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         gain = tuple(float(g) for g in self.gain)
         object.__setattr__(self, "gain", gain)
+        bias = tuple(float(b) for b in self.range_bias)
+        object.__setattr__(self, "range_bias", bias)
+        if bias and (len(bias) != len(gain) or not all(abs(b) < 1.0 for b in bias)):
+            raise LidarSimError("return model: range_bias needs one value per beam, |b| < 1 m")
         shadow = tuple((int(r), float(a), float(b)) for r, a, b in self.shadow)
         object.__setattr__(self, "shadow", shadow)
         values = (self.power_range, self.incidence_floor, self.texture_sigma,
@@ -265,7 +272,14 @@ _HDL64E_SHADOW = (
 # 2000 firings a revolution: 1.3 M points/s / 10 Hz / 64 lasers (KITTI's description),
 # and 0.18 deg, the median azimuth gap between neighbouring returns of a laser on the
 # real sample.
-HDL64E_RETURNS = ReturnModel(power_range=120.0, gain=_HDL64E_GAIN, shadow=_HDL64E_SHADOW)
+# Per-laser range bias: each laser of a multi-laser head keeps a residual distance
+# calibration error of a few cm (so neighbouring rings disagree on a wall). Not a
+# calibration either: a fixed normal draw (seed 65, sd 2 cm).
+_HDL64E_BIAS = tuple(
+    float(b) for b in np.random.default_rng(65).normal(0.0, 0.02, 64).round(4)
+)
+HDL64E_RETURNS = ReturnModel(power_range=120.0, gain=_HDL64E_GAIN, shadow=_HDL64E_SHADOW,
+                             range_bias=_HDL64E_BIAS)
 # VLP-32C: non-uniform pattern, dense around the horizon, +15 .. -25 deg (datasheet).
 _VLP32C_ELEV = (
     15.0, 10.333, 7.0, 4.667, 3.333, 2.333, 1.667, 1.333, 1.0, 0.667, 0.333, 0.0,
