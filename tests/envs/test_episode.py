@@ -136,7 +136,8 @@ def test_buildings_return_tall_unlabelled_points():
     walls = (scan["instance"] == -1) & ~scan["ground"]
     assert (scan["points"][walls, 2] + 1.73 > 2.0).sum() > 100  # above any rail or car roof
     off = gym.make("flowmot/TwoWayLidar-v0",
-                   config={"lidar": "vlp16", "guard_rails": False, "buildings": False})
+                   config={"lidar": "vlp16", "guard_rails": False, "buildings": False,
+                           "roadside_clutter": False})
     _, info = off.reset(seed=0)
     scan = info["lidar"]
     assert not ((scan["instance"] == -1) & ~scan["ground"]).any()
