@@ -13,7 +13,8 @@ with ``--rolling`` the rolling-shutter variant (``cast_scan_rolling``).
 (so that a shared machine's load hits every variant alike), and prints the best-of-N CPU
 time of each: ``hdl64e-ideal``; ``hdl64e`` (real elevations, return model, intensity);
 plus urban clutter (sidewalks, street lights, trees with porous crowns, hedges along both
-road edges); plus a rough terrain (``Terrain(roughness_sd=0.03)``).
+road edges); plus a rough terrain (``Terrain(roughness_sd=0.03, undulation_sd=0.08)``,
+envs' default).
 """
 
 from __future__ import annotations
@@ -79,6 +80,9 @@ def highway_traffic(seed: int, n: int = 30, frames: int = 21, dt: float = 0.1):
     return scenes, ego_poses
 
 
+CELL = 1.0  # [m] terrain lattice (envs' default)
+
+
 def urban_clutter(seed: int) -> list[Actor]:
     """Static street furniture along both edges of the benchmark road (y = 0 and 16 m):
     raised sidewalks (ground), street lights every 30 m, trees every 12 m (trunk and
@@ -109,11 +113,11 @@ def time_parts(args) -> None:
     """Best-of-N CPU time of a frame (cast + flow) for each part of the KITTI-like sensor."""
     scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)
     clutter = urban_clutter(args.seed)
-    rough = Terrain(roughness_sd=0.03, seed=args.seed)
+    rough = Terrain(roughness_sd=0.03, undulation_sd=0.08, cell=CELL, seed=args.seed)
 
     def variant(extra, terrain):
-        return [Scene(s.actors, 0.0, tuple(s.structures) + tuple(extra), terrain)
-                for s in scenes]
+        static = tuple(scenes[0].structures) + tuple(extra)  # one tuple: as envs, cached
+        return [Scene(s.actors, 0.0, static, terrain) for s in scenes]
 
     variants = {
         "hdl64e-ideal": (get_lidar_spec("hdl64e-ideal"), scenes),

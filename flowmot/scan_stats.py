@@ -392,7 +392,7 @@ def plot_comparison(summaries: Sequence[dict[str, Any]], names: Sequence[str],
     from flowmot.viz import save_figure
 
     fig, axes = plt.subplots(2, 4, figsize=(18, 7.5))
-    colours = ["black", "tab:orange", "tab:blue", "tab:green"]
+    colours = ["black"] + [f"C{k}" for k in range(1, 10)]  # the reference in black
     centres = {
         "range": 0.5 * (RANGE_EDGES[1:] + RANGE_EDGES[:-1]),
         "elevation": 0.5 * (ELEV_EDGES[1:] + ELEV_EDGES[:-1]),
