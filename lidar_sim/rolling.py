@@ -42,7 +42,7 @@ from lidar_sim.raycast import (
     assemble_scan,
     check_pose,
 )
-from lidar_sim.scene import Actor, Scene, world_to_box
+from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
 
@@ -218,5 +218,7 @@ def cast_scan_rolling(
             x_ref[on] = w @ r0
         return x_ref
 
+    ground_of = np.array([False] * len(geoms)
+                         + [a.category in GROUND_CATEGORIES for a in structs] + [True])
     return assemble_scan(spec, gen, returned, best_t, cos_all, geom_id, refl, label_of,
-                         inside, deskew)  # fmt: skip
+                         inside, deskew, ground_of=ground_of)  # fmt: skip

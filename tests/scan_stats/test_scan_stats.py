@@ -56,6 +56,19 @@ def test_rings_from_kitti_order_and_from_elevation():
     assert np.array_equal(ss.rings_of(pts[shuffled]), truth[shuffled])
 
 
+def test_scan_files_finds_every_layout(tmp_path):
+    pts = _plane_scan(n=10)
+    for folder in ("raw/velodyne_points/data", "track/velodyne/0003", "sim/training/velodyne/0000",
+                   "plain"):
+        (tmp_path / folder).mkdir(parents=True)
+        pts.tofile(tmp_path / folder / "000001.bin")
+        pts.tofile(tmp_path / folder / "000000.bin")
+    for root in ("raw", "track", "sim", "plain"):
+        files = ss.scan_files(tmp_path / root)
+        assert [f.name for f in files] == ["000000.bin", "000001.bin"]
+    assert len(ss.pick_evenly(list(range(40)), 4)) == 4
+
+
 def test_bad_input(tmp_path, capsys):
     with pytest.raises(InputError, match="no .bin scans"):
         ss.scan_files(tmp_path)
