@@ -92,7 +92,8 @@ def test_roadside_objects_stay_off_the_road(env_id):
 def test_guard_rails_are_unlabelled_non_ground_points():
     env = gym.make("flowmot/HighwayLidar-v0",
                    config={"lidar": "vlp16", "parked_vehicles": False, "lidar_noise": False,
-                           "buildings": False})
+                           "buildings": False, "terrain_roughness": 0.0,
+                           "terrain_undulation": 0.0})  # flat: rail heights exact
     _, info = env.reset(seed=0)
     scan = info["lidar"]
     rail = (scan["instance"] == -1) & ~scan["ground"]

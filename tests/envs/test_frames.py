@@ -20,6 +20,7 @@ QUIET = {
     "lidar": "vlp16", "lidar_noise": False, "ego_controller": "constant",
     "parked_vehicles": False, "guard_rails": False, "pedestrians": 0, "cyclists": 0,
     "crossing_pedestrians": 0, "traffic": {"vehicles_count": 1, "initial_lane_id": 1},
+    "terrain_roughness": 0.0, "terrain_undulation": 0.0,  # flat: frames checked exactly
 }  # fmt: skip
 
 
@@ -104,7 +105,8 @@ def test_ego_pose_is_right_handed_and_follows_the_ego():
 
 
 def test_lidar_frame_boxes_are_world_boxes_seen_from_the_sensor():
-    env = gym.make("flowmot/MergeLidar-v0", config={"lidar": "vlp16"})
+    env = gym.make("flowmot/MergeLidar-v0", config={"lidar": "vlp16", "terrain_roughness": 0.0,
+                                                    "terrain_undulation": 0.0})
     _, info = env.reset(seed=2)
     u = env.unwrapped
     objects = u.world.objects(u.traffic.road.vehicles, u.traffic.vehicle)
