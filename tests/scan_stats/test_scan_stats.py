@@ -80,9 +80,10 @@ def test_bad_input(tmp_path, capsys):
     assert main(["scan-stats", "--data", str(tmp_path), "--no-progress"]) == 2
     assert "000000.bin" in capsys.readouterr().err
     assert main(["scan-stats", "--data", str(tmp_path / "none"), "--no-progress"]) == 2
-    with pytest.raises(SystemExit) as stop:  # argparse: one line naming the flag, exit 2
-        main(["scan-stats", "--data", str(tmp_path), "--max-scans", "-1"])
-    assert stop.value.code == 2 and "--max-scans" in capsys.readouterr().err
+    capsys.readouterr()
+    assert main(["scan-stats", "--data", str(tmp_path), "--max-scans", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "--max-scans" in err and ">= 0" in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="real KITTI sample not present")
