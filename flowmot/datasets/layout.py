@@ -48,7 +48,7 @@ STATE = ".flowmot"
 
 def sequence_pieces(seq: str, settings: SimulationSettings) -> list[str]:
     """Paths (relative to the root) of everything one sequence owns."""
-    from flowmot.detect import DETECTED_CATEGORIES
+    from flowmot.detector import DETECTED_CATEGORIES, detector_name
     from flowmot.kitti import detection_folder_name
     from flowmot.kitti import layout as kl
 
@@ -56,7 +56,8 @@ def sequence_pieces(seq: str, settings: SimulationSettings) -> list[str]:
     here = Path()
     pieces = [kl.velodyne_dir(here, seq), kl.calib_path(here, seq), kl.label_path(here, seq),
               kl.oxts_path(here, seq), kl.scene_flow_path(here, seq, 0).parent]
-    pieces += [kl.detection_path(here, detection_folder_name(settings.detector, c, split), seq)
+    name = detector_name(settings.detector)
+    pieces += [kl.detection_path(here, detection_folder_name(name, c, split), seq)
                for c in DETECTED_CATEGORIES]
     return [str(p) for p in pieces]
 
@@ -182,6 +183,8 @@ def finish_root(root: Path, settings: SimulationSettings, command: str) -> None:
 
 def readme_text(settings: SimulationSettings, command: str) -> str:
     """The root's README: how it was made and what is where."""
+    from flowmot.detector import detector_name
+
     cfg = json_text(settings.as_dict(), indent=2, sort_keys=True)
     return f"""Simulated LiDAR tracking dataset (flowmot simulate)
 
@@ -196,7 +199,7 @@ Layout (KITTI tracking, see the project's docs/simulation.md):
   training/label_02/SSSS.txt         objects in the camera view with LiDAR points
   training/oxts/SSSS.txt             ego poses (geodetic origin 49.011 N 8.4237 E)
   scene_flow/SSSS/FFFFFF.npz         pos1, pos2, flow (F -> F+1), instance1/2, ground1/2
-  detection/{settings.detector}_<Category>_<split>/SSSS.txt  simulated detections (AB3DMOT)
+  detection/{detector_name(settings.detector)}_<Category>_<split>/SSSS.txt  simulated detections
   splits/train.txt, splits/val.txt   sequence ids of each split
 The same command and seed give byte-identical files.
 """
@@ -288,7 +291,7 @@ def _worker(root: str, index: int, settings: SimulationSettings) -> str:
 def _check_settings(settings: SimulationSettings, workers: int) -> None:
     from envs.config import env_names, make_config
     from envs.lidar_env import lidar_spec_from_config
-    from flowmot.detect import get_preset
+    from flowmot.detector import detector_model
 
     if settings.env not in env_names():
         raise InputError(f"unknown env {settings.env!r}; valid: {', '.join(env_names())}")
@@ -303,6 +306,6 @@ def _check_settings(settings: SimulationSettings, workers: int) -> None:
         raise InputError(f"workers must be >= 1, got {workers}")
     if settings.sequences > 10000:
         raise InputError("at most 10000 sequences (4-digit KITTI ids)")
-    get_preset(settings.detector)
+    detector_model(settings.detector)  # an unknown preset or a bad model file fails here
     config = make_config(settings.env, settings.env_overrides())  # checks hz, speed, ...
     lidar_spec_from_config(config)
