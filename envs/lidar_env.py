@@ -47,6 +47,7 @@ from gymnasium import spaces
 import lidar_sim
 from envs import observation as obs_modes
 from envs.config import DEFAULT_CONFIG, merge_config, simulation_frequency, validate_config
+from envs.roadside import CURB_HEIGHT, SIDEWALK_WIDTH
 from envs.traffic import (
     hw_to_world_xy,
     hw_to_world_yaw,
@@ -183,6 +184,7 @@ class LidarTrafficEnv(gym.Env):
         self._scan_seed = 0
         self._needs_reset = True
         self._closed = False
+        self._terrain = None
 
     # ----------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -205,8 +207,13 @@ class LidarTrafficEnv(gym.Env):
         self.world = TrafficWorld(cfg, self.np_random, scale)
         self.world.adopt_vehicles(road.vehicles, ego, on_new=self._on_new_vehicle)
         self.world.decorate(road, ego)
+        rough, swell = float(cfg["terrain_roughness"]), float(cfg["terrain_undulation"])
+        self._terrain = (lidar_sim.Terrain(roughness_sd=rough, undulation_sd=swell,
+                                           seed=int(self.np_random.integers(2**31)))
+                         if rough > 0 or swell > 0 else None)  # world-anchored, seeded
         self._static_actors = tuple(
-            lidar_sim.Actor(p.track_id, p.category, p.box_world, self._shape(p.shape))
+            lidar_sim.Actor(p.track_id, p.category, self._lift(p.box_world)[0],
+                            self._shape(p.shape))
             for p in self.world.parked
         )
         self._structures = self._build_structures(road)
@@ -384,12 +391,26 @@ class LidarTrafficEnv(gym.Env):
             rails.extend(lidar_sim.barrier_segments(line, height=height, first_id=len(rails)))
         for box in self.world.buildings_world:
             rails.append(lidar_sim.Actor(len(rails), "Building", box))
+        clutter = self.world.clutter
+        for line in clutter.sidewalk_polylines_world if clutter else ():
+            rails.extend(lidar_sim.barrier_segments(
+                line, height=CURB_HEIGHT, thickness=SIDEWALK_WIDTH, category="Sidewalk",
+                max_length=8.0, first_id=len(rails)))  # short: they follow the terrain
+        for item in clutter.items if clutter else ():
+            rails.append(lidar_sim.Actor(len(rails), item.category, item.box_world, item.shape))
         for obj in getattr(road, "objects", []):  # e.g. the obstacle closing merge's ramp
             x, y = hw_to_world_xy(obj.position)
             size = (float(obj.LENGTH), float(obj.WIDTH), 1.0)
             box = np.array([x, y, size[2] / 2, *size, hw_to_world_yaw(obj.heading)])
             rails.append(lidar_sim.Actor(len(rails), "Barrier", box))
-        return tuple(rails)
+        lifted = self._lift(np.array([a.box for a in rails]))  # onto the terrain
+        return tuple(lidar_sim.Actor(a.actor_id, a.category, box, a.shape)
+                     for a, box in zip(rails, lifted, strict=True))
+
+    def _lift(self, boxes_world: np.ndarray) -> np.ndarray:
+        """Boxes standing on z = 0 moved onto the terrain (unchanged on flat ground)."""
+        boxes = np.asarray(boxes_world, dtype=np.float64).reshape(-1, 7)
+        return boxes if self._terrain is None else self._terrain.lift(boxes)
 
     def sensor_pose(self) -> np.ndarray:
         """World-from-LiDAR (4, 4) of the current instant."""
@@ -398,12 +419,16 @@ class LidarTrafficEnv(gym.Env):
         offset = float(self.config["lidar_offset_x"])
         x = ego_box[0] + offset * np.cos(ego_box[6])
         y = ego_box[1] + offset * np.sin(ego_box[6])
-        return lidar_sim.sensor_pose(x, y, ego_box[6], float(height))
+        ground = 0.0 if self._terrain is None else float(self._terrain.height([[x, y]])[0])
+        pose = lidar_sim.sensor_pose(x, y, ego_box[6], float(height) + ground)
+        pose[:3, :3] = pose[:3, :3] @ self.lidar.mount_rotation()  # mounting tilt
+        return pose
 
     def _snapshot(self) -> _Frame:
         """The current instant; with an eager scan it is cast now (the seeded stream)."""
         ego = self.traffic.vehicle
         objects = self.world.objects(self.traffic.road.vehicles, ego)
+        objects.boxes_world = self._lift(objects.boxes_world)  # labels and actors alike
         static_ids = {a.actor_id for a in self._static_actors}
         moving = [
             lidar_sim.Actor(int(tid), cat, box, self._shape(shape))
@@ -411,9 +436,11 @@ class LidarTrafficEnv(gym.Env):
                                             objects.boxes_world, objects.shapes, strict=True)
             if int(tid) not in static_ids
         ]
-        ego_actor = lidar_sim.Actor(EGO_TRACK_ID, "Car", self.world.ego_box_world(ego), "car")
+        ego_actor = lidar_sim.Actor(EGO_TRACK_ID, "Car",
+                                    self._lift(self.world.ego_box_world(ego))[0], "car")
         scene = lidar_sim.Scene(actors=(ego_actor, *moving, *self._static_actors),
-                                ground_z=0.0, structures=self._structures)
+                                ground_z=0.0, structures=self._structures,
+                                terrain=self._terrain)
         frame = _Frame(self._steps, scene, self.sensor_pose(), objects, float(ego.speed),
                        bool(ego.crashed))
         if self.eager_scan:

@@ -27,6 +27,7 @@ class HighwayLidarEnv(LidarTrafficEnv):
     def default_config(cls) -> dict[str, Any]:
         return merge_config(super().default_config(), {
             "traffic": {"lanes_count": 4, "vehicles_count": 30, "vehicles_density": 1.4},
+            "roadside_clutter": False,  # no sidewalks, trees or street lights on a highway
         })
 
 
@@ -35,6 +36,10 @@ class MergeLidarEnv(LidarTrafficEnv):
 
     scenario = "merge"
     traffic_path = "highway_env.envs.merge_env:MergeEnv"
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return merge_config(super().default_config(), {"roadside_clutter": False})
 
 
 class RoundaboutLidarEnv(LidarTrafficEnv):

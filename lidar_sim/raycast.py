@@ -42,6 +42,7 @@ from lidar_sim.errors import LidarSimError
 from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
+from lidar_sim.static import cast_static, ground_flags, static_scene
 from lidar_sim.transforms import apply_rigid
 
 
@@ -225,51 +226,74 @@ def cast_scan(
     )  # fmt: skip
     geoms = _reachable(actors, origin, spec.max_range)
     labels = [a.actor_id for a in geoms]
-    structs = _reachable(scene.structures, origin, spec.max_range)
-    geoms += structs
-    labels += [-1] * len(structs)
 
     rays = _ray_arrays(spec)  # sensor frame
     n_rays = len(rays.dirs)
-    # Ground plane n.x = d in the sensor frame: n = world +z seen from the sensor.
+    rough = scene.terrain is not None and scene.terrain.rough
     # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
-    if scene.ground_z is not None:
-        n_g = rot[2]  # no `@`: see transforms.apply_rigid
+    if scene.ground_z is not None and not rough:
+        # The ground n_w . p = offset (level: n_w = +z, offset = ground_z; or a sloped
+        # terrain), its normal seen from the sensor: n_g = R^T n_w.
+        if scene.terrain is None:
+            n_w, offset = np.array([0.0, 0.0, 1.0]), scene.ground_z
+        else:
+            n_w, offset = scene.terrain.plane(scene.ground_z)
+        n_g = rot.T @ n_w  # no `@` on the rays: see transforms.apply_rigid
         cx, cy, cz = rays.cols
         cos_all = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_all = (scene.ground_z - origin[2]) / cos_all
+            t_all = (offset - float(n_w @ origin)) / cos_all
         ground_hit = (t_all > 0) & (t_all <= spec.max_range)
         tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
-    else:
+    else:  # no ground, or a rough terrain (cast with the static scene below)
         cos_all = np.zeros(n_rays)
         t_all = np.full(n_rays, np.inf)
         ground_hit = np.zeros(n_rays, bool)
         tmax = np.full(n_rays, spec.max_range, np.float32)
 
-    if geoms:
+    # Structures and a rough terrain: the cached world-anchored static scene.
+    n_act = len(geoms)
+    geom_id = np.full(n_rays, -1, np.int32)
+    static = static_scene(scene, origin, spec.max_range)
+    members: tuple[Actor, ...] = ()
+    if static is not None:
+        members = static.members
+        cx, cy, cz = rays.cols
+        d_w = np.column_stack([cx * rot[k, 0] + cy * rot[k, 1] + cz * rot[k, 2]
+                               for k in range(3)])  # world axes
+        hit, t_s, cos_s, owner = cast_static(static, origin, d_w, tmax)
+        t_all[hit], cos_all[hit] = t_s, cos_s
+        on_struct = owner[hit] >= 0
+        geom_id[hit[on_struct]] = n_act + owner[hit[on_struct]]
+        ground_hit[hit] = ~on_struct  # the terrain
+        ground_hit[hit[on_struct]] = False
+        tmax[hit] = np.minimum(tmax[hit], t_s.astype(np.float32))
+
+    if geoms:  # moving actors: moved into the sensor frame, one Embree geometry each
         verts, faces, plane_n, plane_d, offsets = _sensor_meshes(geoms, origin, rot)
         e_scene = rtcore_scene.EmbreeScene()
         for v, f in zip(verts, faces, strict=True):
             mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
-        # Embree searches only in front of the ground (tfar = ground distance).
+        # Embree searches only in front of the ground and static hits (tfar).
         res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
-        geom_id = res["geomID"]
-        hit = np.flatnonzero(geom_id >= 0)
+        a_id = res["geomID"]
+        hit = np.flatnonzero(a_id >= 0)
         # Exact float64 range from the hit triangle's plane (Embree only picks it).
-        tri = offsets[geom_id[hit]] + res["primID"][hit]
+        tri = offsets[a_id[hit]] + res["primID"][hit]
         cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
         with np.errstate(divide="ignore", invalid="ignore"):
             t_hit = plane_d[tri] / cos_hit
         t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, res["tfar"][hit])
         cos_all[hit] = cos_hit
-        returned = ground_hit | (geom_id >= 0)
-    else:
-        geom_id = np.full(n_rays, -1, np.int32)
-        returned = ground_hit
-    refl = np.array([a.material_reflectance for a in geoms] + [REFLECTANCE["Ground"]])
-    label_of = np.array(labels + [-1], np.int32)
-    return assemble_scan(spec, gen, returned, t_all, cos_all, geom_id, refl, label_of, inside)
+        geom_id[hit] = a_id[hit]
+        ground_hit[hit] = False
+    returned = ground_hit | (geom_id >= 0)
+    everything = list(geoms) + list(members)
+    refl = np.array([a.material_reflectance for a in everything] + [REFLECTANCE["Ground"]])
+    label_of = np.array(labels + [-1] * len(members) + [-1], np.int32)
+    ground_of = np.concatenate([np.zeros(n_act, bool), ground_flags(members), [True]])
+    return assemble_scan(spec, gen, returned, t_all, cos_all, geom_id, refl, label_of, inside,
+                         ground_of=ground_of)
 
 
 def assemble_scan(
@@ -283,6 +307,7 @@ def assemble_scan(
     label_of: np.ndarray,
     inside: tuple[int, ...],
     deskew=None,
+    ground_of: np.ndarray | None = None,
 ) -> Scan:
     """Noise, dropout, range limits and the :class:`Scan` arrays from per-ray hit results.
 
@@ -291,6 +316,8 @@ def assemble_scan(
             ``cos_all`` cos(incidence), ``geom_id`` the geometry index (-1 ground).
         refl, label_of: reflectance and instance label per geometry, ground last.
         deskew: optional ``f(ray_idx, range, geom_idx) -> (N, 3)`` for rolling-shutter scans.
+        ground_of: per geometry (ground last), True where its points are ground; None:
+            only the ground itself.
     """
     rays = _ray_arrays(spec)
     idx = np.flatnonzero(returned)
@@ -299,9 +326,20 @@ def assemble_scan(
 
     g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
     rng_m = np.take(t_all, idx)
-    intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
-    intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
-    np.minimum(intensity, 1.0, out=intensity)
+    sigma = spec.range_noise_sigma
+    if spec.returns is None:
+        intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
+        intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
+        np.minimum(intensity, 1.0, out=intensity)
+    else:
+        idx, g, rng_m, intensity, cos_inc = _sensor_returns(spec, gen, idx, g, rng_m,
+                                                            cos_all, refl)
+        if sigma > 0:  # the footprint on an inclined surface spreads the range
+            c = np.minimum(cos_inc, np.float32(1.0))
+            tan_inc = np.minimum(np.sqrt(1 - c * c) / np.maximum(c, np.float32(1e-3)), 20)
+            spread = np.float32(0.5e-3 * spec.returns.beam_divergence_mrad) * tan_inc
+            spread *= rng_m.astype(np.float32)
+            sigma = np.sqrt(np.float32(sigma * sigma) + spread * spread)
 
     drop = np.asarray(spec.dropout_prob, np.float64)
     keep = None
@@ -309,7 +347,10 @@ def assemble_scan(
         p_drop = drop if drop.ndim == 0 else drop[np.take(rays.ring, idx)]
         keep = gen.random(len(idx)) >= p_drop
     if spec.range_noise_sigma > 0:
-        rng_m = rng_m + spec.range_noise_sigma * gen.standard_normal(len(idx), np.float32)
+        rng_m = rng_m + sigma * gen.standard_normal(len(idx), np.float32)
+        if spec.returns is not None and spec.returns.range_bias:  # per-laser bias
+            bias = np.asarray(spec.returns.range_bias)
+            rng_m = rng_m + np.take(bias, np.take(rays.ring, idx))
     in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
     keep = in_range if keep is None else keep & in_range
     if not keep.all():
@@ -323,7 +364,7 @@ def assemble_scan(
     return Scan(
         points=points,
         instance=np.take(label_of, g),
-        ground=g < 0,
+        ground=g < 0 if ground_of is None else np.take(ground_of, g),
         ring=np.take(rays.ring, idx),
         azimuth_index=np.take(rays.azimuth, idx),
         range=r32,
@@ -331,3 +372,38 @@ def assemble_scan(
         sensor_inside=inside,
         deskewed=None if deskew is None else deskew(idx, rng_m, g).astype(np.float32),
     )
+
+
+def _sensor_returns(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, g: np.ndarray,
+                    rng_m: np.ndarray, cos_all: np.ndarray, refl: np.ndarray):
+    """The return model of ``spec.returns`` (see :class:`lidar_sim.spec.ReturnModel`): which
+    hits return, their intensities and cos(incidence). Draws one uniform per hit outside
+    the shadow (return, and dark given a return) and one normal per return (texture),
+    float32, from ``gen``."""
+    model = spec.returns
+    rays = _ray_arrays(spec)
+    lit = np.flatnonzero(~np.take(spec.shadow_mask(), idx))
+    idx, g, rng_m = np.take(idx, lit), np.take(g, lit), np.take(rng_m, lit)
+    rho_geom = (refl * model.reflectance_scale).astype(np.float32)
+    rho_geom[-1] = model.ground_reflectance
+    rho = np.take(rho_geom, g)
+    cos_inc = np.abs(np.take(cos_all, idx)).astype(np.float32)
+    r32 = np.maximum(rng_m.astype(np.float32), np.float32(1e-3))
+    power = rho * np.maximum(cos_inc, np.float32(0.05)) * (np.float32(model.power_range) / r32) ** 2
+    p_return = -np.expm1(-power)
+    u = gen.random(len(idx), dtype=np.float32)
+    keep = np.flatnonzero(u < p_return)
+    dark = np.take(u, keep) < np.take(p_return, keep) * np.float32(model.dark_prob)
+    idx, g, rng_m, rho, cos_inc, r32 = (np.take(a, keep) for a in (idx, g, rng_m, rho, cos_inc,
+                                                                      r32))
+    texture = gen.standard_normal(len(idx), dtype=np.float32)
+    a = np.float32(model.incidence_floor)
+    gain = np.take(np.asarray(model.gain, np.float32), np.take(rays.ring, idx))
+    value = rho * (a + (1 - a) * cos_inc) * gain
+    value *= np.exp(np.float32(model.texture_sigma) * texture
+                    - np.maximum(r32 - np.float32(model.falloff_start), 0)
+                    / np.float32(model.falloff_length))
+    value[dark] = 0
+    q = np.float32(model.quantum)
+    intensity = np.minimum(np.floor(np.minimum(value, 1) / q) * q, np.float32(1.0))
+    return idx, g, rng_m, intensity, cos_inc

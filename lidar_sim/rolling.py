@@ -42,7 +42,7 @@ from lidar_sim.raycast import (
     assemble_scan,
     check_pose,
 )
-from lidar_sim.scene import Actor, Scene, world_to_box
+from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
 
@@ -103,6 +103,9 @@ def cast_scan_rolling(
     Returns:
         A scan with ``points`` in the firing-time sensor frames and ``deskewed`` set.
     """
+    if getattr(scene_t, "terrain", None) is not None:
+        raise LidarSimError("cast_scan_rolling casts the flat ground only; the scene has a "
+                            "terrain (use cast_scan, or terrain=None)")
     for s in (scene_t, scene_t1):
         if not isinstance(s, Scene):
             raise LidarSimError(f"scenes must be lidar_sim.Scene, got {type(s).__name__}")
@@ -215,5 +218,7 @@ def cast_scan_rolling(
             x_ref[on] = w @ r0
         return x_ref
 
+    ground_of = np.array([False] * len(geoms)
+                         + [a.category in GROUND_CATEGORIES for a in structs] + [True])
     return assemble_scan(spec, gen, returned, best_t, cos_all, geom_id, refl, label_of,
-                         inside, deskew)  # fmt: skip
+                         inside, deskew, ground_of=ground_of)  # fmt: skip

@@ -97,7 +97,8 @@ def test_roadside_objects_stay_off_the_road(env_id):
 def test_guard_rails_are_unlabelled_non_ground_points():
     env = gym.make("flowmot/HighwayLidar-v0",
                    config={"lidar": "vlp16", "parked_vehicles": False, "lidar_noise": False,
-                           "buildings": False})
+                           "buildings": False, "terrain_roughness": 0.0,
+                           "terrain_undulation": 0.0})  # flat: rail heights exact
     env.reset(seed=0)
     info = env.unwrapped.labels()
     scan = info["lidar"]
@@ -144,7 +145,8 @@ def test_buildings_return_tall_unlabelled_points():
     walls = (scan["instance"] == -1) & ~scan["ground"]
     assert (scan["points"][walls, 2] + 1.73 > 2.0).sum() > 100  # above any rail or car roof
     off = gym.make("flowmot/TwoWayLidar-v0",
-                   config={"lidar": "vlp16", "guard_rails": False, "buildings": False})
+                   config={"lidar": "vlp16", "guard_rails": False, "buildings": False,
+                           "roadside_clutter": False})
     off.reset(seed=0)
     info = off.unwrapped.labels()
     scan = info["lidar"]
