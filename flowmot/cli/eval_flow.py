@@ -8,8 +8,10 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="root holding scene_flow/ (and splits/)")
     parser.add_argument("--split", default="val")
-    parser.add_argument("--estimator", choices=["flownet3d", "nn", "zero", "oracle"],
-                        default="flownet3d")
+    parser.add_argument("--estimator", choices=["flownet3d", "nn", "zero", "truth", "oracle"],
+                        default="flownet3d",
+                        help="truth: the simulator's exact flow (oracle: its former name here; "
+                             "track's --flow oracle is the box oracle)")
     parser.add_argument("--checkpoint", help="FlowNet3D checkpoint (default: the shipped one)")
     parser.add_argument("--json", help="write the metrics to this JSON file")
     parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
@@ -32,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.threads > 0:
         torch.set_num_threads(args.threads)
-    est = make_estimator(args.estimator, args.checkpoint, device=args.device,
+    name = "truth" if args.estimator == "oracle" else args.estimator
+    est = make_estimator(name, args.checkpoint, device=args.device,
                          n_points=args.n_points, seed=args.seed)
     res = evaluate_estimator(
         est, args.data, args.split, max_pairs=args.max_pairs, progress=not args.no_progress

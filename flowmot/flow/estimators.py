@@ -14,21 +14,34 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from scipy.spatial import cKDTree
 
 from flowmot.errors import FlowMOTError, InputError
-from flowmot.flow import ops
-from flowmot.flow.checkpoint import SHIPPED, file_hash, load_checkpoint, model_from_checkpoint
-from flowmot.flow.data import sample_indices
-from flowmot.flow.model import FlowNet3D
 from flowmot.registry import Registry
+from flowmot.track.oracle import BoxOracle
 
-#: Flow estimators by name. Capabilities: ``needs_truth`` (needs the true flow of each pair
-#: through ``provide``: only for simulated roots), ``learned`` (has a checkpoint).
-ESTIMATORS: Registry[Estimator] = Registry("flow estimator", needs_truth=False, learned=False)
+if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads fast
+    from flowmot.flow.model import FlowNet3D
+
+#: Flow estimators by name; ``flowmot track --flow`` offers every one without
+#: ``needs_truth``. Capabilities:
+#:
+#: - ``needs_truth``: needs the true flow of each pair through ``provide`` (simulated pairs
+#:   only; for ``flowmot eval-flow``, never for tracking);
+#: - ``needs_labels``: needs ground-truth boxes and ids of both frames;
+#: - ``needs_poses``: needs the world-from-LiDAR pose of both frames (ego motion);
+#: - ``per_pair``: the object built is a maker with ``for_pair(prev, frame)`` returning
+#:   the pair's estimator, not an estimator of any two clouds;
+#: - ``learned``: has a checkpoint.
+#:
+#: The two oracles: ``oracle`` is the *box oracle* (flow from labelled boxes and ego
+#: motion, any labelled root, :class:`flowmot.track.oracle.BoxOracle`); ``truth`` replays
+#: the simulator's exact per-point flow (:class:`TruthEstimator`).
+ESTIMATORS: Registry[Estimator] = Registry(
+    "flow estimator", needs_truth=False, needs_labels=False, needs_poses=False,
+    per_pair=False, learned=False)
 
 
 def _as_xyz(a, name: str) -> np.ndarray:
@@ -78,14 +91,19 @@ class NearestNeighbourEstimator(Estimator):
     cache_key = "nn"
 
     def _estimate(self, pc1, pc2):
+        from scipy.spatial import cKDTree
+
         _, j = cKDTree(pc2).query(pc1, k=1)
         return (pc2[j] - pc1).astype(np.float32)
 
 
-class OracleEstimator(Estimator):
-    """Ground-truth flow, registered per pc1 with :meth:`provide` (for ablations/eval)."""
+class TruthEstimator(Estimator):
+    """The simulator's true flow, registered per pc1 with :meth:`provide` (for eval-flow).
 
-    cache_key = "oracle"
+    Registered as ``truth``; not the box oracle ``oracle`` that tracking uses.
+    """
+
+    cache_key = "truth"
 
     def __init__(self):
         self._truth: dict[bytes, np.ndarray] = {}
@@ -99,15 +117,19 @@ class OracleEstimator(Estimator):
         """Register the true flow of the cloud ``pc1``."""
         pc1, flow = _as_xyz(pc1, "pc1"), np.asarray(flow, np.float32)
         if flow.shape != pc1.shape:
-            raise InputError(f"oracle: flow shape {flow.shape} != pc1 shape {pc1.shape}")
+            raise InputError(f"truth: flow shape {flow.shape} != pc1 shape {pc1.shape}")
         self._truth = {self._key(pc1): flow}  # one pair at a time
 
     def estimate(self, pc1, pc2) -> np.ndarray:
         pc1 = _as_xyz(pc1, "pc1")
         flow = self._truth.get(self._key(pc1))
         if flow is None:
-            raise FlowMOTError("oracle: no ground truth provided for this pc1 (call provide())")
+            raise FlowMOTError("truth: no ground truth provided for this pc1 (call provide())")
         return flow.copy()
+
+
+#: The former name of :class:`TruthEstimator` (``flowmot.flow.evaluate`` tests for it).
+OracleEstimator = TruthEstimator
 
 
 class FlowNet3DEstimator(Estimator):
@@ -125,13 +147,18 @@ class FlowNet3DEstimator(Estimator):
     def __init__(self, model: FlowNet3D, n_points: int = 6000, seed: int = 0,
                  device: str = "cpu", checkpoint_hash: str = "untracked",
                  shuffle_times: int = 1):
+        import torch
+
         self.model = model.to(device).eval()
         self.n_points, self.seed, self.shuffle_times = n_points, seed, shuffle_times
         self.device = torch.device(device)
         self.cache_key = f"flownet3d-{checkpoint_hash}-n{n_points}-s{seed}-x{shuffle_times}"
 
-    @torch.no_grad()
     def _estimate(self, pc1, pc2):
+        import torch
+
+        from flowmot.flow.data import sample_indices
+
         rng = np.random.default_rng(self.seed)
         total = np.zeros((len(pc1), 3), np.float64)
         for _ in range(self.shuffle_times):
@@ -139,7 +166,8 @@ class FlowNet3DEstimator(Estimator):
             i2 = sample_indices(len(pc2), self.n_points, rng)
             p1 = torch.from_numpy(pc1[i1]).unsqueeze(0).to(self.device)
             p2 = torch.from_numpy(pc2[i2]).unsqueeze(0).to(self.device)
-            flow_s = self.model(p1, p2)[0].float().cpu().numpy()
+            with torch.no_grad():
+                flow_s = self.model(p1, p2)[0].float().cpu().numpy()
             total += _propagate(pc1[i1], flow_s, pc1)
         return (total / self.shuffle_times).astype(np.float32)
 
@@ -149,6 +177,10 @@ def _propagate(src_xyz: np.ndarray, src_flow: np.ndarray, dst_xyz: np.ndarray) -
 
     Repeated samples are dropped first, so a point drawn twice does not count twice.
     """
+    import torch
+
+    from flowmot.flow import ops
+
     uniq, first = np.unique(src_xyz, axis=0, return_index=True)
     flow = ops.three_nn_interpolate(
         torch.from_numpy(np.ascontiguousarray(dst_xyz))[None],
@@ -162,6 +194,15 @@ def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
                    n_points: int = 6000, seed: int = 0, shuffle_times: int = 1,
                    **_: object) -> FlowNet3DEstimator:
     """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_sim.pt``)."""
+    import torch
+
+    from flowmot.flow.checkpoint import (
+        SHIPPED,
+        file_hash,
+        load_checkpoint,
+        model_from_checkpoint,
+    )
+
     path = Path(checkpoint) if checkpoint is not None else SHIPPED
     if not path.exists():
         raise InputError("FlowNet3D checkpoint not found; train one with `python -m flowmot "
@@ -179,8 +220,11 @@ ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,
 ESTIMATORS.register("nn", lambda **_: NearestNeighbourEstimator(),
                     summary="each point moves to its nearest neighbour in the next scan")
 ESTIMATORS.register("zero", lambda **_: ZeroEstimator(), summary="zero flow everywhere")
-ESTIMATORS.register("oracle", lambda **_: OracleEstimator(), needs_truth=True,
-                    summary="ground-truth flow of simulated roots (scene_flow/*.npz)")
+ESTIMATORS.register("oracle", lambda **_: BoxOracle(), needs_labels=True, needs_poses=True,
+                    per_pair=True, summary="box oracle: points move with their labelled box; "
+                    "the rest by the ego motion (label_02 + oxts)")
+ESTIMATORS.register("truth", lambda **_: TruthEstimator(), needs_truth=True,
+                    summary="the simulator's exact flow of simulated pairs (scene_flow/*.npz)")
 
 
 def make_estimator(name: str, checkpoint: str | Path | None = None, device: str = "cpu",
@@ -188,7 +232,9 @@ def make_estimator(name: str, checkpoint: str | Path | None = None, device: str 
     """Build a registered estimator by name (see ``ESTIMATORS.names()``).
 
     Options an estimator does not use are ignored (only FlowNet3D reads ``checkpoint``,
-    ``device``, ``n_points``, ``seed`` and ``shuffle_times``).
+    ``device``, ``n_points``, ``seed`` and ``shuffle_times``). A ``per_pair`` entry (the
+    box oracle) returns its maker (``for_pair(prev, frame)``); the tracking pipeline wraps
+    either kind with ``flowmot.pipeline.flow_source``.
     """
     return ESTIMATORS.create(name, checkpoint=checkpoint, device=device, n_points=n_points,
                              seed=seed, shuffle_times=shuffle_times)

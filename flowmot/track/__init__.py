@@ -1,19 +1,24 @@
 """Online 3D multi-object trackers: FlowMOT (scene-flow prediction) and the AB3DMOT baseline.
 
 Both take a :class:`FrameDetections` per frame (LiDAR frame) through
-``update(detections, points=..., flow=...)`` and return a
-:class:`FrameTracklets`; see ``docs/tracking.md``.
+``update(detections, points=..., flow=..., frame_gap=...)`` and return a
+:class:`FrameTracklets`; see ``docs/tracking.md``. :data:`TRACKERS` is the tracker
+registry: CLI choices, the pipeline and the studies read it, so adding a tracker is one
+new module plus one ``TRACKERS.register`` line here (docs/architecture.md, "How to add").
 """
 
+from flowmot.registry import Registry
 from flowmot.track.ab3dmot import AB3DMOTTracker, correct_orientation
 from flowmot.track.association import Assignment, assign, associate
 from flowmot.track.flowmot_tracker import FlowMOTTracker
-from flowmot.track.oracle import BoxOracleFlow, ego_motion
+from flowmot.track.oracle import BoxOracle, BoxOracleFlow, ego_motion
 from flowmot.track.tracklet import FrameDetections, FrameTracklets, TrackerTiming
 
 __all__ = [
+    "TRACKERS",
     "AB3DMOTTracker",
     "Assignment",
+    "BoxOracle",
     "BoxOracleFlow",
     "FlowMOTTracker",
     "FrameDetections",
@@ -26,22 +31,30 @@ __all__ = [
     "make_tracker",
 ]
 
+#: Trackers by name. A factory takes ``keep_every`` (source frames per kept frame) and
+#: ``estimator`` (a scene-flow estimator for trackers that estimate flow themselves) and
+#: ignores what it does not use. Capabilities: ``uses_flow`` (give it points and scene
+#: flow), ``told_frame_gap`` (it uses ``update(..., frame_gap=k)``).
+TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False)
+
+TRACKERS.register("flowmot", lambda estimator=None, **_: FlowMOTTracker(estimator),
+                  uses_flow=True, summary="FlowMOT: tracklets moved by the scene flow in them")
+TRACKERS.register("ab3dmot", lambda **_: AB3DMOTTracker(),
+                  summary="AB3DMOT (2020): 3D Kalman filter, one step per frame")
+TRACKERS.register("ab3dmot-dt",
+                  lambda keep_every=1, **_: AB3DMOTTracker(frame_dt=float(keep_every),
+                                                           told_frame_gap=True),
+                  told_frame_gap=True,
+                  summary="AB3DMOT told the frame step (not in the original)")
+
 
 def make_tracker(name: str, estimator=None, keep_every: int = 1):
-    """Tracker by CLI name: ``flowmot``, ``ab3dmot`` or ``ab3dmot-dt`` (told the frame step).
+    """A registered tracker by name (see ``TRACKERS.names()``).
 
     Args:
-        name: tracker name.
+        name: tracker name; an unknown one is an InputError listing the valid ones.
         estimator: scene-flow estimator for FlowMOT (ignored by AB3DMOT).
         keep_every: source frames per kept frame; only ``ab3dmot-dt`` uses it (as its
             step when ``update`` is not told ``frame_gap``).
     """
-    from flowmot.errors import InputError
-
-    if name == "flowmot":
-        return FlowMOTTracker(estimator)
-    if name == "ab3dmot":
-        return AB3DMOTTracker()
-    if name == "ab3dmot-dt":
-        return AB3DMOTTracker(frame_dt=float(keep_every), told_frame_gap=True)
-    raise InputError(f"unknown tracker {name!r} (choose flowmot, ab3dmot, ab3dmot-dt)")
+    return TRACKERS.create(name, estimator=estimator, keep_every=keep_every)

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from flowmot.boxes import iou3d
 
@@ -42,6 +41,8 @@ def assign(iou: np.ndarray, iou_min: float) -> Assignment:
     iou = np.asarray(iou, dtype=np.float64)
     n_tracks, n_dets = iou.shape
     if n_tracks and n_dets:
+        from scipy.optimize import linear_sum_assignment  # lazy: keeps `--help` fast
+
         rows, cols = linear_sum_assignment(iou, maximize=True)
         keep = iou[rows, cols] >= iou_min
         matches = np.stack([rows[keep], cols[keep]], axis=1).astype(np.int64)

@@ -90,3 +90,34 @@ class BoxOracleFlow:
             moved[inside] = np.einsum("nij,nj->ni", motion[:, :3, :3], points[inside]) \
                 + motion[:, :3, 3]
         return (moved - points).astype(np.float32)
+
+
+class BoxOracle:
+    """The box oracle as a registered flow estimator (``ESTIMATORS["oracle"]``).
+
+    Not a per-cloud estimator: it builds one :class:`BoxOracleFlow` per frame pair from
+    the two frames' ground-truth boxes, track ids and world-from-LiDAR poses (any
+    objects with ``gt_boxes``, ``gt_ids`` and ``pose_world_lidar``, such as
+    ``flowmot.pipeline.Frame``). Not to be confused with ``ESTIMATORS["truth"]``, which
+    replays the simulator's exact per-point flow and exists only for simulated pairs.
+    """
+
+    cache_key = BoxOracleFlow.cache_key
+    cacheable = False
+
+    def __init__(self, margin: float = 0.1) -> None:
+        self.margin = margin
+
+    def for_pair(self, prev, frame) -> BoxOracleFlow:
+        """The oracle of the pair (prev -> frame); no ego motion if a pose is missing."""
+        motion = None
+        if prev.pose_world_lidar is not None and frame.pose_world_lidar is not None:
+            motion = ego_motion(prev.pose_world_lidar, frame.pose_world_lidar)
+        return BoxOracleFlow(prev.gt_boxes, prev.gt_ids, frame.gt_boxes, frame.gt_ids, motion,
+                             margin=self.margin)
+
+    def estimate(self, pc1, pc2):
+        from flowmot.errors import FlowMOTError
+
+        raise FlowMOTError("the box oracle is built per frame pair from labels: use "
+                           "BoxOracle.for_pair(prev, frame) or flowmot.pipeline.flow_source")

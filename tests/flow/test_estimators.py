@@ -56,8 +56,8 @@ def test_nn_baseline_exact():
     np.testing.assert_allclose(make_estimator("nn").estimate(pc1, pc2), [[1, 0, 0], [0, 2, 0]])
 
 
-def test_oracle_returns_provided_truth():
-    est = make_estimator("oracle")
+def test_truth_returns_provided_truth():
+    est = make_estimator("truth")
     pc1, pc2 = _clouds()
     with pytest.raises(FlowMOTError):
         est.estimate(pc1, pc2)

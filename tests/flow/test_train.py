@@ -141,7 +141,7 @@ def test_cli_train_and_eval(tiny_root, tmp_path, capsys):
         == 0
     )
     out = tmp_path / "m.json"
-    for est in ("flownet3d", "nn", "zero", "oracle"):
+    for est in ("flownet3d", "nn", "zero", "truth"):
         assert (
             main(
                 [
@@ -163,7 +163,7 @@ def test_cli_train_and_eval(tiny_root, tmp_path, capsys):
         res = json.loads(out.read_text())
         assert res["estimator"] == est and res["pairs"] == 2
         assert {"EPE3D", "Acc3DS", "Acc3DR", "Outliers"} <= set(res)
-        if est == "oracle":
+        if est == "truth":
             assert res["EPE3D"] == 0 and res["Acc3DS"] == 1
         if est == "zero":
             assert res["Acc3DS"] < 0.5 and res["moving"]["points"] > 0
