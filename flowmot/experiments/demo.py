@@ -16,6 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
+from flowmot.track import TRACKERS
 
 #: name -> (tracker, flow estimator)
 METHODS = {"FlowMOT": ("flowmot", "flownet3d"), "AB3DMOT": ("ab3dmot", "zero")}
@@ -70,7 +71,7 @@ def run_demo(out: Path, config: DemoConfig) -> tuple[Path, dict]:
     table = {}
     for hz in config.rates:
         for name, (tracker, flow) in METHODS.items():
-            flow = config.flow if tracker == "flowmot" else flow
+            flow = config.flow if TRACKERS.entry(tracker).uses_flow else flow
             start = time.perf_counter()
             table[(name, hz)] = track_and_evaluate(
                 root,
@@ -118,6 +119,7 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
     from flowmot import kitti, preprocess
     from flowmot.boxes import points_in_boxes
     from flowmot.cache import FlowCache
+    from flowmot.flow.estimators import ESTIMATORS, make_estimator
     from flowmot.viz import (
         draw_boxes,
         draw_flow,
@@ -138,10 +140,8 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
         )
         for name, (tracker, _) in METHODS.items()
     }
-    estimator = None  # the per-pair oracle is not cached: no arrows for it
-    if config.flow != "oracle":
-        from flowmot.flow import make_estimator
-
+    estimator = None  # a per-pair estimator (the box oracle) is not cached: no arrows for it
+    if not ESTIMATORS.entry(config.flow).per_pair:
         estimator = make_estimator(config.flow)
     cache = FlowCache(root / "cache" / "scene_flow")
     half_fov = preprocess.camera_half_fov_deg(reader.calib)

@@ -16,10 +16,11 @@ from flowmot.viz import save_figure  # noqa: E402
 
 
 def method_name(row: dict) -> str:
-    """Legend label of a sweep row: ``FlowMOT (nn)`` or ``AB3DMOT``."""
-    if row["tracker"] == "flowmot":
-        return f"FlowMOT ({row['flow']})"
-    return "AB3DMOT"
+    """Legend label of a sweep row: ``FlowMOT (nn)`` or ``AB3DMOT`` (the tracker's label)."""
+    from flowmot.track import TRACKERS
+
+    entry = TRACKERS.entry(row["tracker"])
+    return f"{entry.label} ({row['flow']})" if entry.uses_flow else entry.label
 
 
 def aggregate(rows: Sequence[dict], x_key: str, metric: str, fixed: dict) -> dict:

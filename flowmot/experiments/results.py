@@ -21,6 +21,7 @@ from pathlib import Path
 
 from flowmot.experiments.steps import simulate, track_and_evaluate
 from flowmot.io import atomic_write_text
+from flowmot.track import TRACKERS
 
 #: The paper's KITTI val numbers (Zhai et al., Tables I-III): sAMOTA, AMOTA, AMOTP, MOTA
 #: [, MOTP, IDS, FRAG] in percent / counts.
@@ -53,7 +54,8 @@ PAPER = {
 #: Fewer ground-truth boxes than this make a table row meaningless (reported as such).
 MIN_GT_BOXES = 100
 COLUMNS = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG")
-TRACKERS = {"AB3DMOT": ("ab3dmot", "zero"), "FlowMOT": ("flowmot", "flownet3d")}
+#: table name -> (tracker, flow estimator; a tracker without flow ignores its estimator)
+METHODS = {"AB3DMOT": ("ab3dmot", "zero"), "FlowMOT": ("flowmot", "flownet3d")}
 
 
 def _has_category(root: Path, category: str) -> bool:
@@ -82,8 +84,8 @@ def run_tables(
     table = {}
     for category, hz, iou in cells:
         root = roots[category]
-        for name, (tracker, tracker_flow) in TRACKERS.items():
-            tracker_flow = flow if tracker == "flowmot" else tracker_flow
+        for name, (tracker, tracker_flow) in METHODS.items():
+            tracker_flow = flow if TRACKERS.entry(tracker).uses_flow else tracker_flow
             results = work / "results" / f"{root.name}_{tracker}_{tracker_flow}_{category}_{hz}hz"
             metrics = track_and_evaluate(
                 root, results, tracker, tracker_flow, hz, split="val", category=category, iou=iou

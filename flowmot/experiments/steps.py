@@ -1,53 +1,79 @@
-"""Run the pipeline's sub-commands in-process and collect what they write.
+"""The studies' steps — simulate, track, evaluate — as library calls.
 
-The studies (demo, sweep, results) compose ``simulate``, ``track`` and
-``evaluate`` exactly as a user would on the command line, so a study can never
-use a code path the CLI does not have.
+The studies (demo, sweep, results) call the same functions as the CLI:
+:func:`flowmot.datasets.simulate_dataset`, :func:`flowmot.pipeline.track_root` and
+:func:`flowmot.evaluate.kitti_eval.evaluate_kitti`, with the CLI's defaults, so a study
+writes exactly the files the commands would and never goes through ``flowmot.cli``.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
+import shlex
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
-
-from flowmot.errors import FlowMOTError
 
 #: Metrics copied from ``evaluate --json`` into study tables, in the paper's order.
 METRIC_KEYS = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG")
 
 
-class StepFailed(FlowMOTError):
-    """A sub-command of a study exited with a non-zero status."""
+def simulation_command(settings) -> str:
+    """The ``flowmot simulate`` command that makes ``settings``, as its README records it.
+
+    Same text as the CLI's (``--out ROOT``, every flag shaping the output, in a fixed
+    order), so a root simulated by a study is byte-identical to one from the command.
+    """
+    flags = [("--out", "ROOT"), ("--env", settings.env), ("--sequences", settings.sequences),
+             ("--frames", settings.frames), ("--hz", settings.hz),
+             ("--speed-scale", settings.speed_scale), ("--lidar", settings.lidar),
+             ("--detector", settings.detector), ("--seed", settings.seed),
+             ("--val-fraction", settings.val_fraction)]
+    flags += [(f"--{key.replace('_', '-')}", settings.env_config[key])
+              for key in ("ego_speed", "parked_density") if key in settings.env_config]
+    return "flowmot simulate " + " ".join(f"{k} {shlex.quote(str(v))}" for k, v in flags)
 
 
-def run_step(argv: Sequence[str], quiet: bool = True) -> str:
-    """Run ``flowmot <argv>`` in this process; return what it printed; raise on failure."""
-    from flowmot.cli import main
+def simulate(root: Path, *, env: str = "highway", sequences: int = 4, frames: int = 100,
+             hz: float = 10.0, speed_scale: float = 1.0, lidar: str = "hdl64e",
+             detector: str = "pointrcnn-like", seed: int = 0,
+             val_fraction: float = 0.5) -> Path:
+    """Simulate a KITTI-layout root (as ``flowmot simulate``); finished sequences are kept."""
+    from flowmot.datasets import SimulationSettings, simulate_dataset
 
-    out, err = io.StringIO(), io.StringIO()
-    redirect = contextlib.redirect_stdout(out) if quiet else contextlib.nullcontext()
-    with redirect, contextlib.redirect_stderr(err):
-        status = main([str(a) for a in argv])
-    if status != 0:
-        reason = err.getvalue().strip().splitlines()
-        raise StepFailed(
-            f"`flowmot {' '.join(map(str, argv))}` failed: "
-            f"{reason[-1] if reason else f'exit {status}'}"
-        )
-    return out.getvalue()
-
-
-def simulate(root: Path, **flags) -> Path:
-    """``flowmot simulate --out root --<flag> value ...``; skips complete sequences itself."""
-    argv = ["simulate", "--out", root]
-    for name, value in flags.items():
-        argv += [f"--{name.replace('_', '-')}", value]
-    run_step(argv)
+    settings = SimulationSettings(
+        env=env, sequences=int(sequences), frames=int(frames), hz=float(hz),
+        speed_scale=float(speed_scale), lidar=lidar, detector=detector, seed=int(seed),
+        val_fraction=float(val_fraction))
+    simulate_dataset(root, settings, command=simulation_command(settings), show_progress=False)
     return root
+
+
+def evaluate(data: Path, results: Path, json_path: Path, *, split: str = "all",
+             category: str = "Car", iou: float = 0.25) -> dict:
+    """Evaluate ``results`` (as ``flowmot evaluate --json``): summary and PNG under
+    ``results/eval``, the numbers in ``json_path``; returns the category's metrics dict.
+
+    Raises:
+        InputError: the results could not be evaluated (no category scored).
+    """
+    from flowmot.errors import InputError
+    from flowmot.evaluate import report
+    from flowmot.evaluate.kitti_eval import evaluate_kitti
+    from flowmot.evaluate.metrics import STATUS_OK
+
+    done = evaluate_kitti(data, results, split=split, categories=[category],
+                          iou_threshold=iou, progress=False)
+    evaluated = done.results
+    tag = f"3d_iou{evaluated[0].iou_threshold:g}"
+    out = Path(results) / "eval"
+    report.write_text(out / f"summary_{tag}.txt", report.format_summary(evaluated, done.notes))
+    report.plot_curves(out / f"curves_{tag}.png", evaluated)
+    report.write_json(json_path, evaluated)
+    if not any(r.status == STATUS_OK for r in evaluated):
+        reasons = "; ".join(f"{r.category}: {r.status}" for r in evaluated)
+        raise InputError(f"the results could not be evaluated ({reasons})", results)
+    return json.loads(Path(json_path).read_text())[category]
 
 
 def track_and_evaluate(
@@ -59,51 +85,24 @@ def track_and_evaluate(
     split: str = "all",
     category: str = "Car",
     iou: float = 0.25,
-    extra_track_args: Sequence[str] = (),
+    drop_frames: Sequence[int] = (),
 ) -> dict:
-    """Track then evaluate one configuration; returns the category's metrics dict."""
+    """Track then evaluate one configuration; returns the category's metrics dict.
+
+    Finished steps are reused: a results folder with ``run.json`` is not tracked again
+    (unless made with another estimator or checkpoint), a metrics file not recomputed.
+    """
+    from flowmot.pipeline import TrackConfig, track_root
+
     metrics_path = results / f"metrics_iou{iou:g}.json"
     if results_are_stale(results, tracker, flow):
         shutil.rmtree(results, ignore_errors=True)  # our own results folder, made by a past run
     if not (results / "run.json").exists():
-        run_step(
-            [
-                "track",
-                "--data",
-                data,
-                "--out",
-                results,
-                "--split",
-                split,
-                "--tracker",
-                tracker,
-                "--flow",
-                flow,
-                "--category",
-                category,
-                "--hz",
-                f"{hz:g}",
-                *extra_track_args,
-            ]
-        )
+        config = TrackConfig(tracker=tracker, flow=flow, category=category, hz=float(hz),
+                             drop_frames=tuple(drop_frames))
+        track_root(data, results, config, split=split, progress=False)
     if not metrics_path.exists():
-        run_step(
-            [
-                "evaluate",
-                "--data",
-                data,
-                "--results",
-                results,
-                "--split",
-                split,
-                "--category",
-                category,
-                "--iou",
-                f"{iou:g}",
-                "--json",
-                metrics_path,
-            ]
-        )
+        return evaluate(data, results, metrics_path, split=split, category=category, iou=iou)
     return json.loads(metrics_path.read_text())[category]
 
 
@@ -114,12 +113,14 @@ def results_are_stale(results: Path, tracker: str, flow: str) -> bool:
     checkpoint's content hash), so a study re-run after the shipped checkpoint
     changed recomputes FlowMOT's cells instead of reusing old ones.
     """
+    from flowmot.flow.estimators import ESTIMATORS, make_estimator
+    from flowmot.track import TRACKERS
+
     run = results / "run.json"
-    if not run.exists() or tracker != "flowmot" or flow == "oracle":
+    if not run.exists() or not TRACKERS.entry(tracker).uses_flow \
+            or ESTIMATORS.entry(flow).per_pair:
         return False
     recorded = json.loads(run.read_text()).get("config", {}).get("flow_cache_key")
     if recorded is None:
         return False
-    from flowmot.flow import make_estimator
-
     return make_estimator(flow).cache_key != recorded

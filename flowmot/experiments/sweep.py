@@ -81,15 +81,26 @@ def make_cells(
     trackers: Sequence[str],
     flows: Sequence[str],
 ) -> list[Cell]:
-    """The grid. AB3DMOT uses no flow, so it gets one cell per setting (flow ``-``)."""
+    """The grid. A tracker without ``uses_flow`` (AB3DMOT) gets one cell per setting (flow
+    ``-``); an unknown tracker or estimator name is an InputError listing the valid ones."""
+    from flowmot.track import TRACKERS
+
     for drop in drops:
         dropped_frames(drop, 10)  # validates the name
+    uses_flow = {tracker: TRACKERS.entry(tracker).uses_flow for tracker in trackers}
+    if any(uses_flow.values()):
+        from flowmot.pipeline import tracking_flows
+
+        valid = tracking_flows()
+        for flow in flows:
+            if flow not in valid:
+                raise InputError(f"--flow {flow!r}: choose from {', '.join(valid)}")
     cells = []
     for env, speed, seed, hz, drop in itertools.product(
         envs, speed_scales, range(seeds), hzs, drops
     ):
         for tracker in trackers:
-            for flow in flows if tracker == "flowmot" else ["-"]:
+            for flow in flows if uses_flow[tracker] else ["-"]:
                 cells.append(Cell(env, float(speed), seed, float(hz), drop, tracker, flow))
     return cells
 
@@ -112,10 +123,6 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
         if cell_path.exists():
             rows.append(json.loads(cell_path.read_text()))
             continue
-        extra = []
-        drop = dropped_frames(cell.drop, int(sim_flags.get("frames", 100)))
-        if drop:
-            extra = ["--drop-frames", ",".join(map(str, drop))]
         metrics = track_and_evaluate(
             root,
             out / "results" / cell.key,
@@ -123,7 +130,7 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
             flow="zero" if cell.flow == "-" else cell.flow,
             hz=cell.hz,
             split="all",
-            extra_track_args=extra,
+            drop_frames=dropped_frames(cell.drop, int(sim_flags.get("frames", 100))),
         )
         row = {**asdict(cell), **{k: metrics.get(k) for k in METRIC_KEYS}}
         atomic_write_text(cell_path, json.dumps(row, indent=1))

@@ -34,17 +34,19 @@ __all__ = [
 #: Trackers by name. A factory takes ``keep_every`` (source frames per kept frame) and
 #: ``estimator`` (a scene-flow estimator for trackers that estimate flow themselves) and
 #: ignores what it does not use. Capabilities: ``uses_flow`` (give it points and scene
-#: flow), ``told_frame_gap`` (it uses ``update(..., frame_gap=k)``).
-TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False)
+#: flow), ``told_frame_gap`` (it uses ``update(..., frame_gap=k)``), ``label`` (its name in
+#: tables and legends).
+TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False, label="")
 
 TRACKERS.register("flowmot", lambda estimator=None, **_: FlowMOTTracker(estimator),
-                  uses_flow=True, summary="FlowMOT: tracklets moved by the scene flow in them")
-TRACKERS.register("ab3dmot", lambda **_: AB3DMOTTracker(),
+                  uses_flow=True, label="FlowMOT",
+                  summary="FlowMOT: tracklets moved by the scene flow in them")
+TRACKERS.register("ab3dmot", lambda **_: AB3DMOTTracker(), label="AB3DMOT",
                   summary="AB3DMOT (2020): 3D Kalman filter, one step per frame")
 TRACKERS.register("ab3dmot-dt",
                   lambda keep_every=1, **_: AB3DMOTTracker(frame_dt=float(keep_every),
                                                            told_frame_gap=True),
-                  told_frame_gap=True,
+                  told_frame_gap=True, label="AB3DMOT (told dt)",
                   summary="AB3DMOT told the frame step (not in the original)")
 
 
