@@ -250,7 +250,37 @@ def track_sequence(
         prev = (frame, points)
 
 
-# --- KITTI-layout roots -------------------------------------------------------------------
+# --- frame sources -----------------------------------------------------------------------
+
+
+def env_frames(env: Any, detect: Any, n_frames: int, *, seed: int | None = None,
+               category: str = "Car", action: Any = 1) -> Iterator[Frame]:
+    """Frames of a live LiDAR env (``envs.LidarTrafficEnv`` or any env with its ``info``).
+
+    Resets ``env`` (with ``seed``), then steps it with ``action`` (1: highway-env's IDLE,
+    which the autopilot ego ignores) and yields each frame as soon as it is simulated;
+    nothing is written. The env must report ``info["lidar"]["points"]`` (LiDAR frame),
+    ``info["boxes"]``, ``info["track_ids"]``, ``info["categories"]`` and
+    ``info["ego_pose"]`` (world from LiDAR), as ``envs.lidar_env`` does.
+
+    Args:
+        detect: ``detect(info) -> FrameDetections``, the detector run on each frame
+            (e.g. a ``flowmot.detect.SimulatedDetector`` wrapped to return the category's
+            boxes); its result is filtered to ``category``.
+        n_frames: frames to yield (the first comes from ``reset``).
+    """
+    _, info = env.reset(seed=seed)
+    for index in range(n_frames):
+        if index:
+            _, _, _, _, info = env.step(action)
+        detections = detect(info)
+        keep = np.flatnonzero([c == category for c in detections.categories])
+        truth = np.flatnonzero([c == category for c in info["categories"]])
+        yield Frame(index, detections.select(keep), np.asarray(info["lidar"]["points"]),
+                    np.asarray(info["boxes"])[truth], np.asarray(info["track_ids"])[truth],
+                    np.asarray(info["ego_pose"]))
+
+
 
 
 def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category: str, *,
