@@ -19,7 +19,7 @@ from lidar_sim.raycast import Scan, cast_scan
 from lidar_sim.rolling import cast_scan_rolling
 from lidar_sim.scene import REFLECTANCE, Actor, Scene, barrier_segments
 from lidar_sim.shapes import SHAPES
-from lidar_sim.spec import PRESETS, LidarSpec, get_lidar_spec
+from lidar_sim.spec import PRESETS, LidarSpec, get_lidar_spec, register_preset
 from lidar_sim.transforms import sensor_pose
 
 __all__ = [
@@ -36,5 +36,6 @@ __all__ = [
     "cast_scan_rolling",
     "get_lidar_spec",
     "scene_flow",
+    "register_preset",
     "sensor_pose",
 ]

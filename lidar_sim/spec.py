@@ -165,6 +165,23 @@ PRESETS: dict[str, LidarSpec] = {
 }  # fmt: skip
 
 
+def register_preset(spec: LidarSpec, *, replace: bool = False) -> LidarSpec:
+    """Add a sensor preset under ``spec.name`` (lower-cased), the one step a new sensor takes.
+
+    lidar_sim keeps its own registry (this dict) so that it imports nothing of flowmot;
+    after registration the name works everywhere a preset is named (``flowmot simulate
+    --lidar``, the env's ``config["lidar"]``). Registering a taken name raises
+    ``LidarSimError`` unless ``replace=True``.
+    """
+    if not isinstance(spec, LidarSpec):
+        raise LidarSimError(f"register_preset needs a LidarSpec, got {type(spec).__name__}")
+    key = spec.name.strip().lower()
+    if key in PRESETS and not replace:
+        raise LidarSimError(f"lidar preset {key!r} is already registered")
+    PRESETS[key] = spec
+    return spec
+
+
 def get_lidar_spec(name: str) -> LidarSpec:
     """The preset called ``name`` (case-insensitive).
 

@@ -30,6 +30,7 @@ learns its velocity per update; it differs where gaps vary (frame drops).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -86,6 +87,50 @@ def boxes_to_measurements(boxes: np.ndarray) -> np.ndarray:
     return np.asarray(boxes, dtype=np.float64).reshape(-1, 7)[:, [0, 1, 2, 6, 3, 4, 5]]
 
 
+@dataclass
+class TrackTable:
+    """AB3DMOT's tracks as one columnar table: row ``i`` of every column is track ``i``.
+
+    Columns: ``x`` (T, 10) Kalman states, ``p`` (T, 10, 10) covariances, ``ids``, ``hits``
+    (matches in total), ``since_update`` (updates since the last match), and the last
+    matched detection's ``score``, ``bbox_2d`` (T, 4), ``alpha`` and ``category`` (object
+    array of class names). Rows are selected and appended as a whole, so no column can
+    fall out of step with the others.
+    """
+
+    x: np.ndarray
+    p: np.ndarray
+    ids: np.ndarray
+    hits: np.ndarray
+    since_update: np.ndarray
+    score: np.ndarray
+    bbox_2d: np.ndarray
+    alpha: np.ndarray
+    category: np.ndarray
+
+    @classmethod
+    def empty(cls) -> TrackTable:
+        return cls(
+            np.zeros((0, kalman.STATE_DIM)), np.zeros((0, kalman.STATE_DIM, kalman.STATE_DIM)),
+            np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
+            np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 4)), np.zeros(0),
+            np.zeros(0, dtype=object),
+        )
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def select(self, index: np.ndarray) -> TrackTable:
+        """The rows ``index`` (integer positions), in that order."""
+        return TrackTable(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    def append(self, other: TrackTable) -> TrackTable:
+        """This table's rows followed by ``other``'s."""
+        return TrackTable(**{f.name: np.concatenate([getattr(self, f.name),
+                                                     getattr(other, f.name)])
+                             for f in fields(self)})
+
+
 class AB3DMOTTracker:
     """Online AB3DMOT (2020) tracker for one sequence and category.
 
@@ -130,15 +175,7 @@ class AB3DMOTTracker:
 
     def reset(self) -> None:
         """Forget every track (start of a new sequence)."""
-        self._x = np.zeros((0, kalman.STATE_DIM))
-        self._p = np.zeros((0, kalman.STATE_DIM, kalman.STATE_DIM))
-        self._ids = np.zeros(0, dtype=np.int64)
-        self._hits = np.zeros(0, dtype=np.int64)
-        self._since_update = np.zeros(0, dtype=np.int64)
-        self._score = np.zeros(0)
-        self._bbox_2d = np.zeros((0, 4))
-        self._alpha = np.zeros(0)
-        self._category: list[str] = []
+        self._tracks = TrackTable.empty()
         self._frame = 0
         self._next_id = 1
 
@@ -165,72 +202,63 @@ class AB3DMOTTracker:
             if not frame_gap > 0:
                 raise InputError(f"frame_gap must be positive, got {frame_gap}")
             transition = kalman.transition_matrix(float(frame_gap))
-        self._x, self._p = kalman.predict(self._x, self._p, transition)
-        self._x[:, 3] = wrap_angle(self._x[:, 3])
-        self._since_update += 1
+        t = self._tracks
+        t.x, t.p = kalman.predict(t.x, t.p, transition)
+        t.x[:, 3] = wrap_angle(t.x[:, 3])
+        t.since_update += 1
 
-        result = associate(state_to_boxes(self._x), dets.boxes_lidar, self.iou_min)
-        tracks, rows = result.matches[:, 0], result.matches[:, 1]
-        matched = np.full(len(self._ids), -1, dtype=np.int64)
-        if len(tracks):
-            z = boxes_to_measurements(dets.boxes_lidar[rows])
-            z[:, 3] = wrap_angle(z[:, 3])  # the correction compares wrapped headings
-            x_m = self._x[tracks]
-            x_m[:, 3] = correct_orientation(x_m[:, 3], z[:, 3])
-            x_m, p_m = kalman.update(x_m, self._p[tracks], z)
-            x_m[:, 3] = wrap_angle(x_m[:, 3])
-            self._x[tracks], self._p[tracks] = x_m, p_m
-            self._since_update[tracks] = 0
-            self._hits[tracks] += 1
-            self._score[tracks] = dets.scores[rows]
-            self._bbox_2d[tracks] = dets.bbox_2d[rows]
-            self._alpha[tracks] = dets.alpha[rows]
-            for track, row in zip(tracks, rows, strict=True):
-                self._category[track] = dets.categories[row]
-            matched[tracks] = rows
-        self._birth(dets, result.unmatched_detections)
+        result = associate(state_to_boxes(t.x), dets.boxes_lidar, self.iou_min)
+        matched = self._update_matched(result.matches, dets)
+        self._tracks = t = t.append(self._born(dets, result.unmatched_detections))
         matched = np.concatenate([matched, result.unmatched_detections])
 
         # a filter that went non-finite (it cannot with finite inputs) is dropped, never output
-        finite = np.isfinite(self._x).all(axis=1) & np.isfinite(self._p).all(axis=(1, 2))
-        show = (self._since_update < self.max_age) & (
-            (self._hits >= self.min_hits) | (self._frame <= self.min_hits)
+        finite = np.isfinite(t.x).all(axis=1) & np.isfinite(t.p).all(axis=(1, 2))
+        show = (t.since_update < self.max_age) & (
+            (t.hits >= self.min_hits) | (self._frame <= self.min_hits)
         ) & finite
-        out_index = np.flatnonzero(show)
+        out = t.select(np.flatnonzero(show))
         tracklets = FrameTracklets(
-            self._ids[out_index].copy(),
-            state_to_boxes(self._x[out_index]),
-            self._score[out_index].copy(),
-            [self._category[i] for i in out_index],
-            self._bbox_2d[out_index].copy(),
-            self._alpha[out_index].copy(),
-            _original_rows(matched[out_index], det_index),
+            out.ids, state_to_boxes(out.x), out.score, list(out.category), out.bbox_2d,
+            out.alpha, _original_rows(matched[show], det_index),
         )
-        self._keep((self._since_update < self.max_age) & finite)
+        self._tracks = t.select(np.flatnonzero((t.since_update < self.max_age) & finite))
 
         self.timing.frames += 1
         self.timing.tracker_s += time.perf_counter() - start
         return tracklets
 
-    def _birth(self, dets: FrameDetections, rows: np.ndarray) -> None:
+    def _update_matched(self, matches: np.ndarray, dets: FrameDetections) -> np.ndarray:
+        """Kalman-update the matched tracks; returns each track's detection row (-1: none)."""
+        t = self._tracks
+        tracks, rows = matches[:, 0], matches[:, 1]
+        matched = np.full(len(t), -1, dtype=np.int64)
+        if len(tracks):
+            z = boxes_to_measurements(dets.boxes_lidar[rows])
+            z[:, 3] = wrap_angle(z[:, 3])  # the correction compares wrapped headings
+            x_m = t.x[tracks]
+            x_m[:, 3] = correct_orientation(x_m[:, 3], z[:, 3])
+            x_m, p_m = kalman.update(x_m, t.p[tracks], z)
+            x_m[:, 3] = wrap_angle(x_m[:, 3])
+            t.x[tracks], t.p[tracks] = x_m, p_m
+            t.since_update[tracks] = 0
+            t.hits[tracks] += 1
+            t.score[tracks] = dets.scores[rows]
+            t.bbox_2d[tracks] = dets.bbox_2d[rows]
+            t.alpha[tracks] = dets.alpha[rows]
+            t.category[tracks] = [dets.categories[r] for r in rows]
+            matched[tracks] = rows
+        return matched
+
+    def _born(self, dets: FrameDetections, rows: np.ndarray) -> TrackTable:
+        """New tracks for the unmatched detection ``rows`` (one hit each)."""
         x_new, p_new = kalman.initial_state(boxes_to_measurements(dets.boxes_lidar[rows]))
         n = len(rows)
-        self._x = np.concatenate([self._x, x_new])
-        self._p = np.concatenate([self._p, p_new])
-        self._ids = np.concatenate([self._ids, np.arange(self._next_id, self._next_id + n)])
+        ids = np.arange(self._next_id, self._next_id + n)
         self._next_id += n
-        self._hits = np.concatenate([self._hits, np.ones(n, dtype=np.int64)])
-        self._since_update = np.concatenate([self._since_update, np.zeros(n, dtype=np.int64)])
-        self._score = np.concatenate([self._score, dets.scores[rows]])
-        self._bbox_2d = np.concatenate([self._bbox_2d, dets.bbox_2d[rows].reshape(-1, 4)])
-        self._alpha = np.concatenate([self._alpha, dets.alpha[rows]])
-        self._category += [dets.categories[r] for r in rows]
-
-    def _keep(self, mask: np.ndarray) -> None:
-        index = np.flatnonzero(mask)
-        self._x, self._p = self._x[index], self._p[index]
-        self._ids, self._hits = self._ids[index], self._hits[index]
-        self._since_update = self._since_update[index]
-        self._score, self._bbox_2d = self._score[index], self._bbox_2d[index]
-        self._alpha = self._alpha[index]
-        self._category = [self._category[i] for i in index]
+        category = np.empty(n, dtype=object)
+        category[:] = [dets.categories[r] for r in rows]
+        return TrackTable(x_new, p_new, ids, np.ones(n, dtype=np.int64),
+                          np.zeros(n, dtype=np.int64), dets.scores[rows].astype(float),
+                          dets.bbox_2d[rows].reshape(-1, 4), dets.alpha[rows].astype(float),
+                          category)

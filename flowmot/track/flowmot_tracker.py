@@ -169,11 +169,12 @@ class FlowMOTTracker:
                 )
 
         predicted = self._predict(prev, flow)
-        result = associate(predicted, dets.boxes_lidar, self.iou_min)
-        outputs_det = self._apply(result.matches, result.unmatched_tracks,
-                                  result.unmatched_detections, predicted, dets)
+        assignment = associate(predicted, dets.boxes_lidar, self.iou_min)
+        matched_det = self._update_matched(assignment.matches, dets)
+        self._coast_or_end(assignment.unmatched_tracks, predicted)
+        matched_det.update(self._birth(assignment.unmatched_detections, dets))
         self._points_prev = points_now
-        tracklets = self._output(outputs_det, det_index)
+        tracklets = self._output(matched_det, det_index)
 
         elapsed = time.perf_counter() - start
         self.timing.frames += 1
@@ -204,31 +205,33 @@ class FlowMOTTracker:
         predicted[bad] = boxes[bad]
         return predicted
 
-    def _apply(self, matches, unmatched_tracks, unmatched_dets, predicted, dets) -> dict[int, int]:
-        """Update, birth and death. Returns {track id: detection row} of this frame's matches."""
-        det_boxes, det_bbox = dets.boxes_lidar.copy(), dets.bbox_2d.copy()
-        scores, alphas = dets.scores.tolist(), dets.alpha.tolist()
-        yaws = det_boxes[:, 6].tolist()
-        tracks, rows = matches[:, 0], matches[:, 1]
-        old_boxes = np.array([self._tracklets[i].box_lidar for i in tracks]).reshape(-1, 7)
-        offsets = det_boxes[rows, 0:3] - old_boxes[:, 0:3]
-        matched_det: dict[int, int] = {}
+    def _update_matched(self, matches: np.ndarray, dets: FrameDetections) -> dict[int, int]:
+        """ID propagation: each matched tracklet takes its detection's box, score, 2D box and
+        alpha, and refits its yaw rate. Returns {track id: detection row}."""
+        tracks, rows = matches[:, 0].tolist(), matches[:, 1].tolist()
         keep_obs = 1 - self.yaw_window
-        for k, (track_index, row) in enumerate(zip(tracks.tolist(), rows.tolist(), strict=True)):
+        matched_det: dict[int, int] = {}
+        for track_index, row in zip(tracks, rows, strict=True):
             tracklet = self._tracklets[track_index]
-            tracklet.offset_lidar = offsets[k]
-            tracklet.box_lidar = det_boxes[row]
-            tracklet.score = scores[row]
+            box = dets.boxes_lidar[row].copy()
+            tracklet.offset_lidar = box[0:3] - tracklet.box_lidar[0:3]
+            tracklet.box_lidar = box
+            tracklet.score = float(dets.scores[row])
             tracklet.category = dets.categories[row]
-            tracklet.bbox_2d = det_bbox[row]
-            tracklet.alpha = alphas[row]
+            tracklet.bbox_2d = dets.bbox_2d[row].copy()
+            tracklet.alpha = float(dets.alpha[row])
             tracklet.misses = 0
             tracklet.hits += 1
             tracklet.confirmed = tracklet.confirmed or tracklet.hits >= self.min_det
             tracklet.obs_frames = tracklet.obs_frames[keep_obs:] + [self._frame]
-            tracklet.obs_yaws = tracklet.obs_yaws[keep_obs:] + [yaws[row]]
+            tracklet.obs_yaws = tracklet.obs_yaws[keep_obs:] + [float(box[6])]
             tracklet.yaw_rate = yaw_rate(tracklet.obs_frames, tracklet.obs_yaws)
             matched_det[tracklet.track_id] = row
+        return matched_det
+
+    def _coast_or_end(self, unmatched_tracks: np.ndarray, predicted: np.ndarray) -> None:
+        """Death: an unmatched tracklet keeps its predicted box and one more miss; a tentative
+        one, or a confirmed one past ``max_mis`` misses, ends."""
         dead = set()
         for track_index in unmatched_tracks.tolist():
             tracklet = self._tracklets[track_index]
@@ -239,22 +242,27 @@ class FlowMOTTracker:
                 dead.add(track_index)
         if dead:
             self._tracklets = [t for i, t in enumerate(self._tracklets) if i not in dead]
-        for row in unmatched_dets.tolist():
+
+    def _birth(self, rows: np.ndarray, dets: FrameDetections) -> dict[int, int]:
+        """A tentative tracklet per unmatched detection row. Returns {track id: row}."""
+        born: dict[int, int] = {}
+        for row in rows.tolist():
+            box = dets.boxes_lidar[row].copy()
             tracklet = _Tracklet(
                 track_id=self._next_id,
-                box_lidar=det_boxes[row],
-                score=scores[row],
+                box_lidar=box,
+                score=float(dets.scores[row]),
                 category=dets.categories[row],
-                bbox_2d=det_bbox[row],
-                alpha=alphas[row],
+                bbox_2d=dets.bbox_2d[row].copy(),
+                alpha=float(dets.alpha[row]),
                 confirmed=self.min_det <= 1,
                 obs_frames=[self._frame],
-                obs_yaws=[yaws[row]],
+                obs_yaws=[float(box[6])],
             )
             self._next_id += 1
             self._tracklets.append(tracklet)
-            matched_det[tracklet.track_id] = row
-        return matched_det
+            born[tracklet.track_id] = row
+        return born
 
     def _output(self, matched_det: dict[int, int], det_index: np.ndarray) -> FrameTracklets:
         early = self._frame <= self.min_det
