@@ -28,6 +28,9 @@ assert max(velocity_error) < 0.1, velocity_error
 assert frame_rgb.ndim == 3 and frame_rgb.shape[2] == 3 and frame_rgb.std() > 0
 assert len(seq) == FRAMES and np.array_equal(pair["pos1"], frame.points[:, :3])
 assert pair["flow"].shape == pair["pos1"].shape
+assert [s.index for s in live_steps] == list(range(LIVE_FRAMES))
+assert live_steps[0].flow is None and live_steps[-1].flow.shape == (len(live_steps[-2].points), 3)
+assert len(live_steps[-1].tracklets) > 0 and np.isfinite(live_steps[-1].tracklets.boxes_lidar).all()
 """
 
 CHECKS_02 = """
@@ -49,7 +52,7 @@ assert plots and all(p.stat().st_size > 1000 for p in plots)
 
 CASES = {
     "01_simulate_and_look.ipynb": (
-        {"LIDAR": "vlp16", "STEPS": 2, "FRAMES": 3, "SEQUENCES": 1},
+        {"LIDAR": "vlp16", "STEPS": 2, "FRAMES": 3, "SEQUENCES": 1, "LIVE_FRAMES": 4},
         CHECKS_01,
     ),
     "02_train_and_eval_flownet3d.ipynb": (

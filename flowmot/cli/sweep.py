@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from flowmot.errors import InputError
     from flowmot.experiments.plots import plot_sweep
-    from flowmot.experiments.sweep import make_cells, run_sweep
+    from flowmot.experiments.sweep import format_sweep_table, make_cells, run_sweep
 
     if args.seeds < 1:
         raise InputError(f"--seeds must be >= 1, got {args.seeds}")
@@ -71,36 +71,3 @@ def run(args: argparse.Namespace) -> int:
         f"{len(plots)} plot(s) in {args.out}"
     )
     return 0
-
-
-def format_sweep_table(rows: list[dict]) -> str:
-    """A people table: mean over seeds, percentages for rates."""
-    from collections import defaultdict
-
-    import numpy as np
-
-    from flowmot.experiments.plots import method_name
-
-    groups: dict[tuple, list[dict]] = defaultdict(list)
-    for row in rows:
-        key = (row["env"], row["speed_scale"], row["hz"], row["drop"], method_name(row))
-        groups[key].append(row)
-    header = (
-        f"{'env':<12} {'speed':>5} {'Hz':>5} {'drop':<10} {'method':<20} "
-        f"{'sAMOTA':>7} {'MOTA':>7} {'IDS':>6} {'FRAG':>6} seeds"
-    )
-    lines = [header, "-" * len(header)]
-
-    def mean(group: list[dict], metric: str) -> float:
-        values = [r[metric] for r in group if r.get(metric) is not None]
-        return float(np.mean(values)) if values else float("nan")
-
-    for key in sorted(groups):
-        g = groups[key]
-
-        lines.append(
-            f"{key[0]:<12} {key[1]:>5g} {key[2]:>5g} {key[3]:<10} {key[4]:<20} "
-            f"{100 * mean(g, 'sAMOTA'):7.2f} {100 * mean(g, 'MOTA'):7.2f} "
-            f"{mean(g, 'IDS'):6.1f} {mean(g, 'FRAG'):6.1f} {len(g)}"
-        )
-    return "\n".join(lines)

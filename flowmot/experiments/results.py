@@ -216,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
     }
     start = time.perf_counter()
-    table = run_tables(args.work, sim_flags, flow=args.flow)
+    table = run_tables(args.work, sim_flags, flow=args.flow, pedestrian_env=args.pedestrian_env)
     command = "python -m flowmot.experiments.results " + " ".join(
         f"--{k} {v}" for k, v in {**sim_flags, "flow": args.flow}.items()
     )
