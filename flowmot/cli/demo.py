@@ -7,6 +7,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from flowmot.pipeline import tracking_flows
+
     parser.add_argument(
         "--out",
         type=Path,
@@ -20,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--flow",
         default="flownet3d",
-        help="FlowMOT's scene-flow estimator (flownet3d | nn | zero | oracle)",
+        choices=tracking_flows(),
+        help="FlowMOT's scene-flow estimator (a registered one)",
     )
     parser.add_argument("--seed", type=int, default=0)
 

@@ -9,6 +9,9 @@ from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from flowmot.pipeline import tracking_flows
+    from flowmot.track import TRACKERS
+
     parser.add_argument("--out", required=True, type=Path, help="sweep folder (resumes if present)")
     parser.add_argument(
         "--hz",
@@ -37,12 +40,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="frame-drop patterns: none, kitti0001 (4 consecutive frames "
         "missing, like KITTI 0001's 177-180), every7",
     )
-    parser.add_argument("--tracker", nargs="+", default=["flowmot", "ab3dmot"], help="trackers")
+    parser.add_argument("--tracker", nargs="+", default=["flowmot", "ab3dmot"],
+                        choices=TRACKERS.names(), help="trackers")
     parser.add_argument(
         "--flow",
         nargs="+",
         default=["flownet3d", "nn", "oracle"],
-        help="flow estimators for FlowMOT",
+        choices=tracking_flows(),
+        help="flow estimators for trackers that use flow",
     )
     parser.add_argument("--sequences", type=int, default=2, help="sequences per simulated root")
     parser.add_argument("--frames", type=int, default=60, help="frames per sequence (at 10 Hz)")
