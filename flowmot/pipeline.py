@@ -140,7 +140,7 @@ def flow_source(name: str, cache: FlowCache | None = None, **options: Any) -> Fl
 
     ``options`` go to the estimator's factory (``checkpoint``, ``device``, ...).
     """
-    from flowmot.flow.estimators import ESTIMATORS, make_estimator
+    from flowmot.flow.estimators import ESTIMATORS, make_estimator, tracking_flows
 
     entry = ESTIMATORS.entry(name)
     if entry.needs_truth:
@@ -149,13 +149,6 @@ def flow_source(name: str, cache: FlowCache | None = None, **options: Any) -> Fl
                          f"{', '.join(tracking_flows())}")
     estimator = make_estimator(name, **options)
     return PairFlow(estimator, cache) if entry.per_pair else EstimatorFlow(estimator, cache)
-
-
-def tracking_flows() -> tuple[str, ...]:
-    """Registered flow estimators a tracker can use (all but those needing true flow)."""
-    from flowmot.flow.estimators import ESTIMATORS
-
-    return ESTIMATORS.names(needs_truth=False)
 
 
 @dataclass(frozen=True)

@@ -34,9 +34,9 @@ assert len(live_steps[-1].tracklets) > 0 and np.isfinite(live_steps[-1].tracklet
 """
 
 CHECKS_02 = """
-assert {"flownet3d (shipped)", "flownet3d (brief)", "nn", "zero", "oracle"} == set(metrics.index)
+assert {"flownet3d (shipped)", "flownet3d (brief)", "nn", "zero", "truth"} == set(metrics.index)
 assert metrics["EPE3D [m]"].notna().all() and (metrics["pairs"] == EVAL_PAIRS).all()
-assert metrics.loc["oracle", "EPE3D [m]"] < 1e-6 and metrics.loc["oracle", "Acc3DS %"] == 100
+assert metrics.loc["truth", "EPE3D [m]"] < 1e-6 and metrics.loc["truth", "Acc3DS %"] == 100
 assert metrics.loc["zero", "EPE3D [m]"] > 0.1
 assert metrics.loc["flownet3d (shipped)", "EPE3D [m]"] < metrics.loc["zero", "EPE3D [m]"]
 assert len(history) == EPOCHS and np.isfinite(batch_loss).all()

@@ -158,3 +158,16 @@ def test_bad_names_are_one_line_errors(root, tmp_path, capsys):
     assert exit_info.value.code == 2
     assert "invalid choice: 'truth'" in capsys.readouterr().err
     assert not (tmp_path / "data").exists()
+
+
+def test_help_imports_no_numpy_or_torch():
+    """The registries behind the CLI choices are read lazily: `flowmot --help` stays light."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys; from flowmot.cli import build_parser; build_parser().format_help(); "
+            "print(sorted(m for m in ('numpy', 'torch', 'scipy') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1], timeout=60)
+    assert done.stdout.strip() == "[]", done.stdout + done.stderr

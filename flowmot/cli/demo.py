@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from flowmot.pipeline import tracking_flows
+    from flowmot.cli.choices import TRACKING_FLOWS
 
     parser.add_argument(
         "--out",
@@ -22,8 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--flow",
         default="flownet3d",
-        choices=tracking_flows(),
-        help="FlowMOT's scene-flow estimator (a registered one)",
+        choices=TRACKING_FLOWS,
+        metavar="FLOW",
+        help="FlowMOT's scene-flow estimator: %(choices)s (default flownet3d)",
     )
     parser.add_argument("--seed", type=int, default=0)
 

@@ -9,7 +9,7 @@ from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from flowmot.pipeline import tracking_flows
+    from flowmot.cli.choices import TRACKING_FLOWS
     from flowmot.track import TRACKERS
 
     parser.add_argument("--out", required=True, type=Path, help="sweep folder (resumes if present)")
@@ -46,8 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--flow",
         nargs="+",
         default=["flownet3d", "nn", "oracle"],
-        choices=tracking_flows(),
-        help="flow estimators for trackers that use flow",
+        choices=TRACKING_FLOWS,
+        metavar="FLOW",
+        help="flow estimators for trackers that use flow: %(choices)s",
     )
     parser.add_argument("--sequences", type=int, default=2, help="sequences per simulated root")
     parser.add_argument("--frames", type=int, default=60, help="frames per sequence (at 10 Hz)")

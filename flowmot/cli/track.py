@@ -14,7 +14,7 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from flowmot.pipeline import tracking_flows
+    from flowmot.cli.choices import TRACKING_FLOWS
     from flowmot.track import TRACKERS
 
     parser.add_argument("--data", required=True, type=Path, help="KITTI-layout root")
@@ -22,8 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="val", help="train | val | all (default val)")
     parser.add_argument("--tracker", default="flowmot", choices=TRACKERS.names(),
                         help="ab3dmot-dt: AB3DMOT told the frame step (not in the original)")
-    parser.add_argument("--flow", default="flownet3d", choices=tracking_flows(),
-                        help="scene-flow estimator for FlowMOT; oracle uses label_02 + oxts")
+    parser.add_argument("--flow", default="flownet3d", choices=TRACKING_FLOWS, metavar="FLOW",
+                        help="scene-flow estimator for trackers that use flow: %(choices)s "
+                             "(default flownet3d); oracle uses label_02 + oxts")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="FlowNet3D checkpoint (default: the shipped one)")
     parser.add_argument("--device", default="cpu", help="torch device for FlowNet3D")

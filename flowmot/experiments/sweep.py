@@ -92,7 +92,7 @@ def make_cells(
         dropped_frames(drop, 10)  # validates the name
     uses_flow = {tracker: TRACKERS.entry(tracker).uses_flow for tracker in trackers}
     if any(uses_flow.values()):
-        from flowmot.pipeline import tracking_flows
+        from flowmot.flow.estimators import tracking_flows
 
         valid = tracking_flows()
         for flow in flows:

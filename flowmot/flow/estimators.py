@@ -20,7 +20,6 @@ import numpy as np
 
 from flowmot.errors import FlowMOTError, InputError
 from flowmot.registry import Registry
-from flowmot.track.oracle import BoxOracle
 
 if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads fast
     from flowmot.flow.model import FlowNet3D
@@ -220,7 +219,13 @@ ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,
 ESTIMATORS.register("nn", lambda **_: NearestNeighbourEstimator(),
                     summary="each point moves to its nearest neighbour in the next scan")
 ESTIMATORS.register("zero", lambda **_: ZeroEstimator(), summary="zero flow everywhere")
-ESTIMATORS.register("oracle", lambda **_: BoxOracle(), needs_labels=True, needs_poses=True,
+def _box_oracle(**_: object):
+    from flowmot.track.oracle import BoxOracle  # the box oracle lives with the trackers' geometry
+
+    return BoxOracle()
+
+
+ESTIMATORS.register("oracle", _box_oracle, needs_labels=True, needs_poses=True,
                     per_pair=True, summary="box oracle: points move with their labelled box; "
                     "the rest by the ego motion (label_02 + oxts)")
 ESTIMATORS.register("truth", lambda **_: TruthEstimator(), needs_truth=True,
@@ -238,3 +243,8 @@ def make_estimator(name: str, checkpoint: str | Path | None = None, device: str 
     """
     return ESTIMATORS.create(name, checkpoint=checkpoint, device=device, n_points=n_points,
                              seed=seed, shuffle_times=shuffle_times)
+
+
+def tracking_flows() -> tuple[str, ...]:
+    """Registered estimators a tracker can use: all but those needing the true flow."""
+    return ESTIMATORS.names(needs_truth=False)

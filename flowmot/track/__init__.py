@@ -7,12 +7,29 @@ registry: CLI choices, the pipeline and the studies read it, so adding a tracker
 new module plus one ``TRACKERS.register`` line here (docs/architecture.md, "How to add").
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from flowmot.registry import Registry
-from flowmot.track.ab3dmot import AB3DMOTTracker, correct_orientation
-from flowmot.track.association import Assignment, assign, associate
-from flowmot.track.flowmot_tracker import FlowMOTTracker
-from flowmot.track.oracle import BoxOracle, BoxOracleFlow, ego_motion
-from flowmot.track.tracklet import FrameDetections, FrameTracklets, TrackerTiming
+
+#: Public names -> the module defining them, imported on first use (PEP 562), so that
+#: reading the registry (``flowmot --help``'s choices) imports no numpy or scipy.
+_LAZY = {
+    "AB3DMOTTracker": "ab3dmot", "correct_orientation": "ab3dmot",
+    "Assignment": "association", "assign": "association", "associate": "association",
+    "FlowMOTTracker": "flowmot_tracker",
+    "BoxOracle": "oracle", "BoxOracleFlow": "oracle", "ego_motion": "oracle",
+    "FrameDetections": "tracklet", "FrameTracklets": "tracklet", "TrackerTiming": "tracklet",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"flowmot.track.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'flowmot.track' has no attribute {name!r}")
+
 
 __all__ = [
     "TRACKERS",
@@ -38,15 +55,29 @@ __all__ = [
 #: tables and legends).
 TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False, label="")
 
-TRACKERS.register("flowmot", lambda estimator=None, **_: FlowMOTTracker(estimator),
-                  uses_flow=True, label="FlowMOT",
+def _flowmot(estimator=None, **_: Any):
+    from flowmot.track.flowmot_tracker import FlowMOTTracker
+
+    return FlowMOTTracker(estimator)
+
+
+def _ab3dmot(**_: Any):
+    from flowmot.track.ab3dmot import AB3DMOTTracker
+
+    return AB3DMOTTracker()
+
+
+def _ab3dmot_dt(keep_every: int = 1, **_: Any):
+    from flowmot.track.ab3dmot import AB3DMOTTracker
+
+    return AB3DMOTTracker(frame_dt=float(keep_every), told_frame_gap=True)
+
+
+TRACKERS.register("flowmot", _flowmot, uses_flow=True, label="FlowMOT",
                   summary="FlowMOT: tracklets moved by the scene flow in them")
-TRACKERS.register("ab3dmot", lambda **_: AB3DMOTTracker(), label="AB3DMOT",
+TRACKERS.register("ab3dmot", _ab3dmot, label="AB3DMOT",
                   summary="AB3DMOT (2020): 3D Kalman filter, one step per frame")
-TRACKERS.register("ab3dmot-dt",
-                  lambda keep_every=1, **_: AB3DMOTTracker(frame_dt=float(keep_every),
-                                                           told_frame_gap=True),
-                  told_frame_gap=True, label="AB3DMOT (told dt)",
+TRACKERS.register("ab3dmot-dt", _ab3dmot_dt, told_frame_gap=True, label="AB3DMOT (told dt)",
                   summary="AB3DMOT told the frame step (not in the original)")
 
 
