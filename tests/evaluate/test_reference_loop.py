@@ -1,4 +1,8 @@
-"""The fast core against a plain, frame-by-frame re-statement of the devkit's procedure.
+"""The fast core (corrected protocol) against a plain, frame-by-frame re-statement of the devkit.
+
+Pinned to ``CORRECTED`` (each track's mean once, every pass fresh): the
+script's own arithmetic is checked against ``script_reference`` in
+``test_script_protocol.py``.
 
 The reference below follows the written description (reference notes §3) as
 literally as possible: for every pass it rebuilds each frame's full cost
@@ -15,7 +19,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
-from flowmot.evaluate import FrameData, SequenceData, flatten, sweep
+from flowmot.evaluate import CORRECTED, FrameData, SequenceData, flatten, sweep
+from tests.evaluate.script_reference import sequence_id_counts
 
 
 def reference_pass(sequences, track_mean, threshold, iou):
@@ -53,25 +58,9 @@ def reference_pass(sequences, track_mean, threshold, iou):
                 traj.setdefault(int(gid), []).append(
                     int(t_ids[matched_trk[r]]) if matched_trk[r] >= 0 else -1)
                 ign_traj.setdefault(int(gid), []).append(bool(fr.gt_ignored[r]))
-        for gid, gl in traj.items():
-            ig = ign_traj[gid]
-            if all(ig) or all(x == -1 for x in gl):
-                continue
-            last = gl[0]
-            f = 0
-            for f in range(1, len(gl)):
-                if ig[f]:
-                    last = -1
-                    continue
-                if last != gl[f] and last != -1 and gl[f] != -1 and gl[f - 1] != -1:
-                    ids += 1
-                if (f < len(gl) - 1 and gl[f - 1] != gl[f] and last != -1 and gl[f] != -1
-                        and gl[f + 1] != -1):
-                    frag += 1
-                if gl[f] != -1:
-                    last = gl[f]
-            if len(gl) > 1 and gl[f - 1] != gl[f] and last != -1 and gl[f] != -1 and not ig[f]:
-                frag += 1
+        i, fr_ = sequence_id_counts(traj, ign_traj)
+        ids += i
+        frag += fr_
     mota = 1 - (fn + fp + ids) / n_gt
     motp = iou_sum / tp if tp else 0.0
     return dict(TP=tp, FP=fp, FN=fn, IDS=ids, FRAG=frag, n_gt=n_gt, MOTA=mota, MOTP=motp)
@@ -148,7 +137,7 @@ def test_core_equals_reference_loop(seed, iou):
     data = flatten(seqs)
     if data.n_gt == 0:
         return
-    got = sweep(data, iou)
+    got = sweep(data, iou, protocol=CORRECTED)
     samota, amota, amotp, best = reference_sweep(seqs, iou)
     assert got.sAMOTA == pytest.approx(samota, abs=1e-12)
     assert got.AMOTA == pytest.approx(amota, abs=1e-12)
