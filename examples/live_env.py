@@ -29,11 +29,11 @@ from flowmot.pipeline import TrackStep, env_frames, flow_source, track_sequence 
 from flowmot.track import TRACKERS, FrameDetections  # noqa: E402
 
 
-def simulated_detector(env, preset: str = "pointrcnn-like", seed: int = 0):
-    """``detect(info) -> FrameDetections``: flowmot.detect's simulated detector on a frame."""
-    from flowmot.detect import SimulatedDetector
+def simulated_detector(env, preset: str = "pointrcnn-iid", seed: int = 0):
+    """``detect(info) -> FrameDetections``: flowmot.detector's simulated detector on a frame."""
+    from flowmot.detector import make_detector
 
-    detector = SimulatedDetector(preset, seed=seed)
+    detector = make_detector(preset, seed=seed)
     ground_z = -float(env.config["lidar_height"] or env.lidar.mount_height)
 
     def detect(info: dict) -> FrameDetections:

@@ -12,7 +12,7 @@ nothing. :func:`track_root` is ``flowmot track`` without the argument parsing: i
 
 from __future__ import annotations
 
-import json
+import hashlib
 import shutil
 import subprocess
 import tempfile
@@ -27,7 +27,7 @@ import numpy as np
 from flowmot import kitti, preprocess
 from flowmot.cache import FlowCache
 from flowmot.errors import InputError
-from flowmot.io import atomic_write_text
+from flowmot.io import atomic_write_json, check_output_dir, make_output_dir, remove_empty_dirs
 from flowmot.track import TRACKERS, FrameDetections, FrameTracklets
 
 
@@ -277,7 +277,8 @@ def env_frames(env: Any, detect: Any, n_frames: int, *, seed: int | None = None,
 
 
 def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category: str, *,
-                 with_points: bool = True, with_labels: bool = False) -> Iterator[Frame]:
+                 with_points: bool = True, with_labels: bool = False,
+                 allow_missing_lidar: bool = True) -> Iterator[Frame]:
     """Frames of a KITTI-layout sequence (real or simulated), read lazily one at a time.
 
     Args:
@@ -288,7 +289,10 @@ def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category
             file is missing).
         with_labels: attach the ground-truth boxes, ids (DontCare and bad rows dropped)
             and the oxts pose, for the box oracle.
+        allow_missing_lidar: a scan with 0 points, or the same bytes as the previous kept
+            frame's, gives ``points=None``; ``False`` makes it an InputError instead.
     """
+    last_digest = None  # SHA-1 of the previous kept frame's scan
     for index in frame_ids:
         frame = reader[index]
         dets = frame.detections.of_type(category)
@@ -299,10 +303,41 @@ def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category
             path = reader.velodyne_path(index)
             if path.is_file():
                 points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
+                digest = hashlib.sha1(points.tobytes()).digest()
+                if len(points) == 0 or digest == last_digest:  # 0-byte, or a repeated scan
+                    _unusable_scan(path, "is empty (0 points)" if len(points) == 0 else
+                                   "holds the same scan as the previous kept frame",
+                                   allow_missing_lidar)
+                    points = None
+                last_digest = digest
         gt_boxes = gt_ids = None
         if with_labels:
             gt_boxes, gt_ids = _label_boxes(frame, reader.calib)
         yield Frame(index, detections, points, gt_boxes, gt_ids, frame.pose_world_lidar)
+
+
+def _unusable_scan(path: Path, what: str, allow: bool) -> None:
+    """A kept frame without a usable scan: an error unless ``allow`` (--allow-missing-lidar)."""
+    if not allow:
+        raise InputError(f"{what}; FlowMOT would predict this frame from the fallback only "
+                         "(pass --allow-missing-lidar to go on)", path)
+
+
+def _check_scans(readers: list, kept: dict, allow: bool) -> None:
+    """Before any work: every kept frame of a flow-using tracker has a non-empty ``.bin``."""
+    for reader in readers:
+        if not reader.velodyne_dir.is_dir():
+            if not allow:
+                raise InputError("velodyne folder not found: FlowMOT has no scans to compute "
+                                 "flow from (pass --allow-missing-lidar to go on with the "
+                                 "fallback only)", reader.velodyne_dir)
+            continue
+        for frame in kept[reader.sequence].tolist():
+            path = reader.velodyne_path(frame)
+            if not path.is_file():
+                _unusable_scan(path, "velodyne file not found", allow)
+            elif path.stat().st_size == 0:
+                _unusable_scan(path, "is empty (0 bytes)", allow)
 
 
 def _label_boxes(frame: Any, calib: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -378,7 +413,8 @@ class RootRun:
 
 def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val",
                detections: str | None = None, cache: Path | None = None,
-               use_cache: bool = True, progress: bool = True) -> RootRun:
+               use_cache: bool = True, progress: bool = True,
+               allow_missing_lidar: bool = False) -> RootRun:
     """``flowmot track`` as a function: track a root's split, write ``out/data`` + ``run.json``.
 
     Per sequence of the split it reads the kept frames (:func:`kitti_frames`), runs
@@ -393,6 +429,8 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
             :func:`detection_names`).
         cache: scene-flow cache folder (default ``ROOT/cache/scene_flow``).
         use_cache: ``False`` neither reads nor writes the cache.
+        allow_missing_lidar: go on when a flow-using tracker's kept frame has no usable
+            scan (missing, 0 bytes or points, or repeated); those frames use the fallback.
 
     Raises:
         InputError: a missing root, an unknown category/tracker/estimator, no fitting
@@ -407,6 +445,10 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
         raise InputError(f"--category must be one of {sorted(kitti.TYPE_IDS)}, got "
                          f"{config.category!r}")
     tracker_entry = TRACKERS.entry(config.tracker)
+    out = Path(out)
+    check_output_dir(out, "--out")
+    if cache is not None and use_cache and Path(cache).exists() and not Path(cache).is_dir():
+        raise InputError("--cache: exists and is a file, not a folder", cache)
     sequences = kitti.split_sequences(root, split)
     det_names = ({seq: detections for seq in sequences} if detections
                  else detection_names(root, config.category, split, sequences))
@@ -430,9 +472,10 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
         missing = next(r for r in readers if r.labels is None)
         raise InputError(f"--flow {config.flow} needs ground-truth labels",
                          kitti.label_path(root, missing.sequence))
+    if source is not None:
+        _check_scans(readers, kept, allow_missing_lidar)
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out_created = make_output_dir(out, "--out")  # checked: writable, not a file, not full
     staging = Path(tempfile.mkdtemp(prefix=".data.tmp-", dir=out))
     record: dict = {"sequences": {}, "kept_frames": {}}
     stats = PipelineStats()
@@ -447,7 +490,8 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
             tracker = TRACKERS.create(config.tracker, keep_every=keep_every)
             frames = kitti_frames(reader, kept[seq].tolist(), config.category,
                                   with_points=source is not None,
-                                  with_labels=flow_entry is not None and flow_entry.needs_labels)
+                                  with_labels=flow_entry is not None and flow_entry.needs_labels,
+                                  allow_missing_lidar=allow_missing_lidar)
             parts, missing_bins, invalid = [], [], 0
             for step in track_sequence(
                     frames, tracker, source, sequence=seq,
@@ -476,6 +520,10 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
             record["sequences"][seq] = summary
             result.rows[seq] = rows
         _publish(staging, out / "data")
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        remove_empty_dirs(out_created)  # a failed run leaves no empty --out it made
+        raise
     finally:
         bar.close()
         shutil.rmtree(staging, ignore_errors=True)
@@ -501,7 +549,7 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
         "flow_pairs_cached": flow_cache.stats.hits, "preprocess_s": stats.preprocess_s,
         "read_s": stats.read_s, "tracker_ms_per_frame": 1e3 * tracker_s / frames,
     }
-    atomic_write_text(out / "run.json", json.dumps(record, indent=2) + "\n")
+    atomic_write_json(out / "run.json", record)
     return result
 
 

@@ -18,16 +18,18 @@ from pathlib import Path
 METRIC_KEYS = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG")
 
 
-def simulation_command(settings) -> str:
+def simulation_command(settings, detector: str | None = None) -> str:
     """The ``flowmot simulate`` command that makes ``settings``, as its README records it.
 
     Same text as the CLI's (``--out ROOT``, every flag shaping the output, in a fixed
     order), so a root simulated by a study is byte-identical to one from the command.
+    ``detector`` is the ``--detector`` value as given (default: ``settings.detector``).
     """
     flags = [("--out", "ROOT"), ("--env", settings.env), ("--sequences", settings.sequences),
              ("--frames", settings.frames), ("--hz", settings.hz),
              ("--speed-scale", settings.speed_scale), ("--lidar", settings.lidar),
-             ("--detector", settings.detector), ("--seed", settings.seed),
+             ("--detector", settings.detector if detector is None else detector),
+             ("--seed", settings.seed),
              ("--val-fraction", settings.val_fraction)]
     flags += [(f"--{key.replace('_', '-')}", settings.env_config[key])
               for key in ("ego_speed", "parked_density") if key in settings.env_config]
@@ -36,16 +38,22 @@ def simulation_command(settings) -> str:
 
 def simulate(root: Path, *, env: str = "highway", sequences: int = 4, frames: int = 100,
              hz: float = 10.0, speed_scale: float = 1.0, lidar: str = "hdl64e",
-             detector: str = "pointrcnn-like", seed: int = 0,
+             detector: str | None = None, seed: int = 0,
              val_fraction: float = 0.5) -> Path:
-    """Simulate a KITTI-layout root (as ``flowmot simulate``); finished sequences are kept."""
-    from flowmot.datasets import SimulationSettings, simulate_dataset
+    """Simulate a KITTI-layout root (as ``flowmot simulate``); finished sequences are kept.
 
+    ``detector``: a preset or a fit-detector model file (default: the CLI's default).
+    """
+    from flowmot.datasets import SimulationSettings, simulate_dataset
+    from flowmot.detector import DEFAULT_DETECTOR, pin_model_file
+
+    detector = DEFAULT_DETECTOR if detector is None else detector
     settings = SimulationSettings(
         env=env, sequences=int(sequences), frames=int(frames), hz=float(hz),
-        speed_scale=float(speed_scale), lidar=lidar, detector=detector, seed=int(seed),
-        val_fraction=float(val_fraction))
-    simulate_dataset(root, settings, command=simulation_command(settings), show_progress=False)
+        speed_scale=float(speed_scale), lidar=lidar, detector=pin_model_file(detector),
+        seed=int(seed), val_fraction=float(val_fraction))
+    simulate_dataset(root, settings, command=simulation_command(settings, detector),
+                     show_progress=False)
     return root
 
 
