@@ -3,7 +3,7 @@
 Prints wall and CPU milliseconds per step (median and mean over ``--steps`` steps,
 resets excluded, after a warm-up) for ``flowmot/<Scenario>Drive-v0`` in the
 ``points``, ``bev`` and ``truth`` modes and ``flowmot/<Scenario>DriveTracks-v0``
-with FlowMOT (the exact ``oracle`` flow, box-oracle flow, and ``icp`` where that
+with FlowMOT (the exact ``truth`` flow, the box ``oracle`` flow, and ``icp`` where that
 estimator is registered) and AB3DMOT. CPU time is the steadier figure on a shared
 machine. Then ``--rss-steps`` steps in one mode with a reset at each episode end,
 printing the resident set size ten times (at least every 100 steps).
@@ -38,8 +38,8 @@ def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:
     out = [("points", drive, {"observation": "points"}, {}),
            ("bev", drive, {"observation": "bev"}, {}),
            ("truth", drive, {}, {}),
-           ("tracks flowmot oracle flow", tracks, {}, {}),
-           ("tracks flowmot box-oracle", tracks, {}, {"flow": "box-oracle"}),
+           ("tracks flowmot truth flow", tracks, {}, {}),
+           ("tracks flowmot box oracle", tracks, {}, {"flow": "oracle"}),
            ("tracks ab3dmot", tracks, {}, {"tracker": "ab3dmot"})]
     if "icp" in ESTIMATORS:
         out.append(("tracks flowmot icp", tracks, {}, {"flow": "icp"}))

@@ -35,10 +35,9 @@ from flowmot.flow.estimators import ESTIMATORS, make_estimator
 from flowmot.track import BoxOracleFlow, FrameDetections, ego_motion, make_tracker
 
 TRACKERS = ("flowmot", "ab3dmot")
-BOX_ORACLE = "box-oracle"  # flow built per frame pair from the ground-truth boxes
-# The default: the env's exact scene flow of the tracker's points (the registry's ``oracle``,
-# which needs the true flow); measured cheaper than box-oracle here (docs/rl.md, "Speed").
-DEFAULT_FLOW = "oracle"
+# The default: the env's exact scene flow of the tracker's points (the registry's ``truth``);
+# measured cheaper than the box oracle (``oracle``) here (docs/rl.md, "Speed").
+DEFAULT_FLOW = "truth"
 TRACKS_IDS: dict[str, str] = {
     env_id.replace("Drive-v0", "DriveTracks-v0"): scenario
     for scenario, env_id in DRIVE_SCENARIO_IDS.items()
@@ -46,9 +45,10 @@ TRACKS_IDS: dict[str, str] = {
 
 
 def flow_sources() -> tuple[str, ...]:
-    """Valid ``flow`` names: ``box-oracle`` and every registered flow estimator; estimators
-    that need the true flow (``oracle``) get the env's exact scene flow."""
-    return (BOX_ORACLE, *ESTIMATORS.names())
+    """Valid ``flow`` names: every registered flow estimator. Those that need the true flow
+    (``truth``) get the env's exact scene flow; those that need labels and poses (the box
+    oracle, ``oracle``) are built per frame pair from the env's boxes and ego poses."""
+    return ESTIMATORS.names()
 
 
 class TracksObservation(gym.Wrapper):
@@ -57,7 +57,7 @@ class TracksObservation(gym.Wrapper):
     Args:
         env: an ``envs`` env with ``observation="truth"`` (e.g. ``flowmot/HighwayDrive-v0``).
         tracker: ``flowmot`` or ``ab3dmot``.
-        flow: see :func:`flow_sources` (default ``oracle``: the exact scene flow); only
+        flow: see :func:`flow_sources` (default ``truth``: the exact scene flow); only
             FlowMOT uses it.
         detector: a :mod:`flowmot.detector` preset name or model JSON file.
         roi_margin: the tracker gets only the non-ground points within this many metres
@@ -81,9 +81,10 @@ class TracksObservation(gym.Wrapper):
             raise InputError(f"unknown flow {flow!r}; valid: {', '.join(flow_sources())}")
         self.tracker_name, self.flow_name, self.detector_name = tracker, flow, detector
         self.detector = make_detector(detector)  # checks the name; reseeded at reset
-        needs_truth = flow != BOX_ORACLE and ESTIMATORS.entry(flow).needs_truth
-        estimator = None if flow == BOX_ORACLE or needs_truth else make_estimator(flow)
-        self._flow_from_env = needs_truth
+        entry = ESTIMATORS.entry(flow)
+        self._box_oracle = bool(entry.needs_labels)
+        self._flow_from_env = bool(entry.needs_truth)
+        estimator = None if self._box_oracle or self._flow_from_env else make_estimator(flow)
         self.tracker = make_tracker(tracker, estimator)
         cfg = base.config
         self.count = int(cfg["objects_count"])
@@ -128,7 +129,7 @@ class TracksObservation(gym.Wrapper):
         points = scan["points"][keep, :3].astype(np.float64)
         flow = None
         if self.tracker_name == "flowmot" and self._prev is not None:
-            if self.flow_name == BOX_ORACLE:
+            if self._box_oracle:
                 prev = self._prev
                 seen = prev["num_points"] > 0  # a box without points owns none of them
                 oracle = BoxOracleFlow(prev["boxes"][seen], prev["track_ids"][seen],

@@ -28,12 +28,15 @@ assert max(velocity_error) < 0.1, velocity_error
 assert frame_rgb.ndim == 3 and frame_rgb.shape[2] == 3 and frame_rgb.std() > 0
 assert len(seq) == FRAMES and np.array_equal(pair["pos1"], frame.points[:, :3])
 assert pair["flow"].shape == pair["pos1"].shape
+assert [s.index for s in live_steps] == list(range(LIVE_FRAMES))
+assert live_steps[0].flow is None and live_steps[-1].flow.shape == (len(live_steps[-2].points), 3)
+assert len(live_steps[-1].tracklets) > 0 and np.isfinite(live_steps[-1].tracklets.boxes_lidar).all()
 """
 
 CHECKS_02 = """
-assert {"flownet3d (shipped)", "flownet3d (brief)", "nn", "zero", "oracle"} == set(metrics.index)
+assert {"flownet3d (shipped)", "flownet3d (brief)", "nn", "zero", "truth"} == set(metrics.index)
 assert metrics["EPE3D [m]"].notna().all() and (metrics["pairs"] == EVAL_PAIRS).all()
-assert metrics.loc["oracle", "EPE3D [m]"] < 1e-6 and metrics.loc["oracle", "Acc3DS %"] == 100
+assert metrics.loc["truth", "EPE3D [m]"] < 1e-6 and metrics.loc["truth", "Acc3DS %"] == 100
 assert metrics.loc["zero", "EPE3D [m]"] > 0.1
 assert metrics.loc["flownet3d (shipped)", "EPE3D [m]"] < metrics.loc["zero", "EPE3D [m]"]
 assert len(history) == EPOCHS and np.isfinite(batch_loss).all()
@@ -49,7 +52,7 @@ assert plots and all(p.stat().st_size > 1000 for p in plots)
 
 CASES = {
     "01_simulate_and_look.ipynb": (
-        {"LIDAR": "vlp16", "STEPS": 2, "FRAMES": 3, "SEQUENCES": 1},
+        {"LIDAR": "vlp16", "STEPS": 2, "FRAMES": 3, "SEQUENCES": 1, "LIVE_FRAMES": 4},
         CHECKS_01,
     ),
     "02_train_and_eval_flownet3d.ipynb": (

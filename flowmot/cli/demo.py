@@ -9,6 +9,8 @@ from flowmot.cli.args import frame_count, seed_int, sequence_count
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from flowmot.cli.choices import TRACKING_FLOWS
+
     parser.add_argument(
         "--out",
         type=Path,
@@ -23,7 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--flow",
         default="flownet3d",
-        help="FlowMOT's scene-flow estimator (flownet3d | nn | zero | oracle)",
+        choices=TRACKING_FLOWS,
+        metavar="FLOW",
+        help="FlowMOT's scene-flow estimator: %(choices)s (default flownet3d)",
     )
     parser.add_argument("--seed", type=seed_int, default=0)
 

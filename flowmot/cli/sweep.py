@@ -10,6 +10,9 @@ from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from flowmot.cli.choices import TRACKING_FLOWS
+    from flowmot.track import TRACKERS
+
     parser.add_argument("--out", required=True, type=Path, help="sweep folder (resumes if present)")
     parser.add_argument(
         "--hz",
@@ -40,12 +43,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="frame-drop patterns: none, kitti0001 (4 consecutive frames "
         "missing, like KITTI 0001's 177-180), every7",
     )
-    parser.add_argument("--tracker", nargs="+", default=["flowmot", "ab3dmot"], help="trackers")
+    parser.add_argument("--tracker", nargs="+", default=["flowmot", "ab3dmot"],
+                        choices=TRACKERS.names(), help="trackers")
     parser.add_argument(
         "--flow",
         nargs="+",
         default=["flownet3d", "nn", "oracle"],
-        help="flow estimators for FlowMOT",
+        choices=TRACKING_FLOWS,
+        metavar="FLOW",
+        help="flow estimators for trackers that use flow: %(choices)s",
     )
     parser.add_argument("--sequences", type=sequence_count, default=2,
                         help="sequences per simulated root")
@@ -57,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from flowmot.experiments.plots import plot_sweep
-    from flowmot.experiments.sweep import make_cells, run_sweep
+    from flowmot.experiments.sweep import format_sweep_table, make_cells, run_sweep
     from flowmot.io import output_dir
 
     seeds = range(args.seed_base, args.seed_base + args.seeds)
@@ -74,36 +80,3 @@ def run(args: argparse.Namespace) -> int:
         f"{len(plots)} plot(s) in {args.out}"
     )
     return 0
-
-
-def format_sweep_table(rows: list[dict]) -> str:
-    """A people table: mean over seeds, percentages for rates."""
-    from collections import defaultdict
-
-    import numpy as np
-
-    from flowmot.experiments.plots import method_name
-
-    groups: dict[tuple, list[dict]] = defaultdict(list)
-    for row in rows:
-        key = (row["env"], row["speed_scale"], row["hz"], row["drop"], method_name(row))
-        groups[key].append(row)
-    header = (
-        f"{'env':<12} {'speed':>5} {'Hz':>5} {'drop':<10} {'method':<20} "
-        f"{'sAMOTA':>7} {'MOTA':>7} {'IDS':>6} {'FRAG':>6} seeds"
-    )
-    lines = [header, "-" * len(header)]
-
-    def mean(group: list[dict], metric: str) -> float:
-        values = [r[metric] for r in group if r.get(metric) is not None]
-        return float(np.mean(values)) if values else float("nan")
-
-    for key in sorted(groups):
-        g = groups[key]
-
-        lines.append(
-            f"{key[0]:<12} {key[1]:>5g} {key[2]:>5g} {key[3]:<10} {key[4]:<20} "
-            f"{100 * mean(g, 'sAMOTA'):7.2f} {100 * mean(g, 'MOTA'):7.2f} "
-            f"{mean(g, 'IDS'):6.1f} {mean(g, 'FRAG'):6.1f} {len(g)}"
-        )
-    return "\n".join(lines)

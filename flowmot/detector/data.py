@@ -133,7 +133,6 @@ def replay_sequence(root: str | Path, seq: str, spec: str | DetectorModel, seed:
                     ) -> kitti.Detections:
     """Run the detector ``spec`` over a sequence's labels; visibility from the labels'
     occluded / truncated fields and range. Detections kept in the camera view."""
-    from flowmot.datasets.labels import in_camera_view
     from flowmot.detector import make_detector
 
     sequence, rows = read_labels(root, seq) if labels is None else labels
@@ -149,7 +148,7 @@ def replay_sequence(root: str | Path, seq: str, spec: str | DetectorModel, seed:
     if not cats:
         return kitti.Detections.empty()
     boxes_all = np.concatenate(boxes_out)
-    _, visible = in_camera_view(boxes_all, sequence.calib)
+    _, visible = kitti.image_boxes(boxes_all, sequence.calib)
     return kitti.Detections.from_lidar_boxes(
         np.concatenate(frames)[visible], [c for c, v in zip(cats, visible, strict=True) if v],
         boxes_all[visible], np.concatenate(scores)[visible], sequence.calib)

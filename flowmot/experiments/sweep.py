@@ -81,19 +81,30 @@ def make_cells(
     trackers: Sequence[str],
     flows: Sequence[str],
 ) -> list[Cell]:
-    """The grid. AB3DMOT uses no flow, so it gets one cell per setting (flow ``-``).
+    """The grid. A tracker without ``uses_flow`` (AB3DMOT) gets one cell per setting (flow
+    ``-``); an unknown tracker or estimator name is an InputError listing the valid ones.
 
     ``seeds`` is a count (seeds ``0 .. seeds-1``) or the seeds themselves.
     """
+    from flowmot.track import TRACKERS
+
     for drop in drops:
         dropped_frames(drop, 10)  # validates the name
+    uses_flow = {tracker: TRACKERS.entry(tracker).uses_flow for tracker in trackers}
+    if any(uses_flow.values()):
+        from flowmot.flow.estimators import tracking_flows
+
+        valid = tracking_flows()
+        for flow in flows:
+            if flow not in valid:
+                raise InputError(f"--flow {flow!r}: choose from {', '.join(valid)}")
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     cells = []
     for env, speed, seed, hz, drop in itertools.product(
         envs, speed_scales, seed_list, hzs, drops
     ):
         for tracker in trackers:
-            for flow in flows if tracker == "flowmot" else ["-"]:
+            for flow in flows if uses_flow[tracker] else ["-"]:
                 cells.append(Cell(env, float(speed), seed, float(hz), drop, tracker, flow))
     return cells
 
@@ -116,10 +127,6 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
         if cell_path.exists():
             rows.append(json.loads(cell_path.read_text()))
             continue
-        extra = []
-        drop = dropped_frames(cell.drop, int(sim_flags.get("frames", 100)))
-        if drop:
-            extra = ["--drop-frames", ",".join(map(str, drop))]
         metrics = track_and_evaluate(
             root,
             out / "results" / cell.key,
@@ -127,7 +134,7 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
             flow="zero" if cell.flow == "-" else cell.flow,
             hz=cell.hz,
             split="all",
-            extra_track_args=extra,
+            drop_frames=dropped_frames(cell.drop, int(sim_flags.get("frames", 100))),
         )
         row = {**asdict(cell), **{k: metrics.get(k) for k in METRIC_KEYS}}
         atomic_write_text(cell_path, json_text(row, indent=1))
@@ -186,3 +193,36 @@ def read_table(path: Path) -> list[dict]:
             except (TypeError, ValueError):
                 pass
     return rows
+
+
+def format_sweep_table(rows: list[dict]) -> str:
+    """A people table: mean over seeds, percentages for rates."""
+    from collections import defaultdict
+
+    import numpy as np
+
+    from flowmot.experiments.plots import method_name
+
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for row in rows:
+        key = (row["env"], row["speed_scale"], row["hz"], row["drop"], method_name(row))
+        groups[key].append(row)
+    header = (
+        f"{'env':<12} {'speed':>5} {'Hz':>5} {'drop':<10} {'method':<20} "
+        f"{'sAMOTA':>7} {'MOTA':>7} {'IDS':>6} {'FRAG':>6} seeds"
+    )
+    lines = [header, "-" * len(header)]
+
+    def mean(group: list[dict], metric: str) -> float:
+        values = [r[metric] for r in group if r.get(metric) is not None]
+        return float(np.mean(values)) if values else float("nan")
+
+    for key in sorted(groups):
+        g = groups[key]
+
+        lines.append(
+            f"{key[0]:<12} {key[1]:>5g} {key[2]:>5g} {key[3]:<10} {key[4]:<20} "
+            f"{100 * mean(g, 'sAMOTA'):7.2f} {100 * mean(g, 'MOTA'):7.2f} "
+            f"{mean(g, 'IDS'):6.1f} {mean(g, 'FRAG'):6.1f} {len(g)}"
+        )
+    return "\n".join(lines)
