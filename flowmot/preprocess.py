@@ -7,9 +7,12 @@ so the scene-flow network sees where those points went instead of
 hallucinating a match for them, and births/deaths at the image edge are
 predicted from real motion (the paper's Fig. 3).
 
-The paper labels the ground with a learned segmenter (RandLA-Net); we fit a
-plane with RANSAC instead (a documented substitute that needs no weights).
-Ground points are **labelled, never deleted**: the detector may want them.
+The paper labels the ground with a learned segmenter (RandLA-Net); we use
+Patchwork++ (Lee et al., RA-L 2022; ``pypatchworkpp``: concentric-zone plane fits
+that follow slopes and curbs, no weights) by default, with a single RANSAC plane as
+the alternative (``method="ransac"``; both measured in docs/flow.md). One entry
+point, :func:`ground_mask`. Ground points are **labelled, never deleted**: the
+detector may want them.
 """
 
 from __future__ import annotations
@@ -127,11 +130,63 @@ def ground_mask_ransac(
         return np.nan_to_num(signed, nan=np.inf) < inlier_distance
 
 
+#: Ground segmenters of :func:`ground_mask`; the first is the default.
+GROUND_METHODS = ("patchwork", "ransac")
+#: KITTI's HDL-64E sits 1.73 m above the road (the fallback sensor height).
+DEFAULT_SENSOR_HEIGHT = 1.73
+
+
+def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None) -> np.ndarray:
+    """Label ground points with Patchwork++ (``pypatchworkpp``).
+
+    ``sensor_height`` (m above the road) seeds Patchwork++'s lowest-point search; None
+    takes it from a RANSAC plane fit (the plane's distance from the sensor origin), so
+    the same call serves sensors at any mounting height. Non-finite rows are never ground.
+    """
+    import pypatchworkpp
+
+    xyz = np.asarray(points, dtype=np.float64)[:, :3]
+    mask = np.zeros(len(xyz), dtype=bool)
+    finite = np.flatnonzero(np.isfinite(xyz).all(axis=1))
+    if len(finite) < 3:
+        return mask
+    if sensor_height is None:
+        plane = fit_ground_plane_ransac(xyz[finite])
+        sensor_height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
+        if not 0.2 <= sensor_height <= 5.0:
+            sensor_height = DEFAULT_SENSOR_HEIGHT
+    params = pypatchworkpp.Parameters()
+    params.verbose = False
+    params.enable_RNR = False  # reflectance-based noise removal: xyz only here
+    params.sensor_height = float(sensor_height)
+    segmenter = pypatchworkpp.patchworkpp(params)
+    segmenter.estimateGround(np.ascontiguousarray(xyz[finite]))
+    mask[finite[np.asarray(segmenter.getGroundIndices(), dtype=np.int64)]] = True
+    return mask
+
+
+def ground_mask(points: np.ndarray, method: str = "patchwork", seed: int = 0) -> np.ndarray:
+    """Ground label of every point, by ``method`` (one of :data:`GROUND_METHODS`).
+
+    ``patchwork`` (default): :func:`ground_mask_patchwork`; ``ransac``:
+    :func:`ground_mask_ransac` (``seed`` applies to it). Empty clouds give an empty mask.
+    """
+    if method not in GROUND_METHODS:
+        from flowmot.errors import InputError
+        raise InputError(f"unknown ground method {method!r}; choose from {GROUND_METHODS}")
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    if method == "ransac":
+        return ground_mask_ransac(points, seed=seed)
+    return ground_mask_patchwork(points)
+
+
 def flow_input_points(
     points_lidar: np.ndarray,
     half_fov_deg: float = KITTI_HALF_FOV_DEG,
     margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
     seed: int = 0,
+    ground: str = "patchwork",
 ) -> np.ndarray:
     """The points FlowMOT estimates flow on: non-ground xyz inside the expanded field of view.
 
@@ -140,4 +195,4 @@ def flow_input_points(
     """
     xyz = np.asarray(points_lidar, dtype=np.float64)[:, :3]
     xyz = xyz[expanded_fov_mask(xyz, half_fov_deg, margin_deg)]
-    return xyz[~ground_mask_ransac(xyz, seed=seed)]
+    return xyz[~ground_mask(xyz, method=ground, seed=seed)]

@@ -8,7 +8,7 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="root holding scene_flow/ (and splits/)")
     parser.add_argument("--split", default="val")
-    parser.add_argument("--estimator", choices=["flownet3d", "nn", "zero", "oracle"],
+    parser.add_argument("--estimator", choices=["flownet3d", "icp", "nn", "zero", "oracle"],
                         default="flownet3d")
     parser.add_argument("--checkpoint", help="FlowNet3D checkpoint (default: the shipped one)")
     parser.add_argument("--json", help="write the metrics to this JSON file")

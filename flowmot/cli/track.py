@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 TRACKERS = ("flowmot", "ab3dmot", "ab3dmot-dt")
-FLOWS = ("flownet3d", "nn", "zero", "oracle")
+FLOWS = ("flownet3d", "icp", "nn", "zero", "oracle")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -176,6 +176,8 @@ def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
 
 ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,
                     summary="FlowNet3D (shipped or --checkpoint), sampled and propagated")
+ESTIMATORS.register("icp", lambda **_: __import__("flowmot.flow.icp", fromlist=["x"]).make_icp(),
+                    summary="training-free: KISS-ICP ego registration + per-cluster rigid ICP")
 ESTIMATORS.register("nn", lambda **_: NearestNeighbourEstimator(),
                     summary="each point moves to its nearest neighbour in the next scan")
 ESTIMATORS.register("zero", lambda **_: ZeroEstimator(), summary="zero flow everywhere")
