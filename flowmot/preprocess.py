@@ -17,6 +17,9 @@ detector may want them.
 
 from __future__ import annotations
 
+import os
+import sys
+
 import numpy as np
 
 #: Half of the KITTI colour camera's horizontal field of view, degrees
@@ -136,6 +139,27 @@ GROUND_METHODS = ("patchwork", "ransac")
 DEFAULT_SENSOR_HEIGHT = 1.73
 
 
+def _patchwork(sensor_height: float):
+    """A fresh Patchwork++ segmenter (fresh because it keeps a history of past scans, which
+    would make one scan's labels depend on the scans before it). Its C++ constructor
+    prints a banner on stdout, silenced so that CLI output stays clean."""
+    import pypatchworkpp
+
+    params = pypatchworkpp.Parameters()
+    params.verbose = False
+    params.enable_RNR = False  # reflectance-based noise removal: xyz only here
+    params.sensor_height = sensor_height
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            return pypatchworkpp.patchworkpp(params)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None) -> np.ndarray:
     """Label ground points with Patchwork++ (``pypatchworkpp``).
 
@@ -143,8 +167,6 @@ def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None
     takes it from a RANSAC plane fit (the plane's distance from the sensor origin), so
     the same call serves sensors at any mounting height. Non-finite rows are never ground.
     """
-    import pypatchworkpp
-
     xyz = np.asarray(points, dtype=np.float64)[:, :3]
     mask = np.zeros(len(xyz), dtype=bool)
     finite = np.flatnonzero(np.isfinite(xyz).all(axis=1))
@@ -155,11 +177,7 @@ def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None
         sensor_height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
         if not 0.2 <= sensor_height <= 5.0:
             sensor_height = DEFAULT_SENSOR_HEIGHT
-    params = pypatchworkpp.Parameters()
-    params.verbose = False
-    params.enable_RNR = False  # reflectance-based noise removal: xyz only here
-    params.sensor_height = float(sensor_height)
-    segmenter = pypatchworkpp.patchworkpp(params)
+    segmenter = _patchwork(round(float(sensor_height), 2))
     segmenter.estimateGround(np.ascontiguousarray(xyz[finite]))
     mask[finite[np.asarray(segmenter.getGroundIndices(), dtype=np.int64)]] = True
     return mask

@@ -1,4 +1,10 @@
-"""`flowmot eval-flow`: EPE3D, Acc3DS, Acc3DR, Outliers of a scene-flow estimator."""
+"""`flowmot eval-flow`: scene-flow metrics of an estimator.
+
+On a root with ``scene_flow/`` truth: EPE3D, Acc3DS, Acc3DR, Outliers (all/moving/static),
+Argoverse 2's three-way and bucketed EPE, and the identity test. On a KITTI raw drive
+(``velodyne_points/data/*.bin``, no truth): the label-free checks of
+``flowmot.flow.realcheck`` (agreement with the registered ego motion, identity test).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,9 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, help="root holding scene_flow/ (and splits/)")
+    parser.add_argument("--data", required=True,
+                        help="root holding scene_flow/ (and splits/), or a KITTI raw drive "
+                        "folder (velodyne_points/data/*.bin) for the label-free checks")
     parser.add_argument("--split", default="val")
     parser.add_argument("--estimator", choices=["flownet3d", "icp", "nn", "zero", "oracle"],
                         default="flownet3d")
@@ -32,8 +40,22 @@ def run(args: argparse.Namespace) -> int:
 
     if args.threads > 0:
         torch.set_num_threads(args.threads)
+    from flowmot.kitti.raw import RawDrive, is_raw_drive
+
     est = make_estimator(args.estimator, args.checkpoint, device=args.device,
                          n_points=args.n_points, seed=args.seed)
+    if is_raw_drive(args.data):
+        from flowmot.flow.realcheck import evaluate_label_free, format_label_free
+
+        res = evaluate_label_free(est, RawDrive(args.data), max_pairs=args.max_pairs,
+                                  progress=not args.no_progress)
+        print(f"{res['pairs']} consecutive pairs of the raw drive {args.data} (no flow truth: "
+              f"agreement with the registered ego motion); {res['seconds_per_pair']:.3f} s "
+              "per pair")
+        print(format_label_free([res]))
+        if args.json:
+            atomic_write_text(args.json, json.dumps(res, indent=2))
+        return 0
     res = evaluate_estimator(
         est, args.data, args.split, max_pairs=args.max_pairs, progress=not args.no_progress
     )

@@ -56,6 +56,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="NN + cycle + smoothness loss instead of ground truth",
     )
+    parser.add_argument("--ego-compensation", action="store_true",
+                        help="move pc1 by the ego pose first (truth in training, registration "
+                        "at inference); the network learns the residual flow")
+    parser.add_argument("--ego-noise-m", type=float, default=0.0,
+                        help="augmentation: xy sigma of a simulated registration error [m]")
+    parser.add_argument("--ego-noise-deg", type=float, default=0.0,
+                        help="augmentation: yaw sigma of a simulated registration error [deg]")
+    parser.add_argument("--identity-prob", type=float, default=0.0,
+                        help="augmentation: share of identity pairs (a scan against itself)")
+    parser.add_argument("--range-noise-m", type=float, default=0.0,
+                        help="augmentation: frame-2 range noise, sigma drawn up to this [m]")
+    parser.add_argument("--beam-dropout", type=float, default=0.0,
+                        help="augmentation: frame-2 elevation bands dropped, share up to this")
     parser.add_argument("--no-augment", action="store_true")
     parser.add_argument("--val-pairs", type=int, default=32)
     parser.add_argument("--max-pairs", type=int, default=0, help="0: all training pairs")
@@ -82,6 +95,12 @@ def run(args: argparse.Namespace) -> int:
         loss=args.loss,
         moving_weight=args.moving_weight,
         ego_yaw_deg=args.ego_yaw_deg,
+        ego_compensation=args.ego_compensation,
+        ego_noise_m=args.ego_noise_m,
+        ego_noise_deg=args.ego_noise_deg,
+        identity_prob=args.identity_prob,
+        range_noise_m=args.range_noise_m,
+        beam_dropout=args.beam_dropout,
         self_supervised=args.self_supervised,
         augment=not args.no_augment,
         seed=args.seed,

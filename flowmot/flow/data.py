@@ -140,6 +140,7 @@ class NetworkInput:
     pc2: np.ndarray
     flow: np.ndarray
     moving: np.ndarray | None
+    instance: np.ndarray | None = None  # pc1's instance ids (-1: background), when known
 
 
 def prepare_pair(
@@ -173,6 +174,7 @@ def prepare_pair(
         pair.pos2[keep2],
         pair.flow[keep1],
         None if moving is None else moving[keep1],
+        None if pair.instance1 is None else pair.instance1[keep1],
     )
 
 
@@ -212,8 +214,18 @@ class FlowPairDataset(torch.utils.data.Dataset):
         margin_deg: float = DEFAULT_FOV_MARGIN_DEG,
         moving_weight: float = 1.0,
         ego_yaw_deg: float = 0.0,
+        ego_compensation: bool = False,
+        ego_noise_m: float = 0.0,
+        ego_noise_deg: float = 0.0,
+        identity_prob: float = 0.0,
+        range_noise_m: float = 0.0,
+        beam_dropout: float = 0.0,
     ):
         self.files = list(files)
+        self.ego_compensation = bool(ego_compensation)
+        self.ego_noise_m, self.ego_noise_deg = float(ego_noise_m), float(ego_noise_deg)
+        self.identity_prob = float(identity_prob)
+        self.range_noise_m, self.beam_dropout = float(range_noise_m), float(beam_dropout)
         self.ego_yaw_deg = float(ego_yaw_deg)
         self.moving_weight = float(moving_weight)
         self.n_points = n_points
@@ -235,18 +247,43 @@ class FlowPairDataset(torch.utils.data.Dataset):
             item = prepare_pair(load_pair(self.files[i]), margin_deg=self.margin_deg)
             if len(item.pc1) == 0 or len(item.pc2) == 0:
                 raise InputError("no non-ground points in the field of view", self.files[i])
+            if self.ego_compensation:
+                item = ego_compensate(item, true_ego_pose(load_pair(self.files[i])))
             self._cache[i] = item
         return self._cache[i]
 
     def __getitem__(self, i: int):
         item = self.prepared(i)
         rng = np.random.default_rng([self.seed, self.epoch, i])
-        i1 = sample_indices(len(item.pc1), self.n_points, rng)
-        i2 = sample_indices(len(item.pc2), self.n_points, rng)
-        p1, p2, f = item.pc1[i1], item.pc2[i2], item.flow[i1]
+        src1, src2, flow_all = item.pc1, item.pc2, item.flow
+        moving_all = item.moving
+        if self.augment and self.identity_prob > 0 and rng.random() < self.identity_prob:
+            # Identity pair: two independent draws of the same scan, true flow 0.
+            src1, src2 = item.pc2, item.pc2
+            flow_all, moving_all = np.zeros_like(item.pc2), None
+        if self.augment and self.beam_dropout > 0:
+            src2 = drop_beams(src2, self.beam_dropout, rng)
+        i1 = sample_indices(len(src1), self.n_points, rng)
+        i2 = sample_indices(len(src2), self.n_points, rng)
+        p1, p2, f = src1[i1], src2[i2], flow_all[i1]
         weight = np.ones(len(i1), dtype=np.float32)
-        if item.moving is not None:
-            weight[item.moving[i1]] = self.moving_weight
+        if moving_all is not None:
+            weight[moving_all[i1]] = self.moving_weight
+        if self.augment and self.range_noise_m > 0:
+            # Range noise on frame 2 only: pc1's truth (where its points go) is unchanged.
+            sigma = rng.uniform(0.0, self.range_noise_m)
+            rng_ = np.linalg.norm(p2, axis=1, keepdims=True)
+            p2 = p2 * (1.0 + rng.normal(0.0, sigma, (len(p2), 1)) / np.maximum(rng_, 1e-3))
+        if self.augment and (self.ego_noise_m > 0 or self.ego_noise_deg > 0):
+            # Registration error: frame 1 moved by a small random rigid pose, its truth with it.
+            yaw = math.radians(rng.normal(0.0, self.ego_noise_deg))
+            step = rotation_z(yaw).astype(np.float32)
+            shift = np.zeros(3, np.float32)
+            shift[:2] = rng.normal(0.0, self.ego_noise_m, 2)
+            if rng.random() < 0.1:  # now and then a gross error along the road
+                shift[0] += rng.uniform(-0.5, 0.5)
+            moved = p1 @ step.T + shift
+            f, p1 = (p1 + f) - moved, moved
         if self.augment:
             angle = math.radians(rng.uniform(-self.yaw_deg, self.yaw_deg))
             rot = rotation_z(angle).astype(np.float32)
@@ -263,3 +300,45 @@ class FlowPairDataset(torch.utils.data.Dataset):
             torch.from_numpy(np.ascontiguousarray(f, dtype=np.float32)),
             torch.from_numpy(weight),
         )
+
+
+def true_ego_pose(pair: FlowPair) -> np.ndarray:
+    """4x4 ego pose of a simulated pair from its truth: the rigid (Kabsch) fit that maps the
+    static reference points (ground, else non-instance points) onto ``pos1 + flow``."""
+    ref = pair.ground1 if pair.ground1 is not None and pair.ground1.sum() >= 3 else None
+    if ref is None and pair.instance1 is not None:
+        ref = pair.instance1 < 0
+    pose = np.eye(4)
+    if ref is None or ref.sum() < 3:
+        return pose
+    a = pair.pos1[ref].astype(np.float64)
+    b = a + pair.flow[ref]
+    ca, cb = a.mean(0), b.mean(0)
+    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    pose[:3, :3] = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    pose[:3, 3] = cb - pose[:3, :3] @ ca
+    return pose
+
+
+def ego_compensate(item: NetworkInput, pose: np.ndarray) -> NetworkInput:
+    """pc1 moved by the ego ``pose`` (``T p1``), its truth the residual ``p1 + flow - T p1``.
+
+    Exact: the points still land where they did. A network trained on such pairs predicts
+    the residual (zero for the static world), so it carries no prior of the ego's speed.
+    """
+    moved = (item.pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+    return NetworkInput(moved, item.pc2, (item.pc1 + item.flow - moved).astype(np.float32),
+                        item.moving, item.instance)
+
+
+def drop_beams(points: np.ndarray, share: float, rng: np.random.Generator) -> np.ndarray:
+    """Points without a random ``share`` of 0.4-degree elevation bands (beam dropout)."""
+    if len(points) == 0:
+        return points
+    elev = np.degrees(np.arctan2(points[:, 2], np.linalg.norm(points[:, :2], axis=1)))
+    band = np.floor(elev / 0.4).astype(np.int64)
+    bands = np.unique(band)
+    dropped = bands[rng.random(len(bands)) < rng.uniform(0.0, share)]
+    keep = ~np.isin(band, dropped)
+    return points[keep] if keep.sum() >= 16 else points

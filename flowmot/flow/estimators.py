@@ -124,14 +124,32 @@ class FlowNet3DEstimator(Estimator):
 
     def __init__(self, model: FlowNet3D, n_points: int = 6000, seed: int = 0,
                  device: str = "cpu", checkpoint_hash: str = "untracked",
-                 shuffle_times: int = 1):
+                 shuffle_times: int = 1, ego_compensation: bool = False):
         self.model = model.to(device).eval()
+        self.ego_compensation = ego_compensation
+        self.last_status = "ok"
         self.n_points, self.seed, self.shuffle_times = n_points, seed, shuffle_times
         self.device = torch.device(device)
         self.cache_key = f"flownet3d-{checkpoint_hash}-n{n_points}-s{seed}-x{shuffle_times}"
+        if ego_compensation:
+            self.cache_key += "-ec"
 
     @torch.no_grad()
     def _estimate(self, pc1, pc2):
+        if not self.ego_compensation:
+            return self._network_flow(pc1, pc2)
+        from flowmot.flow.icp import ego_pose
+
+        self.last_status = "ok"
+        pose, ok = ego_pose(pc1, pc2)
+        if not ok:
+            self.last_status = "registration-failed"
+            warnings.warn(f"{self.cache_key}: ego registration did not converge; the network "
+                          "sees the uncompensated pair", RuntimeWarning, stacklevel=3)
+        moved = (pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+        return (moved - pc1) + self._network_flow(moved, pc2)
+
+    def _network_flow(self, pc1, pc2):
         rng = np.random.default_rng(self.seed)
         total = np.zeros((len(pc1), 3), np.float64)
         for _ in range(self.shuffle_times):
@@ -170,8 +188,10 @@ def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
         raise InputError("CUDA requested but not available")
     ckpt = load_checkpoint(path)
     model = model_from_checkpoint(ckpt, path)
+    ego = bool(ckpt.get("train_config", {}).get("ego_compensation", False))
     return FlowNet3DEstimator(model, n_points=n_points, seed=seed, device=device,
-                              checkpoint_hash=file_hash(path), shuffle_times=shuffle_times)
+                              checkpoint_hash=file_hash(path), shuffle_times=shuffle_times,
+                              ego_compensation=ego)
 
 
 ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,

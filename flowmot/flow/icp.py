@@ -55,6 +55,8 @@ class IcpSettings:
     static_fit: float = 0.05      # clusters whose static fit is this good stay static
     min_gain: float = 0.03        # rigid must beat static by this (mean clipped distance) ...
     max_ratio: float = 0.6        # ... and by this factor
+    min_motion: float = 0.1       # slower clusters (m a frame) keep the ego flow
+    min_fresh: float = 0.3        # share of a moved cluster landing on unexplained pc2 points
     icp_iterations: int = 8
     peaks: int = 3                # histogram modes tried per cluster
     max_cluster_points: int = 128  # points per cluster used for matching (random subset)
@@ -229,6 +231,30 @@ def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarr
     return first, inverse.reshape(-1)
 
 
+def ego_pose(pc1: np.ndarray, pc2: np.ndarray, settings: IcpSettings | None = None,
+             planar: bool = True, tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
+    """(4x4 ego pose, converged) from :func:`register_pair`, checked for sanity.
+
+    A step beyond ``max_translation`` / ``max_yaw_deg``, or a pose that leaves fewer than
+    10 % of pc1 points within ``inlier_distance`` of pc2, counts as not converged and
+    gives the identity (no ego motion assumed).
+    """
+    s = settings or IcpSettings()
+    p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
+    if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
+        return np.eye(4), False
+    tree2 = cKDTree(p2) if tree2 is None else tree2
+    ego = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar)
+    turn = np.degrees(abs(np.arctan2(ego[1, 0], ego[0, 0])))
+    ok = bool(np.isfinite(ego).all() and np.linalg.norm(ego[:3, 3]) <= s.max_translation
+              and turn <= s.max_yaw_deg)
+    if ok:
+        probe = p1[np.random.default_rng(s.seed).choice(len(p1), min(len(p1), 2000),
+                                                        replace=False)]
+        ok = inlier_share(_transform(probe, ego), tree2, s.inlier_distance) >= 0.1
+    return (ego, True) if ok else (np.eye(4), False)
+
+
 class IcpFlowEstimator(Estimator):
     """Ego registration + DBSCAN clusters + per-cluster rigid ICP (see the module docstring).
 
@@ -266,18 +292,10 @@ class IcpFlowEstimator(Estimator):
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
         tree2 = cKDTree(p2)
-        ego = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance,
-                            planar=not self.remove_ground)
-        turn = np.degrees(abs(np.arctan2(ego[1, 0], ego[0, 0])))
-        ok = np.linalg.norm(ego[:3, 3]) <= s.max_translation and turn <= s.max_yaw_deg
-        if ok:
-            # Hardly any pc1 point near pc2 after the move: it did not converge.
-            probe = p1[np.random.default_rng(s.seed).choice(n1, min(n1, 2000), replace=False)]
-            ok = inlier_share(_transform(probe, ego), tree2, s.inlier_distance) >= 0.1
+        ego, ok = ego_pose(p1, p2, s, planar=not self.remove_ground, tree2=tree2)
         if not ok:
             self._flag("registration-failed", "ego registration did not converge; "
                        "assuming no ego motion")
-            ego = np.eye(4)
         self.last_ego = ego
         warped = _transform(p1, ego)
         flow = warped - p1
@@ -305,7 +323,8 @@ class IcpFlowEstimator(Estimator):
         bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
         self.last_clusters = int(labels.max() + 1)
         d_fresh, _ = cKDTree(warped).query(p2, k=1, distance_upper_bound=s.inlier_distance)
-        fresh_pts = p2[~np.isfinite(d_fresh)]
+        is_fresh = ~np.isfinite(d_fresh)
+        fresh_pts = p2[is_fresh]
         fresh = cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None
         for c in range(self.last_clusters):
             members = objects[order[bounds[c]:bounds[c + 1]]]
@@ -323,6 +342,14 @@ class IcpFlowEstimator(Estimator):
                 continue
             rot, trans, rigid = fit
             if rigid > static - s.min_gain or rigid > s.max_ratio * static:
+                continue
+            centre = sub.mean(0)
+            if np.linalg.norm(rot @ centre + trans - centre) < s.min_motion:
+                continue  # within sampling noise of static: keep the ego flow
+            # A moving cluster lands where pc2 has points no static pc1 point explains; a
+            # static one matched to a look-alike (the next pole, a repeated facade) does not.
+            _, j = tree2.query(sub @ rot.T + trans, k=1)
+            if is_fresh[j].mean() < s.min_fresh:
                 continue
             flow[members] = (cpts @ rot.T + trans) - warped[members] + flow[members]
             self.last_moving_clusters += 1

@@ -53,6 +53,12 @@ class TrainConfig:
     huber_delta: float = 1.0  # [m]
     moving_weight: float = 1.0  # loss weight of world-moving points (static points: 1)
     ego_yaw_deg: float = 0.0  # extra frame-2 turn on half the pairs (augmentation; 0: off)
+    ego_compensation: bool = False  # pc1 moved by the ego pose first; the net learns the residual
+    ego_noise_m: float = 0.0  # augmentation: registration error (xy sigma) of the compensation
+    ego_noise_deg: float = 0.0  # ... and its yaw sigma
+    identity_prob: float = 0.0  # augmentation: share of pairs that are a scan against itself
+    range_noise_m: float = 0.0  # augmentation: frame-2 range noise, sigma up to this
+    beam_dropout: float = 0.0  # augmentation: frame-2 elevation bands dropped, up to this share
     self_supervised: bool = False
     augment: bool = True
     seed: int = 0
@@ -184,12 +190,19 @@ def train(
         seed=cfg.seed,
         moving_weight=cfg.moving_weight,
         ego_yaw_deg=cfg.ego_yaw_deg,
+        ego_compensation=cfg.ego_compensation,
+        ego_noise_m=cfg.ego_noise_m,
+        ego_noise_deg=cfg.ego_noise_deg,
+        identity_prob=cfg.identity_prob,
+        range_noise_m=cfg.range_noise_m,
+        beam_dropout=cfg.beam_dropout,
     )
     val_set = None
     if cfg.val_pairs > 0 and rank == 0:
         val_files = _first_val_split(roots)
         if val_files:
-            val_set = FlowPairDataset(val_files[: cfg.val_pairs], cfg.n_points, seed=cfg.seed)
+            val_set = FlowPairDataset(val_files[: cfg.val_pairs], cfg.n_points, seed=cfg.seed,
+                                      ego_compensation=cfg.ego_compensation)
         else:
             log("no val split: skipping validation")
 

@@ -29,7 +29,7 @@ def _clouds(n1=500, n2=450, seed=0):
             rng.normal(size=(n2, 3)).astype(np.float32) * 5)
 
 
-@pytest.mark.parametrize("name", ["zero", "nn", "flownet3d"])
+@pytest.mark.parametrize("name", ["zero", "nn", "icp", "flownet3d"])
 def test_contract(name, tiny_ckpt):
     est = make_estimator(name, tiny_ckpt if name == "flownet3d" else None, n_points=256)
     pc1, pc2 = _clouds()

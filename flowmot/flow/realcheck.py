@@ -1,0 +1,108 @@
+"""Label-free checks of a scene-flow estimator on real scans (``flowmot eval-flow`` on a
+KITTI raw drive, which has no flow truth).
+
+* **Static-point agreement.** The reference is the ego-motion flow ``T p - p`` of every
+  point, with ``T`` from registering the two *full* scans (360 degrees, ground included,
+  6 degrees of freedom: :func:`flowmot.flow.icp.register_pair`), which the estimator never
+  sees: it gets FlowMOT's inputs, the non-ground points of the expanded field of view
+  (:func:`flowmot.preprocess.flow_input_points`). Over those points: median and mean of
+  ``|pred - ego flow|`` and the shares within 0.1 m and 0.3 m. Moving objects count as
+  disagreement, so no estimator scores 100 %; most points of a street are static.
+* **Identity test.** A scan against itself: the mean ``|flow|`` (should be ~0).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from flowmot.flow.estimators import Estimator
+from flowmot.kitti.raw import RawDrive
+
+#: Agreement thresholds [m] reported as ``within_<t>``.
+THRESHOLDS = (0.1, 0.3)
+
+
+def reference_pose(scan1: np.ndarray, scan2: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Ego pose between two full scans (6-DoF registration, ground included) and whether
+    it converged (see :func:`flowmot.flow.icp.ego_pose`)."""
+    from flowmot.flow.icp import ego_pose
+    return ego_pose(scan1[:, :3], scan2[:, :3], planar=False)
+
+
+def identity_flow(estimator: Estimator, cloud: np.ndarray) -> float:
+    """Mean ``|flow|`` [m] of ``cloud`` against itself."""
+    flow = estimator.estimate(cloud, cloud.copy())
+    return float(np.linalg.norm(flow, axis=1).mean()) if len(flow) else 0.0
+
+
+def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 0,
+                        identity_scans: int = 3, progress: bool = True) -> dict:
+    """Static-point agreement over the drive's consecutive pairs, plus the identity test.
+
+    Returns a JSON-ready dict: ``estimator``, ``cache_key``, ``pairs``, ``points``,
+    ``median``, ``mean``, ``within_0.1``, ``within_0.3`` (fractions), ``identity_mean``
+    (mean |flow| over ``identity_scans`` scans spread over the drive), ``per_pair``
+    (median and share within 0.1 m of each pair, with its frame ids and ego step),
+    ``registration_failed`` (pairs whose reference did not converge; skipped) and
+    ``seconds_per_pair`` (the estimator only).
+    """
+    from flowmot.preprocess import flow_input_points
+
+    pairs = drive.consecutive_pairs()
+    if max_pairs > 0:
+        pairs = pairs[:max_pairs]
+    errors, per_pair, failed = [], [], []
+    seconds = 0.0
+    inputs: dict[int, np.ndarray] = {}
+
+    def cloud(i: int) -> np.ndarray:
+        if i not in inputs:
+            inputs[i] = flow_input_points(drive.points(i)).astype(np.float32)
+        return inputs[i]
+
+    for i, j in tqdm(pairs, desc=f"eval-flow {estimator.cache_key}", disable=not progress,
+                     leave=False):
+        pose, ok = reference_pose(drive.points(i), drive.points(j))
+        if not ok:
+            failed.append(drive.frame_ids[i])
+            continue
+        pc1, pc2 = cloud(i), cloud(j)
+        t0 = time.perf_counter()
+        pred = estimator.estimate(pc1, pc2)
+        seconds += time.perf_counter() - t0
+        ego = pc1 @ pose[:3, :3].T.astype(np.float32) + pose[:3, 3].astype(np.float32) - pc1
+        err = np.linalg.norm(pred - ego, axis=1)
+        errors.append(err)
+        per_pair.append({"frames": [drive.frame_ids[i], drive.frame_ids[j]],
+                         "ego_step": float(np.linalg.norm(pose[:3, 3])),
+                         "median": float(np.median(err)), "within_0.1": float((err < 0.1).mean())})
+        inputs.pop(i, None)
+    err = np.concatenate(errors) if errors else np.zeros(0)
+    picks = np.unique(np.linspace(0, len(drive) - 1, max(1, identity_scans)).astype(int))
+    identity = [identity_flow(estimator, flow_input_points(drive.points(int(k))).astype(np.float32))
+                for k in picks]
+    out = {"estimator": estimator.cache_key.split("-")[0], "cache_key": estimator.cache_key,
+           "data": str(drive.path), "pairs": len(errors), "points": int(len(err)),
+           "median": float(np.median(err)) if len(err) else float("nan"),
+           "mean": float(err.mean()) if len(err) else float("nan")}
+    for t in THRESHOLDS:
+        out[f"within_{t:g}"] = float((err < t).mean()) if len(err) else float("nan")
+    out.update({"identity_mean": float(np.mean(identity)), "identity_scans": len(picks),
+                "registration_failed": failed, "per_pair": per_pair,
+                "seconds_per_pair": seconds / max(1, len(errors))})
+    return out
+
+
+def format_label_free(results: list[dict]) -> str:
+    """Human-readable table of :func:`evaluate_label_free` results."""
+    head = (f"{'estimator':<12}{'pairs':>6}{'points':>10}{'median[m]':>11}{'mean[m]':>9}"
+            f"{'<0.1m%':>8}{'<0.3m%':>8}{'identity[m]':>13}")
+    lines = [head, "-" * len(head)]
+    for r in results:
+        lines.append(f"{r['estimator']:<12}{r['pairs']:>6}{r['points']:>10}{r['median']:>11.4f}"
+                     f"{r['mean']:>9.4f}{100 * r['within_0.1']:>8.2f}{100 * r['within_0.3']:>8.2f}"
+                     f"{r['identity_mean']:>13.4f}")
+    return "\n".join(lines)

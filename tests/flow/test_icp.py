@@ -1,0 +1,123 @@
+"""The training-free ``icp`` estimator: analytic scenes, registration, bad input."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from flowmot.flow.estimators import make_estimator
+from flowmot.flow.icp import MIN_POINTS, IcpFlowEstimator, ego_pose, register_pair
+
+pytest.importorskip("kiss_icp")
+pytest.importorskip("sklearn")
+
+
+def _pose(yaw_deg: float, tx: float, ty: float) -> np.ndarray:
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    pose = np.eye(4)
+    pose[:2, :2] = [[c, -s], [s, c]]
+    pose[:2, 3] = tx, ty
+    return pose
+
+
+def _world(rng: np.random.Generator, n: int = 16000) -> np.ndarray:
+    """Random samples of a static street: two facades with recesses, poles, parked boxes."""
+    parts = []
+    for side in (-1, 1):  # facades at y = +-9 m with 1 m recesses every 6 m (texture in x)
+        x = rng.uniform(-10, 50, n // 4)
+        y = side * (9 + (np.floor(x / 6) % 2))
+        parts.append(np.c_[x, y, rng.uniform(0.2, 4, len(x))])
+    for px in np.arange(0, 50, 7.0):  # poles, r = 0.15 m
+        a = rng.uniform(0, 2 * np.pi, 200)
+        parts.append(np.c_[px + 0.15 * np.cos(a), 6 + 0.15 * np.sin(a), rng.uniform(0.2, 3, 200)])
+    return np.concatenate(parts)
+
+
+def _box(rng: np.random.Generator, centre, n: int = 1200) -> np.ndarray:
+    """Samples of a 4 x 1.8 x 1.5 m box's faces."""
+    u = rng.uniform(-1, 1, (n, 3)) * [2.0, 0.9, 0.75]
+    face = rng.integers(0, 3, n)
+    u[np.arange(n), face] = np.sign(rng.uniform(-1, 1, n)) * np.array([2.0, 0.9, 0.75])[face]
+    return u + np.asarray(centre) + [0, 0, 0.75]
+
+
+def _scene(ego: np.ndarray, box_motion, seed: int = 0):
+    """(pc1, pc2, true flow, box mask): independent samplings of the surfaces per frame."""
+    rng = np.random.default_rng(seed)
+    w1, w2 = _world(rng), _world(rng)
+    b1 = _box(rng, [15, 2, 0])
+    b2 = _box(rng, np.array([15, 2, 0]) + box_motion)
+    pc1 = np.concatenate([w1, b1]).astype(np.float32)
+    world2 = np.concatenate([w2, b2])
+    pc2 = (world2 @ ego[:3, :3].T + ego[:3, 3]).astype(np.float32)
+    moved = np.concatenate([w1, b1 + box_motion])
+    flow = (moved @ ego[:3, :3].T + ego[:3, 3] - pc1).astype(np.float32)
+    box = np.r_[np.zeros(len(w1), bool), np.ones(len(b1), bool)]
+    return pc1, pc2, flow, box
+
+
+@pytest.mark.parametrize("yaw, tx, ty", [(0.0, -0.2, 0.0), (2.0, -1.5, 0.1), (-3.0, -2.5, -0.2)])
+def test_register_pair_recovers_the_ego_pose(yaw, tx, ty):
+    ego = _pose(yaw, tx, ty)
+    pc1, pc2, _, _ = _scene(ego, np.zeros(3))
+    got = register_pair(pc1, pc2, planar=True)
+    np.testing.assert_allclose(got[:3, 3], ego[:3, 3], atol=0.05)
+    assert abs(np.degrees(np.arctan2(got[1, 0], got[0, 0])) - yaw) < 0.2
+
+
+def test_static_scene_gets_the_ego_flow_and_a_moving_box_its_own():
+    ego = _pose(1.0, -1.0, 0.0)
+    pc1, pc2, flow, box = _scene(ego, np.array([2.0, 0.3, 0.0]))
+    est = IcpFlowEstimator()
+    pred = est.estimate(pc1, pc2)
+    err = np.linalg.norm(pred - flow, axis=1)
+    assert est.last_status == "ok" and est.last_moving_clusters >= 1
+    assert np.median(err[~box]) < 0.05
+    assert np.median(err[box]) < 0.15
+    # nearest neighbour cannot do this: the box moved 2 m
+    nn = make_estimator("nn").estimate(pc1, pc2)
+    assert np.median(np.linalg.norm(nn - flow, axis=1)[box]) > 0.5
+
+
+def test_identity_and_resampled_identity_give_zero_flow():
+    pc1, _, _, _ = _scene(np.eye(4), np.zeros(3))
+    est = make_estimator("icp")
+    same = est.estimate(pc1, pc1.copy())
+    assert est.last_status == "identical" and (same == 0).all()
+    other = _scene(np.eye(4), np.zeros(3), seed=1)[1]  # the same static street, resampled
+    flow = est.estimate(pc1, other)
+    assert np.linalg.norm(flow, axis=1).mean() < 0.03
+
+
+def test_bad_input_gives_defined_flagged_results():
+    est = IcpFlowEstimator()
+    few = np.random.default_rng(0).normal(size=(MIN_POINTS - 1, 3)).astype(np.float32)
+    pc1, pc2, _, _ = _scene(_pose(0, -1, 0), np.zeros(3))
+    with pytest.warns(RuntimeWarning, match="fewer than"):
+        out = est.estimate(few, pc2)
+    assert out.shape == few.shape and (out == 0).all() and est.last_status == "too-few-points"
+    assert est.estimate(np.zeros((0, 3)), pc2).shape == (0, 3)
+    # NaN rows: dropped by the base class with a warning, the rest still estimated
+    bad = pc1.copy()
+    bad[:5] = np.nan
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = est.estimate(bad, pc2)
+    assert any("NaN/inf" in str(w.message) for w in caught)
+    assert np.isfinite(out).all() and (out[:5] == 0).all()
+    # Registration that cannot converge (two unrelated point blobs): identity, flagged.
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(500, 3)).astype(np.float32)
+    b = (rng.normal(size=(500, 3)) + [40.0, 40.0, 0.0]).astype(np.float32)
+    pose, ok = ego_pose(a, b)
+    assert not ok and (pose == np.eye(4)).all()
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        out = est.estimate(a, b)
+    assert est.last_status == "registration-failed" and np.isfinite(out).all()
+
+
+def test_cache_key_names_the_settings():
+    assert IcpFlowEstimator().cache_key.startswith("icp-")
+    assert IcpFlowEstimator().cache_key != IcpFlowEstimator(remove_ground=True).cache_key
