@@ -5,8 +5,9 @@ highway-env simulator: a flat ground plane, static structures (walls, buildings,
 moving boxes (cars, trucks, some parked) with constant speed and yaw rate, seen by a
 LiDAR-like sensor (elevation beams x azimuth steps, ray-cast analytically against boxes and
 the plane, range noise) mounted on an ego vehicle that also moves. Flow follows
-docs/architecture.md: ``pos1 + flow`` is the same surface point at t+1 in the LiDAR frame of t+1 (ego motion
-included). Files: ``<root>/scene_flow/SSSS/FFFFFF.npz`` and ``<root>/splits/{train,val}.txt``.
+docs/architecture.md: ``pos1 + flow`` is the same surface point at t+1 in the LiDAR frame
+of t+1 (ego motion included). Files: ``<root>/scene_flow/SSSS/FFFFFF.npz`` and
+``<root>/splits/{train,val}.txt``.
 
 Run: ``python -m flowmot.flow.synthetic --out ROOT --sequences 8 --frames 11 --seed 0``.
 """
