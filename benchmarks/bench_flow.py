@@ -1,7 +1,10 @@
 """Speed of flowmot.flow: point ops (torch vs scipy), FlowNet3D forward/training
 step, estimator per pair at 6000 + 6000 points, training throughput.
 
-Run: ``python benchmarks/bench_flow.py [--threads 2] [--skip-full-train] [--device cuda]``.
+Run: ``python benchmarks/bench_flow.py [--threads 2] [--skip-full-train] [--device cuda]``;
+``--estimators-only [--kitti DRIVE] [--sim ROOT] [--checkpoint CKPT]`` times every registered
+estimator on real tracker inputs instead (the non-ground points of the expanded field of
+view of KITTI raw scans, and of a simulated root's pairs).
 Prints one line per figure; ratios come from the same run.
 """
 
@@ -108,15 +111,54 @@ def bench_estimator(dev: torch.device) -> None:
     print(f"estimate, full-size model, 6000 + 6000: {1e3 * t:8.1f} ms/pair")
 
 
+def bench_estimators_on_inputs(kitti: str | None, sim: str | None, checkpoint: str | None,
+                               pairs: int) -> None:
+    """Median seconds per pair of each estimator on FlowMOT's real inputs."""
+    clouds = []
+    if kitti:
+        from flowmot.kitti.raw import RawDrive
+        from flowmot.preprocess import flow_input_points
+        drive = RawDrive(kitti)
+        for i in range(min(pairs, len(drive) - 1)):
+            clouds.append(("kitti", flow_input_points(drive.points(i)).astype(np.float32),
+                           flow_input_points(drive.points(i + 1)).astype(np.float32)))
+    if sim:
+        from flowmot.flow.data import load_pair, pair_files, prepare_pair
+        for path in pair_files(sim, "val")[:pairs]:
+            item = prepare_pair(load_pair(path))
+            clouds.append(("sim", item.pc1, item.pc2))
+    for source in sorted({c[0] for c in clouds}):
+        sub = [c for c in clouds if c[0] == source]
+        n = np.mean([len(c[1]) for c in sub])
+        for name in ("zero", "nn", "icp", "flownet3d"):
+            est = make_estimator(name, checkpoint if name == "flownet3d" else None)
+            est.estimate(sub[0][1], sub[0][2])  # warm-up (imports, first-call costs)
+            times = []
+            for _, a, b in sub:
+                t0 = time.perf_counter()
+                est.estimate(a, b)
+                times.append(time.perf_counter() - t0)
+            print(f"{source} ({len(sub)} pairs, {n:.0f} points a cloud): {est.cache_key:<44} "
+                  f"median {1e3 * np.median(times):7.1f} ms/pair, mean {1e3 * np.mean(times):7.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--skip-full-train", action="store_true")
+    ap.add_argument("--estimators-only", action="store_true")
+    ap.add_argument("--kitti", help="KITTI raw drive folder (for --estimators-only)")
+    ap.add_argument("--sim", help="simulated root (for --estimators-only)")
+    ap.add_argument("--checkpoint", help="FlowNet3D checkpoint (default: the shipped one)")
+    ap.add_argument("--pairs", type=int, default=8)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
     print(f"torch {torch.__version__}, {args.threads} threads, device {dev}")
+    if args.estimators_only:
+        bench_estimators_on_inputs(args.kitti, args.sim, args.checkpoint, args.pairs)
+        return
     bench_ops(dev)
     bench_estimator(dev)
     bench_model(dev, args.skip_full_train)

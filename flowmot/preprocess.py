@@ -139,6 +139,12 @@ GROUND_METHODS = ("patchwork", "ransac")
 DEFAULT_SENSOR_HEIGHT = 1.73
 
 
+#: Patchwork++'s plane-distance threshold [m]. Its default (0.125) labels 14 % of object
+#: points ground on simulated roots; 0.05 labels 4.5 % and fits the ground better (IoU 95.3 %
+#: vs 91.4 %, RANSAC 95.1 %), see docs/flow.md.
+PATCHWORK_TH_DIST = 0.05
+
+
 def _patchwork(sensor_height: float):
     """A fresh Patchwork++ segmenter (fresh because it keeps a history of past scans, which
     would make one scan's labels depend on the scans before it). Its C++ constructor
@@ -149,6 +155,7 @@ def _patchwork(sensor_height: float):
     params.verbose = False
     params.enable_RNR = False  # reflectance-based noise removal: xyz only here
     params.sensor_height = sensor_height
+    params.th_dist = PATCHWORK_TH_DIST
     sys.stdout.flush()
     saved = os.dup(1)
     try:

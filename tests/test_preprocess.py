@@ -5,11 +5,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from flowmot.errors import InputError
 from flowmot.preprocess import (
+    GROUND_METHODS,
     camera_half_fov_deg,
     expanded_fov_mask,
     fit_ground_plane_ransac,
     flow_input_points,
+    ground_mask,
     ground_mask_ransac,
 )
 
@@ -74,9 +77,33 @@ def test_same_seed_same_labels():
 
 def test_flow_input_points_are_non_ground_in_the_expanded_view():
     points, truth = make_scene(np.random.default_rng(2))
-    kept = flow_input_points(points, 41.2, 10.0)
+    kept = flow_input_points(points, 41.2, 10.0, ground="ransac")
     azimuth = np.degrees(np.arctan2(kept[:, 1], kept[:, 0]))
     assert np.all(np.abs(azimuth) <= 51.2)
     assert len(kept) > 0
     # Only object points survive: every kept point is at least 0.15 m above the ground.
     assert np.all(kept[:, 2] > -1.73 + 0.15)
+    # Patchwork++ (the default) keeps a few noisy ground points (> 2.5 sigma off its planes).
+    kept = flow_input_points(points, 41.2, 10.0)
+    assert np.mean(kept[:, 2] > -1.73 + 0.15) > 0.97
+
+
+@pytest.mark.parametrize("method", GROUND_METHODS)
+def test_ground_mask_methods_recover_the_ground(method):
+    points, truth = make_scene(np.random.default_rng(5))
+    mask = ground_mask(points, method=method)
+    assert mask[truth].mean() > 0.95
+    assert mask[~truth].mean() < 0.05
+
+
+def test_patchwork_is_deterministic_and_handles_bad_rows():
+    points, _ = make_scene(np.random.default_rng(6))
+    bad = points.copy()
+    bad[:3] = np.nan
+    first = ground_mask(bad)
+    assert (first == ground_mask(bad)).all()  # no state kept between scans
+    assert not first[:3].any()
+    assert ground_mask(np.zeros((0, 3))).shape == (0,)
+    assert not ground_mask(np.array([[0, 0, 0], [1, 1, 1.0]])).any()
+    with pytest.raises(InputError, match="unknown ground method"):
+        ground_mask(points, method="magic")

@@ -312,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
                                   and args.flow == "oracle" else None),
         "checkpoint": None if args.checkpoint is None else str(args.checkpoint),
         "preprocess": {"half_fov_deg": "from calib P2", "fov_margin_deg": margin,
-                       "ground": "ground_mask_ransac(seed=0)"},
+                       "ground": "ground_mask(patchwork)"},
         "cache": None if cache.root is None else str(cache.root), "git": _git_hash(),
     }
     frames = max(totals["frames"], 1)

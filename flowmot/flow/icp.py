@@ -127,6 +127,8 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
         share = inlier_share(_transform(probe, pose), tree, 0.3)
         if share > best_share + 1e-9:
             best, best_share = pose, share
+        if best_share >= 0.9:
+            break  # nearly every point explained: no other start can do much better
     best = np.asarray(reg.align_points_to_map(
         points=src, voxel_map=vmap, initial_guess=best,
         max_correspondance_distance=fine_distance, kernel=fine_distance / 3.0), np.float64)

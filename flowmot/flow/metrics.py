@@ -107,7 +107,7 @@ class SplitMetrics:
                 "static": self.static.as_dict()}
 
 
-#: Foreground points faster than this [m a frame] are dynamic (0.5 m/s at 10 Hz, AV2's).
+#: Foreground points at least this fast [m a frame] are dynamic (0.5 m/s at 10 Hz, AV2's).
 AV2_DYNAMIC = 0.05
 #: Bucket edges of the bucketed EPE [m a frame], as bucketed-scene-flow-eval's defaults.
 BUCKET_EDGES = np.concatenate([np.linspace(0.0, 1.0, 50), [np.inf]])
@@ -135,7 +135,7 @@ class Av2Metrics:
         err, rel = point_errors(pred, gt)
         speed = np.linalg.norm(np.asarray(gt, np.float64) - ego_flow, axis=1)
         fg = np.asarray(foreground, bool)
-        dyn = speed > AV2_DYNAMIC
+        dyn = speed >= AV2_DYNAMIC
         for key, mask in (("FD", fg & dyn), ("FS", fg & ~dyn), ("BS", ~fg)):
             self.three[key].add_errors(err[mask], rel[mask])
         bucket = np.clip(np.searchsorted(BUCKET_EDGES, speed, side="right") - 1, 0,

@@ -132,3 +132,48 @@ def test_synthetic_flow_lands_on_the_next_scan():
     d_wrong, _ = tree.query(pair["pos1"][keep] - pair["flow"][keep])  # opposite convention
     assert np.median(d_warped) < 0.5 * np.median(d_wrong)
     assert np.median(d_warped) < 0.25
+
+
+def test_ego_compensation_is_exact_and_leaves_static_residuals_near_zero(tiny_root):
+    """pc1 moved by the true ego pose, the truth the residual: the points land where they did."""
+    from flowmot.flow.data import true_ego_pose
+
+    files = pair_files(tiny_root, "train")
+    plain = FlowPairDataset(files, n_points=256, seed=1)
+    comp = FlowPairDataset(files, n_points=256, seed=1, ego_compensation=True)
+    for i in range(len(files)):
+        (p1, _, f, w), (q1, _, g, _) = plain[i], comp[i]
+        np.testing.assert_allclose((q1 + g).numpy(), (p1 + f).numpy(), atol=1e-4)
+        pose = true_ego_pose(load_pair(files[i]))
+        np.testing.assert_allclose(q1.numpy(), p1.numpy() @ pose[:3, :3].T + pose[:3, 3],
+                                   atol=1e-4)
+        static = (w == 1).numpy()  # moving_weight 1: use the moving labels instead
+        moving = comp.prepared(i).moving
+        if moving is not None:
+            res = np.linalg.norm(comp.prepared(i).flow[~moving], axis=1)
+            assert res.max() <= 0.1 + 1e-6  # the definition of "static"
+        assert static.all()
+
+
+def test_identity_pairs_and_noise_augmentations_keep_the_truth_exact(tiny_root):
+    files = pair_files(tiny_root, "train")
+    ident = FlowPairDataset(files, n_points=256, augment=True, seed=2, identity_prob=1.0,
+                            yaw_deg=0.0)
+    for i in range(len(files)):
+        p1, p2, f, _ = ident[i]
+        assert torch.count_nonzero(f) == 0  # a scan against itself: flow 0
+        src = ident.prepared(i).pc2
+        # every pc1 point is a point of the scan (rotation 0, possibly mirrored in y)
+        pts = {tuple(np.round(r, 4)) for r in np.abs(src)}
+        assert all(tuple(np.round(r, 4)) in pts for r in np.abs(p1.numpy()[:20]))
+    noisy = FlowPairDataset(files, n_points=256, augment=True, seed=2, ego_compensation=True,
+                            ego_noise_m=0.05, ego_noise_deg=0.5, range_noise_m=0.05,
+                            beam_dropout=0.3, yaw_deg=0.0)
+    exact = FlowPairDataset(files, n_points=256, seed=2, ego_compensation=True)
+    for i in range(len(files)):
+        q1, _, g, _ = noisy[i]
+        item = exact.prepared(i)
+        # pc1 + truth still lands on a true destination of the scan (mirror aside)
+        dest = {tuple(np.round(np.abs(r), 3)) for r in item.pc1 + item.flow}
+        got = np.abs((q1 + g).numpy())
+        assert np.mean([tuple(np.round(r, 3)) in dest for r in got]) > 0.95

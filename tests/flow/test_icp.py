@@ -121,3 +121,30 @@ def test_bad_input_gives_defined_flagged_results():
 def test_cache_key_names_the_settings():
     assert IcpFlowEstimator().cache_key.startswith("icp-")
     assert IcpFlowEstimator().cache_key != IcpFlowEstimator(remove_ground=True).cache_key
+
+
+def test_ego_compensated_flownet3d_adds_the_registered_ego_flow():
+    """A network that predicts zero residual gives exactly the registered ego flow; the
+    identity test then gives ~0 whatever the network learned about ego speeds."""
+    import torch
+
+    from flowmot.flow.estimators import FlowNet3DEstimator
+    from flowmot.flow.model import FlowNet3D
+    from flowmot.flow.train import model_config
+
+    torch.manual_seed(0)
+    model = FlowNet3D(model_config("tiny"))
+    with torch.no_grad():
+        model.out.weight.zero_()
+        model.out.bias.zero_()
+    ego = _pose(1.0, -1.2, 0.05)
+    pc1, pc2, flow, box = _scene(ego, np.zeros(3))
+    est = FlowNet3DEstimator(model, n_points=512, ego_compensation=True)
+    assert est.cache_key.endswith("-ec")
+    pred = est.estimate(pc1, pc2)
+    assert est.last_status == "ok"
+    assert np.median(np.linalg.norm(pred - flow, axis=1)) < 0.05
+    same = est.estimate(pc1, pc1.copy())
+    assert np.linalg.norm(same, axis=1).mean() < 0.01
+    plain = FlowNet3DEstimator(model, n_points=512)
+    assert np.abs(plain.estimate(pc1, pc2)).max() < 1e-6  # no compensation: the zero output
