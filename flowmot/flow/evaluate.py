@@ -29,7 +29,7 @@ def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val
     acc = SplitMetrics()
     av2 = Av2Metrics()
     seconds = 0.0
-    identity = None
+    identity = halves = None
     for path in tqdm(files, desc=f"eval-flow {estimator.cache_key}", disable=not progress,
                      leave=False):
         pair = load_pair(path)
@@ -47,14 +47,16 @@ def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val
         av2.add(pred, item.flow, ego_flow, fg)
         if identity is None and not isinstance(estimator, OracleEstimator):
             # Identity test: the first pair's pc1 against itself (true flow 0).
-            same = estimator.estimate(item.pc1, item.pc1.copy())
-            identity = float(np.linalg.norm(same, axis=1).mean()) if len(same) else 0.0
+            from flowmot.flow.realcheck import identity_flow, identity_resampled_flow
+            identity = identity_flow(estimator, item.pc1)
+            halves = identity_resampled_flow(estimator, item.pc1)
     res = acc.as_dict()
     out = {"estimator": estimator.cache_key.split("-")[0], "cache_key": estimator.cache_key,
            "pairs": len(files), **{k: res["all"][k] for k in ("EPE3D", "Acc3DS", "Acc3DR",
                                                                 "Outliers")},
            "points": res["all"]["points"], "moving": res["moving"], "static": res["static"],
            "av2": av2.as_dict(), "identity_mean": identity,
+           "identity_resampled_mean": halves,
            "seconds_per_pair": seconds / max(1, len(files))}
     return out
 
@@ -80,5 +82,6 @@ def format_table(results: list[dict]) -> str:
                          f"normalised {a['bucketed_dynamic_normalized']:.4f}")
         if r.get("identity_mean") is not None:
             lines.append(f"{r['estimator']:<12}identity test (a cloud against itself): "
-                         f"mean |flow| {r['identity_mean']:.4f} m")
+                         f"mean |flow| {r['identity_mean']:.4f} m; one half against the other "
+                         f"{r['identity_resampled_mean']:.4f} m")
     return "\n".join(lines)

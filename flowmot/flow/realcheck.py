@@ -8,7 +8,8 @@ KITTI raw drive, which has no flow truth).
   (:func:`flowmot.preprocess.flow_input_points`). Over those points: median and mean of
   ``|pred - ego flow|`` and the shares within 0.1 m and 0.3 m. Moving objects count as
   disagreement, so no estimator scores 100 %; most points of a street are static.
-* **Identity test.** A scan against itself: the mean ``|flow|`` (should be ~0).
+* **Identity test.** A scan against itself: the mean ``|flow|`` (should be ~0); and one
+  random half of the scan against the other half (``identity_resampled_mean``).
 """
 
 from __future__ import annotations
@@ -38,16 +39,31 @@ def identity_flow(estimator: Estimator, cloud: np.ndarray) -> float:
     return float(np.linalg.norm(flow, axis=1).mean()) if len(flow) else 0.0
 
 
+def identity_resampled_flow(estimator: Estimator, cloud: np.ndarray, seed: int = 0) -> float:
+    """Mean ``|flow|`` [m] of one random half of ``cloud`` against the other half: the same
+    scene, no shared point (true flow 0). Unlike :func:`identity_flow`, no estimator can
+    pass it by noticing that its two inputs are the same array."""
+    perm = np.random.default_rng(seed).permutation(len(cloud))
+    half = len(cloud) // 2
+    flow = estimator.estimate(cloud[perm[:half]], cloud[perm[half:]])
+    return float(np.linalg.norm(flow, axis=1).mean()) if len(flow) else 0.0
+
+
 def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 0,
-                        identity_scans: int = 3, progress: bool = True) -> dict:
+                        identity_scans: int = 3, progress: bool = True,
+                        memo: dict | None = None) -> dict:
     """Static-point agreement over the drive's consecutive pairs, plus the identity test.
 
     Returns a JSON-ready dict: ``estimator``, ``cache_key``, ``pairs``, ``points``,
     ``median``, ``mean``, ``within_0.1``, ``within_0.3`` (fractions), ``identity_mean``
-    (mean |flow| over ``identity_scans`` scans spread over the drive), ``per_pair``
+    and ``identity_resampled_mean`` (mean |flow| over ``identity_scans`` scans spread over
+    the drive), ``per_pair``
     (median and share within 0.1 m of each pair, with its frame ids and ego step),
     ``registration_failed`` (pairs whose reference did not converge; skipped) and
     ``seconds_per_pair`` (the estimator only).
+
+    ``memo``: a dict kept between calls on the same drive (reference poses and FlowMOT's
+    input clouds), so scoring several estimators registers each pair once.
     """
     from flowmot.preprocess import flow_input_points
 
@@ -56,7 +72,9 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
         pairs = pairs[:max_pairs]
     errors, per_pair, failed = [], [], []
     seconds = 0.0
-    inputs: dict[int, np.ndarray] = {}
+    memo = {} if memo is None else memo
+    inputs = memo.setdefault("inputs", {})
+    poses = memo.setdefault("poses", {})
 
     def cloud(i: int) -> np.ndarray:
         if i not in inputs:
@@ -65,7 +83,9 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
 
     for i, j in tqdm(pairs, desc=f"eval-flow {estimator.cache_key}", disable=not progress,
                      leave=False):
-        pose, ok = reference_pose(drive.points(i), drive.points(j))
+        if (i, j) not in poses:
+            poses[i, j] = reference_pose(drive.points(i), drive.points(j))
+        pose, ok = poses[i, j]
         if not ok:
             failed.append(drive.frame_ids[i])
             continue
@@ -79,18 +99,18 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
         per_pair.append({"frames": [drive.frame_ids[i], drive.frame_ids[j]],
                          "ego_step": float(np.linalg.norm(pose[:3, 3])),
                          "median": float(np.median(err)), "within_0.1": float((err < 0.1).mean())})
-        inputs.pop(i, None)
     err = np.concatenate(errors) if errors else np.zeros(0)
     picks = np.unique(np.linspace(0, len(drive) - 1, max(1, identity_scans)).astype(int))
-    identity = [identity_flow(estimator, flow_input_points(drive.points(int(k))).astype(np.float32))
-                for k in picks]
+    identity = [identity_flow(estimator, cloud(int(k))) for k in picks]
+    resampled = [identity_resampled_flow(estimator, cloud(int(k))) for k in picks]
     out = {"estimator": estimator.cache_key.split("-")[0], "cache_key": estimator.cache_key,
            "data": str(drive.path), "pairs": len(errors), "points": int(len(err)),
            "median": float(np.median(err)) if len(err) else float("nan"),
            "mean": float(err.mean()) if len(err) else float("nan")}
     for t in THRESHOLDS:
         out[f"within_{t:g}"] = float((err < t).mean()) if len(err) else float("nan")
-    out.update({"identity_mean": float(np.mean(identity)), "identity_scans": len(picks),
+    out.update({"identity_mean": float(np.mean(identity)),
+                "identity_resampled_mean": float(np.mean(resampled)), "identity_scans": len(picks),
                 "registration_failed": failed, "per_pair": per_pair,
                 "seconds_per_pair": seconds / max(1, len(errors))})
     return out
@@ -99,10 +119,10 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
 def format_label_free(results: list[dict]) -> str:
     """Human-readable table of :func:`evaluate_label_free` results."""
     head = (f"{'estimator':<12}{'pairs':>6}{'points':>10}{'median[m]':>11}{'mean[m]':>9}"
-            f"{'<0.1m%':>8}{'<0.3m%':>8}{'identity[m]':>13}")
+            f"{'<0.1m%':>8}{'<0.3m%':>8}{'identity[m]':>13}{'halves[m]':>11}")
     lines = [head, "-" * len(head)]
     for r in results:
         lines.append(f"{r['estimator']:<12}{r['pairs']:>6}{r['points']:>10}{r['median']:>11.4f}"
                      f"{r['mean']:>9.4f}{100 * r['within_0.1']:>8.2f}{100 * r['within_0.3']:>8.2f}"
-                     f"{r['identity_mean']:>13.4f}")
+                     f"{r['identity_mean']:>13.4f}{r['identity_resampled_mean']:>11.4f}")
     return "\n".join(lines)

@@ -59,7 +59,7 @@ def test_label_free_checks_on_the_real_sample():
     icp = evaluate_label_free(make_estimator("icp"), drive, max_pairs=3, identity_scans=1,
                               progress=False)
     assert icp["median"] < 0.05 and icp["within_0.1"] > 0.9
-    assert icp["identity_mean"] <= 0.03
+    assert icp["identity_mean"] <= 0.03 and icp["identity_resampled_mean"] <= 0.03
 
 
 def test_eval_flow_cli_on_a_raw_drive(tmp_path, capsys):
