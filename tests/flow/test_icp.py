@@ -148,3 +148,11 @@ def test_ego_compensated_flownet3d_adds_the_registered_ego_flow():
     assert np.linalg.norm(same, axis=1).mean() < 0.01
     plain = FlowNet3DEstimator(model, n_points=512)
     assert np.abs(plain.estimate(pc1, pc2)).max() < 1e-6  # no compensation: the zero output
+
+
+def test_shipped_ego_checkpoint_switches_compensation_on():
+    from flowmot.flow.checkpoint import SHIPPED
+
+    ego = SHIPPED.with_name("flownet3d_ego.pt")
+    assert make_estimator("flownet3d", ego).cache_key.endswith("-ec")
+    assert not make_estimator("flownet3d").cache_key.endswith("-ec")
