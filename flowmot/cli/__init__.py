@@ -12,8 +12,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
-from flowmot.errors import FlowMOTError
+from flowmot.errors import FlowMOTError, FlowMOTWarning
 
 # sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -24,11 +25,23 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("flowmot.cli.evaluate", "3D MOT evaluation (sAMOTA, AMOTA, MOTA, ...)"),
     "sweep": ("flowmot.cli.sweep", "frame-rate / speed robustness sweep"),
     "demo": ("flowmot.cli.demo", "simulate, track with both trackers, evaluate, draw pictures"),
+    "detect": ("flowmot.cli.detect", "replay a simulated detector on a root's labels"),
+    "detector-stats": ("flowmot.cli.detector_stats",
+                       "how detections err vs labels: recall, miss runs, error autocorrelation"),
+    "fit-detector": ("flowmot.cli.fit_detector",
+                     "fit the stateful detector model to a root's own detections"),
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line (``flowmot CMD: error: argument --hz: ...``), exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flowmot",
         description="FlowMOT testbed: LiDAR simulation, scene flow, 3D MOT and its evaluation.",
     )
@@ -43,10 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # a usage error (exit 2, one line) or --help (0)
+        return int(stop.code or 0)
     if args.command is None:
         parser.print_help()
         return 2
+    _show_warnings_as_lines(f"flowmot {args.command}")
     try:
         return int(args._run(args) or 0)
     except FlowMOTError as error:
@@ -58,6 +75,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"flowmot {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+_DEFAULT_SHOWWARNING = warnings.showwarning
+
+
+def _show_warnings_as_lines(prefix: str) -> None:
+    """Print each FlowMOTWarning as one ``PREFIX: warning: message`` line on stderr."""
+    default = _DEFAULT_SHOWWARNING
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, FlowMOTWarning):
+            print(f"{prefix}: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
 
 
 if __name__ == "__main__":

@@ -14,9 +14,17 @@ the KITTI devkit's rules as AB3DMOT's evaluation uses them:
   height is <= 25 px, or when more than half of its 2D area lies in a DontCare
   box (2D, the post-2020 behaviour).
 
-Similarities (3D IoU from :func:`flowmot.boxes.iou3d` on LiDAR-frame boxes, or
-2D IoU of the image boxes) are computed once per frame for every loaded box
-and sliced per category.
+Similarities are computed once per frame for every loaded box and sliced per
+category: 3D IoU from :func:`flowmot.boxes.iou3d`, on the boxes as written
+(rectified camera frame, what AB3DMOT's script does; ``iou_frame="camera"``) or
+after conversion to the LiDAR frame with the sequence's calibration
+(``"lidar"``), or the 2D IoU of the image boxes. Rows keep their file order
+within a frame, as the script reads them.
+
+With kept frames (5 Hz runs), ``frame_set="sequence"`` (the script's) scores
+every frame of the sequence with ground truth only from the kept frames, so
+result rows elsewhere meet no ground truth and the frame count is the
+sequence's; ``"kept"`` scores the kept frames only and drops other rows.
 """
 
 from __future__ import annotations
@@ -28,8 +36,15 @@ import numpy as np
 
 from flowmot.errors import InputError, KittiFormatError
 from flowmot.evaluate.data import FrameData, SequenceData
+from flowmot.evaluate.protocol import SCRIPT, Protocol
 
 CATEGORIES = ("Car", "Pedestrian", "Cyclist")
+
+# The rectified camera frame's own axes written as a LiDAR-style frame (x = z_cam
+# forward, y = -x_cam left, z = -y_cam up): a proper rotation, so IoU is unchanged,
+# and it lets flowmot.kitti's conversion and flowmot.boxes' IoU work on the boxes
+# exactly as written, with no calibration.
+_CAMERA_AXES = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -83,6 +98,64 @@ def iou2d(a: np.ndarray, b: np.ndarray, criterion: str = "union") -> np.ndarray:
     denom = area_a[:, None] + area_b[None, :] - inter if criterion == "union" else area_a[:, None]
     denom = np.broadcast_to(denom, inter.shape)
     return np.divide(inter, denom, out=np.zeros_like(inter), where=inter > 0)
+
+
+def boxes_camera_axes(rows) -> np.ndarray:
+    """``(N, 7)`` boxes of KITTI rows in the rectified camera frame's own axes.
+
+    The same boxes AB3DMOT's script intersects (bird's-eye view in camera x-z,
+    height along camera y), in :mod:`flowmot.boxes`' layout: IoU between them
+    equals the script's camera-frame IoU to round-off.
+    """
+    from flowmot.kitti import Calib
+    from flowmot.kitti.convert import camera_boxes_to_lidar
+
+    axes = Calib(P2=np.eye(3, 4), R_rect=np.eye(3), Tr_velo_cam=_CAMERA_AXES)
+    return camera_boxes_to_lidar(rows.dims_hwl, rows.location, rows.rotation_y, axes)
+
+
+def frame_iou3d(
+    gt_boxes: np.ndarray, trk_boxes: np.ndarray, gt_slices: list[slice], trk_slices: list[slice]
+) -> list[np.ndarray]:
+    """Each frame's 3D IoU matrix ``(G_f, T_f)``, as :func:`flowmot.boxes.iou3d` gives it.
+
+    Computed for every frame at once: the within-frame pairs whose bounding
+    circles meet are listed, their IoU computed in one vectorised call (a
+    per-frame call costs more in overhead than in arithmetic), then scattered
+    into the matrices. Boxes are ``flowmot.boxes`` arrays, pre-validated.
+    """
+    from flowmot.boxes import (
+        _intersection_area_pairs,
+        as_boxes,
+        bev_corners,
+        box_volume,
+        wrap_angle,
+    )
+
+    a, b = as_boxes(gt_boxes, "ground-truth boxes"), as_boxes(trk_boxes, "result boxes")
+    g_lo = np.array([s.start for s in gt_slices], np.int64)
+    n_g = np.array([s.stop - s.start for s in gt_slices], np.int64)
+    t_lo = np.array([s.start for s in trk_slices], np.int64)
+    n_t = np.array([s.stop - s.start for s in trk_slices], np.int64)
+    n_pair = n_g * n_t
+    start = np.cumsum(n_pair) - n_pair
+    frame = np.repeat(np.arange(len(gt_slices)), n_pair)
+    k = np.arange(int(n_pair.sum())) - start[frame]  # row-major within each frame's block
+    cols = np.maximum(n_t[frame], 1)
+    pg, pt = g_lo[frame] + k // cols, t_lo[frame] + k % cols
+    reach = 0.5 * (np.hypot(a[pg, 3], a[pg, 4]) + np.hypot(b[pt, 3], b[pt, 4]))
+    near = np.flatnonzero(np.hypot(a[pg, 0] - b[pt, 0], a[pg, 1] - b[pt, 1]) < reach)
+    pg, pt = pg[near], pt[near]
+    area = _intersection_area_pairs(bev_corners(a[pg]), bev_corners(b[pt])) if len(pg) else 0.0
+    top = np.minimum(a[pg, 2] + a[pg, 5] / 2, b[pt, 2] + b[pt, 5] / 2)
+    bottom = np.maximum(a[pg, 2] - a[pg, 5] / 2, b[pt, 2] - b[pt, 5] / 2)
+    inter = area * np.maximum(top - bottom, 0.0)
+    iou = np.clip(inter / (box_volume(a)[pg] + box_volume(b)[pt] - inter), 0.0, 1.0)
+    same = (a[pg, :6] == b[pt, :6]).all(axis=1) & (wrap_angle(a[pg, 6] - b[pt, 6]) == 0)
+    flat = np.zeros(int(n_pair.sum()))
+    flat[near] = np.where(same, 1.0, iou)
+    return [flat[o:o + g * t].reshape(g, t)
+            for o, g, t in zip(start.tolist(), n_g.tolist(), n_t.tolist(), strict=True)]
 
 
 def _type_masks(types: list[str], rule: ClassRule) -> tuple[np.ndarray, np.ndarray]:
@@ -196,6 +269,7 @@ def load_sequence(
     metric: str = "3d",
     allow_missing_scores: bool = False,
     keep_every: int = 1,
+    protocol: Protocol = SCRIPT,
 ) -> LoadedSequence:
     """Read one sequence's labels and results and compute its per-frame similarities.
 
@@ -207,12 +281,12 @@ def load_sequence(
         keep_every: without ``frame_ids``, evaluate frames with id % keep_every == 0.
         metric: ``"3d"`` (3D IoU) or ``"2d"`` (image-box IoU).
         allow_missing_scores: accept 17-column results, every score 1.
+        protocol: its ``iou_frame`` and ``frame_set`` act here (module doc).
 
     Raises:
         KittiFormatError: a missing or malformed file, results for frames the
             sequence lacks, duplicate (frame, id) pairs, missing scores.
     """
-    from flowmot.boxes import iou3d
     from flowmot.kitti import KittiSequence, read_tracking
 
     root = Path(root)
@@ -247,21 +321,28 @@ def load_sequence(
     results = results.select(~negative)
 
     if frame_ids is None:
-        frames = np.arange(0, n_frames, int(keep_every))
+        kept = np.arange(0, n_frames, int(keep_every))
     else:
-        frames = np.unique(np.asarray(frame_ids, dtype=np.int64))
-        if len(frames) and (frames[0] < 0 or frames[-1] >= n_frames):
-            bad = int(frames[-1] if frames[-1] >= n_frames else frames[0])
+        kept = np.unique(np.asarray(frame_ids, dtype=np.int64))
+        if len(kept) and (kept[0] < 0 or kept[-1] >= n_frames):
+            bad = int(kept[-1] if kept[-1] >= n_frames else kept[0])
             raise InputError(f"kept frame {bad} is not in sequence {seq.sequence} "
                              f"(0..{n_frames - 1})")
-    outside = ~np.isin(results.frame, frames)
-    if outside.any():
+    outside = ~np.isin(results.frame, kept)
+    frames = kept
+    if len(kept) < n_frames and protocol.frame_set == "sequence":
+        frames = np.arange(n_frames)
+        if outside.any():
+            notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the kept "
+                         "frames scored against no ground truth (--frame-set sequence)")
+    elif outside.any():
         notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the "
                      "evaluated frames dropped")
         results = results.select(~outside)
-    gt = gt.select(np.isin(gt.frame, frames))
-    gt = gt.select(np.lexsort((gt.track_id, gt.frame)))
-    results = results.select(np.lexsort((results.track_id, results.frame)))
+    gt = gt.select(np.isin(gt.frame, kept))
+    dontcare = dontcare.select(np.isin(dontcare.frame, kept))
+    gt = gt.select(np.argsort(gt.frame, kind="stable"))
+    results = results.select(np.argsort(results.frame, kind="stable"))
 
     def slices(frame_col: np.ndarray) -> list[slice]:
         lo = np.searchsorted(frame_col, frames, side="left")
@@ -270,9 +351,11 @@ def load_sequence(
 
     gt_slices, trk_slices = slices(gt.frame), slices(results.frame)
     if metric == "3d":
-        gt_boxes, trk_boxes = gt.boxes_lidar(seq.calib), results.boxes_lidar(seq.calib)
-        similarity = [iou3d(gt_boxes[g], trk_boxes[t]) for g, t in zip(gt_slices, trk_slices,
-                                                                          strict=True)]
+        if protocol.iou_frame == "camera":
+            gt_boxes, trk_boxes = boxes_camera_axes(gt), boxes_camera_axes(results)
+        else:
+            gt_boxes, trk_boxes = gt.boxes_lidar(seq.calib), results.boxes_lidar(seq.calib)
+        similarity = frame_iou3d(gt_boxes, trk_boxes, gt_slices, trk_slices)
     elif metric == "2d":
         similarity = [iou2d(gt.bbox[g], results.bbox[t]) for g, t in zip(gt_slices, trk_slices,
                                                                           strict=True)]

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from flowmot.evaluate.metrics import STATUS_OK, CategoryResult
-from flowmot.io import atomic_open, atomic_write_text
+from flowmot.io import atomic_open, atomic_write_json, atomic_write_text
 
 _COLUMNS = (
     ("sAMOTA", "sAMOTA", True), ("AMOTA", "AMOTA", True), ("AMOTP", "AMOTP", True),
@@ -19,7 +18,7 @@ _COLUMNS = (
 def _header(results: list[CategoryResult]) -> str:
     r = results[0]
     kind = "3D IoU" if r.metric == "3d" else "2D IoU"
-    return f"{kind} >= {r.iou_threshold:g}, {r.frames} frames"
+    return f"{kind} >= {r.iou_threshold:g}, {r.frames} frames, protocol {r.protocol.name}"
 
 
 def format_table(results: list[CategoryResult]) -> str:
@@ -65,6 +64,8 @@ def format_summary(results: list[CategoryResult], notes: list[str] = ()) -> str:
         for key, value in r.to_dict().items():
             if key == "curve":
                 continue
+            if isinstance(value, dict):
+                value = ", ".join(f"{k}={v}" for k, v in value.items())
             if isinstance(value, float):
                 lines.append(f"{key:<16}{value:.6f}")
             else:
@@ -82,8 +83,8 @@ def results_dict(results: list[CategoryResult]) -> dict:
 
 
 def write_json(path: str | Path, results: list[CategoryResult]) -> None:
-    """Write the JSON file atomically."""
-    atomic_write_text(path, json.dumps(results_dict(results), indent=2) + "\n")
+    """Write the JSON file atomically, as strict JSON (an undefined metric is ``null``)."""
+    atomic_write_json(path, results_dict(results))
 
 
 def write_text(path: str | Path, text: str) -> None:
