@@ -83,7 +83,7 @@ class PipelineStats:
     """Seconds spent outside the tracker, summed over every frame given to the pipeline."""
 
     read_s: float = 0.0  # getting frames from their source (file reads, conversions)
-    preprocess_s: float = 0.0  # field-of-view crop and RANSAC ground removal
+    preprocess_s: float = 0.0  # field-of-view crop and ground labelling (preprocess.ground_mask)
 
 
 class FlowSource(Protocol):
@@ -539,7 +539,7 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
         "flow_cache_key": None if source is None else source.cache_key,
         "checkpoint": None if config.checkpoint is None else str(config.checkpoint),
         "preprocess": {"half_fov_deg": "from calib P2", "fov_margin_deg": config.fov_margin_deg,
-                       "ground": "ground_mask_ransac(seed=0)"},
+                       "ground": "ground_mask(patchwork)"},
         "cache": None if flow_cache.root is None else str(flow_cache.root), "git": _git_hash(),
     }
     frames = max(frames_total, 1)

@@ -18,7 +18,8 @@ from flowmot.cli.args import (
 # checkpoint (a different --lr or --seed is refused, not silently replaced).
 _CONFIG_FLAGS = ("epochs", "batch_size", "lr", "lr_step_epochs", "lr_gamma", "n_points", "loss",
                  "moving_weight", "ego_yaw_deg", "seed", "model", "radius_scale", "val_pairs",
-                 "max_pairs")
+                 "max_pairs", "ego_noise_m", "ego_noise_deg", "identity_prob", "range_noise_m",
+                 "beam_dropout")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -77,6 +78,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="NN + cycle + smoothness loss instead of ground truth",
     )
+    parser.add_argument("--ego-compensation", action="store_true",
+                        help="move pc1 by the ego pose first (truth in training, registration "
+                        "at inference); the network learns the residual flow")
+    parser.add_argument("--ego-noise-m", type=finite_float(0.0, 5.0), default=None,
+                        help="augmentation: xy sigma of a simulated registration error, m (0)")
+    parser.add_argument("--ego-noise-deg", type=finite_float(0.0, 30.0), default=None,
+                        help="augmentation: yaw sigma of a simulated registration error, deg (0)")
+    parser.add_argument("--identity-prob", type=finite_float(0.0, 1.0), default=None,
+                        help="augmentation: share of identity pairs (a scan against itself), "
+                        "in [0, 1] (0)")
+    parser.add_argument("--range-noise-m", type=finite_float(0.0, 1.0), default=None,
+                        help="augmentation: frame-2 range noise, sigma drawn up to this, m (0)")
+    parser.add_argument("--beam-dropout", type=finite_float(0.0, 1.0), default=None,
+                        help="augmentation: frame-2 elevation bands dropped, share up to this (0)")
     parser.add_argument("--no-augment", action="store_true")
     parser.add_argument("--val-pairs", type=non_negative_int, default=None,
                         help="val pairs scored after each epoch (32; 0: none)")
@@ -101,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     given = {name: getattr(args, name) for name in _CONFIG_FLAGS
              if getattr(args, name) is not None}
     flags = {"self_supervised": args.self_supervised, "augment": not args.no_augment,
-             "amp": not args.no_amp}
+             "amp": not args.no_amp, "ego_compensation": args.ego_compensation}
     requested = dict(given)
     if args.split is not None:
         requested["split"] = args.split
@@ -109,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
         requested["self_supervised"] = True
     if args.no_augment:
         requested["augment"] = False
+    if args.ego_compensation:
+        requested["ego_compensation"] = True
     cfg = TrainConfig(**given, **flags)
     train(
         args.data,

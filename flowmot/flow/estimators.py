@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from flowmot.errors import FlowMOTError, InputError
+from flowmot.flow.base import Estimator, as_xyz
 from flowmot.registry import Registry
 
 if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads fast
@@ -41,38 +42,6 @@ if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads f
 ESTIMATORS: Registry[Estimator] = Registry(
     "flow estimator", needs_truth=False, needs_labels=False, needs_poses=False,
     per_pair=False, learned=False)
-
-
-def _as_xyz(a, name: str) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float32)
-    if a.ndim != 2 or a.shape[1] < 3:
-        if a.size == 0:
-            return np.zeros((0, 3), np.float32)
-        raise InputError(f"{name} must be an (N, 3) array, got shape {a.shape}")
-    return a[:, :3]
-
-
-class Estimator:
-    """Base class: input cleaning; subclasses implement ``_estimate`` on clean clouds."""
-
-    cache_key: str = "estimator"
-
-    def estimate(self, pc1, pc2) -> np.ndarray:
-        """Flow (N1, 3) float32 of every pc1 point into pc2's frame."""
-        pc1, pc2 = _as_xyz(pc1, "pc1"), _as_xyz(pc2, "pc2")
-        ok1, ok2 = np.isfinite(pc1).all(1), np.isfinite(pc2).all(1)
-        if not (ok1.all() and ok2.all()):
-            warnings.warn(f"{self.cache_key}: dropping {int((~ok1).sum())} pc1 and "
-                          f"{int((~ok2).sum())} pc2 points with NaN/inf coordinates "
-                          "(their flow is zero)", RuntimeWarning, stacklevel=2)
-        out = np.zeros((len(pc1), 3), np.float32)
-        c1, c2 = pc1[ok1], pc2[ok2]
-        if len(c1) and len(c2):
-            out[ok1] = self._estimate(c1, c2)
-        return out
-
-    def _estimate(self, pc1: np.ndarray, pc2: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
 
 
 class ZeroEstimator(Estimator):
@@ -114,13 +83,13 @@ class TruthEstimator(Estimator):
 
     def provide(self, pc1, flow) -> None:
         """Register the true flow of the cloud ``pc1``."""
-        pc1, flow = _as_xyz(pc1, "pc1"), np.asarray(flow, np.float32)
+        pc1, flow = as_xyz(pc1, "pc1"), np.asarray(flow, np.float32)
         if flow.shape != pc1.shape:
             raise InputError(f"truth: flow shape {flow.shape} != pc1 shape {pc1.shape}")
         self._truth = {self._key(pc1): flow}  # one pair at a time
 
     def estimate(self, pc1, pc2) -> np.ndarray:
-        pc1 = _as_xyz(pc1, "pc1")
+        pc1 = as_xyz(pc1, "pc1")
         flow = self._truth.get(self._key(pc1))
         if flow is None:
             raise FlowMOTError("truth: no ground truth provided for this pc1 (call provide())")
@@ -145,15 +114,33 @@ class FlowNet3DEstimator(Estimator):
 
     def __init__(self, model: FlowNet3D, n_points: int = 6000, seed: int = 0,
                  device: str = "cpu", checkpoint_hash: str = "untracked",
-                 shuffle_times: int = 1):
+                 shuffle_times: int = 1, ego_compensation: bool = False):
         import torch
 
         self.model = model.to(device).eval()
+        self.ego_compensation = ego_compensation
+        self.last_status = "ok"
         self.n_points, self.seed, self.shuffle_times = n_points, seed, shuffle_times
         self.device = torch.device(device)
         self.cache_key = f"flownet3d-{checkpoint_hash}-n{n_points}-s{seed}-x{shuffle_times}"
+        if ego_compensation:
+            self.cache_key += "-ec"
 
     def _estimate(self, pc1, pc2):
+        if not self.ego_compensation:
+            return self._network_flow(pc1, pc2)
+        from flowmot.flow.icp import ego_pose
+
+        self.last_status = "ok"
+        pose, ok = ego_pose(pc1, pc2)
+        if not ok:
+            self.last_status = "registration-failed"
+            warnings.warn(f"{self.cache_key}: ego registration did not converge; the network "
+                          "sees the uncompensated pair", RuntimeWarning, stacklevel=3)
+        moved = (pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+        return (moved - pc1) + self._network_flow(moved, pc2)
+
+    def _network_flow(self, pc1, pc2):
         import torch
 
         from flowmot.flow.data import sample_indices
@@ -210,12 +197,22 @@ def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
         raise InputError("CUDA requested but not available")
     ckpt = load_checkpoint(path)
     model = model_from_checkpoint(ckpt, path)
+    ego = bool(ckpt.get("train_config", {}).get("ego_compensation", False))
     return FlowNet3DEstimator(model, n_points=n_points, seed=seed, device=device,
-                              checkpoint_hash=file_hash(path), shuffle_times=shuffle_times)
+                              checkpoint_hash=file_hash(path), shuffle_times=shuffle_times,
+                              ego_compensation=ego)
 
 
 ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,
                     summary="FlowNet3D (shipped or --checkpoint), sampled and propagated")
+def _icp(**_: object):
+    from flowmot.flow.icp import make_icp  # kiss-icp and scikit-learn load on first use
+
+    return make_icp()
+
+
+ESTIMATORS.register("icp", _icp,
+                    summary="training-free: KISS-ICP ego registration + per-cluster rigid ICP")
 ESTIMATORS.register("nn", lambda **_: NearestNeighbourEstimator(),
                     summary="each point moves to its nearest neighbour in the next scan")
 ESTIMATORS.register("zero", lambda **_: ZeroEstimator(), summary="zero flow everywhere")

@@ -1,0 +1,50 @@
+"""The scene-flow estimator base class: the seam ``estimate(pc1, pc2) -> (N1, 3)``.
+
+Its own module so that estimators in other files (``flowmot.flow.icp``) subclass it
+without importing the registry module that registers them (no import cycle).
+
+Shared input handling: rows of pc1 or pc2 with NaN/inf coordinates are dropped with a
+``RuntimeWarning``; the flow of every remaining pc1 point is returned in the original
+order and dropped pc1 rows get zero flow. An empty pc1 gives a (0, 3) result; an empty pc2
+(after dropping) gives zero flow.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from flowmot.errors import InputError
+
+
+def as_xyz(a, name: str) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float32)
+    if a.ndim != 2 or a.shape[1] < 3:
+        if a.size == 0:
+            return np.zeros((0, 3), np.float32)
+        raise InputError(f"{name} must be an (N, 3) array, got shape {a.shape}")
+    return a[:, :3]
+
+
+class Estimator:
+    """Base class: input cleaning; subclasses implement ``_estimate`` on clean clouds."""
+
+    cache_key: str = "estimator"
+
+    def estimate(self, pc1, pc2) -> np.ndarray:
+        """Flow (N1, 3) float32 of every pc1 point into pc2's frame."""
+        pc1, pc2 = as_xyz(pc1, "pc1"), as_xyz(pc2, "pc2")
+        ok1, ok2 = np.isfinite(pc1).all(1), np.isfinite(pc2).all(1)
+        if not (ok1.all() and ok2.all()):
+            warnings.warn(f"{self.cache_key}: dropping {int((~ok1).sum())} pc1 and "
+                          f"{int((~ok2).sum())} pc2 points with NaN/inf coordinates "
+                          "(their flow is zero)", RuntimeWarning, stacklevel=2)
+        out = np.zeros((len(pc1), 3), np.float32)
+        c1, c2 = pc1[ok1], pc2[ok2]
+        if len(c1) and len(c2):
+            out[ok1] = self._estimate(c1, c2)
+        return out
+
+    def _estimate(self, pc1: np.ndarray, pc2: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
