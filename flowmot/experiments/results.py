@@ -4,11 +4,13 @@ Run::
 
     python -m flowmot.experiments.results --out docs/results.md
 
-It simulates a benchmark root, tracks it with FlowMOT (shipped FlowNet3D
-checkpoint) and AB3DMOT at 10 Hz and 5 Hz (even frames, as the paper),
-evaluates Car at 3D IoU 0.25 and 0.7 and Pedestrian at 0.25 (when the
-simulated root has pedestrians), and writes the tables with the paper's KITTI
-numbers beside them.
+It simulates a benchmark root per detector preset (the same scans; only the
+detections differ), tracks it with FlowMOT (one row per ``--flow`` estimator; the
+first is the shipped FlowNet3D checkpoint by default) and AB3DMOT at 10 Hz and 5 Hz
+(even frames, as the paper), evaluates Car at 3D IoU 0.25 and 0.7 and Pedestrian at
+0.25 (when the simulated root has pedestrians), and writes the tables with the paper's
+KITTI numbers beside them, one set of tables per detector preset, and a summary of
+FlowMOT's margin over AB3DMOT per detector.
 """
 
 from __future__ import annotations
@@ -62,34 +64,47 @@ def _has_category(root: Path, category: str) -> bool:
     return any(f" {category} " in path.read_text() for path in labels)
 
 
+def method_name(tracker_name: str, flow: str, first_flow: str) -> str:
+    """Table row name: ``FlowMOT`` for the first flow estimator, ``FlowMOT (icp)`` for others."""
+    return tracker_name if flow == first_flow else f"{tracker_name} ({flow})"
+
+
 def run_tables(
-    work: Path, sim_flags: dict, flow: str = "flownet3d", pedestrian_env: str = "intersection"
+    work: Path, sim_flags: dict, flows: tuple[str, ...] = ("flownet3d",),
+    pedestrian_env: str = "intersection", detector: str | None = None,
 ) -> dict:
     """Simulate, track and evaluate every table cell; returns ``{(cat, hz, iou): {name: m}}``.
 
     Cars come from ``sim_flags["env"]``; pedestrians from a second root of
-    ``pedestrian_env`` (highway-env's highways have few people beside them).
+    ``pedestrian_env`` (highway-env's highways have few people beside them). ``detector``
+    (default: the simulator's) names the roots; the flow cache is shared between the
+    roots of different detectors (same scans).
     """
-    roots = {"Car": simulate(work / "data", **sim_flags)}
+    tag = "" if detector is None else f"_{detector}"
+    roots = {"Car": simulate(work / f"data{tag}", **sim_flags, detector=detector)}
     ped_flags = {**sim_flags, "env": pedestrian_env}
     roots["Pedestrian"] = (
         roots["Car"]
         if pedestrian_env == sim_flags.get("env")
-        else simulate(work / f"data_{pedestrian_env}", **ped_flags)
+        else simulate(work / f"data_{pedestrian_env}{tag}", **ped_flags, detector=detector)
     )
+    caches = {"Car": work / "cache" / sim_flags.get("env", "highway"),
+              "Pedestrian": work / "cache" / pedestrian_env}
     cells = [("Car", hz, iou) for hz in (10, 5) for iou in (0.25, 0.7)]
     if _has_category(roots["Pedestrian"], "Pedestrian"):
         cells += [("Pedestrian", hz, 0.25) for hz in (10, 5)]
     table = {}
     for category, hz, iou in cells:
         root = roots[category]
-        for name, (tracker, tracker_flow) in METHODS.items():
-            tracker_flow = flow if TRACKERS.entry(tracker).uses_flow else tracker_flow
-            results = work / "results" / f"{root.name}_{tracker}_{tracker_flow}_{category}_{hz}hz"
-            metrics = track_and_evaluate(
-                root, results, tracker, tracker_flow, hz, split="val", category=category, iou=iou
-            )
-            table.setdefault((category, hz, iou), {})[name] = metrics
+        for base_name, (tracker, tracker_flow) in METHODS.items():
+            uses_flow = TRACKERS.entry(tracker).uses_flow
+            for flow in flows if uses_flow else (tracker_flow,):
+                name = method_name(base_name, flow, flows[0]) if uses_flow else base_name
+                results = work / "results" / f"{root.name}_{tracker}_{flow}_{category}_{hz}hz"
+                metrics = track_and_evaluate(root, results, tracker, flow, hz, split="val",
+                                             category=category, iou=iou,
+                                             cache=caches[category])
+                table.setdefault((category, hz, iou), {})[name] = metrics
     return table
 
 
@@ -99,79 +114,100 @@ def _fmt(metric: str, value) -> str:
     return f"{value:d}" if metric in ("IDS", "FRAG") else f"{100 * value:.2f}"
 
 
-def format_markdown(table: dict, command: str, sim_flags: dict, seconds: float) -> str:
+TITLES = {
+    ("Car", 10): "Table I — Car, 10 Hz",
+    ("Car", 5): "Table II — Car, 5 Hz (even frames)",
+    ("Pedestrian", 10): "Table III — Pedestrian, 10 Hz",
+    ("Pedestrian", 5): "Table III — Pedestrian, 5 Hz",
+}
+
+
+def format_markdown(tables: dict, command: str, sim_flags: dict, seconds: float) -> str:
+    """The results page: ``tables`` maps a detector preset to :func:`run_tables`' result."""
     lines = [
         "# Results: the paper's tables on the simulated benchmark",
         "",
         f"Regenerate with `{command}` "
-        f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused; a "
-        "fresh `--work` took 3.8 min on the 2-core CPU — "
-        f"{platform.processor() or platform.machine()}, "
+        f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused — "
+        f"on the 2-core CPU, {platform.processor() or platform.machine()}, "
         f"{platform.python_version()}). Simulation (Car; Pedestrian from a second root of the "
         "`--pedestrian-env` scene): "
         + ", ".join(f"`--{k.replace('_', '-')} {v}`" for k, v in sim_flags.items())
-        + ". Our numbers come from `flowmot track` + `flowmot evaluate` on the simulated "
-        "val split; the paper's are KITTI val with PointRCNN detections, shown for reference.",
+        + ". Our numbers come from the tracking pipeline + `flowmot evaluate` (AB3DMOT's "
+        "script protocol, its default) on the simulated val split; the paper's are KITTI val "
+        "with PointRCNN detections, shown for reference.",
         "",
         "**What differs from the paper.** The scenes are highway-env traffic ray-cast with a "
-        "simulated HDL-64E, not KITTI's urban drives; detections come from our simulated "
-        "`pointrcnn-kitti` detector (stateful: box errors that persist, misses in runs, false "
-        "positives that return; calibrated to PointRCNN's KITTI statistics, `docs/detector.md`), "
-        "not PointRCNN; FlowNet3D is our pure-PyTorch re-implementation with the "
-        "shipped checkpoint trained on simulated flow (see `docs/flow.md`), where the paper "
-        "used the FlyingThings3D-trained original; the ground is labelled by a RANSAC plane, "
-        "not RandLA-Net. Absolute numbers are therefore not comparable; the comparison that "
-        "transfers is FlowMOT against AB3DMOT on the same data, and each tracker's drop from "
-        "10 Hz to 5 Hz.",
+        "simulated KITTI-like HDL-64E (`docs/lidar_sim.md`), not KITTI's urban drives; "
+        "detections come from our simulated detectors (`docs/detector.md`): the default "
+        "`pointrcnn-kitti` (stateful: box errors that persist, misses in runs, false "
+        "positives that return; calibrated to PointRCNN's KITTI statistics) and, for "
+        "comparison, the i.i.d. `pointrcnn-iid`; FlowNet3D is our pure-PyTorch "
+        "re-implementation with the shipped checkpoint trained on simulated flow "
+        "(`docs/flow.md`), where the paper used the FlyingThings3D-trained original; `icp` is "
+        "the training-free estimator; the ground is labelled by Patchwork++, not RandLA-Net. "
+        "Absolute numbers are therefore not comparable; the comparison that transfers is "
+        "FlowMOT against AB3DMOT on the same data, and each tracker's drop from 10 Hz to 5 Hz.",
         "",
     ]
-    titles = {
-        ("Car", 10): "Table I — Car, 10 Hz",
-        ("Car", 5): "Table II — Car, 5 Hz (even frames)",
-        ("Pedestrian", 10): "Table III — Pedestrian, 10 Hz",
-        ("Pedestrian", 5): "Table III — Pedestrian, 5 Hz",
-    }
-    for (category, hz), title in titles.items():
-        keys = [k for k in table if k[0] == category and k[1] == hz]
-        if not keys:
-            continue
-        lines += [
-            f"## {title}",
-            "",
-            "| method | 3D IoU | source | " + " | ".join(COLUMNS) + " |",
-            "| --- | --- | --- | " + " | ".join("---:" for _ in COLUMNS) + " |",
-        ]
-        for key in sorted(keys, key=lambda k: k[2]):
-            for name, metrics in table[key].items():
-                n_gt = metrics.get("n_gt", MIN_GT_BOXES)
-                if n_gt < MIN_GT_BOXES:
-                    ours = [f"too few ground-truth boxes ({n_gt})"] + [""] * (len(COLUMNS) - 1)
-                else:
-                    ours = [_fmt(c, metrics.get(c)) for c in COLUMNS]
-                lines.append(f"| {name} | {key[2]:g} | ours (sim) | " + " | ".join(ours) + " |")
-                paper = PAPER.get(key, {}).get(name)
-                if paper:
-                    cells = [f"{v:.2f}" if i < 5 else str(v) for i, v in enumerate(paper)]
-                    cells += ["–"] * (len(COLUMNS) - len(cells))
-                    lines.append(
-                        f"| {name} | {key[2]:g} | paper (KITTI) | " + " | ".join(cells) + " |"
-                    )
-        lines += _comparison_lines(table, keys)
-        lines.append("")
-    lines += [
-        "## Known gaps",
-        "",
-        "- FlowNet3D here is a half-width model trained on CPU on simulated roots of all five "
-        "scenes (`docs/flow.md`). Its moving-point error at the intersection (~0.43 m a frame) "
-        "is large against a pedestrian, which is where FlowMOT still trails AB3DMOT at 10 Hz; "
-        "with oracle flow FlowMOT scored 59.0 % sAMOTA on the same Pedestrian split "
-        "(`flowmot track --flow oracle`).",
-        "- FlowMOT outputs the detection's box (ID propagation); with our simulated detector "
-        "those boxes are slightly less accurate than AB3DMOT's filtered ones, which costs "
-        "FlowMOT at the strict IoU 0.7 — the opposite of the paper's finding with PointRCNN.",
-        "",
-    ]
+    lines += _summary_lines(tables)
+    for detector, table in tables.items():
+        for (category, hz), title in TITLES.items():
+            keys = [k for k in table if k[0] == category and k[1] == hz]
+            if not keys:
+                continue
+            lines += [
+                f"## {title} — detector `{detector}`",
+                "",
+                "| method | 3D IoU | source | " + " | ".join(COLUMNS) + " |",
+                "| --- | --- | --- | " + " | ".join("---:" for _ in COLUMNS) + " |",
+            ]
+            for key in sorted(keys, key=lambda k: k[2]):
+                lines += _table_rows(key, table[key])
+            lines += _comparison_lines(table, keys)
+            lines.append("")
     return "\n".join(lines)
+
+
+def _table_rows(key: tuple, cell: dict) -> list[str]:
+    """Our row per method, each followed by the paper's where it has one."""
+    rows = []
+    for name, metrics in cell.items():
+        n_gt = metrics.get("n_gt", MIN_GT_BOXES)
+        if n_gt < MIN_GT_BOXES:
+            ours = [f"too few ground-truth boxes ({n_gt})"] + [""] * (len(COLUMNS) - 1)
+        else:
+            ours = [_fmt(c, metrics.get(c)) for c in COLUMNS]
+        rows.append(f"| {name} | {key[2]:g} | ours (sim) | " + " | ".join(ours) + " |")
+        paper = PAPER.get(key, {}).get(name)
+        if paper:
+            cells = [f"{v:.2f}" if i < 5 else str(v) for i, v in enumerate(paper)]
+            cells += ["–"] * (len(COLUMNS) - len(cells))
+            rows.append(f"| {name} | {key[2]:g} | paper (KITTI) | " + " | ".join(cells) + " |")
+    return rows
+
+
+def _summary_lines(tables: dict) -> list[str]:
+    """FlowMOT's sAMOTA minus AB3DMOT's, per detector and table cell (the paper's beside)."""
+    keys = sorted({k for t in tables.values() for k in t}, key=lambda k: (k[0], -k[1], k[2]))
+    if not keys:
+        return []
+    head = " | ".join(f"{c} {hz} Hz IoU {iou:g}" for c, hz, iou in keys)
+    lines = ["## FlowMOT minus AB3DMOT, sAMOTA points, per detector", "",
+             f"| detector | {head} |", "| --- | " + " | ".join("---:" for _ in keys) + " |"]
+    for detector, table in tables.items():
+        cells = []
+        for key in keys:
+            ours, base = table.get(key, {}).get("FlowMOT"), table.get(key, {}).get("AB3DMOT")
+            ok = ours and base and min(ours.get("n_gt", 0), base.get("n_gt", 0)) >= MIN_GT_BOXES
+            cells.append(f"{100 * (ours['sAMOTA'] - base['sAMOTA']):+.2f}" if ok else "–")
+        lines.append(f"| `{detector}` | " + " | ".join(cells) + " |")
+    paper = []
+    for key in keys:
+        p = PAPER.get(key, {})
+        paper.append(f"{p['FlowMOT'][0] - p['AB3DMOT'][0]:+.2f}" if len(p) == 2 else "–")
+    lines += ["| paper (KITTI, PointRCNN) | " + " | ".join(paper) + " |", ""]
+    return lines
 
 
 def _comparison_lines(table: dict, keys: list) -> list[str]:
@@ -202,7 +238,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sequences", type=int, default=6)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--flow", default="flownet3d", help="FlowMOT's estimator")
+    parser.add_argument("--flow", nargs="+", default=["flownet3d"],
+                        help="FlowMOT's estimators, one row each (the first is 'FlowMOT')")
+    parser.add_argument("--detector", nargs="+", default=["pointrcnn-kitti", "pointrcnn-iid"],
+                        help="simulated detector presets, one set of tables each")
     parser.add_argument(
         "--pedestrian-env",
         default="intersection",
@@ -216,16 +255,18 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
     }
     start = time.perf_counter()
-    table = run_tables(args.work, sim_flags, flow=args.flow, pedestrian_env=args.pedestrian_env)
+    tables = {detector: run_tables(args.work, sim_flags, flows=tuple(args.flow),
+                                   pedestrian_env=args.pedestrian_env, detector=detector)
+              for detector in args.detector}
     command = "python -m flowmot.experiments.results " + " ".join(
-        f"--{k} {v}" for k, v in {**sim_flags, "flow": args.flow}.items()
+        f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
+        for k, v in {**sim_flags, "flow": args.flow, "detector": args.detector}.items()
     )
-    text = format_markdown(table, command, sim_flags, time.perf_counter() - start)
+    text = format_markdown(tables, command, sim_flags, time.perf_counter() - start)
     atomic_write_text(args.out, text)
-    atomic_write_text(
-        args.work / "results.json",
-        json_text({"|".join(map(str, k)): v for k, v in table.items()}, indent=1),
-    )
+    atomic_write_text(args.work / "results.json", json_text(
+        {d: {"|".join(map(str, k)): v for k, v in t.items()} for d, t in tables.items()},
+        indent=1))
     print(text)
     return 0
 

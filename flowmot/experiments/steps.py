@@ -94,10 +94,13 @@ def track_and_evaluate(
     category: str = "Car",
     iou: float = 0.25,
     drop_frames: Sequence[int] = (),
+    cache: Path | None = None,
 ) -> dict:
     """Track then evaluate one configuration; returns the category's metrics dict.
 
-    Finished steps are reused: a results folder with ``run.json`` is not tracked again
+    ``cache``: the flow cache folder (default ``data/cache/scene_flow``); roots with the
+    same scans (e.g. one simulation with two detector presets) can share one, since
+    entries are keyed by the estimator and a digest of the clouds. Finished steps are reused: a results folder with ``run.json`` is not tracked again
     (unless made with another estimator or checkpoint), a metrics file not recomputed.
     """
     from flowmot.pipeline import TrackConfig, track_root
@@ -108,7 +111,7 @@ def track_and_evaluate(
     if not (results / "run.json").exists():
         config = TrackConfig(tracker=tracker, flow=flow, category=category, hz=float(hz),
                              drop_frames=tuple(drop_frames))
-        track_root(data, results, config, split=split, progress=False)
+        track_root(data, results, config, split=split, progress=False, cache=cache)
     if not metrics_path.exists():
         return evaluate(data, results, metrics_path, split=split, category=category, iou=iou)
     return json.loads(metrics_path.read_text())[category]

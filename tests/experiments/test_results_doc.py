@@ -24,8 +24,17 @@ def test_tables_hold_ours_and_the_papers_numbers():
             "FlowMOT": metrics(0.6, n_gt=12),
         },
     }
-    text = format_markdown(table, "python -m flowmot.experiments.results", {"env": "highway"}, 60.0)
-    assert "## Table I — Car, 10 Hz" in text
+    iid = {("Car", 10, 0.25): {"AB3DMOT": metrics(0.9), "FlowMOT": metrics(0.95),
+                               "FlowMOT (icp)": metrics(0.85)}}
+    text = format_markdown({"pointrcnn-kitti": table, "pointrcnn-iid": iid},
+                           "python -m flowmot.experiments.results", {"env": "highway"}, 60.0)
+    assert "## Table I — Car, 10 Hz — detector `pointrcnn-kitti`" in text
+    assert "## Table I — Car, 10 Hz — detector `pointrcnn-iid`" in text
+    assert "| FlowMOT (icp) | 0.25 | ours (sim) | 85.00 |" in text
+    # the summary: FlowMOT minus AB3DMOT per detector, the paper's (90.56 - 93.28) beside
+    assert "| `pointrcnn-kitti` | -10.00 | – |" in text
+    assert "| `pointrcnn-iid` | +5.00 | – |" in text
+    assert "| paper (KITTI, PointRCNN) | -2.72 | +12.05 |" in text
     assert "| AB3DMOT | 0.25 | ours (sim) | 90.00 | 45.00 | 70.00 | 90.00 | 75.00 | 3 | 7 |" in text
     assert (
         "| FlowMOT | 0.25 | paper (KITTI) | 90.56 | 43.51 | 76.08 | 85.13 | 79.37 | 1 | 26 |"
