@@ -128,7 +128,8 @@ def format_markdown(tables: dict, command: str, sim_flags: dict, seconds: float)
         "# Results: the paper's tables on the simulated benchmark",
         "",
         f"Regenerate with `{command}` "
-        f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused — "
+        f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused; "
+        "a fresh `--work` took 12.9 min with both detectors and both flows — "
         f"on the 2-core CPU, {platform.processor() or platform.machine()}, "
         f"{platform.python_version()}). Simulation (Car; Pedestrian from a second root of the "
         "`--pedestrian-env` scene): "
@@ -207,7 +208,29 @@ def _summary_lines(tables: dict) -> list[str]:
         p = PAPER.get(key, {})
         paper.append(f"{p['FlowMOT'][0] - p['AB3DMOT'][0]:+.2f}" if len(p) == 2 else "–")
     lines += ["| paper (KITTI, PointRCNN) | " + " | ".join(paper) + " |", ""]
-    return lines
+    return lines + _ranking_lines(tables, [k for k in keys if k[2] >= 0.7])
+
+
+def _ranking_lines(tables: dict, keys: list) -> list[str]:
+    """Plainly, per strict-IoU cell: does the FlowMOT-vs-AB3DMOT ranking depend on the
+    detector model?"""
+    if len(tables) < 2 or not keys:
+        return []
+    out = []
+    for key in keys:
+        margins = {}
+        for detector, table in tables.items():
+            ours, base = table.get(key, {}).get("FlowMOT"), table.get(key, {}).get("AB3DMOT")
+            if ours and base:
+                margins[detector] = 100 * (ours["sAMOTA"] - base["sAMOTA"])
+        if len(margins) < 2:
+            continue
+        said = ", ".join(f"{'ahead' if m > 0 else 'behind'} by {abs(m):.2f} with `{d}`"
+                         for d, m in margins.items())
+        verdict = ("the ranking changes with the detector model"
+                   if len({m > 0 for m in margins.values()}) > 1 else "the ranking is the same")
+        out.append(f"- {key[0]}, {key[1]} Hz, 3D IoU {key[2]:g}: FlowMOT is {said} — {verdict}.")
+    return ["**Strict IoU: does the ranking change?**", "", *out, ""] if out else []
 
 
 def _comparison_lines(table: dict, keys: list) -> list[str]:

@@ -100,7 +100,9 @@ def track_and_evaluate(
 
     ``cache``: the flow cache folder (default ``data/cache/scene_flow``); roots with the
     same scans (e.g. one simulation with two detector presets) can share one, since
-    entries are keyed by the estimator and a digest of the clouds. Finished steps are reused: a results folder with ``run.json`` is not tracked again
+    entries are keyed by the estimator and a digest of the clouds.
+
+    Finished steps are reused: a results folder with ``run.json`` is not tracked again
     (unless made with another estimator or checkpoint), a metrics file not recomputed.
     """
     from flowmot.pipeline import TrackConfig, track_root

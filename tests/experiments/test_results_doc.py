@@ -43,3 +43,16 @@ def test_tables_hold_ours_and_the_papers_numbers():
     assert "## Table III — Pedestrian, 5 Hz" in text
     assert "too few ground-truth boxes (12)" in text
     assert "Table II —" not in text  # no 5 Hz car cells were given
+
+
+def test_strict_iou_ranking_is_said_plainly():
+    kitti = {("Car", 5, 0.7): {"AB3DMOT": metrics(0.40), "FlowMOT": metrics(0.45)},
+             ("Car", 10, 0.7): {"AB3DMOT": metrics(0.60), "FlowMOT": metrics(0.58)}}
+    iid = {("Car", 5, 0.7): {"AB3DMOT": metrics(0.40), "FlowMOT": metrics(0.30)},
+           ("Car", 10, 0.7): {"AB3DMOT": metrics(0.60), "FlowMOT": metrics(0.45)}}
+    text = format_markdown({"pointrcnn-kitti": kitti, "pointrcnn-iid": iid}, "cmd", {}, 1.0)
+    assert ("- Car, 5 Hz, 3D IoU 0.7: FlowMOT is ahead by 5.00 with `pointrcnn-kitti`, behind "
+            "by 10.00 with `pointrcnn-iid` — the ranking changes with the detector model."
+            in text)
+    assert "- Car, 10 Hz, 3D IoU 0.7: FlowMOT is behind by 2.00" in text
+    assert "— the ranking is the same." in text
