@@ -96,10 +96,6 @@ class TruthEstimator(Estimator):
         return flow.copy()
 
 
-#: The former name of :class:`TruthEstimator` (``flowmot.flow.evaluate`` tests for it).
-OracleEstimator = TruthEstimator
-
-
 class FlowNet3DEstimator(Estimator):
     """FlowNet3D on full-size clouds: sample, predict, propagate to every input point.
 

@@ -14,7 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from flowmot.flow.data import load_pair, pair_files, prepare_pair, true_ego_pose
-from flowmot.flow.estimators import Estimator, OracleEstimator
+from flowmot.flow.estimators import Estimator, TruthEstimator
 from flowmot.flow.metrics import Av2Metrics, SplitMetrics
 
 
@@ -35,7 +35,7 @@ def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val
         pair = load_pair(path)
         item = prepare_pair(pair, margin_deg=margin_deg)
         pose = true_ego_pose(pair)
-        if isinstance(estimator, OracleEstimator):
+        if isinstance(estimator, TruthEstimator):
             estimator.provide(item.pc1, item.flow)
         t0 = time.perf_counter()
         pred = estimator.estimate(item.pc1, item.pc2)
@@ -45,7 +45,7 @@ def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val
         fg = item.instance >= 0 if item.instance is not None else (
             item.moving if item.moving is not None else np.zeros(len(pred), bool))
         av2.add(pred, item.flow, ego_flow, fg)
-        if identity is None and not isinstance(estimator, OracleEstimator):
+        if identity is None and not isinstance(estimator, TruthEstimator):
             # Identity test: the first pair's pc1 against itself (true flow 0).
             from flowmot.flow.realcheck import identity_flow, identity_resampled_flow
             identity = identity_flow(estimator, item.pc1)
