@@ -182,6 +182,55 @@ def _ray_arrays(spec: LidarSpec) -> _Rays:
     )
 
 
+_CULL_MARGIN = 1e-4  # [rad] widening of each actor's angular extent (float32 Embree)
+
+
+def actor_rays(spec: LidarSpec, verts_sensor: Sequence[np.ndarray]) -> np.ndarray | None:
+    """Indices (ascending) of the rays of ``spec`` that can meet one of the meshes whose
+    sensor-frame vertices are given (None: every ray may, e.g. the sensor is above one).
+
+    A mesh's azimuths span those of its vertices (its horizontal projection is seen from
+    outside its bounding circle, under 180 deg); its elevations lie between
+    ``atan2(z, r)`` of its lowest and highest vertex z and the nearest and farthest
+    horizontal distance ``r`` of that circle. The union of these angular rectangles over
+    the meshes, widened by ``_CULL_MARGIN``, holds every ray that can hit: casting only
+    those gives the same hits as casting all rays, at a fraction of the cost (actors fill
+    a small part of a scan)."""
+    if not verts_sensor:
+        return np.zeros(0, np.int64)
+    sizes = [len(v) for v in verts_sensor]
+    v = np.concatenate(verts_sensor)
+    starts = np.cumsum([0] + sizes[:-1])
+    cx, cy = (np.add.reduceat(v[:, k], starts) / sizes for k in range(2))
+    own = np.repeat(np.arange(len(sizes)), sizes)
+    rho = np.sqrt(np.maximum.reduceat((v[:, 0] - cx[own]) ** 2 + (v[:, 1] - cy[own]) ** 2,
+                                      starts))
+    dist = np.hypot(cx, cy)
+    if np.any(dist <= rho * 1.001 + 1e-3):
+        return None
+    z_lo, z_hi = np.minimum.reduceat(v[:, 2], starts), np.maximum.reduceat(v[:, 2], starts)
+    r_lo, r_hi = dist - rho, dist + rho
+    e_hi = np.arctan2(z_hi, np.where(z_hi > 0, r_lo, r_hi)) + _CULL_MARGIN
+    e_lo = np.arctan2(z_lo, np.where(z_lo < 0, r_lo, r_hi)) - _CULL_MARGIN
+    az_c = np.arctan2(cy, cx)
+    rel = (np.arctan2(v[:, 1], v[:, 0]) - az_c[own] + np.pi) % (2 * np.pi) - np.pi
+    az_lo = az_c + np.minimum.reduceat(rel, starts) - _CULL_MARGIN
+    az_hi = az_c + np.maximum.reduceat(rel, starts) + _CULL_MARGIN
+    steps = spec.azimuth_steps
+    # firing step a looks at azimuth pi - 2 pi a / steps (spec.azimuths_rad)
+    a0 = np.floor((np.pi - az_hi) * steps / (2 * np.pi)).astype(np.int64)
+    a1 = np.ceil((np.pi - az_lo) * steps / (2 * np.pi)).astype(np.int64)
+    el = np.radians(np.asarray(spec.elevations_deg))
+    beams = (el[None, :] >= e_lo[:, None]) & (el[None, :] <= e_hi[:, None])
+    mask = np.zeros((steps, spec.n_beams), bool)
+    for k in np.flatnonzero(beams.any(axis=1)):
+        lo, hi = a0[k] % steps, a1[k] - (a0[k] - a0[k] % steps)  # lo in [0, steps)
+        mask[lo: min(hi, steps - 1) + 1] |= beams[k]
+        if hi >= steps:  # wraps past the last step
+            mask[: hi - steps + 1] |= beams[k]
+    return np.flatnonzero(mask.reshape(-1))
+
+
 def _empty_scan(inside: tuple[int, ...], deskewed: bool = False) -> Scan:
     return Scan(
         np.zeros((0, 4), np.float32), np.zeros(0, np.int32), np.zeros(0, bool),
@@ -258,15 +307,11 @@ def cast_scan(
     members: tuple[Actor, ...] = ()
     if static is not None:
         members = static.members
-        cx, cy, cz = rays.cols
-        d_w = np.column_stack([cx * rot[k, 0] + cy * rot[k, 1] + cz * rot[k, 2]
-                               for k in range(3)])  # world axes
-        hit, t_s, cos_s, owner = cast_static(static, origin, d_w, tmax)
+        hit, t_s, cos_s, owner = cast_static(static, origin, rot, rays.cols, rays.cols32, tmax)
         t_all[hit], cos_all[hit] = t_s, cos_s
-        on_struct = owner[hit] >= 0
-        geom_id[hit[on_struct]] = n_act + owner[hit[on_struct]]
+        on_struct = owner >= 0
+        geom_id[hit] = np.where(on_struct, n_act + owner, -1)
         ground_hit[hit] = ~on_struct  # the terrain
-        ground_hit[hit[on_struct]] = False
         tmax[hit] = np.minimum(tmax[hit], t_s.astype(np.float32))
 
     if geoms:  # moving actors: moved into the sensor frame, one Embree geometry each
@@ -274,18 +319,25 @@ def cast_scan(
         e_scene = rtcore_scene.EmbreeScene()
         for v, f in zip(verts, faces, strict=True):
             mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
-        # Embree searches only in front of the ground and static hits (tfar).
-        res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
-        a_id = res["geomID"]
-        hit = np.flatnonzero(a_id >= 0)
+        # Only the rays that can meet an actor; Embree searches only in front of the
+        # ground and static hits (tfar).
+        cand = actor_rays(spec, verts)
+        if cand is None:
+            res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
+        else:
+            res = e_scene.run(rays.zeros32[: len(cand)], np.take(rays.dirs32, cand, axis=0),
+                              dists=np.take(tmax, cand), output=1)
+        local = np.flatnonzero(res["geomID"] >= 0)
+        hit = local if cand is None else np.take(cand, local)
+        a_id = np.take(res["geomID"], local)
         # Exact float64 range from the hit triangle's plane (Embree only picks it).
-        tri = offsets[a_id[hit]] + res["primID"][hit]
+        tri = offsets[a_id] + np.take(res["primID"], local)
         cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
         with np.errstate(divide="ignore", invalid="ignore"):
             t_hit = plane_d[tri] / cos_hit
-        t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, res["tfar"][hit])
+        t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, np.take(res["tfar"], local))
         cos_all[hit] = cos_hit
-        geom_id[hit] = a_id[hit]
+        geom_id[hit] = a_id
         ground_hit[hit] = False
     returned = ground_hit | (geom_id >= 0)
     everything = list(geoms) + list(members)

@@ -37,9 +37,9 @@ class StaticScene:
     anchor: np.ndarray
     members: tuple[Actor, ...]
     embree: object
-    plane_n: np.ndarray  # (T, 3)
+    plane_n: tuple[np.ndarray, np.ndarray, np.ndarray]  # x, y, z of the unit normals (T,)
     plane_d: np.ndarray  # (T,)
-    owner: np.ndarray  # (T,) int64
+    owner: np.ndarray  # (T,) int32
 
 
 _CACHE: OrderedDict[tuple, tuple[tuple, Terrain | None, StaticScene]] = OrderedDict()
@@ -98,7 +98,8 @@ def _build(scene: Scene, rough: Terrain | None, anchor: np.ndarray, reach: float
     d = np.einsum("ij,ij->i", n, tris[:, 0])
     e_scene = rtcore_scene.EmbreeScene()
     mesh_construction.TriangleMesh(e_scene, v_all.astype(np.float32), f_all)
-    return StaticScene(anchor, members, e_scene, n, d, np.concatenate(owners).astype(np.int64))
+    cols = tuple(np.ascontiguousarray(n[:, k]) for k in range(3))  # gathers: 2x faster
+    return StaticScene(anchor, members, e_scene, cols, d, np.concatenate(owners).astype(np.int32))
 
 
 def _terrain_mesh(terrain: Terrain, ground_z: float, anchor: np.ndarray, reach: float):
@@ -123,24 +124,42 @@ def _terrain_mesh(terrain: Terrain, ground_z: float, anchor: np.ndarray, reach: 
     return verts, faces
 
 
-def cast_static(static: StaticScene, origin_world: np.ndarray, dirs_world: np.ndarray,
+def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray,
+                dirs_sensor: tuple[np.ndarray, ...], dirs_sensor32: tuple[np.ndarray, ...],
                 tmax: np.ndarray):
-    """Exact range, cos(incidence) and owner (structure index in ``static.members``, -1
-    terrain) of every ray's static hit before ``tmax``; rays without one get owner -2."""
+    """Each ray's static hit before ``tmax``: ray indices hit, exact range, cos(incidence)
+    and owner (structure index in ``static.members``, -1 terrain) of each hit.
+
+    Rays are given in the sensor frame as x, y, z columns (float64, and float32 for
+    Embree); ``rot`` is the world-from-sensor rotation. Only Embree's input is float32:
+    the range is recomputed in float64 from the hit triangle's plane, with the float64
+    direction of that ray."""
     o_rel = origin_world - static.anchor
-    n = len(dirs_world)
-    origins = np.broadcast_to(o_rel.astype(np.float32), (n, 3)).copy()
-    res = static.embree.run(origins, dirs_world.astype(np.float32), dists=tmax, output=1)
+    n = len(tmax)
+    d32 = np.empty((n, 3), np.float32)  # world axes, for Embree only
+    tmp = np.empty(n, np.float32)
+    for k in range(3):
+        np.multiply(dirs_sensor32[0], np.float32(rot[k, 0]), out=d32[:, k])
+        d32[:, k] += np.multiply(dirs_sensor32[1], np.float32(rot[k, 1]), out=tmp)
+        d32[:, k] += np.multiply(dirs_sensor32[2], np.float32(rot[k, 2]), out=tmp)
+    origins = np.empty((n, 3), np.float32)
+    origins[:] = o_rel.astype(np.float32)
+    res = static.embree.run(origins, d32, dists=tmax, output=1)
     hit = np.flatnonzero(res["geomID"] >= 0)
-    tri = res["primID"][hit]
-    pn = static.plane_n[tri]
-    cos = np.einsum("ij,ij->i", pn, dirs_world[hit])
+    tri = np.take(res["primID"], hit)
+    sx, sy, sz = (np.take(c, hit) for c in dirs_sensor)
+    cos = np.zeros(len(hit))
+    num = np.take(static.plane_d, tri)
+    for k in range(3):  # world direction k of the hit rays, float64; n . d and n . o
+        n_k = np.take(static.plane_n[k], tri)
+        cos += n_k * (sx * rot[k, 0] + sy * rot[k, 1] + sz * rot[k, 2])
+        num -= n_k * o_rel[k]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (static.plane_d[tri] - pn @ o_rel) / cos
-    t = np.where(np.abs(cos) > 1e-9, t, res["tfar"][hit])
-    owner = np.full(n, -2, np.int64)
-    owner[hit] = static.owner[tri]
-    return hit, t, cos, owner
+        t = num / cos
+    flat = np.abs(cos) <= 1e-9
+    if flat.any():
+        t[flat] = np.take(res["tfar"], hit[flat])
+    return hit, t, cos, np.take(static.owner, tri)
 
 
 def ground_flags(members: tuple[Actor, ...]) -> np.ndarray:
