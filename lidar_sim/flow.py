@@ -29,7 +29,6 @@ import numpy as np
 from lidar_sim.errors import LidarSimError
 from lidar_sim.raycast import Scan, check_pose
 from lidar_sim.scene import Scene
-from lidar_sim.transforms import apply_rigid
 
 
 def _rigid_motions(scene_t: Scene, scene_t1: Scene, ids: np.ndarray):
@@ -84,9 +83,18 @@ def scene_flow(
     # flow from the point as reported.
     p_s = scan.points[:, :3] if scan.deskewed is None else scan.deskewed
     target = pose_t if compensate_ego else pose_t1
-    # Static points: p' = target^-1 S_t p, one affine map for all of them.
-    rel = np.linalg.solve(target, pose_t)
-    flow = apply_rigid(rel[:3, :3] - np.eye(3), rel[:3, 3], p_s)  # = p' - p, no cancellation
+    inv_target = np.eye(4)
+    inv_target[:3, :3] = target[:3, :3].T
+    inv_target[:3, 3] = -(target[:3, :3].T @ target[:3, 3])
+    # Every point moves by one rigid map from sensor frame t to the target frame: the ego
+    # motion target^-1 S_t for static points, target^-1 M_k S_t for the points of actor k
+    # (M_k its box motion). The maps are composed in float64 (world coordinates reach
+    # kilometres and cancel there); applied to sensor-frame points (within max_range) in
+    # float32, they add float32 rounding to the flow, as the output has anyway.
+    rel = inv_target @ pose_t
+    cols = [np.ascontiguousarray(p_s[:, k], np.float32) for k in range(3)]
+    flow = np.empty((len(p_s), 3), np.float32)
+    _apply(_minus_identity(rel)[None], cols, flow)
 
     valid = np.ones(len(p_s), bool)
     on_actor = np.flatnonzero(scan.instance >= 0)
@@ -95,21 +103,42 @@ def scene_flow(
         ids = np.unique(inst)
         k = np.searchsorted(ids, inst)
         dyaw, c0, c1, present = _rigid_motions(scene_t, scene_t1, ids)
-        # World position of each actor point relative to its box centre at t ...
-        p_act = p_s[on_actor]
-        d_w = apply_rigid(pose_t[:3, :3], pose_t[:3, 3], p_act) - c0[k]
-        # ... rotated by the yaw change and placed at the centre at t+1.
-        cos, sin = np.cos(dyaw)[k], np.sin(dyaw)[k]
-        q_w = np.empty_like(d_w)
-        q_w[:, 0] = cos * d_w[:, 0] - sin * d_w[:, 1]
-        q_w[:, 1] = sin * d_w[:, 0] + cos * d_w[:, 1]
-        q_w[:, 2] = d_w[:, 2]
-        q_w += c1[k]
-        inv_r = target[:3, :3].T  # target^-1 p_w'
-        flow[on_actor] = apply_rigid(inv_r, -inv_r @ target[:3, 3], q_w) - p_act
+        maps = np.empty((len(ids), 4, 4))
+        for m in range(len(ids)):
+            if not present[m]:  # fallback: static in the world
+                maps[m] = rel
+                continue
+            c, s = np.cos(dyaw[m]), np.sin(dyaw[m])
+            motion = np.eye(4)
+            motion[:2, :2] = [[c, -s], [s, c]]
+            motion[:3, 3] = c1[m] - motion[:3, :3] @ c0[m]
+            maps[m] = inv_target @ (motion @ pose_t)
+        coef = _minus_identity(maps)[k]  # (n, 3, 4) per actor point
+        out = np.empty((len(on_actor), 3), np.float32)
+        _apply(coef, [np.take(c, on_actor) for c in cols], out)
+        flow[on_actor] = out
         valid[on_actor] = present[k]
 
     if scan.deskewed is not None:
-        flow += scan.deskewed.astype(np.float64) - scan.points[:, :3]
-    flow32 = flow.astype(np.float32, order="C")
-    return (flow32, valid) if return_valid else flow32
+        flow += scan.deskewed - scan.points[:, :3]
+    return (flow, valid) if return_valid else flow
+
+
+def _minus_identity(maps: np.ndarray) -> np.ndarray:
+    """``(..., 3, 4)`` float32 rows of rigid 4x4 maps with the identity taken off (so that
+    ``coef @ [p, 1]`` is the displacement ``map(p) - p``, without cancellation)."""
+    out = np.array(maps[..., :3, :4], np.float64)
+    out[..., [0, 1, 2], [0, 1, 2]] -= 1.0
+    return out.astype(np.float32)
+
+
+def _apply(coef: np.ndarray, cols: list[np.ndarray], out: np.ndarray) -> None:
+    """``out[:, j] = coef[:, j] . (x, y, z, 1)``, float32 column by column (``coef`` (1 or
+    N, 3, 4), broadcast over the points)."""
+    x, y, z = cols
+    for j in range(3):
+        col = x * coef[:, j, 0]
+        col += y * coef[:, j, 1]
+        col += z * coef[:, j, 2]
+        col += coef[:, j, 3]
+        out[:, j] = col

@@ -43,6 +43,7 @@ from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
 from lidar_sim.static import cast_static, ground_flags, static_scene
+from lidar_sim.terrain_cast import cast_terrain
 from lidar_sim.transforms import apply_rigid
 
 
@@ -278,7 +279,7 @@ def cast_scan(
 
     rays = _ray_arrays(spec)  # sensor frame
     n_rays = len(rays.dirs)
-    rough = scene.terrain is not None and scene.terrain.rough
+    rough = scene.terrain is not None and scene.terrain.rough and scene.ground_z is not None
     # `t_all` / `cos_all` hold each ray's exact range and cos(incidence) to its first hit.
     if scene.ground_z is not None and not rough:
         # The ground n_w . p = offset (level: n_w = +z, offset = ground_z; or a sloped
@@ -294,13 +295,18 @@ def cast_scan(
             t_all = (offset - float(n_w @ origin)) / cos_all
         ground_hit = (t_all > 0) & (t_all <= spec.max_range)
         tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
-    else:  # no ground, or a rough terrain (cast with the static scene below)
+    else:  # no ground, or a rough terrain (its exact lattice walk)
         cos_all = np.zeros(n_rays)
         t_all = np.full(n_rays, np.inf)
         ground_hit = np.zeros(n_rays, bool)
         tmax = np.full(n_rays, spec.max_range, np.float32)
+        if rough:
+            hit, t_g, cos_g = cast_terrain(scene.terrain, scene.ground_z, origin, rot,
+                                           rays.cols, spec.max_range)
+            t_all[hit], cos_all[hit], ground_hit[hit] = t_g, cos_g, True
+            tmax[hit] = t_g  # float32: Embree searches in front of the terrain
 
-    # Structures and a rough terrain: the cached world-anchored static scene.
+    # Structures: the cached world-anchored static scene.
     n_act = len(geoms)
     geom_id = np.full(n_rays, -1, np.int32)
     static = static_scene(scene, origin, spec.max_range)
@@ -309,9 +315,8 @@ def cast_scan(
         members = static.members
         hit, t_s, cos_s, owner = cast_static(static, origin, rot, rays.cols, rays.cols32, tmax)
         t_all[hit], cos_all[hit] = t_s, cos_s
-        on_struct = owner >= 0
-        geom_id[hit] = np.where(on_struct, n_act + owner, -1)
-        ground_hit[hit] = ~on_struct  # the terrain
+        geom_id[hit] = n_act + owner
+        ground_hit[hit] = False
         tmax[hit] = np.minimum(tmax[hit], t_s.astype(np.float32))
 
     if geoms:  # moving actors: moved into the sensor frame, one Embree geometry each

@@ -1,17 +1,14 @@
-"""The static part of a scene (structures and a rough terrain), cast from a cached Embree
-scene anchored in the world.
+"""The static structures of a scene, cast from a cached Embree scene anchored in the world.
 
-Structures and the terrain never move, so their Embree geometry is built once per
-*anchor* (the sensor position snapped to a ``SNAP`` m lattice) and reused while the
-sensor stays near it, instead of being moved into the sensor frame and rebuilt every
-frame as the moving actors are. Coordinates are relative to the anchor: small enough for
-Embree's float32 (as the sensor frame is for actors). The geometry kept covers everything
-within ``max_range + SNAP`` of the anchor, so every ray of a sensor near the anchor sees
-all of it. As for actors, Embree only picks the triangle: the range is recomputed in
-float64 from that triangle's plane.
-
-A rough terrain (:class:`lidar_sim.terrain.Terrain`) is its triangulated lattice, the same
-triangles as :meth:`Terrain.height` interpolates, so ground points lie on that surface.
+Structures never move, so their Embree geometry is built once per *anchor* (the sensor
+position snapped to a ``SNAP`` m lattice) and reused while the sensor stays near it,
+instead of being moved into the sensor frame and rebuilt every frame as the moving
+actors are. Coordinates are relative to the anchor: small enough for Embree's float32 (as
+the sensor frame is for actors). The geometry kept covers everything within
+``max_range + SNAP`` of the anchor, so every ray of a sensor near the anchor sees all of
+it. As for actors, Embree only picks the triangle: the range is recomputed in float64
+from that triangle's plane. (A rough terrain is not in it: it is walked exactly by
+:mod:`lidar_sim.terrain_cast`.)
 """
 
 from __future__ import annotations
@@ -23,7 +20,6 @@ import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
 from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene
-from lidar_sim.terrain import Terrain
 
 SNAP = 25.0  # [m] anchor lattice
 CACHE_SIZE = 4
@@ -32,7 +28,7 @@ CACHE_SIZE = 4
 @dataclass(frozen=True, eq=False)
 class StaticScene:
     """A built static scene: Embree scene, triangle planes (anchor frame), and per triangle
-    the index of its structure in ``members`` (``-1``: terrain, i.e. ground)."""
+    the index of its structure in ``members``."""
 
     anchor: np.ndarray
     members: tuple[Actor, ...]
@@ -42,7 +38,7 @@ class StaticScene:
     owner: np.ndarray  # (T,) int32
 
 
-_CACHE: OrderedDict[tuple, tuple[tuple, Terrain | None, StaticScene]] = OrderedDict()
+_CACHE: OrderedDict[tuple, tuple[tuple, StaticScene | None]] = OrderedDict()
 
 
 def anchor_of(origin_world: np.ndarray) -> np.ndarray:
@@ -52,46 +48,35 @@ def anchor_of(origin_world: np.ndarray) -> np.ndarray:
 
 
 def static_scene(scene: Scene, origin_world: np.ndarray, max_range: float) -> StaticScene | None:
-    """The cached static scene for a sensor at ``origin_world`` (None: nothing static to
-    cast: no structure in reach and no rough terrain)."""
-    rough = scene.terrain if (scene.terrain is not None and scene.terrain.rough
-                              and scene.ground_z is not None) else None
+    """The cached static scene for a sensor at ``origin_world`` (None: no structure in
+    reach)."""
+    if not scene.structures:
+        return None
     anchor = anchor_of(origin_world)
     reach = max_range + SNAP
-    key = (id(scene.structures), None if rough is None else id(rough), scene.ground_z,
-           float(anchor[0]), float(anchor[1]), float(reach))
+    key = (id(scene.structures), float(anchor[0]), float(anchor[1]), float(reach))
     hit = _CACHE.get(key)
-    if hit is not None and hit[0] is scene.structures and hit[1] is rough:
+    if hit is not None and hit[0] is scene.structures:
         _CACHE.move_to_end(key)
-        return hit[2]
-    built = _build(scene, rough, anchor, reach)
-    _CACHE[key] = (scene.structures, rough, built)  # strong refs: ids stay unique
+        return hit[1]
+    built = _build(scene, anchor, reach)
+    _CACHE[key] = (scene.structures, built)  # strong ref: the id stays unique
     while len(_CACHE) > CACHE_SIZE:
         _CACHE.popitem(last=False)
     return built
 
 
-def _build(scene: Scene, rough: Terrain | None, anchor: np.ndarray, reach: float):
+def _build(scene: Scene, anchor: np.ndarray, reach: float) -> StaticScene | None:
     from lidar_sim.raycast import _reachable, _sensor_meshes
 
     members = tuple(_reachable(scene.structures, anchor, reach))
-    verts, faces, owners = [], [], []
-    if members:
-        v, f, _, _, _ = _sensor_meshes(list(members), anchor, np.eye(3))
-        base = np.cumsum([0] + [len(x) for x in v[:-1]])
-        verts += v
-        faces += [fi + b for fi, b in zip(f, base, strict=True)]
-        owners += [np.full(len(fi), k) for k, fi in enumerate(f)]
-    if rough is not None:
-        tv, tf = _terrain_mesh(rough, float(scene.ground_z), anchor, reach)
-        start = sum(len(x) for x in verts)
-        verts.append(tv)
-        faces.append(tf + start)
-        owners.append(np.full(len(tf), -1))
-    if not verts:
+    if not members:
         return None
-    v_all = np.concatenate(verts)
-    f_all = np.concatenate(faces).astype(np.int32)
+    v, f, _, _, _ = _sensor_meshes(list(members), anchor, np.eye(3))
+    base = np.cumsum([0] + [len(x) for x in v[:-1]])
+    v_all = np.concatenate(v)
+    f_all = np.concatenate([fi + b for fi, b in zip(f, base, strict=True)]).astype(np.int32)
+    owner = np.concatenate([np.full(len(fi), k) for k, fi in enumerate(f)])
     tris = v_all[f_all]
     n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
@@ -99,36 +84,14 @@ def _build(scene: Scene, rough: Terrain | None, anchor: np.ndarray, reach: float
     e_scene = rtcore_scene.EmbreeScene()
     mesh_construction.TriangleMesh(e_scene, v_all.astype(np.float32), f_all)
     cols = tuple(np.ascontiguousarray(n[:, k]) for k in range(3))  # gathers: 2x faster
-    return StaticScene(anchor, members, e_scene, cols, d, np.concatenate(owners).astype(np.int32))
-
-
-def _terrain_mesh(terrain: Terrain, ground_z: float, anchor: np.ndarray, reach: float):
-    """Lattice vertices (anchor frame) and triangles of the terrain's cells within
-    ``reach`` of the anchor (each cell split along u + v = 1, as Terrain.roughness)."""
-    c = terrain.cell
-    lo = np.floor((anchor[:2] - reach) / c).astype(np.int64)
-    hi = np.ceil((anchor[:2] + reach) / c).astype(np.int64)
-    ii, jj = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1),
-                         indexing="ij")
-    xy = np.stack([ii.ravel() * c, jj.ravel() * c], axis=1)
-    z = terrain.height(xy, ground_z)
-    verts = np.column_stack([xy - anchor[:2], z])
-    ny = ii.shape[1]
-    ci, cj = np.meshgrid(np.arange(ii.shape[0] - 1), np.arange(ny - 1), indexing="ij")
-    centre = (np.stack([(ci + lo[0] + 0.5) * c, (cj + lo[1] + 0.5) * c], -1) - anchor[:2])
-    keep = np.hypot(centre[..., 0], centre[..., 1]) <= reach + c
-    ci, cj = ci[keep], cj[keep]
-    v00 = ci * ny + cj
-    v10, v01, v11 = v00 + ny, v00 + 1, v00 + ny + 1
-    faces = np.concatenate([np.stack([v00, v10, v01], 1), np.stack([v11, v01, v10], 1)])
-    return verts, faces
+    return StaticScene(anchor, members, e_scene, cols, d, owner.astype(np.int32))
 
 
 def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray,
                 dirs_sensor: tuple[np.ndarray, ...], dirs_sensor32: tuple[np.ndarray, ...],
                 tmax: np.ndarray):
     """Each ray's static hit before ``tmax``: ray indices hit, exact range, cos(incidence)
-    and owner (structure index in ``static.members``, -1 terrain) of each hit.
+    and owner (structure index in ``static.members``) of each hit.
 
     Rays are given in the sensor frame as x, y, z columns (float64, and float32 for
     Embree); ``rot`` is the world-from-sensor rotation. Only Embree's input is float32:
