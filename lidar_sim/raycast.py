@@ -39,6 +39,7 @@ import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
 from lidar_sim.errors import LidarSimError
+from lidar_sim.returns import measure
 from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
@@ -382,34 +383,7 @@ def assemble_scan(
         return _empty_scan(inside, deskew is not None)
 
     g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
-    rng_m = np.take(t_all, idx)
-    sigma = spec.range_noise_sigma
-    if spec.returns is None:
-        intensity = np.abs(np.take(cos_all, idx).astype(np.float32))
-        intensity *= np.take(refl.astype(np.float32), g)  # both factors in [0, 1]
-        np.minimum(intensity, 1.0, out=intensity)
-    else:
-        idx, g, rng_m, intensity, cos_inc = _sensor_returns(spec, gen, idx, g, rng_m,
-                                                            cos_all, refl)
-        if sigma > 0:  # the footprint on an inclined surface spreads the range
-            c = np.minimum(cos_inc, np.float32(1.0))
-            tan_inc = np.minimum(np.sqrt(1 - c * c) / np.maximum(c, np.float32(1e-3)), 20)
-            spread = np.float32(0.5e-3 * spec.returns.beam_divergence_mrad) * tan_inc
-            spread *= rng_m.astype(np.float32)
-            sigma = np.sqrt(np.float32(sigma * sigma) + spread * spread)
-
-    drop = np.asarray(spec.dropout_prob, np.float64)
-    keep = None
-    if np.any(drop > 0):
-        p_drop = drop if drop.ndim == 0 else drop[np.take(rays.ring, idx)]
-        keep = gen.random(len(idx)) >= p_drop
-    if spec.range_noise_sigma > 0:
-        rng_m = rng_m + sigma * gen.standard_normal(len(idx), np.float32)
-        if spec.returns is not None and spec.returns.range_bias:  # per-laser bias
-            bias = np.asarray(spec.returns.range_bias)
-            rng_m = rng_m + np.take(bias, np.take(rays.ring, idx))
-    in_range = (rng_m >= spec.min_range) & (rng_m <= spec.max_range)
-    keep = in_range if keep is None else keep & in_range
+    keep, rng_m, intensity = measure(spec, gen, idx, g, t_all, cos_all, refl, rays.ring)
     if not keep.all():
         idx, rng_m, g, intensity = idx[keep], rng_m[keep], g[keep], intensity[keep]
 
@@ -429,38 +403,3 @@ def assemble_scan(
         sensor_inside=inside,
         deskewed=None if deskew is None else deskew(idx, rng_m, g).astype(np.float32),
     )
-
-
-def _sensor_returns(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, g: np.ndarray,
-                    rng_m: np.ndarray, cos_all: np.ndarray, refl: np.ndarray):
-    """The return model of ``spec.returns`` (see :class:`lidar_sim.spec.ReturnModel`): which
-    hits return, their intensities and cos(incidence). Draws one uniform per hit outside
-    the shadow (return, and dark given a return) and one normal per return (texture),
-    float32, from ``gen``."""
-    model = spec.returns
-    rays = _ray_arrays(spec)
-    lit = np.flatnonzero(~np.take(spec.shadow_mask(), idx))
-    idx, g, rng_m = np.take(idx, lit), np.take(g, lit), np.take(rng_m, lit)
-    rho_geom = (refl * model.reflectance_scale).astype(np.float32)
-    rho_geom[-1] = model.ground_reflectance
-    rho = np.take(rho_geom, g)
-    cos_inc = np.abs(np.take(cos_all, idx)).astype(np.float32)
-    r32 = np.maximum(rng_m.astype(np.float32), np.float32(1e-3))
-    power = rho * np.maximum(cos_inc, np.float32(0.05)) * (np.float32(model.power_range) / r32) ** 2
-    p_return = -np.expm1(-power)
-    u = gen.random(len(idx), dtype=np.float32)
-    keep = np.flatnonzero(u < p_return)
-    dark = np.take(u, keep) < np.take(p_return, keep) * np.float32(model.dark_prob)
-    idx, g, rng_m, rho, cos_inc, r32 = (np.take(a, keep) for a in (idx, g, rng_m, rho, cos_inc,
-                                                                      r32))
-    texture = gen.standard_normal(len(idx), dtype=np.float32)
-    a = np.float32(model.incidence_floor)
-    gain = np.take(np.asarray(model.gain, np.float32), np.take(rays.ring, idx))
-    value = rho * (a + (1 - a) * cos_inc) * gain
-    value *= np.exp(np.float32(model.texture_sigma) * texture
-                    - np.maximum(r32 - np.float32(model.falloff_start), 0)
-                    / np.float32(model.falloff_length))
-    value[dark] = 0
-    q = np.float32(model.quantum)
-    intensity = np.minimum(np.floor(np.minimum(value, 1) / q) * q, np.float32(1.0))
-    return idx, g, rng_m, intensity, cos_inc
