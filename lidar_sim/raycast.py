@@ -314,7 +314,7 @@ def cast_scan(
     members: tuple[Actor, ...] = ()
     if static is not None:
         members = static.members
-        hit, t_s, cos_s, owner = cast_static(static, origin, rot, rays.cols, rays.cols32, tmax)
+        hit, t_s, cos_s, owner = cast_static(static, origin, rot, rays, spec, tmax)
         t_all[hit], cos_all[hit] = t_s, cos_s
         geom_id[hit] = n_act + owner
         ground_hit[hit] = False

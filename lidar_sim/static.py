@@ -36,6 +36,10 @@ class StaticScene:
     plane_n: tuple[np.ndarray, np.ndarray, np.ndarray]  # x, y, z of the unit normals (T,)
     plane_d: np.ndarray  # (T,)
     owner: np.ndarray  # (T,) int32
+    corners: np.ndarray  # (K, 8, 3) box corners of the members (anchor frame)
+    box_centre: np.ndarray  # (K, 3)
+    box_half: np.ndarray  # (K, 3) half sizes
+    box_cos_sin: np.ndarray  # (K, 2) cos, sin of the yaw
 
 
 _CACHE: OrderedDict[tuple, tuple[tuple, StaticScene | None]] = OrderedDict()
@@ -84,33 +88,102 @@ def _build(scene: Scene, anchor: np.ndarray, reach: float) -> StaticScene | None
     e_scene = rtcore_scene.EmbreeScene()
     mesh_construction.TriangleMesh(e_scene, v_all.astype(np.float32), f_all)
     cols = tuple(np.ascontiguousarray(n[:, k]) for k in range(3))  # gathers: 2x faster
-    return StaticScene(anchor, members, e_scene, cols, d, owner.astype(np.int32))
+    boxes = np.stack([a.box for a in members])
+    cs = np.column_stack([np.cos(boxes[:, 6]), np.sin(boxes[:, 6])])
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    local = signs[None] * boxes[:, None, 3:6] / 2  # (K, 8, 3)
+    corners = np.stack([cs[:, None, 0] * local[..., 0] - cs[:, None, 1] * local[..., 1],
+                        cs[:, None, 1] * local[..., 0] + cs[:, None, 0] * local[..., 1],
+                        local[..., 2]], axis=-1) + (boxes[:, None, :3] - anchor)
+    return StaticScene(anchor, members, e_scene, cols, d, owner.astype(np.int32), corners,
+                       boxes[:, :3] - anchor, boxes[:, 3:6] / 2, cs)
 
 
-def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray,
-                dirs_sensor: tuple[np.ndarray, ...], dirs_sensor32: tuple[np.ndarray, ...],
-                tmax: np.ndarray):
+SECTOR = 8  # azimuth steps per sector of the ray culling
+_MARGIN = 1e-4  # [rad], [m]: widening of every bound of the culling
+
+
+def static_rays(static: StaticScene, o_rel: np.ndarray, rot: np.ndarray, elevation: np.ndarray,
+                azimuth_index: np.ndarray, azimuth_steps: int, tmax: np.ndarray) -> np.ndarray:
+    """Indices of the rays that can meet a structure of ``static`` before their ``tmax``.
+
+    Per sector of ``SECTOR`` azimuth steps: the nearest distance from the sensor to the box
+    of a structure seen in that sector, and the highest elevation such a box reaches. A
+    ray whose ``tmax`` (the ground or terrain in front of it) is shorter than that distance,
+    or that points above that elevation, cannot hit a structure. A box is seen within the
+    azimuths of its corners (sensor frame) unless the sensor's vertical axis passes through
+    it (then in every sector); its elevations lie below ``asin(z_top / distance)``.
+
+    Args:
+        o_rel: sensor position, anchor frame; rot: world-from-sensor rotation.
+        elevation: per ray, its elevation [rad] (sensor frame); azimuth_index: per ray, its
+            firing step; tmax: per ray, the longest range searched (float32).
+    """
+    q = o_rel[None] - static.box_centre  # sensor in each box frame: distance to the box
+    c, s = static.box_cos_sin[:, 0], static.box_cos_sin[:, 1]
+    q_box = np.abs(np.column_stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1],
+                                    q[:, 2]]))
+    dist = np.linalg.norm(np.maximum(q_box - static.box_half, 0.0), axis=1)
+    v = (static.corners - o_rel) @ rot  # (K, 8, 3) sensor frame: R^T (p - o)
+    az = np.arctan2(v[..., 1], v[..., 0])
+    az_c = np.arctan2(v[..., 1].mean(axis=1), v[..., 0].mean(axis=1))
+    rel = (az - az_c[:, None] + np.pi) % (2 * np.pi) - np.pi
+    lo, hi = rel.min(axis=1) - _MARGIN, rel.max(axis=1) + _MARGIN
+    around = hi - lo >= np.pi - 1e-3  # the sensor's axis may pass through the box
+    # highest elevation asin(z / |p|) of a box point: z <= z_top (a corner's), and |p| is at
+    # least the box's distance and at most its farthest corner's
+    z_top = v[..., 2].max(axis=1)
+    far = np.linalg.norm(v, axis=2).max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e_top = np.arcsin(np.clip(z_top / np.where(z_top > 0, dist, far), -1.0, 1.0))
+    e_top = np.where((z_top > 0) & (dist <= 1e-9), np.pi / 2, e_top)
+    # firing step a looks at azimuth pi - 2 pi a / steps
+    a0 = np.floor((np.pi - (az_c + hi)) * azimuth_steps / (2 * np.pi)).astype(np.int64)
+    a1 = np.ceil((np.pi - (az_c + lo)) * azimuth_steps / (2 * np.pi)).astype(np.int64)
+    n_sec = -(-azimuth_steps // SECTOR)
+    s0, s1 = np.floor_divide(a0, SECTOR), np.floor_divide(a1, SECTOR)
+    s0 = np.where(around, 0, s0)
+    s1 = np.where(around, n_sec - 1, np.minimum(s1, s0 + n_sec - 1))
+    count = s1 - s0 + 1
+    sec = (np.repeat(s0, count) + np.arange(count.sum())
+           - np.repeat(np.cumsum(count) - count, count)) % n_sec
+    near = np.full(n_sec, np.inf)
+    top = np.full(n_sec, -np.inf)
+    np.minimum.at(near, sec, np.repeat(dist, count))
+    np.maximum.at(top, sec, np.repeat(e_top, count))
+    ray_sec = azimuth_index // SECTOR
+    ok = (tmax >= np.take(near, ray_sec) - _MARGIN) & (elevation <= np.take(top, ray_sec)
+                                                        + _MARGIN)
+    return np.flatnonzero(ok)
+
+
+def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray, rays,
+                spec, tmax: np.ndarray):
     """Each ray's static hit before ``tmax``: ray indices hit, exact range, cos(incidence)
     and owner (structure index in ``static.members``) of each hit.
 
-    Rays are given in the sensor frame as x, y, z columns (float64, and float32 for
-    Embree); ``rot`` is the world-from-sensor rotation. Only Embree's input is float32:
-    the range is recomputed in float64 from the hit triangle's plane, with the float64
-    direction of that ray."""
+    ``rays``: the spec's per-ray arrays (``lidar_sim.raycast._ray_arrays``: sensor-frame
+    direction columns in float64 and float32, beam, firing step); ``rot`` is the
+    world-from-sensor rotation. Only the rays :func:`static_rays` keeps are cast. Only
+    Embree's input is float32: the range is recomputed in float64 from the hit
+    triangle's plane, with the float64 direction of that ray."""
     o_rel = origin_world - static.anchor
-    n = len(tmax)
+    cand = static_rays(static, o_rel, rot, _elevations(spec)[rays.ring], rays.azimuth,
+                       spec.azimuth_steps, tmax)
+    n = len(cand)
     d32 = np.empty((n, 3), np.float32)  # world axes, for Embree only
-    tmp = np.empty(n, np.float32)
+    sx32, sy32, sz32 = (np.take(col, cand) for col in rays.cols32)
     for k in range(3):
-        np.multiply(dirs_sensor32[0], np.float32(rot[k, 0]), out=d32[:, k])
-        d32[:, k] += np.multiply(dirs_sensor32[1], np.float32(rot[k, 1]), out=tmp)
-        d32[:, k] += np.multiply(dirs_sensor32[2], np.float32(rot[k, 2]), out=tmp)
+        np.multiply(sx32, np.float32(rot[k, 0]), out=d32[:, k])
+        d32[:, k] += sy32 * np.float32(rot[k, 1])
+        d32[:, k] += sz32 * np.float32(rot[k, 2])
     origins = np.empty((n, 3), np.float32)
     origins[:] = o_rel.astype(np.float32)
-    res = static.embree.run(origins, d32, dists=tmax, output=1)
-    hit = np.flatnonzero(res["geomID"] >= 0)
-    tri = np.take(res["primID"], hit)
-    sx, sy, sz = (np.take(c, hit) for c in dirs_sensor)
+    res = static.embree.run(origins, d32, dists=np.take(tmax, cand), output=1)
+    local = np.flatnonzero(res["geomID"] >= 0)
+    hit = np.take(cand, local)
+    tri = np.take(res["primID"], local)
+    sx, sy, sz = (np.take(c, hit) for c in rays.cols)
     cos = np.zeros(len(hit))
     num = np.take(static.plane_d, tri)
     for k in range(3):  # world direction k of the hit rays, float64; n . d and n . o
@@ -121,8 +194,13 @@ def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray,
         t = num / cos
     flat = np.abs(cos) <= 1e-9
     if flat.any():
-        t[flat] = np.take(res["tfar"], hit[flat])
+        t[flat] = np.take(res["tfar"], local[flat])
     return hit, t, cos, np.take(static.owner, tri)
+
+
+def _elevations(spec) -> np.ndarray:
+    """Beam elevations [rad] of a spec."""
+    return np.radians(np.asarray(spec.elevations_deg))
 
 
 def ground_flags(members: tuple[Actor, ...]) -> np.ndarray:
