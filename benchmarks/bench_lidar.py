@@ -86,7 +86,7 @@ CELL = 1.0  # [m] terrain lattice (envs' default)
 def urban_clutter(seed: int) -> list[Actor]:
     """Static street furniture along both edges of the benchmark road (y = 0 and 16 m):
     raised sidewalks (ground), street lights every 30 m, trees every 12 m (trunk and
-    porous crown), hedges every 6 m (40 %), between x = 4000 and 6000 m."""
+    porous crown), hedges every 6 m (70 %, 1-2.5 m high), between x = 4000 and 6000 m."""
     rng = np.random.default_rng(seed)
     out = list(barrier_segments([[4000, -3.0], [6000, -3.0]], height=0.15, thickness=3.0,
                                 category="Sidewalk"))
@@ -103,9 +103,9 @@ def urban_clutter(seed: int) -> list[Actor]:
             out.append(Actor(0, "Vegetation", [x, y, 0.15 + h - 0.3 + c / 2, d, d, c, 0.0],
                              "foliage"))
         for x in np.arange(4001.0, 6000.0, 6.0):
-            if rng.uniform() < 0.4:
-                y = y_in + sign * 3.6
-                out.append(Actor(0, "Vegetation", [x, y, 0.65, 3.0, 1.3, 1.3, 0.0], "foliage"))
+            if rng.uniform() < 0.7:  # envs.roadside's HEDGE_PROB, heights 1-2.5 m
+                y, h = y_in + sign * 3.6, rng.uniform(1.0, 2.5)
+                out.append(Actor(0, "Vegetation", [x, y, h / 2, 3.0, 1.3, h, 0.0], "foliage"))
     return out
 
 

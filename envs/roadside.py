@@ -29,11 +29,11 @@ SIDEWALK_WIDTH = 3.0  # [m]
 CURB_HEIGHT = 0.15  # [m] sidewalk top above the road
 SIDEWALK_STEP = 4.0  # [m] edge samples of the sidewalk polylines
 TREE_STEP = 12.0  # [m] tree slots along a sidewalk
-TREE_PROB = 0.6  # [] share of tree slots holding a tree
+TREE_PROB = 0.9  # [] share of tree slots holding a tree
 POLE_STEP = 30.0  # [m] street-light slots
 SIGN_STEP = 40.0  # [m] sign slots
 HEDGE_STEP = 6.0  # [m] hedge slots behind the sidewalk
-HEDGE_PROB = 0.4
+HEDGE_PROB = 0.7
 
 
 def lane_points(lane: Any, s: np.ndarray, r: np.ndarray | float) -> np.ndarray:
@@ -253,7 +253,7 @@ def place_clutter(lanes: list[Any], road: Any, centre_hw: np.ndarray, radius: fl
         ("Trunk", "box", SIDEWALK_WIDTH - 0.9, TREE_STEP, TREE_PROB, (0.25, 0.4),
          (0.25, 0.4), (1.8, 3.0), True),
         ("Vegetation", "foliage", SIDEWALK_WIDTH + 0.9, HEDGE_STEP, HEDGE_PROB, (2.0, 5.0),
-         (1.0, 1.6), (0.8, 1.8), False),
+         (1.0, 1.6), (1.0, 2.5), False),
     )
     for category, shape, offset, step, prob, l_rng, w_rng, h_rng, raised in kinds:
         slots = edge_slots(lanes, kerb + offset, step, centre_hw, radius, rng)

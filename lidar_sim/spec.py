@@ -278,7 +278,19 @@ _HDL64E_SHADOW = (
 _HDL64E_BIAS = tuple(
     float(b) for b in np.random.default_rng(65).normal(0.0, 0.02, 64).round(4)
 )
-HDL64E_RETURNS = ReturnModel(power_range=120.0, gain=_HDL64E_GAIN, shadow=_HDL64E_SHADOW,
+# Per-laser dropout (structured by ring): the lasers at or below -8.3 deg (32-63) meet the
+# ground within 12 m, where every ray returns in the model (received power is ample) and
+# on a street almost every ray finds a surface; there, the real lasers return fewer points
+# than their rays outside the ego-body shadow: 1 - (mean points per scan) / (2000 - shadowed
+# rays), over the 40 real scans of ../shared/data/kitti-raw-2011_09_26-sample (0 to 24 %,
+# the lowest lasers losing most). A laser's own misfires and weak receiver, as measured;
+# the upper lasers (which may see the sky) get none.
+_HDL64E_DROPOUT = (0.0,) * 32 + (
+    0.0, 0.007, 0.0, 0.027, 0.066, 0.007, 0.002, 0.021, 0.005, 0.017, 0.139, 0.045, 0.113,
+    0.079, 0.023, 0.073, 0.106, 0.024, 0.0, 0.032, 0.053, 0.0, 0.0, 0.0, 0.044, 0.089, 0.102,
+    0.134, 0.143, 0.151, 0.164, 0.243,
+)  # fmt: skip
+HDL64E_RETURNS = ReturnModel(power_range=130.0, gain=_HDL64E_GAIN, shadow=_HDL64E_SHADOW,
                              range_bias=_HDL64E_BIAS)
 # VLP-32C: non-uniform pattern, dense around the horizon, +15 .. -25 deg (datasheet).
 _VLP32C_ELEV = (
@@ -292,7 +304,7 @@ PRESETS: dict[str, LidarSpec] = {
     # model above, and the ground plane tilt measured on the real sample (0.95 deg).
     "hdl64e": LidarSpec(
         "hdl64e", _HDL64E_ELEV, 2000, 10.0, min_range=1.0, max_range=80.0,
-        mount_height=1.73, range_noise_sigma=0.02, dropout_prob=0.0,
+        mount_height=1.73, range_noise_sigma=0.02, dropout_prob=_HDL64E_DROPOUT,
         returns=HDL64E_RETURNS, mount_pitch_deg=0.9, mount_roll_deg=0.3,
     ),
     # The idealised HDL-64E (the default before issue 19): even beams, 120 m, every hit
