@@ -13,7 +13,7 @@ with ``--rolling`` the rolling-shutter variant (``cast_scan_rolling``).
 (so that a shared machine's load hits every variant alike), and prints the best-of-N CPU
 time of each: ``hdl64e-ideal``; ``hdl64e`` (real elevations, return model, intensity);
 plus urban clutter (sidewalks, street lights, trees with porous crowns, hedges along both
-road edges); plus a rough terrain (``Terrain(roughness_sd=0.03, undulation_sd=0.08)``,
+road edges); plus a rough terrain (``Terrain(roughness_sd=0.03, undulation_sd=0.12)``,
 envs' default).
 """
 
@@ -113,7 +113,7 @@ def time_parts(args) -> None:
     """Best-of-N CPU time of a frame (cast + flow) for each part of the KITTI-like sensor."""
     scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)
     clutter = urban_clutter(args.seed)
-    rough = Terrain(roughness_sd=0.03, undulation_sd=0.08, cell=CELL, seed=args.seed)
+    rough = Terrain(roughness_sd=0.03, undulation_sd=0.12, cell=CELL, seed=args.seed)
 
     def variant(extra, terrain):
         static = tuple(scenes[0].structures) + tuple(extra)  # one tuple: as envs, cached

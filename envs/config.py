@@ -65,7 +65,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "building_density": 0.6,  # [] fraction of 18 m frontage slots holding a building
     "roadside_clutter": True,  # raised sidewalks, poles, signs, trees, hedges (unlabelled)
     "terrain_roughness": 0.03,  # [m] sd of the ground's bumps (lidar_sim.Terrain); 0 = none
-    "terrain_undulation": 0.08,  # [m] sd of the ground's long swell (~10 m); 0 = none
+    "terrain_undulation": 0.12,  # [m] sd of the ground's long swell (~10 m); 0 = none
     "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
     "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
     "cyclists": 3,  # [] scripted cyclists riding on the road shoulder
