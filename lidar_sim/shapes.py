@@ -57,7 +57,10 @@ def _foliage(n: int = 18, side: float = 0.2, seed: int = 19) -> list[np.ndarray]
             c = np.zeros(3)
             c[axis] = sign * (0.5 - h)
             centres.append(c)
-    return [_box_points(*(v for k in range(3) for v in (c[k] - h, c[k] + h))) for c in centres]
+    # each piece a tetrahedron on alternate corners of its cube (4 triangles, not 12): seen
+    # along an axis it covers the cube's square, so the crown's porosity stays about the same
+    pieces = [_box_points(*(v for k in range(3) for v in (c[k] - h, c[k] + h))) for c in centres]
+    return [p[[0, 3, 5, 6]] for p in pieces]
 
 
 # Convex pieces (point sets) per shape, unit-box coordinates.
