@@ -92,20 +92,24 @@ def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, r_lo, r_hi, cell, gz, kx, ky,
         if t0 > t1:
             continue
         # the cell of the entry point, and the DDA steps along x and y
-        x, y = o[0] + t0 * dx, o[1] + t0 * dy
-        i, j = int(np.floor(x / cell)), int(np.floor(y / cell))
-        if dx > 0.0:
-            tx, step_x, dtx = ((i + 1) * cell - o[0]) / dx, 1, cell / dx
-        elif dx < 0.0:
-            tx, step_x, dtx = (i * cell - o[0]) / dx, -1, -cell / dx
+        inv_c = 1.0 / cell
+        i = int(np.floor((o[0] + t0 * dx) * inv_c))
+        j = int(np.floor((o[1] + t0 * dy) * inv_c))
+        if dx != 0.0:
+            inv_dx = 1.0 / dx
+            step_x = 1 if dx > 0.0 else -1
+            tx = ((i + (step_x > 0)) * cell - o[0]) * inv_dx
+            dtx = abs(cell * inv_dx)
         else:
-            tx, step_x, dtx = np.inf, 0, np.inf
-        if dy > 0.0:
-            ty, step_y, dty = ((j + 1) * cell - o[1]) / dy, 1, cell / dy
-        elif dy < 0.0:
-            ty, step_y, dty = (j * cell - o[1]) / dy, -1, -cell / dy
+            step_x, tx, dtx = 0, np.inf, np.inf
+        if dy != 0.0:
+            inv_dy = 1.0 / dy
+            step_y = 1 if dy > 0.0 else -1
+            ty = ((j + (step_y > 0)) * cell - o[1]) * inv_dy
+            dty = abs(cell * inv_dy)
         else:
-            ty, step_y, dty = np.inf, 0, np.inf
+            step_y, ty, dty = 0, np.inf, np.inf
+        du, dv = dx * inv_c, dy * inv_c  # cell coordinates u, v per unit range
         t_in = t0
         while t_in <= t1:
             t_ex = min(tx, ty, t1)
@@ -114,26 +118,33 @@ def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, r_lo, r_hi, cell, gz, kx, ky,
             if g_low <= cmax[ci, cj]:
                 i1, j1 = (ci + 1) & mask, (cj + 1) & mask
                 h00, h10, h01, h11 = tex[ci, cj], tex[i1, cj], tex[ci, j1], tex[i1, j1]
+                # u + v - 1 along the segment: the diagonal splits it into the part in the
+                # entry triangle ([t_in, t_m]) and the part in the other ([t_m, t_ex])
+                s_in = (o[0] * inv_c - i + t_in * du) + (o[1] * inv_c - j + t_in * dv) - 1.0
+                s_ex = s_in + (t_ex - t_in) * (du + dv)
+                lower = s_in < 0.0 or (s_in == 0.0 and s_ex <= 0.0)
+                t_m = t_ex
+                if (s_in < 0.0 < s_ex) or (s_ex < 0.0 < s_in):  # crosses the diagonal
+                    t_m = t_in + (t_ex - t_in) * s_in / (s_in - s_ex)
                 best, best_a, best_b = np.inf, 0.0, 0.0
-                for tri in range(2):
+                for k in range(2):
+                    lo_t, hi_t = (t_in, t_m) if k == 0 else (t_m, t_ex)
+                    if k == 1 and t_m >= t_ex:
+                        break
                     # plane r = base + a (x - xb) + b (y - yb) of the lower / upper triangle
-                    if tri == 0:
-                        base, a, b = h00, (h10 - h00) / cell, (h01 - h00) / cell
+                    if lower == (k == 0):
+                        base, a, b = h00, (h10 - h00) * inv_c, (h01 - h00) * inv_c
                         xb, yb = i * cell, j * cell
                     else:
-                        base, a, b = h11, (h11 - h01) / cell, (h11 - h10) / cell
+                        base, a, b = h11, (h11 - h01) * inv_c, (h11 - h10) * inv_c
                         xb, yb = (i + 1) * cell, (j + 1) * cell
                     den = g1 - a * dx - b * dy
                     if den == 0.0:
                         continue
                     th = (base + a * (o[0] - xb) + b * (o[1] - yb) - g0) / den
-                    if th < t_in - _EPS or th > t_ex + _EPS or th >= best or th < 0.0:
-                        continue
-                    u = (o[0] + th * dx) / cell - i
-                    v = (o[1] + th * dy) / cell - j
-                    inside = u + v <= 1.0 + 1e-9 if tri == 0 else u + v >= 1.0 - 1e-9
-                    if inside and -1e-9 <= u <= 1.0 + 1e-9 and -1e-9 <= v <= 1.0 + 1e-9:
+                    if lo_t - _EPS <= th <= hi_t + _EPS and th >= 0.0:
                         best, best_a, best_b = th, a, b
+                        break
                 if best < np.inf:
                     nx, ny = -(kx + best_a), -(ky + best_b)
                     t_out[n] = best

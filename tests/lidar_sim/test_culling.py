@@ -97,13 +97,17 @@ def _lattice_embree(terrain, pose, dirs, reach=90.0):
     return np.where(res["geomID"] >= 0, t, np.inf)
 
 
-@pytest.mark.parametrize("terrain", [Terrain(0.0, 0.0, 0.05, 1.0, 3, undulation_sd=0.15),
-                                     Terrain(0.01, -0.02, 0.03, 0.7, 8, undulation_sd=0.1)])
-def test_lattice_walk_matches_embree_on_the_lattice_triangles(terrain):
+@pytest.mark.parametrize("terrain, aligned", [
+    (Terrain(0.0, 0.0, 0.05, 1.0, 3, undulation_sd=0.15), False),
+    (Terrain(0.01, -0.02, 0.03, 0.7, 8, undulation_sd=0.1), False),
+    (Terrain(0.0, 0.0, 0.03, 1.0, 3, undulation_sd=0.08), True),  # rays along lattice lines
+])
+def test_lattice_walk_matches_embree_on_the_lattice_triangles(terrain, aligned):
     rng = np.random.default_rng(7)
-    x, y = 3012.5, -771.2
-    pose = _tilted_pose(rng, 1.73)
+    x, y = (5007.5, 6.0) if aligned else (3012.5, -771.2)
+    pose = np.eye(4) if aligned else _tilted_pose(rng, 1.73)
     pose[:2, 3] = [x, y]
+    pose[2, 3] = 1.73 if aligned else pose[2, 3]
     pose[2, 3] += terrain.height(np.array([[x, y]]))[0]
     scan = cast_scan(Scene([], 0.0, terrain=terrain), SPEC.noiseless(), pose, 0)
     dirs = SPEC.ray_directions() @ pose[:3, :3].T
