@@ -14,7 +14,8 @@ with ``--rolling`` the rolling-shutter variant (``cast_scan_rolling``).
 time of each: ``hdl64e-ideal``; ``hdl64e`` (real elevations, return model, intensity);
 plus urban clutter (sidewalks, street lights, trees with porous crowns, hedges along both
 road edges); plus a rough terrain (``Terrain(roughness_sd=0.03, undulation_sd=0.12)``,
-envs' default).
+envs' default). ``--parts --against CHECKOUT`` runs the same on another checkout
+(an older commit's worktree) and this one alternately, ``--rounds`` times.
 """
 
 from __future__ import annotations
@@ -144,6 +145,37 @@ def time_parts(args) -> None:
         base = best
 
 
+def time_against(args) -> None:
+    """``--parts`` of this checkout and of ``--against`` (another checkout's root, e.g. a
+    ``git worktree`` of an older commit), run alternately ``--rounds`` times as
+    subprocesses on the same core, so that a shared machine's load hits both alike; prints
+    the best round of each variant and its ratio to the other checkout's
+    ``hdl64e-ideal``."""
+    import re
+    import subprocess
+
+    here = Path(__file__).resolve()
+    scripts = {"this": here, "against": Path(args.against).resolve() / "benchmarks" / here.name}
+    best: dict[str, dict[str, float]] = {k: {} for k in scripts}
+    for _ in range(args.rounds):
+        for who, script in scripts.items():
+            out = subprocess.run([sys.executable, str(script), "--parts", "--frames",
+                                  str(args.frames), "--seed", str(args.seed)],
+                                 capture_output=True, text=True, check=True,
+                                 cwd=script.parents[1]).stdout
+            for line in out.splitlines():
+                m = re.match(r"(.+?)\s+best\s+([\d.]+) ms", line)
+                if m:
+                    name = m.group(1).strip()
+                    best[who][name] = min(best[who].get(name, np.inf), float(m.group(2)))
+    ref = best["against"].get("hdl64e-ideal", np.nan)
+    print(f"best of {args.rounds} rounds x {args.frames} frames, CPU ms per frame "
+          f"(ratio to --against's hdl64e-ideal {ref:.2f} ms)")
+    for name in best["this"]:
+        a, b = best["against"].get(name, np.nan), best["this"][name]
+        print(f"{name:24s} against {a:6.2f}  this {b:6.2f}  ({b / ref:.2f})")
+
+
 def trimesh_time(scene: Scene, spec, pose: np.ndarray, exclude: int) -> float:
     """Seconds for trimesh's Embree ``intersects_first`` on the same geometry (no ground)."""
     import trimesh
@@ -172,7 +204,13 @@ def main() -> None:
     ap.add_argument("--rolling", action="store_true", help="also time rolling-shutter scans")
     ap.add_argument("--parts", action="store_true",
                     help="time the parts of the KITTI-like sensor (see the module doc)")
+    ap.add_argument("--against", metavar="CHECKOUT",
+                    help="with --parts: also time another checkout's benchmark, alternately")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds of --against (5)")
     args = ap.parse_args()
+    if args.parts and args.against:
+        time_against(args)
+        return
     if args.parts:
         time_parts(args)
         return
