@@ -12,7 +12,6 @@ nothing. :func:`track_root` is ``flowmot track`` without the argument parsing: i
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 import subprocess
 import tempfile
@@ -293,7 +292,7 @@ def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category
         allow_missing_lidar: a scan with 0 points, or the same bytes as the previous kept
             frame's, gives ``points=None``; ``False`` makes it an InputError instead.
     """
-    last_digest = None  # SHA-1 of the previous kept frame's scan
+    last_points = None  # the previous kept frame's scan
     for index in frame_ids:
         frame = reader[index]
         dets = frame.detections.of_type(category)
@@ -304,13 +303,13 @@ def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category
             path = reader.velodyne_path(index)
             if path.is_file():
                 points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
-                digest = hashlib.sha1(points.tobytes()).digest()
-                if len(points) == 0 or digest == last_digest:  # 0-byte, or a repeated scan
+                repeated = last_points is not None and np.array_equal(points, last_points)
+                last_points = points
+                if len(points) == 0 or repeated:  # 0-byte, or a repeated scan
                     _unusable_scan(path, "is empty (0 points)" if len(points) == 0 else
                                    "holds the same scan as the previous kept frame",
                                    allow_missing_lidar)
                     points = None
-                last_digest = digest
         gt_boxes = gt_ids = None
         if with_labels:
             gt_boxes, gt_ids = _label_boxes(frame, reader.calib)

@@ -8,6 +8,7 @@ writes exactly the files the commands would and never goes through ``flowmot.cli
 
 from __future__ import annotations
 
+import functools
 import json
 import shlex
 import shutil
@@ -126,7 +127,7 @@ def results_are_stale(results: Path, tracker: str, flow: str) -> bool:
     checkpoint's content hash), so a study re-run after the shipped checkpoint
     changed recomputes FlowMOT's cells instead of reusing old ones.
     """
-    from flowmot.flow.estimators import ESTIMATORS, make_estimator
+    from flowmot.flow.estimators import ESTIMATORS
     from flowmot.track import TRACKERS
 
     run = results / "run.json"
@@ -136,4 +137,13 @@ def results_are_stale(results: Path, tracker: str, flow: str) -> bool:
     recorded = json.loads(run.read_text()).get("config", {}).get("flow_cache_key")
     if recorded is None:
         return False
-    return make_estimator(flow).cache_key != recorded
+    return current_cache_key(flow) != recorded
+
+
+@functools.cache
+def current_cache_key(flow: str) -> str:
+    """The cache key a freshly made estimator ``flow`` has (built once per process: a
+    learned estimator loads its whole checkpoint to hash it)."""
+    from flowmot.flow.estimators import make_estimator
+
+    return make_estimator(flow).cache_key
