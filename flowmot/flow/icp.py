@@ -228,8 +228,15 @@ def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
 
 def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     """(index of one representative point per occupied voxel, voxel id of every point)."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     keys = np.floor(points / voxel).astype(np.int64)
-    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    keys -= keys.min(0)
+    span = keys.max(0) + 1
+    # One int64 per voxel, ordered as the rows (x, y, z): 1-D unique is ~4x faster than
+    # unique over rows and gives the same voxels in the same order.
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+    _, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
     return first, inverse.reshape(-1)
 
 
@@ -369,10 +376,8 @@ class IcpFlowEstimator(Estimator):
         centre = sub.mean(0)
         reach = s.search_radius + np.ptp(sub[:, :2], 0).max()
         near_fresh = fresh.query_ball_point(centre, r=reach) if fresh is not None else []
-        near = tree2.query_ball_point(centre, r=reach)
-        if len(near_fresh) < 3 or len(near) < 3:
+        if len(near_fresh) < 3:
             return None
-        cand = p2[near]
         fresh_pts = fresh.data[near_fresh]
         pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
             rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
@@ -384,7 +389,6 @@ class IcpFlowEstimator(Estimator):
         nb = int(np.ceil(2 * s.search_radius / s.hist_bin))
         hist, ex, ey = np.histogram2d(d[:, 0], d[:, 1], bins=nb,
                                       range=[[-s.search_radius, s.search_radius]] * 2)
-        local = cKDTree(cand)
         best = None
         for flat in np.argsort(hist, axis=None)[::-1][: s.peaks]:
             ix, iy = np.unravel_index(int(flat), hist.shape)
@@ -395,12 +399,12 @@ class IcpFlowEstimator(Estimator):
             for k in range(s.icp_iterations):
                 moved = sub @ rot.T + trans
                 radius = max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
-                dist, j = local.query(moved, k=1, distance_upper_bound=radius)
+                dist, j = tree2.query(moved, k=1, distance_upper_bound=radius)
                 good = np.isfinite(dist)
                 if good.sum() < 3:
                     break
-                rot, trans = _rigid_fit(sub[good], cand[j[good]])
-            score = clipped_distance(sub @ rot.T + trans, local, s.truncate)
+                rot, trans = _rigid_fit(sub[good], p2[j[good]])
+            score = clipped_distance(sub @ rot.T + trans, tree2, s.truncate)
             if best is None or score < best[2]:
                 best = (rot, trans, score)
         return best
