@@ -174,7 +174,8 @@ def train(
         out: checkpoint path written after each epoch (atomically).
         cfg: hyper-parameters; ignored in favour of the stored ones when resuming.
         device: "cpu" or "cuda" (falls back to CPU with a message when CUDA is absent).
-        init: checkpoint whose weights (and model config) start a fine-tuning run.
+        init: checkpoint whose weights (and model config) start a fine-tuning run; an
+            ego-compensated one needs ``cfg.ego_compensation`` (its output is a residual).
         resume: checkpoint of an interrupted run to continue exactly.
         progress: show a progress bar per epoch (rank 0 only).
         requested: with ``resume``, the settings the user asked for explicitly
@@ -216,7 +217,12 @@ def train(
             raise InputError(f"the checkpoint already holds all {cfg.epochs} epochs of its "
                              "run; nothing to resume", resume)
     elif init is not None:
-        model = model_from_checkpoint(load_checkpoint(init), init)
+        init_state = load_checkpoint(init)
+        if init_state.get("train_config", {}).get("ego_compensation") and \
+                not cfg.ego_compensation:
+            raise InputError("this checkpoint predicts the residual flow after ego "
+                             "compensation; fine-tune it with --ego-compensation", init)
+        model = model_from_checkpoint(init_state, init)
     else:
         torch.manual_seed(cfg.seed)
         model = FlowNet3D(model_config(cfg.model, cfg.radius_scale))

@@ -74,6 +74,19 @@ def test_init_fine_tunes_from_checkpoint(tiny_root, tmp_path):
     assert torch.allclose(a[w], b[w], atol=1e-5)  # tiny lr: starts from the init weights
 
 
+def test_an_ego_compensated_init_needs_ego_compensation(tiny_root, tmp_path):
+    base = tmp_path / "ec.pt"
+    train(tiny_root, base, TrainConfig(epochs=1, ego_compensation=True, **TINY),
+          log=lambda *_: None)
+    with pytest.raises(InputError, match="--ego-compensation"):
+        train(tiny_root, tmp_path / "plain.pt", TrainConfig(epochs=1, **TINY), init=base,
+              log=lambda *_: None)
+    assert not (tmp_path / "plain.pt").exists()
+    train(tiny_root, tmp_path / "ok.pt", TrainConfig(epochs=1, ego_compensation=True, **TINY),
+          init=base, log=lambda *_: None)
+    assert load_checkpoint(tmp_path / "ok.pt")["train_config"]["ego_compensation"]
+
+
 def test_several_roots_pool_their_training_pairs(tiny_root, tmp_path):
     one, two = tmp_path / "one.pt", tmp_path / "two.pt"
     cfg = dict(TINY, val_pairs=0)
