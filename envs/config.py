@@ -66,6 +66,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "roadside_clutter": True,  # raised sidewalks, poles, signs, trees, hedges (unlabelled)
     "terrain_roughness": 0.03,  # [m] sd of the ground's bumps (lidar_sim.Terrain); 0 = none
     "terrain_undulation": 0.12,  # [m] sd of the ground's long swell (~10 m); 0 = none
+    "terrain_camber": 0.0,  # [m/m] fall each side of a straight two-way road's crown; 0 = none
     "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
     "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
     "cyclists": 3,  # [] scripted cyclists riding on the road shoulder
@@ -176,6 +177,9 @@ def validate_config(config: dict[str, Any]) -> None:
     for key in ("terrain_roughness", "terrain_undulation"):
         if not 0.0 <= float(config[key]) <= 0.3:
             raise InputError(f"{key} must be in [0, 0.3] m, got {config[key]!r}")
+    if not 0.0 <= float(config["terrain_camber"]) <= 0.05:
+        raise InputError(f"terrain_camber must be in [0, 0.05] m/m, got "
+                         f"{config['terrain_camber']!r}")
     if not 0.0 <= float(config["parked_density"]) <= 1.0:
         raise InputError(f"parked_density must be in [0, 1], got {config['parked_density']!r}")
     for key in ("pedestrians", "crossing_pedestrians", "cyclists"):

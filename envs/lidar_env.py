@@ -47,7 +47,7 @@ from gymnasium import spaces
 import lidar_sim
 from envs import observation as obs_modes
 from envs.config import DEFAULT_CONFIG, merge_config, simulation_frequency, validate_config
-from envs.roadside import CURB_HEIGHT, SIDEWALK_WIDTH
+from envs.roadside import CURB_HEIGHT, SIDEWALK_WIDTH, road_crown
 from envs.traffic import (
     hw_to_world_xy,
     hw_to_world_yaw,
@@ -208,9 +208,12 @@ class LidarTrafficEnv(gym.Env):
         self.world.adopt_vehicles(road.vehicles, ego, on_new=self._on_new_vehicle)
         self.world.decorate(road, ego)
         rough, swell = float(cfg["terrain_roughness"]), float(cfg["terrain_undulation"])
+        crown = road_crown(road.network.lanes_list()) if cfg["terrain_camber"] > 0 else None
+        camber = {} if crown is None else {"camber": float(cfg["terrain_camber"]),
+                                           "crown_y": crown[0], "camber_width": crown[1]}
         self._terrain = (lidar_sim.Terrain(roughness_sd=rough, undulation_sd=swell,
-                                           seed=int(self.np_random.integers(2**31)))
-                         if rough > 0 or swell > 0 else None)  # world-anchored, seeded
+                                           seed=int(self.np_random.integers(2**31)), **camber)
+                         if rough > 0 or swell > 0 or camber else None)  # world-anchored
         self._static_actors = tuple(
             lidar_sim.Actor(p.track_id, p.category, self._lift(p.box_world)[0],
                             self._shape(p.shape))

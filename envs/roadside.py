@@ -36,6 +36,20 @@ HEDGE_STEP = 6.0  # [m] hedge slots behind the sidewalk
 HEDGE_PROB = 0.7
 
 
+def road_crown(lanes: list[Any]) -> tuple[float, float] | None:
+    """World y of the crown line and the half width [m] of a straight two-way road along x
+    (every lane straight and parallel to highway-env's x axis, lanes in both directions),
+    for a cambered terrain; None for any other road (one-way, curved, junctions)."""
+    if not lanes or not all(type(lane) is StraightLane and abs(lane.direction[1]) < 1e-9
+                            for lane in lanes):
+        return None
+    if len({float(np.sign(lane.direction[0])) for lane in lanes}) < 2:
+        return None
+    lo = min(float(lane.start[1]) - lane.width / 2 for lane in lanes)
+    hi = max(float(lane.start[1]) + lane.width / 2 for lane in lanes)
+    return -(lo + hi) / 2, (hi - lo) / 2  # world y flips (envs.traffic.hw_to_world_xy)
+
+
 def lane_points(lane: Any, s: np.ndarray, r: np.ndarray | float) -> np.ndarray:
     """Plane positions ``(N, 2)`` of lane coordinates (s, r), vectorised where possible."""
     s = np.asarray(s, dtype=np.float64)

@@ -32,7 +32,10 @@ CLIP = 3.0  # texture values are clipped to +/- CLIP sd
 @dataclass(frozen=True)
 class Terrain:
     """Slope [m/m] along world x and y, roughness and undulation sd [m], lattice spacing
-    [m], seed."""
+    [m], seed; and a road camber: the ground falls by ``camber`` [m/m] on both sides of
+    the crown line ``y = crown_y`` (world), out to ``camber_width`` [m] from it (level
+    beyond), sampled at the lattice vertices like the rest (periodic over TEXTURE cells
+    across, as the textures)."""
 
     slope_x: float = 0.0
     slope_y: float = 0.0
@@ -40,14 +43,19 @@ class Terrain:
     cell: float = 1.0
     seed: int = 0
     undulation_sd: float = 0.0
+    camber: float = 0.0
+    crown_y: float = 0.0
+    camber_width: float = 0.0
 
     @property
     def rough(self) -> bool:
         """True when the ground is a heightfield (not just a sloped plane)."""
-        return self.roughness_sd > 0 or self.undulation_sd > 0
+        return self.roughness_sd > 0 or self.undulation_sd > 0 or (
+            self.camber > 0 and self.camber_width > 0)
 
     def __post_init__(self) -> None:
-        vals = (self.slope_x, self.slope_y, self.roughness_sd, self.cell, self.undulation_sd)
+        vals = (self.slope_x, self.slope_y, self.roughness_sd, self.cell, self.undulation_sd,
+                self.camber, self.crown_y, self.camber_width)
         if not all(np.isfinite(v) for v in vals):
             raise LidarSimError("terrain: values must be finite")
         if abs(self.slope_x) > 0.2 or abs(self.slope_y) > 0.2:
@@ -56,6 +64,9 @@ class Terrain:
                 and 0.1 <= self.cell <= 10.0):
             raise LidarSimError("terrain: need 0 <= roughness_sd, undulation_sd <= 0.3 m, "
                                 "0.1 <= cell <= 10 m")
+        if not (0.0 <= self.camber <= 0.05 and 0.0 <= self.camber_width <= 50.0):
+            raise LidarSimError("terrain: need 0 <= camber <= 0.05 m/m, "
+                                "0 <= camber_width <= 50 m")
 
     def plane(self, ground_z: float = 0.0) -> tuple[np.ndarray, float]:
         """The mean ground as ``n . p = offset``: unit normal (3,) (world, up), offset."""
@@ -89,12 +100,31 @@ class Terrain:
         out[:, 2] += self.height(out[:, :2])
         return out
 
+    def lattice(self) -> np.ndarray:
+        """The heightfield's vertex values ``r`` on the periodic TEXTURE x TEXTURE lattice:
+        vertex ``(i, j)`` at world ``(i cell, j cell)`` (indices modulo TEXTURE); read-only,
+        cached."""
+        return _lattice(self)
+
     def _corners(self, i: np.ndarray, j: np.ndarray):
-        tex = (_texture(int(self.seed), 1.0) * self.roughness_sd
-               + _texture(int(self.seed) + 1, 8.0) * self.undulation_sd)
+        tex = self.lattice()
         i0, j0 = i & (TEXTURE - 1), j & (TEXTURE - 1)
         i1, j1 = (i0 + 1) & (TEXTURE - 1), (j0 + 1) & (TEXTURE - 1)
         return tex[i0, j0], tex[i1, j0], tex[i0, j1], tex[i1, j1]
+
+
+@lru_cache(maxsize=8)
+def _lattice(terrain: Terrain) -> np.ndarray:
+    tex = (_texture(int(terrain.seed), 1.0) * terrain.roughness_sd
+           + _texture(int(terrain.seed) + 1, 8.0) * terrain.undulation_sd)
+    if terrain.camber > 0 and terrain.camber_width > 0:
+        # the camber of column j: its y relative to the crown, wrapped to one period
+        period = TEXTURE * terrain.cell
+        y = np.arange(TEXTURE) * terrain.cell - terrain.crown_y
+        y = (y + period / 2) % period - period / 2
+        tex = tex - terrain.camber * np.minimum(np.abs(y), terrain.camber_width)[None, :]
+    tex.setflags(write=False)
+    return tex
 
 
 @lru_cache(maxsize=8)

@@ -22,7 +22,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from lidar_sim.terrain import TEXTURE, Terrain, _texture
+from lidar_sim.terrain import TEXTURE, Terrain
 
 _EPS = 1e-9  # [m] tolerance at cell borders (a hit on a border belongs to both cells)
 
@@ -31,8 +31,7 @@ _EPS = 1e-9  # [m] tolerance at cell borders (a hit on a border belongs to both 
 def lattice_tables(terrain: Terrain) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Vertex values ``r`` of the periodic lattice (TEXTURE x TEXTURE), the highest corner of
     each cell, and the lowest and highest value overall (read-only, cached)."""
-    tex = (_texture(int(terrain.seed), 1.0) * terrain.roughness_sd
-           + _texture(int(terrain.seed) + 1, 8.0) * terrain.undulation_sd)
+    tex = terrain.lattice()
     up = np.roll(tex, -1, axis=0)
     cmax = np.maximum(np.maximum(tex, up), np.maximum(np.roll(tex, -1, axis=1),
                                                       np.roll(up, -1, axis=1)))
@@ -80,12 +79,13 @@ def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, r_lo, r_hi, cell, gz, kx, ky,
         # [r_lo, r_hi]
         g0 = o[2] - gz - kx * o[0] - ky * o[1]
         g1 = dz - kx * dx - ky * dy
-        if g1 < 0.0:
-            t0 = max((g0 - r_hi) / -g1, 0.0)
-            t1 = (g0 - r_lo) / -g1
-        elif g0 <= r_hi:  # level or rising ray that starts inside the slab
+        if g1 < 0.0:  # (the slab and the cell bounds are widened by _EPS: a flat lattice
+            # at its lowest value is met exactly at the slab's bottom)
+            t0 = max((g0 - r_hi - _EPS) / -g1, 0.0)
+            t1 = (g0 - r_lo + _EPS) / -g1
+        elif g0 <= r_hi + _EPS:  # level or rising ray that starts inside the slab
             t0 = 0.0
-            t1 = (r_hi - g0) / g1 if g1 > 0.0 else t_max
+            t1 = (r_hi + _EPS - g0) / g1 if g1 > 0.0 else t_max
         else:
             continue
         t1 = min(t1, t_max)
@@ -115,7 +115,7 @@ def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, r_lo, r_hi, cell, gz, kx, ky,
             t_ex = min(tx, ty, t1)
             ci, cj = i & mask, j & mask
             g_low = g0 + g1 * (t_ex if g1 < 0.0 else t_in)  # the ray's lowest point here
-            if g_low <= cmax[ci, cj]:
+            if g_low <= cmax[ci, cj] + _EPS:
                 i1, j1 = (ci + 1) & mask, (cj + 1) & mask
                 h00, h10, h01, h11 = tex[ci, cj], tex[i1, cj], tex[ci, j1], tex[i1, j1]
                 # u + v - 1 along the segment: the diagonal splits it into the part in the

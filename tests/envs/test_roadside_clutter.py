@@ -2,10 +2,12 @@
 background; raised sidewalks are ground."""
 
 import numpy as np
+import pytest
 import shapely
 
 from envs import make_lidar_env, roadside
 from envs.traffic import hw_to_world_xy
+from flowmot.errors import InputError
 
 
 def _env(name, **config):
@@ -52,7 +54,7 @@ def test_no_clutter_on_highways_or_when_off():
 
 
 def test_actors_and_labels_stand_on_the_terrain():
-    """With the default swell (sd 8 cm), every labelled actor's points stay within its
+    """With the default swell (sd 12 cm), every labelled actor's points stay within its
     label box in height: actors, labels and sensor are all lifted onto the terrain."""
     env, info = _env("two-way")
     assert env._terrain is not None and env._terrain.undulation_sd > 0
@@ -70,3 +72,20 @@ def test_actors_and_labels_stand_on_the_terrain():
     near = np.hypot(*lidar["points"][lidar["ground"], :2].T) < 6
     assert abs(np.median(ground_z[near]) + 1.73) < 0.1  # the sensor rides 1.73 m up
     env.close()
+
+
+def test_camber_follows_the_two_way_road_only():
+    env, info = _env("two-way", terrain_camber=0.02)
+    t = env._terrain
+    lanes = env.traffic.road.network.lanes_list()
+    edges = [float(lane.start[1]) + sign * lane.width / 2 for lane in lanes for sign in (-1, 1)]
+    assert t.camber == 0.02 and t.crown_y == -(min(edges) + max(edges)) / 2  # world y flips
+    assert t.camber_width == (max(edges) - min(edges)) / 2
+    lidar = info["lidar"]
+    assert lidar["ground"].sum() > 1000
+    env.close()
+    env, _ = _env("highway", terrain_camber=0.02)  # one-way: no crown
+    assert env._terrain.camber == 0.0
+    env.close()
+    with pytest.raises(InputError, match="terrain_camber"):
+        make_lidar_env("two-way", {"terrain_camber": 0.5})

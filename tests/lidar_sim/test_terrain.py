@@ -29,7 +29,8 @@ def _world(scan, pose):
 
 @pytest.mark.parametrize("terrain", [Terrain(0.02, -0.01), Terrain(0.01, 0.0, 0.04, 1.0, 5),
                                      Terrain(0.0, 0.0, 0.1, 0.5, 2),
-                                     Terrain(0.0, 0.01, 0.02, 2.0, 4, undulation_sd=0.15)])
+                                     Terrain(0.0, 0.01, 0.02, 2.0, 4, undulation_sd=0.15),
+                                     Terrain(camber=0.03, crown_y=Y0 + 1.3, camber_width=5.0)])
 def test_ground_points_lie_on_the_terrain(terrain):
     pose = _pose(terrain)
     scan = cast_scan(Scene([], 0.0, terrain=terrain), SPEC, pose, rng=0)
@@ -84,9 +85,24 @@ def test_same_seed_same_terrain_and_bad_values():
     assert 0.015 < a.roughness(xy).std() < 0.045
     assert not np.array_equal(a.roughness(xy), Terrain(roughness_sd=0.03, seed=5).roughness(xy))
     for kwargs in ({"slope_x": 0.5}, {"roughness_sd": -0.1}, {"roughness_sd": np.nan},
-                   {"cell": 0.0}):
+                   {"cell": 0.0}, {"camber": 0.2}, {"camber_width": -1.0}):
         with pytest.raises(LidarSimError):
             Terrain(**kwargs)
     with pytest.raises(LidarSimError, match="terrain"):
         scene = Scene([], 0.0, terrain=a)
         cast_scan_rolling(scene, scene, SPEC, np.eye(4), np.eye(4), rng=0)
+
+
+def test_camber_falls_away_from_the_crown():
+    """Heights (analytic: -camber * min(|y - crown|, width), at lattice vertices) and a
+    scan's ground points on a cambered road."""
+    terrain = Terrain(camber=0.02, crown_y=-2.0, camber_width=4.0)
+    y = np.array([-2.0, -1.0, 0.0, 2.0, 5.0, -9.0, -2.0 + 256.0])
+    h = terrain.height(np.column_stack([np.full(len(y), 4321.0), y]))
+    np.testing.assert_allclose(h, [0.0, -0.02, -0.04, -0.08, -0.08, -0.08, 0.0], atol=1e-12)
+    pose = sensor_pose(4321.4, -3.5, 0.1, 1.73 + terrain.height(np.array([[4321.4, -3.5]]))[0])
+    scan = cast_scan(Scene([], 0.0, terrain=terrain), SPEC, pose, rng=0)
+    w = _world(scan, pose)
+    assert np.abs(w[:, 2] - terrain.height(w[:, :2])).max() < 1e-4
+    far = np.abs(w[:, 1] + 2.0) > 4.5
+    assert far.any() and np.allclose(w[far, 2], -0.08, atol=1e-4)
