@@ -25,10 +25,14 @@ from tqdm import tqdm
 
 import envs  # noqa: F401
 import flowmot.rl  # noqa: F401  (registers the DriveTracks ids)
+from envs.config import DEFAULT_CONFIG
 from flowmot.flow.estimators import ESTIMATORS
 
 NAMES = {"highway": "Highway", "merge": "Merge", "roundabout": "Roundabout",
          "intersection": "Intersection", "two-way": "TwoWay"}
+
+
+TERRAIN = {key: DEFAULT_CONFIG[key] for key in ("terrain_roughness", "terrain_undulation")}
 
 
 def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:
@@ -40,7 +44,10 @@ def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:
            ("truth", drive, {}, {}),
            ("tracks flowmot truth flow", tracks, {}, {}),
            ("tracks flowmot box oracle", tracks, {}, {"flow": "oracle"}),
-           ("tracks ab3dmot", tracks, {}, {"tracker": "ab3dmot"})]
+           ("tracks ab3dmot", tracks, {}, {"tracker": "ab3dmot"}),
+           # the data envs' rough terrain, which the DriveTracks ids leave out (flowmot.rl)
+           ("tracks flowmot, rough terrain", tracks, TERRAIN, {}),
+           ("tracks flowmot oracle, rough", tracks, TERRAIN, {"flow": "oracle"})]
     if "icp" in ESTIMATORS:
         out.append(("tracks flowmot icp", tracks, {}, {"flow": "icp"}))
     return out

@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -32,12 +33,21 @@ from envs.observation import object_rows
 from flowmot.detector import DEFAULT_DETECTOR, make_detector
 from flowmot.errors import InputError
 from flowmot.flow.estimators import ESTIMATORS, make_estimator
-from flowmot.track import BoxOracleFlow, FrameDetections, ego_motion, make_tracker
+from flowmot.pipeline import Frame
+from flowmot.track import FrameDetections, make_tracker
+from flowmot.track.motion import box_point_pairs
 
 TRACKERS = ("flowmot", "ab3dmot")
 # The default: the env's exact scene flow of the tracker's points (the registry's ``truth``);
 # measured cheaper than the box oracle (``oracle``) here (docs/rl.md, "Speed").
 DEFAULT_FLOW = "truth"
+# Config of the ``...DriveTracks-v0`` ids over the Drive defaults: a level ground. The
+# tracks observation removes the ground by the scan's per-point ground labels, so the
+# terrain's bumps and swell (envs.config) change nothing the tracker sees but cost the
+# largest share of the cast (its triangulated lattice is ray-cast every step; docs/rl.md,
+# "Speed"). The KITTI-like sensor itself stays; pass ``config={"terrain_roughness": 0.03,
+# "terrain_undulation": 0.08}`` for the data envs' terrain.
+TRACKS_OVERRIDES: dict[str, Any] = {"terrain_roughness": 0.0, "terrain_undulation": 0.0}
 TRACKS_IDS: dict[str, str] = {
     env_id.replace("Drive-v0", "DriveTracks-v0"): scenario
     for scenario, env_id in DRIVE_SCENARIO_IDS.items()
@@ -82,9 +92,13 @@ class TracksObservation(gym.Wrapper):
         self.tracker_name, self.flow_name, self.detector_name = tracker, flow, detector
         self.detector = make_detector(detector)  # checks the name; reseeded at reset
         entry = ESTIMATORS.entry(flow)
-        self._box_oracle = bool(entry.needs_labels)
         self._flow_from_env = bool(entry.needs_truth)
-        estimator = None if self._box_oracle or self._flow_from_env else make_estimator(flow)
+        # a per-pair estimator (the box oracle) is built for each frame pair from the two
+        # frames' labels and poses; any other estimator (not the env's own flow) runs
+        # inside FlowMOT on the points themselves
+        self._pair_maker = make_estimator(flow) if entry.per_pair else None
+        estimator = (None if self._pair_maker is not None or self._flow_from_env
+                     else make_estimator(flow))
         self.tracker = make_tracker(tracker, estimator)
         cfg = base.config
         self.count = int(cfg["objects_count"])
@@ -93,7 +107,8 @@ class TracksObservation(gym.Wrapper):
         self.roi_margin = float(roi_margin)
         self.dt = float(base.dt)
         self._seeds = np.random.default_rng()
-        self._prev: dict[str, Any] | None = None
+        self._prev: Frame | None = None
+        self._prev_keep: np.ndarray | None = None
         self._centres: dict[int, tuple[int, np.ndarray]] = {}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -127,69 +142,64 @@ class TracksObservation(gym.Wrapper):
         keep = ~scan["ground"]
         keep[keep] = near_boxes(scan["points"][keep], rois, self.roi_margin)
         points = scan["points"][keep, :3].astype(np.float64)
+        frame = Frame(int(info["frame"]), detections, points, labels["boxes"],
+                      labels["track_ids"], info["ego_pose"])
         flow = None
         if self.tracker_name == "flowmot" and self._prev is not None:
-            if self._box_oracle:
-                prev = self._prev
-                seen = prev["num_points"] > 0  # a box without points owns none of them
-                oracle = BoxOracleFlow(prev["boxes"][seen], prev["track_ids"][seen],
-                                       labels["boxes"], labels["track_ids"],
-                                       ego_motion(prev["pose"], info["ego_pose"]))
-                flow = oracle.estimate(prev["points"], points)
+            if self._pair_maker is not None:
+                flow = self._pair_maker.for_pair(self._prev, frame).estimate(
+                    self._prev.points, points)
             elif self._flow_from_env:
-                flow = base.scene_flow(mask=self._prev["keep"])[0]
+                flow = base.scene_flow(mask=self._prev_keep)[0]
         tracklets = self.tracker.update(detections, points=points, flow=flow)
-        self._prev = {"boxes": labels["boxes"], "track_ids": labels["track_ids"],
-                      "num_points": labels["num_points"], "pose": info["ego_pose"],
-                      "points": points, "keep": keep}
+        seen = labels["num_points"] > 0  # as the previous frame, a box without points owns none
+        self._prev = dataclasses.replace(frame, gt_boxes=frame.gt_boxes[seen],
+                                         gt_ids=frame.gt_ids[seen])
+        self._prev_keep = keep
         self._last_boxes = tracklets.boxes_lidar
-        frame = int(info["frame"])
+        index = frame.index
         velocities = np.zeros((len(tracklets), 2))
         centres: dict[int, tuple[int, np.ndarray]] = {}
         for k, (tid, box) in enumerate(zip(tracklets.track_ids, tracklets.boxes_lidar,
                                            strict=True)):
             last = self._centres.get(int(tid))
-            if last is not None and frame > last[0]:
-                velocities[k] = (box[:2] - last[1]) / ((frame - last[0]) * self.dt)
-            centres[int(tid)] = (frame, box[:2].copy())
+            if last is not None and index > last[0]:
+                velocities[k] = (box[:2] - last[1]) / ((index - last[0]) * self.dt)
+            centres[int(tid)] = (index, box[:2].copy())
         self._centres = centres
         return object_rows(tracklets.boxes_lidar, velocities, float(info["speed"]), self.count,
                            self.max_range, self.normalize)
 
 
-def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float,
-               cell: float = 1.0) -> np.ndarray:
-    """Mask of the points whose x, y lie within ``margin`` of a box's circumscribed circle,
-    by rasterising the circles on a ``cell``-metre grid (conservative by up to one cell)."""
+def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float) -> np.ndarray:
+    """Mask of the points whose x, y lie within ``margin`` of a box's circumscribed circle.
+
+    Each circle's bounding square goes through the grid-bucketed pair search of
+    :func:`flowmot.track.motion.box_point_pairs` (only nearby point-box pairs are tested),
+    then the exact distance test on those pairs.
+    """
     mask = np.zeros(len(points), dtype=bool)
     if len(boxes) == 0 or len(points) == 0:
         return mask
     xy = np.asarray(points, dtype=np.float64)[:, :2]
-    origin = xy.min(axis=0) - cell
-    shape = np.floor((xy.max(axis=0) - origin) / cell).astype(np.int64) + 2
-    grid = np.zeros(shape, dtype=bool)
-    radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + margin + cell
-    for (cx, cy), r in zip(boxes[:, :2], radius, strict=True):
-        i0, j0 = np.floor((np.array([cx, cy]) - r - origin) / cell).astype(np.int64)
-        i1, j1 = np.floor((np.array([cx, cy]) + r - origin) / cell).astype(np.int64) + 1
-        i0, j0, i1, j1 = max(i0, 0), max(j0, 0), min(i1, shape[0]), min(j1, shape[1])
-        if i0 >= i1 or j0 >= j1:
-            continue
-        ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
-        centre_x = origin[0] + (ii + 0.5) * cell
-        centre_y = origin[1] + (jj + 0.5) * cell
-        grid[ii, jj] |= np.hypot(centre_x - cx, centre_y - cy) <= r
-    cells = np.floor((xy - origin) / cell).astype(np.int64)
-    return grid[cells[:, 0], cells[:, 1]]
+    radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + margin
+    squares = np.zeros((len(boxes), 7))
+    squares[:, :2], squares[:, 3:5] = boxes[:, :2], 2 * radius[:, None]
+    squares[:, 5] = 2.0  # only x, y count: a slab |z| <= 1 over points with z = 0
+    box_index, point_index = box_point_pairs(np.c_[xy, np.zeros(len(xy))], squares)
+    near = np.hypot(*(xy[point_index] - boxes[box_index, :2]).T) <= radius[box_index]
+    mask[point_index[near]] = True
+    return mask
 
 
 def make_tracks_env(scenario: str = "highway", config: dict[str, Any] | None = None,
                     tracker: str = "flowmot", flow: str = DEFAULT_FLOW,
                     detector: str = DEFAULT_DETECTOR,
                     render_mode: str | None = None) -> TracksObservation:
-    """A Drive env of ``scenario`` observed through a tracker (the registered entry point)."""
-    env = make_lidar_env(scenario, {**(config or {}), "observation": "truth"}, render_mode,
-                         drive=True)
+    """A Drive env of ``scenario`` observed through a tracker (the registered entry point);
+    ``config`` overrides the Drive defaults and :data:`TRACKS_OVERRIDES`."""
+    env = make_lidar_env(scenario, {**TRACKS_OVERRIDES, **(config or {}), "observation": "truth"},
+                         render_mode, drive=True)
     return TracksObservation(env, tracker=tracker, flow=flow, detector=detector)
 
 

@@ -71,21 +71,21 @@ def test_tracks_wrap_only_truth_envs():
 def test_near_boxes_against_brute_force():
     rng = np.random.default_rng(0)
     points = rng.uniform(-30, 30, size=(4000, 3))
-    boxes = np.array([[5.0, 5, 0, 4, 2, 1.5, 0.3], [-10.0, 2, 0, 8, 2.5, 3, 0]])
-    mask = rl.near_boxes(points, boxes, margin=1.0, cell=0.5)
+    boxes = np.array([[5.0, 5, 0, 4, 2, 1.5, 0.3], [-10.0, 2, 0, 8, 2.5, 3, 0],
+                      [-8.0, 3, 9, 4, 2, 1.5, 2.0]])  # overlaps the second; z plays no part
+    mask = rl.near_boxes(points, boxes, margin=1.0)
     distance = np.linalg.norm(points[:, None, :2] - boxes[None, :, :2], axis=2)
     radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + 1.0
-    inside = (distance <= radius).any(axis=1)
-    assert mask[inside].all()  # conservative: nothing within the margin is lost
-    outside = (distance > radius + 2 * 0.5 * np.sqrt(2)).all(axis=1)
-    assert not mask[outside].any()  # and at most ~two cells more
+    np.testing.assert_array_equal(mask, (distance <= radius).any(axis=1))
+    assert 100 < mask.sum() < 4000
     assert not rl.near_boxes(points, np.zeros((0, 7)), 1.0).any()
 
 
-@pytest.mark.parametrize("tracker", ["flowmot", "ab3dmot"])
-def test_tracks_rows_follow_the_conventions_and_match_truth(tracker):
+@pytest.mark.parametrize("tracker, flow", [("flowmot", "truth"), ("flowmot", "oracle"),
+                                           ("ab3dmot", "truth")])
+def test_tracks_rows_follow_the_conventions_and_match_truth(tracker, flow):
     """A car in the lane to the left, 4 m/s faster: y > 0, forward relative velocity."""
-    env = rl.TracksObservation(make_lidar_env("highway", QUIET), tracker=tracker,
+    env = rl.TracksObservation(make_lidar_env("highway", QUIET), tracker=tracker, flow=flow,
                                detector="perfect")
     env.reset(seed=0)
     base = env.unwrapped
@@ -98,6 +98,21 @@ def test_tracks_rows_follow_the_conventions_and_match_truth(tracker):
     assert obs[1, 1] == pytest.approx(truth[1, 1], abs=0.3)
     assert obs[1, 3] == pytest.approx(4.0, abs=1.0)  # forward relative velocity, from motion
     assert abs(obs[1, 4]) < 1.0 and obs[1, 5] == pytest.approx(1.0, abs=0.05)
+
+
+def test_box_oracle_flow_tracks_as_the_exact_flow_does():
+    """The registry's per-pair box oracle and the env's exact scene flow move FlowMOT's
+    tracklets alike (both are exact for rigid vehicles), on the same seeded episode."""
+    def rows(flow):
+        env = gym.make("flowmot/HighwayDriveTracks-v0", config={"duration": 2.0}, flow=flow,
+                       detector="perfect")
+        out = [env.reset(seed=5)[0]] + [env.step(1)[0] for _ in range(8)]
+        return np.stack(out)
+
+    exact, oracle = rows("truth"), rows("oracle")
+    np.testing.assert_array_equal(exact[..., 0], oracle[..., 0])  # the same tracklets
+    assert exact[-1, 1:, 0].sum() >= 3
+    np.testing.assert_allclose(exact, oracle, atol=0.02)  # 2 m, 0.8 m/s after scaling
 
 
 def test_tracks_episode_is_reproducible_and_differs_from_truth():

@@ -38,3 +38,31 @@ def test_object_missing_in_second_frame_is_treated_as_static():
     points = np.array([[10.0, 2.0, 0.5]])
     flow = BoxOracleFlow(box_t, [1], np.zeros((0, 7)), [], None).estimate(points, points)
     np.testing.assert_allclose(flow, 0.0)
+
+
+def test_overlapping_boxes_assign_points_as_points_in_boxes_does():
+    """The bucketed assignment picks the same box per point as the dense
+    ``points_in_boxes`` (lowest index wins where grown boxes overlap)."""
+    from flowmot.boxes import points_in_boxes
+
+    rng = np.random.default_rng(3)
+    n = 40
+    boxes_t = np.c_[rng.uniform(-30, 30, (n, 2)), rng.uniform(-1, 1, n),
+                    rng.uniform(1, 6, (n, 3)), rng.uniform(-np.pi, np.pi, n)]
+    boxes_t[:5, :3] = boxes_t[5:10, :3] + 0.5  # some boxes overlap
+    boxes_t1 = boxes_t.copy()
+    boxes_t1[:, :2] += rng.normal(size=(n, 2))
+    boxes_t1[:, 6] += rng.normal(scale=0.2, size=n)
+    ids = np.arange(n) + 100
+    points = np.concatenate([sample_in_boxes(boxes_t, 30, rng),
+                             np.c_[rng.uniform(-35, 35, (2000, 2)), rng.uniform(-2, 3, 2000)]])
+    oracle = BoxOracleFlow(boxes_t, ids, boxes_t1, ids, margin=0.1)
+    flow = oracle.estimate(points, points)
+    owner = points_in_boxes(points, oracle._grown_t)
+    expected = np.zeros_like(points)
+    inside = owner >= 0
+    m = oracle._motions[owner[inside]]
+    expected[inside] = np.einsum("nij,nj->ni", m[:, :3, :3], points[inside]) + m[:, :3, 3] \
+        - points[inside]
+    assert inside.sum() > 1000 and len(np.unique(owner[inside])) == n
+    np.testing.assert_array_equal(flow, expected.astype(np.float32))
