@@ -35,7 +35,6 @@ from flowmot.errors import InputError
 from flowmot.flow.estimators import ESTIMATORS, make_estimator
 from flowmot.pipeline import Frame
 from flowmot.track import FrameDetections, make_tracker
-from flowmot.track.motion import box_point_pairs
 
 TRACKERS = ("flowmot", "ab3dmot")
 # The default: the env's exact scene flow of the tracker's points (the registry's ``truth``);
@@ -171,24 +170,42 @@ class TracksObservation(gym.Wrapper):
                            self.max_range, self.normalize)
 
 
-def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float) -> np.ndarray:
-    """Mask of the points whose x, y lie within ``margin`` of a box's circumscribed circle.
+def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float,
+               cell: float = 1.0) -> np.ndarray:
+    """Mask of the points whose x, y lie within ``margin`` of a box's circumscribed circle,
+    by rasterising the circles on a ``cell``-metre grid (conservative by up to one cell).
 
-    Each circle's bounding square goes through the grid-bucketed pair search of
-    :func:`flowmot.track.motion.box_point_pairs` (only nearby point-box pairs are tested),
-    then the exact distance test on those pairs.
+    The grid spans the circles only; all circles are rasterised in one vectorised pass
+    (the cells of each one's bounding square whose centre is within the grown radius),
+    then each point looks up its cell (points off the grid are near nothing). Per point
+    this is a few column operations, in the points' own dtype: the step's largest cost
+    here is the number of points, ~10^5 non-ground returns a scan.
     """
+    points = np.asarray(points)
     mask = np.zeros(len(points), dtype=bool)
     if len(boxes) == 0 or len(points) == 0:
         return mask
-    xy = np.asarray(points, dtype=np.float64)[:, :2]
-    radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + margin
-    squares = np.zeros((len(boxes), 7))
-    squares[:, :2], squares[:, 3:5] = boxes[:, :2], 2 * radius[:, None]
-    squares[:, 5] = 2.0  # only x, y count: a slab |z| <= 1 over points with z = 0
-    box_index, point_index = box_point_pairs(np.c_[xy, np.zeros(len(xy))], squares)
-    near = np.hypot(*(xy[point_index] - boxes[box_index, :2]).T) <= radius[box_index]
-    mask[point_index[near]] = True
+    radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + margin + cell
+    origin = (boxes[:, :2] - radius[:, None]).min(axis=0) - cell
+    shape = np.floor(((boxes[:, :2] + radius[:, None]).max(axis=0) - origin) / cell
+                     ).astype(np.int64) + 2
+    low = np.floor((boxes[:, :2] - radius[:, None] - origin) / cell).astype(np.int64)
+    high = np.floor((boxes[:, :2] + radius[:, None] - origin) / cell).astype(np.int64) + 1
+    span = high - low  # cells along x, y of each circle's bounding square (on the grid)
+    per_box = span[:, 0] * span[:, 1]
+    owner = np.repeat(np.arange(len(boxes)), per_box)
+    k = np.arange(len(owner)) - np.repeat(np.cumsum(per_box) - per_box, per_box)
+    ii = low[owner, 0] + k // span[owner, 1]
+    jj = low[owner, 1] + k % span[owner, 1]
+    centre = origin + (np.c_[ii, jj] + 0.5) * cell
+    inside = np.hypot(*(centre - boxes[owner, :2]).T) <= radius[owner]
+    grid = np.zeros(int(shape[0] * shape[1]), dtype=bool)
+    grid[ii[inside] * shape[1] + jj[inside]] = True
+    with np.errstate(invalid="ignore"):  # NaN casts to a negative int: off the grid
+        ix = np.floor((points[:, 0] - origin[0]) / cell).astype(np.intp)
+        iy = np.floor((points[:, 1] - origin[1]) / cell).astype(np.intp)
+    on_grid = (ix.view(np.uintp) < shape[0]) & (iy.view(np.uintp) < shape[1])
+    mask[on_grid] = grid[ix[on_grid] * shape[1] + iy[on_grid]]
     return mask
 
 

@@ -72,12 +72,16 @@ def test_near_boxes_against_brute_force():
     rng = np.random.default_rng(0)
     points = rng.uniform(-30, 30, size=(4000, 3))
     boxes = np.array([[5.0, 5, 0, 4, 2, 1.5, 0.3], [-10.0, 2, 0, 8, 2.5, 3, 0],
-                      [-8.0, 3, 9, 4, 2, 1.5, 2.0]])  # overlaps the second; z plays no part
-    mask = rl.near_boxes(points, boxes, margin=1.0)
+                      [-8.0, 3, 9, 4, 2, 1.5, 2.0], [29.5, -29.5, 0, 4, 2, 1.5, 0]])
+    # (the third overlaps the second, z plays no part; the fourth sits on the grid's edge)
     distance = np.linalg.norm(points[:, None, :2] - boxes[None, :, :2], axis=2)
     radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + 1.0
-    np.testing.assert_array_equal(mask, (distance <= radius).any(axis=1))
-    assert 100 < mask.sum() < 4000
+    inside = (distance <= radius).any(axis=1)
+    for cell in (0.5, 1.0):
+        mask = rl.near_boxes(points, boxes, margin=1.0, cell=cell)
+        assert mask[inside].all() and inside.sum() > 100  # conservative: nothing lost
+        outside = (distance > radius + 2 * cell * np.sqrt(2)).all(axis=1)
+        assert not mask[outside].any()  # and at most ~two cells more
     assert not rl.near_boxes(points, np.zeros((0, 7)), 1.0).any()
 
 
