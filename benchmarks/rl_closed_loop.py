@@ -1,10 +1,12 @@
 """Closed-loop study: does the tracker's error change how a policy drives?
 
 1. Train PPO (stable-baselines3, MlpPolicy) on ``flowmot/HighwayDrive-v0`` with
-   the ``truth`` rows, and on ``flowmot/HighwayDriveTracks-v0`` with FlowMOT and
-   with AB3DMOT as the perception (``tracks`` rows), one training seed each, a
-   budget of ``--train-steps`` env steps.
-2. Evaluate each policy on its own observation, and the truth-trained policy
+   the ``truth`` rows for ``--train-steps`` env steps (truth steps are cheap), and on
+   ``flowmot/HighwayDriveTracks-v0`` with FlowMOT and with AB3DMOT as the perception
+   (``tracks`` rows) for ``--tracks-train-steps``; one training seed each. The truth
+   run is also evaluated when it has had the tracks runs' budget, so policies of equal
+   budget are compared too.
+2. Evaluate each policy on its own observation, and the fully trained truth policy
    under every observation, at 10 and 5 Hz (the 5 Hz env keeps the same traffic
    and simulation frequency; the policy and the tracker act every 0.2 s), over
    ``--episodes`` evaluation seeds (the same seeds for every row). Baselines on
@@ -16,8 +18,12 @@ ended by a collision), mean ego speed [m/s]. Prints a table, writes
 the results as JSON and a PNG.
 
 Usage:
-    python benchmarks/rl_closed_loop.py [--train-steps 768] [--episodes 3]
-        [--duration 8] [--out docs/img/rl_closed_loop.png]
+    PYTHONPATH=. python benchmarks/rl_closed_loop.py [--train-steps 20000]
+        [--tracks-train-steps 4096] [--episodes 10] [--duration 15]
+        [--out docs/img/rl_closed_loop.png]
+
+The JSON next to the PNG is rewritten after every row, so an interrupted run keeps
+the rows it finished.
 """
 
 from __future__ import annotations
@@ -47,17 +53,21 @@ def make(label: str, hz: float, duration: float) -> gym.Env:
     return gym.make(env_id, config={"frame_rate": hz, "duration": duration}, **kwargs)
 
 
-def train(label: str, steps: int, duration: float, seed: int):
+def make_ppo(env: gym.Env, seed: int):
+    """PPO as the study trains it (gamma 0.97: a ~3 s horizon at 10 Hz, enough to see a
+    crash coming; highway-env's examples act at 1-2 Hz with gamma 0.8)."""
     from stable_baselines3 import PPO
 
-    env = make(label, 10.0, duration)
-    model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=5, gamma=0.9,
-                learning_rate=5e-4, policy_kwargs={"net_arch": [64, 64]}, seed=seed,
-                device="cpu", verbose=0)
+    return PPO("MlpPolicy", env, n_steps=512, batch_size=64, n_epochs=10, gamma=0.97,
+               learning_rate=5e-4, policy_kwargs={"net_arch": [64, 64]}, seed=seed,
+               device="cpu", verbose=0)
+
+
+def learn(model, steps: int) -> float:
+    """Train ``model`` ``steps`` more env steps; wall seconds."""
     start = time.perf_counter()
-    model.learn(total_timesteps=steps, progress_bar=False)
-    env.close()
-    return model, time.perf_counter() - start
+    model.learn(total_timesteps=steps, progress_bar=False, reset_num_timesteps=False)
+    return time.perf_counter() - start
 
 
 def evaluate(policy, label: str, hz: float, duration: float, seeds: list[int],
@@ -120,55 +130,69 @@ def plot(rows: list[dict], path: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--train-steps", type=int, default=768)
-    parser.add_argument("--episodes", type=int, default=3)
-    parser.add_argument("--duration", type=float, default=8.0, help="episode length [s]")
+    parser.add_argument("--train-steps", type=int, default=20_000,
+                        help="PPO env steps on truth")
+    parser.add_argument("--tracks-train-steps", type=int, default=4096,
+                        help="PPO env steps on each tracks observation (0: skip)")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--duration", type=float, default=15.0, help="episode length [s]")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("docs/img/rl_closed_loop.png"))
     args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(1)  # a 64x64 MLP: more threads only contend with the env
     seeds = [1000 + args.seed * 100 + i for i in range(args.episodes)]
     rng = np.random.default_rng(args.seed)
     rows: list[dict] = []
+    args.out.parent.mkdir(parents=True, exist_ok=True)
 
     def record(policy_name, obs_label, hz, result, **extra):
         row = {"policy": policy_name, "observation": obs_label, "hz": hz,
                "episodes": len(seeds), **summary(result), **extra}
         rows.append(row)
-        print(f"{policy_name:22s} {obs_label:16s} {hz:4g} Hz  reward {row['reward_mean']:5.3f}"
+        print(f"{policy_name:26s} {obs_label:16s} {hz:4g} Hz  reward {row['reward_mean']:5.3f}"
               f" ± {row['reward_std']:5.3f}  crash {row['crash_mean']:.2f}  speed "
               f"{row['speed_mean']:5.1f} m/s", flush=True)
+        atomic_write_text(args.out.with_suffix(".json"), json.dumps(
+            {"args": {k: str(v) for k, v in vars(args).items()}, "seeds": seeds,
+             "rows": rows}, indent=1) + "\n")
+
+    def policy_of(model):
+        return lambda obs, seed: int(model.predict(obs, deterministic=True)[0])
 
     record("IDLE", "truth", 10.0, evaluate(lambda o, s: 1, "truth", 10.0, args.duration, seeds,
                                            "IDLE"))
     record("random", "truth", 10.0, evaluate(lambda o, s: int(rng.integers(5)), "truth", 10.0,
                                              args.duration, seeds, "random"))
-    models = {}
-    for label in OBSERVATIONS:
-        model, seconds = train(label, args.train_steps, args.duration, args.seed)
-        models[label] = model
-        print(f"trained PPO on {label}: {args.train_steps} steps in {seconds:.0f} s", flush=True)
-
-        def act(obs, seed, model=model):
-            return int(model.predict(obs, deterministic=True)[0])
-
-        record(f"PPO({label})", label, 10.0,
-               evaluate(act, label, 10.0, args.duration, seeds, f"eval {label}"),
-               train_seconds=seconds, train_steps=args.train_steps)
-    truth_model = models["truth"]
-
-    def act_truth(obs, seed):
-        return int(truth_model.predict(obs, deterministic=True)[0])
-
+    small = min(args.tracks_train_steps, args.train_steps)
+    truth_env = make("truth", 10.0, args.duration)
+    truth_model = make_ppo(truth_env, args.seed)
+    seconds = 0.0
+    for budget in sorted({small, args.train_steps} - {0}):
+        seconds += learn(truth_model, budget - truth_model.num_timesteps)
+        print(f"trained PPO on truth: {budget} steps in {seconds:.0f} s", flush=True)
+        record(f"PPO(truth, {budget})", "truth", 10.0,
+               evaluate(policy_of(truth_model), "truth", 10.0, args.duration, seeds,
+                        f"eval truth {budget}"), train_seconds=seconds, train_steps=budget)
+    truth_env.close()
+    act_truth = policy_of(truth_model)
     for hz in (10.0, 5.0):
         for label in OBSERVATIONS:
             if hz == 10.0 and label == "truth":
                 continue  # already evaluated above
-            record("PPO(truth)", label, hz,
+            record(f"PPO(truth, {args.train_steps})", label, hz,
                    evaluate(act_truth, label, hz, args.duration, seeds, f"{label} {hz:g} Hz"))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out.with_suffix(".json"), json.dumps(
-        {"args": {k: str(v) for k, v in vars(args).items()}, "seeds": seeds, "rows": rows},
-        indent=1) + "\n")
+    for label in list(OBSERVATIONS)[1:] if args.tracks_train_steps > 0 else []:
+        env = make(label, 10.0, args.duration)
+        model = make_ppo(env, args.seed)
+        seconds = learn(model, args.tracks_train_steps)
+        env.close()
+        print(f"trained PPO on {label}: {args.tracks_train_steps} steps in {seconds:.0f} s",
+              flush=True)
+        record(f"PPO({label}, {args.tracks_train_steps})", label, 10.0,
+               evaluate(policy_of(model), label, 10.0, args.duration, seeds, f"eval {label}"),
+               train_seconds=seconds, train_steps=args.tracks_train_steps)
     plot(rows, args.out)
     print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
 

@@ -33,7 +33,6 @@ from envs.observation import object_rows
 from flowmot.detector import DEFAULT_DETECTOR, make_detector
 from flowmot.errors import InputError
 from flowmot.flow.estimators import ESTIMATORS, make_estimator
-from flowmot.pipeline import Frame
 from flowmot.track import FrameDetections, make_tracker
 
 TRACKERS = ("flowmot", "ab3dmot")
@@ -51,6 +50,23 @@ TRACKS_IDS: dict[str, str] = {
     env_id.replace("Drive-v0", "DriveTracks-v0"): scenario
     for scenario, env_id in DRIVE_SCENARIO_IDS.items()
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class LabelledScan:
+    """What the box oracle's ``for_pair(prev, frame)`` reads of a frame (the duck type of
+    :class:`flowmot.track.oracle.BoxOracle`), plus the tracker's points of that frame.
+
+    Attributes:
+        points: ``(N, 3)`` the tracker's points, LiDAR frame.
+        gt_boxes: ``(M, 7)`` ground-truth boxes, LiDAR frame; ``gt_ids`` their track ids.
+        pose_world_lidar: ``(4, 4)`` world-from-LiDAR pose.
+    """
+
+    points: np.ndarray
+    gt_boxes: np.ndarray
+    gt_ids: np.ndarray
+    pose_world_lidar: np.ndarray
 
 
 def flow_sources() -> tuple[str, ...]:
@@ -106,7 +122,7 @@ class TracksObservation(gym.Wrapper):
         self.roi_margin = float(roi_margin)
         self.dt = float(base.dt)
         self._seeds = np.random.default_rng()
-        self._prev: Frame | None = None
+        self._prev: LabelledScan | None = None
         self._prev_keep: np.ndarray | None = None
         self._centres: dict[int, tuple[int, np.ndarray]] = {}
 
@@ -141,8 +157,7 @@ class TracksObservation(gym.Wrapper):
         keep = ~scan["ground"]
         keep[keep] = near_boxes(scan["points"][keep], rois, self.roi_margin)
         points = scan["points"][keep, :3].astype(np.float64)
-        frame = Frame(int(info["frame"]), detections, points, labels["boxes"],
-                      labels["track_ids"], info["ego_pose"])
+        frame = LabelledScan(points, labels["boxes"], labels["track_ids"], info["ego_pose"])
         flow = None
         if self.tracker_name == "flowmot" and self._prev is not None:
             if self._pair_maker is not None:
@@ -156,7 +171,7 @@ class TracksObservation(gym.Wrapper):
                                          gt_ids=frame.gt_ids[seen])
         self._prev_keep = keep
         self._last_boxes = tracklets.boxes_lidar
-        index = frame.index
+        index = int(info["frame"])
         velocities = np.zeros((len(tracklets), 2))
         centres: dict[int, tuple[int, np.ndarray]] = {}
         for k, (tid, box) in enumerate(zip(tracklets.track_ids, tracklets.boxes_lidar,
