@@ -4,12 +4,13 @@ Prints wall and CPU milliseconds per step (median and mean over ``--steps`` step
 resets excluded, after a warm-up) for ``flowmot/<Scenario>Drive-v0`` in the
 ``points``, ``bev`` and ``truth`` modes and ``flowmot/<Scenario>DriveTracks-v0``
 with FlowMOT (the exact ``truth`` flow, the box ``oracle`` flow, and ``icp`` where that
-estimator is registered) and AB3DMOT. CPU time is the steadier figure on a shared
-machine. Then ``--rss-steps`` steps in one mode with a reset at each episode end,
+estimator is registered) and AB3DMOT, and the tracks ids with the data envs' rough terrain
+and with the idealised sensor (what those choices cost). CPU time is the steadier figure
+on a shared machine. Then ``--rss-steps`` steps in one mode with a reset at each episode end,
 printing the resident set size ten times (at least every 100 steps).
 
 Usage (one core, as the targets are stated):
-    taskset -c 0 python benchmarks/bench_env.py [--steps 100] [--scenario highway]
+    PYTHONPATH=. taskset -c 0 python benchmarks/bench_env.py [--steps 100] [--scenario highway]
         [--lidar hdl64e] [--rss-steps 5000] [--rss-mode truth]
 """
 
@@ -47,7 +48,10 @@ def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:
            ("tracks ab3dmot", tracks, {}, {"tracker": "ab3dmot"}),
            # the data envs' rough terrain, which the DriveTracks ids leave out (flowmot.rl)
            ("tracks flowmot, rough terrain", tracks, TERRAIN, {}),
-           ("tracks flowmot oracle, rough", tracks, TERRAIN, {"flow": "oracle"})]
+           ("tracks flowmot oracle, rough", tracks, TERRAIN, {"flow": "oracle"}),
+           # the idealised sensor (no return model, 120 m): the cheaper scan (docs/rl.md)
+           ("tracks flowmot oracle, ideal", tracks, {"lidar": "hdl64e-ideal"},
+            {"flow": "oracle"})]
     if "icp" in ESTIMATORS:
         out.append(("tracks flowmot icp", tracks, {}, {"flow": "icp"}))
     return out

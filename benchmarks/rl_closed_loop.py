@@ -19,7 +19,7 @@ the results as JSON and a PNG.
 
 Usage:
     PYTHONPATH=. python benchmarks/rl_closed_loop.py [--train-steps 20000]
-        [--tracks-train-steps 4096] [--episodes 10] [--duration 15]
+        [--tracks-train-steps 4096] [--episodes 10] [--duration 15] [--gamma 0.97]
         [--out docs/img/rl_closed_loop.png]
 
 The JSON next to the PNG is rewritten after every row, so an interrupted run keeps
@@ -53,12 +53,12 @@ def make(label: str, hz: float, duration: float) -> gym.Env:
     return gym.make(env_id, config={"frame_rate": hz, "duration": duration}, **kwargs)
 
 
-def make_ppo(env: gym.Env, seed: int):
+def make_ppo(env: gym.Env, seed: int, gamma: float = 0.97):
     """PPO as the study trains it (gamma 0.97: a ~3 s horizon at 10 Hz, enough to see a
     crash coming; highway-env's examples act at 1-2 Hz with gamma 0.8)."""
     from stable_baselines3 import PPO
 
-    return PPO("MlpPolicy", env, n_steps=512, batch_size=64, n_epochs=10, gamma=0.97,
+    return PPO("MlpPolicy", env, n_steps=512, batch_size=64, n_epochs=10, gamma=gamma,
                learning_rate=5e-4, policy_kwargs={"net_arch": [64, 64]}, seed=seed,
                device="cpu", verbose=0)
 
@@ -137,6 +137,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--duration", type=float, default=15.0, help="episode length [s]")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--gamma", type=float, default=0.97, help="PPO discount per step")
     parser.add_argument("--out", type=Path, default=Path("docs/img/rl_closed_loop.png"))
     args = parser.parse_args()
     import torch
@@ -167,7 +168,7 @@ def main() -> None:
                                              args.duration, seeds, "random"))
     small = min(args.tracks_train_steps, args.train_steps)
     truth_env = make("truth", 10.0, args.duration)
-    truth_model = make_ppo(truth_env, args.seed)
+    truth_model = make_ppo(truth_env, args.seed, args.gamma)
     seconds = 0.0
     for budget in sorted({small, args.train_steps} - {0}):
         seconds += learn(truth_model, budget - truth_model.num_timesteps)
@@ -185,7 +186,7 @@ def main() -> None:
                    evaluate(act_truth, label, hz, args.duration, seeds, f"{label} {hz:g} Hz"))
     for label in list(OBSERVATIONS)[1:] if args.tracks_train_steps > 0 else []:
         env = make(label, 10.0, args.duration)
-        model = make_ppo(env, args.seed)
+        model = make_ppo(env, args.seed, args.gamma)
         seconds = learn(model, args.tracks_train_steps)
         env.close()
         print(f"trained PPO on {label}: {args.tracks_train_steps} steps in {seconds:.0f} s",
