@@ -150,7 +150,8 @@ def main() -> None:
 
     def record(policy_name, obs_label, hz, result, **extra):
         row = {"policy": policy_name, "observation": obs_label, "hz": hz,
-               "episodes": len(seeds), **summary(result), **extra}
+               "episodes": len(seeds), **summary(result), **extra,
+               "per_episode": result}  # same seeds in every row: paired comparisons
         rows.append(row)
         print(f"{policy_name:26s} {obs_label:16s} {hz:4g} Hz  reward {row['reward_mean']:5.3f}"
               f" ± {row['reward_std']:5.3f}  crash {row['crash_mean']:.2f}  speed "
