@@ -13,6 +13,8 @@ The same policy can therefore be trained and evaluated on ``truth`` and on
 ``tracks``.
 
 Importing this module registers ``flowmot/<Scenario>DriveTracks-v0`` (idempotently).
+Those ids run on level ground (:data:`TRACKS_OVERRIDES`; the sensor and the roadside
+content are the Drive defaults).
 
 Example:
     >>> import gymnasium as gym, flowmot.rl
