@@ -23,8 +23,11 @@ from flowmot.io import atomic_write_bytes
 FORMAT = "flowmot.flownet3d"
 FORMAT_VERSION = 1
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
-#: The default FlowNet3D checkpoint: the synthetic-data model fine-tuned on `flowmot simulate`.
-SHIPPED = CHECKPOINT_DIR / "flownet3d_sim.pt"
+#: The default FlowNet3D checkpoint: ego-compensated (it predicts the residual flow after
+#: registration), trained on `flowmot simulate` roots spanning the motion space (issue 18).
+SHIPPED = CHECKPOINT_DIR / "flownet3d_ego.pt"
+#: The previous default: no ego compensation, highway-speed training data only.
+UNCOMPENSATED = CHECKPOINT_DIR / "flownet3d_sim.pt"
 #: The model trained on `flowmot.flow.synthetic` pairs only (the fine-tune's starting point).
 SYNTHETIC = CHECKPOINT_DIR / "flownet3d_synthetic.pt"
 

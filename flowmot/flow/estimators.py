@@ -175,7 +175,7 @@ def _propagate(src_xyz: np.ndarray, src_flow: np.ndarray, dst_xyz: np.ndarray) -
 def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
                    n_points: int = 6000, seed: int = 0, shuffle_times: int = 1,
                    **_: object) -> FlowNet3DEstimator:
-    """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_sim.pt``)."""
+    """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_ego.pt``)."""
     import torch
 
     from flowmot.flow.checkpoint import (

@@ -47,6 +47,7 @@ def test_fine_tune_then_track_and_evaluate(tiny_root, tmp_path):
                 str(ckpt),
                 "--init",
                 str(SHIPPED),
+                "--ego-compensation",
                 "--epochs",
                 "1",
                 "--max-pairs",

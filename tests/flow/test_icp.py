@@ -151,8 +151,8 @@ def test_ego_compensated_flownet3d_adds_the_registered_ego_flow():
 
 
 def test_shipped_ego_checkpoint_switches_compensation_on():
-    from flowmot.flow.checkpoint import SHIPPED
+    from flowmot.flow.checkpoint import SHIPPED, UNCOMPENSATED
 
-    ego = SHIPPED.with_name("flownet3d_ego.pt")
-    assert make_estimator("flownet3d", ego).cache_key.endswith("-ec")
-    assert not make_estimator("flownet3d").cache_key.endswith("-ec")
+    assert SHIPPED.name == "flownet3d_ego.pt"
+    assert make_estimator("flownet3d").cache_key.endswith("-ec")  # the default
+    assert not make_estimator("flownet3d", UNCOMPENSATED).cache_key.endswith("-ec")

@@ -62,6 +62,23 @@ def test_label_free_checks_on_the_real_sample():
     assert icp["identity_mean"] <= 0.03 and icp["identity_resampled_mean"] <= 0.03
 
 
+@needs_sample
+def test_default_flownet3d_holds_on_the_real_sample():
+    """The shipped (ego-compensated) FlowNet3D agrees with the registered ego motion on
+    real KITTI pairs, where the previous default was off by a median 0.72 m."""
+    from flowmot.flow.checkpoint import UNCOMPENSATED
+    from flowmot.flow.realcheck import evaluate_label_free
+
+    drive, memo = RawDrive(SAMPLE), {}
+    new = evaluate_label_free(make_estimator("flownet3d"), drive, max_pairs=3,
+                              identity_scans=1, progress=False, memo=memo)
+    old = evaluate_label_free(make_estimator("flownet3d", UNCOMPENSATED), drive, max_pairs=3,
+                              identity_scans=1, progress=False, memo=memo)
+    assert new["pairs"] == 3 and new["median"] < 0.06 and new["within_0.1"] > 0.85
+    assert old["median"] > 0.3  # the speed prior the new checkpoint was trained out of
+    assert new["identity_resampled_mean"] < 0.05
+
+
 def test_eval_flow_cli_on_a_raw_drive(tmp_path, capsys):
     from flowmot.cli import main
 
