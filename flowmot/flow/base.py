@@ -27,6 +27,12 @@ def as_xyz(a, name: str) -> np.ndarray:
     return a[:, :3]
 
 
+def same_cloud(pc1: np.ndarray, pc2: np.ndarray) -> bool:
+    """Whether the two clouds are the same array of points (a repeated scan): no motion
+    can be observed, so estimators answer zero flow and flag it (``"identical"``)."""
+    return pc1.shape == pc2.shape and bool(np.array_equal(pc1, pc2))
+
+
 class Estimator:
     """Base class: input cleaning; subclasses implement ``_estimate`` on clean clouds."""
 

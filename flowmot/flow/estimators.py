@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from flowmot.errors import FlowMOTError, InputError
-from flowmot.flow.base import Estimator, as_xyz
+from flowmot.flow.base import Estimator, as_xyz, same_cloud
 from flowmot.registry import Registry
 
 if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads fast
@@ -123,11 +123,14 @@ class FlowNet3DEstimator(Estimator):
             self.cache_key += "-ec"
 
     def _estimate(self, pc1, pc2):
+        self.last_status = "ok"
+        if same_cloud(pc1, pc2):  # a repeated scan: zero flow, flagged (as icp)
+            self.last_status = "identical"
+            return np.zeros((len(pc1), 3), np.float32)
         if not self.ego_compensation:
             return self._network_flow(pc1, pc2)
         from flowmot.flow.icp import ego_pose
 
-        self.last_status = "ok"
         pose, ok = ego_pose(pc1, pc2)
         if not ok:
             self.last_status = "registration-failed"

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from flowmot.flow.base import Estimator
+from flowmot.flow.base import Estimator, same_cloud
 
 #: Fewer finite points than this in either cloud: zero flow, status ``"too-few-points"``.
 MIN_POINTS = 10
@@ -296,7 +296,7 @@ class IcpFlowEstimator(Estimator):
             self._flag("too-few-points", f"fewer than {MIN_POINTS} points "
                        f"({n1} and {len(pc2)}); zero flow")
             return np.zeros((n1, 3), np.float32)
-        if pc1.shape == pc2.shape and np.array_equal(pc1, pc2):
+        if same_cloud(pc1, pc2):
             self.last_status = "identical"
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)

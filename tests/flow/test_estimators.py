@@ -79,6 +79,17 @@ def test_flownet3d_deterministic_and_hash_keyed(tiny_ckpt, tmp_path):
     assert make_estimator("flownet3d", other, n_points=512, seed=3).cache_key != est.cache_key
 
 
+@pytest.mark.parametrize("name", ["flownet3d", "icp"])
+def test_a_repeated_scan_gets_zero_flow_flagged(name, tiny_ckpt):
+    """Identical clouds show no motion (the issue's bad-input rule): zero flow, status
+    "identical"; a different draw of the same scene still goes through the estimator."""
+    pc1, pc2 = _clouds(3000, 3000)
+    est = make_estimator(name, tiny_ckpt if name == "flownet3d" else None, n_points=512)
+    assert (est.estimate(pc1, pc1.copy()) == 0).all() and est.last_status == "identical"
+    est.estimate(pc1, pc2)
+    assert est.last_status != "identical"
+
+
 def test_flownet3d_fewer_points_than_sample_size(tiny_ckpt):
     pc1, pc2 = _clouds(40, 30)
     out = make_estimator("flownet3d", tiny_ckpt, n_points=256).estimate(pc1, pc2)
