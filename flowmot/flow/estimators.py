@@ -203,7 +203,8 @@ def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
 
 
 ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,
-                    summary="FlowNet3D (shipped or --checkpoint), sampled and propagated")
+                    summary="FlowNet3D (shipped ego-compensated checkpoint or --checkpoint), "
+                    "sampled and propagated")
 def _icp(**_: object):
     from flowmot.flow.icp import make_icp  # kiss-icp and scikit-learn load on first use
 
