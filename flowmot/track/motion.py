@@ -15,91 +15,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from flowmot.boxes import box_point_pairs
+
 HALF_PI = np.pi / 2
-
-
-_CELL = 1.0  # [m] smallest cell of the search grid
-_GRID_CELLS = 128  # at most this many cells along an axis (coarser cells beyond)
-
-
-def box_point_pairs(
-    points_lidar: np.ndarray, boxes_lidar: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Every (box, point) pair with the point inside the box, each box on its own.
-
-    Unlike :func:`flowmot.boxes.points_in_boxes` (one box per point, lowest
-    index wins), a point inside two overlapping boxes pairs with both: two
-    tracklets on one object should both see its flow. Points on a face count
-    as inside, as there; NaN points are inside nothing.
-
-    Why not ``points_in_boxes``: it tests all ``P x T`` pairs, ~3 ms a frame
-    for 20k points and 30 boxes. Here each box's bounding square is
-    rasterised into a coarse bird's-eye grid over the boxes' extent (cells
-    of 1 m, coarser if the boxes spread over more than 128 m); each
-    point looks up its cell and is tested only against the boxes listed
-    there, all in one vectorised pass: cost ``O(P + candidate pairs)``.
-
-    Args:
-        points_lidar: ``(P, >=3)`` points, LiDAR frame.
-        boxes_lidar: ``(T, 7)`` boxes, same frame (finite, positive sizes).
-
-    Returns:
-        ``(K,)`` box indices and ``(K,)`` point indices (int64), in no set order.
-    """
-    boxes = np.asarray(boxes_lidar, dtype=np.float64).reshape(-1, 7)
-    points = np.asarray(points_lidar, dtype=np.float64)
-    none = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    if len(boxes) == 0 or len(points) == 0:
-        return none
-    radius = 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
-    low = boxes[:, 0:2] - radius[:, None]
-    high = boxes[:, 0:2] + radius[:, None]
-    origin = low.min(axis=0)
-    extent = high.max(axis=0) - origin
-    cell = max(_CELL, float(extent.max()) / (_GRID_CELLS - 1))
-    shape = (extent / cell).astype(np.int64) + 1  # cells along x, y
-    first = ((low - origin) / cell).astype(np.int64)
-    last = np.minimum(((high - origin) / cell).astype(np.int64), shape - 1)
-    # (cell, box) pairs of every cell a box's square touches, grouped by cell
-    span = last - first + 1
-    per_box = span[:, 0] * span[:, 1]
-    pair_box = np.repeat(np.arange(len(boxes)), per_box)
-    k = np.arange(len(pair_box)) - np.repeat(np.cumsum(per_box) - per_box, per_box)
-    pair_cell = ((first[pair_box, 0] + k // span[pair_box, 1]) * shape[1]
-                 + first[pair_box, 1] + k % span[pair_box, 1])
-    by_cell = np.argsort(pair_cell, kind="stable")
-    pair_box = pair_box[by_cell]
-    counts = np.bincount(pair_cell, minlength=int(shape[0] * shape[1]))
-    starts = np.cumsum(counts) - counts
-
-    # cell of every point; truncation maps points up to one cell below the grid onto its
-    # first cell (the exact test rejects them), NaN/inf cast to a negative int: off the grid
-    inv = 1.0 / cell
-    with np.errstate(invalid="ignore"):
-        ix = ((points[:, 0] - origin[0]) * inv).astype(np.intp)
-        iy = ((points[:, 1] - origin[1]) * inv).astype(np.intp)
-    on_grid = (ix.view(np.uintp) < shape[0]) & (iy.view(np.uintp) < shape[1])
-    point_ids = np.flatnonzero(on_grid)
-    point_cell = ix[point_ids] * shape[1] + iy[point_ids]
-    n_cand = counts[point_cell]
-    hit = n_cand > 0
-    point_ids, point_cell, n_cand = point_ids[hit], point_cell[hit], n_cand[hit]
-    total = int(n_cand.sum())
-    if total == 0:
-        return none
-    offsets = np.arange(total) - np.repeat(np.cumsum(n_cand) - n_cand, n_cand)
-    cand = np.repeat(point_ids, n_cand)
-    cand_box = pair_box[np.repeat(starts[point_cell], n_cand) + offsets]
-
-    # two gathers (candidate points, per-box parameters), then column arithmetic
-    params = np.column_stack([boxes[:, 0:3], np.cos(boxes[:, 6]), np.sin(boxes[:, 6]),
-                              boxes[:, 3:6] / 2])[cand_box]
-    d = points[cand, 0:3] - params[:, 0:3]
-    cos, sin = params[:, 3], params[:, 4]
-    inside = np.abs(cos * d[:, 0] + sin * d[:, 1]) <= params[:, 5]
-    inside &= np.abs(cos * d[:, 1] - sin * d[:, 0]) <= params[:, 6]
-    inside &= np.abs(d[:, 2]) <= params[:, 7]
-    return cand_box[inside], cand[inside]
 
 
 def points_in_each_box(points_lidar: np.ndarray, boxes_lidar: np.ndarray) -> list[np.ndarray]:

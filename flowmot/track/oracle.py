@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flowmot.boxes import as_boxes
-from flowmot.track.motion import box_point_pairs
+from flowmot.boxes import as_boxes, points_in_boxes
 
 
 def _box_poses(boxes_lidar: np.ndarray) -> np.ndarray:
@@ -85,14 +84,8 @@ class BoxOracleFlow:
         points = np.asarray(pc1, dtype=np.float64)[:, :3]
         moved = points @ self.t1_from_t[:3, :3].T + self.t1_from_t[:3, 3]
         if len(self._boxes_t) and len(points):
-            # flowmot.boxes.points_in_boxes's owner (the lowest box index wins), from the
-            # grid-bucketed pairs: it tests only nearby (point, box) pairs, not all P x B
-            # (~30 ms a step for 10k points x 33 boxes in the RL env's tracks mode)
-            n_boxes = len(self._grown_t)
-            box_index, point_index = box_point_pairs(points, self._grown_t)
-            owner = np.full(len(points), n_boxes, dtype=np.int64)
-            np.minimum.at(owner, point_index, box_index)
-            inside = owner < n_boxes
+            owner = points_in_boxes(points, self._grown_t)
+            inside = owner >= 0
             motion = self._motions[owner[inside]]
             moved[inside] = np.einsum("nij,nj->ni", motion[:, :3, :3], points[inside]) \
                 + motion[:, :3, 3]

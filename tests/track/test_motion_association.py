@@ -6,7 +6,6 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flowmot.boxes import points_in_boxes
 from flowmot.track import assign, associate
 from flowmot.track.motion import (
     half_turn_difference,
@@ -25,8 +24,12 @@ def test_points_in_each_box_equals_brute_force_per_box(seed, n_boxes):
                   rng.uniform(-np.pi, np.pi, n_boxes)]
     got = points_in_each_box(points, boxes)
     assert len(got) == n_boxes
-    for i in range(n_boxes):
-        expected = np.flatnonzero(points_in_boxes(points, boxes[i : i + 1]) == 0)
+    for i, (x, y, z, length, width, height, yaw) in enumerate(boxes):  # brute force
+        d = points - [x, y, z]
+        local_x = np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1]
+        local_y = -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]
+        expected = np.flatnonzero((abs(local_x) <= length / 2) & (abs(local_y) <= width / 2)
+                                  & (abs(d[:, 2]) <= height / 2))
         np.testing.assert_array_equal(got[i], expected)
 
 
