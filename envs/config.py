@@ -64,8 +64,10 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "building_setback": 10.0,  # [m] from the road edge to the facade
     "building_density": 0.6,  # [] fraction of 18 m frontage slots holding a building
     "roadside_clutter": True,  # raised sidewalks, poles, signs, trees, hedges (unlabelled)
-    "terrain_roughness": 0.03,  # [m] sd of the ground's bumps (lidar_sim.Terrain); 0 = none
+    "terrain_roughness": 0.02,  # [m] sd of the ground's bumps (lidar_sim.Terrain); 0 = none
     "terrain_undulation": 0.12,  # [m] sd of the ground's long swell (~10 m); 0 = none
+    "terrain_verge": 0.2,  # [m] sd of the verges' height beyond the sidewalks (lawns, banks,
+    # lots; with roadside_clutter); 0 = none
     "terrain_camber": 0.0,  # [m/m] fall each side of a straight two-way road's crown; 0 = none
     "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
     "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
@@ -174,7 +176,7 @@ def validate_config(config: dict[str, Any]) -> None:
             raise InputError(f"{key} must be > 0, got {config[key]!r}")
     if not 0.0 <= float(config["building_density"]) <= 1.0:
         raise InputError(f"building_density must be in [0, 1], got {config['building_density']!r}")
-    for key in ("terrain_roughness", "terrain_undulation"):
+    for key in ("terrain_roughness", "terrain_undulation", "terrain_verge"):
         if not 0.0 <= float(config[key]) <= 0.3:
             raise InputError(f"{key} must be in [0, 0.3] m, got {config[key]!r}")
     if not 0.0 <= float(config["terrain_camber"]) <= 0.05:

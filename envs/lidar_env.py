@@ -47,7 +47,14 @@ from gymnasium import spaces
 import lidar_sim
 from envs import observation as obs_modes
 from envs.config import DEFAULT_CONFIG, merge_config, simulation_frequency, validate_config
-from envs.roadside import CURB_HEIGHT, SIDEWALK_WIDTH, road_crown
+from envs.roadside import (
+    CURB_HEIGHT,
+    SIDEWALK_WIDTH,
+    VERGE_RAMP,
+    kerb_offset,
+    road_crown,
+    road_segments,
+)
 from envs.traffic import (
     hw_to_world_xy,
     hw_to_world_yaw,
@@ -211,9 +218,11 @@ class LidarTrafficEnv(gym.Env):
         crown = road_crown(road.network.lanes_list()) if cfg["terrain_camber"] > 0 else None
         camber = {} if crown is None else {"camber": float(cfg["terrain_camber"]),
                                            "crown_y": crown[0], "camber_width": crown[1]}
+        verge = self._verge(road) if cfg["roadside_clutter"] else {}
         self._terrain = (lidar_sim.Terrain(roughness_sd=rough, undulation_sd=swell,
-                                           seed=int(self.np_random.integers(2**31)), **camber)
-                         if rough > 0 or swell > 0 or camber else None)  # world-anchored
+                                           seed=int(self.np_random.integers(2**31)),
+                                           **camber, **verge)
+                         if rough > 0 or swell > 0 or camber or verge else None)  # world-anchored
         self._static_actors = tuple(
             lidar_sim.Actor(p.track_id, p.category, self._lift(p.box_world)[0],
                             self._shape(p.shape))
@@ -409,6 +418,18 @@ class LidarTrafficEnv(gym.Env):
         lifted = self._lift(np.array([a.box for a in rails]))  # onto the terrain
         return tuple(lidar_sim.Actor(a.actor_id, a.category, box, a.shape)
                      for a, box in zip(rails, lifted, strict=True))
+
+    def _verge(self, road: Any) -> dict[str, Any]:
+        """Terrain arguments of the verges beyond the sidewalks (none when ``terrain_verge``
+        is 0): the lane strips within the lattice's half period of the ego's start."""
+        sd = float(self.config["terrain_verge"])
+        if sd <= 0:
+            return {}
+        back = kerb_offset(self.config["parked_gap"]) + SIDEWALK_WIDTH  # sidewalk's back edge
+        centre_hw = np.asarray(self.traffic.vehicle.position, dtype=np.float64)
+        reach = lidar_sim.terrain.TEXTURE / 2 + 20.0  # [m] the lattice's cell is 1 m
+        return {"verge_sd": sd, "verge_from": back, "verge_ramp": VERGE_RAMP,
+                "road": road_segments(road.network.lanes_list(), centre_hw, reach)}
 
     def _lift(self, boxes_world: np.ndarray) -> np.ndarray:
         """Boxes standing on z = 0 moved onto the terrain (unchanged on flat ground)."""

@@ -26,7 +26,7 @@ RAIL_WIDTH = 0.3  # [m]
 # Urban clutter (place_clutter): a raised sidewalk outside the parking strip, street
 # furniture at its front edge, trees on it, hedges behind it.
 SIDEWALK_WIDTH = 3.0  # [m]
-CURB_HEIGHT = 0.15  # [m] sidewalk top above the road
+CURB_HEIGHT = 0.18  # [m] sidewalk top above the road (the real sample's kerb: ~0.17)
 SIDEWALK_STEP = 4.0  # [m] edge samples of the sidewalk polylines
 TREE_STEP = 12.0  # [m] tree slots along a sidewalk
 TREE_PROB = 0.9  # [] share of tree slots holding a tree
@@ -34,6 +34,14 @@ POLE_STEP = 30.0  # [m] street-light slots
 SIGN_STEP = 40.0  # [m] sign slots
 HEDGE_STEP = 6.0  # [m] hedge slots behind the sidewalk
 HEDGE_PROB = 0.7
+PARKING_STRIP = 2.6  # [m] from the parked cars' road-side edge to the kerb
+VERGE_RAMP = 2.0  # [m] width of the bank from the sidewalk's back edge to the verge
+
+
+def kerb_offset(parked_gap: float) -> float:
+    """Distance [m] from the road edge to the kerb of the raised sidewalk: beyond the
+    parking strip."""
+    return float(parked_gap) + PARKING_STRIP
 
 
 def road_crown(lanes: list[Any]) -> tuple[float, float] | None:
@@ -48,6 +56,26 @@ def road_crown(lanes: list[Any]) -> tuple[float, float] | None:
     lo = min(float(lane.start[1]) - lane.width / 2 for lane in lanes)
     hi = max(float(lane.start[1]) + lane.width / 2 for lane in lanes)
     return -(lo + hi) / 2, (hi - lo) / 2  # world y flips (envs.traffic.hw_to_world_xy)
+
+
+def road_segments(lanes: list[Any], centre_hw: np.ndarray, radius: float,
+                  step: float = SAMPLE_STEP) -> tuple[tuple[float, ...], ...]:
+    """Lane strips near ``centre_hw`` as world segments ``(x0, y0, x1, y1, half_width)`` (a
+    straight lane one segment, a curved one every ``step`` metres): the road of a
+    :class:`lidar_sim.Terrain` verge."""
+    out: list[tuple[float, ...]] = []
+    for lane in lanes:
+        s0, s1 = lane_s_range(lane, centre_hw, radius)
+        if s1 - s0 < 0.5:
+            continue
+        straight = type(lane) is StraightLane
+        s = np.array([s0, s1]) if straight else np.linspace(
+            s0, s1, max(2, int(np.ceil((s1 - s0) / step)) + 1))
+        xy = hw_to_world_xy(lane_points(lane, s, 0.0)).reshape(-1, 2)
+        half = float(lane.width_at(s0)) / 2
+        out += [(float(a[0]), float(a[1]), float(b[0]), float(b[1]), half)
+                for a, b in zip(xy[:-1], xy[1:], strict=True)]
+    return tuple(out)
 
 
 def lane_points(lane: Any, s: np.ndarray, r: np.ndarray | float) -> np.ndarray:

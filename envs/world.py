@@ -133,7 +133,7 @@ class TrafficWorld:
             self._place_buildings(lanes, road_poly, centre_hw, radius, taken)
         self._place_agents(lanes, road_poly, ego, taken)
         if cfg["roadside_clutter"]:  # after the agents: their draws stay as they were
-            kerb = float(cfg["parked_gap"]) + 2.6  # beyond the parking strip [m]
+            kerb = roadside.kerb_offset(cfg["parked_gap"])
             self.clutter = roadside.place_clutter(lanes, road_poly, centre_hw, radius,
                                                   self.rng, taken, kerb)
 

@@ -8,6 +8,17 @@ periodic 256 x 256 random textures (unit sd, clipped to +/-3, fixed by ``seed``;
 smoothed over about 1 cell, ``T2`` over about 8: bumps and a long swell); each cell is
 split along its ``u + v = 1`` diagonal into two planar triangles.
 
+A **verge** (``verge_sd`` > 0 and a ``road``) adds ``verge_sd * T3 * ramp(d)`` to the
+vertices: ``d`` is a vertex's distance from the road surface (``road``: lane segments
+``(x0, y0, x1, y1, half_width)``, world), ``ramp`` rises smoothly from 0 at ``verge_from``
+to 1 at ``verge_from + verge_ramp`` (a bank), and ``T3`` is a third texture smoothed over
+about :data:`VERGE_SMOOTH` cells: lawns, front gardens, embankments and sunken lots beside
+a street, at their own height, while the road and what lies within ``verge_from`` of it
+keep the slope, bumps and swell alone. Distances are taken at each lattice index's world
+position nearest the centre of the road's bounding box, so the verge follows the road
+exactly within half a period (TEXTURE cells) of that centre, and along a straight road
+everywhere.
+
 Being anchored in the world and piecewise planar, the ground is the same surface from
 every pose and is met exactly: :mod:`lidar_sim.static` casts the lattice's triangles with
 Embree (built once per anchor, like the structures) and recomputes each range from the
@@ -27,6 +38,7 @@ from lidar_sim.errors import LidarSimError
 
 TEXTURE = 256  # lattice vertices a side of the periodic texture
 CLIP = 3.0  # texture values are clipped to +/- CLIP sd
+VERGE_SMOOTH = 4.0  # [cells] smoothing of the verge's texture (plots and banks ~10 m)
 
 
 @dataclass(frozen=True)
@@ -35,7 +47,9 @@ class Terrain:
     [m], seed; and a road camber: the ground falls by ``camber`` [m/m] on both sides of
     the crown line ``y = crown_y`` (world), out to ``camber_width`` [m] from it (level
     beyond), sampled at the lattice vertices like the rest (periodic over TEXTURE cells
-    across, as the textures)."""
+    across, as the textures); and a verge: ground farther than ``verge_from`` [m] from the
+    ``road`` (lane segments ``(x0, y0, x1, y1, half_width)``, world) at its own height
+    (sd ``verge_sd`` [m]), reached over a bank ``verge_ramp`` [m] wide."""
 
     slope_x: float = 0.0
     slope_y: float = 0.0
@@ -46,11 +60,20 @@ class Terrain:
     camber: float = 0.0
     crown_y: float = 0.0
     camber_width: float = 0.0
+    verge_sd: float = 0.0
+    verge_from: float = 0.0
+    verge_ramp: float = 2.0
+    road: tuple[tuple[float, float, float, float, float], ...] = ()
+
+    @property
+    def verge(self) -> bool:
+        """True when the terrain has a verge (an sd and a road to measure it from)."""
+        return self.verge_sd > 0 and len(self.road) > 0
 
     @property
     def rough(self) -> bool:
         """True when the ground is a heightfield (not just a sloped plane)."""
-        return self.roughness_sd > 0 or self.undulation_sd > 0 or (
+        return self.roughness_sd > 0 or self.undulation_sd > 0 or self.verge or (
             self.camber > 0 and self.camber_width > 0)
 
     def __post_init__(self) -> None:
@@ -67,6 +90,15 @@ class Terrain:
         if not (0.0 <= self.camber <= 0.05 and 0.0 <= self.camber_width <= 50.0):
             raise LidarSimError("terrain: need 0 <= camber <= 0.05 m/m, "
                                 "0 <= camber_width <= 50 m")
+        if not (np.isfinite([self.verge_sd, self.verge_from, self.verge_ramp]).all()
+                and 0.0 <= self.verge_sd <= 0.3 and 0.0 <= self.verge_from <= 50.0
+                and 0.1 <= self.verge_ramp <= 20.0):
+            raise LidarSimError("terrain: need 0 <= verge_sd <= 0.3 m, 0 <= verge_from <= 50 m, "
+                                "0.1 <= verge_ramp <= 20 m")
+        seg = np.asarray(self.road, np.float64).reshape(-1, 5) if len(self.road) else None
+        if seg is not None and not (np.isfinite(seg).all() and (seg[:, 4] > 0).all()):
+            raise LidarSimError("terrain: road segments must be finite (x0, y0, x1, y1, "
+                                "half_width > 0)")
 
     def plane(self, ground_z: float = 0.0) -> tuple[np.ndarray, float]:
         """The mean ground as ``n . p = offset``: unit normal (3,) (world, up), offset."""
@@ -123,8 +155,31 @@ def _lattice(terrain: Terrain) -> np.ndarray:
         y = np.arange(TEXTURE) * terrain.cell - terrain.crown_y
         y = (y + period / 2) % period - period / 2
         tex = tex - terrain.camber * np.minimum(np.abs(y), terrain.camber_width)[None, :]
+    if terrain.verge:
+        t = np.clip((road_distance(terrain) - terrain.verge_from) / terrain.verge_ramp, 0, 1)
+        ramp = t * t * (3.0 - 2.0 * t)  # smoothstep: a bank with level top and foot
+        tex = tex + terrain.verge_sd * _texture(int(terrain.seed) + 2, VERGE_SMOOTH) * ramp
     tex.setflags(write=False)
     return tex
+
+
+def road_distance(terrain: Terrain) -> np.ndarray:
+    """Distance [m] of every lattice vertex (TEXTURE x TEXTURE) from the road's lane strips
+    (0 on them), each index at its world position nearest the road's bounding-box centre."""
+    seg = np.asarray(terrain.road, np.float64).reshape(-1, 5)
+    period = TEXTURE * terrain.cell
+    idx = np.arange(TEXTURE) * terrain.cell
+    ends = np.concatenate([seg[:, :2], seg[:, 2:4]])
+    centre = (ends.min(axis=0) + ends.max(axis=0)) / 2
+    x = idx + period * np.round((centre[0] - idx) / period)
+    y = idx + period * np.round((centre[1] - idx) / period)
+    px, py = np.meshgrid(x, y, indexing="ij")
+    best = np.full(px.shape, np.inf)
+    for x0, y0, x1, y1, half in seg:  # point-to-segment distance minus the half width
+        dx, dy = x1 - x0, y1 - y0
+        t = np.clip(((px - x0) * dx + (py - y0) * dy) / max(dx * dx + dy * dy, 1e-12), 0, 1)
+        np.minimum(best, np.hypot(px - x0 - t * dx, py - y0 - t * dy) - half, out=best)
+    return np.maximum(best, 0.0)
 
 
 @lru_cache(maxsize=8)
