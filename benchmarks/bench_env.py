@@ -33,7 +33,8 @@ NAMES = {"highway": "Highway", "merge": "Merge", "roundabout": "Roundabout",
          "intersection": "Intersection", "two-way": "TwoWay"}
 
 
-TERRAIN = {key: DEFAULT_CONFIG[key] for key in ("terrain_roughness", "terrain_undulation")}
+TERRAIN = {key: DEFAULT_CONFIG[key]
+           for key in ("terrain_roughness", "terrain_undulation", "terrain_verge")}
 
 
 def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:

@@ -43,11 +43,12 @@ TRACKERS = ("flowmot", "ab3dmot")
 DEFAULT_FLOW = "truth"
 # Config of the ``...DriveTracks-v0`` ids over the Drive defaults: a level ground. The
 # tracks observation removes the ground by the scan's per-point ground labels, so the
-# terrain's bumps and swell (envs.config) change nothing the tracker sees but cost the
+# terrain's bumps, swell and verges (envs.config) change nothing the tracker sees but cost the
 # largest share of the cast (docs/rl.md, "Speed"). The KITTI-like sensor itself stays;
 # pass ``config={k: envs.config.DEFAULT_CONFIG[k] for k in TRACKS_OVERRIDES}`` for the
 # data envs' terrain.
-TRACKS_OVERRIDES: dict[str, Any] = {"terrain_roughness": 0.0, "terrain_undulation": 0.0}
+TRACKS_OVERRIDES: dict[str, Any] = {"terrain_roughness": 0.0, "terrain_undulation": 0.0,
+                                    "terrain_verge": 0.0}
 TRACKS_IDS: dict[str, str] = {
     env_id.replace("Drive-v0", "DriveTracks-v0"): scenario
     for scenario, env_id in DRIVE_SCENARIO_IDS.items()

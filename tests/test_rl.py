@@ -159,7 +159,7 @@ def test_sb3_ppo_runs_on_points_and_bev(config, policy):
 def test_tracks_ids_default_to_level_ground_and_keep_it_selectable():
     env = gym.make("flowmot/HighwayDriveTracks-v0", config=FAST)
     cfg = env.unwrapped.config
-    assert cfg["terrain_roughness"] == 0.0 and cfg["terrain_undulation"] == 0.0
+    assert cfg["terrain_roughness"] == cfg["terrain_undulation"] == cfg["terrain_verge"] == 0.0
     assert cfg["lidar"] == "vlp16" and cfg["observation"] == "truth"  # the user's keys win
     rough = gym.make("flowmot/HighwayDriveTracks-v0",
                      config={**FAST, "terrain_roughness": 0.03, "terrain_undulation": 0.08})

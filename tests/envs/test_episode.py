@@ -98,7 +98,7 @@ def test_guard_rails_are_unlabelled_non_ground_points():
     env = gym.make("flowmot/HighwayLidar-v0",
                    config={"lidar": "vlp16", "parked_vehicles": False, "lidar_noise": False,
                            "buildings": False, "terrain_roughness": 0.0,
-                           "terrain_undulation": 0.0})  # flat: rail heights exact
+                           "terrain_undulation": 0.0, "terrain_verge": 0.0})  # flat
     env.reset(seed=0)
     info = env.unwrapped.labels()
     scan = info["lidar"]

@@ -20,7 +20,7 @@ QUIET = {
     "lidar": "vlp16", "lidar_noise": False, "ego_controller": "constant",
     "parked_vehicles": False, "guard_rails": False, "pedestrians": 0, "cyclists": 0,
     "crossing_pedestrians": 0, "traffic": {"vehicles_count": 1, "initial_lane_id": 1},
-    "terrain_roughness": 0.0, "terrain_undulation": 0.0,  # flat: frames checked exactly
+    "terrain_roughness": 0.0, "terrain_undulation": 0.0, "terrain_verge": 0.0,  # flat
 }  # fmt: skip
 
 

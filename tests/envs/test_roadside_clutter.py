@@ -89,3 +89,32 @@ def test_camber_follows_the_two_way_road_only():
     env.close()
     with pytest.raises(InputError, match="terrain_camber"):
         make_lidar_env("two-way", {"terrain_camber": 0.5})
+
+
+def test_verge_begins_behind_the_sidewalk():
+    """The default terrain of an urban street carries a verge measured from its lanes,
+    beginning at the sidewalk's back edge; the road's own ground stays as flat as without
+    it; no verge where there are no sidewalks (highway) or when it is 0."""
+    env, info = _env("two-way")
+    t = env._terrain
+    assert t.verge and t.verge_sd == 0.2
+    assert t.verge_from == roadside.kerb_offset(0.6) + roadside.SIDEWALK_WIDTH
+    flat, flat_info = _env("two-way", terrain_verge=0.0)
+    assert not flat._terrain.verge
+    lanes = list(env.traffic.road.network.lanes_dict().values())
+    road_world = shapely.transform(
+        roadside.road_polygon(lanes, np.asarray(env.traffic.vehicle.position), 200.0),
+        hw_to_world_xy)
+    xy = np.random.default_rng(2).uniform(-100, 100, (4000, 2)) + env.sensor_pose()[:2, 3]
+    d = shapely.distance(road_world, shapely.points(xy))
+    # heights interpolate the 1 m lattice's vertices: keep a cell's diagonal from the edges
+    near, far = d < t.verge_from - 1.5, d > t.verge_from + roadside.VERGE_RAMP + 1.5
+    np.testing.assert_array_equal(t.height(xy[near]), flat._terrain.height(xy[near]))
+    assert np.std(t.height(xy[far]) - flat._terrain.height(xy[far])) > 0.1
+    env.close()
+    flat.close()
+    env, _ = _env("highway")
+    assert not env._terrain.verge
+    env.close()
+    with pytest.raises(InputError, match="terrain_verge"):
+        make_lidar_env("two-way", {"terrain_verge": 0.5})

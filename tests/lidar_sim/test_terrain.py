@@ -30,7 +30,10 @@ def _world(scan, pose):
 @pytest.mark.parametrize("terrain", [Terrain(0.02, -0.01), Terrain(0.01, 0.0, 0.04, 1.0, 5),
                                      Terrain(0.0, 0.0, 0.1, 0.5, 2),
                                      Terrain(0.0, 0.01, 0.02, 2.0, 4, undulation_sd=0.15),
-                                     Terrain(camber=0.03, crown_y=Y0 + 1.3, camber_width=5.0)])
+                                     Terrain(camber=0.03, crown_y=Y0 + 1.3, camber_width=5.0),
+                                     Terrain(0.0, 0.0, 0.02, 1.0, 6, undulation_sd=0.1,
+                                             verge_sd=0.3, verge_from=1.0, verge_ramp=2.0,
+                                             road=((X0 - 90, Y0 + 2, X0 + 90, Y0 + 2, 3.0),))])
 def test_ground_points_lie_on_the_terrain(terrain):
     pose = _pose(terrain)
     scan = cast_scan(Scene([], 0.0, terrain=terrain), SPEC, pose, rng=0)
@@ -106,3 +109,36 @@ def test_camber_falls_away_from_the_crown():
     assert np.abs(w[:, 2] - terrain.height(w[:, :2])).max() < 1e-4
     far = np.abs(w[:, 1] + 2.0) > 4.5
     assert far.any() and np.allclose(w[far, 2], -0.08, atol=1e-4)
+
+
+def test_verge_rises_beyond_the_road_only():
+    """Road distances against shapely (an independent point-to-capsule distance), the road
+    and its margin untouched, the verge's sd away from it, same seed same lattice."""
+    import shapely
+
+    from lidar_sim.terrain import TEXTURE, road_distance
+
+    road = ((X0 - 60.0, Y0, X0 + 40.0, Y0 + 10.0, 3.5), (X0 + 40.0, Y0 + 10.0, X0 + 40.0,
+                                                          Y0 + 90.0, 3.0))
+    t = Terrain(verge_sd=0.2, verge_from=4.0, verge_ramp=2.0, road=road, seed=3)
+    i = np.arange(TEXTURE, dtype=np.float64)
+    cx, cy = X0 - 10.0, Y0 + 45.0  # the road's bounding-box centre: distances are taken there
+    x, y = i + TEXTURE * np.round((cx - i) / TEXTURE), i + TEXTURE * np.round((cy - i) / TEXTURE)
+    px, py = np.meshgrid(x, y, indexing="ij")
+    pick = np.random.default_rng(0).choice(px.size, 2000, replace=False)
+    pts = shapely.points(px.flat[pick], py.flat[pick])
+    ref = np.min([np.maximum(shapely.distance(shapely.LineString([s[:2], s[2:4]]), pts) - s[4],
+                             0.0) for s in road], axis=0)
+    np.testing.assert_allclose(road_distance(t).flat[pick], ref, atol=1e-9)
+    xy = np.column_stack([px.ravel(), py.ravel()])
+    d = road_distance(t).ravel()
+    h = t.height(xy)  # at the vertices: the lattice values themselves
+    assert np.abs(h[d <= 4.0]).max() == 0.0  # the road and its sidewalks: no verge
+    assert 0.12 < h[d >= 6.0].std() < 0.28
+    again = Terrain(verge_sd=0.2, verge_from=4.0, verge_ramp=2.0, road=road, seed=3)
+    assert np.array_equal(again.lattice(), t.lattice()) and t.rough and t.verge
+    assert not Terrain(verge_sd=0.2).rough  # no road: nothing to measure from
+    for kwargs in ({"verge_sd": 0.5}, {"verge_ramp": 0.0}, {"road": ((0, 0, 1, 1, 0.0),)},
+                   {"road": ((0, 0, np.nan, 1, 2.0),)}):
+        with pytest.raises(LidarSimError, match="terrain"):
+            Terrain(**kwargs)
