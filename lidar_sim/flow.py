@@ -25,6 +25,7 @@ treated as static in the world (zero object motion, finite flow), and
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from lidar_sim.errors import LidarSimError
 from lidar_sim.raycast import Scan, check_pose
@@ -92,32 +93,31 @@ def scene_flow(
     # kilometres and cancel there); applied to sensor-frame points (within max_range) in
     # float32, they add float32 rounding to the flow, as the output has anyway.
     rel = inv_target @ pose_t
-    cols = [np.ascontiguousarray(p_s[:, k], np.float32) for k in range(3)]
-    flow = np.empty((len(p_s), 3), np.float32)
-    _apply(_minus_identity(rel)[None], cols, flow)
-
-    valid = np.ones(len(p_s), bool)
+    n_pts = len(p_s)
+    valid = np.ones(n_pts, bool)
+    which = np.zeros(n_pts, np.int32)  # 0: static (ego motion); 1 + k: the k-th actor id
+    maps = rel[None]
     on_actor = np.flatnonzero(scan.instance >= 0)
     if len(on_actor):
-        inst = scan.instance[on_actor]
+        inst = np.take(scan.instance, on_actor)
         ids = np.unique(inst)
         k = np.searchsorted(ids, inst)
         dyaw, c0, c1, present = _rigid_motions(scene_t, scene_t1, ids)
-        maps = np.empty((len(ids), 4, 4))
+        maps = np.empty((len(ids) + 1, 4, 4))
+        maps[0] = rel
         for m in range(len(ids)):
             if not present[m]:  # fallback: static in the world
-                maps[m] = rel
+                maps[m + 1] = rel
                 continue
             c, s = np.cos(dyaw[m]), np.sin(dyaw[m])
             motion = np.eye(4)
             motion[:2, :2] = [[c, -s], [s, c]]
             motion[:3, 3] = c1[m] - motion[:3, :3] @ c0[m]
-            maps[m] = inv_target @ (motion @ pose_t)
-        coef = _minus_identity(maps)[k]  # (n, 3, 4) per actor point
-        out = np.empty((len(on_actor), 3), np.float32)
-        _apply(coef, [np.take(c, on_actor) for c in cols], out)
-        flow[on_actor] = out
+            maps[m + 1] = inv_target @ (motion @ pose_t)
+        which[on_actor] = k + 1
         valid[on_actor] = present[k]
+    flow = np.empty((n_pts, 3), np.float32)
+    _apply(_minus_identity(maps), np.asarray(p_s, np.float32), which, flow)
 
     if scan.deskewed is not None:
         flow += scan.deskewed - scan.points[:, :3]
@@ -132,13 +132,12 @@ def _minus_identity(maps: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def _apply(coef: np.ndarray, cols: list[np.ndarray], out: np.ndarray) -> None:
-    """``out[:, j] = coef[:, j] . (x, y, z, 1)``, float32 column by column (``coef`` (1 or
-    N, 3, 4), broadcast over the points)."""
-    x, y, z = cols
-    for j in range(3):
-        col = x * coef[:, j, 0]
-        col += y * coef[:, j, 1]
-        col += z * coef[:, j, 2]
-        col += coef[:, j, 3]
-        out[:, j] = col
+@njit(cache=True, nogil=True)
+def _apply(coef: np.ndarray, xyz: np.ndarray, which: np.ndarray, out: np.ndarray) -> None:
+    """``out[n, j] = coef[which[n], j] . (x, y, z, 1)`` in float32, point by point (``coef``
+    (M, 3, 4) float32; ``xyz`` (N, >= 3) float32, strided rows allowed)."""
+    for n in range(len(which)):
+        c = coef[which[n]]
+        x, y, z = xyz[n, 0], xyz[n, 1], xyz[n, 2]
+        for j in range(3):
+            out[n, j] = x * c[j, 0] + y * c[j, 1] + z * c[j, 2] + c[j, 3]

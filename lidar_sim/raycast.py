@@ -37,6 +37,7 @@ from functools import lru_cache
 
 import numpy as np
 from embreex import mesh_construction, rtcore_scene
+from numba import njit
 
 from lidar_sim.errors import LidarSimError
 from lidar_sim.returns import measure
@@ -151,6 +152,19 @@ def _sensor_meshes(geoms: list[Actor], origin: np.ndarray, rot: np.ndarray):
     d = np.einsum("ij,ij->i", n, tris[:, 0])
     offsets = np.cumsum([0] + [len(f) for f in faces])
     return verts, faces, n, d, offsets
+
+
+def merged_mesh(verts: Sequence[np.ndarray], faces: Sequence[np.ndarray]):
+    """One Embree scene holding the given meshes as a single geometry, and the mesh index of
+    each of its triangles (``(T,)`` int32, triangles in mesh order): with one geometry a
+    hit's ``primID`` alone names the triangle, so the cheapest query suffices."""
+    base = np.cumsum([0] + [len(v) for v in verts[:-1]])
+    v_all = np.concatenate(verts).astype(np.float32)
+    f_all = np.concatenate([f + b for f, b in zip(faces, base, strict=True)]).astype(np.int32)
+    e_scene = rtcore_scene.EmbreeScene()
+    mesh_construction.TriangleMesh(e_scene, v_all, f_all)
+    owner = np.repeat(np.arange(len(faces), dtype=np.int32), [len(f) for f in faces])
+    return e_scene, owner
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,13 +313,15 @@ def cast_scan(
     else:  # no ground, or a rough terrain (its exact lattice walk)
         cos_all = np.zeros(n_rays)
         t_all = np.full(n_rays, np.inf)
-        ground_hit = np.zeros(n_rays, bool)
-        tmax = np.full(n_rays, spec.max_range, np.float32)
         if rough:
-            hit, t_g, cos_g = cast_terrain(scene.terrain, scene.ground_z, origin, rot,
-                                           rays.cols, spec.max_range)
-            t_all[hit], cos_all[hit], ground_hit[hit] = t_g, cos_g, True
-            tmax[hit] = t_g  # float32: Embree searches in front of the terrain
+            cast_terrain(scene.terrain, scene.ground_z, origin, rot, rays.cols,
+                         spec.max_range, t_all, cos_all)
+            ground_hit = t_all < np.inf
+            # float32: Embree searches in front of the terrain (hits are within max_range)
+            tmax = np.minimum(t_all, spec.max_range).astype(np.float32)
+        else:
+            ground_hit = np.zeros(n_rays, bool)
+            tmax = np.full(n_rays, spec.max_range, np.float32)
 
     # Structures: the cached world-anchored static scene.
     n_act = len(geoms)
@@ -320,30 +336,33 @@ def cast_scan(
         ground_hit[hit] = False
         tmax[hit] = np.minimum(tmax[hit], t_s.astype(np.float32))
 
-    if geoms:  # moving actors: moved into the sensor frame, one Embree geometry each
-        verts, faces, plane_n, plane_d, offsets = _sensor_meshes(geoms, origin, rot)
-        e_scene = rtcore_scene.EmbreeScene()
-        for v, f in zip(verts, faces, strict=True):
-            mesh_construction.TriangleMesh(e_scene, v.astype(np.float32), f)
+    if geoms:  # moving actors: moved into the sensor frame, one Embree mesh for all
+        verts, faces, plane_n, plane_d, _ = _sensor_meshes(geoms, origin, rot)
+        e_scene, owner = merged_mesh(verts, faces)
         # Only the rays that can meet an actor; Embree searches only in front of the
         # ground and static hits (tfar).
         cand = actor_rays(spec, verts)
         if cand is None:
-            res = e_scene.run(rays.zeros32, rays.dirs32, dists=tmax, output=1)
+            origins, dirs, dists = rays.zeros32, rays.dirs32, tmax
         else:
-            res = e_scene.run(rays.zeros32[: len(cand)], np.take(rays.dirs32, cand, axis=0),
-                              dists=np.take(tmax, cand), output=1)
-        local = np.flatnonzero(res["geomID"] >= 0)
+            origins, dirs = rays.zeros32[: len(cand)], np.take(rays.dirs32, cand, axis=0)
+            dists = np.take(tmax, cand)
+        prim = e_scene.run(origins, dirs, dists=dists, output=0)  # triangle index, -1: none
+        local = np.flatnonzero(prim >= 0)
         hit = local if cand is None else np.take(cand, local)
-        a_id = np.take(res["geomID"], local)
+        tri = np.take(prim, local)
         # Exact float64 range from the hit triangle's plane (Embree only picks it).
-        tri = offsets[a_id] + np.take(res["primID"], local)
         cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
         with np.errstate(divide="ignore", invalid="ignore"):
             t_hit = plane_d[tri] / cos_hit
-        t_all[hit] = np.where(np.abs(cos_hit) > 1e-9, t_hit, np.take(res["tfar"], local))
+        flat = np.flatnonzero(np.abs(cos_hit) <= 1e-9)
+        if len(flat):  # a ray in its triangle's plane: Embree's own distance
+            sel = local[flat]
+            t_hit[flat] = e_scene.run(origins[sel], dirs[sel], dists=dists[sel],
+                                      query="DISTANCE")
+        t_all[hit] = t_hit
         cos_all[hit] = cos_hit
-        geom_id[hit] = a_id
+        geom_id[hit] = np.take(owner, tri)
         ground_hit[hit] = False
     returned = ground_hit | (geom_id >= 0)
     everything = list(geoms) + list(members)
@@ -383,23 +402,47 @@ def assemble_scan(
         return _empty_scan(inside, deskew is not None)
 
     g = np.take(geom_id, idx)  # -1 (ground) indexes the last entry of per-geometry tables
-    keep, rng_m, intensity = measure(spec, gen, idx, g, t_all, cos_all, refl, rays.ring)
-    if not keep.all():
-        idx, rng_m, g, intensity = idx[keep], rng_m[keep], g[keep], intensity[keep]
-
-    points = np.empty((len(idx), 4), np.float32)
-    r32 = rng_m.astype(np.float32)
-    for k in range(3):  # float32 product: within 2 ulp of the float64 point
-        np.multiply(np.take(rays.cols32[k], idx), r32, out=points[:, k])
-    points[:, 3] = intensity
+    idx, g, rng_m, intensity = measure(spec, gen, idx, g, t_all, cos_all, refl, rays.ring)
+    if ground_of is None:
+        ground_of = np.zeros(len(label_of), bool)
+        ground_of[-1] = True
+    n = len(idx)
+    points = np.empty((n, 4), np.float32)
+    ring, azimuth = np.empty(n, np.int16), np.empty(n, np.int32)
+    r32, time_offset = np.empty(n, np.float32), np.empty(n, np.float32)
+    instance, ground = np.empty(n, np.int32), np.empty(n, bool)
+    _fill_scan(idx, g, rng_m, intensity, *rays.cols32, rays.ring, rays.azimuth, rays.time,
+               np.asarray(label_of, np.int32), np.asarray(ground_of, bool),
+               points, ring, azimuth, r32, time_offset, instance, ground)
     return Scan(
         points=points,
-        instance=np.take(label_of, g),
-        ground=g < 0 if ground_of is None else np.take(ground_of, g),
-        ring=np.take(rays.ring, idx),
-        azimuth_index=np.take(rays.azimuth, idx),
+        instance=instance,
+        ground=ground,
+        ring=ring,
+        azimuth_index=azimuth,
         range=r32,
-        time_offset=np.take(rays.time, idx),
+        time_offset=time_offset,
         sensor_inside=inside,
         deskewed=None if deskew is None else deskew(idx, rng_m, g).astype(np.float32),
     )
+
+
+@njit(cache=True, nogil=True)
+def _fill_scan(idx, g, rng_m, intensity, dx, dy, dz, ring_of, azimuth_of, time_of, label_of,
+               ground_of, points, ring, azimuth, r32, time_offset, instance, ground):
+    """The :class:`Scan` arrays of the returns ``idx`` (rays) in one pass: each point is the
+    float32 product of its ray's float32 direction and float32 range (within 2 ulp of the
+    float64 point); ``g`` indexes the per-geometry tables (-1: the ground, last)."""
+    for n in range(len(idx)):
+        ray = idx[n]
+        r = np.float32(rng_m[n])
+        points[n, 0] = dx[ray] * r
+        points[n, 1] = dy[ray] * r
+        points[n, 2] = dz[ray] * r
+        points[n, 3] = intensity[n]
+        r32[n] = r
+        ring[n] = ring_of[ray]
+        azimuth[n] = azimuth_of[ray]
+        time_offset[n] = time_of[ray]
+        instance[n] = label_of[g[n]]
+        ground[n] = ground_of[g[n]]

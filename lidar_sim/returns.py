@@ -35,11 +35,10 @@ def _tables(spec: LidarSpec):
 
 def measure(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, g: np.ndarray,
             t_all: np.ndarray, cos_all: np.ndarray, refl: np.ndarray, ring: np.ndarray):
-    """The returns among the hits ``idx`` (ray indices; ``g`` the geometry index of each,
-    -1 the ground): ``(keep, range, intensity)``, ``keep`` a bool mask over the hits,
-    ``range`` the measured range [m] (float64) and ``intensity`` (float32) of each hit
-    (meaningful where kept). ``refl``: reflectance per geometry, ground last; ``ring``:
-    beam of each ray."""
+    """The returns among the hits ``idx`` (ray indices, ascending; ``g`` the geometry index
+    of each, -1 the ground): ``(idx, g, range, intensity)`` of the hits kept, in the same
+    order, ``range`` the measured range [m] (float64) and ``intensity`` (float32).
+    ``refl``: reflectance per geometry, ground last; ``ring``: beam of each ray."""
     gain, bias, drop, shadow = _tables(spec)
     model = spec.returns
     rho = np.asarray(refl, np.float32).copy()
@@ -52,27 +51,30 @@ def measure(spec: LidarSpec, gen: np.random.Generator, idx: np.ndarray, g: np.nd
     else:
         params = np.zeros(8)
     n = len(idx)
-    keep = np.empty(n, np.bool_)
+    idx_out = np.empty(n, np.int64)
+    g_out = np.empty(n, np.int64)
     rng_m = np.empty(n)
     intensity = np.empty(n, np.float32)
-    _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow,
-             model is not None, params, float(spec.range_noise_sigma), float(spec.min_range),
-             float(spec.max_range), keep, rng_m, intensity)
-    return keep, rng_m, intensity
+    kept = _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow,
+                    model is not None, params, float(spec.range_noise_sigma),
+                    float(spec.min_range), float(spec.max_range), idx_out, g_out, rng_m,
+                    intensity)
+    return idx_out[:kept], g_out[:kept], rng_m[:kept], intensity[:kept]
 
 
 @njit(cache=True, nogil=True)
 def _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow, has_model,
-             params, sigma0, min_range, max_range, keep, rng_out, int_out):
+             params, sigma0, min_range, max_range, idx_out, g_out, rng_out, int_out):
     power_range, dark_prob, floor_a, tex_sigma, fall0, fall_len, quantum, half_div = params
     one = np.float32(1.0)
+    kept = 0
     for n in range(len(idx)):
         ray = idx[n]
         b = ring[ray]
         r = t_all[ray]
         c = np.float32(abs(cos_all[ray]))
         rho_n = rho[g[n]]
-        keep[n] = False
+        value = np.float32(0.0)
         sigma = sigma0
         if has_model:
             if shadow[ray]:
@@ -92,18 +94,21 @@ def _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow, h
                          * gain[b] * np.exp(np.float32(tex_sigma) * texture - fall))
                 q = np.float32(quantum)
                 value = min(np.floor(min(value, one) / q) * q, one)
-            int_out[n] = value
             if sigma0 > 0.0:  # the footprint on an inclined surface spreads the range
                 cc = min(c, one)
                 tan_inc = min(np.sqrt(one - cc * cc) / max(cc, np.float32(1e-3)), 20.0)
                 spread = half_div * tan_inc * r
                 sigma = np.sqrt(sigma0 * sigma0 + spread * spread)
         else:
-            int_out[n] = min(c * rho_n, one)
+            value = min(c * rho_n, one)
         if drop[b] > 0.0 and gen.random() < drop[b]:
             continue
         if sigma0 > 0.0:
             r = r + sigma * gen.standard_normal() + bias[b]
         if min_range <= r <= max_range:
-            keep[n] = True
-            rng_out[n] = r
+            idx_out[kept] = ray
+            g_out[kept] = g[n]
+            rng_out[kept] = r
+            int_out[kept] = value
+            kept += 1
+    return kept

@@ -17,7 +17,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from embreex import mesh_construction, rtcore_scene
 
 from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene
 
@@ -71,22 +70,13 @@ def static_scene(scene: Scene, origin_world: np.ndarray, max_range: float) -> St
 
 
 def _build(scene: Scene, anchor: np.ndarray, reach: float) -> StaticScene | None:
-    from lidar_sim.raycast import _reachable, _sensor_meshes
+    from lidar_sim.raycast import _reachable, _sensor_meshes, merged_mesh
 
     members = tuple(_reachable(scene.structures, anchor, reach))
     if not members:
         return None
-    v, f, _, _, _ = _sensor_meshes(list(members), anchor, np.eye(3))
-    base = np.cumsum([0] + [len(x) for x in v[:-1]])
-    v_all = np.concatenate(v)
-    f_all = np.concatenate([fi + b for fi, b in zip(f, base, strict=True)]).astype(np.int32)
-    owner = np.concatenate([np.full(len(fi), k) for k, fi in enumerate(f)])
-    tris = v_all[f_all]
-    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    d = np.einsum("ij,ij->i", n, tris[:, 0])
-    e_scene = rtcore_scene.EmbreeScene()
-    mesh_construction.TriangleMesh(e_scene, v_all.astype(np.float32), f_all)
+    v, f, n, d, _ = _sensor_meshes(list(members), anchor, np.eye(3))
+    e_scene, owner = merged_mesh(v, f)
     cols = tuple(np.ascontiguousarray(n[:, k]) for k in range(3))  # gathers: 2x faster
     boxes = np.stack([a.box for a in members])
     cs = np.column_stack([np.cos(boxes[:, 6]), np.sin(boxes[:, 6])])
@@ -95,7 +85,7 @@ def _build(scene: Scene, anchor: np.ndarray, reach: float) -> StaticScene | None
     corners = np.stack([cs[:, None, 0] * local[..., 0] - cs[:, None, 1] * local[..., 1],
                         cs[:, None, 1] * local[..., 0] + cs[:, None, 0] * local[..., 1],
                         local[..., 2]], axis=-1) + (boxes[:, None, :3] - anchor)
-    return StaticScene(anchor, members, e_scene, cols, d, owner.astype(np.int32), corners,
+    return StaticScene(anchor, members, e_scene, cols, d, owner, corners,
                        boxes[:, :3] - anchor, boxes[:, 3:6] / 2, cs)
 
 
@@ -179,10 +169,11 @@ def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray, 
         d32[:, k] += sz32 * np.float32(rot[k, 2])
     origins = np.empty((n, 3), np.float32)
     origins[:] = o_rel.astype(np.float32)
-    res = static.embree.run(origins, d32, dists=np.take(tmax, cand), output=1)
-    local = np.flatnonzero(res["geomID"] >= 0)
+    dists = np.take(tmax, cand)
+    prim = static.embree.run(origins, d32, dists=dists, output=0)  # one geometry: primID
+    local = np.flatnonzero(prim >= 0)
     hit = np.take(cand, local)
-    tri = np.take(res["primID"], local)
+    tri = np.take(prim, local)
     sx, sy, sz = (np.take(c, hit) for c in rays.cols)
     cos = np.zeros(len(hit))
     num = np.take(static.plane_d, tri)
@@ -192,9 +183,11 @@ def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray, 
         num -= n_k * o_rel[k]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = num / cos
-    flat = np.abs(cos) <= 1e-9
-    if flat.any():
-        t[flat] = np.take(res["tfar"], local[flat])
+    flat = np.flatnonzero(np.abs(cos) <= 1e-9)
+    if len(flat):  # a ray in its triangle's plane: Embree's own distance
+        sel = local[flat]
+        t[flat] = static.embree.run(origins[sel], d32[sel], dists=dists[sel],
+                                    query="DISTANCE")
     return hit, t, cos, np.take(static.owner, tri)
 
 

@@ -42,27 +42,23 @@ def lattice_tables(terrain: Terrain) -> tuple[np.ndarray, np.ndarray, float, flo
 
 
 def cast_terrain(terrain: Terrain, ground_z: float, origin_world: np.ndarray, rot: np.ndarray,
-                 dirs_sensor: tuple[np.ndarray, np.ndarray, np.ndarray], t_max: float):
-    """Exact first hit of every ray on the rough terrain within ``t_max``.
+                 dirs_sensor: tuple[np.ndarray, np.ndarray, np.ndarray], t_max: float,
+                 t_out: np.ndarray, cos_out: np.ndarray) -> None:
+    """Exact first hit of every ray on the rough terrain within ``t_max``, written per ray.
 
     Args:
         terrain, ground_z: the surface ``ground_z + slope + r(x, y)`` (world frame).
         origin_world: sensor position (3,); rot: world-from-sensor rotation (3, 3).
         dirs_sensor: x, y, z columns of the unit ray directions, sensor frame, float64.
         t_max: longest range searched [m].
-
-    Returns:
-        ``(hit, t, cos)``: ray indices that hit, their range [m] and cos(incidence)
-        (the surface normal against the ray; negative when the ray comes from above).
+        t_out, cos_out: ``(R,)`` float64, filled with each ray's range [m] (inf: no hit)
+            and cos(incidence) (the surface normal against the ray; negative when the ray
+            comes from above; 0 without a hit).
     """
     tex, cmax, r_lo, r_hi = lattice_tables(terrain)
-    t = np.empty(len(dirs_sensor[0]))
-    cos = np.empty(len(dirs_sensor[0]))
     _walk(np.asarray(origin_world, np.float64), np.asarray(rot, np.float64), *dirs_sensor,
           float(t_max), tex, cmax, r_lo, r_hi, float(terrain.cell), float(ground_z),
-          float(terrain.slope_x), float(terrain.slope_y), t, cos)
-    hit = np.flatnonzero(t < np.inf)
-    return hit, np.take(t, hit), np.take(cos, hit)
+          float(terrain.slope_x), float(terrain.slope_y), t_out, cos_out)
 
 
 @njit(cache=True, nogil=True)
