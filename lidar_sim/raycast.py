@@ -44,7 +44,7 @@ from lidar_sim.returns import measure
 from lidar_sim.scene import REFLECTANCE, Actor, Scene, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
-from lidar_sim.static import cast_static, ground_flags, static_scene
+from lidar_sim.static import cast_static, ground_flags, plane_hits, static_scene
 from lidar_sim.terrain_cast import cast_terrain
 from lidar_sim.transforms import apply_rigid
 
@@ -330,11 +330,8 @@ def cast_scan(
     members: tuple[Actor, ...] = ()
     if static is not None:
         members = static.members
-        hit, t_s, cos_s, owner = cast_static(static, origin, rot, rays, spec, tmax)
-        t_all[hit], cos_all[hit] = t_s, cos_s
-        geom_id[hit] = n_act + owner
-        ground_hit[hit] = False
-        tmax[hit] = np.minimum(tmax[hit], t_s.astype(np.float32))
+        cast_static(static, origin, rot, rays, spec, tmax, t_all, cos_all, geom_id,
+                    ground_hit, n_act)
 
     if geoms:  # moving actors: moved into the sensor frame, one Embree mesh for all
         verts, faces, plane_n, plane_d, _ = _sensor_meshes(geoms, origin, rot)
@@ -348,22 +345,14 @@ def cast_scan(
             origins, dirs = rays.zeros32[: len(cand)], np.take(rays.dirs32, cand, axis=0)
             dists = np.take(tmax, cand)
         prim = e_scene.run(origins, dirs, dists=dists, output=0)  # triangle index, -1: none
-        local = np.flatnonzero(prim >= 0)
-        hit = local if cand is None else np.take(cand, local)
-        tri = np.take(prim, local)
         # Exact float64 range from the hit triangle's plane (Embree only picks it).
-        cos_hit = sum(np.take(plane_n[:, k], tri) * np.take(rays.cols[k], hit) for k in range(3))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_hit = plane_d[tri] / cos_hit
-        flat = np.flatnonzero(np.abs(cos_hit) <= 1e-9)
+        flat = plane_hits(np.arange(n_rays) if cand is None else cand, prim, *rays.cols,
+                          np.eye(3), np.zeros(3), *plane_n.T, plane_d, owner, 0, t_all,
+                          cos_all, geom_id, ground_hit, tmax)
         if len(flat):  # a ray in its triangle's plane: Embree's own distance
-            sel = local[flat]
-            t_hit[flat] = e_scene.run(origins[sel], dirs[sel], dists=dists[sel],
-                                      query="DISTANCE")
-        t_all[hit] = t_hit
-        cos_all[hit] = cos_hit
-        geom_id[hit] = np.take(owner, tri)
-        ground_hit[hit] = False
+            ray = flat if cand is None else cand[flat]
+            t_all[ray] = e_scene.run(origins[flat], dirs[flat], dists=dists[flat],
+                                     query="DISTANCE")
     returned = ground_hit | (geom_id >= 0)
     everything = list(geoms) + list(members)
     refl = np.array([a.material_reflectance for a in everything] + [REFLECTANCE["Ground"]])

@@ -17,6 +17,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene
 
@@ -89,25 +90,29 @@ def _build(scene: Scene, anchor: np.ndarray, reach: float) -> StaticScene | None
                        boxes[:, :3] - anchor, boxes[:, 3:6] / 2, cs)
 
 
-SECTOR = 8  # azimuth steps per sector of the ray culling
+SECTOR = 4  # azimuth steps per sector of the ray culling
 _MARGIN = 1e-4  # [rad], [m]: widening of every bound of the culling
 
 
 def static_rays(static: StaticScene, o_rel: np.ndarray, rot: np.ndarray, elevation: np.ndarray,
-                azimuth_index: np.ndarray, azimuth_steps: int, tmax: np.ndarray) -> np.ndarray:
-    """Indices of the rays that can meet a structure of ``static`` before their ``tmax``.
+                ring: np.ndarray, azimuth_index: np.ndarray, azimuth_steps: int,
+                tmax: np.ndarray) -> np.ndarray:
+    """Indices (ascending) of the rays that can meet a structure of ``static`` before their
+    ``tmax``.
 
-    Per sector of ``SECTOR`` azimuth steps: the nearest distance from the sensor to the box
-    of a structure seen in that sector, and the highest elevation such a box reaches. A
-    ray whose ``tmax`` (the ground or terrain in front of it) is shorter than that distance,
-    or that points above that elevation, cannot hit a structure. A box is seen within the
-    azimuths of its corners (sensor frame) unless the sensor's vertical axis passes through
-    it (then in every sector); its elevations lie below ``asin(z_top / distance)``.
+    Per sector of ``SECTOR`` azimuth steps and per beam: the nearest distance from the
+    sensor to the box of a structure that can be seen in that sector at that beam's
+    elevation. A ray whose ``tmax`` (the ground or terrain in front of it) is shorter than
+    that distance cannot hit a structure. A box is seen within the azimuths of its corners
+    (sensor frame) unless the sensor's vertical axis passes through it (then in every
+    sector), and within the elevations ``asin(z / |p|)`` allows for ``z`` between its lowest
+    and highest corner and ``|p|`` between its distance and its farthest corner's.
 
     Args:
         o_rel: sensor position, anchor frame; rot: world-from-sensor rotation.
-        elevation: per ray, its elevation [rad] (sensor frame); azimuth_index: per ray, its
-            firing step; tmax: per ray, the longest range searched (float32).
+        elevation: per beam, its elevation [rad] (sensor frame); ring: per ray, its beam;
+            azimuth_index: per ray, its firing step; tmax: per ray, the longest range
+            searched (float32).
     """
     q = o_rel[None] - static.box_centre  # sensor in each box frame: distance to the box
     c, s = static.box_cos_sin[:, 0], static.box_cos_sin[:, 1]
@@ -120,13 +125,14 @@ def static_rays(static: StaticScene, o_rel: np.ndarray, rot: np.ndarray, elevati
     rel = (az - az_c[:, None] + np.pi) % (2 * np.pi) - np.pi
     lo, hi = rel.min(axis=1) - _MARGIN, rel.max(axis=1) + _MARGIN
     around = hi - lo >= np.pi - 1e-3  # the sensor's axis may pass through the box
-    # highest elevation asin(z / |p|) of a box point: z <= z_top (a corner's), and |p| is at
-    # least the box's distance and at most its farthest corner's
-    z_top = v[..., 2].max(axis=1)
+    z_top, z_bot = v[..., 2].max(axis=1), v[..., 2].min(axis=1)
     far = np.linalg.norm(v, axis=2).max(axis=1)
+    inside = dist <= 1e-9
     with np.errstate(divide="ignore", invalid="ignore"):
         e_top = np.arcsin(np.clip(z_top / np.where(z_top > 0, dist, far), -1.0, 1.0))
-    e_top = np.where((z_top > 0) & (dist <= 1e-9), np.pi / 2, e_top)
+        e_bot = np.arcsin(np.clip(z_bot / np.where(z_bot < 0, dist, far), -1.0, 1.0))
+    e_top = np.where(inside, np.pi / 2, e_top)  # the sensor in the box: every elevation
+    e_bot = np.where(inside, -np.pi / 2, e_bot)
     # firing step a looks at azimuth pi - 2 pi a / steps
     a0 = np.floor((np.pi - (az_c + hi)) * azimuth_steps / (2 * np.pi)).astype(np.int64)
     a1 = np.ceil((np.pi - (az_c + lo)) * azimuth_steps / (2 * np.pi)).astype(np.int64)
@@ -134,23 +140,38 @@ def static_rays(static: StaticScene, o_rel: np.ndarray, rot: np.ndarray, elevati
     s0, s1 = np.floor_divide(a0, SECTOR), np.floor_divide(a1, SECTOR)
     s0 = np.where(around, 0, s0)
     s1 = np.where(around, n_sec - 1, np.minimum(s1, s0 + n_sec - 1))
-    count = s1 - s0 + 1
-    sec = (np.repeat(s0, count) + np.arange(count.sum())
-           - np.repeat(np.cumsum(count) - count, count)) % n_sec
-    near = np.full(n_sec, np.inf)
-    top = np.full(n_sec, -np.inf)
-    np.minimum.at(near, sec, np.repeat(dist, count))
-    np.maximum.at(top, sec, np.repeat(e_top, count))
-    ray_sec = azimuth_index // SECTOR
-    ok = (tmax >= np.take(near, ray_sec) - _MARGIN) & (elevation <= np.take(top, ray_sec)
-                                                        + _MARGIN)
-    return np.flatnonzero(ok)
+    near = np.full((n_sec, len(elevation)), np.inf)
+    return _cull(s0, s1, dist, e_bot - _MARGIN, e_top + _MARGIN, np.asarray(elevation, float),
+                 near, ring, azimuth_index, tmax, SECTOR, _MARGIN)
+
+
+@njit(cache=True, nogil=True)
+def _cull(s0, s1, dist, e_lo, e_hi, elevation, near, ring, azimuth_index, tmax, sector, margin):
+    """Fill ``near[sector, beam]`` from the boxes' sectors ``s0..s1`` (wrapped) and
+    elevation bounds; return the rays with ``tmax >= near - margin``."""
+    n_sec, n_beams = near.shape
+    for k in range(len(dist)):
+        for b in range(n_beams):
+            if e_lo[k] <= elevation[b] <= e_hi[k]:
+                for s in range(s0[k], s1[k] + 1):
+                    sw = s % n_sec
+                    if dist[k] < near[sw, b]:
+                        near[sw, b] = dist[k]
+    out = np.empty(len(ring), np.int64)
+    m = 0
+    for r in range(len(ring)):
+        if tmax[r] >= near[azimuth_index[r] // sector, ring[r]] - margin:
+            out[m] = r
+            m += 1
+    return out[:m]
 
 
 def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray, rays,
-                spec, tmax: np.ndarray):
-    """Each ray's static hit before ``tmax``: ray indices hit, exact range, cos(incidence)
-    and owner (structure index in ``static.members``) of each hit.
+                spec, tmax: np.ndarray, t_all: np.ndarray, cos_all: np.ndarray,
+                geom_id: np.ndarray, ground_hit: np.ndarray, first_id: int) -> None:
+    """Each ray's static hit before ``tmax``, written into the per-ray arrays: exact range
+    ``t_all``, cos(incidence) ``cos_all``, ``geom_id`` = ``first_id`` + the structure's index
+    in ``static.members``, ``ground_hit`` cleared and ``tmax`` shortened to the hit.
 
     ``rays``: the spec's per-ray arrays (``lidar_sim.raycast._ray_arrays``: sensor-frame
     direction columns in float64 and float32, beam, firing step); ``rot`` is the
@@ -158,37 +179,75 @@ def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray, 
     Embree's input is float32: the range is recomputed in float64 from the hit
     triangle's plane, with the float64 direction of that ray."""
     o_rel = origin_world - static.anchor
-    cand = static_rays(static, o_rel, rot, _elevations(spec)[rays.ring], rays.azimuth,
+    cand = static_rays(static, o_rel, rot, _elevations(spec), rays.ring, rays.azimuth,
                        spec.azimuth_steps, tmax)
     n = len(cand)
     d32 = np.empty((n, 3), np.float32)  # world axes, for Embree only
-    sx32, sy32, sz32 = (np.take(col, cand) for col in rays.cols32)
-    for k in range(3):
-        np.multiply(sx32, np.float32(rot[k, 0]), out=d32[:, k])
-        d32[:, k] += sy32 * np.float32(rot[k, 1])
-        d32[:, k] += sz32 * np.float32(rot[k, 2])
+    _world_dirs(cand, *rays.cols32, rot.astype(np.float32), d32)
     origins = np.empty((n, 3), np.float32)
     origins[:] = o_rel.astype(np.float32)
     dists = np.take(tmax, cand)
     prim = static.embree.run(origins, d32, dists=dists, output=0)  # one geometry: primID
-    local = np.flatnonzero(prim >= 0)
-    hit = np.take(cand, local)
-    tri = np.take(prim, local)
-    sx, sy, sz = (np.take(c, hit) for c in rays.cols)
-    cos = np.zeros(len(hit))
-    num = np.take(static.plane_d, tri)
-    for k in range(3):  # world direction k of the hit rays, float64; n . d and n . o
-        n_k = np.take(static.plane_n[k], tri)
-        cos += n_k * (sx * rot[k, 0] + sy * rot[k, 1] + sz * rot[k, 2])
-        num -= n_k * o_rel[k]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = num / cos
-    flat = np.flatnonzero(np.abs(cos) <= 1e-9)
+    flat = plane_hits(cand, prim, *rays.cols, np.asarray(rot, np.float64), o_rel,
+                      *static.plane_n, static.plane_d, static.owner, first_id,
+                      t_all, cos_all, geom_id, ground_hit, tmax)
     if len(flat):  # a ray in its triangle's plane: Embree's own distance
-        sel = local[flat]
-        t[flat] = static.embree.run(origins[sel], d32[sel], dists=dists[sel],
-                                    query="DISTANCE")
-    return hit, t, cos, np.take(static.owner, tri)
+        t = static.embree.run(origins[flat], d32[flat], dists=dists[flat], query="DISTANCE")
+        t_all[cand[flat]] = t
+        tmax[cand[flat]] = np.minimum(tmax[cand[flat]], t.astype(np.float32))
+
+
+@njit(cache=True, nogil=True)
+def _world_dirs(cand, sx, sy, sz, rot32, out):
+    """``out[n] = rot32 @ (sx, sy, sz)[cand[n]]`` in float32 (Embree's ray directions)."""
+    for n in range(len(cand)):
+        r = cand[n]
+        x, y, z = sx[r], sy[r], sz[r]
+        for k in range(3):
+            out[n, k] = x * rot32[k, 0] + y * rot32[k, 1] + z * rot32[k, 2]
+
+
+@njit(cache=True, nogil=True)
+def plane_hits(cand, prim, sx, sy, sz, rot, origin, nx, ny, nz, plane_d, owner, first_id,
+               t_all, cos_all, geom_id, ground_hit, tmax):
+    """The exact float64 hits of an Embree cast, written per ray.
+
+    ``cand[n]`` was cast and hit triangle ``prim[n]`` (-1: nothing) of planes ``n . p = d``
+    (columns ``nx, ny, nz``, ``plane_d``), in a frame where the ray starts at ``origin`` with
+    direction ``rot @ (sx, sy, sz)[ray]``: its range is ``(d - n . origin) / (n . dir)``,
+    and ``t_all``, ``cos_all``, ``geom_id`` (``first_id + owner[tri]``), ``ground_hit``
+    (cleared) and ``tmax`` (shortened, float32) are set. Returns the positions ``n`` of the
+    rays that lie in their triangle's plane (``|n . dir| <= 1e-9``), whose range the caller
+    takes from Embree; their other fields are set here."""
+    flat = np.empty(len(cand), np.int64)
+    n_flat = 0
+    for n in range(len(cand)):
+        tri = prim[n]
+        if tri < 0:
+            continue
+        ray = cand[n]
+        x, y, z = sx[ray], sy[ray], sz[ray]
+        dx = x * rot[0, 0] + y * rot[0, 1] + z * rot[0, 2]
+        dy = x * rot[1, 0] + y * rot[1, 1] + z * rot[1, 2]
+        dz = x * rot[2, 0] + y * rot[2, 1] + z * rot[2, 2]
+        cos = nx[tri] * dx
+        cos += ny[tri] * dy
+        cos += nz[tri] * dz
+        num = plane_d[tri]
+        num -= nx[tri] * origin[0]
+        num -= ny[tri] * origin[1]
+        num -= nz[tri] * origin[2]
+        cos_all[ray] = cos
+        geom_id[ray] = first_id + owner[tri]
+        ground_hit[ray] = False
+        if abs(cos) <= 1e-9:
+            flat[n_flat] = n
+            n_flat += 1
+            continue
+        t = num / cos
+        t_all[ray] = t
+        tmax[ray] = min(tmax[ray], np.float32(t))
+    return flat[:n_flat]
 
 
 def _elevations(spec) -> np.ndarray:
