@@ -2,9 +2,10 @@
 
 How a scan is made:
 
-* Every actor within reach (bounding sphere closer than ``max_range``) and every
-  structure is one Embree triangle geometry, so a hit's ``geomID`` is its instance.
-  Geometry is moved into the **sensor frame** before casting: Embree is float32 and
+* The actors within reach (bounding sphere closer than ``max_range``) are one merged
+  Embree triangle geometry, and the structures another (cached, :mod:`lidar_sim.static`):
+  a hit's ``primID`` names the triangle, a per-triangle table its owner.
+  Actor geometry is moved into the **sensor frame** before casting: Embree is float32 and
   world x reaches kilometres, while sensor-frame coordinates stay within ``max_range``.
 * The ground is the analytic plane ``z = ground_z`` (exact and free): its distance
   along each ray is the initial ``tfar`` given to Embree, so Embree only reports
