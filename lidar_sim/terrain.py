@@ -12,12 +12,12 @@ A **verge** (``verge_sd`` > 0 and a ``road``) adds ``verge_sd * T3 * ramp(d)`` t
 vertices: ``d`` is a vertex's distance from the road surface (``road``: lane segments
 ``(x0, y0, x1, y1, half_width)``, world), ``ramp`` rises smoothly from 0 at ``verge_from``
 to 1 at ``verge_from + verge_ramp`` (a bank), and ``T3`` is a third texture smoothed over
-about :data:`VERGE_SMOOTH` cells: lawns, front gardens, embankments and sunken lots beside
-a street, at their own height, while the road and what lies within ``verge_from`` of it
-keep the slope, bumps and swell alone. Distances are taken at each lattice index's world
-position nearest the centre of the road's bounding box, so the verge follows the road
-exactly within half a period (TEXTURE cells) of that centre, and along a straight road
-everywhere.
+about :data:`VERGE_SMOOTH` cells and clipped at +/- :data:`VERGE_CLIP`: lawns, front
+gardens, embankments and sunken lots beside a street at their own height, while the road
+and what lies within ``verge_from`` of it keep the slope, bumps and swell alone.
+Distances are taken at each lattice index's world position nearest the centre of the
+road's bounding box, so the verge follows the road exactly within half a period
+(TEXTURE / 2 cells) of that centre, and along a straight road everywhere.
 
 Being anchored in the world and piecewise planar, the ground is the same surface from
 every pose and is met exactly: :mod:`lidar_sim.static` casts the lattice's triangles with
@@ -39,6 +39,7 @@ from lidar_sim.errors import LidarSimError
 TEXTURE = 256  # lattice vertices a side of the periodic texture
 CLIP = 3.0  # texture values are clipped to +/- CLIP sd
 VERGE_SMOOTH = 4.0  # [cells] smoothing of the verge's texture (plots and banks ~10 m)
+VERGE_CLIP = 2.0  # [sd] the verge's texture is clipped tighter: a thinner slab to walk
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,8 @@ def _lattice(terrain: Terrain) -> np.ndarray:
     if terrain.verge:
         t = np.clip((road_distance(terrain) - terrain.verge_from) / terrain.verge_ramp, 0, 1)
         ramp = t * t * (3.0 - 2.0 * t)  # smoothstep: a bank with level top and foot
-        tex = tex + terrain.verge_sd * _texture(int(terrain.seed) + 2, VERGE_SMOOTH) * ramp
+        verge = np.clip(_texture(int(terrain.seed) + 2, VERGE_SMOOTH), -VERGE_CLIP, VERGE_CLIP)
+        tex = tex + terrain.verge_sd * verge * ramp
     tex.setflags(write=False)
     return tex
 
