@@ -356,40 +356,39 @@ def iou3d_pairs(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
 
 
 def _hull_area_of_pairs(points: np.ndarray) -> np.ndarray:
-    """Convex-hull area of each small point set ``(K, P, 2)``: Jarvis march, vectorised over K.
+    """Convex-hull area of each small point set ``(K, P, 2)``: Andrew's monotone chain,
+    vectorised over K.
 
-    From the lexicographically smallest point (always a hull vertex) each step
-    moves to the point that leaves every other point on its left, the farthest
-    one among collinear candidates; the shoelace sum of the visited edges is
-    the hull area. P steps always suffice.
+    The points are sorted by x, then y (exact, no arithmetic); the lower chain keeps each
+    point while the last two make a left turn to it, and so does the upper chain over the
+    points in reverse; the shoelace sum over both chains is the hull area. Unlike a gift
+    wrap from a start point, the chains cannot pass over their ends when points lie
+    within rounding of an edge (such turns only decide slivers of rounding size).
     """
     k, n, _ = points.shape
     centre = points.mean(axis=1, keepdims=True)
     scale = np.maximum(np.abs(points - centre).max(axis=(1, 2)), 1e-300)
     unit = (points - centre) / scale[:, None, None]
-    eps = 1e-12
+    order = np.lexsort((unit[..., 1], unit[..., 0]), axis=-1)
+    ordered = np.take_along_axis(unit, order[..., None], axis=1)
     rows = np.arange(k)
-    start = np.lexsort((unit[..., 1], unit[..., 0]), axis=-1)[:, 0]
-    current = start.copy()
-    done = np.zeros(k, dtype=bool)
     twice_area = np.zeros(k)
-    for _ in range(n):
-        here = unit[rows, current]
-        best = current.copy()
-        for candidate in range(n):
-            to_best = unit[rows, best] - here
-            to_candidate = unit[:, candidate] - here
-            cross = _cross2(to_best, to_candidate)
-            dist_candidate = (to_candidate**2).sum(axis=1)
-            dist_best = (to_best**2).sum(axis=1)
-            replace = (dist_candidate > eps) & (
-                (cross < -eps) | ((np.abs(cross) <= eps) & (dist_candidate > dist_best))
-            )
-            best = np.where(replace, candidate, best)
-        twice_area += np.where(done, 0.0, _cross2(here, unit[rows, best]))
-        # Compare positions, not indices: a near-duplicate of the start closes the loop too.
-        done |= ((unit[rows, best] - unit[rows, start]) ** 2).sum(axis=1) <= eps
-        current = best
+    for chain in (ordered, ordered[:, ::-1]):
+        stack = np.zeros((k, n, 2))
+        size = np.zeros(k, dtype=np.int64)
+        for i in range(n):
+            p = chain[:, i]
+            for _ in range(i):  # pop while the last two do not turn left to p
+                last = stack[rows, np.maximum(size - 1, 0)]
+                before = stack[rows, np.maximum(size - 2, 0)]
+                pop = (size >= 2) & (_cross2(last - before, p - before) <= 0.0)
+                if not pop.any():
+                    break
+                size -= pop
+            stack[rows, size] = p
+            size += 1
+        edge = _cross2(stack[:, :-1], stack[:, 1:])  # (K, n - 1)
+        twice_area += np.where(np.arange(n - 1)[None] < (size - 1)[:, None], edge, 0.0).sum(1)
     return 0.5 * np.abs(twice_area) * scale**2
 
 

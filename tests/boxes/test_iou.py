@@ -63,6 +63,23 @@ def test_axis_aligned_boxes_sharing_edges_and_corners():
     np.testing.assert_allclose(giou3d(a, b), ref_giou, atol=1e-12)
 
 
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([0.0, 0.25, 0.5, 1.0]),
+                          st.sampled_from([0.0, 0.25, 0.5]),
+                          st.sampled_from([0.5, 0.75, 1.0, 2.0]),
+                          st.sampled_from([0.5, 0.75, 1.0]),
+                          st.sampled_from([0.0, 2.2e-16, -2.2e-16, 1e-12, np.pi / 2,
+                                           np.pi / 2 + 4.4e-16, np.pi])),
+                min_size=2, max_size=2))
+def test_giou_of_boxes_on_each_others_edges_within_rounding(boxes):
+    # Corners a rounding error off the other box's edges (yaw 2e-16, pi/2): the hull's
+    # march must not pass over its start (it gave GIoU 0.258 for a box inside another).
+    a, b = (np.array([[x, y, 0.0, length, width, 1.0, yaw]]) for x, y, length, width, yaw
+            in boxes)
+    _, _, ref_giou = shapely_reference(a, b)
+    np.testing.assert_allclose(giou3d(a, b), ref_giou, atol=1e-9)
+
+
 def test_identical_boxes_give_exactly_one():
     rng = np.random.default_rng(1)
     boxes = random_boxes(rng, 200)
