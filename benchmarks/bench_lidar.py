@@ -13,9 +13,10 @@ with ``--rolling`` the rolling-shutter variant (``cast_scan_rolling``).
 (so that a shared machine's load hits every variant alike), and prints the best-of-N CPU
 time of each: ``hdl64e-ideal``; ``hdl64e`` (real elevations, return model, intensity);
 plus urban clutter (sidewalks, street lights, trees with porous crowns, hedges along both
-road edges); plus a rough terrain (``Terrain(roughness_sd=0.03, undulation_sd=0.12)``,
-envs' default). ``--parts --against CHECKOUT`` runs the same on another checkout
-(an older commit's worktree) and this one alternately, ``--rounds`` times.
+road edges); plus a rough terrain as envs' defaults make it (bumps 0.02 m, swell 0.12 m and
+a verge of sd 0.2 m beyond the sidewalks' back edges, see ``ROUGH``). ``--parts --against
+CHECKOUT`` runs the same on another checkout (an older commit's worktree) and this one
+alternately, ``--rounds`` times.
 """
 
 from __future__ import annotations
@@ -82,6 +83,11 @@ def highway_traffic(seed: int, n: int = 30, frames: int = 21, dt: float = 0.1):
 
 
 CELL = 1.0  # [m] terrain lattice (envs' default)
+CURB = 0.18  # [m] sidewalk top above the road (envs.roadside.CURB_HEIGHT)
+# envs' default terrain on the benchmark road (lane strip y = 0 .. 16 m, sidewalks' back
+# edges 4.5 m beyond its edges): bumps, swell, and the verge reached over a 2 m bank
+ROUGH = dict(roughness_sd=0.02, undulation_sd=0.12, cell=CELL, verge_sd=0.2, verge_from=4.5,
+             verge_ramp=2.0, road=((4000.0, 8.0, 6000.0, 8.0, 8.0),))
 
 
 def urban_clutter(seed: int) -> list[Actor]:
@@ -89,19 +95,19 @@ def urban_clutter(seed: int) -> list[Actor]:
     raised sidewalks (ground), street lights every 30 m, trees every 12 m (trunk and
     porous crown), hedges every 6 m (70 %, 1-2.5 m high), between x = 4000 and 6000 m."""
     rng = np.random.default_rng(seed)
-    out = list(barrier_segments([[4000, -3.0], [6000, -3.0]], height=0.15, thickness=3.0,
+    out = list(barrier_segments([[4000, -3.0], [6000, -3.0]], height=CURB, thickness=3.0,
                                 category="Sidewalk"))
-    out += barrier_segments([[4000, 19.0], [6000, 19.0]], height=0.15, thickness=3.0,
+    out += barrier_segments([[4000, 19.0], [6000, 19.0]], height=CURB, thickness=3.0,
                             category="Sidewalk")
     for side, y_in, sign in ((0, -1.9, -1.0), (1, 17.9, 1.0)):
         for x in np.arange(4000.0, 6000.0, 30.0) + 7 * side:
-            out.append(Actor(0, "Pole", [x, y_in, 0.15 + 3.5, 0.2, 0.2, 7.0, 0.0]))
+            out.append(Actor(0, "Pole", [x, y_in, CURB + 3.5, 0.2, 0.2, 7.0, 0.0]))
         for x in np.arange(4003.0, 6000.0, 12.0) + 5 * side:
             y = y_in + sign * 1.7
             h = rng.uniform(1.8, 3.0)
-            out.append(Actor(0, "Trunk", [x, y, 0.15 + h / 2, 0.3, 0.3, h, 0.0]))
+            out.append(Actor(0, "Trunk", [x, y, CURB + h / 2, 0.3, 0.3, h, 0.0]))
             d, c = rng.uniform(2.5, 5.0), rng.uniform(2.0, 4.0)
-            out.append(Actor(0, "Vegetation", [x, y, 0.15 + h - 0.3 + c / 2, d, d, c, 0.0],
+            out.append(Actor(0, "Vegetation", [x, y, CURB + h - 0.3 + c / 2, d, d, c, 0.0],
                              "foliage"))
         for x in np.arange(4001.0, 6000.0, 6.0):
             if rng.uniform() < 0.7:  # envs.roadside's HEDGE_PROB, heights 1-2.5 m
@@ -114,7 +120,7 @@ def time_parts(args) -> None:
     """Best-of-N CPU time of a frame (cast + flow) for each part of the KITTI-like sensor."""
     scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)
     clutter = urban_clutter(args.seed)
-    rough = Terrain(roughness_sd=0.03, undulation_sd=0.12, cell=CELL, seed=args.seed)
+    rough = Terrain(seed=args.seed, **ROUGH)
 
     def variant(extra, terrain):
         static = tuple(scenes[0].structures) + tuple(extra)  # one tuple: as envs, cached
