@@ -13,10 +13,11 @@ with ``--rolling`` the rolling-shutter variant (``cast_scan_rolling``).
 (so that a shared machine's load hits every variant alike), and prints the best-of-N CPU
 time of each: ``hdl64e-ideal``; ``hdl64e`` (real elevations, return model, intensity);
 plus urban clutter (sidewalks, street lights, trees with porous crowns, hedges along both
-road edges); plus a rough terrain as envs' defaults make it (bumps 0.02 m, swell 0.12 m and
-a verge of sd 0.2 m beyond the sidewalks' back edges, see ``ROUGH``). ``--parts --against
-CHECKOUT`` runs the same on another checkout (an older commit's worktree) and this one
-alternately, ``--rounds`` times.
+road edges); plus a rough terrain (bumps 0.02 m and a swell of 0.12 m, ``ROUGH``); plus a
+verge of sd 0.2 m beyond the sidewalks' back edges (``VERGE``): envs' default terrain, the
+full-realism frame. ``--parts --against CHECKOUT`` runs the
+same on another checkout (an older commit's worktree) and this one alternately,
+``--rounds`` times.
 """
 
 from __future__ import annotations
@@ -84,10 +85,11 @@ def highway_traffic(seed: int, n: int = 30, frames: int = 21, dt: float = 0.1):
 
 CELL = 1.0  # [m] terrain lattice (envs' default)
 CURB = 0.18  # [m] sidewalk top above the road (envs.roadside.CURB_HEIGHT)
-# envs' default terrain on the benchmark road (lane strip y = 0 .. 16 m, sidewalks' back
-# edges 4.5 m beyond its edges): bumps, swell, and the verge reached over a 2 m bank
-ROUGH = dict(roughness_sd=0.02, undulation_sd=0.12, cell=CELL, verge_sd=0.2, verge_from=4.5,
-             verge_ramp=2.0, road=((4000.0, 8.0, 6000.0, 8.0, 8.0),))
+ROUGH = dict(roughness_sd=0.02, undulation_sd=0.12, cell=CELL)  # envs' default bumps, swell
+# and envs' default verge on the benchmark road (lane strip y = 0 .. 16 m, sidewalks' back
+# edges 4.5 m beyond its edges), reached over a 2 m bank
+VERGE = dict(verge_sd=0.2, verge_from=4.5, verge_ramp=2.0,
+             road=((4000.0, 8.0, 6000.0, 8.0, 8.0),))
 
 
 def urban_clutter(seed: int) -> list[Actor]:
@@ -121,16 +123,21 @@ def time_parts(args) -> None:
     scenes, poses = highway_traffic(args.seed, frames=args.frames + 1)
     clutter = urban_clutter(args.seed)
     rough = Terrain(seed=args.seed, **ROUGH)
+    verge = Terrain(seed=args.seed, **ROUGH, **VERGE)
 
-    def variant(extra, terrain):
-        static = tuple(scenes[0].structures) + tuple(extra)  # one tuple: as envs, cached
+    # one structures tuple for the cluttered variants, as an env keeps one: the static scene
+    # cache (lidar_sim.static, 4 entries) then holds every variant's scene at once
+    static = tuple(scenes[0].structures) + tuple(clutter)
+
+    def variant(terrain):
         return [Scene(s.actors, 0.0, static, terrain) for s in scenes]
 
     variants = {
         "hdl64e-ideal": (get_lidar_spec("hdl64e-ideal"), scenes),
         "hdl64e (sensor model)": (get_lidar_spec("hdl64e"), scenes),
-        "+ urban clutter": (get_lidar_spec("hdl64e"), variant(clutter, None)),
-        "+ rough terrain": (get_lidar_spec("hdl64e"), variant(clutter, rough)),
+        "+ urban clutter": (get_lidar_spec("hdl64e"), variant(None)),
+        "+ rough terrain": (get_lidar_spec("hdl64e"), variant(rough)),
+        "+ verge (full realism)": (get_lidar_spec("hdl64e"), variant(verge)),
     }
     cpu: dict[str, list[float]] = {k: [] for k in variants}
     rng = np.random.default_rng(args.seed)
@@ -147,7 +154,7 @@ def time_parts(args) -> None:
     for name, ts in cpu.items():
         best, med = 1e3 * min(ts), 1e3 * float(np.median(ts))
         extra = "" if base is None else f"  (+{best - base:5.2f} ms on the line above)"
-        print(f"{name:24s} best {best:6.2f} ms  median {med:6.2f} ms{extra}")
+        print(f"{name:26s} best {best:6.2f} ms  median {med:6.2f} ms{extra}")
         base = best
 
 
@@ -179,7 +186,7 @@ def time_against(args) -> None:
           f"(ratio to --against's hdl64e-ideal {ref:.2f} ms)")
     for name in best["this"]:
         a, b = best["against"].get(name, np.nan), best["this"][name]
-        print(f"{name:24s} against {a:6.2f}  this {b:6.2f}  ({b / ref:.2f})")
+        print(f"{name:26s} against {a:6.2f}  this {b:6.2f}  ({b / ref:.2f})")
 
 
 def trimesh_time(scene: Scene, spec, pose: np.ndarray, exclude: int) -> float:

@@ -27,24 +27,18 @@ from lidar_sim.terrain import TEXTURE, Terrain
 _EPS = 1e-9  # [m] tolerance at cell borders (a hit on a border belongs to both cells)
 
 
-BLOCK = 8  # lattice cells a side of the blocks whose highest corner lets a ray skip ahead
-
-
 @lru_cache(maxsize=8)
-def lattice_tables(terrain: Terrain) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+def lattice_tables(terrain: Terrain) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Vertex values ``r`` of the periodic lattice (TEXTURE x TEXTURE), the highest corner of
-    each cell and of each ``BLOCK`` x ``BLOCK`` block of cells, and the lowest and highest
-    value overall (read-only, cached)."""
+    each cell, and the lowest and highest value overall (read-only, cached)."""
     tex = terrain.lattice()
     up = np.roll(tex, -1, axis=0)
     cmax = np.maximum(np.maximum(tex, up), np.maximum(np.roll(tex, -1, axis=1),
                                                       np.roll(up, -1, axis=1)))
-    n = TEXTURE // BLOCK
-    bmax = cmax.reshape(n, BLOCK, n, BLOCK).max(axis=(1, 3))
-    tex, cmax, bmax = (np.ascontiguousarray(a) for a in (tex, cmax, bmax))
-    for a in (tex, cmax, bmax):
+    tex, cmax = np.ascontiguousarray(tex), np.ascontiguousarray(cmax)
+    for a in (tex, cmax):
         a.setflags(write=False)
-    return tex, cmax, bmax, float(tex.min()), float(tex.max())
+    return tex, cmax, float(tex.min()), float(tex.max())
 
 
 def cast_terrain(terrain: Terrain, ground_z: float, origin_world: np.ndarray, rot: np.ndarray,
@@ -61,20 +55,16 @@ def cast_terrain(terrain: Terrain, ground_z: float, origin_world: np.ndarray, ro
             and cos(incidence) (the surface normal against the ray; negative when the ray
             comes from above; 0 without a hit).
     """
-    tex, cmax, bmax, r_lo, r_hi = lattice_tables(terrain)
+    tex, cmax, r_lo, r_hi = lattice_tables(terrain)
     _walk(np.asarray(origin_world, np.float64), np.asarray(rot, np.float64), *dirs_sensor,
-          float(t_max), tex, cmax, bmax, r_lo, r_hi, float(terrain.cell), float(ground_z),
+          float(t_max), tex, cmax, r_lo, r_hi, float(terrain.cell), float(ground_z),
           float(terrain.slope_x), float(terrain.slope_y), t_out, cos_out)
 
 
 @njit(cache=True, nogil=True)
-def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, bmax, r_lo, r_hi, cell, gz, kx, ky, t_out,
-          c_out):
+def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, r_lo, r_hi, cell, gz, kx, ky, t_out, c_out):
     """Fill ``t_out`` (inf: no hit) and ``c_out`` ray by ray (see :func:`cast_terrain`)."""
     mask = TEXTURE - 1
-    bmask = TEXTURE // BLOCK - 1
-    block = BLOCK * cell
-    inv_b = 1.0 / block
     for n in range(len(sx_)):
         t_out[n] = np.inf
         c_out[n] = 0.0
@@ -95,29 +85,6 @@ def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, bmax, r_lo, r_hi, cell, gz, k
         else:
             continue
         t1 = min(t1, t_max)
-        inv_dx = 1.0 / dx if dx != 0.0 else 0.0
-        inv_dy = 1.0 / dy if dy != 0.0 else 0.0
-        if g1 < 0.0:
-            # skip ahead block by block: in a block the surface stays below the block's
-            # highest corner, so a descending ray cannot meet it before it sinks to that
-            # height (t_b), and passes over the whole block if that is beyond its exit
-            inv_g = -1.0 / g1
-            bx, by = (dx > 0.0) - o[0] * inv_b, (dy > 0.0) - o[1] * inv_b
-            while t0 <= t1:
-                bi = int(np.floor((o[0] + t0 * dx) * inv_b))
-                bj = int(np.floor((o[1] + t0 * dy) * inv_b))
-                t_b = (g0 - bmax[bi & bmask, bj & bmask] - _EPS) * inv_g
-                t_bx = t1
-                if dx != 0.0:
-                    t_bx = min(t_bx, (bi + bx) * block * inv_dx)
-                if dy != 0.0:
-                    t_bx = min(t_bx, (bj + by) * block * inv_dy)
-                if t_b <= t_bx:
-                    t0 = max(t0, t_b)
-                    break
-                if t_bx <= t0:  # rounding at a block border: walk from here
-                    break
-                t0 = t_bx
         if t0 > t1:
             continue
         # the cell of the entry point, and the DDA steps along x and y
@@ -125,12 +92,14 @@ def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, bmax, r_lo, r_hi, cell, gz, k
         i = int(np.floor((o[0] + t0 * dx) * inv_c))
         j = int(np.floor((o[1] + t0 * dy) * inv_c))
         if dx != 0.0:
+            inv_dx = 1.0 / dx
             step_x = 1 if dx > 0.0 else -1
             tx = ((i + (step_x > 0)) * cell - o[0]) * inv_dx
             dtx = abs(cell * inv_dx)
         else:
             step_x, tx, dtx = 0, np.inf, np.inf
         if dy != 0.0:
+            inv_dy = 1.0 / dy
             step_y = 1 if dy > 0.0 else -1
             ty = ((j + (step_y > 0)) * cell - o[1]) * inv_dy
             dty = abs(cell * inv_dy)
