@@ -129,7 +129,7 @@ def format_markdown(tables: dict, command: str, sim_flags: dict, seconds: float)
         "",
         f"Regenerate with `{command}` "
         f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused; "
-        "a fresh `--work` took 12.9 min with both detectors and both flows — "
+        "a fresh `--work` took 13.3 min with both detectors and both flows — "
         f"on the 2-core CPU, {platform.processor() or platform.machine()}, "
         f"{platform.python_version()}). Simulation (Car; Pedestrian from a second root of the "
         "`--pedestrian-env` scene): "
