@@ -126,7 +126,7 @@ def time_parts(args) -> None:
     verge = Terrain(seed=args.seed, **ROUGH, **VERGE)
 
     # one structures tuple for the cluttered variants, as an env keeps one: the static scene
-    # cache (lidar_sim.static, 4 entries) then holds every variant's scene at once
+    # cache (lidar_sim.static) then holds every variant's scene at once
     static = tuple(scenes[0].structures) + tuple(clutter)
 
     def variant(terrain):

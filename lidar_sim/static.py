@@ -22,7 +22,7 @@ from numba import njit
 from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene
 
 SNAP = 25.0  # [m] anchor lattice
-CACHE_SIZE = 4
+CACHE_SIZE = 8  # scenes kept: a few specs (their reach differs) or structure sets at once
 
 
 @dataclass(frozen=True, eq=False)
