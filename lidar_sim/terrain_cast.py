@@ -61,6 +61,18 @@ def cast_terrain(terrain: Terrain, ground_z: float, origin_world: np.ndarray, ro
           float(terrain.slope_x), float(terrain.slope_y), t_out, cos_out)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _axis_steps(origin: float, d: float, index: int, cell: float):
+    """The DDA along one axis for a ray from ``origin`` with direction component ``d``, now
+    in lattice cell ``index``: the step (+1, -1 or 0), the range at which it next crosses a
+    cell border, and the range between borders (inf when ``d`` is 0)."""
+    if d == 0.0:
+        return 0, np.inf, np.inf
+    inv = 1.0 / d
+    step = 1 if d > 0.0 else -1
+    return step, ((index + (step > 0)) * cell - origin) * inv, abs(cell * inv)
+
+
 @njit(cache=True, nogil=True)
 def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, r_lo, r_hi, cell, gz, kx, ky, t_out, c_out):
     """Fill ``t_out`` (inf: no hit) and ``c_out`` ray by ray (see :func:`cast_terrain`)."""
@@ -91,20 +103,8 @@ def _walk(o, rot, sx_, sy_, sz_, t_max, tex, cmax, r_lo, r_hi, cell, gz, kx, ky,
         inv_c = 1.0 / cell
         i = int(np.floor((o[0] + t0 * dx) * inv_c))
         j = int(np.floor((o[1] + t0 * dy) * inv_c))
-        if dx != 0.0:
-            inv_dx = 1.0 / dx
-            step_x = 1 if dx > 0.0 else -1
-            tx = ((i + (step_x > 0)) * cell - o[0]) * inv_dx
-            dtx = abs(cell * inv_dx)
-        else:
-            step_x, tx, dtx = 0, np.inf, np.inf
-        if dy != 0.0:
-            inv_dy = 1.0 / dy
-            step_y = 1 if dy > 0.0 else -1
-            ty = ((j + (step_y > 0)) * cell - o[1]) * inv_dy
-            dty = abs(cell * inv_dy)
-        else:
-            step_y, ty, dty = 0, np.inf, np.inf
+        step_x, tx, dtx = _axis_steps(o[0], dx, i, cell)
+        step_y, ty, dty = _axis_steps(o[1], dy, j, cell)
         du, dv = dx * inv_c, dy * inv_c  # cell coordinates u, v per unit range
         t_in = t0
         while t_in <= t1:
