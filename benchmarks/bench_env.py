@@ -24,23 +24,19 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-import envs  # noqa: F401
-import flowmot.rl  # noqa: F401  (registers the DriveTracks ids)
-from envs.config import DEFAULT_CONFIG
+from envs import DRIVE_SCENARIO_IDS
+from envs.lidar_env import LidarTrafficEnv
 from flowmot.flow.estimators import ESTIMATORS
+from flowmot.rl import TRACKS_IDS
 
-NAMES = {"highway": "Highway", "merge": "Merge", "roundabout": "Roundabout",
-         "intersection": "Intersection", "two-way": "TwoWay"}
-
-
-TERRAIN = {key: DEFAULT_CONFIG[key]
+TERRAIN = {key: LidarTrafficEnv.default_config()[key]
            for key in ("terrain_roughness", "terrain_undulation", "terrain_verge")}
 
 
 def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:
     """(label, env id, config, make kwargs) of every case timed."""
-    drive = f"flowmot/{NAMES[scenario]}Drive-v0"
-    tracks = f"flowmot/{NAMES[scenario]}DriveTracks-v0"
+    drive = DRIVE_SCENARIO_IDS[scenario]
+    tracks = _tracks_id(scenario)
     out = [("points", drive, {"observation": "points"}, {}),
            ("bev", drive, {"observation": "bev"}, {}),
            ("truth", drive, {}, {}),
@@ -56,6 +52,10 @@ def cases(scenario: str) -> list[tuple[str, str, dict, dict]]:
     if "icp" in ESTIMATORS:
         out.append(("tracks flowmot icp", tracks, {}, {"flow": "icp"}))
     return out
+
+
+def _tracks_id(scenario: str) -> str:
+    return next(env_id for env_id, name in TRACKS_IDS.items() if name == scenario)
 
 
 def time_steps(env: gym.Env, steps: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +86,7 @@ def rss_mib() -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100)
-    parser.add_argument("--scenario", default="highway", choices=sorted(NAMES))
+    parser.add_argument("--scenario", default="highway", choices=sorted(DRIVE_SCENARIO_IDS))
     parser.add_argument("--lidar", default="hdl64e")
     parser.add_argument("--rss-steps", type=int, default=5000)
     parser.add_argument("--rss-mode", default="truth",
@@ -106,7 +106,7 @@ def main() -> None:
     if args.rss_steps <= 0:
         return
     tracks = args.rss_mode == "tracks"
-    env_id = f"flowmot/{NAMES[args.scenario]}{'DriveTracks' if tracks else 'Drive'}-v0"
+    env_id = _tracks_id(args.scenario) if tracks else DRIVE_SCENARIO_IDS[args.scenario]
     config = {"lidar": args.lidar} if tracks else {"lidar": args.lidar,
                                                    "observation": args.rss_mode}
     env = gym.make(env_id, config=config)

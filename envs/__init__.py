@@ -1,7 +1,8 @@
 """Gymnasium environments: highway-env traffic seen by a ray-cast LiDAR.
 
 Importing the package registers (idempotently) under the ``flowmot``
-namespace, from our own mapping :data:`ENV_IDS` (id -> scenario class):
+namespace every id of :mod:`envs.scenarios`' table (:data:`ENV_IDS`,
+:data:`DRIVE_IDS`: id -> scenario class):
 
 ===================================== ==============================================
 id                                    scenario
@@ -17,7 +18,9 @@ id                                    scenario
 ===================================== ==============================================
 
 ``flowmot.rl`` adds ``flowmot/<Scenario>DriveTracks-v0``: the Drive envs observed
-through a tracker (the ``tracks`` mode).
+through a tracker (the ``tracks`` mode). In a process that has not imported
+``envs`` (a vector env's worker), ``gym.make("envs:flowmot/HighwayLidar-v0")``
+imports it first (gymnasium's ``module:id`` form).
 
 Example:
     >>> import gymnasium as gym, envs
@@ -26,44 +29,19 @@ Example:
 
 from __future__ import annotations
 
-from gymnasium.envs.registration import register, registry
-
-_SCENARIO_NAMES = {"highway": "Highway", "merge": "Merge", "roundabout": "Roundabout",
-                   "intersection": "Intersection", "two-way": "TwoWay"}
-
-# data/perception ids: IDM autopilot ego, points observation (flowmot simulate's setting)
-ENV_IDS: dict[str, str] = {
-    f"flowmot/{name}Lidar-v0": f"envs.scenarios:{name}LidarEnv"
-    for name in _SCENARIO_NAMES.values()
-}
-# RL-facing ids: the action drives the ego
-DRIVE_IDS: dict[str, str] = {
-    f"flowmot/{name}Drive-v0": f"envs.scenarios:{name}DriveEnv"
-    for name in _SCENARIO_NAMES.values()
-}
-# scenario name (flowmot simulate --env) -> data id, and -> RL id
-SCENARIO_IDS: dict[str, str] = {s: f"flowmot/{n}Lidar-v0" for s, n in _SCENARIO_NAMES.items()}
-DRIVE_SCENARIO_IDS: dict[str, str] = {s: f"flowmot/{n}Drive-v0"
-                                      for s, n in _SCENARIO_NAMES.items()}
-
-
-def register_envs() -> None:
-    """Register every id of :data:`ENV_IDS` and :data:`DRIVE_IDS` not registered yet."""
-    for env_id, entry_point in {**ENV_IDS, **DRIVE_IDS}.items():
-        if env_id in registry:
-            continue
-        register(id=env_id, entry_point=entry_point, disable_env_checker=True)
-
-
-def make_lidar_env(scenario: str, config: dict | None = None, render_mode: str | None = None,
-                   drive: bool = False):
-    """The unwrapped env of a scenario name (see :func:`envs.scenarios.make_lidar_env`)."""
-    from envs.scenarios import make_lidar_env as make
-
-    return make(scenario, config, render_mode, drive)
-
+from envs.scenarios import (
+    DRIVE_IDS,
+    DRIVE_SCENARIO_IDS,
+    ENV_IDS,
+    SCENARIO_IDS,
+    SCENARIOS,
+    env_names,
+    make_config,
+    make_lidar_env,
+    register_envs,
+)
 
 register_envs()
 
-__all__ = ["DRIVE_IDS", "DRIVE_SCENARIO_IDS", "ENV_IDS", "SCENARIO_IDS", "make_lidar_env",
-           "register_envs"]
+__all__ = ["DRIVE_IDS", "DRIVE_SCENARIO_IDS", "ENV_IDS", "SCENARIOS", "SCENARIO_IDS",
+           "env_names", "make_config", "make_lidar_env", "register_envs"]

@@ -46,7 +46,7 @@ from gymnasium import spaces
 
 import lidar_sim
 from envs import observation as obs_modes
-from envs.config import DEFAULT_CONFIG, merge_config, simulation_frequency, validate_config
+from envs.config import VEHICLE_TYPES, merge_config, simulation_frequency, validate_config
 from envs.roadside import (
     CURB_HEIGHT,
     SIDEWALK_WIDTH,
@@ -124,9 +124,58 @@ class LidarTrafficEnv(gym.Env):
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
-        """The scenario's full default configuration (:data:`envs.config.DEFAULT_CONFIG`
-        with the subclass's overrides)."""
-        return copy.deepcopy(DEFAULT_CONFIG)
+        """The base configuration, every key with its unit; a scenario class overrides
+        some keys (``merge_config(super().default_config(), {...})``)."""
+        return {
+            "lidar": "hdl64e",  # lidar_sim preset name
+            "lidar_noise": True,  # range noise/dropout of the preset; False: exact geometry
+            "lidar_height": None,  # [m] sensor above the ground; None: the preset's (1.73, KITTI)
+            "lidar_offset_x": 0.0,  # [m] sensor ahead of the ego box centre
+            "frame_rate": 10.0,  # [Hz] scans per second = policy frequency; one step() = one scan
+            "min_simulation_frequency": 10.0,  # [Hz] the simulation runs at
+            # frame_rate * ceil(this / frame_rate)
+            "duration": 10.0,  # [s] episode length (truncation)
+            "speed_scale": 1.0,  # [] multiplies traffic target speeds and lane speed limits
+            "ego_speed": None,  # [m/s] ego target speed (the IDM ego keeps to lane speed limits,
+            # which speed_scale scales); None: the scenario's default * speed_scale
+            "ego_controller": "idm",  # "idm" (autopilot, never crashes in practice) | "action"
+            # (the action drives the ego) | "constant" (keeps its speed and lane)
+            "ego_lane_change": True,  # the IDM ego may change lanes (MOBIL)
+            "vehicle_types": copy.deepcopy(VEHICLE_TYPES),  # category -> p, lwh [m], spread, shape
+            "parked_vehicles": True,  # parked cars along the road edges (static, labelled)
+            "parked_density": 0.35,  # [] fraction of 7 m roadside slots holding a parked car
+            "parked_gap": 0.6,  # [m] from the road edge to the parked car's side
+            "guard_rails": True,  # barriers along the road edges, outside the parked cars
+            # (unlabelled)
+            "guard_rail_offset": 5.0,  # [m] from the road edge to the rail
+            "guard_rail_height": 0.8,  # [m]
+            "buildings": True,  # box buildings set back from the road edges (unlabelled)
+            "building_setback": 10.0,  # [m] from the road edge to the facade
+            "building_density": 0.6,  # [] fraction of 18 m frontage slots holding a building
+            "roadside_clutter": True,  # raised sidewalks, poles, signs, trees, hedges (unlabelled)
+            "terrain_roughness": 0.02,  # [m] sd of the ground's bumps (lidar_sim.Terrain); 0: none
+            "terrain_undulation": 0.12,  # [m] sd of the ground's long swell (~10 m); 0: none
+            "terrain_verge": 0.2,  # [m] sd of the verges' height beyond the sidewalks (lawns,
+            # banks, lots; with roadside_clutter); 0: none
+            "terrain_camber": 0.0,  # [m/m] fall each side of a straight two-way road's crown
+            "pedestrians": 6,  # [] scripted pedestrians walking along the roadside
+            "crossing_pedestrians": 0,  # [] scripted pedestrians crossing the road ahead of the ego
+            "cyclists": 3,  # [] scripted cyclists riding on the road shoulder
+            "vru_range": 120.0,  # [m] pedestrians/cyclists are placed within this distance
+            "max_range": 120.0,  # [m] objects farther than this from the sensor are not labelled
+            "traffic": {},  # passed to the highway-env environment (shallow update)
+            # --- what step() returns (docs/rl.md)
+            "observation": "points",  # "points" | "bev" | "truth" (envs.observation);
+            # "tracks": flowmot.rl
+            "cast_scan": None,  # cast the LiDAR every step; None: when the observation needs it
+            # (points, bev); otherwise the scan is cast on demand by labels() and render()
+            "objects_count": 8,  # [] K nearest objects in the truth/tracks rows (plus the ego row)
+            "objects_range": 100.0,  # [m] objects farther than this are absent from the rows
+            "objects_normalize": True,  # rows scaled to [-1, 1] (x, y / objects_range;
+            # v / 40 m/s)
+            "bev_range": 40.0,  # [m] half extent of the bev image around the ego
+            "bev_cells": 64,  # [] bev image width and height in cells
+        }
 
     @classmethod
     def make_config(cls, overrides: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -289,8 +289,8 @@ def _worker(root: str, index: int, settings: SimulationSettings) -> str:
 
 
 def _check_settings(settings: SimulationSettings, workers: int) -> None:
-    from envs.config import env_names, make_config
     from envs.lidar_env import lidar_spec_from_config
+    from envs.scenarios import env_names, make_config
     from flowmot.detector import detector_model
 
     if settings.env not in env_names():

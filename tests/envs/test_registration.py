@@ -10,7 +10,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
-from envs.config import make_config, simulation_frequency
+from envs.config import simulation_frequency
+from envs.scenarios import make_config
 from flowmot.errors import InputError
 
 FAST = {"lidar": "vlp16", "duration": 2.0}

@@ -166,7 +166,8 @@ def test_scenarios_are_subclasses_with_default_config():
     drive = HighwayDriveEnv.default_config()
     assert drive["ego_controller"] == "action" and drive["observation"] == "truth"
     assert drive["traffic"]["vehicles_count"] == 30  # the scenario's overrides stay
-    assert SCENARIOS["roundabout"].default_config()["ego_lane_change"] is False
+    assert SCENARIOS["roundabout"].lidar.default_config()["ego_lane_change"] is False
+    assert SCENARIOS["highway"].drive is HighwayDriveEnv
     assert gym.spec("flowmot/HighwayDrive-v0").entry_point == "envs.scenarios:HighwayDriveEnv"
 
 
