@@ -13,14 +13,25 @@
    the same seeds: always IDLE, and uniform random actions.
 
 Metrics per episode: mean reward per step (highway-env's normalised reward, in
-[0, 1]; comparable across frame rates, unlike the return), crash (the episode
-ended by a collision), mean ego speed [m/s]. Prints a table, writes
-the results as JSON and a PNG.
+[0, 1], over the steps driven: it favours crashing early, since a crashed episode's
+remaining steps do not count), reward per scheduled step (the return over the
+episode's full ``--duration`` at the frame rate: a crash earns 0 for the rest, so it
+does not pay to crash fast), crash (the episode ended by a collision), steps driven,
+mean ego speed [m/s]. Every row keeps its per-episode figures, and the rows share
+their evaluation seeds, so differences are tested paired: each policy row against
+IDLE, and the fully trained truth policy under each tracks observation against truth
+at the same rate (crash: exact McNemar test on the discordant episodes; the other
+metrics: Wilcoxon signed-rank). A results JSON without per-episode figures gets the
+unpaired tests (Fisher's exact test on crash counts, Welch's t-test from the means
+and standard deviations). Prints the table and the tests, writes the results as JSON
+and a PNG.
 
 Usage:
     PYTHONPATH=. python benchmarks/rl_closed_loop.py [--train-steps 20000]
         [--tracks-train-steps 4096] [--episodes 10] [--duration 15] [--gamma 0.97]
         [--out docs/img/rl_closed_loop.png]
+    PYTHONPATH=. python benchmarks/rl_closed_loop.py --analyse docs/img/rl_closed_loop.json
+        (the tests of a results JSON, nothing trained)
 
 The JSON next to the PNG is rewritten after every row, so an interrupted run keeps
 the rows it finished.
@@ -35,6 +46,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from scipy import stats
 from tqdm import tqdm
 
 import envs  # noqa: F401
@@ -72,9 +84,11 @@ def learn(model, steps: int) -> float:
 
 def evaluate(policy, label: str, hz: float, duration: float, seeds: list[int],
              desc: str) -> dict[str, list[float]]:
-    """Per-episode mean reward, crash and mean speed of ``policy(obs) -> action``."""
+    """Per-episode metrics of ``policy(obs, seed) -> action`` (module doc)."""
     env = make(label, hz, duration)
-    out: dict[str, list[float]] = {"reward": [], "crash": [], "speed": []}
+    scheduled = env.unwrapped.max_steps
+    out: dict[str, list[float]] = {"reward": [], "score": [], "crash": [], "steps": [],
+                                   "speed": []}
     for seed in tqdm(seeds, desc=desc, leave=False):
         obs, info = env.reset(seed=seed)
         rewards, speeds, crashed = [], [info["speed"]], False
@@ -86,10 +100,77 @@ def evaluate(policy, label: str, hz: float, duration: float, seeds: list[int],
             if terminated or truncated:
                 break
         out["reward"].append(float(np.mean(rewards)))
+        out["score"].append(float(np.sum(rewards) / scheduled))
         out["crash"].append(float(crashed))
+        out["steps"].append(float(len(rewards)))
         out["speed"].append(float(np.mean(speeds)))
     env.close()
     return out
+
+
+def paired_p(metric: str, a: list[float], b: list[float]) -> float:
+    """Two-sided p of a paired difference between two rows on the same seeds: exact
+    McNemar for ``crash`` (binomial test of the discordant episodes), else Wilcoxon
+    signed-rank (1.0 where the rows agree in every episode)."""
+    x, y = np.asarray(a), np.asarray(b)
+    if metric == "crash":
+        only_a, only_b = int(np.sum((x == 1) & (y == 0))), int(np.sum((x == 0) & (y == 1)))
+        n = only_a + only_b
+        return 1.0 if n == 0 else float(stats.binomtest(only_a, n, 0.5).pvalue)
+    if np.all(x == y):
+        return 1.0
+    return float(stats.wilcoxon(x, y).pvalue)
+
+
+def unpaired_p(metric: str, a: dict, b: dict) -> float:
+    """Two-sided p from two rows' summaries only: Fisher's exact test on the crash
+    counts, Welch's t-test from the means and (population) standard deviations."""
+    n_a, n_b = a["episodes"], b["episodes"]
+    if metric == "crash":
+        k_a, k_b = round(a["crash_mean"] * n_a), round(b["crash_mean"] * n_b)
+        return float(stats.fisher_exact([[k_a, n_a - k_a], [k_b, n_b - k_b]]).pvalue)
+    sd_a = a[f"{metric}_std"] * np.sqrt(n_a / (n_a - 1))
+    sd_b = b[f"{metric}_std"] * np.sqrt(n_b / (n_b - 1))
+    if sd_a == sd_b == 0:
+        return 1.0 if a[f"{metric}_mean"] == b[f"{metric}_mean"] else 0.0
+    return float(stats.ttest_ind_from_stats(a[f"{metric}_mean"], sd_a, n_a,
+                                            b[f"{metric}_mean"], sd_b, n_b,
+                                            equal_var=False).pvalue)
+
+
+def comparisons(rows: list[dict]) -> list[dict]:
+    """The tests of the module doc: each policy row vs IDLE, and the trained truth
+    policy under tracks vs under truth at the same rate; paired where both rows keep
+    per-episode figures."""
+    idle = next((r for r in rows if r["policy"] == "IDLE"), None)
+    pairs = [(r, idle) for r in rows if idle is not None and r is not idle]
+    truth_rows = {r["hz"]: r for r in rows if r["observation"] == "truth"
+                  and r["policy"].startswith("PPO(truth")}
+    pairs += [(r, truth_rows[r["hz"]]) for r in rows
+              if r["observation"] != "truth" and r["policy"].startswith("PPO(truth")
+              and r["hz"] in truth_rows and r["policy"] == truth_rows[r["hz"]]["policy"]]
+    out = []
+    for row, ref in pairs:
+        paired = "per_episode" in row and "per_episode" in ref
+        metrics = [m for m in ("crash", "reward", "score", "speed")
+                   if f"{m}_mean" in row and f"{m}_mean" in ref]
+        tests = {m: (paired_p(m, row["per_episode"][m], ref["per_episode"][m]) if paired
+                     else unpaired_p(m, row, ref)) for m in metrics}
+        out.append({"row": _row_name(row), "against": _row_name(ref),
+                    "test": "paired" if paired else "unpaired", "p": tests})
+    return out
+
+
+def _row_name(row: dict) -> str:
+    return f"{row['policy']} on {row['observation']} @ {row['hz']:g} Hz"
+
+
+def print_comparisons(tests: list[dict]) -> None:
+    print("two-sided p of the differences (paired: exact McNemar / Wilcoxon; unpaired: "
+          "Fisher / Welch)")
+    for t in tests:
+        figures = "  ".join(f"{m} {p:.3g}" for m, p in t["p"].items())
+        print(f"  {t['row']:52s} vs {t['against']:34s} [{t['test']}] {figures}")
 
 
 def summary(result: dict[str, list[float]]) -> dict[str, float]:
@@ -102,9 +183,10 @@ def plot(rows: list[dict], path: Path) -> None:
 
     from flowmot.viz import save_figure
 
-    metrics = [("reward", "mean reward per step"), ("crash", "crash rate"),
+    metrics = [("reward", "mean reward per step driven"),
+               ("score", "reward per scheduled step"), ("crash", "crash rate"),
                ("speed", "mean ego speed [m/s]")]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(19, 4.8))
     labels = [f"{r['policy']}\non {r['observation']} @ {r['hz']:g} Hz" for r in rows]
     colours = ["#777777" if r["policy"] in ("IDLE", "random") else
                {"truth": "#1f77b4", "tracks FlowMOT": "#2ca02c",
@@ -139,7 +221,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--gamma", type=float, default=0.97, help="PPO discount per step")
     parser.add_argument("--out", type=Path, default=Path("docs/img/rl_closed_loop.png"))
+    parser.add_argument("--analyse", type=Path, metavar="JSON",
+                        help="only print the tests of an earlier run's results JSON")
     args = parser.parse_args()
+    if args.analyse is not None:
+        print_comparisons(comparisons(json.loads(args.analyse.read_text())["rows"]))
+        return
     import torch
 
     torch.set_num_threads(1)  # a 64x64 MLP: more threads only contend with the env
@@ -154,11 +241,11 @@ def main() -> None:
                "per_episode": result}  # same seeds in every row: paired comparisons
         rows.append(row)
         print(f"{policy_name:26s} {obs_label:16s} {hz:4g} Hz  reward {row['reward_mean']:5.3f}"
-              f" ± {row['reward_std']:5.3f}  crash {row['crash_mean']:.2f}  speed "
-              f"{row['speed_mean']:5.1f} m/s", flush=True)
+              f" ± {row['reward_std']:5.3f}  per scheduled step {row['score_mean']:5.3f}  crash "
+              f"{row['crash_mean']:.2f}  speed {row['speed_mean']:5.1f} m/s", flush=True)
         atomic_write_text(args.out.with_suffix(".json"), json.dumps(
             {"args": {k: str(v) for k, v in vars(args).items()}, "seeds": seeds,
-             "rows": rows}, indent=1) + "\n")
+             "rows": rows, "tests": comparisons(rows)}, indent=1) + "\n")
 
     def policy_of(model):
         return lambda obs, seed: int(model.predict(obs, deterministic=True)[0])
@@ -196,6 +283,7 @@ def main() -> None:
                evaluate(policy_of(model), label, 10.0, args.duration, seeds, f"eval {label}"),
                train_seconds=seconds, train_steps=args.tracks_train_steps)
     plot(rows, args.out)
+    print_comparisons(comparisons(rows))
     print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
 
 

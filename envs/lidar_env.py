@@ -11,8 +11,7 @@ what vector envs can stack: ``ego_pose (4, 4)`` world-from-LiDAR, ``time``,
 ``frame``, ``speed``, ``crashed``. The variable-length per-step data (the scan
 with per-point labels, boxes, track ids, flow) comes from the accessor
 :meth:`LidarTrafficEnv.labels` (``env.unwrapped.labels()``;
-``vector_env.call("labels")``), whose keys are those ``info`` had before
-(docs/rl.md, "Migrating"):
+``vector_env.call("labels")``; docs/rl.md):
 
 - ``lidar``: ``points (N, 4) float32``, ``instance (N,) int32`` track id
   or -1, ``ground (N,) bool``, and per point its ``ring``, ``azimuth_index``
@@ -187,7 +186,7 @@ class LidarTrafficEnv(gym.Env):
         """
         config = merge_config(cls.default_config(), overrides)
         config["env"] = cls.scenario
-        validate_config(config)
+        validate_config(config, traffic_class(cls.traffic_path).default_config())
         return config
 
     def __init__(self, config: dict[str, Any] | None = None,
@@ -231,7 +230,9 @@ class LidarTrafficEnv(gym.Env):
         elif self.mode == "bev":
             self.observation_space = obs_modes.bev_space(int(cfg["bev_cells"]))
         else:
-            self.observation_space = obs_modes.objects_space(int(cfg["objects_count"]))
+            self.observation_space = obs_modes.objects_space(
+                int(cfg["objects_count"]), bool(cfg["objects_normalize"]),
+                float(cfg["objects_range"]))
         self.world: TrafficWorld | None = None
         self._frame: _Frame | None = None
         self._prev: _Frame | None = None

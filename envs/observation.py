@@ -78,9 +78,21 @@ def bev_image(points: np.ndarray, ground: np.ndarray, ground_z: float, half_exte
     return image
 
 
-def objects_space(count: int) -> spaces.Box:
-    """Space of the ``truth`` (and ``tracks``) mode: ``(1 + count, 7)`` float32 in [-1, 1]."""
-    return spaces.Box(-1.0, 1.0, shape=(1 + count, len(OBJECT_FEATURES)), dtype=np.float32)
+def objects_space(count: int, normalize: bool = True, max_range: float = 1.0) -> spaces.Box:
+    """Space of the ``truth`` (and ``tracks``) mode: ``(1 + count, 7)`` float32.
+
+    Normalised rows are in [-1, 1]. Raw rows (``normalize=False``): presence in
+    [0, 1], x and y in [-max_range, max_range] m, velocities unbounded [m/s] (an
+    object's motion relative to the ego has no fixed limit), cos and sin in [-1, 1].
+    """
+    shape = (1 + count, len(OBJECT_FEATURES))
+    if normalize:
+        return spaces.Box(-1.0, 1.0, shape=shape, dtype=np.float32)
+    reach, inf = float(max_range), np.inf
+    low = np.array([0.0, -reach, -reach, -inf, -inf, -1.0, -1.0], dtype=np.float32)
+    high = np.array([1.0, reach, reach, inf, inf, 1.0, 1.0], dtype=np.float32)
+    return spaces.Box(np.tile(low, (shape[0], 1)), np.tile(high, (shape[0], 1)),
+                      dtype=np.float32)
 
 
 def object_rows(boxes: np.ndarray, velocities: np.ndarray, ego_speed: float, count: int,

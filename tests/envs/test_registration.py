@@ -54,7 +54,7 @@ def test_simulation_frequency_is_an_integer_multiple(rate, expected):
 
 @pytest.mark.parametrize("rate", [0.0, -1.0, float("nan")])
 def test_bad_frame_rate_is_an_input_error(rate):
-    with pytest.raises(InputError, match="frame rate"):
+    with pytest.raises(InputError, match="frame_rate"):
         make_config("highway", {"frame_rate": rate})
 
 
