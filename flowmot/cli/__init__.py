@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                        "how detections err vs labels: recall, miss runs, error autocorrelation"),
     "fit-detector": ("flowmot.cli.fit_detector",
                      "fit the stateful detector model to a root's own detections"),
+    "view": ("flowmot.cli.view", "record scans, flow, truth, detections and tracks for Rerun"),
 }
 
 
