@@ -1,4 +1,4 @@
-"""detector-stats on a KITTI-val-sized root: the target is < 10 s (issue 13).
+"""detector-stats on a KITTI-val-sized root: the target is < 10 s.
 
 Run: python benchmarks/bench_detector_stats.py   (installed project, or PYTHONPATH=.)
 The root is the shared real KITTI train labels (10 sequences, 4,100 frames; KITTI val is

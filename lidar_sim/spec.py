@@ -307,7 +307,7 @@ PRESETS: dict[str, LidarSpec] = {
         mount_height=1.73, range_noise_sigma=0.02, dropout_prob=_HDL64E_DROPOUT,
         returns=HDL64E_RETURNS, mount_pitch_deg=0.9, mount_roll_deg=0.3,
     ),
-    # The idealised HDL-64E (the default before issue 19): even beams, 120 m, every hit
+    # The idealised HDL-64E (no sensor model): even beams, 120 m, every hit
     # returns, intensity = reflectance x |cos(incidence)|.
     "hdl64e-ideal": LidarSpec(
         "hdl64e-ideal", _HDL64E_IDEAL_ELEV, 2000, 10.0, min_range=1.0, max_range=120.0,

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from flowmot.cli.args import finite_float, positive_float
 
-#: A fallback share of FlowMOT's motion predictions above this is printed (issue 16).
+#: A fallback share of FlowMOT's motion predictions above this is printed.
 FALLBACK_WARN_SHARE = 0.05
 
 

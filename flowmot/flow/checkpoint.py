@@ -24,7 +24,7 @@ FORMAT = "flowmot.flownet3d"
 FORMAT_VERSION = 1
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 #: The default FlowNet3D checkpoint: ego-compensated (it predicts the residual flow after
-#: registration), trained on `flowmot simulate` roots spanning the motion space (issue 18).
+#: registration), trained on `flowmot simulate` roots spanning the motion space.
 SHIPPED = CHECKPOINT_DIR / "flownet3d_ego.pt"
 #: The previous default: no ego compensation, highway-speed training data only.
 UNCOMPENSATED = CHECKPOINT_DIR / "flownet3d_sim.pt"

@@ -1,4 +1,4 @@
-"""Fixtures for the reliability tests (issue 16): tiny roots and honestly unwritable places.
+"""Fixtures for the reliability tests: tiny roots and honestly unwritable places.
 
 A read-only place is a read-only tmpfs mount when running as root (root ignores mode
 bits, so ``chmod 555`` would prove nothing) and a ``chmod 555`` folder otherwise. A full

@@ -1,5 +1,5 @@
 """Numeric flags are checked at parse time: non-finite or out of range values stop with one
-line naming the flag and its valid range, exit 2 (issue 16, "bad flags")."""
+line naming the flag and its valid range, exit 2."""
 
 from __future__ import annotations
 

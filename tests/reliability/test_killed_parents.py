@@ -1,5 +1,5 @@
 """Killed or interrupted runs: SIGKILL of `simulate --workers 2` leaves no process behind,
-a rerun completes the root, and Ctrl-C of `sweep` exits 130 (issue 16, "killed parents")."""
+a rerun completes the root, and Ctrl-C of `sweep` exits 130."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""KITTI files that would silently change results are refused with file:line (issue 16):
+"""KITTI files that would silently change results are refused with file:line:
 unknown label types, detection or label frames outside the sequence, result ids below -1,
 split entries that are paths."""
 

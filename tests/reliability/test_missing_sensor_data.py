@@ -1,5 +1,5 @@
 """FlowMOT without usable LiDAR: refused unless --allow-missing-lidar, and a fallback share
-above a few percent is printed (issue 16, "missing sensor data")."""
+above a few percent is printed."""
 
 from __future__ import annotations
 

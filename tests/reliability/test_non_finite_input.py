@@ -1,5 +1,5 @@
 """Non-finite or absurd numbers in input files: one line naming the file (and key or row),
-exit 2, never a LinAlgError or a KD-tree traceback (issue 16, "non-finite input")."""
+exit 2, never a LinAlgError or a KD-tree traceback."""
 
 from __future__ import annotations
 

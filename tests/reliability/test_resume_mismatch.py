@@ -1,5 +1,5 @@
 """Resuming with other settings is refused, naming each; a damaged "complete" simulate root
-is verified and redone (issue 16, "resume mismatches")."""
+is verified and redone."""
 
 from __future__ import annotations
 

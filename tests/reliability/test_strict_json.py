@@ -1,4 +1,4 @@
-"""Every JSON file we write is strict JSON: no bare NaN/Infinity (issue 16, "strict JSON")."""
+"""Every JSON file we write is strict JSON: no bare NaN/Infinity."""
 
 from __future__ import annotations
 

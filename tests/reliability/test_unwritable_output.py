@@ -1,5 +1,5 @@
 """Output places that cannot be written: one line naming the path and the reason, exit 2,
-nothing half-written and no empty ``--out`` left behind (issue 16, "unwritable output")."""
+nothing half-written and no empty ``--out`` left behind."""
 
 from __future__ import annotations
 

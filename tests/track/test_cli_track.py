@@ -117,7 +117,7 @@ def test_bad_input_root_tracks_on(tmp_path):
         "0001": {"frames": 1},
     })
     out = tmp_path / "out"
-    # FlowMOT without usable scans is refused (issue 16) unless asked to go on
+    # FlowMOT without usable scans is refused unless asked to go on
     assert _track(tmp_path / "r", out, "--flow", "zero") == 2
     assert not out.exists()
     assert _track(tmp_path / "r", out, "--flow", "zero", "--allow-missing-lidar") == 0
