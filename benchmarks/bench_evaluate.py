@@ -37,7 +37,8 @@ from flowmot.evaluate.synthetic import write_synthetic
 
 VAL_FRAMES = {"0001": 447, "0006": 270, "0008": 390, "0010": 294, "0012": 78, "0013": 340,
               "0014": 106, "0015": 376, "0016": 209, "0018": 339, "0019": 1059}
-SCRIPT_SECONDS_CAR = 57.0  # AB3DMOT's script, KITTI val Car at 3D IoU 0.25, this machine
+# AB3DMOT's script, KITTI val Car at 3D IoU 0.25, on the 2-core VM of docs/benchmarks.md.
+SCRIPT_SECONDS_CAR = 57.0
 
 
 def compare_with_reference(loaded, category: str, iou: float, t_load: float,

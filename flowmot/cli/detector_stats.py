@@ -1,6 +1,6 @@
 """``flowmot detector-stats``: how a root's detections err against its labels (docs/detector.md).
 
-The statistics of ``shared/reference/pointrcnn_kitti_stats.md`` with exactly its
+The statistics of PointRCNN's KITTI reference (docs/detector.md) with exactly its
 definitions, printed as a table (``--reference`` adds PointRCNN's numbers and the issue-13
 tolerances), written as JSON (``--json``) and drawn as a PNG (``--plot``, default next to
 the JSON): recall vs range, the miss-run histogram, the error autocorrelation.

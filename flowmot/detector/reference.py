@@ -1,7 +1,7 @@
 """The reference statistics of PointRCNN on the KITTI tracking training sequences.
 
-Copied from ``shared/reference/pointrcnn_kitti_stats.md`` (AB3DMOT's PointRCNN detections,
-ten training sequences of the standard split, 10 Hz), in the shape
+Measured on the PointRCNN detections that AB3DMOT distributes for the ten KITTI tracking
+training sequences of the standard split (10 Hz), in the shape
 :func:`flowmot.detector.stats.statistics` returns, so tests, the calibration of the default
 preset and docs/detector.md compare against one table. None where the reference has "–".
 """

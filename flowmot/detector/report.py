@@ -6,7 +6,8 @@ from pathlib import Path
 
 from flowmot.detector.reference import REFERENCE
 
-# statistic -> (tolerance, relative?) for Car; Pedestrian and Cyclist get twice these (the detector's documented tolerances, docs/detector.md)
+# statistic -> (tolerance, relative?) for Car; Pedestrian and Cyclist get twice these
+# (docs/detector.md, "How close it comes")
 TOLERANCES = {"recall_by_range": (0.05, False), "lag1": (0.10, False),
               "miss_mean": (0.25, True), "miss_share_ge3": (0.08, False),
               "fp_persistence": (0.10, False), "fp_per_frame": (0.25, True),

@@ -1,6 +1,6 @@
 """How a detector errs, measured against labels (``flowmot detector-stats``).
 
-Exactly the definitions of ``shared/reference/pointrcnn_kitti_stats.md`` (docs/detector.md):
+The definitions under which PointRCNN's KITTI statistics were measured (docs/detector.md):
 per frame and category, Hungarian assignment on 3D IoU (LiDAR frame), a true positive (TP)
 when IoU >= 0.25; recall by range and occlusion; miss runs per track over its labelled
 frames; TP errors (detection minus label); lag-1 autocorrelation of dx, dy, dl over

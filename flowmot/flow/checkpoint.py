@@ -26,7 +26,7 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 #: The default FlowNet3D checkpoint: ego-compensated (it predicts the residual flow after
 #: registration), trained on `flowmot simulate` roots spanning the motion space.
 SHIPPED = CHECKPOINT_DIR / "flownet3d_ego.pt"
-#: The previous default: no ego compensation, highway-speed training data only.
+#: Without ego compensation: full flow, trained on highway-speed data only.
 UNCOMPENSATED = CHECKPOINT_DIR / "flownet3d_sim.pt"
 #: The model trained on `flowmot.flow.synthetic` pairs only (the fine-tune's starting point).
 SYNTHETIC = CHECKPOINT_DIR / "flownet3d_synthetic.pt"

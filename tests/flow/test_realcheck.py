@@ -65,7 +65,7 @@ def test_label_free_checks_on_the_real_sample():
 @needs_sample
 def test_default_flownet3d_holds_on_the_real_sample():
     """The shipped (ego-compensated) FlowNet3D agrees with the registered ego motion on
-    real KITTI pairs, where the previous default was off by a median 0.72 m."""
+    real KITTI pairs (the uncompensated checkpoint is off by a median 0.72 m there)."""
     from flowmot.flow.checkpoint import UNCOMPENSATED
     from flowmot.flow.realcheck import evaluate_label_free
 
