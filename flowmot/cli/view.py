@@ -44,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write the recording to this file (headless)")
     parser.add_argument("--spawn", action="store_true",
                         help="open the Rerun viewer (the default without --save)")
+    parser.add_argument("--png", type=Path, default=None, metavar="FILE.png",
+                        help="also draw a bird's-eye picture of the range's last frame")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -53,8 +55,12 @@ def run(args: argparse.Namespace) -> int:
     require_rerun()
     from flowmot.view.record import check_save_path, record_scene
 
+    from flowmot.io import check_output_file
+
     if args.save is not None:
         check_save_path(args.save)
+    if args.png is not None:
+        check_output_file(args.png, "--png")
     options = ViewOptions(colour=args.colour, max_points=args.max_points,
                           max_arrows=args.max_arrows, every=args.every, trail=args.trail)
     scene = open_scene(args.data, args.results, sequence=args.sequence, frames=args.frames,
@@ -66,4 +72,8 @@ def run(args: argparse.Namespace) -> int:
           f"{len(scene.results)} results folders -> {where} in {stats.seconds:.1f} s")
     if args.save:
         print(f"open it with: rerun {args.save}")
+    if args.png is not None and stats.last is not None:
+        from flowmot.view.picture import draw_bev
+
+        print(f"picture of frame {stats.last.index}: {draw_bev(stats.last, args.png)}")
     return 0

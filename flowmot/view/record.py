@@ -182,11 +182,13 @@ class FrameLogger:
 
 @dataclass(frozen=True)
 class RecordStats:
-    """What :func:`record_scene` wrote: frames, seconds, bytes of the file (0: no file)."""
+    """What :func:`record_scene` wrote: frames, seconds, bytes of the file (0: no file),
+    and the last frame recorded (for a picture of it)."""
 
     frames: int
     seconds: float
     bytes: int
+    last: ViewFrame | None = None
 
 
 def check_save_path(path: Path) -> None:
@@ -219,9 +221,9 @@ def record_scene(scene: Scene, *, save: Path | None = None, spawn: bool = False,
         logger.log_camera(scene.reader.calib)
         if scene.reader.poses_world_lidar is not None:
             logger.log_ego_path(scene.reader.poses_world_lidar)
-        frames = scene_frames(scene)
-        for frame in tqdm(frames, total=len(scene.frames), desc="view", unit="frame",
-                          disable=not progress):
+        frame = None
+        for frame in tqdm(scene_frames(scene), total=len(scene.frames), desc="view",
+                          unit="frame", disable=not progress):
             logger.log_frame(frame)
         rec.flush()
         rec.disconnect()
@@ -233,7 +235,7 @@ def record_scene(scene: Scene, *, save: Path | None = None, spawn: bool = False,
     if partial is not None:
         partial.replace(save)
         size = Path(save).stat().st_size
-    return RecordStats(len(scene.frames), time.perf_counter() - start, size)
+    return RecordStats(len(scene.frames), time.perf_counter() - start, size, frame)
 
 
 def _connect(rec: rr.RecordingStream, file: Path | None, spawn: bool) -> None:
