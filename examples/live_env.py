@@ -10,7 +10,10 @@ Run::
     python examples/live_env.py --frames 20 --flow nn --lidar vlp16
 
 Scores each frame's tracklets against the env's ground truth (boxes matched at 3D IoU
->= 0.5), so you can see the tracker lock on.
+>= 0.5), so you can see the tracker lock on. ``--rerun`` streams each frame (scan, flow
+arrows, truth, detections, tracklets) to the Rerun viewer as it is tracked
+(``--rerun-save FILE.rrd`` writes it to a file instead; both need ``pip install -e
+".[viz]"``; see docs/viewer.md).
 """
 
 from __future__ import annotations
@@ -51,8 +54,12 @@ def simulated_detector(env, preset: str = "pointrcnn-iid", seed: int = 0):
 
 def track_live(n_frames: int = 20, *, env_name: str = "highway", lidar: str = "vlp16",
                flow: str = "nn", tracker: str = "flowmot", seed: int = 0,
+               frames_seen: list | None = None,
                ) -> Iterator[tuple[TrackStep, np.ndarray]]:
-    """Yield ``(step, gt_boxes)`` per live frame: the tracker's output and the truth."""
+    """Yield ``(step, gt_boxes)`` per live frame: the tracker's output and the truth.
+
+    ``frames_seen``, if given, gets each live ``Frame`` (scan, detections, pose) appended.
+    """
     from envs import make_lidar_env
 
     env = make_lidar_env(env_name, {"lidar": lidar})
@@ -61,6 +68,8 @@ def track_live(n_frames: int = 20, *, env_name: str = "highway", lidar: str = "v
     def frames():
         for frame in env_frames(env, simulated_detector(env, seed=seed), n_frames, seed=seed):
             truth.append(frame.gt_boxes)
+            if frames_seen is not None:
+                frames_seen.append(frame)
             yield frame
 
     source = flow_source(flow) if TRACKERS.entry(tracker).uses_flow else None
@@ -80,6 +89,29 @@ def matched(tracks: np.ndarray, gt_boxes: np.ndarray, iou: float = 0.5) -> int:
     return int((iou3d(gt_boxes, tracks).max(axis=1) >= iou).sum())
 
 
+def view_frames(steps: Iterator[tuple[TrackStep, np.ndarray]], frames_seen: list,
+                tracker: str = "flowmot") -> Iterator:
+    """Each tracked live frame as a ``flowmot.view.ViewFrame`` (for the Rerun viewer)."""
+    from flowmot.view import BoxSet, ViewFrame
+
+    prev_points = None
+    for step, _ in steps:
+        frame = frames_seen[-1]
+        xyz = np.asarray(frame.points)[:, :3]
+        dets, tracks = frame.detections, step.tracklets
+        yield ViewFrame(
+            index=step.index, points_lidar=xyz, point_values=xyz[:, 2],
+            flow_origins_lidar=None if step.flow is None else prev_points,
+            flow_vectors=step.flow,
+            truth=BoxSet(frame.gt_boxes, frame.gt_ids, ["Car"] * len(frame.gt_ids)),
+            detections=BoxSet(dets.boxes_lidar, np.full(len(dets), -1), dets.categories,
+                              dets.scores),
+            tracks={tracker: BoxSet(tracks.boxes_lidar, tracks.track_ids, tracks.categories,
+                                    tracks.scores)},
+            pose_world_lidar=frame.pose_world_lidar)
+        prev_points = step.points
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
@@ -88,14 +120,43 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--flow", default="nn", help="a registered flow estimator")
     parser.add_argument("--tracker", default="flowmot")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rerun", action="store_true", help="stream to the Rerun viewer")
+    parser.add_argument("--rerun-save", type=Path, default=None, metavar="FILE.rrd",
+                        help="write the Rerun recording to a file (no viewer)")
     args = parser.parse_args(argv)
-    for step, gt in track_live(args.frames, env_name=args.env, lidar=args.lidar,
-                               flow=args.flow, tracker=args.tracker, seed=args.seed):
+    frames_seen: list = []
+    steps = track_live(args.frames, env_name=args.env, lidar=args.lidar, flow=args.flow,
+                       tracker=args.tracker, seed=args.seed, frames_seen=frames_seen)
+    if args.rerun or args.rerun_save:
+        from flowmot.errors import InputError
+        from flowmot.view import require_rerun
+
+        try:
+            require_rerun()
+            from flowmot.view.record import check_save_path, live_recording
+
+            if args.rerun_save:
+                check_save_path(args.rerun_save)
+        except InputError as error:
+            print(f"live_env: error: {error}", file=sys.stderr)
+            return 2
+        steps = _printed(steps)
+        live_recording(view_frames(steps, frames_seen, args.tracker), save=args.rerun_save,
+                       spawn=args.rerun_save is None)
+        return 0
+    for _ in _printed(steps):
+        pass
+    return 0
+
+
+def _printed(steps: Iterator[tuple[TrackStep, np.ndarray]]):
+    """Print one line per tracked frame, passing the steps on."""
+    for step, gt in steps:
         flow = "-" if step.flow is None else f"{len(step.flow)} pts"
         print(f"frame {step.index:3d}: {len(step.tracklets):2d} tracklets "
               f"(ids {sorted(step.tracklets.track_ids.tolist())}), "
               f"{matched(step.tracklets.boxes_lidar, gt)}/{len(gt)} cars covered, flow {flow}")
-    return 0
+        yield step, gt
 
 
 if __name__ == "__main__":

@@ -250,3 +250,44 @@ def test_real_kitti_labels_give_one_box_per_row_without_dontcare(tmp_path):
     assert {f: len(c["Boxes3D:half_sizes"]) for f, c in truth.items()} == \
         {f: expected.get(f, 0) for f in range(30)}
     assert sum(expected[f] for f in range(30)) > 30
+
+
+def test_demo_recording_holds_the_5hz_runs_and_their_flow_pairs(run, tmp_path):
+    """``flowmot demo --rerun``'s recording, on 5 Hz results: tracks and arrows only on the
+    kept (even) frames, arrows from the 5 Hz pairs (t-2, t) of the cache."""
+    pytest.importorskip("rerun")
+    from flowmot.experiments.demo import METHODS, DemoConfig, record_demo
+
+    root, _, _ = run
+    for tracker, flow in METHODS.values():
+        track_root(root, tmp_path / "results" / f"{tracker}_5hz",
+                   TrackConfig(tracker=tracker, flow="nn" if flow != "zero" else flow,
+                               hz=5.0), split="all", progress=False)
+    recording = _read(record_demo(tmp_path, root, DemoConfig()))
+    tracks = recording["/world/ego/tracks/flowmot_5hz"]
+    assert {f for f, c in tracks.items() if c["Boxes3D:half_sizes"]} == {0, 2, 4, 6, 8}
+    arrows = {f for f, c in recording["/world/ego/flow"].items() if c.get("Arrows3D:vectors")}
+    assert arrows == {2, 4, 6, 8}
+    assert sorted((root / "cache" / "scene_flow").glob("*/0000/000002_000004.npz"))
+
+
+def test_live_env_recording_has_each_printed_frame_and_its_tracklets(tmp_path, capsys):
+    pytest.importorskip("rerun")
+    pytest.importorskip("highway_env")
+    import importlib.util
+    import re
+
+    spec = importlib.util.spec_from_file_location("live_env_example",
+                                                  REPO / "examples" / "live_env.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    out = tmp_path / "live.rrd"
+    assert example.main(["--frames", "3", "--lidar", "vlp16", "--rerun-save", str(out)]) == 0
+    printed = {int(f): int(n) for f, n in
+               re.findall(r"frame +(\d+): +(\d+) tracklets", capsys.readouterr().out)}
+    recording = _read(out)
+    tracks = recording["/world/ego/tracks/flowmot"]
+    assert {f: len(c["Boxes3D:half_sizes"]) for f, c in tracks.items()} == printed
+    assert len(printed) == 3 and sum(printed.values()) > 0
+    flow = recording["/world/ego/flow"]
+    assert not flow[0].get("Arrows3D:vectors") and flow[2]["Arrows3D:vectors"]

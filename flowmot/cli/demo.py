@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="FlowMOT's scene-flow estimator: %(choices)s (default flownet3d)",
     )
     parser.add_argument("--seed", type=seed_int, default=0)
+    parser.add_argument("--rerun", action="store_true",
+                        help="also write a Rerun recording, DIR/recording.rrd (flowmot view; "
+                             'needs pip install -e ".[viz]")')
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,6 +42,10 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.io import check_output_dir
 
     check_output_dir(args.out, "--out")
+    if args.rerun:
+        from flowmot.view import require_rerun
+
+        require_rerun()  # before the long run, not after it
 
     config = DemoConfig(
         env=args.env,
@@ -47,11 +54,15 @@ def run(args: argparse.Namespace) -> int:
         lidar=args.lidar,
         flow=args.flow,
         seed=args.seed,
+        rerun=args.rerun,
     )
     start = time.perf_counter()
     run_dir, table = run_demo(args.out, config)
     print()
     print(format_table(table, config))
     print(f"\npictures: {run_dir / 'pictures'}  (PNG frames and an animated GIF)")
+    if args.rerun:
+        print(f"recording: {run_dir / 'recording.rrd'}  (open it with: rerun "
+              f"{run_dir / 'recording.rrd'})")
     print(f"everything in {run_dir}  ({time.perf_counter() - start:.0f} s)")
     return 0

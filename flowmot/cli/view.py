@@ -50,12 +50,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from flowmot.io import check_output_file
     from flowmot.view import ViewOptions, open_scene, require_rerun
 
-    require_rerun()
+    require_rerun()  # one line naming the pip command, before rerun is imported
     from flowmot.view.record import check_save_path, record_scene
-
-    from flowmot.io import check_output_file
 
     if args.save is not None:
         check_save_path(args.save)

@@ -35,6 +35,7 @@ class DemoConfig:
     category: str = "Car"
     iou: float = 0.25
     rates: tuple[float, ...] = (10.0, 5.0)  # [Hz]
+    rerun: bool = False  # also write DIR/recording.rrd (flowmot view; the viz extra)
 
 
 def fresh_run_dir(out: Path) -> Path:
@@ -86,7 +87,22 @@ def run_demo(out: Path, config: DemoConfig) -> tuple[Path, dict]:
             print(f"      {name:8s} at {hz:4g} Hz done in {time.perf_counter() - start:5.1f} s")
     print("[3/3] drawing bird's-eye views")
     draw_demo_pictures(run, root, config)
+    if config.rerun:
+        record_demo(run, root, config)
     return run, table
+
+
+def record_demo(run: Path, root: Path, config: DemoConfig) -> Path:
+    """``run/recording.rrd``: the pictures' sequence and rate with both trackers, in 3D."""
+    from flowmot import kitti
+    from flowmot.view import open_scene
+    from flowmot.view.record import record_scene
+
+    hz = min(config.rates)
+    results = [run / "results" / f"{tracker}_{hz:g}hz" for tracker, _ in METHODS.values()]
+    scene = open_scene(root, results, sequence=kitti.split_sequences(root, "all")[0])
+    record_scene(scene, save=run / "recording.rrd")
+    return run / "recording.rrd"
 
 
 def format_table(table: dict, config: DemoConfig) -> str:
