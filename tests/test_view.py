@@ -116,6 +116,10 @@ def test_truth_boxes_sit_where_the_scene_put_them(run, recording):
         np.testing.assert_allclose(centres, truth["boxes"][frame][:, :3], atol=1e-3)
         half = np.array(cells["Boxes3D:half_sizes"])[order]
         np.testing.assert_allclose(2 * half, truth["boxes"][frame][:, 3:6], atol=1e-3)
+        x, y, z, w = np.array(cells["Boxes3D:quaternions"])[order].T  # about +z only
+        np.testing.assert_allclose(np.c_[x, y], 0.0, atol=1e-6)
+        turn = 2 * np.arctan2(z, w) - truth["boxes"][frame][:, 6]
+        np.testing.assert_allclose(np.cos(turn), 1.0, atol=1e-5)
 
 
 def test_each_track_id_keeps_one_colour_in_every_frame_and_its_trail(recording):

@@ -73,8 +73,9 @@ def value_rgb(values: np.ndarray, colour: str) -> np.ndarray:
     return rgb
 
 
-def blueprint() -> rrb.Blueprint:
-    """A 3D view of the world that follows the ego car from behind and above."""
+def blueprint(fps: float = 10.0) -> rrb.Blueprint:
+    """A 3D view of the world that follows the ego car from behind and above, the time
+    panel on the frame timeline (played at ``fps``), the side panels folded away."""
     return rrb.Blueprint(
         rrb.Spatial3DView(
             origin="world", name="FlowMOT",
@@ -83,7 +84,9 @@ def blueprint() -> rrb.Blueprint:
                                            eye_up=[0.0, 0.0, 1.0],
                                            tracking_entity="world/ego"),
         ),
-        collapse_panels=True,
+        rrb.TimePanel(timeline=TIMELINE, fps=fps, state="expanded"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
     )
 
 
@@ -100,6 +103,7 @@ class FrameLogger:
                  trail: int = 20) -> None:
         self.rec, self.colour, self.trail = recording, colour, trail
         self._trails: dict[str, dict[int, deque]] = {}
+        rr.set_log_time_enabled(False, recording=recording)  # one timeline: the frame id
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def log_camera(self, calib) -> None:

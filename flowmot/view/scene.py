@@ -286,10 +286,14 @@ class FlowPairs:
         after = self.frame_ids[after_at] if after_at < len(self.frame_ids) else None
         return before, after
 
-    def points(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(index, xyz)``: the flow-input points of ``frame`` and their rows in its scan."""
+    def points(self, frame: int, scan: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """``(index, xyz)``: the flow-input points of ``frame`` and their rows in its scan
+        (``scan``: the frame's scan if already read)."""
         if frame not in self._points:
-            scan = kitti.read_velodyne(self.reader.velodyne_path(frame))[:, :3]
+            if scan is None:
+                scan = kitti.read_velodyne(self.reader.velodyne_path(frame))
+            scan = scan[:, :3]
             self._points[frame] = flow_input_index(scan.astype(np.float64),
                                                    self.half_fov_deg, self.fov_margin_deg)
             for old in sorted(self._points)[:-3]:
@@ -366,6 +370,8 @@ def scene_frames(scene: Scene) -> Iterator[ViewFrame]:
         frame = reader[frame_id]  # the reader visits every frame: position = id
         scan = kitti.read_velodyne(reader.velodyne_path(frame_id)) \
             if reader.velodyne_path(frame_id).is_file() else np.zeros((0, 4), np.float32)
+        if scene.flow is not None and frame_id in scene.flow.frame_ids and len(scan):
+            scene.flow.points(frame_id, scan)  # read once: kept for this and the next pair
         values = _point_values(scan, frame_id, scene.flow, options.colour)
         keep = _subset(len(scan), options.max_points, frame_id)
         origins = vectors = None
