@@ -295,3 +295,21 @@ def test_live_env_recording_has_each_printed_frame_and_its_tracklets(tmp_path, c
     assert len(printed) == 3 and sum(printed.values()) > 0
     flow = recording["/world/ego/flow"]
     assert not flow[0].get("Arrows3D:vectors") and flow[2]["Arrows3D:vectors"]
+
+
+def test_the_cli_colour_choices_are_the_library_modes():
+    from flowmot.cli.view import _COLOURS
+    from flowmot.view import COLOUR_MODES
+
+    assert _COLOURS == COLOUR_MODES
+
+
+def test_spawn_without_a_display_is_one_line(run, monkeypatch, capsys):
+    pytest.importorskip("rerun")
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the display check is Linux's")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    root, results, _ = run
+    assert _view(root, results.values(), "--frames", "0:2") == 2
+    _one_line_error(capsys, "--spawn: no display", "--save FILE.rrd")

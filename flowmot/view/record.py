@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 import time
 from collections import deque
 from collections.abc import Iterable
@@ -229,8 +230,7 @@ def record_scene(scene: Scene, *, save: Path | None = None, spawn: bool = False,
         for frame in tqdm(scene_frames(scene), total=len(scene.frames), desc="view",
                           unit="frame", disable=not progress):
             logger.log_frame(frame)
-        rec.flush()
-        rec.disconnect()
+        _finish(rec)
     except BaseException:
         if partial is not None:
             partial.unlink(missing_ok=True)
@@ -248,9 +248,13 @@ def _connect(rec: rr.RecordingStream, file: Path | None, spawn: bool) -> None:
         if file is not None:
             rec.save(file, default_blueprint=blueprint())
         return
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        raise InputError("--spawn: no display to open the Rerun viewer on (DISPLAY is not "
+                         "set); pass --save FILE.rrd and open the file where there is one")
     try:
-        rr.spawn(connect=False)
-    except Exception as error:  # no viewer binary, no display
+        rec.spawn(connect=False)
+    except Exception as error:  # no viewer binary
         raise InputError(f"--spawn: could not start the Rerun viewer ({error}); pass "
                          "--save FILE.rrd and open it with `rerun FILE.rrd`") from None
     sinks = [rr.GrpcSink()] + ([rr.FileSink(str(file))] if file is not None else [])
@@ -268,5 +272,14 @@ def live_recording(frames: Iterable[ViewFrame], *, save: Path | None = None,
     logger = FrameLogger(rec, colour, ViewOptions().trail)
     for frame in frames:
         logger.log_frame(frame)
-    rec.flush()
+    _finish(rec)
+
+
+def _finish(rec: rr.RecordingStream) -> None:
+    """Flush every sink; a viewer that never answered is a one-line error."""
+    try:
+        rec.flush()
+    except RuntimeError as error:
+        raise InputError(f"the Rerun viewer did not answer ({error}); pass --save FILE.rrd "
+                         "instead") from None
     rec.disconnect()
