@@ -15,8 +15,9 @@ Example:
 
 from lidar_sim.errors import LidarSimError
 from lidar_sim.flow import scene_flow
-from lidar_sim.raycast import Scan, cast_scan
+from lidar_sim.raycast import cast_scan
 from lidar_sim.rolling import cast_scan_rolling
+from lidar_sim.scan import Scan
 from lidar_sim.scene import GROUND_CATEGORIES, REFLECTANCE, Actor, Scene, barrier_segments
 from lidar_sim.shapes import SHAPES
 from lidar_sim.spec import PRESETS, LidarSpec, ReturnModel, get_lidar_spec, register_preset

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from lidar_sim.errors import LidarSimError
-from lidar_sim.raycast import Scan, check_pose
+from lidar_sim.scan import Scan, check_pose
 from lidar_sim.scene import Scene
 
 

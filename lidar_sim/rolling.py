@@ -28,21 +28,13 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
-from embreex import mesh_construction, rtcore_scene
 from scipy.spatial.transform import Rotation
 
 from lidar_sim.errors import LidarSimError
-from lidar_sim.raycast import (
-    REFLECTANCE,
-    Scan,
-    _as_rng,
-    _ray_arrays,
-    _reachable,
-    _sensor_meshes,
-    assemble_scan,
-    check_pose,
-)
-from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene, world_to_box
+from lidar_sim.meshes import containing, meshes_in_frame, reachable
+from lidar_sim.rays import first_hits, ray_arrays
+from lidar_sim.scan import Scan, as_rng, assemble_scan, check_pose
+from lidar_sim.scene import GROUND_CATEGORIES, REFLECTANCE, Actor, Scene
 from lidar_sim.shapes import shape_template
 from lidar_sim.spec import LidarSpec
 
@@ -58,25 +50,6 @@ def _rz(yaw: np.ndarray) -> np.ndarray:
     out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
     out[..., 2, 2] = 1.0
     return out
-
-
-def _plane_hits(verts, faces, origins, dirs, tmax):
-    """Embree first hit of rays on one mesh: hit mask, and exact t, cos, triangle per hit."""
-    e_scene = rtcore_scene.EmbreeScene()
-    mesh_construction.TriangleMesh(e_scene, verts.astype(np.float32), faces)
-    res = e_scene.run(
-        origins.astype(np.float32), dirs.astype(np.float32), dists=tmax.astype(np.float32),
-        output=1,
-    )  # fmt: skip
-    hit = res["geomID"] >= 0
-    tri = verts[faces[res["primID"][hit]]]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    cos = np.einsum("ij,ij->i", n, dirs[hit])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.einsum("ij,ij->i", n, tri[:, 0] - origins[hit]) / cos
-    t = np.where(np.abs(cos) > 1e-9, t, res["tfar"][hit])
-    return hit, t, cos, res["primID"][hit]
 
 
 def cast_scan_rolling(
@@ -116,8 +89,8 @@ def cast_scan_rolling(
     dt = spec.period if dt is None else float(dt)
     if not (np.isfinite(dt) and dt > 0):
         raise LidarSimError(f"dt must be > 0, got {dt}")
-    gen = _as_rng(rng)
-    rays = _ray_arrays(spec)
+    gen = as_rng(rng)
+    rays = ray_arrays(spec)
     n_beams, n_steps = spec.n_beams, spec.azimuth_steps
     frac = spec.time_offsets() / dt  # (A,) fraction of the motion at each firing step
     r0, o0 = pose0[:3, :3], pose0[:3, 3]
@@ -146,12 +119,9 @@ def cast_scan_rolling(
 
     excluded = {int(i) for i in exclude_ids}
     actors = [a for a in scene_t.actors if a.actor_id not in excluded]
-    inside = tuple(
-        a.actor_id for a in actors
-        if np.all(np.abs(world_to_box(a.box, o0[None])[0]) <= a.box[3:6] / 2)
-    )  # fmt: skip
+    inside = containing(actors, o0)
     reach = spec.max_range + float(np.linalg.norm(pose1[:3, 3] - o0)) * np.abs(frac).max()
-    geoms: list[Actor] = _reachable(actors, o0, reach + 50.0)
+    geoms: list[Actor] = reachable(actors, o0, reach + 50.0)
     # Box centre (world axes, relative to o0) and yaw of every actor at every step.
     centres = np.zeros((len(geoms), n_steps, 3))
     yaws = np.zeros((len(geoms), n_steps))
@@ -159,15 +129,16 @@ def cast_scan_rolling(
         a1 = scene_t1.get(a.actor_id) or a
         centres[k] = (a.box[:3] - o0) + frac[:, None] * (a1.box[:3] - a.box[:3])
         yaws[k] = a.box[6] + frac * _wrap(a1.box[6] - a.box[6])
-    structs = _reachable(scene_t.structures, o0, reach)
+    structs = reachable(scene_t.structures, o0, reach)
     n_act = len(geoms)
 
     if structs:
-        verts, faces, _, _, offsets = _sensor_meshes(structs, o0, r0)
+        verts, faces = meshes_in_frame(structs, o0, r0)
+        offsets = np.cumsum([0] + [len(f) for f in faces])
         tris = np.concatenate([v[f] for v, f in zip(verts, faces, strict=True)])
         flat = np.arange(len(tris) * 3, dtype=np.int32).reshape(-1, 3)
         tmax = np.minimum(best_t, spec.max_range)
-        hit, t, cos, prim = _plane_hits(tris.reshape(-1, 3), flat, o_ref, d_ref, tmax)
+        hit, t, cos, prim = first_hits(tris.reshape(-1, 3), flat, o_ref, d_ref, tmax)
         keep = t < best_t[hit]
         closer = np.flatnonzero(hit)[keep]
         best_t[closer], cos_all[closer] = t[keep], cos[keep]
@@ -197,7 +168,7 @@ def cast_scan_rolling(
         d_loc = np.einsum("aji,aj->ai", rot_box[st], d_ref[ray])
         v_unit, faces = shape_template(a.shape)
         tmax = np.minimum(best_t[ray], spec.max_range)
-        hit, t, cos, _ = _plane_hits(v_unit * a.box[3:6], faces, o_loc, d_loc, tmax)
+        hit, t, cos, _ = first_hits(v_unit * a.box[3:6], faces, o_loc, d_loc, tmax)
         keep = t < best_t[ray][hit]
         closer = ray[hit][keep]
         best_t[closer], cos_all[closer] = t[keep], cos[keep]

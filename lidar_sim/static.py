@@ -19,7 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from lidar_sim.meshes import merged_mesh, meshes_in_frame, reachable, triangle_planes
+from lidar_sim.rays import CULL_MARGIN, RayArrays, firing_steps, plane_hits
 from lidar_sim.scene import GROUND_CATEGORIES, Actor, Scene
+from lidar_sim.spec import LidarSpec
 
 SNAP = 25.0  # [m] anchor lattice
 CACHE_SIZE = 8  # scenes kept: a few specs (their reach differs) or structure sets at once
@@ -71,12 +74,11 @@ def static_scene(scene: Scene, origin_world: np.ndarray, max_range: float) -> St
 
 
 def _build(scene: Scene, anchor: np.ndarray, reach: float) -> StaticScene | None:
-    from lidar_sim.raycast import _reachable, _sensor_meshes, merged_mesh
-
-    members = tuple(_reachable(scene.structures, anchor, reach))
+    members = tuple(reachable(scene.structures, anchor, reach))
     if not members:
         return None
-    v, f, n, d, _ = _sensor_meshes(list(members), anchor, np.eye(3))
+    v, f = meshes_in_frame(members, anchor, np.eye(3))
+    n, d = triangle_planes(v, f)
     e_scene, owner = merged_mesh(v, f)
     cols = tuple(np.ascontiguousarray(n[:, k]) for k in range(3))  # gathers: 2x faster
     boxes = np.stack([a.box for a in members])
@@ -91,7 +93,6 @@ def _build(scene: Scene, anchor: np.ndarray, reach: float) -> StaticScene | None
 
 
 SECTOR = 4  # azimuth steps per sector of the ray culling
-_MARGIN = 1e-4  # [rad], [m]: widening of every bound of the culling
 
 
 def static_rays(static: StaticScene, o_rel: np.ndarray, rot: np.ndarray, elevation: np.ndarray,
@@ -123,7 +124,7 @@ def static_rays(static: StaticScene, o_rel: np.ndarray, rot: np.ndarray, elevati
     az = np.arctan2(v[..., 1], v[..., 0])
     az_c = np.arctan2(v[..., 1].mean(axis=1), v[..., 0].mean(axis=1))
     rel = (az - az_c[:, None] + np.pi) % (2 * np.pi) - np.pi
-    lo, hi = rel.min(axis=1) - _MARGIN, rel.max(axis=1) + _MARGIN
+    lo, hi = rel.min(axis=1) - CULL_MARGIN, rel.max(axis=1) + CULL_MARGIN
     around = hi - lo >= np.pi - 1e-3  # the sensor's axis may pass through the box
     z_top, z_bot = v[..., 2].max(axis=1), v[..., 2].min(axis=1)
     far = np.linalg.norm(v, axis=2).max(axis=1)
@@ -133,16 +134,15 @@ def static_rays(static: StaticScene, o_rel: np.ndarray, rot: np.ndarray, elevati
         e_bot = np.arcsin(np.clip(z_bot / np.where(z_bot < 0, dist, far), -1.0, 1.0))
     e_top = np.where(inside, np.pi / 2, e_top)  # the sensor in the box: every elevation
     e_bot = np.where(inside, -np.pi / 2, e_bot)
-    # firing step a looks at azimuth pi - 2 pi a / steps
-    a0 = np.floor((np.pi - (az_c + hi)) * azimuth_steps / (2 * np.pi)).astype(np.int64)
-    a1 = np.ceil((np.pi - (az_c + lo)) * azimuth_steps / (2 * np.pi)).astype(np.int64)
+    a0, a1 = firing_steps(az_c + lo, az_c + hi, azimuth_steps)
     n_sec = -(-azimuth_steps // SECTOR)
     s0, s1 = np.floor_divide(a0, SECTOR), np.floor_divide(a1, SECTOR)
     s0 = np.where(around, 0, s0)
     s1 = np.where(around, n_sec - 1, np.minimum(s1, s0 + n_sec - 1))
     near = np.full((n_sec, len(elevation)), np.inf)
-    return _cull(s0, s1, dist, e_bot - _MARGIN, e_top + _MARGIN, np.asarray(elevation, float),
-                 near, ring, azimuth_index, tmax, SECTOR, _MARGIN)
+    return _cull(s0, s1, dist, e_bot - CULL_MARGIN, e_top + CULL_MARGIN,
+                 np.asarray(elevation, float), near, ring, azimuth_index, tmax, SECTOR,
+                 CULL_MARGIN)
 
 
 @njit(cache=True, nogil=True)
@@ -166,15 +166,15 @@ def _cull(s0, s1, dist, e_lo, e_hi, elevation, near, ring, azimuth_index, tmax, 
     return out[:m]
 
 
-def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray, rays,
-                spec, tmax: np.ndarray, t_all: np.ndarray, cos_all: np.ndarray,
-                geom_id: np.ndarray, ground_hit: np.ndarray, first_id: int) -> None:
+def cast_static(static: StaticScene, origin_world: np.ndarray, rot: np.ndarray,
+                rays: RayArrays, spec: LidarSpec, tmax: np.ndarray, t_all: np.ndarray,
+                cos_all: np.ndarray, geom_id: np.ndarray, ground_hit: np.ndarray,
+                first_id: int) -> None:
     """Each ray's static hit before ``tmax``, written into the per-ray arrays: exact range
     ``t_all``, cos(incidence) ``cos_all``, ``geom_id`` = ``first_id`` + the structure's index
     in ``static.members``, ``ground_hit`` cleared and ``tmax`` shortened to the hit.
 
-    ``rays``: the spec's per-ray arrays (``lidar_sim.raycast._ray_arrays``: sensor-frame
-    direction columns in float64 and float32, beam, firing step); ``rot`` is the
+    ``rays``: the spec's per-ray arrays (:func:`lidar_sim.rays.ray_arrays`); ``rot`` is the
     world-from-sensor rotation. Only the rays :func:`static_rays` keeps are cast. Only
     Embree's input is float32: the range is recomputed in float64 from the hit
     triangle's plane, with the float64 direction of that ray."""
@@ -205,49 +205,6 @@ def _world_dirs(cand, sx, sy, sz, rot32, out):
         x, y, z = sx[r], sy[r], sz[r]
         for k in range(3):
             out[n, k] = x * rot32[k, 0] + y * rot32[k, 1] + z * rot32[k, 2]
-
-
-@njit(cache=True, nogil=True)
-def plane_hits(cand, prim, sx, sy, sz, rot, origin, nx, ny, nz, plane_d, owner, first_id,
-               t_all, cos_all, geom_id, ground_hit, tmax):
-    """The exact float64 hits of an Embree cast, written per ray.
-
-    ``cand[n]`` was cast and hit triangle ``prim[n]`` (-1: nothing) of planes ``n . p = d``
-    (columns ``nx, ny, nz``, ``plane_d``), in a frame where the ray starts at ``origin`` with
-    direction ``rot @ (sx, sy, sz)[ray]``: its range is ``(d - n . origin) / (n . dir)``,
-    and ``t_all``, ``cos_all``, ``geom_id`` (``first_id + owner[tri]``), ``ground_hit``
-    (cleared) and ``tmax`` (shortened, float32) are set. Returns the positions ``n`` of the
-    rays that lie in their triangle's plane (``|n . dir| <= 1e-9``), whose range the caller
-    takes from Embree; their other fields are set here."""
-    flat = np.empty(len(cand), np.int64)
-    n_flat = 0
-    for n in range(len(cand)):
-        tri = prim[n]
-        if tri < 0:
-            continue
-        ray = cand[n]
-        x, y, z = sx[ray], sy[ray], sz[ray]
-        dx = x * rot[0, 0] + y * rot[0, 1] + z * rot[0, 2]
-        dy = x * rot[1, 0] + y * rot[1, 1] + z * rot[1, 2]
-        dz = x * rot[2, 0] + y * rot[2, 1] + z * rot[2, 2]
-        cos = nx[tri] * dx
-        cos += ny[tri] * dy
-        cos += nz[tri] * dz
-        num = plane_d[tri]
-        num -= nx[tri] * origin[0]
-        num -= ny[tri] * origin[1]
-        num -= nz[tri] * origin[2]
-        cos_all[ray] = cos
-        geom_id[ray] = first_id + owner[tri]
-        ground_hit[ray] = False
-        if abs(cos) <= 1e-9:
-            flat[n_flat] = n
-            n_flat += 1
-            continue
-        t = num / cos
-        t_all[ray] = t
-        tmax[ray] = min(tmax[ray], np.float32(t))
-    return flat[:n_flat]
 
 
 def _elevations(spec) -> np.ndarray:

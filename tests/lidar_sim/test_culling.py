@@ -1,7 +1,7 @@
 """The fast paths of cast_scan give the same scan as the plain ones.
 
 Actors and structures are cast only on the rays that can reach them (angular bounds,
-``raycast.actor_rays`` and ``static.static_rays``), and a rough terrain is walked over its
+``rays.actor_rays`` and ``static.static_rays``), and a rough terrain is walked over its
 lattice (``terrain_cast``) instead of being cast as triangles: each is checked against the
 plain method (every ray cast; the lattice's triangles cast with Embree directly).
 """
@@ -14,6 +14,8 @@ from scipy.spatial.transform import Rotation
 import lidar_sim.raycast as raycast
 import lidar_sim.static as static
 from lidar_sim import Actor, Scene, Terrain, cast_scan, get_lidar_spec
+from lidar_sim.meshes import meshes_in_frame, reachable
+from lidar_sim.rays import actor_rays
 
 SPEC = get_lidar_spec("hdl64e")
 FIELDS = ("points", "instance", "ground", "ring", "azimuth_index", "range")
@@ -53,8 +55,8 @@ def test_actor_culling_gives_the_same_scan(seed, monkeypatch):
               if np.hypot(*a.box[:2]) > 8]  # the sensor stays outside every actor
     scene = Scene(actors, 0.0)
     pose = _tilted_pose(rng)
-    rays = raycast.actor_rays(SPEC, raycast._sensor_meshes(
-        raycast._reachable(actors, pose[:3, 3], SPEC.max_range), pose[:3, 3], pose[:3, :3])[0])
+    rays = actor_rays(SPEC, meshes_in_frame(
+        reachable(actors, pose[:3, 3], SPEC.max_range), pose[:3, 3], pose[:3, :3])[0])
     assert rays is not None and len(rays) < SPEC.n_rays  # it does cull
     _same(scene, pose, monkeypatch, raycast, "actor_rays", lambda *a: None)
 
