@@ -1,7 +1,8 @@
 """lidar_sim: Embree ray-cast LiDAR with per-point instance labels and exact scene flow.
 
-Pure geometry (numpy, scipy, trimesh/embreex). World frame right-handed, z up; scans in
-the sensor frame (x forward, y left, z up). See docs/lidar_sim.md.
+Pure geometry (numpy, scipy, embreex; trimesh reads users' mesh files). World frame
+right-handed, z up; scans in the sensor frame (x forward, y left, z up). See
+docs/lidar_sim.md.
 
 Example:
     >>> import numpy as np
@@ -19,7 +20,7 @@ from lidar_sim.raycast import cast_scan
 from lidar_sim.rolling import cast_scan_rolling
 from lidar_sim.scan import Scan
 from lidar_sim.scene import GROUND_CATEGORIES, REFLECTANCE, Actor, Scene, barrier_segments
-from lidar_sim.shapes import SHAPES
+from lidar_sim.shapes import SHAPES, load_shape
 from lidar_sim.spec import PRESETS, LidarSpec, ReturnModel, get_lidar_spec, register_preset
 from lidar_sim.terrain import Terrain
 from lidar_sim.transforms import sensor_pose
@@ -40,6 +41,7 @@ __all__ = [
     "cast_scan",
     "cast_scan_rolling",
     "get_lidar_spec",
+    "load_shape",
     "scene_flow",
     "register_preset",
     "sensor_pose",

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lidar_sim.errors import LidarSimError
-from lidar_sim.shapes import SHAPES, shape_template
+from lidar_sim.shapes import shape_names, shape_template
 from lidar_sim.terrain import Terrain
 
 # Material reflectance in [0, 1] per category (used by the intensity model, see raycast).
@@ -32,7 +32,8 @@ class Actor:
         category: KITTI category name ("Car", "Truck", ...), or e.g. "Barrier".
         box: ``[x, y, z, l, w, h, yaw]`` in the world frame, (x, y, z) the box centre
             (z = h / 2 for an object on a z = 0 ground), yaw about +z from +x, CCW.
-        shape: mesh drawn inside the box: "box" (the box itself), "car" or "truck".
+        shape: mesh drawn inside the box: "box" (the box itself), "car", "truck", ...
+            (``lidar_sim.SHAPES``), or a mesh file's shape (``lidar_sim.load_shape``).
         reflectance: material reflectance in [0, 1]; None takes the category default.
     """
 
@@ -64,10 +65,9 @@ class Actor:
             )
         box.setflags(write=False)
         object.__setattr__(self, "box", box)
-        if self.shape not in SHAPES:
-            raise LidarSimError(
-                f"actor {aid}: unknown shape {self.shape!r}; choose one of: {', '.join(SHAPES)}"
-            )
+        if self.shape not in shape_names():
+            raise LidarSimError(f"actor {aid}: unknown shape {self.shape!r}; choose one of: "
+                                f"{', '.join(shape_names())}")
         if self.reflectance is not None and not (0.0 <= float(self.reflectance) <= 1.0):
             raise LidarSimError(f"actor {aid}: reflectance must be in [0, 1]")
 

@@ -2,13 +2,16 @@
 
 Every template lies inside the unit box ``[-0.5, 0.5]^3`` (x along the heading, z up) and
 is scaled by the actor's (l, w, h), so the actor's box stays a valid (tight for "box")
-label for whatever shape is drawn. Templates are unions of convex pieces, each
-triangulated by its convex hull (scipy's Qhull); triangle winding is not used anywhere.
+label for whatever shape is drawn. The built-in templates are unions of convex pieces,
+each triangulated by its convex hull (scipy's Qhull); triangle winding is not used
+anywhere. A user's own mesh file (``.obj``, ``.glb``, ``.ply``, ``.stl``: whatever trimesh
+reads) becomes a shape with :func:`load_shape`, its bounds stretched onto the unit box.
 """
 
 from __future__ import annotations
 
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import ConvexHull
@@ -96,18 +99,88 @@ _PIECES: dict[str, list[np.ndarray]] = {
     ],
 }  # fmt: skip
 
-SHAPES: tuple[str, ...] = tuple(_PIECES)
+SHAPES: tuple[str, ...] = tuple(_PIECES)  # the built-in shapes
+_LOADED: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # shapes from mesh files
 
 
-@cache
+def shape_names() -> tuple[str, ...]:
+    """Every shape an actor may name: the built-in ones, then those loaded from files."""
+    return SHAPES + tuple(_LOADED)
+
+
 def shape_template(shape: str) -> tuple[np.ndarray, np.ndarray]:
     """Vertices ``(V, 3)`` float64 (unit-box coordinates) and faces ``(F, 3)`` int32 of a shape.
 
     Raises:
         LidarSimError: for an unknown shape name.
     """
+    loaded = _LOADED.get(shape)
+    return _builtin_template(shape) if loaded is None else loaded
+
+
+def load_shape(path: str | Path, name: str | None = None, *, y_up: bool = False) -> str:
+    """Make the mesh in a file an actor shape (``Actor(..., shape=name)``) and return its name.
+
+    The mesh (all its parts, read with trimesh) is stretched so that its axis-aligned
+    bounds fill the unit box: an actor drawn with it fills its (l, w, h) box exactly, as
+    the built-in "box" does. The file's axes are x forward, y left, z up, or with
+    ``y_up`` glTF's (z forward, x left, y up). Loading the same mesh under the same name
+    again is a no-op.
+
+    Args:
+        path: the mesh file.
+        name: the shape's name (default: the file's stem); not a built-in name.
+        y_up: the file uses glTF's axes.
+
+    Raises:
+        LidarSimError: the file cannot be read as a mesh, has no triangle with area, is
+            flat along an axis, or the name is taken (a built-in, or another mesh).
+    """
+    import trimesh  # only here: the built-in shapes need no file reader
+
+    path = Path(path)
+    name = path.stem if name is None else str(name)
+    if name in SHAPES:
+        raise LidarSimError(f"{path}: shape name {name!r} is a built-in shape; pass another name")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise LidarSimError(f"{path}: not a mesh trimesh can read ({exc})") from None
+    verts = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), np.float64)
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), np.int64)
+    if y_up:
+        verts = verts[:, [2, 0, 1]]  # (x, y, z) = glTF's (z, x, y): a proper rotation
+    v_unit, f = _unit_box_mesh(verts, faces, path)
+    old = _LOADED.get(name)
+    if old is not None and not (np.array_equal(old[0], v_unit) and np.array_equal(old[1], f)):
+        raise LidarSimError(f"{path}: shape {name!r} is already loaded from another mesh")
+    _LOADED[name] = (v_unit, f)
+    return name
+
+
+def _unit_box_mesh(verts: np.ndarray, faces: np.ndarray, path: Path):
+    """A mesh's vertices stretched onto the unit box, and its faces with area (read-only)."""
+    if len(faces) == 0 or not np.all(np.isfinite(verts)):
+        raise LidarSimError(f"{path}: the mesh has no faces or non-finite vertices")
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    if np.any(hi - lo <= 0):
+        raise LidarSimError(f"{path}: the mesh is flat along an axis (bounds {lo} .. {hi})")
+    v = (verts - (lo + hi) / 2) / (hi - lo)
+    tri = v[faces]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    f = faces[area > 0].astype(np.int32)
+    if len(f) == 0:
+        raise LidarSimError(f"{path}: the mesh has no triangle with area")
+    v.setflags(write=False)
+    f.setflags(write=False)
+    return v, f
+
+
+@cache
+def _builtin_template(shape: str) -> tuple[np.ndarray, np.ndarray]:
     if shape not in _PIECES:
-        raise LidarSimError(f"unknown actor shape {shape!r}; choose one of: {', '.join(SHAPES)}")
+        raise LidarSimError(
+            f"unknown actor shape {shape!r}; choose one of: {', '.join(shape_names())}")
     verts, faces, base = [], [], 0
     for pts in _PIECES[shape]:
         hull = ConvexHull(pts)
