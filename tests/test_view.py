@@ -313,3 +313,45 @@ def test_spawn_without_a_display_is_one_line(run, monkeypatch, capsys):
     root, results, _ = run
     assert _view(root, results.values(), "--frames", "0:2") == 2
     _one_line_error(capsys, "--spawn: no display", "--save FILE.rrd")
+
+
+def test_real_scans_with_flow_computed_by_an_estimator(tmp_path):
+    """Three real HDL-64E scans as a root: every point recorded, and ``--flow nn`` arrows
+    start on the previous scan's flow points and end on this scan's nearest flow point
+    (brute force here, a KD-tree in the estimator)."""
+    pytest.importorskip("rerun")
+    raw = REAL / "kitti-raw-2011_09_26-sample"
+    scans = sorted((raw / "velodyne_points" / "data").glob("*.bin"))[:3]
+    if len(scans) < 3:
+        pytest.skip("real KITTI scans not present")
+    root = tmp_path / "root"
+    for frame, scan in enumerate(scans):
+        path = kitti.velodyne_path(root, "0000", frame)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.symlink_to(scan.resolve())
+    kitti.calib_path(root, "0000").parent.mkdir(parents=True)
+    kitti.calib_path(root, "0000").symlink_to((raw / "calib.txt").resolve())
+    out = tmp_path / "real.rrd"
+    assert main(["view", "--data", str(root), "--flow", "nn", "--max-arrows", "300",
+                 "--save", str(out), "--quiet"]) == 0
+    recording = _read(out)
+    counts = {f: len(c["Points3D:positions"]) for f, c in recording["/world/ego/scan"].items()}
+    assert counts == {f: scan.stat().st_size // 16 for f, scan in enumerate(scans)}
+    calib = kitti.read_calib(kitti.calib_path(root, "0000"))
+    clouds = [preprocess.flow_input_points(kitti.read_velodyne(s),
+                                           preprocess.camera_half_fov_deg(calib))
+              for s in scans]
+    for frame in (1, 2):
+        cells = recording["/world/ego/flow"][frame]
+        origins = np.array(cells["Arrows3D:origins"], np.float64)
+        vectors = np.array(cells["Arrows3D:vectors"], np.float64)
+        assert len(origins) == 300
+        prev, this = clouds[frame - 1], clouds[frame]
+        assert _squared_distances(origins, prev).min(axis=1).max() < 1e-8
+        nearest = this[_squared_distances(origins, this).argmin(axis=1)]
+        np.testing.assert_allclose(origins + vectors, nearest, atol=1e-4)
+
+
+def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """All pairwise squared distances, brute force: |a|^2 - 2 a.b + |b|^2."""
+    return (a ** 2).sum(1)[:, None] - 2 * a @ b.T + (b ** 2).sum(1)[None]
