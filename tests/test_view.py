@@ -355,3 +355,16 @@ def test_real_scans_with_flow_computed_by_an_estimator(tmp_path):
 def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """All pairwise squared distances, brute force: |a|^2 - 2 a.b + |b|^2."""
     return (a ** 2).sum(1)[:, None] - 2 * a @ b.T + (b ** 2).sum(1)[None]
+
+
+def test_results_of_another_root_with_the_same_sequence_warn(run, tmp_path, capsys):
+    pytest.importorskip("rerun")
+    import shutil
+
+    root, results, _ = run
+    moved = tmp_path / "moved"
+    shutil.copytree(root, moved, ignore=shutil.ignore_patterns("cache"))
+    assert _view(moved, [results["ab3dmot"]], "--frames", "0:2", "--save",
+                 tmp_path / "v.rrd") == 0
+    err = capsys.readouterr().err
+    assert "warning: --results" in err and "run.json says it tracked" in err

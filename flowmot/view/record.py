@@ -1,10 +1,11 @@
 """Log :class:`~flowmot.view.scene.ViewFrame` objects to a Rerun recording.
 
-The only module of the code base that imports ``rerun`` (the ``viz`` extra); it is
-imported when a recording is made, never by the commands that do not view. Entities,
+The module that logs with ``rerun`` (the ``viz`` extra; :func:`flowmot.view.require_rerun`
+only probes for it); it is imported when a recording is made, never by the commands that
+do not view. Entities,
 all on the ``frame`` sequence timeline (the KITTI frame id)::
 
-    world                         right-handed, z up (the first pose's world frame)
+    world                         right-handed, z up (oxts: the first frame's IMU pose)
     world/ego                     Transform3D: world from LiDAR, per frame
     world/ego/scan                Points3D, coloured by --colour
     world/ego/flow                Arrows3D: FlowMOT's flow into this frame, by magnitude

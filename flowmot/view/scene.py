@@ -13,6 +13,7 @@ and wrote. The Rerun side is :mod:`flowmot.view.record`.
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +22,7 @@ import numpy as np
 
 from flowmot import kitti, preprocess
 from flowmot.cache import FlowCache, cloud_digest
-from flowmot.errors import InputError
+from flowmot.errors import FlowMOTWarning, InputError
 
 #: Scan colourings (``--colour``).
 COLOUR_MODES = ("height", "intensity", "ground", "flow")
@@ -180,6 +181,14 @@ def read_results_folder(path: Path, root_sequences: list[str], sequence: str,
     return ResultsFolder(path.name or str(path), path, rows, record)
 
 
+def _warn_other_root(folder: ResultsFolder, root: Path) -> None:
+    """A run.json naming another data root: a warning (roots get moved), not an error."""
+    tracked = folder.record.get("config", {}).get("data")
+    if tracked and Path(tracked).resolve() != Path(root).resolve():
+        warnings.warn(f"--results {folder.path}: run.json says it tracked {tracked}, not "
+                      f"{root}", FlowMOTWarning, stacklevel=3)
+
+
 def open_scene(root: Path, results: list[Path], *, sequence: str | None = None,
                frames: str | None = None, detections: str | None = None,
                flow: str | None = "auto", options: ViewOptions | None = None) -> Scene:
@@ -218,6 +227,8 @@ def open_scene(root: Path, results: list[Path], *, sequence: str | None = None,
                          f"{', '.join(present)})", root)
     probe = kitti.KittiSequence(root, sequence, load_points=False)
     folders = [read_results_folder(p, present, sequence, probe.n_frames) for p in results]
+    for folder in folders:
+        _warn_other_root(folder, root)
     names = [f.name for f in folders]
     if len(set(names)) != len(names):
         raise InputError(f"--results: two folders named {names} (the recording names "
