@@ -368,3 +368,20 @@ def test_results_of_another_root_with_the_same_sequence_warn(run, tmp_path, caps
                  tmp_path / "v.rrd") == 0
     err = capsys.readouterr().err
     assert "warning: --results" in err and "run.json says it tracked" in err
+
+
+def test_flow_colouring_paints_exactly_the_points_flowmot_used(run, tmp_path):
+    """``--colour flow``: a scan's flow points get a colour, the rest the no-value grey;
+    the last frame (no next pair) is all grey."""
+    pytest.importorskip("rerun")
+    root, results, _ = run
+    out = tmp_path / "flow.rrd"
+    assert _view(root, results.values(), "--colour", "flow", "--save", out) == 0
+    scans = _read(out)["/world/ego/scan"]
+    grey = (110 << 24) | (110 << 16) | (110 << 8) | 255
+    calib = kitti.read_calib(kitti.calib_path(root, "0000"))
+    for frame in (0, 4, FRAMES - 1):
+        xyz = kitti.read_velodyne(kitti.velodyne_path(root, "0000", frame))
+        used = len(preprocess.flow_input_points(xyz, preprocess.camera_half_fov_deg(calib)))
+        coloured = sum(c != grey for c in scans[frame]["Points3D:colors"])
+        assert coloured == (used if frame < FRAMES - 1 else 0) and len(xyz) > used > 0
