@@ -152,7 +152,7 @@ class FrameLogger:
         for name, tracks in frame.tracks.items():
             colours = np.array([track_rgb(i) for i in tracks.ids], np.uint8).reshape(-1, 3)
             self._log_boxes(f"world/ego/tracks/{name}", tracks, colours,
-                            [str(i) for i in tracks.ids])
+                            [f"{i} {t}" for i, t in zip(tracks.ids, tracks.types, strict=True)])
             self._log_trails(name, tracks, pose)
 
     def _log_boxes(self, path: str, boxes: BoxSet, colours, labels: list[str],
