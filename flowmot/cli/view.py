@@ -74,5 +74,6 @@ def run(args: argparse.Namespace) -> int:
     if args.png is not None and stats.last is not None:
         from flowmot.view.picture import draw_bev
 
-        print(f"picture of frame {stats.last.index}: {draw_bev(stats.last, args.png)}")
+        picture = draw_bev(stats.last, args.png, colour=args.colour)
+        print(f"picture of frame {stats.last.index}: {picture}")
     return 0

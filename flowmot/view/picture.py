@@ -13,19 +13,25 @@ from pathlib import Path
 from flowmot.view.scene import ViewFrame
 
 
-def draw_bev(frame: ViewFrame, path: Path, *, x_range=(-10.0, 70.0),
-             y_range=(-30.0, 30.0), max_arrows: int = 400) -> Path:
-    """Write the frame's bird's-eye view to ``path`` (atomically) and return it."""
+def draw_bev(frame: ViewFrame, path: Path, *, colour: str = "height",
+             x_range=(-10.0, 70.0), y_range=(-30.0, 30.0), max_arrows: int = 400) -> Path:
+    """Write the frame's bird's-eye view to ``path`` (atomically) and return it; the scan
+    is coloured by ``colour`` (``ViewOptions.colour``) as in the recording."""
     import matplotlib.pyplot as plt
 
-    from flowmot.viz import draw_boxes, draw_flow, draw_points, save_figure, setup_bev_axes
+    from flowmot.view.colours import value_rgb
+    from flowmot.viz import draw_boxes, draw_flow, save_figure, setup_bev_axes
+
+    rgb = value_rgb(frame.point_values, colour) / 255.0
+    xyz = frame.points_lidar
 
     panels = list(frame.tracks.items()) or [("scan", None)]
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 6.5), squeeze=False)
     for column, (ax, (name, tracks)) in enumerate(zip(axes[0], panels, strict=True)):
         setup_bev_axes(ax, x_range=x_range, y_range=y_range,
                        title=f"{name} — frame {frame.index}")
-        draw_points(ax, frame.points_lidar, size=0.6)
+        ax.scatter(-xyz[:, 1], xyz[:, 0], s=0.5, c=rgb, linewidths=0,  # x up, y to the left
+                   rasterized=True)
         if frame.truth is not None:
             draw_boxes(ax, frame.truth.boxes_lidar, colour="k", linestyle="--",
                        label_ids=False)

@@ -22,7 +22,6 @@ recording read back (``rerun.chunk.RrdReader``) can be checked against the files
 
 from __future__ import annotations
 
-import functools
 import os
 import sys
 import time
@@ -37,42 +36,13 @@ import rerun.blueprint as rrb
 
 from flowmot.errors import InputError
 from flowmot.io import check_output_file
+from flowmot.view.colours import track_rgb, value_rgb
 from flowmot.view.scene import BoxSet, Scene, ViewFrame, ViewOptions, scene_frames
 
 #: The recording's timeline (KITTI frame ids).
 TIMELINE = "frame"
 _TRUTH_RGB = (235, 235, 235)
 _DETECTION_RGB = (255, 200, 0)
-_NO_VALUE_RGB = (110, 110, 110)
-#: Colour ranges of the scan's values (``--colour``) [m, reflectance, label, m].
-_VALUE_RANGES = {"height": (-2.5, 1.5), "intensity": (0.0, 1.0), "ground": (0.0, 1.0),
-                 "flow": (0.0, 2.0)}
-
-
-@functools.lru_cache(maxsize=4096)
-def track_rgb(track_id: int) -> tuple[int, int, int]:
-    """A track id's colour as 8-bit RGB: :func:`flowmot.viz.track_colour`, the colour the
-    bird's-eye pictures give the same id, so it is the same in every frame and picture."""
-    from flowmot.viz import track_colour
-
-    return tuple(int(round(255 * c)) for c in track_colour(track_id))  # type: ignore[return-value]
-
-
-def value_rgb(values: np.ndarray, colour: str) -> np.ndarray:
-    """``(N, 3)`` uint8 colours of scan values (turbo over the mode's range; NaN grey)."""
-    from matplotlib import colormaps
-
-    lo, hi = _VALUE_RANGES[colour]
-    values = np.asarray(values, np.float64)
-    rgb = np.empty((len(values), 3), np.uint8)
-    ok = np.isfinite(values)
-    scaled = np.clip((values[ok] - lo) / (hi - lo), 0.0, 1.0)
-    if colour == "ground":  # two classes: ground brown, the rest light blue
-        rgb[ok] = np.where(scaled[:, None] > 0.5, [150, 110, 70], [120, 190, 255])
-    else:
-        rgb[ok] = (255 * colormaps["turbo"](scaled)[:, :3]).astype(np.uint8)
-    rgb[~ok] = _NO_VALUE_RGB
-    return rgb
 
 
 def blueprint(fps: float = 10.0) -> rrb.Blueprint:
