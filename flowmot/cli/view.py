@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="RESULTS",
                         help="a flowmot track output folder (RESULTS/data/SSSS.txt); repeat "
                              "for several")
-    parser.add_argument("--sequence", default=None, help="sequence id (default: the first)")
+    parser.add_argument("--sequence", default=None,
+                        help="sequence id (default: the first every --results folder holds)")
     parser.add_argument("--frames", default=None, metavar="A:B",
                         help="frames A..B-1 (default all; A: and :B leave an end open)")
     parser.add_argument("--detections", default=None,

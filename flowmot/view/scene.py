@@ -197,7 +197,8 @@ def open_scene(root: Path, results: list[Path], *, sequence: str | None = None,
     Args:
         root: a KITTI-layout root (simulated or real).
         results: ``flowmot track`` output folders to show.
-        sequence: the sequence (default: the root's first).
+        sequence: the sequence (default: the root's first that every results folder
+            holds).
         frames: ``A:B`` (see :func:`parse_frame_range`).
         detections: detection folder under ``ROOT/detection`` (default: the one a
             results folder's ``run.json`` names, else the one folder holding the sequence).
@@ -221,7 +222,8 @@ def open_scene(root: Path, results: list[Path], *, sequence: str | None = None,
     if not present:
         raise InputError("--data: no sequences (no training/velodyne/SSSS nor "
                          "training/label_02/SSSS.txt)", root)
-    sequence = kitti.normalise_sequence(sequence) if sequence is not None else present[0]
+    sequence = kitti.normalise_sequence(sequence) if sequence is not None \
+        else _first_shown(present, results)
     if sequence not in present:
         raise InputError(f"--sequence {sequence}: not in the root (it has "
                          f"{', '.join(present)})", root)
@@ -240,6 +242,14 @@ def open_scene(root: Path, results: list[Path], *, sequence: str | None = None,
     frame_ids = list(range(start, stop, options.every))
     return Scene(reader, frame_ids, folders, _flow_pairs(flow, reader, folders, frame_ids),
                  options)
+
+
+def _first_shown(present: list[str], results: list[Path]) -> str:
+    """The default sequence: the root's first that every results folder holds (a val-split
+    run lacks the train sequences), else the root's first."""
+    held = [s for s in present
+            if all(kitti.results_path(folder, s).is_file() for folder in results)]
+    return (held or present)[0]
 
 
 def _detection_name(root: Path, sequence: str, name: str | None,
