@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from flowmot.track import AB3DMOTTracker, BoxOracleFlow, FlowMOTTracker, FrameDetections
+from flowmot.flow.oracle import BoxOracleFlow
+from flowmot.track import AB3DMOTTracker, FlowMOTTracker, FrameDetections
 
 
 def make_sequence(frames: int, objects: int, points: int, seed: int):

@@ -1,7 +1,7 @@
 """FlowMOT online on the live env, frame by frame, with no file written.
 
 The env simulates a frame, the simulated detector finds the cars in it, and
-:func:`flowmot.pipeline.track_sequence` moves FlowMOT's tracklets by the scene flow
+:func:`flowmot.online.track_sequence` moves FlowMOT's tracklets by the scene flow
 between this scan and the last one and prints them — before the next frame is simulated.
 Nothing touches the disk: no KITTI root, no flow cache.
 
@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
 from flowmot.boxes import iou3d  # noqa: E402
-from flowmot.pipeline import TrackStep, env_frames, flow_source, track_sequence  # noqa: E402
+from flowmot.online import TrackStep, env_frames, flow_source, track_sequence  # noqa: E402
 from flowmot.track import TRACKERS, FrameDetections  # noqa: E402
 
 

@@ -1,13 +1,8 @@
-"""The tracking pipeline as a library: frames in, per-frame tracklets out, online.
+"""The tracking pipeline: a KITTI-layout root's split tracked into result files.
 
-:func:`track_sequence` is the whole online loop — preprocess each cloud, get the scene
-flow of the previous kept cloud into this one from a *flow source*, step the tracker —
-over :class:`Frame` objects from any source: a KITTI-layout root (:func:`kitti_frames`),
-a simulated root (the same reader), or the live env (``examples/live_env.py``). It
-yields one :class:`TrackStep` per frame as soon as the frame is tracked and writes
-nothing. :func:`track_root` is ``flowmot track`` without the argument parsing: it runs
-:func:`track_sequence` over a root's split and writes KITTI tracking rows and
-``run.json``. See docs/architecture.md ("Data flow").
+:func:`track_root` is ``flowmot track`` without the argument parsing: it runs the online
+loop (:func:`flowmot.online.track_sequence`) over each sequence of a root's split and
+writes KITTI tracking rows and ``run.json``. See docs/architecture.md ("Data flow").
 """
 
 from __future__ import annotations
@@ -16,10 +11,9 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -27,127 +21,8 @@ from flowmot import kitti, preprocess
 from flowmot.cache import FlowCache
 from flowmot.errors import InputError
 from flowmot.io import atomic_write_json, check_output_dir, make_output_dir, remove_empty_dirs
-from flowmot.track import TRACKERS, FrameDetections, FrameTracklets
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One sensor frame, in its LiDAR frame (x forward, y left, z up; metres).
-
-    Attributes:
-        index: frame id within the sequence (the gap between two kept ids is the
-            frame step told to trackers that want it).
-        detections: this frame's detections of the tracked category.
-        points: the raw scan ``(N, >=3)``; ``None`` when the scan is missing (a dropped
-            file) or not needed (a tracker that uses no flow).
-        gt_boxes: ``(M, 7)`` ground-truth boxes, only for per-pair flow sources that
-            need labels (the box oracle).
-        gt_ids: ``(M,)`` their track ids.
-        pose_world_lidar: ``(4, 4)`` world-from-LiDAR pose, when known (oxts, the env).
-    """
-
-    index: int
-    detections: FrameDetections
-    points: np.ndarray | None = None
-    gt_boxes: np.ndarray | None = None
-    gt_ids: np.ndarray | None = None
-    pose_world_lidar: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class TrackStep:
-    """What :func:`track_sequence` yields per frame.
-
-    Attributes:
-        index: the frame's id.
-        tracklets: the tracker's output for the frame (LiDAR frame).
-        points: the flow-input points of the frame (non-ground, expanded field of view),
-            or ``None`` when the tracker takes no flow or the scan is missing.
-        flow: ``(N_prev, 3)`` scene flow of the previous kept frame's points into this
-            frame, or ``None`` (first frame, a missing or empty cloud, no flow source).
-        invalid_detections: detections the tracker drops (NaN boxes, non-positive sizes).
-        points_missing: the tracker wanted points and the frame had none.
-    """
-
-    index: int
-    tracklets: FrameTracklets
-    points: np.ndarray | None
-    flow: np.ndarray | None
-    invalid_detections: int
-    points_missing: bool
-
-
-@dataclass
-class PipelineStats:
-    """Seconds spent outside the tracker, summed over every frame given to the pipeline."""
-
-    read_s: float = 0.0  # getting frames from their source (file reads, conversions)
-    preprocess_s: float = 0.0  # field-of-view crop and ground labelling (preprocess.ground_mask)
-
-
-class FlowSource(Protocol):
-    """Scene flow of the previous kept frame's points into the current frame."""
-
-    cache_key: str | None
-
-    def flow(self, sequence: str, prev: Frame, prev_points: np.ndarray, frame: Frame,
-             points: np.ndarray) -> np.ndarray:
-        """``(len(prev_points), 3)`` flow; ``p + f`` lies in ``frame``'s LiDAR frame."""
-        ...
-
-
-class EstimatorFlow:
-    """Flow from an estimator (``estimate(pc1, pc2)``), through a :class:`FlowCache`.
-
-    Args:
-        estimator: any object with ``estimate(pc1, pc2) -> (N1, 3)`` and ``cache_key``.
-        cache: on-disk cache; ``None`` computes every pair (its ``stats`` still count).
-    """
-
-    def __init__(self, estimator: Any, cache: FlowCache | None = None) -> None:
-        self.estimator = estimator
-        self.cache = cache if cache is not None else FlowCache(None)
-        self.cache_key = getattr(estimator, "cache_key", None)
-
-    def flow(self, sequence: str, prev: Frame, prev_points: np.ndarray, frame: Frame,
-             points: np.ndarray) -> np.ndarray:
-        return self.cache.flow(self.estimator, sequence, prev.index, frame.index, prev_points,
-                               points)
-
-
-class PairFlow:
-    """Flow from an estimator built per frame pair from the two :class:`Frame` objects.
-
-    For registered estimators with ``per_pair=True`` (the box oracle, built from each
-    pair's ground-truth boxes and ego motion): ``maker.for_pair(prev, frame)`` returns
-    the pair's estimator.
-    """
-
-    def __init__(self, maker: Any, cache: FlowCache | None = None) -> None:
-        self.maker = maker
-        self.cache_key = getattr(maker, "cache_key", None)
-        self.cache = cache if cache is not None else FlowCache(None)
-
-    def flow(self, sequence: str, prev: Frame, prev_points: np.ndarray, frame: Frame,
-             points: np.ndarray) -> np.ndarray:
-        estimator = self.maker.for_pair(prev, frame)
-        return self.cache.flow(estimator, sequence, prev.index, frame.index, prev_points, points)
-
-
-def flow_source(name: str, cache: FlowCache | None = None, **options: Any) -> FlowSource:
-    """The flow source of a registered estimator (``flowmot.flow.estimators.ESTIMATORS``).
-
-    ``options`` go to the estimator's factory (``checkpoint``, ``device``, ...).
-    """
-    from flowmot.flow.estimators import ESTIMATORS, make_estimator, tracking_flows
-
-    entry = ESTIMATORS.entry(name)
-    if entry.needs_truth:
-        raise InputError(f"flow estimator {name!r} needs the true flow of each pair "
-                         f"(flowmot eval-flow); tracking takes one of "
-                         f"{', '.join(tracking_flows())}")
-    estimator = make_estimator(name, **options)
-    return PairFlow(estimator, cache) if entry.per_pair else EstimatorFlow(estimator, cache)
+from flowmot.online import LoopStats, flow_source, kitti_frames, track_sequence, unusable_scan
+from flowmot.track import TRACKERS, FrameTracklets
 
 
 @dataclass(frozen=True)
@@ -190,139 +65,6 @@ class TrackConfig:
         return self.flow if self.uses_flow else None
 
 
-def track_sequence(
-    frames: Iterable[Frame],
-    tracker: Any,
-    flow_source: FlowSource | None = None,
-    *,
-    sequence: str = "live",
-    half_fov_deg: float = preprocess.KITTI_HALF_FOV_DEG,
-    fov_margin_deg: float = preprocess.DEFAULT_FOV_MARGIN_DEG,
-    keep_every: int = 1,
-    stats: PipelineStats | None = None,
-) -> Iterator[TrackStep]:
-    """Track one sequence online, yielding each frame's tracklets as soon as it is tracked.
-
-    Args:
-        frames: the sequence's kept frames in order (any iterable; it is consumed lazily,
-            so a live source works).
-        tracker: a fresh tracker (``update(detections, points=, flow=, frame_gap=)``).
-        flow_source: where scene flow comes from; ``None`` runs the tracker on boxes
-            only (AB3DMOT; FlowMOT then predicts by its constant-velocity fallback).
-        sequence: name used as the flow cache's sequence key.
-        half_fov_deg, fov_margin_deg: camera field of view the flow points are cut to.
-        keep_every: frame step assumed before the first frame (the frame gap told there).
-        stats: seconds spent reading and preprocessing are added here.
-
-    Yields:
-        One :class:`TrackStep` per frame.
-    """
-    stats = stats if stats is not None else PipelineStats()
-    iterator = iter(frames)
-    prev: tuple[Frame, np.ndarray | None] | None = None
-    while True:
-        start = time.perf_counter()
-        frame = next(iterator, None)
-        stats.read_s += time.perf_counter() - start
-        if frame is None:
-            return
-        points = flow = None
-        if flow_source is not None and frame.points is not None:
-            start = time.perf_counter()
-            points = preprocess.flow_input_points(frame.points, half_fov_deg, fov_margin_deg)
-            stats.preprocess_s += time.perf_counter() - start
-        if prev is not None and prev[1] is not None and points is not None \
-                and len(prev[1]) and len(points):
-            flow = flow_source.flow(sequence, prev[0], prev[1], frame, points)
-        gap = frame.index - prev[0].index if prev is not None else keep_every
-        tracklets = tracker.update(frame.detections, points=points, flow=flow, frame_gap=gap)
-        yield TrackStep(frame.index, tracklets, points, flow,
-                        int((~frame.detections.valid_mask()).sum()),
-                        flow_source is not None and frame.points is None)
-        prev = (frame, points)
-
-
-# --- frame sources -----------------------------------------------------------------------
-
-
-def env_frames(env: Any, detect: Any, n_frames: int, *, seed: int | None = None,
-               category: str = "Car", action: Any = 1) -> Iterator[Frame]:
-    """Frames of a live LiDAR env (an ``envs`` scenario env, e.g. ``envs.make_lidar_env``).
-
-    Resets ``env`` (with ``seed``), then steps it with ``action`` (1: highway-env's IDLE,
-    which the autopilot ego ignores) and yields each frame as soon as it is simulated;
-    nothing is written. Each frame's scan and labels come from the env's accessor
-    ``env.unwrapped.labels()`` (``lidar`` points in the LiDAR frame, ``boxes``,
-    ``track_ids``, ``categories``), merged with ``info`` (``ego_pose``, world from LiDAR).
-
-    Args:
-        detect: ``detect(frame) -> FrameDetections``, the detector run on each frame's
-            labels-and-info mapping (e.g. ``flowmot.detector.make_detector`` wrapped to
-            return the category's boxes); its result is filtered to ``category``.
-        n_frames: frames to yield (the first comes from ``reset``).
-    """
-    _, info = env.reset(seed=seed)
-    for index in range(n_frames):
-        if index:
-            _, _, _, _, info = env.step(action)
-        info = {**env.unwrapped.labels(flow=False), **info}
-        detections = detect(info)
-        keep = np.flatnonzero([c == category for c in detections.categories])
-        truth = np.flatnonzero([c == category for c in info["categories"]])
-        yield Frame(index, detections.select(keep), np.asarray(info["lidar"]["points"]),
-                    np.asarray(info["boxes"])[truth], np.asarray(info["track_ids"])[truth],
-                    np.asarray(info["ego_pose"]))
-
-
-
-
-def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category: str, *,
-                 with_points: bool = True, with_labels: bool = False,
-                 allow_missing_lidar: bool = True) -> Iterator[Frame]:
-    """Frames of a KITTI-layout sequence (real or simulated), read lazily one at a time.
-
-    Args:
-        reader: the sequence (``load_points=False``: scans are read here, if wanted).
-        frame_ids: the kept frame ids.
-        category: the detections' class kept.
-        with_points: read each velodyne scan (``Frame.points`` is ``None`` where the
-            file is missing).
-        with_labels: attach the ground-truth boxes, ids (DontCare and bad rows dropped)
-            and the oxts pose, for the box oracle.
-        allow_missing_lidar: a scan with 0 points, or the same bytes as the previous kept
-            frame's, gives ``points=None``; ``False`` makes it an InputError instead.
-    """
-    last_points = None  # the previous kept frame's scan
-    for index in frame_ids:
-        frame = reader[index]
-        dets = frame.detections.of_type(category)
-        detections = FrameDetections.from_boxes(
-            dets.boxes_lidar(reader.calib), dets.score, category, dets.bbox, dets.alpha)
-        points = None
-        if with_points:
-            path = reader.velodyne_path(index)
-            if path.is_file():
-                points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
-                repeated = last_points is not None and np.array_equal(points, last_points)
-                last_points = points
-                if len(points) == 0 or repeated:  # 0-byte, or a repeated scan
-                    _unusable_scan(path, "is empty (0 points)" if len(points) == 0 else
-                                   "holds the same scan as the previous kept frame",
-                                   allow_missing_lidar)
-                    points = None
-        gt_boxes = gt_ids = None
-        if with_labels:
-            gt_boxes, gt_ids = _label_boxes(frame, reader.calib)
-        yield Frame(index, detections, points, gt_boxes, gt_ids, frame.pose_world_lidar)
-
-
-def _unusable_scan(path: Path, what: str, allow: bool) -> None:
-    """A kept frame without a usable scan: an error unless ``allow`` (--allow-missing-lidar)."""
-    if not allow:
-        raise InputError(f"{what}; FlowMOT would predict this frame from the fallback only "
-                         "(pass --allow-missing-lidar to go on)", path)
-
-
 def _check_scans(readers: list, kept: dict, allow: bool) -> None:
     """Before any work: every kept frame of a flow-using tracker has a non-empty ``.bin``."""
     for reader in readers:
@@ -335,17 +77,9 @@ def _check_scans(readers: list, kept: dict, allow: bool) -> None:
         for frame in kept[reader.sequence].tolist():
             path = reader.velodyne_path(frame)
             if not path.is_file():
-                _unusable_scan(path, "velodyne file not found", allow)
+                unusable_scan(path, "velodyne file not found", allow)
             elif path.stat().st_size == 0:
-                _unusable_scan(path, "is empty (0 bytes)", allow)
-
-
-def _label_boxes(frame: Any, calib: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Ground-truth boxes (LiDAR) and track ids of a frame, DontCare and bad rows dropped."""
-    labels = frame.labels.without_dontcare()
-    boxes = labels.boxes_lidar(calib)
-    ok = np.isfinite(boxes).all(axis=1) & (boxes[:, 3:6] > 0).all(axis=1)
-    return boxes[ok], labels.track_id[ok]
+                unusable_scan(path, "is empty (0 bytes)", allow)
 
 
 def tracklets_to_rows(tracklets: FrameTracklets, frame_index: int,
@@ -478,7 +212,7 @@ def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val"
     out_created = make_output_dir(out, "--out")  # checked: writable, not a file, not full
     staging = Path(tempfile.mkdtemp(prefix=".data.tmp-", dir=out))
     record: dict = {"sequences": {}, "kept_frames": {}}
-    stats = PipelineStats()
+    stats = LoopStats()
     frames_total, tracker_s = 0, 0.0
     tracker_config: dict = {}
     result = RootRun(record)

@@ -4,11 +4,12 @@
 replaces its observation by the same rows built from a tracker instead of the
 ground truth: each step the scan and labels of the env
 (:meth:`envs.lidar_env.LidarTrafficEnv.labels`) go through the simulated
-detector (:func:`flowmot.detector.make_detector`), the tracker
-(:func:`flowmot.track.make_tracker`: FlowMOT by default, AB3DMOT selectable)
-is stepped one frame with this scan's non-ground points and a scene flow, and
-the K nearest tracklets fill the rows: position and heading from the
-tracklet's box, velocity from the tracklet's motion between its outputs.
+detector (:func:`flowmot.detector.make_detector`), the tracker (any of
+``flowmot.track.TRACKERS``: FlowMOT by default) is stepped one frame by the online loop
+(:class:`flowmot.online.OnlineLoop`, the one the tracking pipeline runs) with this scan's
+non-ground points and a scene flow, and the K nearest tracklets fill the rows: position
+and heading from the tracklet's box, velocity from the tracklet's motion between its
+outputs.
 The same policy can therefore be trained and evaluated on ``truth`` and on
 ``tracks``.
 
@@ -34,10 +35,10 @@ from envs import DRIVE_SCENARIO_IDS, make_lidar_env
 from envs.observation import object_rows
 from flowmot.detector import DEFAULT_DETECTOR, make_detector
 from flowmot.errors import InputError
-from flowmot.flow.estimators import ESTIMATORS, make_estimator
-from flowmot.track import FrameDetections, make_tracker
+from flowmot.flow.estimators import ESTIMATORS
+from flowmot.online import Frame, OnlineLoop, as_given, flow_source
+from flowmot.track import TRACKERS, FrameDetections
 
-TRACKERS = ("flowmot", "ab3dmot")
 # The default: the env's exact scene flow of the tracker's points (the registry's ``truth``);
 # measured cheaper than the box oracle (``oracle``) here (docs/rl.md, "Speed").
 DEFAULT_FLOW = "truth"
@@ -56,26 +57,36 @@ TRACKS_IDS: dict[str, str] = {
 
 
 @dataclasses.dataclass(frozen=True)
-class LabelledScan:
-    """What the box oracle's ``for_pair(prev, frame)`` reads of a frame (the duck type of
-    :class:`flowmot.track.oracle.BoxOracle`), plus the tracker's points of that frame.
+class EnvFrame(Frame):
+    """A :class:`flowmot.online.Frame` of the env, with the mask of the scan's points that
+    are the tracker's points (``points`` holds those already: non-ground, near a box).
 
     Attributes:
-        points: ``(N, 3)`` the tracker's points, LiDAR frame.
-        gt_boxes: ``(M, 7)`` ground-truth boxes, LiDAR frame; ``gt_ids`` their track ids.
-        pose_world_lidar: ``(4, 4)`` world-from-LiDAR pose.
+        keep: ``(N_scan,)`` bool over the env's scan of this frame.
     """
 
-    points: np.ndarray
-    gt_boxes: np.ndarray
-    gt_ids: np.ndarray
-    pose_world_lidar: np.ndarray
+    keep: np.ndarray | None = None
+
+
+class EnvTruthFlow:
+    """The env's exact scene flow of the previous frame's tracker points (a flow source for
+    the registry's ``needs_truth`` estimators, which only a simulator can serve)."""
+
+    cache_key = "truth"
+
+    def __init__(self, env: gym.Env) -> None:
+        self.env = env
+
+    def flow(self, sequence: str, prev: EnvFrame, prev_points: np.ndarray, frame: Frame,
+             points: np.ndarray) -> np.ndarray:
+        return self.env.unwrapped.scene_flow(mask=prev.keep)[0]
 
 
 def flow_sources() -> tuple[str, ...]:
     """Valid ``flow`` names: every registered flow estimator. Those that need the true flow
-    (``truth``) get the env's exact scene flow; those that need labels and poses (the box
-    oracle, ``oracle``) are built per frame pair from the env's boxes and ego poses."""
+    (``truth``) get the env's exact scene flow (:class:`EnvTruthFlow`); the others are the
+    tracking pipeline's flow sources (``flowmot.online.flow_source``: the box oracle is
+    built per frame pair from the env's boxes and ego poses)."""
     return ESTIMATORS.names()
 
 
@@ -84,9 +95,9 @@ class TracksObservation(gym.Wrapper):
 
     Args:
         env: an ``envs`` env with ``observation="truth"`` (e.g. ``flowmot/HighwayDrive-v0``).
-        tracker: ``flowmot`` or ``ab3dmot``.
+        tracker: a registered tracker (``flowmot.track.TRACKERS``).
         flow: see :func:`flow_sources` (default ``truth``: the exact scene flow); only
-            FlowMOT uses it.
+            trackers with ``uses_flow`` get it.
         detector: a :mod:`flowmot.detector` preset name or model JSON file.
         roi_margin: the tracker gets only the non-ground points within this many metres
             of a detection of this frame or a tracklet of the last (its regions of
@@ -103,21 +114,15 @@ class TracksObservation(gym.Wrapper):
         base = env.unwrapped
         if getattr(base, "mode", None) != "truth":
             raise InputError("the tracks observation wraps an env with observation='truth'")
-        if tracker not in TRACKERS:
-            raise InputError(f"unknown tracker {tracker!r}; valid: {', '.join(TRACKERS)}")
+        uses_flow = bool(TRACKERS.entry(tracker).uses_flow)  # checks the tracker's name
         if flow not in flow_sources():
             raise InputError(f"unknown flow {flow!r}; valid: {', '.join(flow_sources())}")
         self.tracker_name, self.flow_name, self.detector_name = tracker, flow, detector
         self.detector = make_detector(detector)  # checks the name; reseeded at reset
-        entry = ESTIMATORS.entry(flow)
-        self._flow_from_env = bool(entry.needs_truth)
-        # a per-pair estimator (the box oracle) is built for each frame pair from the two
-        # frames' labels and poses; any other estimator (not the env's own flow) runs
-        # inside FlowMOT on the points themselves
-        self._pair_maker = make_estimator(flow) if entry.per_pair else None
-        estimator = (None if self._pair_maker is not None or self._flow_from_env
-                     else make_estimator(flow))
-        self.tracker = make_tracker(tracker, estimator)
+        self.flow_source = None
+        if uses_flow:
+            self.flow_source = (EnvTruthFlow(env) if ESTIMATORS.entry(flow).needs_truth
+                                else flow_source(flow))
         cfg = base.config
         self.count = int(cfg["objects_count"])
         self.max_range = float(cfg["objects_range"])
@@ -125,8 +130,13 @@ class TracksObservation(gym.Wrapper):
         self.roi_margin = float(roi_margin)
         self.dt = float(base.dt)
         self._seeds = np.random.default_rng()
-        self._prev: LabelledScan | None = None
-        self._prev_keep: np.ndarray | None = None
+        self._new_loop()
+
+    def _new_loop(self) -> None:
+        """A fresh tracker in a fresh online loop (start of an episode)."""
+        self.tracker = TRACKERS.create(self.tracker_name)
+        self.loop = OnlineLoop(self.tracker, self.flow_source, sequence="env", prepare=as_given)
+        self._last_boxes = np.zeros((0, 7))
         self._centres: dict[int, tuple[int, np.ndarray]] = {}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -135,18 +145,16 @@ class TracksObservation(gym.Wrapper):
             self._seeds = np.random.default_rng(seed)
         self.detector = make_detector(self.detector_name,
                                       seed=int(self._seeds.integers(0, 2**31 - 1)))
-        self.tracker.reset()
-        self._prev = None
-        self._centres = {}
-        self._last_boxes = np.zeros((0, 7))
+        self._new_loop()
         return self._perceive(info), info
 
     def step(self, action: Any):
         _, reward, terminated, truncated, info = self.env.step(action)
         return self._perceive(info), reward, terminated, truncated, info
 
-    def _perceive(self, info: dict[str, Any]) -> np.ndarray:
-        """Detect, track one frame, and build the rows of the K nearest tracklets."""
+    def _frame(self, info: dict[str, Any]) -> EnvFrame:
+        """This step's frame: the detections and the tracker's points (non-ground, near a
+        detection of this frame or a tracklet of the last)."""
         base = self.env.unwrapped
         labels = base.labels(flow=False)
         scan = labels["lidar"]
@@ -160,21 +168,15 @@ class TracksObservation(gym.Wrapper):
         keep = ~scan["ground"]
         keep[keep] = near_boxes(scan["points"][keep], rois, self.roi_margin)
         points = scan["points"][keep, :3].astype(np.float64)
-        frame = LabelledScan(points, labels["boxes"], labels["track_ids"], info["ego_pose"])
-        flow = None
-        if self.tracker_name == "flowmot" and self._prev is not None:
-            if self._pair_maker is not None:
-                flow = self._pair_maker.for_pair(self._prev, frame).estimate(
-                    self._prev.points, points)
-            elif self._flow_from_env:
-                flow = base.scene_flow(mask=self._prev_keep)[0]
-        tracklets = self.tracker.update(detections, points=points, flow=flow)
-        seen = labels["num_points"] > 0  # as the previous frame, a box without points owns none
-        self._prev = dataclasses.replace(frame, gt_boxes=frame.gt_boxes[seen],
-                                         gt_ids=frame.gt_ids[seen])
-        self._prev_keep = keep
+        return EnvFrame(int(info["frame"]), detections, points, labels["boxes"],
+                        labels["track_ids"], info["ego_pose"], keep=keep)
+
+    def _perceive(self, info: dict[str, Any]) -> np.ndarray:
+        """Detect, track one frame, and build the rows of the K nearest tracklets."""
+        frame = self._frame(info)
+        tracklets = self.loop.step(frame).tracklets
         self._last_boxes = tracklets.boxes_lidar
-        index = int(info["frame"])
+        index = frame.index
         velocities = np.zeros((len(tracklets), 2))
         centres: dict[int, tuple[int, np.ndarray]] = {}
         for k, (tid, box) in enumerate(zip(tracklets.track_ids, tracklets.boxes_lidar,

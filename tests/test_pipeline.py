@@ -1,4 +1,5 @@
-"""flowmot.pipeline: frames from any source in, per-frame tracklets out, online."""
+"""flowmot.online and flowmot.pipeline: frames from any source in, per-frame tracklets out,
+online; a root's split into result files."""
 
 from __future__ import annotations
 
@@ -11,16 +12,10 @@ from flowmot import kitti, preprocess
 from flowmot.cli import main
 from flowmot.errors import InputError
 from flowmot.flow.estimators import ESTIMATORS, Estimator
-from flowmot.pipeline import (
-    EstimatorFlow,
-    Frame,
-    TrackConfig,
-    flow_source,
-    kitti_frames,
-    track_root,
-    track_sequence,
-)
-from flowmot.track import TRACKERS, BoxOracleFlow, FlowMOTTracker, FrameDetections, ego_motion
+from flowmot.flow.oracle import BoxOracleFlow, ego_motion
+from flowmot.online import EstimatorFlow, Frame, flow_source, kitti_frames, track_sequence
+from flowmot.pipeline import TrackConfig, track_root
+from flowmot.track import TRACKERS, FlowMOTTracker, FrameDetections
 from tests.track.kitti_root import DETECTIONS, write_root
 
 

@@ -15,7 +15,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from flowmot.track import AB3DMOTTracker, BoxOracleFlow, FlowMOTTracker, FrameDetections
+from flowmot.flow.oracle import BoxOracleFlow
+from flowmot.track import AB3DMOTTracker, FlowMOTTracker, FrameDetections
 from flowmot.viz import draw_boxes, save_figure, setup_bev_axes
 
 FRAMES = 9

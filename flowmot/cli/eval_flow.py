@@ -14,14 +14,16 @@ from flowmot.cli.args import non_negative_int, positive_int, seed_int, thread_co
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from flowmot.cli.choices import EVALUATED_FLOWS, evaluated_flow
+
     parser.add_argument("--data", required=True,
                         help="root holding scene_flow/ (and splits/), or a KITTI raw drive "
                         "folder (velodyne_points/data/*.bin) for the label-free checks")
     parser.add_argument("--split", default="val")
-    parser.add_argument("--estimator", default="flownet3d",
-                        choices=["flownet3d", "icp", "nn", "zero", "truth", "oracle"],
-                        help="truth: the simulator's exact flow (oracle: its former name here; "
-                             "track's --flow oracle is the box oracle)")
+    parser.add_argument("--estimator", default="flownet3d", type=evaluated_flow,
+                        choices=EVALUATED_FLOWS, metavar="ESTIMATOR",
+                        help="%(choices)s (default flownet3d); truth: the simulator's exact "
+                             "flow")
     parser.add_argument("--checkpoint", help="FlowNet3D checkpoint (default: the shipped one)")
     parser.add_argument("--json", help="write the metrics to this JSON file")
     parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
@@ -48,8 +50,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     from flowmot.kitti.raw import RawDrive, is_raw_drive
 
-    name = "truth" if args.estimator == "oracle" else args.estimator
-    est = make_estimator(name, args.checkpoint, device=args.device,
+    est = make_estimator(args.estimator, args.checkpoint, device=args.device,
                          n_points=args.n_points, seed=args.seed)
     if is_raw_drive(args.data):
         from flowmot.flow.realcheck import evaluate_label_free, format_label_free

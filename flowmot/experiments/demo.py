@@ -18,8 +18,9 @@ from tqdm import tqdm
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
 from flowmot.track import TRACKERS
 
-#: name -> (tracker, flow estimator)
-METHODS = {"FlowMOT": ("flowmot", "flownet3d"), "AB3DMOT": ("ab3dmot", "zero")}
+#: The compared trackers; each one's name in the table is its registry label, and the one
+#: that uses scene flow gets the demo's ``flow`` estimator (and the flow arrows).
+TRACKER_NAMES = ("flowmot", "ab3dmot")
 
 
 @dataclass
@@ -70,14 +71,14 @@ def run_demo(out: Path, config: DemoConfig) -> tuple[Path, dict]:
     print("[2/3] tracking and evaluating (scene flow is cached on disk)")
     table = {}
     for hz in config.rates:
-        for name, (tracker, flow) in METHODS.items():
-            flow = config.flow if TRACKERS.entry(tracker).uses_flow else flow
+        for tracker in TRACKER_NAMES:
+            name = TRACKERS.entry(tracker).label
             start = time.perf_counter()
             table[(name, hz)] = track_and_evaluate(
                 root,
                 run / "results" / f"{tracker}_{hz:g}hz",
                 tracker,
-                flow,
+                config.flow,
                 hz,
                 split="all",
                 category=config.category,
@@ -135,11 +136,12 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
     keep_every = kitti.keep_every_for_hz(hz)
     frames = kitti.downsample_frames(reader.frame_ids, keep_every).tolist()[:max_frames]
     results = {
-        name: kitti.read_tracking(
+        tracker: kitti.read_tracking(
             run / "results" / f"{tracker}_{hz:g}hz" / "data" / f"{sequence}.txt"
         )
-        for name, (tracker, _) in METHODS.items()
+        for tracker in TRACKER_NAMES
     }
+    with_flow = next(t for t in TRACKER_NAMES if TRACKERS.entry(t).uses_flow)
     estimator = None  # a per-pair estimator (the box oracle) is not cached: no arrows for it
     if not ESTIMATORS.entry(config.flow).per_pair:
         estimator = make_estimator(config.flow)
@@ -153,19 +155,19 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
         )
         labels = reader.labels.at_frame(frame_id).without_dontcare().of_types(config.category)
         gt_boxes = labels.boxes_lidar(reader.calib)
-        tracks_by_method = {name: rows.at_frame(frame_id) for name, rows in results.items()}
+        tracks_by_method = {t: rows.at_frame(frame_id) for t, rows in results.items()}
         fig, axes = plt.subplots(1, 2, figsize=(12, 6.5))
-        for ax, (name, tracks) in zip(axes, tracks_by_method.items(), strict=True):
+        for ax, (tracker, tracks) in zip(axes, tracks_by_method.items(), strict=True):
             setup_bev_axes(
                 ax,
                 x_range=(-5.0, 75.0),
                 y_range=(-35.0, 35.0),
-                title=f"{name} at {hz:g} Hz — frame {frame_id}",
+                title=f"{TRACKERS.entry(tracker).label} at {hz:g} Hz — frame {frame_id}",
             )
             draw_points(ax, points)
             draw_boxes(ax, gt_boxes, colour="k", linestyle="--", label_ids=False)
             draw_boxes(ax, tracks.boxes_lidar(reader.calib), track_ids=tracks.track_id)
-            if name == "FlowMOT" and prev is not None and estimator is not None:
+            if tracker == with_flow and prev is not None and estimator is not None:
                 prev_id, prev_points, prev_boxes = prev
                 flow = cache.flow(estimator, sequence, prev_id, frame_id, prev_points, points)
                 on_tracks = points_in_boxes(prev_points, prev_boxes) >= 0
@@ -173,7 +175,7 @@ def draw_demo_pictures(run: Path, root: Path, config: DemoConfig, max_frames: in
         axes[0].plot([], [], "k--", label="ground truth")
         axes[0].plot([], [], color="crimson", label="scene flow of tracked points")
         axes[0].legend(loc="lower left", fontsize=8)
-        flowmot_tracks = tracks_by_method["FlowMOT"]
+        flowmot_tracks = tracks_by_method[with_flow]
         prev = (
             frame_id,
             points,

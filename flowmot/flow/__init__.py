@@ -1,7 +1,8 @@
 """Scene flow for FlowMOT: FlowNet3D in pure PyTorch, baselines, metrics, training.
 
 Public names (imported lazily so that ``flowmot.flow.metrics`` does not pull in torch):
-``make_estimator``, ``ESTIMATORS``, ``FlowNet3D``, ``FlowNet3DConfig``, ``flow_metrics``.
+``make_estimator``, ``ESTIMATORS``, ``FlowNet3D``, ``FlowNet3DConfig``, ``flow_metrics``, the
+box oracle (``BoxOracle``, ``BoxOracleFlow``, ``ego_motion``).
 See docs/flow.md.
 """
 
@@ -16,6 +17,9 @@ _LAZY = {
     "FlowNet3D": "flowmot.flow.model",
     "FlowNet3DConfig": "flowmot.flow.model",
     "flow_metrics": "flowmot.flow.metrics",
+    "BoxOracle": "flowmot.flow.oracle",
+    "BoxOracleFlow": "flowmot.flow.oracle",
+    "ego_motion": "flowmot.flow.oracle",
     "SplitMetrics": "flowmot.flow.metrics",
 }
 

@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads f
 #: - ``learned``: has a checkpoint.
 #:
 #: The two oracles: ``oracle`` is the *box oracle* (flow from labelled boxes and ego
-#: motion, any labelled root, :class:`flowmot.track.oracle.BoxOracle`); ``truth`` replays
+#: motion, any labelled root, :class:`flowmot.flow.oracle.BoxOracle`); ``truth`` replays
 #: the simulator's exact per-point flow (:class:`TruthEstimator`).
 ESTIMATORS: Registry[Estimator] = Registry(
     "flow estimator", needs_truth=False, needs_labels=False, needs_poses=False,
@@ -217,7 +217,7 @@ ESTIMATORS.register("nn", lambda **_: NearestNeighbourEstimator(),
                     summary="each point moves to its nearest neighbour in the next scan")
 ESTIMATORS.register("zero", lambda **_: ZeroEstimator(), summary="zero flow everywhere")
 def _box_oracle(**_: object):
-    from flowmot.track.oracle import BoxOracle  # the box oracle lives with the trackers' geometry
+    from flowmot.flow.oracle import BoxOracle
 
     return BoxOracle()
 
@@ -236,7 +236,7 @@ def make_estimator(name: str, checkpoint: str | Path | None = None, device: str 
     Options an estimator does not use are ignored (only FlowNet3D reads ``checkpoint``,
     ``device``, ``n_points``, ``seed`` and ``shuffle_times``). A ``per_pair`` entry (the
     box oracle) returns its maker (``for_pair(prev, frame)``); the tracking pipeline wraps
-    either kind with ``flowmot.pipeline.flow_source``.
+    either kind with ``flowmot.online.flow_source``.
     """
     return ESTIMATORS.create(name, checkpoint=checkpoint, device=device, n_points=n_points,
                              seed=seed, shuffle_times=shuffle_times)

@@ -20,7 +20,6 @@ _LAZY = {
     "AB3DMOTTracker": "ab3dmot", "correct_orientation": "ab3dmot",
     "Assignment": "association", "assign": "association", "associate": "association",
     "FlowMOTTracker": "flowmot_tracker",
-    "BoxOracle": "oracle", "BoxOracleFlow": "oracle", "ego_motion": "oracle",
     "FrameDetections": "tracklet", "FrameTracklets": "tracklet", "TrackerTiming": "tracklet",
 }
 
@@ -35,8 +34,6 @@ __all__ = [
     "TRACKERS",
     "AB3DMOTTracker",
     "Assignment",
-    "BoxOracle",
-    "BoxOracleFlow",
     "FlowMOTTracker",
     "FrameDetections",
     "FrameTracklets",
@@ -44,21 +41,20 @@ __all__ = [
     "assign",
     "associate",
     "correct_orientation",
-    "ego_motion",
     "make_tracker",
 ]
 
 #: Trackers by name. A factory takes ``keep_every`` (source frames per kept frame) and
-#: ``estimator`` (a scene-flow estimator for trackers that estimate flow themselves) and
-#: ignores what it does not use. Capabilities: ``uses_flow`` (give it points and scene
+#: ignores it if unused; trackers get scene flow passed in (``update(..., flow=)``), never
+#: an estimator of their own. Capabilities: ``uses_flow`` (give it points and scene
 #: flow), ``told_frame_gap`` (it uses ``update(..., frame_gap=k)``), ``label`` (its name in
 #: tables and legends).
 TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False, label="")
 
-def _flowmot(estimator=None, **_: Any):
+def _flowmot(**_: Any):
     from flowmot.track.flowmot_tracker import FlowMOTTracker
 
-    return FlowMOTTracker(estimator)
+    return FlowMOTTracker()
 
 
 def _ab3dmot(**_: Any):
@@ -81,13 +77,12 @@ TRACKERS.register("ab3dmot-dt", _ab3dmot_dt, told_frame_gap=True, label="AB3DMOT
                   summary="AB3DMOT told the frame step (not in the original)")
 
 
-def make_tracker(name: str, estimator=None, keep_every: int = 1):
+def make_tracker(name: str, keep_every: int = 1):
     """A registered tracker by name (see ``TRACKERS.names()``).
 
     Args:
         name: tracker name; an unknown one is an InputError listing the valid ones.
-        estimator: scene-flow estimator for FlowMOT (ignored by AB3DMOT).
         keep_every: source frames per kept frame; only ``ab3dmot-dt`` uses it (as its
             step when ``update`` is not told ``frame_gap``).
     """
-    return TRACKERS.create(name, estimator=estimator, keep_every=keep_every)
+    return TRACKERS.create(name, keep_every=keep_every)

@@ -3,7 +3,8 @@
 Per frame t:
 
 1. **Motion estimation**: scene flow from frame t-1's non-ground points to
-   frame t's, from the given estimator or passed in precomputed.
+   frame t's, passed in (the online loop, ``flowmot.online``, gets it from a flow
+   source; the tracker holds no estimator).
 2. **Instance prediction**: each tracklet's box of frame t-1 moves by the
    mean flow of the t-1 points inside it (Δx, Δy, Δz) and turns by Δθ from a
    constant angular-velocity model over its observed headings. **Fallback**:
@@ -67,9 +68,6 @@ class FlowMOTTracker:
     """Online FlowMOT tracker for one sequence and category.
 
     Args:
-        estimator: scene-flow estimator (``estimate(pc1, pc2) -> (N1, 3)``)
-            used when ``update`` gets points but no flow; ``None`` to always
-            pass flow in (or run on the fallback only).
         max_mis: missed frames a confirmed tracklet survives (paper: 2).
         min_det: consecutive matches before a tracklet is born (paper: 3).
         iou_min: smallest 3D IoU accepted in association (paper: 0.01).
@@ -80,7 +78,6 @@ class FlowMOTTracker:
 
     def __init__(
         self,
-        estimator=None,
         *,
         max_mis: int = 2,
         min_det: int = 3,
@@ -92,7 +89,6 @@ class FlowMOTTracker:
             raise InputError(
                 "FlowMOTTracker: need max_mis >= 0, min_det >= 1, min_points >= 1, yaw_window >= 2"
             )
-        self.estimator = estimator
         self.max_mis = int(max_mis)
         self.min_det = int(min_det)
         self.iou_min = float(iou_min)
@@ -130,8 +126,7 @@ class FlowMOTTracker:
             points: this frame's non-ground points ``(N, >=3)`` (LiDAR frame),
                 kept as "previous points" for the next call; ``None`` if none.
             flow: ``(N_prev, 3)`` scene flow of the previous call's ``points``
-                into this frame; if ``None`` it is estimated with
-                ``estimator`` when there is one and both clouds are non-empty.
+                into this frame; ``None``: every tracklet is predicted by the fallback.
             frame_gap: accepted for a uniform interface and ignored: FlowMOT
                 is never told time; the flow of the actual frame pair carries it.
 
@@ -144,7 +139,6 @@ class FlowMOTTracker:
         """
         del frame_gap
         start = time.perf_counter()
-        flow_seconds = 0.0
         self._frame += 1
         dets, det_index = detections.sanitized()
         points_now = None if points is None else np.asarray(points, dtype=np.float64)
@@ -153,11 +147,6 @@ class FlowMOTTracker:
                 raise InputError(f"points: expected an (N, >=3) array, got {points_now.shape}")
             points_now = np.zeros((0, 3))
         prev = self._points_prev
-        if flow is None and self.estimator is not None and prev is not None and len(prev) \
-                and points_now is not None and len(points_now) and self._tracklets:
-            flow_start = time.perf_counter()
-            flow = self.estimator.estimate(prev[:, :3], points_now[:, :3])
-            flow_seconds = time.perf_counter() - flow_start
         if flow is not None:
             flow = np.asarray(flow)  # float32 from estimators is fine: means are taken in float64
             if prev is None:
@@ -176,10 +165,8 @@ class FlowMOTTracker:
         self._points_prev = points_now
         tracklets = self._output(matched_det, det_index)
 
-        elapsed = time.perf_counter() - start
         self.timing.frames += 1
-        self.timing.flow_s += flow_seconds
-        self.timing.tracker_s += elapsed - flow_seconds
+        self.timing.tracker_s += time.perf_counter() - start
         return tracklets
 
     def _predict(self, points_prev: np.ndarray | None, flow: np.ndarray | None) -> np.ndarray:

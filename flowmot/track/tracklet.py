@@ -183,17 +183,15 @@ class FrameTracklets:
 
 @dataclass
 class TrackerTiming:
-    """Wall time spent inside a tracker, flow estimation kept apart.
+    """Wall time spent inside a tracker's ``update`` (scene flow is computed outside it).
 
     Attributes:
         frames: ``update`` calls.
-        tracker_s: seconds in ``update`` excluding the estimator call.
-        flow_s: seconds in the estimator called from ``update`` (0 if flow was passed in).
+        tracker_s: seconds in ``update``.
     """
 
     frames: int = 0
     tracker_s: float = 0.0
-    flow_s: float = 0.0
 
     @property
     def tracker_fps(self) -> float:

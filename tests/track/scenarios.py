@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flowmot.track import BoxOracleFlow, FrameDetections
+from flowmot.flow.oracle import BoxOracleFlow
+from flowmot.track import FrameDetections
 
 
 @dataclass

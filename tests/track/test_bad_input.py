@@ -56,7 +56,7 @@ def test_one_frame_sequence_outputs_the_detections(make):
 def test_detections_far_outside_the_cloud_use_the_fallback():
     rng = np.random.default_rng(0)
     far = np.array([[5000.0, -3000.0, 40.0, 4, 2, 1.5, 0.2]])
-    tracker = FlowMOTTracker(estimator=None)
+    tracker = FlowMOTTracker()
     for k in range(5):
         points = rng.uniform(-50, 50, (300, 3))
         flow = None if k == 0 else np.full((300, 3), 0.5)

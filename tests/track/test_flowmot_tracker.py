@@ -89,22 +89,6 @@ def test_fallback_uses_last_offset_when_box_is_empty():
     assert tracker.flow_predictions == 0 and tracker.fallback_predictions > 0
 
 
-def test_estimator_is_called_and_timed_apart():
-    calls = []
-
-    class Spy:
-        def estimate(self, pc1, pc2):
-            calls.append((len(pc1), len(pc2)))
-            return np.zeros((len(pc1), 3))
-
-    scn = moving_objects(5, [(10.0, 0.0, 0.0)], speeds=[0.5])
-    tracker = FlowMOTTracker(Spy())
-    for f in range(5):
-        tracker.update(FrameDetections.from_boxes(scn.boxes[f]), points=scn.points[f])
-    assert calls == [(len(scn.points[f - 1]), len(scn.points[f])) for f in range(1, 5)]
-    assert tracker.timing.frames == 5 and tracker.timing.tracker_s > 0
-
-
 def test_flow_of_wrong_length_is_an_input_error():
     tracker = FlowMOTTracker()
     dets = FrameDetections.from_boxes(np.array([10.0, 0, 0, 4, 2, 1.5, 0]))

@@ -98,7 +98,7 @@ class BoxOracle:
     Not a per-cloud estimator: it builds one :class:`BoxOracleFlow` per frame pair from
     the two frames' ground-truth boxes, track ids and world-from-LiDAR poses (any
     objects with ``gt_boxes``, ``gt_ids`` and ``pose_world_lidar``, such as
-    ``flowmot.pipeline.Frame``). Not to be confused with ``ESTIMATORS["truth"]``, which
+    ``flowmot.online.Frame``). Not to be confused with ``ESTIMATORS["truth"]``, which
     replays the simulator's exact per-point flow and exists only for simulated pairs.
     """
 
@@ -120,4 +120,4 @@ class BoxOracle:
         from flowmot.errors import FlowMOTError
 
         raise FlowMOTError("the box oracle is built per frame pair from labels: use "
-                           "BoxOracle.for_pair(prev, frame) or flowmot.pipeline.flow_source")
+                           "BoxOracle.for_pair(prev, frame) or flowmot.online.flow_source")

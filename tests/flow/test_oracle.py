@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from flowmot.track import BoxOracleFlow, ego_motion
+from flowmot.flow.oracle import BoxOracleFlow, ego_motion
 from tests.track.scenarios import sample_in_boxes
 
 
