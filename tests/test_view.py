@@ -260,13 +260,13 @@ def test_demo_recording_holds_the_5hz_runs_and_their_flow_pairs(run, tmp_path):
     """``flowmot demo --rerun``'s recording, on 5 Hz results: tracks and arrows only on the
     kept (even) frames, arrows from the 5 Hz pairs (t-2, t) of the cache."""
     pytest.importorskip("rerun")
-    from flowmot.experiments.demo import METHODS, DemoConfig, record_demo
+    from flowmot.experiments.demo import TRACKER_NAMES, DemoConfig, record_demo
 
     root, _, _ = run
-    for tracker, flow in METHODS.values():
+    for tracker in TRACKER_NAMES:
         track_root(root, tmp_path / "results" / f"{tracker}_5hz",
-                   TrackConfig(tracker=tracker, flow="nn" if flow != "zero" else flow,
-                               hz=5.0), split="all", progress=False)
+                   TrackConfig(tracker=tracker, flow="nn", hz=5.0), split="all",
+                   progress=False)
     recording = _read(record_demo(tmp_path, root, DemoConfig()))
     tracks = recording["/world/ego/tracks/flowmot_5hz"]
     assert {f for f, c in tracks.items() if c["Boxes3D:half_sizes"]} == {0, 2, 4, 6, 8}
