@@ -272,6 +272,8 @@ def test_demo_recording_holds_the_5hz_runs_and_their_flow_pairs(run, tmp_path):
     assert {f for f, c in tracks.items() if c["Boxes3D:half_sizes"]} == {0, 2, 4, 6, 8}
     arrows = {f for f, c in recording["/world/ego/flow"].items() if c.get("Arrows3D:vectors")}
     assert arrows == {2, 4, 6, 8}
+    trails = recording["/world/trails/flowmot_5hz"][4]["LineStrips3D:strips"]
+    assert max(len(strip) for strip in trails) == 3  # frames 0, 2, 4: odd frames keep it
     assert sorted((root / "cache" / "scene_flow").glob("*/0000/000002_000004.npz"))
 
 
@@ -385,3 +387,22 @@ def test_flow_colouring_paints_exactly_the_points_flowmot_used(run, tmp_path):
         used = len(preprocess.flow_input_points(xyz, preprocess.camera_half_fov_deg(calib)))
         coloured = sum(c != grey for c in scans[frame]["Points3D:colors"])
         assert coloured == (used if frame < FRAMES - 1 else 0) and len(xyz) > used > 0
+
+
+def test_trails_are_the_past_centres_of_each_tracklet(run, recording):
+    """A trail ends at the tracklet's box (world frame: the ego pose applied) and holds its
+    centres of the frames before, at most 20."""
+    root, results, _ = run
+    poses = kitti.KittiSequence(root, "0000", load_points=False).poses_world_lidar
+    tracks, trails = (recording[f"/world/{k}/flowmot"] for k in ("ego/tracks", "trails"))
+    centres_world: dict = defaultdict(list)
+    for frame in range(FRAMES):
+        boxes = tracks[frame]
+        centres = np.array(boxes["Boxes3D:centers"], np.float64).reshape(-1, 3)
+        world = centres @ poses[frame][:3, :3].T + poses[frame][:3, 3]
+        for track_id, centre in zip(boxes["track_id"], world, strict=True):
+            centres_world[track_id].append(centre)
+        for track_id, strip in zip(trails[frame]["track_id"],
+                                   trails[frame]["LineStrips3D:strips"], strict=True):
+            np.testing.assert_allclose(strip, centres_world[track_id][-20:], atol=1e-3)
+    assert sum(len(c["track_id"]) for c in trails.values()) > 10

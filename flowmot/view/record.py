@@ -75,6 +75,7 @@ class FrameLogger:
                  trail: int = 20) -> None:
         self.rec, self.colour, self.trail = recording, colour, trail
         self._trails: dict[str, dict[int, deque]] = {}
+        self._last_seen: dict[str, dict[int, int]] = {}
         rr.set_log_time_enabled(False, recording=recording)  # one timeline: the frame id
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
@@ -123,7 +124,7 @@ class FrameLogger:
             colours = np.array([track_rgb(i) for i in tracks.ids], np.uint8).reshape(-1, 3)
             self._log_boxes(f"world/ego/tracks/{name}", tracks, colours,
                             [f"{i} {t}" for i, t in zip(tracks.ids, tracks.types, strict=True)])
-            self._log_trails(name, tracks, pose)
+            self._log_trails(name, tracks, pose, int(frame.index))
 
     def _log_boxes(self, path: str, boxes: BoxSet, colours, labels: list[str],
                    with_ids: bool = True) -> None:
@@ -141,15 +142,18 @@ class FrameLogger:
                                       radii=0.04),
                      rr.AnyValues(**extra))
 
-    def _log_trails(self, name: str, tracks: BoxSet, pose: np.ndarray) -> None:
+    def _log_trails(self, name: str, tracks: BoxSet, pose: np.ndarray, index: int) -> None:
+        """The last ``trail`` centres of each tracklet of this frame (world frame). A trail
+        outlives frames without the id (a 5 Hz run seen at 10 Hz, a miss) and is dropped
+        ``trail`` frames after the id was last seen."""
         trails = self._trails.setdefault(name, {})
+        seen = self._last_seen.setdefault(name, {})
         centres_world = tracks.boxes_lidar[:, :3] @ pose[:3, :3].T + pose[:3, 3]
-        live = set()
         for track_id, centre in zip(tracks.ids.tolist(), centres_world, strict=True):
             trails.setdefault(track_id, deque(maxlen=self.trail)).append(centre)
-            live.add(track_id)
-        for track_id in [i for i in trails if i not in live]:
-            del trails[track_id]  # a lost tracklet's trail goes with it
+            seen[track_id] = index
+        for track_id in [i for i, last in seen.items() if index - last > self.trail]:
+            del trails[track_id], seen[track_id]
         ids = [i for i in tracks.ids.tolist() if len(trails[i]) > 1]
         self.rec.log(f"world/trails/{name}", rr.LineStrips3D(
             [np.array(trails[i]) for i in ids], colors=[track_rgb(i) for i in ids],
@@ -185,7 +189,7 @@ def record_scene(scene: Scene, *, save: Path | None = None, spawn: bool = False,
     from tqdm import tqdm
 
     start = time.perf_counter()
-    rec = rr.RecordingStream("flowmot", recording_id=f"{scene.reader.sequence}")
+    rec = rr.RecordingStream("flowmot")  # a fresh recording id: two files open side by side
     partial = None
     if save is not None:
         check_save_path(save)
