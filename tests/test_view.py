@@ -176,6 +176,11 @@ def test_without_the_extra_the_error_names_the_pip_command(run):
                           cwd=REPO, timeout=120)
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and 'pip install -e ".[viz]"' in done.stderr
+    assert not (REPO / "x.rrd").exists()
+    helps = subprocess.run([sys.executable, "-c", "import sys; sys.modules['rerun'] = None; "
+                            "from flowmot.cli import main; sys.exit(main(['view', '--help']))"],
+                           capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert helps.returncode == 0 and "--save FILE.rrd" in helps.stdout
 
 
 def _one_line_error(capsys, *needles):
