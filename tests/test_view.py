@@ -360,7 +360,8 @@ def test_real_scans_with_flow_computed_by_an_estimator(tmp_path):
 
 
 def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """All pairwise squared distances, brute force: |a|^2 - 2 a.b + |b|^2."""
+    """All pairwise squared distances, brute force: |a|^2 - 2 a.b + |b|^2 (float64)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     return (a ** 2).sum(1)[:, None] - 2 * a @ b.T + (b ** 2).sum(1)[None]
 
 
@@ -411,3 +412,22 @@ def test_trails_are_the_past_centres_of_each_tracklet(run, recording):
                                    trails[frame]["LineStrips3D:strips"], strict=True):
             np.testing.assert_allclose(strip, centres_world[track_id][-20:], atol=1e-3)
     assert sum(len(c["track_id"]) for c in trails.values()) > 10
+
+
+def test_downsampling_keeps_every_nth_frame_and_a_subset_of_each_scan(run, tmp_path):
+    pytest.importorskip("rerun")
+    root, results, _ = run
+    out = tmp_path / "small.rrd"
+    assert _view(root, results.values(), "--every", "3", "--max-points", "500",
+                 "--max-arrows", "50", "--save", out) == 0
+    recording = _read(out)
+    scans = recording["/world/ego/scan"]
+    assert sorted(scans) == [0, 3, 6, 9]
+    for frame, cells in scans.items():
+        points = np.array(cells["Points3D:positions"])
+        full = kitti.read_velodyne(kitti.velodyne_path(root, "0000", frame))[:, :3]
+        assert len(points) == 500 < len(full)
+        assert _squared_distances(points, full).min(axis=1).max() < 1e-8
+    arrows = recording["/world/ego/flow"]
+    assert [len(arrows[f].get("Arrows3D:vectors") or []) for f in (0, 3, 6, 9)] == \
+        [0, 50, 50, 50]
