@@ -211,6 +211,12 @@ def test_bad_input_is_one_line_and_writes_nothing(run, tmp_path, capsys):
     _one_line_error(capsys, "--save", ".rrd")
     assert _view(root, results.values(), "--flow", "oracle", "--save", out) == 2
     _one_line_error(capsys, "--flow must be")
+    assert _view(root, [tmp_path / "nowhere"], "--save", out) == 2
+    _one_line_error(capsys, "nowhere", "no data/ folder")
+    assert _view(root, results.values(), "--sequence", "42", "--save", out) == 2
+    _one_line_error(capsys, "--sequence 0042: not in the root (it has 0000)")
+    assert _view(root, results.values(), "--detections", "nope", "--save", out) == 2
+    _one_line_error(capsys, "--detections nope: no file for sequence 0000")
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == [
         "a-file", "other"]
 
