@@ -437,3 +437,17 @@ def test_downsampling_keeps_every_nth_frame_and_a_subset_of_each_scan(run, tmp_p
     arrows = recording["/world/ego/flow"]
     assert [len(arrows[f].get("Arrows3D:vectors") or []) for f in (0, 3, 6, 9)] == \
         [0, 50, 50, 50]
+
+
+def test_rerun_itself_verifies_the_file(run, tmp_path):
+    """``rerun rrd verify`` (the viewer's own loader) reads every message of the file."""
+    pytest.importorskip("rerun")
+    executable = Path(sys.executable).parent / "rerun"  # rerun-sdk's viewer, beside python
+    if not executable.is_file():
+        pytest.skip("no rerun executable beside the Python interpreter")
+    root, results, _ = run
+    out = tmp_path / "v.rrd"
+    assert _view(root, results.values(), "--frames", "0:3", "--save", out) == 0
+    done = subprocess.run([str(executable), "rrd", "verify", str(out)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0 and "verified without error" in done.stdout + done.stderr
