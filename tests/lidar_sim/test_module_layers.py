@@ -10,26 +10,14 @@ module the layers do not list.
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
+from tests.test_import_rules import PACKAGES, REPO, _lint
+
 pytest.importorskip("importlinter")
 
-REPO = Path(__file__).resolve().parents[2]
-PACKAGES = ("flowmot", "lidar_sim", "envs")
 CONTRACT = "lidar_sim's modules in layers"
-
-
-def _lint(cwd: Path) -> subprocess.CompletedProcess:
-    script = shutil.which("lint-imports")
-    command = [script] if script else [
-        sys.executable, "-c",
-        "import sys; from importlinter.cli import lint_imports_command as c; sys.exit(c())"]
-    return subprocess.run([*command, "--no-cache", "--no-logo"], cwd=cwd, capture_output=True,
-                          text=True, timeout=120)
 
 
 def _verdict(output: str, name: str) -> str:
