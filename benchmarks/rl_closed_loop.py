@@ -202,6 +202,8 @@ def plot(rows: list[dict], path: Path) -> None:
         ax.set_yticks(y, labels if key == "reward" else [""] * len(rows), fontsize=7)
         ax.invert_yaxis()
         ax.set_title(title)
+        if key == "crash":
+            ax.set_xlim(0.0, 1.05)
         ax.grid(axis="x", alpha=0.3)
     n = rows[0]["episodes"]
     fig.suptitle(f"PPO on HighwayDrive: truth vs tracks perception ({n} eval episodes per row, "

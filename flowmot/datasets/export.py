@@ -55,7 +55,7 @@ class SimulationSettings:
         speed_scale: traffic speed factor []; lidar: lidar_sim preset;
         detector: flowmot.detector preset name or model JSON path; seed: master seed;
         val_fraction: share of sequences in the val split [];
-        env_config: further :data:`envs.config.DEFAULT_CONFIG` overrides.
+        env_config: further overrides of the scenario's env config (``envs.config``).
     """
 
     env: str = "highway"

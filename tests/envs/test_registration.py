@@ -97,3 +97,18 @@ def test_rl_controlled_ego_follows_actions():
     assert u.traffic.vehicle.lane_index[2] == 0
     assert u.traffic.vehicle.position[1] < y0  # highway-env y shrinks to the left ...
     assert any(r != 0 for r in rewards)  # highway-env's own reward is passed through
+
+
+def test_the_docs_list_exactly_the_registered_scenarios():
+    """docs/simulation.md's table, docs/rl.md's ``<S>`` list and the package docstring."""
+    import re
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parents[2] / "docs"
+    table = set(re.findall(r"^\| `(flowmot/\w+Lidar-v0)` \|",
+                           (docs / "simulation.md").read_text(), flags=re.M))
+    assert table == set(envs.ENV_IDS)
+    titles = {env_id.split("/")[1].removesuffix("Lidar-v0") for env_id in envs.ENV_IDS}
+    listed = re.search(r"`<S>` is one of ([\w, ]+)\.", (docs / "rl.md").read_text())
+    assert set(re.split(r",\s*", listed.group(1))) == titles
+    assert set(re.findall(r"``(flowmot/\w+Lidar-v0)``", envs.__doc__)) == set(envs.ENV_IDS)
