@@ -3,7 +3,8 @@
 Writes velodyne scans, calib, labels (camera view), oxts, scene-flow pairs,
 simulated detections and train/val splits (docs/simulation.md). Re-running
 the same command skips finished sequences; same flags and seed give the same
-bytes.
+bytes. With ``--replay KITTI_ROOT`` the traffic is a real sequence's labelled objects
+(docs/replay.md).
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="ROOT", help="output dataset folder")
     parser.add_argument("--env", default="highway", metavar="NAME",
                         help=f"scenario: {', '.join(ENVS)} (default highway)")
-    parser.add_argument("--sequences", type=sequence_count, default=4,
-                        help="number of sequences (4)")
+    parser.add_argument("--sequences", nargs="+", default=None, metavar="N|ID",
+                        help="number of sequences (4); with --replay: the ids to replay "
+                             "(default: every labelled sequence of --split)")
     parser.add_argument("--frames", type=frame_count, default=100, help="frames per sequence (100)")
     parser.add_argument("--hz", type=positive_float, default=10.0,
                         help="frame rate in Hz (10); the traffic simulation runs at the smallest "
@@ -52,6 +54,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--parked-density", type=fraction, default=None, metavar="FRACTION",
                         help="share of roadside parking slots holding a parked car "
                              "(default 0.35; 0 for none)")
+    parser.add_argument("--replay", metavar="KITTI_ROOT", default=None,
+                        help="replay a KITTI tracking root's labelled objects (label_02, "
+                             "calib, oxts if any; never written) instead of highway-env")
+    parser.add_argument("--split", default="all",
+                        help="with --replay: the sequences of this split (train, val, all; "
+                             "default all)")
+    parser.add_argument("--replay-world", default="roadside", choices=("roadside", "flat"),
+                        help="with --replay: sidewalks, poles, trees and hedges along the ego "
+                             "path (roadside, default) or a bare flat ground (flat)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend_arguments(parser)
 
@@ -62,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
     from flowmot.io import check_output_dir
 
     check_output_dir(args.out, "--out")
+    if args.replay is not None:
+        return _replay(args)
+    args.sequences = _sequence_count(args.sequences)
 
     env_config = {}
     if args.ego_speed is not None:
@@ -78,6 +92,43 @@ def run(args: argparse.Namespace) -> int:
                                  show_progress=not args.no_progress,
                                  backend=backend_from_args(args))
     print(f"wrote {len(sequences)} sequences x {args.frames} frames to {args.out}")
+    return 0
+
+
+def _sequence_count(values: list[str] | None) -> int:
+    from flowmot.errors import InputError
+
+    if values is None:
+        return 4
+    if len(values) != 1:
+        raise InputError("--sequences takes one count without --replay (ids only with it)")
+    try:
+        return sequence_count(values[0])
+    except argparse.ArgumentTypeError as error:
+        raise InputError(f"--sequences: {error}") from None
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from flowmot.datasets.replay import ReplaySettings, replay_dataset
+    from flowmot.detector import pin_model_file
+    from flowmot.detector.data import root_sequences
+    from flowmot.kitti import normalise_sequence
+
+    source = Path(args.replay).resolve()
+    ids = ([normalise_sequence(s) for s in args.sequences] if args.sequences
+           else root_sequences(source, args.split))
+    settings = ReplaySettings(source=str(source), sequences=tuple(ids), lidar=args.lidar,
+                              detector=pin_model_file(args.detector), seed=args.seed,
+                              world=args.replay_world)
+    command = (f"flowmot simulate --replay {shlex.quote(str(source))} --out ROOT --sequences "
+               f"{' '.join(ids)} --lidar {args.lidar} --detector {shlex.quote(args.detector)} "
+               f"--seed {args.seed} --replay-world {args.replay_world}")
+    records = replay_dataset(args.out, settings, show_progress=not args.no_progress,
+                             command=command)
+    frames = sum(r["frames"] for r in records)
+    print(f"replayed {len(records)} sequences ({frames} frames) of {source} to {args.out}")
     return 0
 
 

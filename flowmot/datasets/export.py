@@ -174,7 +174,7 @@ def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSetting
         kitti.write_velodyne(layout.velodyne_path(partial_dir, seq, frame), points)
         levels = _levels(info, calib, ray_dirs, lidar.n_beams)
         label_parts.append(_frame_labels(frame, info, calib, levels))
-        det_parts.append(_frame_detections(frame, info, calib, detector, ground_z, levels))
+        det_parts.append(frame_detections(frame, info, calib, detector, ground_z, levels))
         poses.append(info["ego_pose"])
         current = {"xyz": np.ascontiguousarray(points[:, :3]), "instance": scan["instance"],
                    "ground": scan["ground"]}
@@ -230,7 +230,7 @@ def _frame_labels(frame: int, info: dict[str, Any], calib: Any,
     )
 
 
-def _frame_detections(frame: int, info: dict[str, Any], calib: Any, detector: Any,
+def frame_detections(frame: int, info: dict[str, Any], calib: Any, detector: Any,
                       ground_z: float, levels: tuple[np.ndarray, np.ndarray]) -> Any:
     """Simulated detections of one frame, kept in the camera view and the label range."""
     from flowmot import kitti
