@@ -29,6 +29,7 @@ from flowmot.kitti.detections import (
     read_detections,
     write_detections,
 )
+from flowmot.kitti.ego import EgoEstimate, ego_from_boxes, ego_from_labels
 from flowmot.kitti.layout import (
     calib_path,
     detection_path,
@@ -86,6 +87,7 @@ __all__ = [
     "TYPE_NAMES",
     "Calib",
     "Detections",
+    "EgoEstimate",
     "KittiFrame",
     "KittiSequence",
     "SeqmapEntry",
@@ -94,6 +96,8 @@ __all__ = [
     "default_calib",
     "detection_folder_name",
     "downsample_frames",
+    "ego_from_boxes",
+    "ego_from_labels",
     "format_calib",
     "format_detections",
     "format_oxts",
