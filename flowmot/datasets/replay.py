@@ -87,7 +87,8 @@ def read_source(root: Path, subset: str, seq: str) -> SourceSequence:
 
     Raises:
         InputError: a malformed file, an oxts file shorter than the labels, a box of zero
-            or negative size, or one track id twice in a frame (``file:line: reason``).
+            or negative size, one track id twice in a frame (``file:line: reason``), or a
+            calib without the IMU-to-LiDAR transform.
     """
     from flowmot import kitti
     from flowmot.kitti._text import data_line_numbers
@@ -110,10 +111,13 @@ def read_source(root: Path, subset: str, seq: str) -> SourceSequence:
         twice = np.flatnonzero(key == key[first[np.argmax(counts > 1)]])[1]
         raise InputError(f"track {int(rows.track_id[twice])} appears twice in frame "
                          f"{int(rows.frame[twice])}", label_path, int(lines[twice]))
-    sequence.calib.velo_to_cam  # noqa: B018 - the conversion's keys must be there
+    calib_path = kitti.calib_path(root, seq, subset)
+    if sequence.calib.Tr_imu_velo is None:
+        raise InputError("calib has no Tr_imu_to_velo (Tr_imu_velo): the replay writes its "
+                         "poses as oxts through it", calib_path)
     split = "val" if seq in kitti.KITTI_VAL_SEQUENCES else "train"
-    return SourceSequence(seq, split, label_path, kitti.calib_path(root, seq, subset), rows,
-                          sequence.calib, sequence.oxts, sequence.n_frames)
+    return SourceSequence(seq, split, label_path, calib_path, rows, sequence.calib,
+                          sequence.oxts, sequence.n_frames)
 
 
 @dataclass(eq=False)

@@ -161,7 +161,14 @@ def test_bad_inputs_give_one_line_errors(source, tmp_path, capsys):
                  "--lidar", "vlp16", "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "0000.txt" in err, err
-    assert not (tmp_path / "o1").exists() and not (tmp_path / "o2").exists()
+    no_imu = tmp_path / "no_imu"
+    shutil.copytree(source, no_imu)
+    calib = no_imu / "training" / "calib" / "0000.txt"
+    calib.write_text("".join(line + "\n" for line in calib.read_text().splitlines()
+                             if not line.startswith("Tr_imu")))
+    with pytest.raises(InputError, match=r"calib/0000.txt: calib has no Tr_imu_to_velo"):
+        replay_dataset(tmp_path / "o3", ReplaySettings(str(no_imu), ("0000",)))
+    assert not any((tmp_path / o).exists() for o in ("o1", "o2", "o3"))
 
 
 def test_overlapping_labels_are_replayed_and_counted(source, tmp_path):
