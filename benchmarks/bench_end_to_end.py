@@ -27,10 +27,10 @@ from flowmot.pipeline import TrackConfig, track_root
 def run_one(root: Path, split: str, tracker: str, flow: str | None,
             checkpoint: Path | None) -> dict:
     """Timing of one tracking run (``run.json``'s ``timing``) with no flow cache."""
-    config = TrackConfig(tracker=tracker, flow=flow, checkpoint=checkpoint)
+    config = TrackConfig(tracker=tracker, flow=flow, checkpoint=checkpoint, split=split,
+                         progress=False, use_cache=False)
     with tempfile.TemporaryDirectory() as tmp:
-        result = track_root(root, Path(tmp) / "out", config, split=split, progress=False,
-                            use_cache=False)
+        result = track_root(root, Path(tmp) / "out", config)
     return result.record["timing"]
 
 

@@ -11,7 +11,8 @@ import shutil
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass, field
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,35 +20,82 @@ import numpy as np
 
 from flowmot import kitti, preprocess
 from flowmot.cache import FlowCache
+from flowmot.config import RegistryChoices, option
+from flowmot.config import record as record_of
 from flowmot.errors import InputError
+from flowmot.flag_types import finite_float, positive_float
 from flowmot.io import atomic_write_json, check_output_dir, make_output_dir, remove_empty_dirs
 from flowmot.online import LoopStats, flow_source, kitti_frames, track_sequence, unusable_scan
 from flowmot.track import TRACKERS, FrameTracklets
 
 
+def frame_list(text: str | Iterable[int]) -> tuple[int, ...]:
+    """``"177,178, 179"`` -> ``(177, 178, 179)`` (sorted, repeats dropped).
+
+    Raises:
+        InputError: an entry is not a non-negative integer.
+    """
+    if not isinstance(text, str):
+        return tuple(sorted({int(f) for f in text}))
+    frames = set()
+    for token in (t.strip() for t in text.split(",")):
+        if not token:
+            continue
+        if not token.isdigit():
+            raise InputError(f"--drop-frames: {token!r} is not a frame number")
+        frames.add(int(token))
+    return tuple(sorted(frames))
+
+
 @dataclass(frozen=True)
 class TrackConfig:
-    """Everything that shapes a tracking run's results (``flowmot track``'s flags).
+    """Everything ``flowmot track`` is told besides its data root and results folder: each
+    field is a flag (its docstring the help, ``flowmot.config``), and the run record
+    (``run.json``'s ``config``) is this config as used."""
 
-    Attributes:
-        tracker: a registered tracker (``flowmot.track.TRACKERS``).
-        flow: a registered flow estimator for trackers with ``uses_flow``; ignored
-            (recorded as ``None``) for the others.
-        category: KITTI class tracked.
-        hz: frame rate to track at (a 10 Hz sequence keeps every ``10/hz``-th frame).
-        drop_frames: frame ids removed from every sequence after down-sampling.
-        fov_margin_deg: degrees added to each side of the camera field of view.
-        checkpoint, device: FlowNet3D's checkpoint (None: the shipped one) and torch device.
-    """
-
-    tracker: str = "flowmot"
-    flow: str | None = "flownet3d"
-    category: str = "Car"
-    hz: float = 10.0
-    drop_frames: tuple[int, ...] = ()
-    fov_margin_deg: float = preprocess.DEFAULT_FOV_MARGIN_DEG
-    checkpoint: Path | None = None
+    split: str = "val"
+    """train | val | all"""
+    tracker: str = field(default="flowmot", metadata=option(
+        choices=RegistryChoices("flowmot.track", "TRACKERS"), metavar="TRACKER"))
+    """a registered tracker: {choices}; ab3dmot-dt is AB3DMOT told the frame step (not in the
+    original)"""
+    flow: str | None = field(default="flownet3d", metadata=option(
+        choices=RegistryChoices("flowmot.flow.estimators", "ESTIMATORS", needs_truth=False),
+        metavar="FLOW"))
+    """scene-flow estimator for trackers that use flow: {choices}; oracle uses label_02 +
+    oxts"""
+    checkpoint: Path | None = field(default=None, metadata=option(
+        type=Path, default_text="the shipped one"))
+    """FlowNet3D checkpoint"""
     device: str = "cpu"
+    """torch device for FlowNet3D"""
+    category: str = "Car"
+    """KITTI class tracked: Car | Pedestrian | Cyclist"""
+    detections: str | None = field(default=None, metadata=option(
+        default_text="the one named *_<category>_<split>, else per sequence the one "
+        "*_<category>_* folder holding it"))
+    """detection folder under ROOT/detection"""
+    hz: float = field(default=10.0, metadata=option(type=positive_float))
+    """frame rate to track at (10 Hz data: 10, 5, 2.5, ...)"""
+    drop_frames: tuple[int, ...] = field(default=(), metadata=option(convert=frame_list))
+    """comma-separated frame ids to drop from every sequence (simulated sensor drop-outs;
+    applied after --hz)"""
+    fov_margin_deg: float = field(default=preprocess.DEFAULT_FOV_MARGIN_DEG, metadata=option(
+        flag="--fov-margin", type=finite_float(0.0, 180.0)))
+    """degrees added to each side of the camera field of view, 0..180"""
+    cache: Path | None = field(default=None, metadata=option(
+        type=Path, default_text="ROOT/cache/scene_flow"))
+    """scene-flow cache folder"""
+    use_cache: bool = field(default=True, metadata=option(negate="--no-cache"))
+    """do not read or write the cache"""
+    progress: bool = field(default=True, metadata=option(negate="--quiet"))
+    """no progress bar"""
+    allow_missing_lidar: bool = False
+    """FlowMOT: go on when kept frames have no usable scan (missing or 0-byte .bin, or the
+    previous frame's scan repeated); those frames predict every tracklet from the fallback"""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "drop_frames", frame_list(self.drop_frames))
 
     @property
     def uses_flow(self) -> bool:
@@ -145,146 +193,178 @@ class RootRun:
         return int(self.record["timing"]["frames"])
 
 
-def track_root(root: Path, out: Path, config: TrackConfig, *, split: str = "val",
-               detections: str | None = None, cache: Path | None = None,
-               use_cache: bool = True, progress: bool = True,
-               allow_missing_lidar: bool = False) -> RootRun:
+def track_root(root: Path, out: Path, config: TrackConfig) -> RootRun:
     """``flowmot track`` as a function: track a root's split, write ``out/data`` + ``run.json``.
 
-    Per sequence of the split it reads the kept frames (:func:`kitti_frames`), runs
-    :func:`track_sequence` with a fresh registered tracker and the configured flow
-    source, and writes every output tracklet with its score in KITTI tracking format
-    (18 columns) to ``out/data/SSSS.txt`` (the folder is replaced only when all
-    sequences are done), plus ``out/run.json`` (configuration, kept frames per
-    sequence, tracker-only timing with flow time apart). See ``docs/tracking.md``.
-
-    Args:
-        detections: detection folder under ``ROOT/detection`` (default: see
-            :func:`detection_names`).
-        cache: scene-flow cache folder (default ``ROOT/cache/scene_flow``).
-        use_cache: ``False`` neither reads nor writes the cache.
-        allow_missing_lidar: go on when a flow-using tracker's kept frame has no usable
-            scan (missing, 0 bytes or points, or repeated); those frames use the fallback.
+    Per sequence of the split it reads the kept frames (:func:`flowmot.online.kitti_frames`),
+    runs :func:`flowmot.online.track_sequence` with a fresh registered tracker and the
+    configured flow source, and writes every output tracklet with its score in KITTI
+    tracking format (18 columns) to ``out/data/SSSS.txt`` (the folder is replaced only
+    when all sequences are done), plus ``out/run.json``: the config as used
+    (:func:`flowmot.config.record`, with the data root), what the run resolved from it
+    (sequences, detection folders, kept frames, the tracker's parameters, the flow's
+    cache key) and what it measured (per-sequence counts, timing; flow time apart from
+    the tracker's). See ``docs/tracking.md``.
 
     Raises:
         InputError: a missing root, an unknown category/tracker/estimator, no fitting
-            detection folder, labels missing for the box oracle.
+            detection folder, labels missing for the box oracle, a kept frame without a
+            usable scan (unless ``config.allow_missing_lidar``).
     """
-    from tqdm import tqdm
+    run = _TrackRun(Path(root), Path(out), config)
+    for step in (run.check_arguments, run.open_sequences, run.check_inputs, run.track,
+                 run.write_record):
+        step()
+    return run.result
 
-    root = Path(root)
-    if not root.is_dir():
-        raise InputError("data root not found", root)
-    if config.category not in kitti.TYPE_IDS:
-        raise InputError(f"--category must be one of {sorted(kitti.TYPE_IDS)}, got "
-                         f"{config.category!r}")
-    tracker_entry = TRACKERS.entry(config.tracker)
-    out = Path(out)
-    check_output_dir(out, "--out")
-    if cache is not None and use_cache and Path(cache).exists() and not Path(cache).is_dir():
-        raise InputError("--cache: exists and is a file, not a folder", cache)
-    sequences = kitti.split_sequences(root, split)
-    det_names = ({seq: detections for seq in sequences} if detections
-                 else detection_names(root, config.category, split, sequences))
-    keep_every = config.keep_every
-    drop = sorted(set(config.drop_frames))
-    flow_cache = FlowCache(None if not use_cache else (cache or root / "cache" / "scene_flow"))
-    source = None
-    flow_entry = None
-    if tracker_entry.uses_flow:
-        from flowmot.flow.estimators import ESTIMATORS
 
-        flow_entry = ESTIMATORS.entry(config.flow)
-        source = flow_source(config.flow, flow_cache, checkpoint=config.checkpoint,
-                             device=config.device)
+class _TrackRun:
+    """The steps of :func:`track_root`, in the order it runs them, sharing their state."""
 
-    readers = [kitti.KittiSequence(root, seq, detections=det_names[seq], load_points=False)
-               for seq in sequences]
-    kept = {r.sequence: kitti.downsample_frames(r.frame_ids, keep_every, drop) for r in readers}
-    if flow_entry is not None and flow_entry.needs_labels \
-            and any(r.labels is None for r in readers):
-        missing = next(r for r in readers if r.labels is None)
-        raise InputError(f"--flow {config.flow} needs ground-truth labels",
-                         kitti.label_path(root, missing.sequence))
-    if source is not None:
-        _check_scans(readers, kept, allow_missing_lidar)
+    def __init__(self, root: Path, out: Path, config: TrackConfig) -> None:
+        self.root, self.out, self.config = root, out, config
+        self.result = RootRun({"sequences": {}, "kept_frames": {}})
+        self.stats = LoopStats()
+        self.source = None  # the flow source, for trackers that use flow
+        self.flow_entry = None
+        self.tracker_parameters: dict = {}
+        self.frames, self.tracker_s = 0, 0.0
 
-    out_created = make_output_dir(out, "--out")  # checked: writable, not a file, not full
-    staging = Path(tempfile.mkdtemp(prefix=".data.tmp-", dir=out))
-    record: dict = {"sequences": {}, "kept_frames": {}}
-    stats = LoopStats()
-    frames_total, tracker_s = 0, 0.0
-    tracker_config: dict = {}
-    result = RootRun(record)
-    bar = tqdm(total=sum(len(v) for v in kept.values()), desc=f"track {config.tracker}",
-               unit="frame", disable=not progress)
-    try:
-        for reader in readers:
-            seq = reader.sequence
-            tracker = TRACKERS.create(config.tracker, keep_every=keep_every)
-            frames = kitti_frames(reader, kept[seq].tolist(), config.category,
-                                  with_points=source is not None,
-                                  with_labels=flow_entry is not None and flow_entry.needs_labels,
-                                  allow_missing_lidar=allow_missing_lidar)
-            parts, missing_bins, invalid = [], [], 0
-            for step in track_sequence(
-                    frames, tracker, source, sequence=seq,
-                    half_fov_deg=preprocess.camera_half_fov_deg(reader.calib),
-                    fov_margin_deg=config.fov_margin_deg, keep_every=keep_every, stats=stats):
-                invalid += step.invalid_detections
-                if step.points_missing:
-                    missing_bins.append(step.index)
-                if len(step.tracklets):
-                    parts.append(tracklets_to_rows(step.tracklets, step.index, reader.calib))
-                bar.update(1)
-            rows = kitti.TrackingRows.concat(parts) if parts else kitti.TrackingRows.empty(True)
-            kitti.write_tracking(staging / f"{seq}.txt", rows)
-            summary = {
-                "frames_total": int(reader.n_frames), "frames_kept": len(kept[seq]),
-                "rows": len(rows), "tracks": len(set(rows.track_id.tolist())),
-                "invalid_detections_dropped": invalid, "missing_velodyne": missing_bins,
-            }
-            if hasattr(tracker, "flow_predictions"):
-                summary["predictions_from_flow"] = tracker.flow_predictions
-                summary["predictions_by_fallback"] = tracker.fallback_predictions
-            tracker_config = tracker.config()
-            frames_total += tracker.timing.frames
-            tracker_s += tracker.timing.tracker_s
-            record["kept_frames"][seq] = kept[seq].tolist()
-            record["sequences"][seq] = summary
-            result.rows[seq] = rows
-        _publish(staging, out / "data")
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        remove_empty_dirs(out_created)  # a failed run leaves no empty --out it made
-        raise
-    finally:
-        bar.close()
-        shutil.rmtree(staging, ignore_errors=True)
+    def check_arguments(self) -> None:
+        """Names and places, before anything is read: root, category, tracker, out, cache."""
+        config = self.config
+        if not self.root.is_dir():
+            raise InputError("data root not found", self.root)
+        if config.category not in kitti.TYPE_IDS:
+            raise InputError(f"--category must be one of {sorted(kitti.TYPE_IDS)}, got "
+                             f"{config.category!r}")
+        TRACKERS.entry(config.tracker)
+        check_output_dir(self.out, "--out")
+        cache = config.cache
+        if cache is not None and config.use_cache and Path(cache).exists() \
+                and not Path(cache).is_dir():
+            raise InputError("--cache: exists and is a file, not a folder", cache)
 
-    record["config"] = {
-        "data": str(root.resolve()), "split": split, "sequences": sequences,
-        "category": config.category, "detections": sorted(set(det_names.values())),
-        "hz": config.hz,
-        "keep_every": keep_every, "drop_frames": drop,
-        "tracker": tracker_config or {"tracker": config.tracker},
-        "flow": config.flow_name,
-        "flow_cache_key": None if source is None else source.cache_key,
-        "checkpoint": None if config.checkpoint is None else str(config.checkpoint),
-        "preprocess": {"half_fov_deg": "from calib P2", "fov_margin_deg": config.fov_margin_deg,
-                       "ground": "ground_mask(patchwork)"},
-        "cache": None if flow_cache.root is None else str(flow_cache.root), "git": _git_hash(),
-    }
-    frames = max(frames_total, 1)
-    record["timing"] = {
-        "frames": frames_total, "tracker_s": tracker_s,
-        "tracker_fps": frames_total / tracker_s if tracker_s else None,
-        "flow_s": flow_cache.stats.compute_s, "flow_pairs_computed": flow_cache.stats.misses,
-        "flow_pairs_cached": flow_cache.stats.hits, "preprocess_s": stats.preprocess_s,
-        "read_s": stats.read_s, "tracker_ms_per_frame": 1e3 * tracker_s / frames,
-    }
-    atomic_write_json(out / "run.json", record)
-    return result
+    def open_sequences(self) -> None:
+        """The split's sequences, their detection folders, the flow source, the readers and
+        the kept frames."""
+        config = self.config
+        self.sequences = kitti.split_sequences(self.root, config.split)
+        self.detections = ({seq: config.detections for seq in self.sequences}
+                           if config.detections else
+                           detection_names(self.root, config.category, config.split,
+                                           self.sequences))
+        self.flow_cache = FlowCache(None if not config.use_cache
+                                    else (config.cache or self.root / "cache" / "scene_flow"))
+        if config.uses_flow:
+            from flowmot.flow.estimators import ESTIMATORS
+
+            self.flow_entry = ESTIMATORS.entry(config.flow)
+            self.source = flow_source(config.flow, self.flow_cache,
+                                      checkpoint=config.checkpoint, device=config.device)
+        self.readers = [kitti.KittiSequence(self.root, seq, detections=self.detections[seq],
+                                            load_points=False) for seq in self.sequences]
+        self.kept = {r.sequence: kitti.downsample_frames(r.frame_ids, config.keep_every,
+                                                         list(config.drop_frames))
+                     for r in self.readers}
+
+    @property
+    def needs_labels(self) -> bool:
+        return self.flow_entry is not None and bool(self.flow_entry.needs_labels)
+
+    def check_inputs(self) -> None:
+        """Labels for a flow that needs them; a usable scan for every kept frame with flow."""
+        if self.needs_labels and any(r.labels is None for r in self.readers):
+            missing = next(r for r in self.readers if r.labels is None)
+            raise InputError(f"--flow {self.config.flow} needs ground-truth labels",
+                             kitti.label_path(self.root, missing.sequence))
+        if self.source is not None:
+            _check_scans(self.readers, self.kept, self.config.allow_missing_lidar)
+
+    def track(self) -> None:
+        """Every sequence tracked into a staging folder, then published as ``out/data``."""
+        from tqdm import tqdm
+
+        out_created = make_output_dir(self.out, "--out")  # writable, not a file, not full
+        staging = Path(tempfile.mkdtemp(prefix=".data.tmp-", dir=self.out))
+        bar = tqdm(total=sum(len(v) for v in self.kept.values()),
+                   desc=f"track {self.config.tracker}", unit="frame",
+                   disable=not self.config.progress)
+        try:
+            for reader in self.readers:
+                rows = self._track_sequence(reader, bar)
+                kitti.write_tracking(staging / f"{reader.sequence}.txt", rows)
+            _publish(staging, self.out / "data")
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            remove_empty_dirs(out_created)  # a failed run leaves no empty --out it made
+            raise
+        finally:
+            bar.close()
+            shutil.rmtree(staging, ignore_errors=True)
+
+    def _track_sequence(self, reader: kitti.KittiSequence, bar: Any) -> kitti.TrackingRows:
+        """One sequence through the online loop: its rows, and its summary in the record."""
+        config, seq, kept = self.config, reader.sequence, self.kept[reader.sequence]
+        tracker = TRACKERS.create(config.tracker, keep_every=config.keep_every)
+        frames = kitti_frames(reader, kept.tolist(), config.category,
+                              with_points=self.source is not None,
+                              with_labels=self.needs_labels,
+                              allow_missing_lidar=config.allow_missing_lidar)
+        parts, missing_bins, invalid = [], [], 0
+        for step in track_sequence(
+                frames, tracker, self.source, sequence=seq,
+                half_fov_deg=preprocess.camera_half_fov_deg(reader.calib),
+                fov_margin_deg=config.fov_margin_deg, keep_every=config.keep_every,
+                stats=self.stats):
+            invalid += step.invalid_detections
+            if step.points_missing:
+                missing_bins.append(step.index)
+            if len(step.tracklets):
+                parts.append(tracklets_to_rows(step.tracklets, step.index, reader.calib))
+            bar.update(1)
+        rows = kitti.TrackingRows.concat(parts) if parts else kitti.TrackingRows.empty(True)
+        summary = {
+            "frames_total": int(reader.n_frames), "frames_kept": len(kept),
+            "rows": len(rows), "tracks": len(set(rows.track_id.tolist())),
+            "invalid_detections_dropped": invalid, "missing_velodyne": missing_bins,
+        }
+        if config.uses_flow:
+            summary["predictions_from_flow"] = tracker.flow_predictions
+            summary["predictions_by_fallback"] = tracker.fallback_predictions
+        self.tracker_parameters = tracker.config()
+        self.frames += tracker.timing.frames
+        self.tracker_s += tracker.timing.tracker_s
+        self.result.record["kept_frames"][seq] = kept.tolist()
+        self.result.record["sequences"][seq] = summary
+        self.result.rows[seq] = rows
+        return rows
+
+    def write_record(self) -> None:
+        """``run.json``: the config as used, what the run resolved, and its timing."""
+        config, cache = self.config, self.flow_cache
+        used = replace(config, flow=config.flow_name)
+        record = self.result.record
+        record["config"] = {"data": str(self.root.resolve()), **record_of(used)}
+        record["resolved"] = {
+            "sequences": self.sequences, "detections": sorted(set(self.detections.values())),
+            "keep_every": config.keep_every,
+            "tracker": self.tracker_parameters or {"tracker": config.tracker},
+            "flow_cache_key": None if self.source is None else self.source.cache_key,
+            "preprocess": {"half_fov_deg": "from calib P2",
+                           "fov_margin_deg": config.fov_margin_deg,
+                           "ground": "ground_mask(patchwork)"},
+            "cache": None if cache.root is None else str(cache.root), "git": _git_hash(),
+        }
+        frames, tracker_s = self.frames, self.tracker_s
+        record["timing"] = {
+            "frames": frames, "tracker_s": tracker_s,
+            "tracker_fps": frames / tracker_s if tracker_s else None,
+            "flow_s": cache.stats.compute_s, "flow_pairs_computed": cache.stats.misses,
+            "flow_pairs_cached": cache.stats.hits, "preprocess_s": self.stats.preprocess_s,
+            "read_s": self.stats.read_s, "tracker_ms_per_frame": 1e3 * tracker_s / max(frames, 1),
+        }
+        atomic_write_json(self.out / "run.json", record)
 
 
 def _git_hash() -> str | None:

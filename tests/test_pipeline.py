@@ -10,6 +10,7 @@ import pytest
 
 from flowmot import kitti, preprocess
 from flowmot.cli import main
+from flowmot.config import record as record_of
 from flowmot.errors import InputError
 from flowmot.flow.estimators import ESTIMATORS, Estimator
 from flowmot.flow.oracle import BoxOracleFlow, ego_motion
@@ -66,15 +67,17 @@ def test_track_sequence_is_the_online_loop(root):
 
 
 def test_track_root_writes_what_the_command_writes(root, tmp_path):
-    config = TrackConfig(tracker="flowmot", flow="oracle", hz=5)
-    done = track_root(root, tmp_path / "lib", config, split="all", progress=False)
+    config = TrackConfig(tracker="flowmot", flow="oracle", hz=5, split="all", progress=False)
+    done = track_root(root, tmp_path / "lib", config)
     assert main(["track", "--data", str(root), "--out", str(tmp_path / "cli"), "--split", "all",
                  "--flow", "oracle", "--hz", "5", "--quiet"]) == 0
     for name in ("data/0000.txt",):
         assert (tmp_path / "lib" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes()
     record = json.loads((tmp_path / "cli" / "run.json").read_text())
     assert record["kept_frames"] == done.record["kept_frames"] == {"0000": [0, 2, 4, 6, 8]}
-    assert record["config"]["flow_cache_key"] == "oracle-boxes-v1"
+    assert record["resolved"]["flow_cache_key"] == "oracle-boxes-v1"
+    assert record["config"] == {"data": str(root.resolve()), **record_of(config),
+                                "progress": False}  # the config as used, flag for flag
     assert len(done.rows["0000"]) == record["sequences"]["0000"]["rows"] > 0
 
 
@@ -109,7 +112,7 @@ def test_a_toy_estimator_is_one_class_and_one_registration(root, tmp_path):
                      "--flow", "toy", "--no-cache", "--quiet"]) == 0
         record = json.loads((tmp_path / "run.json").read_text())
         assert record["config"]["flow"] == "toy"
-        assert record["config"]["flow_cache_key"] == "toy-shift"
+        assert record["resolved"]["flow_cache_key"] == "toy-shift"
         assert record["timing"]["flow_pairs_computed"] == 9
         assert record["sequences"]["0000"]["predictions_from_flow"] > 0
     finally:
@@ -145,7 +148,7 @@ def test_registries_answer_capabilities():
 
 def test_bad_names_are_one_line_errors(root, tmp_path, capsys):
     with pytest.raises(InputError, match="choose from flowmot, ab3dmot, ab3dmot-dt"):
-        track_root(root, tmp_path, TrackConfig(tracker="nope"), split="all", progress=False)
+        track_root(root, tmp_path, TrackConfig(tracker="nope", split="all", progress=False))
     with pytest.raises(InputError, match="needs the true flow"):
         flow_source("truth")
     assert main(["track", "--data", str(root), "--out", str(tmp_path), "--flow", "truth"]) == 2

@@ -1,15 +1,17 @@
-"""`flowmot demo`: simulate, track with FlowMOT and AB3DMOT at 10 and 5 Hz, evaluate, draw."""
+"""`flowmot demo`: simulate, track with FlowMOT and AB3DMOT at 10 and 5 Hz, evaluate, draw.
+
+The flags besides ``--out`` are :class:`flowmot.experiments.demo.DemoConfig`'s fields
+(``flowmot.config``)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from flowmot.cli.args import frame_count, seed_int, sequence_count
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from flowmot.cli.choices import TRACKING_FLOWS
+    from flowmot.config import add_arguments as add_config_arguments
+    from flowmot.experiments.demo import DemoConfig
 
     parser.add_argument(
         "--out",
@@ -17,37 +19,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=Path("flowmot-demo"),
         help="output folder (a fresh run-N subfolder if it is not empty)",
     )
-    parser.add_argument("--env", default="highway", help="environment to simulate")
-    parser.add_argument("--sequences", type=sequence_count, default=2, help="simulated sequences")
-    parser.add_argument("--frames", type=frame_count, default=40, 
-                        help="frames per sequence at 10 Hz")
-    parser.add_argument("--lidar", default="hdl64e", help="LiDAR preset")
-    parser.add_argument(
-        "--flow",
-        default="flownet3d",
-        choices=TRACKING_FLOWS,
-        metavar="FLOW",
-        help="FlowMOT's scene-flow estimator: %(choices)s (default flownet3d)",
-    )
-    parser.add_argument("--seed", type=seed_int, default=0)
+    add_config_arguments(parser, DemoConfig)
 
 
 def run(args: argparse.Namespace) -> int:
     import time
 
+    from flowmot.config import from_args
     from flowmot.experiments.demo import DemoConfig, format_table, run_demo
     from flowmot.io import check_output_dir
 
     check_output_dir(args.out, "--out")
-
-    config = DemoConfig(
-        env=args.env,
-        sequences=args.sequences,
-        frames=args.frames,
-        lidar=args.lidar,
-        flow=args.flow,
-        seed=args.seed,
-    )
+    config = from_args(DemoConfig, args)
     start = time.perf_counter()
     run_dir, table = run_demo(args.out, config)
     print()

@@ -9,13 +9,15 @@ moved FlowMOT's tracklets.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from flowmot.config import RegistryChoices, option
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
+from flowmot.flag_types import frame_count, seed_int, sequence_count
 from flowmot.track import TRACKERS
 
 #: The compared trackers; each one's name in the table is its registry label, and the one
@@ -25,17 +27,29 @@ TRACKER_NAMES = ("flowmot", "ab3dmot")
 
 @dataclass
 class DemoConfig:
-    """Built-in defaults of the demo (sized for a 2-core CPU in under 3 minutes)."""
+    """``flowmot demo``'s settings (sized for a 2-core CPU in under 3 minutes): each field
+    with a flag is one of the command's flags, its docstring the help (``flowmot.config``)."""
 
     env: str = "highway"
-    sequences: int = 2
-    frames: int = 40  # [frames at 10 Hz]
+    """environment to simulate"""
+    sequences: int = field(default=2, metadata=option(type=sequence_count))
+    """simulated sequences"""
+    frames: int = field(default=40, metadata=option(type=frame_count))
+    """frames per sequence at 10 Hz"""
     lidar: str = "hdl64e"
-    flow: str = "flownet3d"
-    seed: int = 0
-    category: str = "Car"
-    iou: float = 0.25
-    rates: tuple[float, ...] = (10.0, 5.0)  # [Hz]
+    """LiDAR preset"""
+    flow: str = field(default="flownet3d", metadata=option(
+        choices=RegistryChoices("flowmot.flow.estimators", "ESTIMATORS", needs_truth=False),
+        metavar="FLOW"))
+    """FlowMOT's scene-flow estimator"""
+    seed: int = field(default=0, metadata=option(type=seed_int))
+    """seed of the simulation"""
+    category: str = field(default="Car", metadata=option(cli=False))
+    """KITTI class tracked and scored"""
+    iou: float = field(default=0.25, metadata=option(cli=False))
+    """3D IoU threshold of the evaluation"""
+    rates: tuple[float, ...] = field(default=(10.0, 5.0), metadata=option(cli=False))
+    """frame rates tracked at, Hz"""
 
 
 def fresh_run_dir(out: Path) -> Path:

@@ -113,8 +113,9 @@ def track_and_evaluate(
         shutil.rmtree(results, ignore_errors=True)  # our own results folder, made by a past run
     if not (results / "run.json").exists():
         config = TrackConfig(tracker=tracker, flow=flow, category=category, hz=float(hz),
-                             drop_frames=tuple(drop_frames))
-        track_root(data, results, config, split=split, progress=False, cache=cache)
+                             drop_frames=tuple(drop_frames), split=split, progress=False,
+                             cache=cache)
+        track_root(data, results, config)
     if not metrics_path.exists():
         return evaluate(data, results, metrics_path, split=split, category=category, iou=iou)
     return json.loads(metrics_path.read_text())[category]
@@ -134,7 +135,7 @@ def results_are_stale(results: Path, tracker: str, flow: str) -> bool:
     if not run.exists() or not TRACKERS.entry(tracker).uses_flow \
             or ESTIMATORS.entry(flow).per_pair:
         return False
-    recorded = json.loads(run.read_text()).get("config", {}).get("flow_cache_key")
+    recorded = json.loads(run.read_text()).get("resolved", {}).get("flow_cache_key")
     if recorded is None:
         return False
     return current_cache_key(flow) != recorded

@@ -18,7 +18,7 @@ import math
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -37,38 +37,7 @@ from flowmot.flow.data import FlowPairDataset, pair_files, sample_indices
 from flowmot.flow.losses import self_supervised_loss, supervised_loss
 from flowmot.flow.metrics import SplitMetrics
 from flowmot.flow.model import FlowNet3D, FlowNet3DConfig, small_config
-
-
-@dataclass
-class TrainConfig:
-    """Training hyper-parameters (stored in every checkpoint)."""
-
-    epochs: int = 20
-    batch_size: int = 8
-    lr: float = 1e-3
-    lr_step_epochs: int = 10
-    lr_gamma: float = 0.7
-    weight_decay: float = 1e-4
-    n_points: int = 2048  # per frame, sampled at random
-    loss: str = "huber"
-    huber_delta: float = 1.0  # [m]
-    moving_weight: float = 1.0  # loss weight of world-moving points (static points: 1)
-    ego_yaw_deg: float = 0.0  # extra frame-2 turn on half the pairs (augmentation; 0: off)
-    ego_compensation: bool = False  # pc1 moved by the ego pose first; the net learns the residual
-    ego_noise_m: float = 0.0  # augmentation: registration error (xy sigma) of the compensation
-    ego_noise_deg: float = 0.0  # ... and its yaw sigma
-    identity_prob: float = 0.0  # augmentation: share of pairs that are a scan against itself
-    range_noise_m: float = 0.0  # augmentation: frame-2 range noise, sigma up to this
-    beam_dropout: float = 0.0  # augmentation: frame-2 elevation bands dropped, up to this share
-    self_supervised: bool = False
-    augment: bool = True
-    seed: int = 0
-    model: str = "small"  # "full" (published table) or "small" (see model.small_config)
-    radius_scale: float = 1.0  # multiplies every ball-query radius of the named model
-    val_pairs: int = 32  # pairs of the val split scored after each epoch (0: none)
-    max_pairs: int = 0  # use only the first max_pairs training pairs (0: all)
-    amp: bool = True  # mixed precision on CUDA
-    num_workers: int = 0
+from flowmot.flow.train_config import TrainConfig
 
 
 def model_config(name: str, radius_scale: float = 1.0) -> FlowNet3DConfig:
@@ -154,6 +123,12 @@ def check_resume(state: Mapping[str, Any], path: str | Path,
                          + ", ".join(diffs) + ": drop those flags or start a new run", path)
 
 
+#: TrainConfig fields passed on to the training set as they are (the augmentation and the
+#: loss weights; FlowPairDataset takes the same names).
+_DATASET_FIELDS = ("moving_weight", "ego_yaw_deg", "ego_compensation", "ego_noise_m",
+                   "ego_noise_deg", "identity_prob", "range_noise_m", "beam_dropout")
+
+
 def train(
     data_root: str | Path | Sequence[str | Path],
     out: str | Path,
@@ -185,167 +160,196 @@ def train(
     Returns:
         The last checkpoint's payload (without weights): epoch, history, configs.
     """
-    rank, world = _dist_info()
-    if device == "cuda" and not torch.cuda.is_available():
-        log("CUDA is not available; training on CPU")
-        device = "cpu"
-    if world > 1:
-        import torch.distributed as dist
-
-        dist.init_process_group("nccl" if device == "cuda" else "gloo")
-        if device == "cuda":
-            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
-    dev = (
-        torch.device(device, torch.cuda.current_device())
-        if device == "cuda"
-        else torch.device("cpu")
-    )
-
-    start_epoch, history = 0, []
-    state = None
+    run = _Training(data_root, out, cfg, split, init, log, progress)
+    run.start_processes(device)
     if resume is not None:
+        run.resume_model(resume, requested or {})
+    elif init is not None:
+        run.fine_tune_model(init)
+    else:
+        run.new_model()
+    for step in (run.build_datasets, run.build_optimizer):
+        step()
+    for epoch in range(run.start_epoch, run.cfg.epochs):
+        run.save(epoch, run.train_epoch(epoch))
+    run.finish()
+    return run.payload
+
+
+class _Training:
+    """The steps of :func:`train`, in the order it runs them, sharing their state."""
+
+    def __init__(self, data_root: str | Path | Sequence[str | Path], out: str | Path,
+                 cfg: TrainConfig, split: str | None, init: str | Path | None, log: Any,
+                 progress: bool) -> None:
+        self.data_root, self.out, self.cfg, self.split = data_root, out, cfg, split
+        self.init, self.log, self.progress = init, log, progress
+        self.start_epoch, self.history = 0, []
+        self.state: dict | None = None  # the checkpoint resumed from
+        self.payload: dict = {}
+        self.commit = git_commit()  # the code that starts (or resumes) the run
+
+    def start_processes(self, device: str) -> None:
+        """This process's rank among ``WORLD_SIZE`` (DDP's process group) and its device."""
+        self.rank, self.world = _dist_info()
+        if device == "cuda" and not torch.cuda.is_available():
+            self.log("CUDA is not available; training on CPU")
+            device = "cpu"
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.init_process_group("nccl" if device == "cuda" else "gloo")
+            if device == "cuda":
+                torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+        self.dev = (torch.device(device, torch.cuda.current_device()) if device == "cuda"
+                    else torch.device("cpu"))
+
+    def resume_model(self, resume: str | Path, requested: Mapping[str, Any]) -> None:
+        """The model, settings and history of an interrupted run, to continue it exactly."""
         state = load_checkpoint(resume)
         if "optimizer" not in state:
             raise InputError("checkpoint has no optimizer state; cannot resume", resume)
-        cfg = TrainConfig(**state["train_config"])
-        split = state.get("split", "train") if split is None else split
-        check_resume(state, resume, {**(requested or {}), "split": split,
-                                     "data": _root_names(data_root)})
-        model = model_from_checkpoint(state, resume)
-        start_epoch, history = int(state["epoch"]), list(state.get("history", []))
-        if start_epoch >= cfg.epochs:
-            raise InputError(f"the checkpoint already holds all {cfg.epochs} epochs of its "
-                             "run; nothing to resume", resume)
-    elif init is not None:
+        self.cfg = TrainConfig(**state["train_config"])
+        self.split = state.get("split", "train") if self.split is None else self.split
+        check_resume(state, resume, {**requested, "split": self.split,
+                                     "data": _root_names(self.data_root)})
+        self.model = model_from_checkpoint(state, resume)
+        self.start_epoch, self.history = int(state["epoch"]), list(state.get("history", []))
+        if self.start_epoch >= self.cfg.epochs:
+            raise InputError(f"the checkpoint already holds all {self.cfg.epochs} epochs of "
+                             "its run; nothing to resume", resume)
+        self.state = state
+
+    def fine_tune_model(self, init: str | Path) -> None:
+        """The weights and model config of ``init``, to fine-tune."""
         init_state = load_checkpoint(init)
         if init_state.get("train_config", {}).get("ego_compensation") and \
-                not cfg.ego_compensation:
+                not self.cfg.ego_compensation:
             raise InputError("this checkpoint predicts the residual flow after ego "
                              "compensation; fine-tune it with --ego-compensation", init)
-        model = model_from_checkpoint(init_state, init)
-    else:
-        torch.manual_seed(cfg.seed)
-        model = FlowNet3D(model_config(cfg.model, cfg.radius_scale))
-    model.to(dev)
-    split = "train" if split is None else split
+        self.model = model_from_checkpoint(init_state, init)
 
-    roots = [data_root] if isinstance(data_root, str | Path) else list(data_root)
-    if not roots:
-        raise InputError("no data root given")
-    files = [f for root in roots for f in pair_files(root, split)]
-    if cfg.max_pairs > 0:
-        files = files[: cfg.max_pairs]
-    train_set = FlowPairDataset(
-        files,
-        cfg.n_points,
-        augment=cfg.augment,
-        seed=cfg.seed,
-        moving_weight=cfg.moving_weight,
-        ego_yaw_deg=cfg.ego_yaw_deg,
-        ego_compensation=cfg.ego_compensation,
-        ego_noise_m=cfg.ego_noise_m,
-        ego_noise_deg=cfg.ego_noise_deg,
-        identity_prob=cfg.identity_prob,
-        range_noise_m=cfg.range_noise_m,
-        beam_dropout=cfg.beam_dropout,
-    )
-    val_set = None
-    if cfg.val_pairs > 0 and rank == 0:
-        val_files = _first_val_split(roots)
-        if val_files:
-            val_set = FlowPairDataset(val_files[: cfg.val_pairs], cfg.n_points, seed=cfg.seed,
-                                      ego_compensation=cfg.ego_compensation)
-        else:
-            log("no val split: skipping validation")
+    def new_model(self) -> None:
+        """A freshly initialised model of the named size (seeded)."""
+        torch.manual_seed(self.cfg.seed)
+        self.model = FlowNet3D(model_config(self.cfg.model, self.cfg.radius_scale))
 
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.StepLR(opt, cfg.lr_step_epochs, cfg.lr_gamma)
-    if state is not None:
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-    use_amp = cfg.amp and dev.type == "cuda"
-    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
-    net = model
-    if world > 1:
-        net = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[dev.index] if dev.type == "cuda" else None
-        )
+    def build_datasets(self) -> None:
+        """The pooled training pairs and (rank 0) the first root's val pairs."""
+        cfg = self.cfg
+        self.model.to(self.dev)
+        self.split = "train" if self.split is None else self.split
+        roots = ([self.data_root] if isinstance(self.data_root, str | Path)
+                 else list(self.data_root))
+        if not roots:
+            raise InputError("no data root given")
+        self.roots = roots
+        files = [f for root in roots for f in pair_files(root, self.split)]
+        if cfg.max_pairs > 0:
+            files = files[: cfg.max_pairs]
+        self.train_set = FlowPairDataset(files, cfg.n_points, augment=cfg.augment, seed=cfg.seed,
+                                         **{k: getattr(cfg, k) for k in _DATASET_FIELDS})
+        self.val_set = None
+        if cfg.val_pairs > 0 and self.rank == 0:
+            val_files = _first_val_split(roots)
+            if val_files:
+                self.val_set = FlowPairDataset(val_files[: cfg.val_pairs], cfg.n_points,
+                                               seed=cfg.seed,
+                                               ego_compensation=cfg.ego_compensation)
+            else:
+                self.log("no val split: skipping validation")
 
-    payload: dict = {}
-    commit = git_commit()  # the code that starts (or resumes) the run
-    for epoch in range(start_epoch, cfg.epochs):
-        t0 = time.perf_counter()
-        model.train()
-        train_set.set_epoch(epoch)
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(train_set))
-        order = order[rank::world]
+    def build_optimizer(self) -> None:
+        """Adam, the staircase schedule, the AMP scaler and (several ranks) the DDP wrapper."""
+        cfg, model = self.cfg, self.model
+        self.opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.sched = torch.optim.lr_scheduler.StepLR(self.opt, cfg.lr_step_epochs, cfg.lr_gamma)
+        if self.state is not None:
+            self.opt.load_state_dict(self.state["optimizer"])
+            self.sched.load_state_dict(self.state["scheduler"])
+        self.use_amp = cfg.amp and self.dev.type == "cuda"
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp)
+        self.net = model
+        if self.world > 1:
+            self.net = torch.nn.parallel.DistributedDataParallel(
+                model, device_ids=[self.dev.index] if self.dev.type == "cuda" else None)
+
+    def train_epoch(self, epoch: int) -> dict:
+        """One epoch over this rank's share of the shuffled pairs; its history record."""
+        cfg, t0 = self.cfg, time.perf_counter()
+        self.model.train()
+        self.train_set.set_epoch(epoch)
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(self.train_set))
+        order = order[self.rank::self.world]
         n_batches = max(1, len(order) // cfg.batch_size)
         losses = []
-        bar = tqdm(
-            range(n_batches),
-            desc=f"epoch {epoch + 1}/{cfg.epochs}",
-            disable=rank != 0 or not progress,
-            leave=False,
-        )
+        bar = tqdm(range(n_batches), desc=f"epoch {epoch + 1}/{cfg.epochs}",
+                   disable=self.rank != 0 or not self.progress, leave=False)
         for b in bar:
-            batch = [
-                train_set[int(i)] for i in order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
-            ]
-            p1, p2, gt, weight = (torch.stack(x).to(dev) for x in zip(*batch, strict=True))
-            with torch.autocast("cuda", enabled=use_amp):
-                pred = net(p1, p2)
-                if cfg.self_supervised:
-                    loss = self_supervised_loss(net, p1, p2, pred.float())
-                else:
-                    loss = supervised_loss(pred.float(), gt, cfg.loss, cfg.huber_delta, mask=weight)
-            opt.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            scaler.step(opt)
-            scaler.update()
-            losses.append(float(loss.detach()))
+            batch = [self.train_set[int(i)]
+                     for i in order[b * cfg.batch_size : (b + 1) * cfg.batch_size]]
+            losses.append(self._step(batch))
             bar.set_postfix(loss=f"{losses[-1]:.4f}")
-        sched.step()
+        self.sched.step()
         record = {
             "epoch": epoch + 1,
             "train_loss": float(np.mean(losses)),
-            "lr": opt.param_groups[0]["lr"],
+            "lr": self.opt.param_groups[0]["lr"],
             "seconds": time.perf_counter() - t0,
-            "pairs_per_s": n_batches * cfg.batch_size * world / (time.perf_counter() - t0),
+            "pairs_per_s": n_batches * cfg.batch_size * self.world / (time.perf_counter() - t0),
             "batch_losses": losses,
         }
-        if val_set is not None:
-            record["val"] = evaluate_model(model, val_set, dev)
-        history.append(record)
-        if rank == 0:
-            payload = {
-                "model_config": model.config.to_dict(),
-                "train_config": asdict(cfg),
-                "epoch": epoch + 1,
-                "git_commit": commit,
-                "history": history,
-                "data_root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
-                "split": split,
-                "init": None if init is None else str(init),
-            }
-            save_checkpoint(
-                out,
-                {
-                    **payload,
-                    "state_dict": model.state_dict(),
-                    "optimizer": opt.state_dict(),
-                    "scheduler": sched.state_dict(),
-                },
-            )
-            msg = f"epoch {epoch + 1}/{cfg.epochs} loss {record['train_loss']:.4f}"
-            if "val" in record:
-                v = record["val"]
-                msg += f" | val EPE3D all {v['all']['EPE3D']:.4f}"
-                if not math.isnan(v["moving"]["EPE3D"]):
-                    msg += f" moving {v['moving']['EPE3D']:.4f}"
-            log(msg + f" | {record['pairs_per_s']:.2f} pairs/s")
-    if world > 1:
-        import torch.distributed as dist
+        if self.val_set is not None:
+            record["val"] = evaluate_model(self.model, self.val_set, self.dev)
+        self.history.append(record)
+        return record
 
-        dist.barrier()
-        dist.destroy_process_group()
-    return payload
+    def _step(self, batch: list) -> float:
+        """One optimiser step on a batch; its loss."""
+        cfg, net = self.cfg, self.net
+        p1, p2, gt, weight = (torch.stack(x).to(self.dev) for x in zip(*batch, strict=True))
+        with torch.autocast("cuda", enabled=self.use_amp):
+            pred = net(p1, p2)
+            if cfg.self_supervised:
+                loss = self_supervised_loss(net, p1, p2, pred.float())
+            else:
+                loss = supervised_loss(pred.float(), gt, cfg.loss, cfg.huber_delta, mask=weight)
+        self.opt.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.step(self.opt)
+        self.scaler.update()
+        return float(loss.detach())
+
+    def save(self, epoch: int, record: dict) -> None:
+        """Rank 0: the checkpoint of this epoch (weights, optimiser, payload) and a log line."""
+        if self.rank != 0:
+            return
+        roots = self.roots
+        self.payload = {
+            "model_config": self.model.config.to_dict(),
+            "train_config": asdict(self.cfg),
+            "epoch": epoch + 1,
+            "git_commit": self.commit,
+            "history": self.history,
+            "data_root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
+            "split": self.split,
+            "init": None if self.init is None else str(self.init),
+        }
+        save_checkpoint(self.out, {**self.payload, "state_dict": self.model.state_dict(),
+                                   "optimizer": self.opt.state_dict(),
+                                   "scheduler": self.sched.state_dict()})
+        msg = f"epoch {epoch + 1}/{self.cfg.epochs} loss {record['train_loss']:.4f}"
+        if "val" in record:
+            v = record["val"]
+            msg += f" | val EPE3D all {v['all']['EPE3D']:.4f}"
+            if not math.isnan(v["moving"]["EPE3D"]):
+                msg += f" moving {v['moving']['EPE3D']:.4f}"
+        self.log(msg + f" | {record['pairs_per_s']:.2f} pairs/s")
+
+    def finish(self) -> None:
+        """Every rank waits for the others, then leaves the process group."""
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()
+            dist.destroy_process_group()

@@ -76,9 +76,9 @@ def test_results_made_with_another_checkpoint_are_stale(tmp_path):
     from flowmot.flow import make_estimator
 
     current = make_estimator("nn").cache_key
-    (tmp_path / "run.json").write_text(json.dumps({"config": {"flow_cache_key": current}}))
+    (tmp_path / "run.json").write_text(json.dumps({"resolved": {"flow_cache_key": current}}))
     assert not results_are_stale(tmp_path, "flowmot", "nn")
-    (tmp_path / "run.json").write_text(json.dumps({"config": {"flow_cache_key": "old-key"}}))
+    (tmp_path / "run.json").write_text(json.dumps({"resolved": {"flow_cache_key": "old-key"}}))
     assert results_are_stale(tmp_path, "flowmot", "nn")
     assert not results_are_stale(tmp_path, "ab3dmot", "zero")
     assert not results_are_stale(tmp_path / "missing", "flowmot", "nn")

@@ -70,7 +70,7 @@ def test_track_and_evaluate_outputs_are_strict(track_root, tmp_path, capsys):
     assert run_cli(capsys, "track", "--data", track_root, "--out", out, "--quiet",
                    "--flow", "nn", "--no-cache")[0] == 0
     record = strict_load((out / "run.json").read_text())
-    assert record["config"]["preprocess"]["fov_margin_deg"] > 0
+    assert record["resolved"]["preprocess"]["fov_margin_deg"] > 0
     code, _, err = run_cli(capsys, "evaluate", "--data", track_root, "--results", out,
                            "--json", tmp_path / "m.json", "--no-plot")
     assert code == 0, err

@@ -54,8 +54,9 @@ def test_both_trackers_write_results_that_kitti_reads_back(root, tmp_path, track
         assert len({m[gt_id] for m in mapping}) == 1  # no identity switch
     record = json.loads((tmp_path / "run.json").read_text())
     assert record["kept_frames"] == {"0000": list(range(12))}
-    assert record["config"]["tracker"]["tracker"] == tracker
-    assert record["config"]["detections"] == [DETECTIONS]
+    assert record["resolved"]["tracker"]["tracker"] == tracker
+    assert record["config"]["detections"] is None  # as given; the folder found:
+    assert record["resolved"]["detections"] == [DETECTIONS]
     assert record["timing"]["frames"] == 12 and record["timing"]["tracker_s"] > 0
     assert not list(tmp_path.glob(".data*"))
 
@@ -152,7 +153,7 @@ def test_split_all_takes_each_sequences_own_folder(tmp_path):
     (detection / DETECTIONS / "0001.txt").rename(detection / "sim_Car_train" / "0001.txt")
     assert _track(tmp_path, tmp_path / "out", "--flow", "zero", "--split", "all") == 0
     record = json.loads((tmp_path / "out" / "run.json").read_text())
-    assert record["config"]["detections"] == [DETECTIONS, "sim_Car_train"]
+    assert record["resolved"]["detections"] == [DETECTIONS, "sim_Car_train"]
     assert len(kitti.read_tracking(tmp_path / "out" / "data" / "0001.txt")) == 6  # 2 frames
 
 
@@ -175,7 +176,7 @@ def test_nn_flow_from_flowmot_flow_is_cached_under_its_key(root, tmp_path):
     args = ["--flow", "nn", "--cache", str(tmp_path / "cache")]
     assert _track(path, tmp_path / "a", *args) == 0
     record = json.loads((tmp_path / "a" / "run.json").read_text())
-    assert record["config"]["flow_cache_key"] == "nn"
+    assert record["resolved"]["flow_cache_key"] == "nn"
     assert record["timing"]["flow_pairs_computed"] == 11
     assert (tmp_path / "cache" / "nn" / "0000" / "000000_000001.npz").is_file()
     assert record["sequences"]["0000"]["predictions_from_flow"] > 0
