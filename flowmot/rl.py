@@ -8,8 +8,8 @@ detector (:func:`flowmot.detector.make_detector`), the tracker (any of
 ``flowmot.track.TRACKERS``: FlowMOT by default) is stepped one frame by the online loop
 (:class:`flowmot.online.OnlineLoop`, the one the tracking pipeline runs) with this scan's
 non-ground points and a scene flow, and the K nearest tracklets fill the rows: position
-and heading from the tracklet's box, velocity from the tracklet's motion between its
-outputs.
+and heading from the tracklet's box, velocity from the tracklet's world motion between its
+outputs minus the ego's, in the current LiDAR axes (the ``truth`` rows' quantity).
 The same policy can therefore be trained and evaluated on ``truth`` and on
 ``tracks``.
 
@@ -176,18 +176,35 @@ class TracksObservation(gym.Wrapper):
         frame = self._frame(info)
         tracklets = self.loop.step(frame).tracklets
         self._last_boxes = tracklets.boxes_lidar
-        index = frame.index
-        velocities = np.zeros((len(tracklets), 2))
-        centres: dict[int, tuple[int, np.ndarray]] = {}
-        for k, (tid, box) in enumerate(zip(tracklets.track_ids, tracklets.boxes_lidar,
-                                           strict=True)):
-            last = self._centres.get(int(tid))
-            if last is not None and index > last[0]:
-                velocities[k] = (box[:2] - last[1]) / ((index - last[0]) * self.dt)
-            centres[int(tid)] = (index, box[:2].copy())
-        self._centres = centres
+        velocities = self._velocities(frame, tracklets.track_ids, tracklets.boxes_lidar)
         return object_rows(tracklets.boxes_lidar, velocities, float(info["speed"]), self.count,
                            self.max_range, self.normalize)
+
+    def _velocities(self, frame: Frame, track_ids: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """``(T, 2)`` velocity of each tracklet relative to the ego, in this frame's LiDAR
+        axes [m/s] — the quantity of the ``truth`` rows (the object's world velocity minus
+        the ego's, both turned into the current LiDAR axes).
+
+        The tracklet's world velocity is its box centre's world displacement since its last
+        output (centres taken to the world with each frame's pose) over the time between;
+        the ego's is the env's (``ego_velocity_lidar``, which the truth rows subtract too).
+        Differencing LiDAR-frame centres instead would add the sensor's turn to every
+        velocity (``omega x r``: metres a second on a roundabout). 0 on a tracklet's first
+        output.
+        """
+        pose = np.asarray(frame.pose_world_lidar, dtype=np.float64)
+        world = boxes[:, :3] @ pose[:3, :3].T + pose[:3, 3]
+        ego = self.env.unwrapped.ego_velocity_lidar()[:2]
+        velocities = np.zeros((len(boxes), 2))
+        centres: dict[int, tuple[int, np.ndarray]] = {}
+        for k, tid in enumerate(track_ids.tolist()):
+            last = self._centres.get(int(tid))
+            if last is not None and frame.index > last[0]:
+                moved = (world[k] - last[1]) / ((frame.index - last[0]) * self.dt)
+                velocities[k] = (moved @ pose[:3, :3])[:2] - ego
+            centres[int(tid)] = (frame.index, world[k])
+        self._centres = centres
+        return velocities
 
 
 def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float,

@@ -167,3 +167,30 @@ def test_tracks_ids_default_to_level_ground_and_keep_it_selectable():
     rough.reset(seed=0)
     assert rough.unwrapped._terrain is not None and rough.unwrapped._terrain.rough
     assert gym.make("flowmot/HighwayDrive-v0").unwrapped.config["terrain_roughness"] > 0
+
+
+def test_tracks_velocities_are_the_truth_rows_quantity_on_a_curved_road():
+    """On the roundabout (the sensor turns), each tracklet's velocity is the truth row's:
+    the object's world velocity minus the ego's, in the current LiDAR axes. Differencing
+    LiDAR-frame centres would add the sensor's turn (metres a second here)."""
+    from envs.observation import SPEED_NORM
+
+    env = rl.make_tracks_env("roundabout", {"lidar": "vlp16", "duration": 10.0},
+                             detector="perfect")
+    base = env.unwrapped
+    scale = base.config["objects_range"]
+    _, info = env.reset(seed=0)
+    yaw0 = np.arctan2(info["ego_pose"][1, 0], info["ego_pose"][0, 0])
+    diffs = []
+    for k in range(12):
+        obs, _, _, _, info = env.step(1)
+        truth = base._observation()
+        for row in obs[1:][obs[1:, 0] > 0] if k >= 4 else ():
+            distance = np.linalg.norm(truth[1:, 1:3] - row[1:3], axis=1) * scale
+            j = int(np.argmin(distance))
+            if truth[1 + j, 0] and distance[j] < 1.0:
+                diffs.append(np.linalg.norm(row[3:5] - truth[1 + j, 3:5]) * SPEED_NORM)
+    turned = np.arctan2(info["ego_pose"][1, 0], info["ego_pose"][0, 0]) - yaw0
+    assert abs(np.degrees(turned)) > 5  # a curved road: the sensor turned
+    assert len(diffs) >= 10
+    assert np.median(diffs) < 0.3  # m/s
