@@ -85,3 +85,14 @@ def test_every_job_field_has_a_help_text_and_defaults_round_trip(cls):
     assert from_args(cls, _parser(cls).parse_args([])) == cls()
     flags = {f.name for f in config_fields(cls)}
     assert flags <= {f.name for f in dataclasses.fields(cls)} and flags
+
+
+@pytest.mark.parametrize("module", ["config.py", "flag_types.py"])
+def test_the_helper_and_the_flag_types_import_no_flowmot_module(module):
+    """They sit below every config that uses them (the pipeline's, the trainer's)."""
+    import ast
+
+    tree = ast.parse((Path(__file__).resolve().parents[1] / "flowmot" / module).read_text())
+    imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    assert imported and not [m for m in imported if m and m.startswith("flowmot")]
