@@ -47,9 +47,9 @@ __all__ = [
 #: Trackers by name. A factory takes ``keep_every`` (source frames per kept frame) and
 #: ignores it if unused; trackers get scene flow passed in (``update(..., flow=)``), never
 #: an estimator of their own, and those with ``uses_flow`` count ``flow_predictions`` and
-#: ``fallback_predictions`` (tracklets predicted from flow / by the fallback). Capabilities: ``uses_flow`` (give it points and scene
-#: flow), ``told_frame_gap`` (it uses ``update(..., frame_gap=k)``), ``label`` (its name in
-#: tables and legends).
+#: ``fallback_predictions`` (tracklets predicted from flow / by the fallback).
+#: Capabilities: ``uses_flow`` (give it points and scene flow), ``told_frame_gap`` (it uses
+#: ``update(..., frame_gap=k)``), ``label`` (its name in tables and legends).
 TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False, label="")
 
 def _flowmot(**_: Any):
