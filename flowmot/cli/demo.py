@@ -31,10 +31,17 @@ def run(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, "--out")
     config = from_args(DemoConfig, args)
+    if config.rerun:
+        from flowmot.view import require_rerun
+
+        require_rerun()  # before the long run, not after it
     start = time.perf_counter()
     run_dir, table = run_demo(args.out, config)
     print()
     print(format_table(table, config))
     print(f"\npictures: {run_dir / 'pictures'}  (PNG frames and an animated GIF)")
+    if config.rerun:
+        print(f"recording: {run_dir / 'recording.rrd'}  (open it with: rerun "
+              f"{run_dir / 'recording.rrd'})")
     print(f"everything in {run_dir}  ({time.perf_counter() - start:.0f} s)")
     return 0
