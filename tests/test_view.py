@@ -32,8 +32,8 @@ def run(tmp_path_factory):
     results = {}
     for tracker, flow in (("flowmot", "nn"), ("ab3dmot", "zero")):
         results[tracker] = base / tracker
-        track_root(root, results[tracker], TrackConfig(tracker=tracker, flow=flow),
-                   split="val", progress=False)
+        track_root(root, results[tracker],
+                   TrackConfig(tracker=tracker, flow=flow, split="val", progress=False))
     return root, results, truth["0000"]
 
 
@@ -146,7 +146,7 @@ def test_flow_arrows_are_the_cached_flow_of_the_points_flowmot_used(run, recordi
     root, results, _ = run
     import json
 
-    key = json.loads((results["flowmot"] / "run.json").read_text())["config"]["flow_cache_key"]
+    key = json.loads((results["flowmot"] / "run.json").read_text())["resolved"]["flow_cache_key"]
     entries = sorted((root / "cache" / "scene_flow").glob("*/0000/*.npz"))
     assert len(entries) == FRAMES - 1 and key
     for entry in entries:
@@ -276,8 +276,8 @@ def test_demo_recording_holds_the_5hz_runs_and_their_flow_pairs(run, tmp_path):
     root, _, _ = run
     for tracker in TRACKER_NAMES:
         track_root(root, tmp_path / "results" / f"{tracker}_5hz",
-                   TrackConfig(tracker=tracker, flow="nn", hz=5.0), split="all",
-                   progress=False)
+                   TrackConfig(tracker=tracker, flow="nn", hz=5.0, split="all",
+                               progress=False))
     recording = _read(record_demo(tmp_path, root, DemoConfig()))
     tracks = recording["/world/ego/tracks/flowmot_5hz"]
     assert {f for f, c in tracks.items() if c["Boxes3D:half_sizes"]} == {0, 2, 4, 6, 8}

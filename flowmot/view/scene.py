@@ -262,7 +262,7 @@ def _detection_name(root: Path, sequence: str, name: str | None,
                              kitti.detection_path(root, name, sequence))
         return name
     for folder in folders:
-        named = folder.record.get("config", {}).get("detections") or []
+        named = folder.record.get("resolved", {}).get("detections") or []
         holding = [n for n in named if kitti.detection_path(root, n, sequence).is_file()]
         if len(holding) == 1:
             return holding[0]
@@ -357,7 +357,7 @@ def _flow_pairs(flow: str | None, reader: kitti.KittiSequence, folders: list[Res
     """The flow source named by ``--flow`` (see :func:`open_scene`)."""
     if flow in (None, "none"):
         return None
-    used = next((f for f in folders if f.record.get("config", {}).get("flow_cache_key")),
+    used = next((f for f in folders if f.record.get("resolved", {}).get("flow_cache_key")),
                 None)
     if flow in ("auto", "cache"):
         if used is None:
@@ -365,7 +365,7 @@ def _flow_pairs(flow: str | None, reader: kitti.KittiSequence, folders: list[Res
                 return None
             raise InputError("--flow cache: no --results folder's run.json names a flow "
                              "cache key (pass --flow ESTIMATOR to compute the flow)")
-        config = used.record["config"]
+        config = used.record["resolved"]  # the cache folder, key and margin the run used
         kept = used.record.get("kept_frames", {}).get(reader.sequence, frame_ids)
         cache_root = config.get("cache") or reader.root / "cache" / "scene_flow"
         margin = config.get("preprocess", {}).get("fov_margin_deg",
