@@ -52,13 +52,13 @@ class Frame:
 
 @dataclass(frozen=True)
 class TrackStep:
-    """What :func:`track_sequence` yields per frame.
+    """What :meth:`OnlineLoop.step` returns (and :func:`track_sequence` yields) per frame.
 
     Attributes:
         index: the frame's id.
         tracklets: the tracker's output for the frame (LiDAR frame).
-        points: the flow-input points of the frame (non-ground, expanded field of view),
-            or ``None`` when the tracker takes no flow or the scan is missing.
+        points: the frame's prepared points (by default non-ground, in the expanded
+            field of view), or ``None`` when there is no flow source or no scan.
         flow: ``(N_prev, 3)`` scene flow of the previous kept frame's points into this
             frame, or ``None`` (first frame, a missing or empty cloud, no flow source).
         invalid_detections: detections the tracker drops (NaN boxes, non-positive sizes).
@@ -78,7 +78,7 @@ class LoopStats:
     """Seconds spent outside the tracker, summed over every frame given to the loop."""
 
     read_s: float = 0.0  # getting frames from their source (file reads, conversions)
-    preprocess_s: float = 0.0  # field-of-view crop and ground labelling (preprocess.ground_mask)
+    preprocess_s: float = 0.0  # preparing clouds (by default FoV crop and ground labelling)
 
 
 class FlowSource(Protocol):
