@@ -3,12 +3,15 @@
 Works on any root with labels and calib, a real KITTI one without LiDAR included:
 visibility comes from the labels' occluded / truncated fields and range. Detections go to
 ``OUT/detection/NAME_<Category>_<split>/SSSS.txt`` (AB3DMOT format, camera view), OUT
-defaulting to the root; a read-only label root is replayed into a folder of its own.
+defaulting to the root; a read-only label root is replayed into a folder of its own. A
+detection folder that this command did not write (a simulated root's own) is never
+replaced.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,8 +43,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--name must be non-empty without '/' or '_', got {name!r}")
     out = args.out or args.data
     check_output_dir(out, "--out")
-    sequences = replay_root(args.data, args.detector, name, args.split, out, seed=args.seed,
-                            progress=not args.no_progress)
-    print(f"wrote detections {name}_<Category>_{args.split} for {len(sequences)} sequences "
-          f"under {out}/detection")
+    written = replay_root(args.data, args.detector, name, args.split, out, seed=args.seed,
+                          progress=not args.no_progress)
+    if written.missing:
+        print(f"flowmot detect: note: the model has no {', '.join(written.missing)} parameters: "
+              f"no detections of {'that category' if len(written.missing) == 1 else 'those'}",
+              file=sys.stderr)
+    print(f"wrote detections {name}_{{{','.join(written.categories)}}}_{args.split} for "
+          f"{len(written.sequences)} sequences under {out}/detection")
     return 0

@@ -37,11 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
 
     from flowmot.detector import report
     from flowmot.detector.data import load_category
+    from flowmot.detector.model import read_json_file
     from flowmot.detector.stats import match, statistics
     from flowmot.errors import InputError
     from flowmot.io import atomic_write_json, check_output_file
@@ -52,17 +52,18 @@ def run(args: argparse.Namespace) -> int:
             check_output_file(path, flag)  # before the work, not after
     other = None
     if args.compare:
-        try:
-            other = json.loads(Path(args.compare).read_text())
-        except (OSError, ValueError) as error:
-            raise InputError(f"cannot read statistics JSON ({error})", args.compare) from None
+        other = read_json_file(args.compare, "statistics")
+        if not isinstance(other, dict):
+            raise InputError("not a JSON object of statistics per category", args.compare)
     out = {}
     for category in args.category:
         boxes = load_category(args.data, category, args.split, args.detections,
                               args.detections_root)
         out[category] = statistics(match(boxes))
-        if other is not None and category not in other:
-            raise InputError(f"has no {category} statistics", args.compare)
+        if other is not None:
+            if category not in other:
+                raise InputError(f"has no {category} statistics", args.compare)
+            report.check_statistics(other[category], out[category]["range_bins"], args.compare)
         print(report.format_table(out[category], category, reference=args.reference,
                                   compare=None if other is None else other[category],
                                   compare_name="PointRCNN" if other is None else "compare"),

@@ -11,7 +11,9 @@ into a folder of its own.
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +23,8 @@ from flowmot.detector.model import DetectorModel
 from flowmot.detector.stats import SequenceBoxes
 from flowmot.errors import InputError, KittiFormatError
 
-# The types a KITTI tracking label may carry.
-KITTI_TYPES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc",
-               "DontCare")
+# Labels farther than any automotive LiDAR sees (HDL-64E: 120 m) are refused as corrupt [m].
+MAX_LABEL_RANGE = 500.0
 
 
 def root_subset(root: str | Path) -> str:
@@ -56,19 +57,35 @@ def _line_of(path: Path, index: int) -> int | None:
 
 def read_labels(root: str | Path, seq: str) -> tuple[kitti.KittiSequence, kitti.TrackingRows]:
     """A sequence's reader (labels, calib, frame count; no points) and its checked label rows
-    without DontCare."""
+    without DontCare.
+
+    The rows are read by :class:`flowmot.kitti.KittiSequence`, which accepts every type of
+    KITTI's devkit (``Person``, ``Tram``, ``Misc``, ``DontCare`` ...) and refuses others.
+
+    Raises:
+        KittiFormatError: a box of non-positive size, a duplicate (frame, track id) pair, or
+            a box farther than :data:`MAX_LABEL_RANGE` (file and line named).
+    """
     subset = root_subset(root)
     sequence = kitti.KittiSequence(root, seq, load_points=False, subset=subset)
     path = kitti.label_path(root, seq, subset)
     rows = sequence.labels if sequence.labels is not None else kitti.TrackingRows.empty()
-    unknown = np.flatnonzero([t not in KITTI_TYPES for t in rows.type])
-    if len(unknown):
-        raise KittiFormatError(f"unknown type {rows.type[unknown[0]]!r} (KITTI types: "
-                               f"{', '.join(KITTI_TYPES)})", path, _line_of(path, unknown[0]))
     real = ~rows.dontcare_mask()
     bad = np.flatnonzero(real & (rows.dims_hwl <= 0).any(axis=1))
     if len(bad):
         raise KittiFormatError("box size h, w, l must be positive", path, _line_of(path, bad[0]))
+    bad = np.flatnonzero(real & (np.abs(rows.location) > MAX_LABEL_RANGE).any(axis=1))
+    if len(bad):
+        raise KittiFormatError(f"box location {rows.location[bad[0]].tolist()} is farther than "
+                               f"{MAX_LABEL_RANGE:.0f} m", path, _line_of(path, bad[0]))
+    keyed = np.flatnonzero(real & (rows.track_id >= 0))
+    key = rows.frame[keyed] * (int(rows.track_id.max(initial=0)) + 1) + rows.track_id[keyed]
+    order = np.argsort(key, kind="stable")
+    dup = np.flatnonzero(key[order][1:] == key[order][:-1])
+    if len(dup):
+        index = int(keyed[order[dup[0] + 1]])
+        raise KittiFormatError(f"duplicate (frame, id) pair ({int(rows.frame[index])}, "
+                               f"{int(rows.track_id[index])})", path, _line_of(path, index))
     return sequence, rows.select(real)
 
 
@@ -154,30 +171,77 @@ def replay_sequence(root: str | Path, seq: str, spec: str | DetectorModel, seed:
         boxes_all[visible], np.concatenate(scores)[visible], sequence.calib)
 
 
+#: Marker file inside every detection folder ``flowmot detect`` writes: only such folders
+#: are replaced by a new replay (a simulated root's own, scan-based ones never are).
+REPLAY_MARKER = ".flowmot-detect"
+
+
+@dataclass(frozen=True)
+class ReplayWritten:
+    """What :func:`replay_root` wrote: sequences, the categories filed and those the model
+    has no parameters for (no folder written)."""
+
+    sequences: list[str]
+    categories: list[str]
+    missing: list[str]
+
+
+def _replay_folders(out_root: Path, name: str, split: str, categories: list[str]
+                    ) -> dict[str, Path]:
+    """Target folder per category; refuses one that exists and was not made by a replay."""
+    folders = {}
+    for category in categories:
+        folder = out_root / "detection" / kitti.detection_folder_name(name, category, split)
+        if folder.exists() and not (folder / REPLAY_MARKER).is_file():
+            raise InputError("detection folder exists and was not written by flowmot detect "
+                             "(simulated or real detections); pick another --name or --out",
+                             folder)
+        folders[category] = folder
+    return folders
+
+
 def replay_root(root: str | Path, spec: str, name: str, split: str, out_root: str | Path,
-                seed: int = 0, progress: bool = True) -> list[str]:
+                seed: int = 0, progress: bool = True) -> ReplayWritten:
     """Replay over every sequence of the split into ``out_root/detection/<name>_<Cat>_<split>``.
 
-    Returns:
-        The sequences written.
+    Every folder is written whole in a hidden staging folder and then put in place, so a
+    failure leaves no half-written folder; an existing folder is replaced only if an earlier
+    replay made it (:data:`REPLAY_MARKER`).
+
+    Raises:
+        InputError: a detector that cannot replay on labels, bad labels, or an existing
+            detection folder this command did not make.
     """
     from tqdm import tqdm
 
-    from flowmot.detector import DETECTED_CATEGORIES, DETECTORS, is_model_file
+    from flowmot.detector import DETECTED_CATEGORIES, DETECTORS, detector_model, is_model_file
 
     if not is_model_file(spec) and not DETECTORS.entry(spec).replays_labels:
         raise InputError(f"detector {spec!r} needs LiDAR point counts and cannot replay on "
                          f"labels; use one of {', '.join(DETECTORS.names(replays_labels=True))} "
                          f"or a model JSON")
+    model = detector_model(spec)
+    categories = [c for c in DETECTED_CATEGORIES if model is None or c in model.categories]
+    missing = [c for c in DETECTED_CATEGORIES if c not in categories]
+    folders = _replay_folders(Path(out_root), name, split, categories)
     sequences = root_sequences(root, split)
-    for seq in tqdm(sequences, desc="replay", unit="seq", disable=not progress):
-        dets = replay_sequence(root, seq, spec, seed)
-        for category in DETECTED_CATEGORIES:
-            folder = kitti.detection_folder_name(name, category, split)
-            path = kitti.detection_path(out_root, folder, seq)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            kitti.write_detections(path, dets.of_type(category))
-    return sequences
+    staging = {c: f.with_name(f".{f.name}.partial") for c, f in folders.items()}
+    try:
+        for folder in staging.values():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+        for seq in tqdm(sequences, desc="replay", unit="seq", disable=not progress):
+            dets = replay_sequence(root, seq, spec, seed)
+            for category, folder in staging.items():
+                kitti.write_detections(folder / f"{seq}.txt", dets.of_type(category))
+        for category, folder in staging.items():
+            (folder / REPLAY_MARKER).write_text(f"{spec} seed {seed} split {split}\n")
+            shutil.rmtree(folders[category], ignore_errors=True)
+            folder.rename(folders[category])
+    finally:
+        for folder in staging.values():
+            shutil.rmtree(folder, ignore_errors=True)
+    return ReplayWritten(sequences, categories, missing)
 
 
 def replayed_boxes(root: str | Path, spec: str | DetectorModel, category: str, split: str,

@@ -114,17 +114,24 @@ class DetectorModel:
                 "categories": {c: asdict(m) for c, m in self.categories.items()}}
 
 
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer beyond float's range
+        return False
+
+
 def _check_value(key: str, value: Any, where: str) -> Any:
     length, low, high, closed = _BOUNDS[key]
     values = value if isinstance(value, list | tuple) else [value]
     if (length is None) != (not isinstance(value, list | tuple)) or (
             length is not None and len(values) != length):
         shape = "a number" if length is None else f"a list of {length} numbers"
-        raise InputError(f"key '{where}{key}' must be {shape}, got {value!r}")
+        raise InputError(f"key '{where}{key}' must be {shape}, got {value!r:.60}")
     for v in values:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not _finite(v):
             what = "a finite number" if length is None else "finite numbers"
-            raise InputError(f"key '{where}{key}' must be {what}, got {value!r}")
+            raise InputError(f"key '{where}{key}' must be {what}, got {value!r:.60}")
         if v < low or v > high or (v == high and not closed):
             bracket = "]" if closed else ")"
             raise InputError(f"key '{where}{key}' = {value!r} is out of range "
@@ -172,18 +179,41 @@ def model_from_dict(data: Any, source: str = "detector model") -> DetectorModel:
     return DetectorModel(name, out)
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def read_json_file(path: str | Path, what: str) -> Any:
+    """Parse a UTF-8 JSON file strictly: no duplicate keys, NaN or Infinity.
+
+    Raises:
+        InputError: unreadable, not UTF-8, invalid JSON or a duplicate key (file named).
+    """
+    def refuse(name: str) -> None:
+        raise ValueError(f"{name} is not JSON")
+
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except OSError as error:
+        raise InputError(f"cannot read {what} ({error.strerror})", path) from None
+    except UnicodeDecodeError:
+        raise InputError(f"{what} is not UTF-8 text", path) from None
+    try:
+        return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=refuse)
+    except json.JSONDecodeError as error:
+        raise InputError(f"not valid JSON ({error.msg})", path, error.lineno) from None
+    except ValueError as error:  # a duplicate key, NaN, or an integer too long to convert
+        raise InputError(f"not valid {what} JSON ({error})", path) from None
+
+
 def read_model(path: str | Path) -> DetectorModel:
     """Load and validate a model JSON file."""
-    try:
-        text = Path(path).read_text()
-    except OSError as error:
-        raise InputError(f"cannot read detector model ({error.strerror})", path) from None
-    try:
-        data = json.loads(text)
-    except ValueError as error:
-        raise InputError(f"not valid JSON ({error.msg})", path,
-                         getattr(error, "lineno", None)) from None
-    return model_from_dict(data, str(path))
+    return model_from_dict(read_json_file(path, "detector model"), str(path))
 
 
 def write_model(path: str | Path, model: DetectorModel) -> None:

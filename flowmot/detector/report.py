@@ -22,6 +22,46 @@ def _get(stats: dict, path: tuple) -> float | None:
     return value
 
 
+def targets(range_bins: list[str]) -> list[tuple[str, tuple, str]]:
+    """(name, key path into the statistics, tolerance kind) of every targeted statistic."""
+    rows = [(f"recall {label} m", ("recall_by_range", b), "recall_by_range")
+            for b, label in enumerate(range_bins)]
+    rows += [(f"lag-1 autocorrelation {key}", ("lag1", key), "lag1") for key in ("dx", "dy", "dl")]
+    rows += [("miss runs: mean", ("miss_runs", "mean"), "miss_mean"),
+             ("miss runs: share >= 3", ("miss_runs", "share_ge3"), "miss_share_ge3"),
+             ("FP persistence", ("fp_persistence",), "fp_persistence"),
+             ("FP/frame", ("fp_per_frame",), "fp_per_frame")]
+    rows += [(f"{key} std {bin_name} m", ("error_std_by_range", bin_name, key),
+              "error_std_by_range")
+             for bin_name in ("0-20", "20-40", "40-80") for key in ("dx", "dy")]
+    rows.append(("mean 3D IoU of TPs", ("mean_iou",), "mean_iou"))
+    return rows
+
+
+def check_statistics(stats: object, range_bins: list[str], source: str) -> None:
+    """Refuse a statistics mapping (``--compare``'s) lacking a targeted statistic or holding
+    something other than a number or null there.
+
+    Raises:
+        InputError: naming the key and the file.
+    """
+    from flowmot.errors import InputError
+
+    for _, path, _ in targets(range_bins):
+        value = stats
+        for depth, key in enumerate(path):
+            name = ".".join(str(k) for k in path[:depth + 1])
+            if isinstance(key, int) and isinstance(value, list) and key < len(value):
+                value = value[key]
+            elif isinstance(key, str) and isinstance(value, dict) and key in value:
+                value = value[key]
+            else:
+                raise InputError(f"key {name!r} is missing (a --json of detector-stats holds "
+                                 "it)", source)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise InputError(f"key {name!r} must be a number or null, got {value!r:.40}", source)
+
+
 def comparison_rows(stats: dict, category: str, ref: dict | None = None
                     ) -> list[tuple[str, float | None, float | None, str, bool | None]]:
     """(statistic, measured, reference, tolerance, within?) for every targeted statistic;
@@ -29,8 +69,7 @@ def comparison_rows(stats: dict, category: str, ref: dict | None = None
     ref = REFERENCE[category] if ref is None else ref
     factor = 1.0 if category == "Car" else 2.0
     rows = []
-
-    def add(name: str, path: tuple, kind: str) -> None:
+    for name, path, kind in targets(stats["range_bins"]):
         tol, relative = TOLERANCES[kind]
         tol *= factor
         measured, reference = _get(stats, path), _get(ref, path)
@@ -40,20 +79,6 @@ def comparison_rows(stats: dict, category: str, ref: dict | None = None
             ok = gap <= tol * abs(reference) + 1e-12 if relative else gap <= tol + 1e-12
         rows.append((name, measured, reference, f"±{tol:.0%}" if relative else f"±{tol:.2f}",
                      ok))
-
-    for b, label in enumerate(stats["range_bins"]):
-        add(f"recall {label} m", ("recall_by_range", b), "recall_by_range")
-    for key in ("dx", "dy", "dl"):
-        add(f"lag-1 autocorrelation {key}", ("lag1", key), "lag1")
-    add("miss runs: mean", ("miss_runs", "mean"), "miss_mean")
-    add("miss runs: share >= 3", ("miss_runs", "share_ge3"), "miss_share_ge3")
-    add("FP persistence", ("fp_persistence",), "fp_persistence")
-    add("FP/frame", ("fp_per_frame",), "fp_per_frame")
-    for bin_name in ("0-20", "20-40", "40-80"):
-        for key in ("dx", "dy"):
-            add(f"{key} std {bin_name} m", ("error_std_by_range", bin_name, key),
-                "error_std_by_range")
-    add("mean 3D IoU of TPs", ("mean_iou",), "mean_iou")
     return rows
 
 
