@@ -1,12 +1,33 @@
 """The reference statistics of PointRCNN on the KITTI tracking training sequences.
 
-Copied from ``shared/reference/pointrcnn_kitti_stats.md`` (AB3DMOT's PointRCNN detections,
-ten training sequences of the standard split, 10 Hz), in the shape
+Measured on AB3DMOT's PointRCNN detections on the ten KITTI tracking training sequences of
+the standard split (10 Hz): the detection statistics and, under ``"tracking"``, those that
+bear on tracking (miss placement, TP IoU quantiles, scores, FP structure, error memory), in
+the shape
 :func:`flowmot.detector.stats.statistics` returns, so tests, the calibration of the default
 preset and docs/detector.md compare against one table. None where the reference has "–".
 """
 
 from __future__ import annotations
+
+
+def _tracking(misses: tuple, gaps: float, iou: tuple, scores: tuple, near: float,
+              chains: tuple, lag1: tuple, memory: tuple | None = None) -> dict:
+    """The tracking statistics in :func:`flowmot.detector.stats.tracking_statistics`'s shape
+    (the error memory beyond lag 1 was measured for Car only)."""
+    out = {"misses": {"head": misses[0], "mid": misses[1], "tail": misses[2],
+                      "mid_gaps_per_100": gaps},
+           "tp_iou": {"p10": iou[0], "median": iou[1]},
+           "scores": {"auc": scores[0], "fp_above_tp_median": scores[1]},
+           "fp": {"near_objects": near, "chain_mean": chains[0], "chain_share_ge3": chains[1]},
+           "memory": {"lag1": {"yaw": lag1[0], "dw": lag1[1], "dh": lag1[2]}}}
+    if memory is not None:
+        radial, lateral, dw10, share = memory
+        out["memory"].update(radial=list(radial), lateral=list(lateral), dw_lag10=dw10,
+                             per_track_share=dict(zip(("radial", "lateral", "dl", "dw"), share,
+                                                      strict=True)))
+    return out
+
 
 REFERENCE: dict[str, dict] = {
     "Car": {
@@ -22,6 +43,10 @@ REFERENCE: dict[str, dict] = {
         "lag1": {"dx": 0.69, "dy": 0.54, "dl": 0.77},
         "fp_per_frame": 3.04, "precision": 0.556, "fp_persistence": 0.44,
         "score_tp": [8.52, 3.81], "score_fp": [1.71, 2.63],
+        "tracking": _tracking((.28, .56, .16), 2.16, (.653, .817), (.918, .032), .006,
+                              (1.80, .113), (.34, .92, .79),
+                              ((.70, .62, .49, .40), (.52, .42, .29, .20), .88,
+                               (.28, .18, .58, .87))),
     },
     "Pedestrian": {
         "labels": 1346, "tp": 1035, "recall": 0.769,
@@ -36,6 +61,8 @@ REFERENCE: dict[str, dict] = {
         "lag1": {"dx": 0.81, "dy": 0.66, "dl": 0.92},
         "fp_per_frame": 1.37, "precision": 0.156, "fp_persistence": 0.17,
         "score_tp": [3.81, 1.56], "score_fp": [0.33, 1.08],
+        "tracking": _tracking((.17, .72, .11), 3.86, (.399, .563), (.939, .008), .013,
+                              (1.20, .032), (.45, .96, .82)),
     },
     "Cyclist": {
         "labels": 529, "tp": 379, "recall": 0.716,
@@ -50,5 +77,7 @@ REFERENCE: dict[str, dict] = {
         "lag1": {"dx": 0.60, "dy": 0.49, "dl": 0.88},
         "fp_per_frame": 0.51, "precision": 0.154, "fp_persistence": 0.18,
         "score_tp": [4.52, 2.68], "score_fp": [0.48, 1.38],
+        "tracking": _tracking((.34, .53, .13), 3.97, (.512, .663), (.895, .012), .001,
+                              (1.21, .040), (.42, .96, .85)),
     },
 }

@@ -10,7 +10,10 @@ from flowmot.detector.reference import REFERENCE
 TOLERANCES = {"recall_by_range": (0.05, False), "lag1": (0.10, False),
               "miss_mean": (0.25, True), "miss_share_ge3": (0.08, False),
               "fp_persistence": (0.10, False), "fp_per_frame": (0.25, True),
-              "error_std_by_range": (0.25, True), "mean_iou": (0.03, False)}
+              "error_std_by_range": (0.25, True), "mean_iou": (0.03, False),
+              "share": (0.05, False), "autocorrelation": (0.10, False),
+              "mid_gaps": (0.25, True), "iou_quantile": (0.03, False),
+              "chain_mean": (0.25, True)}
 
 
 def _get(stats: dict, path: tuple) -> float | None:
@@ -35,7 +38,29 @@ def targets(range_bins: list[str]) -> list[tuple[str, tuple, str]]:
               "error_std_by_range")
              for bin_name in ("0-20", "20-40", "40-80") for key in ("dx", "dy")]
     rows.append(("mean 3D IoU of TPs", ("mean_iou",), "mean_iou"))
-    return rows
+    return rows + TRACKING_TARGETS
+
+
+#: The statistics that bear on tracking (``stats.tracking_statistics``), with their kinds.
+TRACKING_TARGETS = [
+    *[(f"misses: {k} share", ("tracking", "misses", k), "share") for k in ("head", "mid", "tail")],
+    ("mid gaps per 100 frames", ("tracking", "misses", "mid_gaps_per_100"), "mid_gaps"),
+    ("TP IoU p10", ("tracking", "tp_iou", "p10"), "iou_quantile"),
+    ("TP IoU median", ("tracking", "tp_iou", "median"), "iou_quantile"),
+    ("TP share IoU >= 0.7", ("share_iou_ge_0.7",), "share"),
+    ("score AUC (TP over FP)", ("tracking", "scores", "auc"), "share"),
+    ("FP share above TP median", ("tracking", "scores", "fp_above_tp_median"), "share"),
+    ("FP share within 2 m of objects", ("tracking", "fp", "near_objects"), "share"),
+    ("FP chain length mean", ("tracking", "fp", "chain_mean"), "chain_mean"),
+    ("FP chain share >= 3", ("tracking", "fp", "chain_share_ge3"), "share"),
+    *[(f"lag-1 autocorrelation {k}", ("tracking", "memory", "lag1", k), "autocorrelation")
+      for k in ("yaw", "dw", "dh")],
+    *[(f"{k} autocorrelation lag {lag}", ("tracking", "memory", k, i), "autocorrelation")
+      for k in ("radial", "lateral") for i, lag in enumerate((1, 2, 5, 10))],
+    ("dw autocorrelation lag 10", ("tracking", "memory", "dw_lag10"), "autocorrelation"),
+    *[(f"per-track variance share {k}", ("tracking", "memory", "per_track_share", k), "share")
+      for k in ("radial", "lateral", "dl", "dw")],
+]
 
 
 def check_statistics(stats: object, range_bins: list[str], source: str) -> None:
@@ -48,6 +73,8 @@ def check_statistics(stats: object, range_bins: list[str], source: str) -> None:
     from flowmot.errors import InputError
 
     for _, path, _ in targets(range_bins):
+        if path[0] == "tracking" and not (isinstance(stats, dict) and "tracking" in stats):
+            continue  # statistics written before the tracking ones were measured
         value = stats
         for depth, key in enumerate(path):
             name = ".".join(str(k) for k in path[:depth + 1])
@@ -116,10 +143,10 @@ def format_table(stats: dict, category: str, reference: bool = False,
                      f"{s['score_fp'][0]:.2f} ({s['score_fp'][1]:.2f})")
     if reference or compare is not None:
         rows = comparison_rows(stats, category, compare)
-        lines.append(f"  {'statistic':<28} {'measured':>9} {compare_name[:9]:>9} {'tol':>6}  ok")
+        lines.append(f"  {'statistic':<32} {'measured':>9} {compare_name[:9]:>9} {'tol':>6}  ok")
         for name, measured, ref, tol, ok in rows:
             mark = "–" if ok is None else ("yes" if ok else "NO")
-            lines.append(f"  {name:<28} {_fmt(measured):>9} {_fmt(ref):>9} {tol:>6}  {mark}")
+            lines.append(f"  {name:<32} {_fmt(measured):>9} {_fmt(ref):>9} {tol:>6}  {mark}")
         judged = [r for r in rows if r[4] is not None]
         lines.append(f"  within tolerance: {sum(r[4] for r in judged)} of {len(judged)}")
     return "\n".join(lines) + "\n"

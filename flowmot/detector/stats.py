@@ -25,6 +25,9 @@ TP_IOU = 0.25
 FP_OVERLAP_IOU = 0.1
 ERROR_BINS = ((0.0, 20.0), (20.0, 40.0), (40.0, 80.0))  # dx / dy std per range [m]
 MAX_LAG = 10
+MIN_TRACK_FRAMES = 10  # tracks shorter than this are left out of the miss-placement shares
+NEAR_OBJECT_M = 2.0  # an FP whose BEV centre is this close to a label "shadows" an object
+MEMORY_LAGS = (1, 2, 5, 10)  # lags of the radial / lateral error memory
 
 
 @dataclass(eq=False)
@@ -226,6 +229,121 @@ def autocorrelation(e: dict[str, np.ndarray], key: str, lag: int) -> float | Non
     return _corr(e[key][i], e[key][j])
 
 
+def miss_placement(m: Matches) -> dict:
+    """Where misses fall in tracks of >= :data:`MIN_TRACK_FRAMES` labelled frames.
+
+    A miss is *head* (before the track's first detection), *tail* (after its last) or
+    *mid* (between two); a *mid gap* is a detected frame followed by a missed one inside
+    the track, counted per 100 labelled frames. Tracks never detected have neither first
+    nor last detection and are left out of the shares (their frames still count).
+    """
+    order = np.lexsort((m.frame, m.track, m.seq))
+    key = m.seq[order] * (1 << 21) + m.track[order]
+    found = m.det[order] >= 0
+    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    lengths = np.diff(np.append(starts, len(key)))
+    track_of = np.repeat(np.arange(len(starts)), lengths)
+    long_track = (lengths >= MIN_TRACK_FRAMES)[track_of]
+    position = np.arange(len(key)) - starts[track_of]
+    big = len(key) + 1
+    first = np.full(len(starts), big)
+    last = np.full(len(starts), -1)
+    np.minimum.at(first, track_of[found], position[found])
+    np.maximum.at(last, track_of[found], position[found])
+    detected = (last >= 0)[track_of]
+    miss = ~found & long_track & detected
+    head = miss & (position < first[track_of])
+    tail = miss & (position > last[track_of])
+    mid = miss & ~head & ~tail
+    gap = np.zeros(len(key), bool)
+    gap[1:] = found[:-1] & ~found[1:] & (track_of[1:] == track_of[:-1])
+    gap &= mid
+    n_miss, n_frames = int(miss.sum()), int(long_track.sum())
+    return {"head": _share(int(head.sum()), n_miss), "mid": _share(int(mid.sum()), n_miss),
+            "tail": _share(int(tail.sum()), n_miss),
+            "mid_gaps_per_100": 100.0 * gap.sum() / n_frames if n_frames else None,
+            "misses": n_miss, "frames": n_frames}
+
+
+def score_separation(m: Matches) -> dict:
+    """Score AUC (probability a TP outscores an FP, ties half) and the share of FPs scoring
+    above the TP median."""
+    tp, fp = m.det_score[m.det_tp], m.det_score[~m.det_tp]
+    if not len(tp) or not len(fp):
+        return {"auc": None, "fp_above_tp_median": None}
+    from scipy.stats import rankdata
+
+    ranks = rankdata(np.concatenate([tp, fp]))
+    auc = (ranks[:len(tp)].sum() - len(tp) * (len(tp) + 1) / 2) / (len(tp) * len(fp))
+    return {"auc": float(auc), "fp_above_tp_median": float((fp > np.median(tp)).mean())}
+
+
+def fp_structure(m: Matches) -> dict:
+    """FPs near labelled objects (BEV centre within :data:`NEAR_OBJECT_M`) and FP chains:
+    an FP linked to an FP of the previous frame it overlaps (IoU > 0.1); a chain is a
+    connected set of linked FPs, its length the number of its frames."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    fp = np.flatnonzero(~m.det_tp)
+    if not len(fp):
+        return {"near_objects": None, "chain_mean": None, "chain_share_ge3": None}
+    key = m.det_seq[fp] * (1 << 21) + m.det_frame[fp]
+    order = np.argsort(key, kind="stable")
+    fp, key = fp[order], key[order]
+    label_key = m.seq * (1 << 21) + m.frame
+    label_order = np.argsort(label_key, kind="stable")
+    i, j = frame_pairs(key, label_key[label_order])
+    dist = np.hypot(*(m.det_boxes[fp[i], :2] - m.boxes[label_order[j], :2]).T)
+    near = np.zeros(len(fp), bool)
+    near[i[dist < NEAR_OBJECT_M]] = True
+    a, b = frame_pairs(key, key, shift=-1)
+    linked = iou3d_pairs(m.det_boxes[fp[a]], m.det_boxes[fp[b]]) > FP_OVERLAP_IOU
+    graph = coo_matrix((np.ones(int(linked.sum())), (a[linked], b[linked])),
+                       shape=(len(fp), len(fp)))
+    _, component = connected_components(graph, directed=False)
+    frames_per_chain = np.bincount(np.unique(np.c_[component, key], axis=0)[:, 0])
+    return {"near_objects": float(near.mean()), "chain_mean": float(frames_per_chain.mean()),
+            "chain_share_ge3": float((frames_per_chain >= 3).mean())}
+
+
+def per_track_share(e: dict[str, np.ndarray], values: np.ndarray) -> float | None:
+    """Variance of each track's mean error over the total variance (tracks of >= 10 TPs)."""
+    key = e["seq"] * (1 << 21) + e["track"]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    keep = counts[inverse] >= MIN_TRACK_FRAMES
+    if keep.sum() < 3 or np.var(values[keep]) == 0:
+        return None
+    means = np.bincount(inverse[keep], values[keep]) / np.maximum(
+        np.bincount(inverse[keep]), 1)
+    return float(np.var(means[inverse[keep]]) / np.var(values[keep]))
+
+
+def error_memory(e: dict[str, np.ndarray]) -> dict:
+    """Heading / width / height lag-1 autocorrelation, radial / lateral autocorrelation at
+    :data:`MEMORY_LAGS`, width at lag 10, and the per-track share of variance."""
+    widths = e["rel_size"][:, 1] if len(e["rel_size"]) else np.zeros(0)
+    heights = e["rel_size"][:, 2] if len(e["rel_size"]) else np.zeros(0)
+    e = {**e, "dw": widths, "dh": heights}
+    return {"lag1": {k: autocorrelation(e, k, 1) for k in ("yaw", "dw", "dh")},
+            "radial": [autocorrelation(e, "radial", lag) for lag in MEMORY_LAGS],
+            "lateral": [autocorrelation(e, "lateral", lag) for lag in MEMORY_LAGS],
+            "dw_lag10": autocorrelation(e, "dw", 10),
+            "per_track_share": {k: per_track_share(e, v) for k, v in
+                                (("radial", e["radial"]), ("lateral", e["lateral"]),
+                                 ("dl", e["dl"]), ("dw", widths))}}
+
+
+def tracking_statistics(m: Matches, e: dict[str, np.ndarray]) -> dict:
+    """The statistics that bear on tracking (JSON-ready): miss placement, TP IoU
+    quantiles, score separation, FP structure, error memory."""
+    iou = e["iou"]
+    return {"misses": miss_placement(m),
+            "tp_iou": {"p10": float(np.quantile(iou, 0.1)) if len(iou) else None,
+                       "median": float(np.median(iou)) if len(iou) else None},
+            "scores": score_separation(m), "fp": fp_structure(m), "memory": error_memory(e)}
+
+
 def statistics(m: Matches) -> dict:
     """The reference statistics of matched labels and detections (JSON-ready)."""
     matched = m.det >= 0
@@ -282,4 +400,5 @@ def statistics(m: Matches) -> dict:
         "fp_persistence": _share(int((fp & m.fp_prev & m.fp_has_prev).sum()), persistence_base),
         "score_tp": [float(tp_score.mean()), float(tp_score.std())] if len(tp_score) else None,
         "score_fp": [float(fp_score.mean()), float(fp_score.std())] if len(fp_score) else None,
+        "tracking": tracking_statistics(m, e),
     }
