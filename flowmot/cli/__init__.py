@@ -31,6 +31,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                        "how detections err vs labels: recall, miss runs, error autocorrelation"),
     "fit-detector": ("flowmot.cli.fit_detector",
                      "fit the stateful detector model to a root's own detections"),
+    "detector-check": ("flowmot.cli.detector_check",
+                       "replay a detector, track with AB3DMOT and FlowMOT, compare to PointRCNN"),
 }
 
 

@@ -200,7 +200,8 @@ def _replay_folders(out_root: Path, name: str, split: str, categories: list[str]
     return folders
 
 
-def replay_root(root: str | Path, spec: str, name: str, split: str, out_root: str | Path,
+def replay_root(root: str | Path, spec: str | DetectorModel, name: str, split: str,
+                out_root: str | Path,
                 seed: int = 0, progress: bool = True) -> ReplayWritten:
     """Replay over every sequence of the split into ``out_root/detection/<name>_<Cat>_<split>``.
 
@@ -216,11 +217,14 @@ def replay_root(root: str | Path, spec: str, name: str, split: str, out_root: st
 
     from flowmot.detector import DETECTED_CATEGORIES, DETECTORS, detector_model, is_model_file
 
-    if not is_model_file(spec) and not DETECTORS.entry(spec).replays_labels:
+    if isinstance(spec, DetectorModel):
+        model = spec
+    elif not is_model_file(spec) and not DETECTORS.entry(spec).replays_labels:
         raise InputError(f"detector {spec!r} needs LiDAR point counts and cannot replay on "
                          f"labels; use one of {', '.join(DETECTORS.names(replays_labels=True))} "
                          f"or a model JSON")
-    model = detector_model(spec)
+    else:
+        model = detector_model(spec)
     categories = [c for c in DETECTED_CATEGORIES if model is None or c in model.categories]
     missing = [c for c in DETECTED_CATEGORIES if c not in categories]
     folders = _replay_folders(Path(out_root), name, split, categories)
@@ -235,7 +239,7 @@ def replay_root(root: str | Path, spec: str, name: str, split: str, out_root: st
             for category, folder in staging.items():
                 kitti.write_detections(folder / f"{seq}.txt", dets.of_type(category))
         for category, folder in staging.items():
-            (folder / REPLAY_MARKER).write_text(f"{spec} seed {seed} split {split}\n")
+            (folder / REPLAY_MARKER).write_text(f"{model.name} seed {seed} split {split}\n")
             shutil.rmtree(folders[category], ignore_errors=True)
             folder.rename(folders[category])
     finally:

@@ -81,3 +81,21 @@ REFERENCE: dict[str, dict] = {
                               (1.21, .040), (.42, .96, .85)),
     },
 }
+
+
+def _cell(ab3dmot: tuple, flowmot: tuple) -> dict[str, dict[str, float | None]]:
+    keys = ("sAMOTA", "MOTA", "FRAG", "IDS", "FP", "FN")
+    return {"ab3dmot": dict(zip(keys, ab3dmot, strict=True)),
+            "flowmot": dict(zip(keys, flowmot + (None, None), strict=True))}
+
+
+#: How the real PointRCNN detections track on the same ten sequences (10 Hz, AB3DMOT and
+#: FlowMOT on its constant-velocity fallback, no scans; AB3DMOT's evaluation script):
+#: (class, IoU threshold) -> tracker -> sAMOTA and MOTA [%], FRAG, IDS, FP, FN (FlowMOT's
+#: FP and FN were not recorded).
+TRACKING_REFERENCE: dict[tuple[str, float], dict[str, dict[str, float | None]]] = {
+    ("Car", 0.25): _cell((87.72, 78.59, 34, 0, 715, 2644), (85.87, 76.68, 28, 0)),
+    ("Car", 0.7): _cell((66.60, 55.48, 293, 0, 2170, 4815), (68.51, 57.10, 333, 0)),
+    ("Pedestrian", 0.25): _cell((66.72, 62.71, 8, 0, 11, 482), (66.49, 63.31, 10, 0)),
+    ("Cyclist", 0.25): _cell((49.09, 32.49, 0, 0, 40, 305), (49.41, 32.68, 0, 0)),
+}
