@@ -31,17 +31,13 @@ from flowmot.track import TRACKERS, FrameDetections  # noqa: E402
 
 def simulated_detector(env, preset: str = "pointrcnn-iid", seed: int = 0):
     """``detect(info) -> FrameDetections``: flowmot.detector's simulated detector on a frame."""
-    from flowmot.detector import make_detector
+    from flowmot.detector import GroundTruthFrame, make_detector
 
     detector = make_detector(preset, seed=seed)
     ground_z = -float(env.config["lidar_height"] or env.lidar.mount_height)
 
     def detect(info: dict) -> FrameDetections:
-        scan = info["lidar"]
-        dets = detector.detect(info["boxes"], info["categories"], info["num_points"],
-                               info["track_ids"], scan["points"], scan["instance"],
-                               scan["ground"], ground_z=ground_z,
-                               pose_world_lidar=info["ego_pose"])
+        dets = detector.detect(GroundTruthFrame.from_env(info, ground_z))
         if len(dets) == 0:
             return FrameDetections.empty()
         return FrameDetections.from_boxes(dets.boxes, dets.scores, list(dets.categories))

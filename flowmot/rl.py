@@ -32,7 +32,7 @@ from gymnasium.envs.registration import register, registry
 
 from envs import DRIVE_SCENARIO_IDS, make_lidar_env
 from envs.observation import object_rows
-from flowmot.detector import DEFAULT_DETECTOR, make_detector
+from flowmot.detector import DEFAULT_DETECTOR, GroundTruthFrame, make_detector
 from flowmot.errors import InputError
 from flowmot.flow.estimators import ESTIMATORS, make_estimator
 from flowmot.track import FrameDetections, make_tracker
@@ -151,10 +151,8 @@ class TracksObservation(gym.Wrapper):
         labels = base.labels(flow=False)
         scan = labels["lidar"]
         ground_z = -float(base.config["lidar_height"] or base.lidar.mount_height)
-        dets = self.detector.detect(labels["boxes"], labels["categories"], labels["num_points"],
-                                    labels["track_ids"], scan["points"], scan["instance"],
-                                    scan["ground"], ground_z=ground_z,
-                                    pose_world_lidar=info["ego_pose"])
+        dets = self.detector.detect(GroundTruthFrame.from_env(
+            labels, ground_z, pose_world_lidar=info["ego_pose"]))
         detections = FrameDetections.from_boxes(dets.boxes, dets.scores, dets.categories)
         rois = np.concatenate([detections.boxes_lidar, self._last_boxes])
         keep = ~scan["ground"]

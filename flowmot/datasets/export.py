@@ -32,7 +32,13 @@ from flowmot.datasets.labels import (
     visible_fractions,
 )
 from flowmot.datasets.npz import save_npz
-from flowmot.detector import DEFAULT_DETECTOR, DETECTED_CATEGORIES, detector_name, make_detector
+from flowmot.detector import (
+    DEFAULT_DETECTOR,
+    DETECTED_CATEGORIES,
+    GroundTruthFrame,
+    detector_name,
+    make_detector,
+)
 
 # Geodetic origin of every simulated sequence (Karlsruhe, where KITTI drove).
 ORIGIN_LAT_LON_ALT = (49.011, 8.4237, 112.0)
@@ -235,11 +241,8 @@ def _frame_detections(frame: int, info: dict[str, Any], calib: Any, detector: An
     """Simulated detections of one frame, kept in the camera view and the label range."""
     from flowmot import kitti
 
-    scan = info["lidar"]
-    dets = detector.detect(info["boxes"], info["categories"], info["num_points"],
-                           info["track_ids"], scan["points"], scan["instance"], scan["ground"],
-                           ground_z=ground_z, truncated=levels[0], occluded=levels[1],
-                           pose_world_lidar=info["ego_pose"])
+    dets = detector.detect(GroundTruthFrame.from_env(info, ground_z, truncated=levels[0],
+                                                     occluded=levels[1]))
     if len(dets) == 0:
         return kitti.Detections.empty()
     _, visible = in_camera_view(dets.boxes, calib)

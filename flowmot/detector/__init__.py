@@ -9,10 +9,12 @@ preset name or the path of a model JSON written by ``flowmot fit-detector``::
     det = make_detector("pointrcnn-kitti", seed=0)       # the default: stateful
     det = make_detector("my_model.json", seed=0)         # a fitted model
     det = make_detector("pointrcnn-iid", seed=0)         # the i.i.d. model, for comparison
+    dets = det.detect(GroundTruthFrame(boxes, categories, track_ids, num_points, ...))
 
-Modules: :mod:`.iid` (per-frame independent errors), :mod:`.stateful` and :mod:`.model`
-(the stateful model and its JSON), :mod:`.stats` (``detector-stats``), :mod:`.fit`
-(``fit-detector``), :mod:`.replay` (``flowmot detect`` on a root's labels).
+Modules: :mod:`.frame` (what a detector is given), :mod:`.iid` (per-frame independent
+errors), :mod:`.stateful` and :mod:`.model` (the stateful model and its JSON), :mod:`.stats`
+(``detector-stats``), :mod:`.fit` (``fit-detector``), :mod:`.data` (``flowmot detect`` on a
+root's labels, and the label and detection files).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+from flowmot.detector.frame import GroundTruthFrame
 from flowmot.detector.iid import (
     DETECTED_CATEGORIES,
     FP_SIZES,
@@ -122,6 +125,7 @@ __all__ = [
     "PRESETS",
     "DetectorModel",
     "DetectorPreset",
+    "GroundTruthFrame",
     "SimDetections",
     "SimulatedDetector",
     "StatefulDetector",

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from flowmot import kitti
+from flowmot.detector.frame import GroundTruthFrame
 from flowmot.detector.model import DetectorModel
 from flowmot.detector.stats import SequenceBoxes
 from flowmot.errors import InputError, KittiFormatError
@@ -157,7 +158,8 @@ def replay_sequence(root: str | Path, seq: str, spec: str | DetectorModel, seed:
     detector = make_detector(spec, seed=int(state.generate_state(1)[0]))
     frames, boxes_out, cats, scores = [], [], [], []
     for frame, boxes, types, ids, occluded, truncated in iter_label_frames(sequence, rows):
-        dets = detector.detect(boxes, types, None, ids, occluded=occluded, truncated=truncated)
+        dets = detector.detect(GroundTruthFrame(boxes, types, ids, occluded=occluded,
+                                                truncated=truncated))
         frames.append(np.full(len(dets), frame))
         boxes_out.append(dets.boxes)
         cats += dets.categories

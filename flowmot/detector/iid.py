@@ -22,7 +22,9 @@ Vans and Trucks are never reported as Cars, as in KITTI's Car evaluation.
 Example:
     >>> import numpy as np
     >>> det = SimulatedDetector("perfect", seed=0)
-    >>> out = det.detect(np.array([[10, 0, 0.8, 4, 1.8, 1.6, 0.0]]), ["Car"], np.array([500]))
+    >>> truth = GroundTruthFrame(np.array([[10, 0, 0.8, 4, 1.8, 1.6, 0.0]]), ["Car"],
+    ...                          num_points=np.array([500]))
+    >>> out = det.detect(truth)
     >>> out.boxes.round(3).tolist(), out.categories, out.track_ids.tolist()
     ([[10.0, 0.0, 0.8, 4.0, 1.8, 1.6, 0.0]], ['Car'], [0])
 """
@@ -33,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flowmot.boxes import as_boxes, wrap_angle
+from flowmot.boxes import wrap_angle
+from flowmot.detector.frame import GroundTruthFrame
 from flowmot.errors import InputError
 
 DETECTED_CATEGORIES = ("Car", "Pedestrian", "Cyclist")
@@ -140,41 +143,15 @@ class SimulatedDetector:
         self.preset = get_preset(preset) if isinstance(preset, str) else preset
         self.rng = np.random.default_rng(seed)
 
-    def detect(
-        self,
-        boxes_lidar: np.ndarray,
-        categories: list[str],
-        num_points: np.ndarray,
-        track_ids: np.ndarray | None = None,
-        points_lidar: np.ndarray | None = None,
-        instance: np.ndarray | None = None,
-        ground: np.ndarray | None = None,
-        ground_z: float = -1.73,
-        occluded: np.ndarray | None = None,
-        truncated: np.ndarray | None = None,
-        pose_world_lidar: np.ndarray | None = None,
-    ) -> SimDetections:
-        """Detections for one frame (``occluded``, ``truncated``, ``pose_world_lidar``: unused,
-        accepted so every detector is called alike; visibility acts through ``num_points``).
-
-        Args:
-            boxes_lidar: ``(M, 7)`` ground-truth boxes, LiDAR frame.
-            categories: M KITTI names.
-            num_points: ``(M,)`` LiDAR points on each object.
-            track_ids: ``(M,)`` ids reported for true positives (default 0..M-1).
-            points_lidar, instance, ground: the scan, for false positives on structures
-                (optional; without them all false positives go on the ground).
-            ground_z: height of the ground in the LiDAR frame [m] (false positives stand on it).
-        """
+    def detect(self, frame: GroundTruthFrame) -> SimDetections:
+        """Detections for one frame; visibility acts through ``frame.num_points`` (required),
+        false positives go on the scan's static structure when it is given, else on the
+        ground ahead (``frame.occluded``, ``truncated`` and the pose are not used)."""
         p = self.preset
-        boxes = as_boxes(boxes_lidar, "boxes_lidar")
-        num_points = np.asarray(num_points, dtype=np.float64).reshape(-1)
-        if len(categories) != len(boxes) or len(num_points) != len(boxes):
-            raise InputError(
-                f"detect: {len(boxes)} boxes, {len(categories)} categories, "
-                f"{len(num_points)} point counts"
-            )
-        ids = np.arange(len(boxes)) if track_ids is None else np.asarray(track_ids, np.int64)
+        boxes, categories = frame.boxes, frame.categories
+        if frame.num_points is None:
+            raise InputError("the i.i.d. detector needs each object's LiDAR point count")
+        num_points, ids = frame.num_points, frame.track_ids
         rng = self.rng
         detectable = np.array([c in DETECTED_CATEGORIES for c in categories], dtype=bool)
         n_half = np.array([p.n_half.get(c, 1.0) for c in categories], dtype=np.float64)
@@ -199,7 +176,8 @@ class SimulatedDetector:
         mean = p.tp_score[0] + (p.tp_score[1] - p.tp_score[0]) * saturation
         tp_scores = mean + rng.normal(size=n) * p.tp_score[2]
 
-        fp, fp_cats = self._false_positives(points_lidar, instance, ground, ground_z)
+        fp, fp_cats = self._false_positives(frame.points, frame.instance, frame.ground,
+                                            frame.ground_z)
         fp_scores = p.fp_score[0] + rng.normal(size=len(fp)) * p.fp_score[1]
 
         all_boxes = np.concatenate([tp, fp]).reshape(-1, 7)

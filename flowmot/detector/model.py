@@ -50,6 +50,19 @@ class CategoryModel:
         ghost_jitter: per-frame std of a ghost's centre [m].
         fp_range: (near, far) distance band of false positives [m].
         score_tp, score_fp: (mean, std) of true- and false-positive scores.
+        yaw_phi: lag-1 correlation of the AR(1) heading error (0: independent per frame) [0, 1).
+        flip_stickiness: rho of the per-track two-state flip chain (flip rate stays
+            ``flip_prob``; 0: independent flips) [0, 1).
+        tail_share: share of frames a track spends in a poor-fit regime whose centre, z and
+            heading errors are ``tail_scale`` times larger; the other frames' errors shrink so
+            the overall variance is unchanged (``tail_share * tail_scale**2 < 1``) [0, 0.5].
+        tail_scale: error scale of the poor-fit regime [1, 10].
+        tail_stickiness: rho of the regime's two-state chain [0, 1).
+        slow_share: share of the centre-error variance in a slow AR(1) component of lag-1
+            ``phi_slow`` (long memory a Kalman filter cannot average away) [0, 1).
+        phi_slow: lag-1 correlation of the slow component [0, 1).
+        ghost_confident_share: share of ghosts scored like true positives (``score_tp``),
+            the confident false positives that survive tracking [0, 1].
     """
 
     logit_range: tuple[float, ...]
@@ -73,6 +86,19 @@ class CategoryModel:
     fp_range: tuple[float, float]
     score_tp: tuple[float, float]
     score_fp: tuple[float, float]
+    yaw_phi: float = 0.0
+    flip_stickiness: float = 0.0
+    tail_share: float = 0.0
+    tail_scale: float = 1.0
+    tail_stickiness: float = 0.0
+    slow_share: float = 0.0
+    phi_slow: float = 0.0
+    ghost_confident_share: float = 0.0
+
+    @property
+    def good_fit_scale(self) -> float:
+        """Error scale outside the poor-fit regime (keeps the overall variance)."""
+        return math.sqrt((1.0 - self.tail_share * self.tail_scale**2) / (1.0 - self.tail_share))
 
 
 # key -> (length or None for a scalar, low, high, high inclusive)
@@ -98,6 +124,14 @@ _BOUNDS: dict[str, tuple[int | None, float, float, bool]] = {
     "fp_range": (2, 0.0, 500.0, True),
     "score_tp": (2, -1e6, 1e6, True),
     "score_fp": (2, -1e6, 1e6, True),
+    "yaw_phi": (None, 0.0, 1.0, False),
+    "flip_stickiness": (None, 0.0, 1.0, False),
+    "tail_share": (None, 0.0, 0.5, True),
+    "tail_scale": (None, 1.0, 10.0, True),
+    "tail_stickiness": (None, 0.0, 1.0, False),
+    "slow_share": (None, 0.0, 1.0, False),
+    "phi_slow": (None, 0.0, 1.0, False),
+    "ghost_confident_share": (None, 0.0, 1.0, True),
 }
 assert set(_BOUNDS) == {f.name for f in fields(CategoryModel)}
 
@@ -175,6 +209,9 @@ def model_from_dict(data: Any, source: str = "detector model") -> DetectorModel:
         if fp_range[0] >= fp_range[1]:
             raise InputError(f"key '{where}fp_range' must be (near, far) with near < far, "
                              f"got {list(fp_range)}", source)
+        if values["tail_share"] * values["tail_scale"] ** 2 >= 1.0:
+            raise InputError(f"keys '{where}tail_share' * '{where}tail_scale'^2 must be < 1, got "
+                             f"{values['tail_share']} * {values['tail_scale']}^2", source)
         out[category] = CategoryModel(**values)
     return DetectorModel(name, out)
 

@@ -23,15 +23,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from flowmot.boxes import as_boxes, transform_boxes, wrap_angle
+from flowmot.boxes import transform_boxes, wrap_angle
+from flowmot.detector.frame import GroundTruthFrame
 from flowmot.detector.iid import FP_SIZES, SimDetections
 from flowmot.detector.model import RANGE_EDGES, CategoryModel, DetectorModel
-from flowmot.errors import InputError
 
 FOV_HALF_ANGLE = np.deg2rad(40.0)  # false positives are drawn in front of the sensor [rad]
 # With a point count (live env, simulate), objects with fewer LiDAR points are never found:
 # they are not labelled either (flowmot.datasets.export.MIN_LABEL_POINTS), as in KITTI.
 MIN_POINTS = 5
+STATE_SIZE = 14  # per-track state columns (StatefulDetector._advance)
 
 
 def range_bin(range_m: np.ndarray) -> np.ndarray:
@@ -74,56 +75,29 @@ class StatefulDetector:
         self.rng = np.random.default_rng(seed)
         # track id -> [missed, z_radial, z_lateral, size bias l w h, size noise l w h]
         self._tracks: dict[int, np.ndarray] = {}
-        # category -> (G, 7) ghost boxes in the anchor frame (world or sensor)
+        # category -> (G, 7) ghost boxes in the anchor frame (world or sensor), and whether
+        # each ghost is a confident one (scored like a true positive)
         self._ghosts: dict[str, np.ndarray] = {c: np.zeros((0, 7)) for c in model.categories}
+        self._confident: dict[str, np.ndarray] = {c: np.zeros(0, bool) for c in model.categories}
 
-    def detect(
-        self,
-        boxes_lidar: np.ndarray,
-        categories: list[str],
-        num_points: np.ndarray | None = None,
-        track_ids: np.ndarray | None = None,
-        points_lidar: np.ndarray | None = None,
-        instance: np.ndarray | None = None,
-        ground: np.ndarray | None = None,
-        ground_z: float = -1.73,
-        occluded: np.ndarray | None = None,
-        truncated: np.ndarray | None = None,
-        pose_world_lidar: np.ndarray | None = None,
-    ) -> SimDetections:
-        """Detections of the next frame.
-
-        Args:
-            boxes_lidar: ``(M, 7)`` ground-truth boxes, LiDAR frame.
-            categories: M KITTI names (others than the model's categories are never found).
-            num_points: ``(M,)`` LiDAR points per object, or None (replay on labels): objects
-                with fewer than :data:`MIN_POINTS` are never found; otherwise visibility
-                comes from ``occluded`` / ``truncated`` and range.
-            track_ids: ``(M,)`` ground-truth track ids (default 0..M-1): the state key.
-            points_lidar, instance, ground: the scan; ghosts are born on static non-ground
-                points when given, else anywhere in front of the sensor.
-            ground_z: ground height in the LiDAR frame [m] (false positives stand on it).
-            occluded, truncated: ``(M,)`` KITTI levels (default 0).
-            pose_world_lidar: 4x4 ego pose; with it ghosts stay put in the world.
-        """
-        boxes = as_boxes(boxes_lidar, "boxes_lidar")
-        m = len(boxes)
-        ids = np.arange(m) if track_ids is None else np.asarray(track_ids, np.int64).reshape(-1)
-        occ = np.zeros(m, np.int64) if occluded is None else np.asarray(occluded, np.int64)
-        trunc = np.zeros(m, np.int64) if truncated is None else np.asarray(truncated, np.int64)
-        if not (len(categories) == len(ids) == len(occ) == len(trunc) == m):
-            raise InputError(f"detect: {m} boxes, {len(categories)} categories, {len(ids)} ids, "
-                             f"{len(occ)} occlusion and {len(trunc)} truncation levels")
-        visible = (np.ones(m, bool) if num_points is None
-                   else np.asarray(num_points).reshape(-1) >= MIN_POINTS)
+    def detect(self, frame: GroundTruthFrame) -> SimDetections:
+        """Detections of the next frame (visibility from ``frame.occluded`` / ``truncated``
+        and range; objects with fewer than :data:`MIN_POINTS` LiDAR points, when
+        ``frame.num_points`` is given, are never found)."""
+        boxes, ids, occ, trunc = frame.boxes, frame.track_ids, frame.occluded, frame.truncated
+        categories, m = frame.categories, len(frame.boxes)
+        visible = (np.ones(m, bool) if frame.num_points is None
+                   else frame.num_points >= MIN_POINTS)
         out_boxes, out_cats, out_scores, out_ids = [], [], [], []
         for category, params in self.model.categories.items():
             rows = np.flatnonzero([c == category for c in categories])
             tp, tp_ids, tp_scores = self._true_positives(params, boxes[rows], ids[rows],
                                                          occ[rows], trunc[rows], visible[rows])
-            fp = self._false_positives(category, params, points_lidar, instance, ground,
-                                       ground_z, pose_world_lidar)
-            fp_scores = params.score_fp[0] + self.rng.normal(size=len(fp)) * params.score_fp[1]
+            fp, confident = self._false_positives(category, params, frame.points,
+                                                  frame.instance, frame.ground, frame.ground_z,
+                                                  frame.pose_world_lidar)
+            law = np.where(confident[:, None], params.score_tp, params.score_fp)
+            fp_scores = law[:, 0] + self.rng.normal(size=len(fp)) * law[:, 1]
             out_boxes += [tp, fp]
             out_cats += [category] * (len(tp) + len(fp))
             out_scores += [tp_scores, fp_scores]
@@ -132,55 +106,77 @@ class StatefulDetector:
                              np.concatenate(out_scores) if out_scores else np.zeros(0),
                              np.concatenate(out_ids) if out_ids else np.zeros(0, np.int64))
 
-    def _true_positives(self, p: CategoryModel, boxes: np.ndarray, ids: np.ndarray,
-                        occ: np.ndarray, trunc: np.ndarray, visible: np.ndarray):
-        rng, n = self.rng, len(boxes)
-        u, fresh, step = rng.uniform(size=n), rng.normal(size=(n, 8)), rng.normal(size=(n, 5))
-        noise = rng.normal(size=(n, 2))
-        flip_u = rng.uniform(size=n)
-        score_noise = rng.normal(size=n)
-        range_m = np.hypot(boxes[:, 0], boxes[:, 1])
-        p_miss = 1.0 - detection_probability(p, range_m, occ, trunc)
+    def _advance(self, p: CategoryModel, ids: np.ndarray, p_miss: np.ndarray) -> np.ndarray:
+        """Step every track's state one frame (new tracks start from the stationary law).
+
+        State columns: 0 missed, 1-2 radial / lateral AR(1), 3-5 size bias, 6-8 size noise,
+        9 heading AR(1), 10 flipped, 11 poor-fit regime, 12-13 slow radial / lateral.
+        """
+        rng, n = self.rng, len(ids)
+        u = rng.uniform(size=(n, 3))  # miss, flip, regime
+        fresh, step = rng.normal(size=(n, 11)), rng.normal(size=(n, 8))
         known = np.array([int(i) in self._tracks for i in ids], dtype=bool)
-        state = np.empty((n, 9))
-        for k in range(n):  # a new track starts from its stationary distribution
+        state = np.empty((n, STATE_SIZE))
+        for k in range(n):
             state[k] = self._tracks[int(ids[k])] if known[k] else np.concatenate(
                 [[np.nan], fresh[k, :2], fresh[k, 2:5] * p.size_bias_std,
-                 fresh[k, 5:8] * p.size_noise_std])
-        chained = miss_probability(p_miss, p.miss_stickiness, state[:, 0] > 0.5)
-        missed = u < np.where(known, chained, p_miss)
-        state[:, 0] = missed
-        phi = np.array([p.phi_radial, p.phi_lateral])
-        state[known, 1:3] = (phi * state[known, 1:3]
-                             + np.sqrt(1.0 - phi**2) * step[known, :2])
+                 fresh[k, 5:8] * p.size_noise_std, fresh[k, 8:9], [np.nan, np.nan],
+                 fresh[k, 9:11]])
+        previous = {col: np.where(known, state[:, col] > 0.5, False) for col in (0, 10, 11)}
+        chains = ((0, p_miss, (p.miss_stickiness[0], p.miss_stickiness[1])),
+                  (10, np.full(n, p.flip_prob), (p.flip_stickiness,) * 2),
+                  (11, np.full(n, p.tail_share), (p.tail_stickiness,) * 2))
+        for k, (col, rate, rho) in enumerate(chains):
+            state[:, col] = u[:, k] < np.where(known, miss_probability(rate, rho, previous[col]),
+                                               rate)
+        for cols, phi, steps in (((1, 2), np.array([p.phi_radial, p.phi_lateral]), step[:, :2]),
+                                 ((9,), np.array([p.yaw_phi]), step[:, 5:6]),
+                                 ((12, 13), np.array([p.phi_slow] * 2), step[:, 6:8])):
+            idx = list(cols)
+            state[np.ix_(known, idx)] = (phi * state[np.ix_(known, idx)]
+                                         + np.sqrt(1.0 - phi**2) * steps[known])
         state[known, 6:9] = (p.phi_size * state[known, 6:9] + np.sqrt(1.0 - p.phi_size**2)
                              * p.size_noise_std * step[known, 2:5])
         for k in range(n):
             self._tracks[int(ids[k])] = state[k]
+        return state
 
-        found = ~missed & visible  # the chain runs on; too few points hide the object
+    def _true_positives(self, p: CategoryModel, boxes: np.ndarray, ids: np.ndarray,
+                        occ: np.ndarray, trunc: np.ndarray, visible: np.ndarray):
+        rng, n = self.rng, len(boxes)
+        z_noise, score_noise = rng.normal(size=n), rng.normal(size=n)
+        range_m = np.hypot(boxes[:, 0], boxes[:, 1])
+        p_miss = 1.0 - detection_probability(p, range_m, occ, trunc)
+        state = self._advance(p, ids, p_miss)
+        found = ~(state[:, 0] > 0.5) & visible  # the chain runs on; too few points hide it
         tp, s = boxes[found].copy(), state[found]
         r = np.maximum(range_m[found], 1e-6)
         ux, uy = tp[:, 0] / r, tp[:, 1] / r
         bins = range_bin(r)
-        e_rad = np.asarray(p.sigma_radial)[bins] * s[:, 1]
-        e_lat = np.asarray(p.sigma_lateral)[bins] * s[:, 2]
+        scale = np.where(s[:, 11] > 0.5, p.tail_scale, p.good_fit_scale)
+        fast, slow = np.sqrt(1.0 - p.slow_share), np.sqrt(p.slow_share)
+        e_rad = np.asarray(p.sigma_radial)[bins] * scale * (fast * s[:, 1] + slow * s[:, 12])
+        e_lat = np.asarray(p.sigma_lateral)[bins] * scale * (fast * s[:, 2] + slow * s[:, 13])
         tp[:, 0] += e_rad * ux - e_lat * uy
         tp[:, 1] += e_rad * uy + e_lat * ux
-        tp[:, 2] += p.z_std * noise[found, 0]
+        tp[:, 2] += p.z_std * scale * z_noise[found]
         tp[:, 3:6] *= np.clip(1.0 + s[:, 3:6] + s[:, 6:9], 0.5, 1.5)
-        tp[:, 6] = wrap_angle(tp[:, 6] + p.yaw_std * noise[found, 1]
-                              + np.pi * (flip_u[found] < p.flip_prob))
+        tp[:, 6] = wrap_angle(tp[:, 6] + p.yaw_std * scale * s[:, 9] + np.pi * (s[:, 10] > 0.5))
         scores = p.score_tp[0] + p.score_tp[1] * score_noise[found]
         return tp, ids[found], scores
 
     def _false_positives(self, category: str, p: CategoryModel, points_lidar, instance, ground,
-                         ground_z: float, pose: np.ndarray | None) -> np.ndarray:
+                         ground_z: float, pose: np.ndarray | None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """This frame's false positives and whether each is a confident ghost."""
         rng = self.rng
         ghosts = self._ghosts[category]
         survive = rng.uniform(size=len(ghosts)) < p.ghost_survival
         ghosts = ghosts[survive]
         n_born, n_transient = rng.poisson(p.ghost_birth_rate), rng.poisson(p.fp_transient_rate)
+        confident = np.concatenate([self._confident[category][survive],
+                                    rng.uniform(size=n_born) < p.ghost_confident_share])
+        self._confident[category] = confident
         born = self._new_boxes(category, n_born, p, points_lidar, instance, ground, ground_z)
         transient = self._new_boxes(category, n_transient, p, None, None, None, ground_z)
         jitter = rng.normal(size=(len(ghosts) + n_born, 2)) * p.ghost_jitter
@@ -193,7 +189,7 @@ class StatefulDetector:
             self._ghosts[category] = np.concatenate([ghosts, born])
             current = self._ghosts[category].copy()
         current[:, :2] += jitter
-        return np.concatenate([current, transient])
+        return np.concatenate([current, transient]), np.r_[confident, np.zeros(n_transient, bool)]
 
     def _new_boxes(self, category: str, count: int, p: CategoryModel, points_lidar, instance,
                    ground, ground_z: float) -> np.ndarray:

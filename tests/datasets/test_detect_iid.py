@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from flowmot.detector import GroundTruthFrame
 from flowmot.detector.iid import PRESETS, SimulatedDetector, get_preset
 from flowmot.errors import InputError
 
@@ -24,7 +25,8 @@ def test_perfect_returns_the_truth_for_observed_objects():
     boxes, cats, npts = _objects(10, 50)
     npts[3] = 4  # under 5 LiDAR points: not labelled, and not detected even by "perfect"
     cats[5] = "Van"  # not a KITTI detection class
-    out = SimulatedDetector("perfect", seed=0).detect(boxes, cats, npts, np.arange(100, 110))
+    out = SimulatedDetector("perfect", seed=0).detect(
+        GroundTruthFrame(boxes, cats, np.arange(100, 110), npts))
     expected = [i for i in range(10) if i not in (3, 5)]
     np.testing.assert_array_equal(out.track_ids, np.arange(100, 110)[expected])
     np.testing.assert_allclose(out.boxes, boxes[expected])
@@ -33,9 +35,9 @@ def test_perfect_returns_the_truth_for_observed_objects():
 
 def test_same_seed_same_detections_other_seed_differs():
     boxes, cats, npts = _objects(30, 40)
-    a = SimulatedDetector(seed=3).detect(boxes, cats, npts)
-    b = SimulatedDetector(seed=3).detect(boxes, cats, npts)
-    c = SimulatedDetector(seed=4).detect(boxes, cats, npts)
+    a = SimulatedDetector(seed=3).detect(GroundTruthFrame(boxes, cats, num_points=npts))
+    b = SimulatedDetector(seed=3).detect(GroundTruthFrame(boxes, cats, num_points=npts))
+    c = SimulatedDetector(seed=4).detect(GroundTruthFrame(boxes, cats, num_points=npts))
     np.testing.assert_array_equal(a.boxes, b.boxes)
     np.testing.assert_array_equal(a.scores, b.scores)
     assert len(a) != len(c) or not np.array_equal(a.boxes, c.boxes)
@@ -47,7 +49,7 @@ def test_miss_probability_grows_as_points_fall():
     for points in (6, 10, 40, 300):
         boxes, cats, npts = _objects(3000, points)
         det = SimulatedDetector(replace(preset, fp_rate=0.0, score_floor=-np.inf), seed=1)
-        found = len(det.detect(boxes, cats, npts)) / 3000
+        found = len(det.detect(GroundTruthFrame(boxes, cats, num_points=npts))) / 3000
         n_half = preset.n_half["Car"]
         expected = 1 - (preset.miss_floor + (1 - preset.miss_floor) * np.exp(-points / n_half))
         assert found == pytest.approx(expected, abs=0.03)
@@ -55,7 +57,8 @@ def test_miss_probability_grows_as_points_fall():
     assert rates == sorted(rates) and rates[0] < 0.5 and rates[-1] > 0.9
     boxes, cats, npts = _objects(100, preset.min_points - 1)
     quiet = SimulatedDetector(replace(preset, fp_rate=0.0), seed=0)
-    assert len(quiet.detect(boxes, cats, npts)) == 0  # below min_points: never found
+    # below min_points: never found
+    assert len(quiet.detect(GroundTruthFrame(boxes, cats, num_points=npts))) == 0
 
 
 def test_noise_and_yaw_flips():
@@ -67,7 +70,7 @@ def test_noise_and_yaw_flips():
         flip_prob=0.1,
     )
     boxes, cats, npts = _objects(4000, 10_000)
-    out = SimulatedDetector(preset, seed=2).detect(boxes, cats, npts)
+    out = SimulatedDetector(preset, seed=2).detect(GroundTruthFrame(boxes, cats, num_points=npts))
     truth = boxes[out.track_ids]
     err_xy = out.boxes[:, :2] - truth[:, :2]
     assert 0.05 < err_xy.std() < 0.4
@@ -83,7 +86,7 @@ def test_scores_separate_true_and_false_positives_imperfectly():
     det = SimulatedDetector(preset, seed=5)
     tp, fp = [], []
     for _ in range(20):
-        out = det.detect(boxes, cats, npts)
+        out = det.detect(GroundTruthFrame(boxes, cats, num_points=npts))
         tp.extend(out.scores[out.track_ids >= 0])
         fp.extend(out.scores[out.track_ids < 0])
     tp, fp = np.array(tp), np.array(fp)
@@ -98,9 +101,9 @@ def test_false_positives_on_structures():
     points = np.concatenate([rail, np.zeros((200, 1))], axis=1).astype(np.float32)
     instance = np.full(200, -1, np.int32)
     ground = np.zeros(200, bool)
-    out = SimulatedDetector(preset, seed=0).detect(
-        np.zeros((0, 7)), [], np.zeros(0), None, points, instance, ground, ground_z=-1.73
-    )
+    out = SimulatedDetector(preset, seed=0).detect(GroundTruthFrame(
+        np.zeros((0, 7)), [], num_points=np.zeros(0), points=points, instance=instance,
+        ground=ground, ground_z=-1.73))
     assert len(out) > 10 and (out.track_ids == -1).all()
     np.testing.assert_allclose(out.boxes[:, 1], -6.0)
     assert out.boxes[:, 0].min() >= 10 and out.boxes[:, 0].max() <= 40
@@ -140,9 +143,8 @@ def test_pointrcnn_like_box_accuracy_is_near_pointrcnn():
         flip_prob=0.0,
         score_floor=-np.inf,
     )
-    out = SimulatedDetector(preset, seed=1).detect(
-        boxes, ["Car"] * n, points, track_ids=np.arange(n)
-    )
+    out = SimulatedDetector(preset, seed=1).detect(GroundTruthFrame(
+        boxes, ["Car"] * n, np.arange(n), num_points=points))
     overlap = iou3d(out.boxes, boxes[out.track_ids]).diagonal()
     assert 0.72 < overlap.mean() < 0.82
     assert 0.70 < (overlap >= 0.7).mean() < 0.86

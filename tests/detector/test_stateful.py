@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flowmot.detector import DEFAULT_DETECTOR, DETECTORS, make_detector
+from flowmot.detector import DEFAULT_DETECTOR, DETECTORS, GroundTruthFrame, make_detector
 from flowmot.detector.model import N_RANGE
 from flowmot.detector.stateful import StatefulDetector
 
@@ -19,8 +19,8 @@ def _run(model, n_tracks=8, n_frames=600, seed=0, poses=None):
     for f in range(n_frames):
         sel = frame == f
         pose = None if poses is None else poses[f]
-        outs.append(det.detect(boxes[sel], ["Car"] * int(sel.sum()), None, track[sel],
-                               pose_world_lidar=pose))
+        outs.append(det.detect(GroundTruthFrame(boxes[sel], ["Car"] * int(sel.sum()), track[sel],
+                                                pose_world_lidar=pose)))
     return frame, track, boxes, outs
 
 
@@ -97,7 +97,8 @@ def test_registry_has_the_stateful_default_and_the_iid_model():
     assert DETECTORS.names(replays_labels=True) == (DEFAULT_DETECTOR,)
     assert "pointrcnn-iid" in DETECTORS.names(stateful=False)
     iid = make_detector("pointrcnn-iid", seed=0)
-    out = iid.detect(np.array([[10, 0, -0.9, 4, 1.8, 1.6, 0.0]]), ["Car"], np.array([500]))
+    out = iid.detect(GroundTruthFrame(np.array([[10, 0, -0.9, 4, 1.8, 1.6, 0.0]]), ["Car"],
+                                      num_points=np.array([500])))
     assert len(out) >= 1
 
 
@@ -107,5 +108,6 @@ def test_objects_with_too_few_points_are_never_found():
     det = StatefulDetector(model_of(model), seed=0)
     boxes = np.array([[10, 0, -0.9, 4, 1.8, 1.6, 0.0], [20, 5, -0.9, 4, 1.8, 1.6, 0.0]])
     for _ in range(5):
-        out = det.detect(boxes, ["Car", "Car"], np.array([4, 5]), np.array([7, 8]))
+        out = det.detect(GroundTruthFrame(boxes, ["Car", "Car"], np.array([7, 8]),
+                                          np.array([4, 5])))
         assert out.track_ids.tolist() == [8]
