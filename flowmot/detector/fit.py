@@ -15,7 +15,11 @@ CategoryModel` has the meanings):
 - false positives: FP/frame ``F``, persistence ``P`` and ghost survival ``s`` (share of FPs
   linked to the previous frame that are also linked to the next) give the ghost count
   ``G = P F / s``, birth rate ``G (1 - s)`` and transient rate ``F - G``;
-- scores: means and stds.
+- scores: means and stds; the share of ghosts scored like TPs from the FPs scoring above
+  the TP median;
+- heading and flips: the lag-1 autocorrelation of the heading error and of flips; the
+  poor-fit regime from the kurtosis of the normalised centre errors; the slow centre-error
+  share from their lag-10 autocorrelation (:func:`fit_memory`).
 """
 
 from __future__ import annotations
@@ -30,9 +34,13 @@ from flowmot.detector.model import (
     DetectorModel,
 )
 from flowmot.detector.stateful import miss_probability, range_bin
-from flowmot.detector.stats import Matches, lag_pairs, tp_errors
+from flowmot.detector.stats import Matches, autocorrelation, lag_pairs, tp_errors
 
 LONG_LAG = 10
+TAIL_SHARE = 0.1  # share of frames in the poor-fit regime when one is fitted
+PHI_SLOW = 0.96  # lag-1 of the slow centre-error component when one is fitted
+TRIM = 6.0  # normalised centre errors beyond this many std are mismatches, not the regime
+MIN_EXCESS = 1.15  # kurtosis over a normal law's below which no poor-fit regime is fitted
 RIDGE = 1e-2
 
 
@@ -141,10 +149,6 @@ def fit_category(m: Matches) -> CategoryModel:
     sig_l = binned_std(e["lateral"], e["range"])
     i, j = lag_pairs(e["seq"], e["track"], e["frame"], 1)
 
-    def lag1(v: np.ndarray) -> float:
-        ok = len(i) > 2 and np.std(v[i]) > 0 and np.std(v[j]) > 0
-        return float(np.corrcoef(v[i], v[j])[0, 1]) if ok else 0.0
-
     # scale-free AR state: divide by the fitted std at the label's range
     bins = range_bin(e["range"])
     radial = e["radial"] / np.maximum(np.asarray(sig_r)[bins], 1e-9)
@@ -173,10 +177,11 @@ def fit_category(m: Matches) -> CategoryModel:
     else:
         near, far = 5.0, 60.0
     tp_s, fp_s = e["score"], m.det_score[fp]
+    memory = fit_memory(e, radial, lateral, (i, j))
     return CategoryModel(
         logit_range=logit_r, logit_occlusion=logit_o, logit_truncation=logit_t,
         miss_stickiness=rho, sigma_radial=sig_r, sigma_lateral=sig_l,
-        phi_radial=_corr_phi(lag1(radial)), phi_lateral=_corr_phi(lag1(lateral)),
+        phi_radial=memory.pop("phi_radial"), phi_lateral=memory.pop("phi_lateral"),
         size_bias_std=float(np.sqrt(bias_var)), size_noise_std=float(np.sqrt(noise_var)),
         phi_size=phi_size, z_std=float(np.std(e["dz"])) if len(e["dz"]) else 0.0,
         yaw_std=float(np.std(e["yaw"][~e["flip"]])) if (~e["flip"]).sum() > 1 else 0.0,
@@ -186,7 +191,93 @@ def fit_category(m: Matches) -> CategoryModel:
         fp_range=(float(near), float(far)),
         score_tp=(float(tp_s.mean()), float(tp_s.std())) if len(tp_s) else (0.0, 0.0),
         score_fp=(float(fp_s.mean()), float(fp_s.std())) if len(fp_s) else (0.0, 0.0),
+        ghost_confident_share=_confident_share(tp_s, fp_s, ghosts, fp_rate), **memory,
     )
+
+
+def _pair_corr(v: np.ndarray, pairs: tuple[np.ndarray, np.ndarray]) -> float:
+    i, j = pairs
+    ok = len(i) > 2 and np.std(v[i]) > 0 and np.std(v[j]) > 0
+    return float(np.corrcoef(v[i], v[j])[0, 1]) if ok else 0.0
+
+
+def _tail_scale(z: np.ndarray) -> float:
+    """The poor-fit regime's scale that gives the normalised errors' kurtosis, its share
+    fixed at :data:`TAIL_SHARE` (1: no excess kurtosis)."""
+    z = z[np.abs(z) <= TRIM]  # mismatched pairs (an FP overlapping a label) are no regime
+    if len(z) < 10:
+        return 1.0
+    excess = float(np.mean(z**4) / np.mean(z**2) ** 2 / 3.0)  # 1 for a normal law
+    if excess < MIN_EXCESS:
+        return 1.0
+    scales = np.linspace(1.0, np.sqrt(0.95 / TAIL_SHARE), 400)
+    good2 = (1.0 - TAIL_SHARE * scales**2) / (1.0 - TAIL_SHARE)
+    kurtosis = TAIL_SHARE * scales**4 + (1.0 - TAIL_SHARE) * good2**2
+    return float(scales[np.argmin(np.abs(kurtosis - excess))])
+
+
+def _regime_stickiness(z: np.ndarray, pairs: tuple[np.ndarray, np.ndarray], scale: float
+                       ) -> float:
+    """The regime chain's rho from the lag-1 autocorrelation of the squared normalised
+    errors: for ``z = s x`` (x Gaussian with lag-1 r, s the regime scale),
+    ``corr(z^2) = ((1 + var(s^2) rho)(1 + 2 r^2) - 1) / (3 E[s^4] - 1)``."""
+    g2 = (1.0 - TAIL_SHARE * scale**2) / (1.0 - TAIL_SHARE)
+    s4 = TAIL_SHARE * scale**4 + (1.0 - TAIL_SHARE) * g2**2
+    var_s2 = s4 - 1.0
+    if var_s2 <= 1e-9:
+        return 0.0
+    r = _pair_corr(z, pairs)
+    c = _pair_corr(z**2, pairs)
+    return _corr_phi(((c * (3.0 * s4 - 1.0) + 1.0) / (1.0 + 2.0 * r**2) - 1.0) / var_s2)
+
+
+def fit_memory(e: dict[str, np.ndarray], radial: np.ndarray, lateral: np.ndarray,
+               pairs: tuple[np.ndarray, np.ndarray]) -> dict[str, float]:
+    """Heading memory and flips, the poor-fit regime and the slow centre-error component.
+
+    ``radial`` / ``lateral``: the centre errors divided by their range bin's std; ``pairs``:
+    consecutive TP frames of a track. The regime's scale comes from the errors' kurtosis
+    (:func:`_tail_scale`), its stickiness from their squares' lag-1 autocorrelation. The
+    regime scales every error, which lowers a lag-k autocorrelation by ``E[s_t s_t+k] =
+    E[s]^2 + (1 - E[s]^2) rho^k``; divided by that, the slow component (lag-1 fixed at
+    :data:`PHI_SLOW`) has its share from the lag-10 autocorrelation, where the fast AR(1)
+    has died out, and the fast ``phi`` is what is left of the lag-1 one.
+    """
+    scale = _tail_scale(np.concatenate([radial, lateral]))
+    rho = _regime_stickiness(radial, pairs, scale)
+    good = np.sqrt((1.0 - TAIL_SHARE * scale**2) / (1.0 - TAIL_SHARE))
+    mean_s = TAIL_SHARE * scale + (1.0 - TAIL_SHARE) * good if scale > 1.0 else 1.0
+
+    def kept(lag: int) -> float:
+        return mean_s**2 + (1.0 - mean_s**2) * rho**lag
+
+    far = [autocorrelation(e, key, LONG_LAG) or 0.0 for key in ("radial", "lateral")]
+    share = float(np.clip(np.mean(far) / kept(LONG_LAG) / PHI_SLOW**LONG_LAG, 0.0, 0.9))
+    fast = [(_pair_corr(v, pairs) / kept(1) - share * PHI_SLOW) / (1.0 - share)
+            for v in (radial, lateral)]
+    flips = e["flip"].astype(np.float64)
+    rate = float(flips.mean()) if len(flips) else 0.0
+    i, j = pairs
+    again = float(flips[j][flips[i] > 0].mean()) if (flips[i] > 0).any() else rate
+    steady = e["yaw"] - np.median(e["yaw"]) if len(e["yaw"]) else e["yaw"]
+    spread = 1.4826 * np.median(np.abs(steady)) if len(steady) else 0.0
+    calm = (np.abs(steady[i]) <= TRIM * spread) & (np.abs(steady[j]) <= TRIM * spread)
+    return {"phi_radial": _corr_phi(fast[0]), "phi_lateral": _corr_phi(fast[1]),
+            "yaw_phi": _corr_phi(_pair_corr(steady, (i[calm], j[calm])) / kept(1)),
+            "flip_stickiness": _corr_phi((again - rate) / (1.0 - rate) if rate < 1 else 0.0),
+            "tail_share": TAIL_SHARE if scale > 1.0 else 0.0, "tail_scale": scale,
+            "tail_stickiness": rho if scale > 1.0 else 0.0,
+            "slow_share": share, "phi_slow": PHI_SLOW if share > 0 else 0.0}
+
+
+def _confident_share(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,
+                     fp_rate: float) -> float:
+    """Share of ghosts scored like TPs: about half of them score above the TP median, so
+    twice the FPs above it, over the ghosts among the FPs."""
+    if not len(tp_scores) or not len(fp_scores) or ghosts <= 0:
+        return 0.0
+    above = float((fp_scores > np.median(tp_scores)).mean())
+    return float(np.clip(2.0 * above * fp_rate / ghosts, 0.0, 1.0))
 
 
 def _ghost_jitter(m: Matches) -> float:

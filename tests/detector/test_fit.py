@@ -59,3 +59,20 @@ def test_fit_recovers_the_model_parameters():
     assert fit.score_fp[0] == pytest.approx(truth.score_fp[0], abs=0.2)
     total_size = np.hypot(truth.size_bias_std, truth.size_noise_std)
     assert np.hypot(fit.size_bias_std, fit.size_noise_std) == pytest.approx(total_size, rel=0.2)
+
+
+def test_fit_recovers_heading_memory_flips_slow_errors_and_the_poor_fit_regime():
+    truth = simple_model(logit_range=(4.0,) * N_RANGE, yaw_phi=0.5, flip_prob=0.05,
+                         flip_stickiness=0.6, slow_share=0.4, phi_slow=0.96, phi_radial=0.5,
+                         phi_lateral=0.4, tail_share=0.1, tail_scale=2.5, tail_stickiness=0.5,
+                         fp_transient_rate=0.2, ghost_birth_rate=0.02)
+    fit = fit_category(match([_replayed(truth, n_tracks=20, n_frames=600)]))
+    assert fit.yaw_phi == pytest.approx(0.5, abs=0.1)
+    assert fit.flip_stickiness == pytest.approx(0.6, abs=0.15)
+    assert fit.slow_share == pytest.approx(0.4, abs=0.12)
+    assert fit.phi_radial == pytest.approx(0.5, abs=0.15)
+    assert fit.tail_share == 0.1 and fit.tail_scale == pytest.approx(2.5, abs=0.4)
+    assert fit.tail_stickiness == pytest.approx(0.5, abs=0.2)
+    off = fit_category(match([_replayed(simple_model(fp_transient_rate=0.2), n_tracks=20,
+                                        n_frames=300)]))
+    assert off.slow_share < 0.12 and off.yaw_phi < 0.1 and off.tail_scale < 1.4
