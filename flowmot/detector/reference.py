@@ -1,9 +1,9 @@
 """The reference statistics of PointRCNN on the KITTI tracking training sequences.
 
-Measured on AB3DMOT's PointRCNN detections on the ten KITTI tracking training sequences of
-the standard split (10 Hz): the detection statistics and, under ``"tracking"``, those that
-bear on tracking (miss placement, TP IoU quantiles, scores, FP structure, error memory), in
-the shape
+Measured on the PointRCNN detections that AB3DMOT distributes for the ten KITTI tracking
+training sequences of the standard split (10 Hz): the detection statistics and, under
+``"tracking"``, those that bear on tracking (miss placement, TP IoU quantiles, scores, FP
+structure, error memory), in the shape
 :func:`flowmot.detector.stats.statistics` returns, so tests, the calibration of the default
 preset and docs/detector.md compare against one table. None where the reference has "–".
 """
