@@ -40,10 +40,16 @@ from flowmot.detector.reference import REFERENCE
 from flowmot.detector.stats import ERROR_BINS, match, statistics
 
 NAME = "pointrcnn-kitti"
-TRUNCATION_PRIOR = (0.0, -0.3, -1.0)  # log-odds of truncation 0-2 [] (not published)
+# Log-odds of truncation 0-2 []: not published; strong enough that objects entering and
+# leaving the camera's view (truncated) are missed there, at the ends of their tracks, as
+# the real misses fall (tail share 0.16, head 0.28).
+TRUNCATION_PRIOR = (0.0, -2.0, -4.0)
 GHOST_SURVIVAL = 0.8  # not published: ghosts live 5 frames on average
 FP_RANGE = (3.0, 50.0)  # [m] not published
-BIAS_SHARE = 0.5  # share of the size-error variance that is a per-track bias
+BIAS_SHARE = 0.8  # share of the size-error variance that is a per-track bias (Car: 0.87)
+FLIP_STICKINESS = 0.5  # not published
+TAIL = (0.1, 2.5, 0.6)  # poor-fit regime: share, scale, stickiness (start; scale is tuned)
+SLOW = (0.4, 0.96)  # slow centre-error share and lag-1 (Car's radial lag-10 memory)
 
 
 def _labels(root: str, category: str, split: str):
@@ -67,6 +73,11 @@ def _error_bin(range_bin_index: int) -> str:
 def _per_bin(stats: dict, key: str) -> tuple[float, ...]:
     """A per-error-bin std (dx or dy) spread over the model's range bins."""
     return tuple(float(stats["error_std_by_range"][_error_bin(b)][key]) for b in range(N_RANGE))
+
+
+def _fast_phi(lag1: float) -> float:
+    """The fast AR(1)'s lag-1 that, with the slow component, gives ``lag1`` overall."""
+    return float(np.clip((lag1 - SLOW[0] * SLOW[1]) / (1.0 - SLOW[0]), 0.0, 0.97))
 
 
 def initial_category(root: str, category: str, split: str = "train") -> CategoryModel:
@@ -95,7 +106,7 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
     return CategoryModel(
         logit_range=logit_r, logit_occlusion=logit_o, logit_truncation=TRUNCATION_PRIOR,
         miss_stickiness=(0.5, 0.5), sigma_radial=sx, sigma_lateral=sy,
-        phi_radial=ref["lag1"]["dx"], phi_lateral=ref["lag1"]["dy"],
+        phi_radial=_fast_phi(ref["lag1"]["dx"]), phi_lateral=_fast_phi(ref["lag1"]["dy"]),
         size_bias_std=size_std * np.sqrt(BIAS_SHARE),
         size_noise_std=size_std * np.sqrt(1 - BIAS_SHARE),
         phi_size=float(np.clip((ref["lag1"]["dl"] - BIAS_SHARE) / (1 - BIAS_SHARE), 0, 0.98)),
@@ -103,7 +114,29 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
         fp_transient_rate=fp - ghosts, ghost_birth_rate=ghosts * (1 - GHOST_SURVIVAL),
         ghost_survival=GHOST_SURVIVAL, ghost_jitter=0.1, fp_range=FP_RANGE,
         score_tp=tuple(ref["score_tp"]), score_fp=tuple(ref["score_fp"]),
+        yaw_phi=ref["tracking"]["memory"]["lag1"]["yaw"], flip_stickiness=FLIP_STICKINESS,
+        tail_share=TAIL[0], tail_scale=TAIL[1], tail_stickiness=TAIL[2],
+        slow_share=SLOW[0], phi_slow=SLOW[1], ghost_confident_share=0.05,
     )
+
+
+def refine_tracking(model: CategoryModel, stats: dict, ref: dict) -> CategoryModel:
+    """Nudge the tracking-relevant parameters toward the reference: heading memory (its
+    lag-1), the poor-fit regime's scale (TP IoU p10), the slow error share (radial lag-10,
+    where measured), the confident ghosts (FP share above the TP median)."""
+    got, want = stats["tracking"], ref["tracking"]
+    yaw_gap = want["memory"]["lag1"]["yaw"] - (got["memory"]["lag1"]["yaw"] or 0.0)
+    p10_gap = got["tp_iou"]["p10"] - want["tp_iou"]["p10"]
+    limit = float(np.sqrt(0.9 / model.tail_share)) if model.tail_share else 1.0
+    scale = float(np.clip(model.tail_scale * np.exp(4.0 * p10_gap), 1.0, limit))
+    slow = model.slow_share
+    if "radial" in want["memory"] and got["memory"]["radial"][-1] is not None:
+        slow = float(np.clip(slow + 0.5 * (want["memory"]["radial"][-1]
+                                          - got["memory"]["radial"][-1]), 0.0, 0.9))
+    above = want["scores"]["fp_above_tp_median"] - (got["scores"]["fp_above_tp_median"] or 0)
+    confident = float(np.clip(model.ghost_confident_share + 2.0 * above, 0.0, 1.0))
+    return replace(model, yaw_phi=_nudge(model.yaw_phi, yaw_gap), tail_scale=scale,
+                   slow_share=slow, ghost_confident_share=confident)
 
 
 def refine(root: str, category: str, model: CategoryModel, split: str = "train",
@@ -152,6 +185,7 @@ def refine(root: str, category: str, model: CategoryModel, split: str = "train",
             fp_transient_rate=max(total * fp_scale - ghosts, 0.0),
             ghost_birth_rate=ghosts * (1 - model.ghost_survival),
         )
+        model = refine_tracking(model, stats, ref)
     return model
 
 
