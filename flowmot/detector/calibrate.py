@@ -49,7 +49,7 @@ FP_RANGE = (3.0, 50.0)  # [m] not published
 BIAS_SHARE = 0.8  # share of the size-error variance that is a per-track bias (Car: 0.87)
 FLIP_STICKINESS = 0.5  # not published
 TAIL = (0.1, 2.5, 0.6)  # poor-fit regime: share, scale, stickiness (start; scale is tuned)
-SLOW = (0.4, 0.96)  # slow centre-error share and lag-1 (Car's radial lag-10 memory)
+SLOW = (0.35, 0.96)  # slow centre-error share and lag-1 (Car's lag-10 memory)
 
 
 def _labels(root: str, category: str, split: str):
@@ -122,17 +122,22 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
 
 def refine_tracking(model: CategoryModel, stats: dict, ref: dict) -> CategoryModel:
     """Nudge the tracking-relevant parameters toward the reference: heading memory (its
-    lag-1), the poor-fit regime's scale (TP IoU p10), the slow error share (radial lag-10,
-    where measured), the confident ghosts (FP share above the TP median)."""
+    lag-1), the poor-fit regime's scale (the TP IoU spread, median minus p10; the mean IoU
+    sets the level), the slow error share (the mean of the radial and lateral lag-10
+    autocorrelations, where measured), the confident ghosts (FP share above the TP
+    median)."""
     got, want = stats["tracking"], ref["tracking"]
     yaw_gap = want["memory"]["lag1"]["yaw"] - (got["memory"]["lag1"]["yaw"] or 0.0)
-    p10_gap = got["tp_iou"]["p10"] - want["tp_iou"]["p10"]
+    spread_gap = ((want["tp_iou"]["median"] - want["tp_iou"]["p10"])
+                  - (got["tp_iou"]["median"] - got["tp_iou"]["p10"]))
     limit = float(np.sqrt(0.9 / model.tail_share)) if model.tail_share else 1.0
-    scale = float(np.clip(model.tail_scale * np.exp(4.0 * p10_gap), 1.0, limit))
+    scale = float(np.clip(model.tail_scale * np.exp(3.0 * spread_gap), 1.0, limit))
     slow = model.slow_share
-    if "radial" in want["memory"] and got["memory"]["radial"][-1] is not None:
-        slow = float(np.clip(slow + 0.5 * (want["memory"]["radial"][-1]
-                                          - got["memory"]["radial"][-1]), 0.0, 0.9))
+    if "radial" in want["memory"] and None not in (got["memory"]["radial"][-1],
+                                                    got["memory"]["lateral"][-1]):
+        gap = np.mean([want["memory"][k][-1] - got["memory"][k][-1]
+                       for k in ("radial", "lateral")])
+        slow = float(np.clip(slow + 0.5 * gap, 0.0, 0.9))
     above = want["scores"]["fp_above_tp_median"] - (got["scores"]["fp_above_tp_median"] or 0)
     confident = float(np.clip(model.ghost_confident_share + 2.0 * above, 0.0, 1.0))
     return replace(model, yaw_phi=_nudge(model.yaw_phi, yaw_gap), tail_scale=scale,

@@ -54,6 +54,58 @@ def test_box_error_is_ar1_with_the_model_phi_and_std():
         assert lag1 == pytest.approx(phi, abs=0.05)
 
 
+def _errors(frame, boxes, outs, n_tracks=8):
+    """(frames, tracks, 3) radial / lateral / heading error of every TP (NaN where missed)."""
+    err = np.full((len(outs), n_tracks, 3), np.nan)
+    for f, out in enumerate(outs):
+        truth = boxes[frame == f][out.track_ids]
+        r = np.hypot(truth[:, 0], truth[:, 1])
+        ux, uy = truth[:, 0] / r, truth[:, 1] / r
+        d = out.boxes[:, :2] - truth[:, :2]
+        err[f, out.track_ids, 0] = d[:, 0] * ux + d[:, 1] * uy
+        err[f, out.track_ids, 1] = -d[:, 0] * uy + d[:, 1] * ux
+        err[f, out.track_ids, 2] = out.boxes[:, 6] - truth[:, 6]
+    return err
+
+
+def _lag_corr(e: np.ndarray, lag: int) -> float:
+    a, b = e[lag:].ravel(), e[:-lag].ravel()
+    ok = np.isfinite(a) & np.isfinite(b)
+    return float(np.corrcoef(a[ok], b[ok])[0, 1])
+
+
+def test_slow_memory_heading_memory_and_the_poor_fit_regime_have_their_analytic_laws():
+    w, phi_slow, phi, yaw_phi = 0.4, 0.95, 0.5, 0.6
+    p_tail, scale, rho = 0.1, 2.5, 0.5
+    model = simple_model(logit_range=(30.0,) * N_RANGE, fp_transient_rate=0.0,
+                         ghost_birth_rate=0.0, phi_radial=phi, phi_lateral=phi, slow_share=w,
+                         phi_slow=phi_slow, yaw_phi=yaw_phi, tail_share=p_tail,
+                         tail_scale=scale, tail_stickiness=rho)
+    frame, track, boxes, outs = _run(model, n_frames=3000)
+    err = _errors(frame, boxes, outs)
+    good = model.good_fit_scale
+    mean_s = p_tail * scale + (1 - p_tail) * good
+    for lag in (1, 5, 10):
+        kept = mean_s**2 + (1 - mean_s**2) * rho**lag  # E[s_t s_t+lag], E[s^2] = 1
+        expected = kept * (w * phi_slow**lag + (1 - w) * phi**lag)
+        assert _lag_corr(err[..., 0], lag) == pytest.approx(expected, abs=0.05), lag
+        assert _lag_corr(err[..., 2], lag) == pytest.approx(kept * yaw_phi**lag, abs=0.05), lag
+    z = err[..., 0].ravel() / 0.15
+    z = z[np.isfinite(z)]
+    assert np.std(z) == pytest.approx(1.0, rel=0.1)  # the regime keeps the variance
+    kurtosis = p_tail * scale**4 + (1 - p_tail) * good**4
+    assert np.mean(z**4) / np.mean(z**2) ** 2 / 3 == pytest.approx(kurtosis, rel=0.15)
+
+
+def test_confident_ghosts_are_scored_like_true_positives():
+    quiet = dict(logit_range=(-30.0,) * N_RANGE, fp_transient_rate=0.0, ghost_birth_rate=0.5)
+    scores = [np.concatenate([o.scores for o in _run(simple_model(**quiet, **extra),
+                                                     n_frames=400)[3]])
+              for extra in ({}, {"ghost_confident_share": 1.0})]
+    assert np.mean(scores[0]) == pytest.approx(1.5, abs=0.3)  # score_fp
+    assert np.mean(scores[1]) == pytest.approx(8.0, abs=0.5)  # score_tp
+
+
 def test_miss_chain_has_the_stationary_rate_and_the_run_length_of_its_rho():
     m, rho = 0.2, 0.6  # sigmoid(logit) = 1 - m
     logit = float(np.log((1 - m) / m))
