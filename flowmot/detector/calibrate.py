@@ -137,11 +137,29 @@ def refine_tracking(model: CategoryModel, stats: dict, ref: dict) -> CategoryMod
                                                     got["memory"]["lateral"][-1]):
         gap = np.mean([want["memory"][k][-1] - got["memory"][k][-1]
                        for k in ("radial", "lateral")])
+        lateral_over = stats["lag1"]["dy"] - ref["lag1"]["dy"]  # slow memory raises lag 1 too
+        if lateral_over > 0.03:
+            gap = min(gap, -lateral_over)
         slow = float(np.clip(slow + 0.5 * gap, 0.0, 0.9))
     above = want["scores"]["fp_above_tp_median"] - (got["scores"]["fp_above_tp_median"] or 0)
     confident = float(np.clip(model.ghost_confident_share + 2.0 * above, 0.0, 1.0))
     return replace(model, yaw_phi=_nudge(model.yaw_phi, yaw_gap), tail_scale=scale,
-                   slow_share=slow, ghost_confident_share=confident)
+                   slow_share=slow, ghost_confident_share=confident,
+                   logit_range=_recall_nudge(model.logit_range, stats["recall_by_range"],
+                                             ref["recall_by_range"]))
+
+
+def _recall_nudge(logits: tuple[float, ...], got: list, want: list) -> tuple[float, ...]:
+    """Log-odds per range bin moved by the recall gap (TPs that large errors push below IoU
+    0.25 are misses the first step's expected recall does not see)."""
+    out = []
+    for logit, g, w in zip(logits, got, want, strict=True):
+        if g is None or w is None:
+            out.append(logit)
+            continue
+        step = (w - g) / max(g * (1.0 - g), 0.05)
+        out.append(float(np.clip(logit + 0.7 * np.clip(step, -1.0, 1.0), -12.0, 12.0)))
+    return tuple(out)
 
 
 def refine(root: str, category: str, model: CategoryModel, split: str = "train",
