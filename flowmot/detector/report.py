@@ -18,11 +18,15 @@ TOLERANCES = {"recall_by_range": (0.05, False), "lag1": (0.10, False),
 
 
 def _get(stats: dict, path: tuple) -> float | None:
+    """The value at ``path``, None where a level is missing (a statistic not measured)."""
     value = stats
     for key in path:
-        if value is None:
+        if isinstance(value, dict):
+            value = value.get(key)
+        elif isinstance(value, list) and isinstance(key, int) and key < len(value):
+            value = value[key]
+        else:
             return None
-        value = value[key] if isinstance(value, dict) or isinstance(key, int) else None
     return value
 
 

@@ -61,7 +61,8 @@ def test_every_devkit_type_is_read_by_detect_stats_and_fit(label_root, tmp_path,
     assert code == 0, err
     code, printed, err = run_cli(capsys, "detector-stats", "--data", label_root,
                                  "--detections-root", out, "--detections", DEFAULT_DETECTOR,
-                                 "--split", "all", "--category", "Car", "Pedestrian")
+                                 "--split", "all", "--category", "Car", "Pedestrian",
+                                 "--reference")
     assert code == 0, err
     assert "Car: 49 labels" in printed  # 4 tracks x 12 frames + the appended Car
     assert "Pedestrian: 1 labels" in printed  # Person and Person_sitting are not Pedestrian
