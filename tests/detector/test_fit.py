@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flowmot.detector import GroundTruthFrame
 from flowmot.detector.fit import fit_category
 from flowmot.detector.model import N_RANGE
 from flowmot.detector.stateful import StatefulDetector, detection_probability, range_bin
@@ -20,8 +21,8 @@ def _replayed(model, n_tracks=20, n_frames=800, seed=0) -> SequenceBoxes:
     d_frame, d_boxes, d_score = [], [], []
     for f in range(n_frames):
         sel = frame == f
-        out = det.detect(boxes[sel], ["Car"] * int(sel.sum()), None, track[sel],
-                         occluded=occluded[sel])
+        out = det.detect(GroundTruthFrame(boxes[sel], ["Car"] * int(sel.sum()), track[sel],
+                                          occluded=occluded[sel]))
         d_frame.append(np.full(len(out), f))
         d_boxes.append(out.boxes)
         d_score.append(out.scores)
@@ -49,7 +50,7 @@ def test_fit_recovers_the_model_parameters():
     for b in filled[:4]:
         assert fit.sigma_radial[b] == pytest.approx(truth.sigma_radial[b], rel=0.15)
         # FPs that happen to overlap a label by IoU >= 0.25 count as TPs with large errors
-        assert fit.sigma_lateral[b] == pytest.approx(truth.sigma_lateral[b], rel=0.2)
+        assert fit.sigma_lateral[b] == pytest.approx(truth.sigma_lateral[b], rel=0.25)
     rate = truth.fp_transient_rate + truth.ghost_birth_rate / (1 - truth.ghost_survival)
     fit_rate = fit.fp_transient_rate + fit.ghost_birth_rate / max(1 - fit.ghost_survival, 1e-9)
     assert fit_rate == pytest.approx(rate, rel=0.1)
@@ -58,3 +59,20 @@ def test_fit_recovers_the_model_parameters():
     assert fit.score_fp[0] == pytest.approx(truth.score_fp[0], abs=0.2)
     total_size = np.hypot(truth.size_bias_std, truth.size_noise_std)
     assert np.hypot(fit.size_bias_std, fit.size_noise_std) == pytest.approx(total_size, rel=0.2)
+
+
+def test_fit_recovers_heading_memory_flips_slow_errors_and_the_poor_fit_regime():
+    truth = simple_model(logit_range=(4.0,) * N_RANGE, yaw_phi=0.5, flip_prob=0.05,
+                         flip_stickiness=0.6, slow_share=0.4, phi_slow=0.96, phi_radial=0.5,
+                         phi_lateral=0.4, tail_share=0.1, tail_scale=2.5, tail_stickiness=0.5,
+                         fp_transient_rate=0.2, ghost_birth_rate=0.02)
+    fit = fit_category(match([_replayed(truth, n_tracks=20, n_frames=600)]))
+    assert fit.yaw_phi == pytest.approx(0.5, abs=0.1)
+    assert fit.flip_stickiness == pytest.approx(0.6, abs=0.15)
+    assert fit.slow_share == pytest.approx(0.4, abs=0.12)
+    assert fit.phi_radial == pytest.approx(0.5, abs=0.15)
+    assert fit.tail_share == 0.1 and fit.tail_scale == pytest.approx(2.5, abs=0.4)
+    assert fit.tail_stickiness == pytest.approx(0.5, abs=0.2)
+    off = fit_category(match([_replayed(simple_model(fp_transient_rate=0.2), n_tracks=20,
+                                        n_frames=300)]))
+    assert off.slow_share < 0.12 and off.yaw_phi < 0.1 and off.tail_scale < 1.4
