@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("flowmot.cli.evaluate", "3D MOT evaluation (sAMOTA, AMOTA, MOTA, ...)"),
     "sweep": ("flowmot.cli.sweep", "frame-rate / speed robustness sweep"),
     "scan-stats": ("flowmot.cli.scan_stats", "statistics of LiDAR scans, simulated or real"),
+    "label-stats": ("flowmot.cli.label_stats", "statistics of a root's labels, simulated or real"),
     "demo": ("flowmot.cli.demo", "simulate, track with both trackers, evaluate, draw pictures"),
     "detect": ("flowmot.cli.detect", "replay a simulated detector on a root's labels"),
     "detector-stats": ("flowmot.cli.detector_stats",
