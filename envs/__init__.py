@@ -29,7 +29,7 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 _SCENARIO_NAMES = {"highway": "Highway", "merge": "Merge", "roundabout": "Roundabout",
-                   "intersection": "Intersection", "two-way": "TwoWay"}
+                   "intersection": "Intersection", "two-way": "TwoWay", "city": "City"}
 
 # data/perception ids: IDM autopilot ego, points observation (flowmot simulate's setting)
 ENV_IDS: dict[str, str] = {

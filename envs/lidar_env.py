@@ -121,6 +121,7 @@ class LidarTrafficEnv(gym.Env):
     scenario: ClassVar[str] = ""
     traffic_path: ClassVar[str] = ""
     npc_class: ClassVar[str] = DEFAULT_NPC_CLASS
+    world_class: ClassVar[type[TrafficWorld]] = TrafficWorld
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -211,7 +212,7 @@ class LidarTrafficEnv(gym.Env):
             ego.speed = float(cfg["ego_speed"])
             if hasattr(ego, "target_speed"):
                 ego.target_speed = float(cfg["ego_speed"])
-        self.world = TrafficWorld(cfg, self.np_random, scale)
+        self.world = self.world_class(cfg, self.np_random, scale)
         self.world.adopt_vehicles(road.vehicles, ego, on_new=self._on_new_vehicle)
         self.world.decorate(road, ego)
         rough, swell = float(cfg["terrain_roughness"]), float(cfg["terrain_undulation"])

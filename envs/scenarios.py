@@ -111,13 +111,15 @@ class TwoWayDriveEnv(DriveMixin, TwoWayLidarEnv):
     """:class:`TwoWayLidarEnv` for RL."""
 
 
+from envs.city import CityDriveEnv, CityLidarEnv  # noqa: E402 (its own module)
+
 SCENARIOS: dict[str, type[LidarTrafficEnv]] = {
     cls.scenario: cls for cls in (HighwayLidarEnv, MergeLidarEnv, RoundaboutLidarEnv,
-                                  IntersectionLidarEnv, TwoWayLidarEnv)
+                                  IntersectionLidarEnv, TwoWayLidarEnv, CityLidarEnv)
 }
 DRIVE_SCENARIOS: dict[str, type[LidarTrafficEnv]] = {
     cls.scenario: cls for cls in (HighwayDriveEnv, MergeDriveEnv, RoundaboutDriveEnv,
-                                  IntersectionDriveEnv, TwoWayDriveEnv)
+                                  IntersectionDriveEnv, TwoWayDriveEnv, CityDriveEnv)
 }
 
 

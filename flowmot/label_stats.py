@@ -29,7 +29,7 @@ RANGE_EDGES = np.arange(0.0, 102.0, 2.0)  # [m] ground distance from the camera
 STEP_EDGES = np.arange(0.0, 3.05, 0.05)  # [m] relative step between consecutive frames
 TRACK_EDGES = np.arange(1.0, 506.0, 5.0)  # [frames] track length
 EGO_SPEED_EDGES = np.arange(0.0, 30.5, 0.5)  # [m/s]
-STATIC_STEP = 0.1  # [m] a row moving less than this in the world since its last frame is static
+STATIC_STEP = 0.05  # [m] a row moving less than this in the world since its last frame is static
 STOPPED_SPEED = 0.5  # [m/s] the ego counts as stopped below this
 
 

@@ -21,7 +21,7 @@ from flowmot.cli.args import (
 )
 from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
 
-ENVS = ("highway", "merge", "roundabout", "intersection", "two-way")
+ENVS = ("highway", "merge", "roundabout", "intersection", "two-way", "city")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
