@@ -62,11 +62,11 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "signal_main_share": (0.55, 0.05, 0.95, "[] share of the green time given to the main street"),
     "signal_amber": (3.0, 0.0, 10.0, "[s] amber (German guideline for 50 km/h)"),
     "signal_all_red": (2.0, 0.0, 10.0, "[s] all-red clearance"),
-    "walkers_per_100m": (0.4, 0.0, 20.0, "[1/100 m] pedestrians walking along a pavement"),
-    "standers_per_100m": (0.1, 0.0, 20.0, "[1/100 m] pedestrians standing on a pavement"),
-    "groups_per_100m": (0.05, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
-    "crossers_per_junction": (1.0, 0.0, 12.0, "[] pedestrians waiting to cross at a junction"),
-    "pedestrian_reach": (40.0, 10.0, 300.0, "[m] pedestrians within this of the ego's path"),
+    "walkers_per_100m": (0.5, 0.0, 20.0, "[1/100 m] pedestrians walking along a pavement"),
+    "standers_per_100m": (0.2, 0.0, 20.0, "[1/100 m] pedestrians standing on a pavement"),
+    "groups_per_100m": (0.1, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
+    "crossers_per_junction": (1.5, 0.0, 12.0, "[] pedestrians waiting to cross at a junction"),
+    "pedestrian_reach": (25.0, 10.0, 300.0, "[m] pedestrians within this of the ego's path"),
     "walk_speed_min": (0.9, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
     "walk_speed_max": (1.6, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
 }
@@ -196,7 +196,7 @@ class CityTraffic(AbstractEnv):
         edge, centre = LineType.CONTINUOUS_LINE, LineType.STRIPED
         net.add_lane("w", "e", StraightLane([0, w / 2], [length, w / 2], width=w,
                                             line_types=(centre, edge), speed_limit=limit))
-        net.add_lane("e", "w", StraightLane([length, -w / 2], [0, -w / 2], width=w,
+        net.add_lane("E", "W", StraightLane([length, -w / 2], [0, -w / 2], width=w,
                                             line_types=(centre, edge), speed_limit=limit))
         lines = []
         setback = w + STOP_SETBACK  # from the junction's centre to the stop line
@@ -205,13 +205,13 @@ class CityTraffic(AbstractEnv):
             net.add_lane(f"n{j}", f"s{j}", StraightLane([x - w / 2, -half], [x - w / 2, half],
                                                         width=w, line_types=(centre, edge),
                                                         speed_limit=limit))
-            net.add_lane(f"s{j}", f"n{j}", StraightLane([x + w / 2, half], [x + w / 2, -half],
+            net.add_lane(f"S{j}", f"N{j}", StraightLane([x + w / 2, half], [x + w / 2, -half],
                                                         width=w, line_types=(centre, edge),
                                                         speed_limit=limit))
             lines += [StopLine(("w", "e", 0), x - setback, junction.plan, MAIN),
-                      StopLine(("e", "w", 0), length - x - setback, junction.plan, MAIN),
+                      StopLine(("E", "W", 0), length - x - setback, junction.plan, MAIN),
                       StopLine((f"n{j}", f"s{j}", 0), half - setback, junction.plan, CROSS),
-                      StopLine((f"s{j}", f"n{j}", 0), half - setback, junction.plan, CROSS)]
+                      StopLine((f"S{j}", f"N{j}", 0), half - setback, junction.plan, CROSS)]
         self.road = SignalRoad(network=net, np_random=self.np_random,
                                record_history=self.config["show_trajectories"],
                                stop_lines=tuple(lines))
@@ -241,16 +241,16 @@ class CityTraffic(AbstractEnv):
         self.vehicle = ego
         npc = utils.class_from_path(self.config["other_vehicles_type"])
         if rng.uniform() < city["cyclist_ahead_share"]:
-            self._add_cyclist(ego_lane, ("w", "e", 0), s_ego + float(rng.uniform(12.0, 40.0)),
+            self._add_cyclist(ego_lane, ("w", "e", 0), s_ego + float(rng.uniform(10.0, 30.0)),
                               city)
         behind, ahead = TRAFFIC_WINDOW
         x_lo, x_hi = s_ego - behind, s_ego + ahead
         self._fill_lane(("w", "e", 0), city["vehicles_per_km"], city, npc, (x_lo, x_hi))
-        self._fill_lane(("e", "w", 0), city["vehicles_per_km"], city, npc,
+        self._fill_lane(("E", "W", 0), city["vehicles_per_km"], city, npc,
                         (STREET_LENGTH - x_hi, STREET_LENGTH - x_lo))
         for j, junction in enumerate(self.junctions):
             if x_lo <= junction.x <= x_hi:
-                for index in ((f"n{j}", f"s{j}", 0), (f"s{j}", f"n{j}", 0)):
+                for index in ((f"n{j}", f"s{j}", 0), (f"S{j}", f"N{j}", 0)):
                     self._fill_lane(index, city["cross_vehicles_per_km"], city, npc,
                                     (0.0, CROSS_LENGTH))
         for vehicle in road.vehicles:
@@ -374,6 +374,14 @@ class CityLidarEnv(LidarTrafficEnv):
     traffic_path = "envs.city:CityTraffic"
     npc_class = "envs.city.CityIDMVehicle"
     world_class = CityWorld
+
+    @classmethod
+    def make_config(cls, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The base class's checked config, its ``traffic.city`` keys checked too
+        (:func:`validate_city`)."""
+        config = super().make_config(overrides)
+        config["traffic"]["city"] = validate_city(config["traffic"].get("city", {}))
+        return config
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:

@@ -107,7 +107,7 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any) -> list[Any]:
     ego_x = float(ego.position[0])
     for junction in getattr(road, "junctions", ()):
         if not ego_x < junction.x < ego_x + city["pedestrian_reach"] + travel:
-            continue  # crossers at the junctions the ego drives to
+            continue  # crossers at the junction the ego drives to
         for _ in range(int(rng.poisson(city["crossers_per_junction"]))):
             agents += _crosser(world, placer, rng, road, junction, kerb, city)
     return agents
