@@ -6,8 +6,9 @@ each way) meet it at junctions a seeded block length apart, each with a fixed-ti
 plan (:mod:`envs.signals`) whose stop lines hold IDM traffic, the IDM ego included, so
 queues form and the ego stops. Cyclists are IDM vehicles with a cyclist's size and speed
 on the carriageway: traffic queues behind them instead of driving through them.
-Pedestrians (:class:`CityWalker`) walk or stand on the pavements, alone or in groups, and
-cross the street at the junctions while their crossing is red for traffic.
+Pedestrians (:class:`envs.city_people.CityWalker`) walk or stand on the pavements, alone
+or in groups, and cross the street at the junctions while their crossing is red for
+traffic.
 
 Every parameter is a key of ``default_config()["city"]`` (:data:`CITY_DEFAULTS`), with a
 one-line source where the number comes from KITTI; every draw comes from the env's seeded
@@ -25,8 +26,8 @@ from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.road.lane import LineType, StraightLane
 from highway_env.road.road import RoadNetwork
 
-from envs.agents import ScriptedAgent
-from envs.config import DRIVE_OVERRIDES, TOWN_VEHICLE_TYPES, VRU_TYPES, merge_config
+from envs.city_people import place_pedestrians
+from envs.config import VRU_TYPES, merge_config
 from envs.lidar_env import LidarTrafficEnv
 from envs.signals import CROSS, MAIN, SignalPlan, SignalRoad, StopLine
 from envs.traffic import TrafficIDMVehicle, draw_size, set_vehicle_size
@@ -69,6 +70,13 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "pedestrian_reach": (25.0, 10.0, 300.0, "[m] pedestrians within this of the ego's path"),
     "walk_speed_min": (0.9, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
     "walk_speed_max": (1.6, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
+}
+# Moving and parked vehicles: KITTI train labels hold 4.49 Cars, 0.51 Vans and 0.16 Trucks a
+# labelled frame (flowmot label-stats --category Van --category Truck); sizes as the other scenes
+CITY_VEHICLE_TYPES: dict[str, dict[str, Any]] = {
+    "Car": {"p": 0.87, "lwh": (4.2, 1.75, 1.55), "spread": 0.08, "shape": "car"},
+    "Van": {"p": 0.10, "lwh": (5.1, 1.95, 2.2), "spread": 0.06, "shape": "van"},
+    "Truck": {"p": 0.03, "lwh": (6.5, 2.4, 3.0), "spread": 0.06, "shape": "truck"},
 }
 # the densities a pavement can hold: one walker a metre and a half of pavement
 PAVEMENT_CAPACITY = 65.0  # [1/100 m] walkers + standers + 3 x groups
@@ -318,24 +326,6 @@ class CityTraffic(AbstractEnv):
         return float(min(vehicle.target_speed, limit))
 
 
-@dataclass
-class CityWalker(ScriptedAgent):
-    """A scripted pedestrian that may wait ``wait`` seconds before it walks and stops after
-    ``distance`` metres (a crossing ends at the far kerb; None: it walks on)."""
-
-    wait: float = 0.0
-    distance: float | None = None
-
-    def lane_coordinates(self, t: float) -> tuple[float, float]:
-        travelled = self.speed * max(0.0, t - self.wait)
-        if self.distance is not None:
-            travelled = min(travelled, self.distance)
-        travelled *= self.direction
-        if self.across:
-            return self.s0, self.r0 + travelled
-        return self.s0 + travelled, self.r0
-
-
 class CityWorld(TrafficWorld):
     """:class:`~envs.world.TrafficWorld` of the city: cyclists are labelled as such and
     the pavements get their pedestrians (:mod:`envs.city_people`)."""
@@ -351,11 +341,10 @@ class CityWorld(TrafficWorld):
         super().adopt_vehicles(vehicles, ego, on_new)
 
     def decorate(self, road: Any, ego: Any) -> None:
-        from envs.city_people import place_pedestrians
-
         super().decorate(road, ego)
         self.parked = [p for p in self.parked if not _near_junction(p.box_world, road)]
-        self.agents.extend(place_pedestrians(self, road, ego))
+        city = validate_city(self.config["traffic"].get("city", {}))
+        self.agents.extend(place_pedestrians(self, road, ego, city, LANE_WIDTH, CROSSWALK))
 
 
 def _near_junction(box_world: np.ndarray, road: Any) -> bool:
@@ -368,7 +357,9 @@ def _near_junction(box_world: np.ndarray, road: Any) -> bool:
 
 class CityLidarEnv(LidarTrafficEnv):
     """A KITTI-like city street: junctions with signals, parked cars both sides,
-    pedestrians on the pavements, cyclists in the lane, an ego that stops at red."""
+    pedestrians on the pavements, cyclists in the lane, an ego that stops at red.
+    Registered in :data:`envs.scenarios.SCENARIOS`, which makes its twin
+    ``CityDriveEnv``."""
 
     scenario = "city"
     traffic_path = "envs.city:CityTraffic"
@@ -386,7 +377,7 @@ class CityLidarEnv(LidarTrafficEnv):
     @classmethod
     def default_config(cls) -> dict[str, Any]:
         return merge_config(super().default_config(), {
-            "vehicle_types": TOWN_VEHICLE_TYPES,
+            "vehicle_types": CITY_VEHICLE_TYPES,
             "ego_lane_change": False,
             "guard_rails": False,
             "parked_density": 0.3,  # KITTI train: 4.49 Cars a labelled frame, range median 29.3 m
@@ -395,11 +386,3 @@ class CityLidarEnv(LidarTrafficEnv):
             "pedestrians": 0, "cyclists": 0, "crossing_pedestrians": 0,  # ours: city keys
             "traffic": {"city": default_city()},
         })
-
-
-class CityDriveEnv(CityLidarEnv):
-    """:class:`CityLidarEnv` for RL (the RL-facing overrides of the other scenarios)."""
-
-    @classmethod
-    def default_config(cls) -> dict[str, Any]:
-        return merge_config(super().default_config(), DRIVE_OVERRIDES)

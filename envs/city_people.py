@@ -1,5 +1,5 @@
 """The city's pedestrians: walkers, standers and groups on the pavements, crossers at the
-junctions (:class:`envs.city.CityWalker`), placed by seeded rejection sampling.
+junctions (:class:`CityWalker`), placed by seeded rejection sampling.
 
 A candidate is kept when its footprint, sampled every half second over the episode, stays
 off the road (pavement pedestrians), off the parked cars, buildings and street furniture,
@@ -10,12 +10,14 @@ in time to finish within it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import shapely
 
 from envs import roadside
+from envs.agents import ScriptedAgent
 from envs.config import VRU_TYPES
 from envs.signals import CROSS, MAIN
 from envs.traffic import draw_size
@@ -29,6 +31,24 @@ TIME_STEP = 0.5  # [s] instants at which paths are checked
 TRIES = 30  # [] rejection-sampling attempts per pedestrian
 CROSS_PAVEMENT = 50.0  # [m] cross streets' pavements are peopled this far from the junction
 CROSSWALK_EXTRA = 1.0  # [m] a crosser waits this far beyond the kerb
+
+
+@dataclass
+class CityWalker(ScriptedAgent):
+    """A scripted pedestrian that may wait ``wait`` seconds before it walks and stops after
+    ``distance`` metres (a crossing ends at the far kerb; None: it walks on)."""
+
+    wait: float = 0.0
+    distance: float | None = None
+
+    def lane_coordinates(self, t: float) -> tuple[float, float]:
+        travelled = self.speed * max(0.0, t - self.wait)
+        if self.distance is not None:
+            travelled = min(travelled, self.distance)
+        travelled *= self.direction
+        if self.across:
+            return self.s0, self.r0 + travelled
+        return self.s0 + travelled, self.r0
 
 
 def _obstacles(world: TrafficWorld) -> list[Any]:
@@ -77,12 +97,16 @@ class _Placer:
             others.append(p)
 
 
-def place_pedestrians(world: TrafficWorld, road: Any, ego: Any) -> list[Any]:
-    """All pedestrians of an episode (see module doc), track ids from ``world.next_id``."""
-    from envs.city import validate_city
+def place_pedestrians(world: TrafficWorld, road: Any, ego: Any, city: dict[str, float],
+                      lane_width: float, crosswalk: float) -> list[Any]:
+    """All pedestrians of an episode (see module doc), track ids from ``world.next_id``.
 
+    Args:
+        city: the checked city keys (``envs.city.validate_city``).
+        lane_width: [m] of the street's lanes; crosswalk: [m] from a junction box's edge
+            to its crosswalks' centre lines.
+    """
     cfg = world.config
-    city = validate_city(cfg["traffic"].get("city", {}))
     rng = world.rng
     lanes = road.network.lanes_list()
     travel = 0.5 * city["ego_target_speed"] * float(cfg["duration"])  # [m] typical, with stops
@@ -109,14 +133,13 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any) -> list[Any]:
         if not ego_x < junction.x < ego_x + city["pedestrian_reach"] + travel:
             continue  # crossers at the junction the ego drives to
         for _ in range(int(rng.poisson(city["crossers_per_junction"]))):
-            agents += _crosser(world, placer, rng, road, junction, kerb, city)
+            agents += _crosser(world, placer, rng, road, junction, kerb, city,
+                               (lane_width, crosswalk))
     return agents
 
 
 def _new_agent(world: TrafficWorld, lane: Any, s: float, r: float, speed: float,
-               direction: float, rng: np.random.Generator, **kwargs: Any) -> Any:
-    from envs.city import CityWalker
-
+               direction: float, rng: np.random.Generator, **kwargs: Any) -> CityWalker:
     spec = VRU_TYPES["Pedestrian"]
     return CityWalker(0, "Pedestrian", draw_size(rng, spec), spec["shape"], lane, s, r,
                       speed, direction, **kwargs)
@@ -155,22 +178,20 @@ def _pavement(world, placer, rng, lane, s_range, kerb, kind, city) -> list[Any]:
     return []
 
 
-def _crosser(world, placer, rng, road, junction, kerb, city) -> list[Any]:
+def _crosser(world, placer, rng, road, junction, kerb, city, street) -> list[Any]:
     """A pedestrian waiting at one of the junction's four crosswalks, who crosses at the
     start of its green and reaches the far kerb before the green ends."""
-    from envs.city import CROSSWALK, LANE_WIDTH
-
-    w = LANE_WIDTH
+    w, crosswalk = street
     j = road.junctions.index(junction)
     for _ in range(TRIES):
         arm = int(rng.integers(4))
         if arm < 2:  # across the main street, west (0) or east (1) of the box: cross green
             lane = road.network.get_lane(("w", "e", 0))
-            s = junction.x + (-1 if arm == 0 else 1) * (w + CROSSWALK)
+            s = junction.x + (-1 if arm == 0 else 1) * (w + crosswalk)
             group = CROSS
         else:  # across the cross street, north (2) or south (3) of the box: main green
             lane = road.network.get_lane((f"n{j}", f"s{j}", 0))
-            s = float(lane.length) / 2 + (-1 if arm == 2 else 1) * (w + CROSSWALK)
+            s = float(lane.length) / 2 + (-1 if arm == 2 else 1) * (w + crosswalk)
             group = MAIN
         near, far = w / 2 + kerb + CROSSWALK_EXTRA, -(w / 2 + w + kerb + CROSSWALK_EXTRA)
         start_near = rng.uniform() < 0.5

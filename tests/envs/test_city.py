@@ -13,7 +13,8 @@ from highway_env.road.road import RoadNetwork
 
 import envs  # noqa: F401
 from envs import roadside
-from envs.city import CityCyclist, CityIDMVehicle, CityWalker, validate_city
+from envs.city import CityCyclist, CityIDMVehicle, validate_city
+from envs.city_people import CityWalker
 from envs.signals import AMBER, CROSS, GREEN, MAIN, RED, SignalPlan, SignalRoad, StopLine
 from flowmot.errors import InputError
 from tests.envs.test_flow import point_triangle_distance

@@ -10,7 +10,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
-from envs.config import make_config, simulation_frequency
+from envs.config import simulation_frequency
+from envs.scenarios import make_config
 from flowmot.errors import InputError
 
 FAST = {"lidar": "vlp16", "duration": 2.0}
@@ -25,7 +26,7 @@ def test_import_registers_every_id_idempotently():
     registered = {k for k in gym.registry if k.startswith("flowmot/")}
     # flowmot.rl adds the DriveTracks ids when a test imported it; nothing else is ours
     assert registered - set(ours) <= {k for k in registered if "DriveTracks" in k}
-    assert len(ours) == 10
+    assert len(ours) == 12
 
 
 @pytest.mark.parametrize("env_id", sorted(envs.ENV_IDS))
