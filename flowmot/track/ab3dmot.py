@@ -1,23 +1,45 @@
 """The AB3DMOT baseline (Weng et al., IROS 2020 version), re-implemented from the facts.
 
-Facts from ``reference/ab3dmot.md`` §1 (no code copied): a 10-D
-constant-velocity Kalman filter per track (:mod:`flowmot.track.kalman`),
-orientation correction before each update, 3D IoU >= 0.01 with Hungarian
-matching, ``min_hits = 3``, ``max_age = 2``, no ego-motion compensation, and
-a time step of one frame whatever the frame rate — the weakness FlowMOT
-exposes at 5 Hz. Order per frame: predict → associate → update → birth →
-output/death.
+Facts from AB3DMOT's 2020 code (no code copied): a 10-D constant-velocity
+Kalman filter per track (:mod:`flowmot.track.kalman`), orientation correction
+before each update, 3D IoU >= 0.01 with Hungarian matching, ``min_hits = 3``,
+``max_age = 2``, no ego-motion compensation, and a time step of one frame
+whatever the frame rate — the weakness FlowMOT exposes at 5 Hz. Order per
+frame: predict → associate → update → birth → output/death.
+
+**State** (AB3DMOT's): ``[x, y, z, θ, l, w, h, vx, vy, vz]`` with ``(x, y, z)``
+the box's **bottom-face centre** (KITTI's ``location``), not its centre. We
+hold it in the LiDAR frame, the bottom taken along the LiDAR z axis as
+:mod:`flowmot.kitti.convert` does, so it is the exact rigid image of KITTI's
+camera ``location``. The position/velocity blocks of ``P0``, ``Q`` and ``R``
+are multiples of the identity, so the filter commutes with that rigid map and
+its positions equal AB3DMOT's camera-frame ones (to float rounding). The
+heading is the LiDAR yaw; it maps to KITTI's ``rotation_y`` affinely up to
+the camera's small tilt (at most 1e-4 rad on KITTI's calibrations), so headings
+agree with AB3DMOT's to that figure. Filtering the box centre instead is not
+the same filter: the centre mixes the position (with velocity) and ``h``
+(without), which the filter treats with different gains.
+
+**First frame** (AB3DMOT's driver): ``frame_count`` starts at 1 on the first
+``update`` that is given a detection row (AB3DMOT's ``main.py`` loops from the
+first frame of the sequence's detection file); earlier calls return nothing
+and count nothing.
 
 **Output rule** (AB3DMOT's): a track is output if ``time_since_update <
 max_age`` and (``hits >= min_hits`` or ``frame_count <= min_hits``), where
-``hits`` counts all matches and ``frame_count`` the ``update`` calls since
-construction or :meth:`reset`. Its box is the filter state (posterior when
+``hits`` counts all matches. Its box is the filter state (posterior when
 matched, prediction when coasting); score, 2D box and alpha are the last
 matched detection's. A track dies once ``time_since_update >= max_age``.
+New tracks are born in AB3DMOT's order (unassigned detections ascending, then
+those whose assigned pair fell below ``iou_min``), so identities agree too.
 
-We run it in the LiDAR frame instead of KITTI's camera frame: the filter is
-linear and frame-agnostic, and the orientation correction only compares
-headings, so this changes nothing but the I/O.
+Where we differ from AB3DMOT's code, on purpose: the 3D IoU is exact
+(:func:`flowmot.boxes.iou3d`; AB3DMOT's clipping gives wrong values for
+identical or edge-touching boxes and can raise on degenerate overlaps), and
+the matrix is float64 (AB3DMOT's is float32, which can only change a Hungarian
+choice between pairs within 1e-7 of each other). AB3DMOT's driver also stops
+at the last frame with a detection, so it never outputs the coasting frame
+after it; an online tracker does not know which frame is last, and outputs it.
 
 ``AB3DMOTTracker(told_frame_gap=True)`` is the *told-Δt* variant (CLI
 ``--tracker ab3dmot-dt``, not part of the original): its transition uses the
@@ -34,10 +56,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from flowmot.boxes import wrap_angle
+from flowmot.boxes import iou3d, wrap_angle
 from flowmot.errors import InputError
 from flowmot.track import kalman
-from flowmot.track.association import associate
 from flowmot.track.tracklet import FrameDetections, FrameTracklets, TrackerTiming
 
 _MIN_SIZE = 1e-3  # [m] floor for l, w, h when a state is turned into a box
@@ -75,16 +96,49 @@ def _original_rows(rows: np.ndarray, det_index: np.ndarray) -> np.ndarray:
 
 
 def state_to_boxes(x: np.ndarray) -> np.ndarray:
-    """``(T, 10)`` states ``[x, y, z, θ, l, w, h, ...]`` -> ``(T, 7)`` boxes (yaw last)."""
+    """``(T, 10)`` states ``[x, y, z_bottom, θ, l, w, h, ...]`` -> ``(T, 7)`` centre boxes.
+
+    The centre is the bottom-face centre raised by the state's ``h/2`` (before
+    the size floor, so a written box's bottom is the state's bottom).
+    """
     boxes = x[:, [0, 1, 2, 4, 5, 6, 3]].copy()
+    boxes[:, 2] += x[:, 6] / 2
     boxes[:, 3:6] = np.maximum(boxes[:, 3:6], _MIN_SIZE)
     boxes[:, 6] = wrap_angle(boxes[:, 6])
     return boxes
 
 
 def boxes_to_measurements(boxes: np.ndarray) -> np.ndarray:
-    """``(N, 7)`` boxes -> ``(N, 7)`` measurements ``[x, y, z, θ, l, w, h]``."""
-    return np.asarray(boxes, dtype=np.float64).reshape(-1, 7)[:, [0, 1, 2, 6, 3, 4, 5]]
+    """``(N, 7)`` centre boxes -> ``(N, 7)`` measurements ``[x, y, z_bottom, θ, l, w, h]``."""
+    z = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)[:, [0, 1, 2, 6, 3, 4, 5]].copy()
+    z[:, 2] -= z[:, 6] / 2
+    return z
+
+
+def assign_as_ab3dmot(iou_dets_tracks: np.ndarray,
+                      iou_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """AB3DMOT's association on a ``(M detections, T tracks)`` IoU matrix.
+
+    The matrix is rounded to float32 and solved by Hungarian matching on its
+    negation, detections as rows, as AB3DMOT does (which decides ties); pairs
+    below ``iou_min`` are dropped.
+
+    Returns:
+        ``(K, 2)`` accepted ``(track, detection)`` pairs, and the unmatched
+        detections in the order AB3DMOT starts their tracks: those the solution
+        left unassigned (ascending), then those whose pair fell below ``iou_min``.
+    """
+    iou = np.asarray(iou_dets_tracks, dtype=np.float32)
+    n_dets, n_tracks = iou.shape
+    if not (n_dets and n_tracks):
+        return np.zeros((0, 2), dtype=np.int64), np.arange(n_dets, dtype=np.int64)
+    from scipy.optimize import linear_sum_assignment  # lazy: keeps `--help` fast
+
+    det_rows, track_cols = linear_sum_assignment(-iou)
+    keep = ~(iou[det_rows, track_cols] < iou_min)
+    matches = np.stack([track_cols[keep], det_rows[keep]], axis=1).astype(np.int64)
+    free = np.setdiff1d(np.arange(n_dets), det_rows)
+    return matches, np.concatenate([free, det_rows[~keep]]).astype(np.int64)
 
 
 @dataclass
@@ -176,7 +230,7 @@ class AB3DMOTTracker:
     def reset(self) -> None:
         """Forget every track (start of a new sequence)."""
         self._tracks = TrackTable.empty()
-        self._frame = 0
+        self._frame = 0  # AB3DMOT's frame_count: updates since the first one with a detection
         self._next_id = 1
 
     def update(
@@ -194,6 +248,10 @@ class AB3DMOTTracker:
         """
         del points, flow
         start = time.perf_counter()
+        if self._frame == 0 and len(detections) == 0:  # before AB3DMOT's first frame
+            self.timing.frames += 1
+            self.timing.tracker_s += time.perf_counter() - start
+            return FrameTracklets.empty()
         self._frame += 1
         dets, det_index = detections.sanitized()
 
@@ -207,10 +265,13 @@ class AB3DMOTTracker:
         t.x[:, 3] = wrap_angle(t.x[:, 3])
         t.since_update += 1
 
-        result = associate(state_to_boxes(t.x), dets.boxes_lidar, self.iou_min)
-        matched = self._update_matched(result.matches, dets)
-        self._tracks = t = t.append(self._born(dets, result.unmatched_detections))
-        matched = np.concatenate([matched, result.unmatched_detections])
+        predicted = state_to_boxes(t.x)
+        iou = (iou3d(dets.boxes_lidar, predicted) if len(t) and len(dets)
+               else np.zeros((len(dets), len(t))))
+        matches, newborn = assign_as_ab3dmot(iou, self.iou_min)
+        matched = self._update_matched(matches, dets)
+        self._tracks = t = t.append(self._born(dets, newborn))
+        matched = np.concatenate([matched, newborn])
 
         # a filter that went non-finite (it cannot with finite inputs) is dropped, never output
         finite = np.isfinite(t.x).all(axis=1) & np.isfinite(t.p).all(axis=(1, 2))
