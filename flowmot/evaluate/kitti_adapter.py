@@ -119,18 +119,11 @@ def frame_iou3d(
 ) -> list[np.ndarray]:
     """Each frame's 3D IoU matrix ``(G_f, T_f)``, as :func:`flowmot.boxes.iou3d` gives it.
 
-    Computed for every frame at once: the within-frame pairs whose bounding
-    circles meet are listed, their IoU computed in one vectorised call (a
-    per-frame call costs more in overhead than in arithmetic), then scattered
-    into the matrices. Boxes are ``flowmot.boxes`` arrays, pre-validated.
+    Computed for every frame at once: the within-frame pairs are listed and their
+    IoU computed in one :func:`flowmot.boxes.iou3d_pairs` call (a per-frame call
+    costs more in overhead than in arithmetic), then cut into the matrices.
     """
-    from flowmot.boxes import (
-        _intersection_area_pairs,
-        as_boxes,
-        bev_corners,
-        box_volume,
-        wrap_angle,
-    )
+    from flowmot.boxes import as_boxes, iou3d_pairs
 
     a, b = as_boxes(gt_boxes, "ground-truth boxes"), as_boxes(trk_boxes, "result boxes")
     g_lo = np.array([s.start for s in gt_slices], np.int64)
@@ -143,17 +136,7 @@ def frame_iou3d(
     k = np.arange(int(n_pair.sum())) - start[frame]  # row-major within each frame's block
     cols = np.maximum(n_t[frame], 1)
     pg, pt = g_lo[frame] + k // cols, t_lo[frame] + k % cols
-    reach = 0.5 * (np.hypot(a[pg, 3], a[pg, 4]) + np.hypot(b[pt, 3], b[pt, 4]))
-    near = np.flatnonzero(np.hypot(a[pg, 0] - b[pt, 0], a[pg, 1] - b[pt, 1]) < reach)
-    pg, pt = pg[near], pt[near]
-    area = _intersection_area_pairs(bev_corners(a[pg]), bev_corners(b[pt])) if len(pg) else 0.0
-    top = np.minimum(a[pg, 2] + a[pg, 5] / 2, b[pt, 2] + b[pt, 5] / 2)
-    bottom = np.maximum(a[pg, 2] - a[pg, 5] / 2, b[pt, 2] - b[pt, 5] / 2)
-    inter = area * np.maximum(top - bottom, 0.0)
-    iou = np.clip(inter / (box_volume(a)[pg] + box_volume(b)[pt] - inter), 0.0, 1.0)
-    same = (a[pg, :6] == b[pt, :6]).all(axis=1) & (wrap_angle(a[pg, 6] - b[pt, 6]) == 0)
-    flat = np.zeros(int(n_pair.sum()))
-    flat[near] = np.where(same, 1.0, iou)
+    flat = iou3d_pairs(a[pg], b[pt]) if len(pg) else np.zeros(0)
     return [flat[o:o + g * t].reshape(g, t)
             for o, g, t in zip(start.tolist(), n_g.tolist(), n_t.tolist(), strict=True)]
 
@@ -233,8 +216,17 @@ class LoadedSequence:
         return bool((own & in_frames).any())
 
 
-def _check_rows(rows, path: Path, n_frames: int, metric: str) -> None:
-    """Reject rows outside the sequence, duplicate (frame, id) pairs, degenerate boxes."""
+def _check_rows(rows, path: Path, n_frames: int, metric: str, results: bool = False) -> None:
+    """Reject what would silently change the numbers, naming the file and line.
+
+    Rows outside the sequence, duplicate (frame, id) pairs, unknown object types in
+    results (labels are checked on reading), inverted 2D boxes, and for 3D boxes a
+    non-positive size or a location beyond ``MAX_ABS_COORDINATE_M`` (no sensor sees
+    that far; such a row is a corrupt file, not an object).
+    """
+    from flowmot.kitti import LABEL_TYPES
+    from flowmot.kitti.velodyne import MAX_ABS_COORDINATE_M
+
     lines = None
 
     def fail(index: int, message: str):
@@ -248,17 +240,111 @@ def _check_rows(rows, path: Path, n_frames: int, metric: str) -> None:
         fail(int(bad[0]), f"frame {int(rows.frame[bad[0]])} is not in the sequence, whose "
                           f"frames are 0..{n_frames - 1}")
     keyed = np.flatnonzero(rows.track_id >= 0)
-    key = rows.frame[keyed] * (int(rows.track_id.max(initial=0)) + 1) + rows.track_id[keyed]
-    order = np.argsort(key, kind="stable")
-    dup = np.flatnonzero(key[order][1:] == key[order][:-1])
+    order = np.lexsort((rows.track_id[keyed], rows.frame[keyed]))
+    same = ((rows.frame[keyed][order][1:] == rows.frame[keyed][order][:-1])
+            & (rows.track_id[keyed][order][1:] == rows.track_id[keyed][order][:-1]))
+    dup = np.flatnonzero(same)
     if len(dup):
         index = int(keyed[order[dup[0] + 1]])
         fail(index, f"duplicate (frame, id) pair ({int(rows.frame[index])}, "
                     f"{int(rows.track_id[index])})")
+    if results:
+        unknown = [k for k, name in enumerate(rows.type) if name not in LABEL_TYPES]
+        if unknown:
+            fail(unknown[0], f"unknown object type {rows.type[unknown[0]]!r} ({len(unknown)} "
+                             f"rows); KITTI types: {', '.join(sorted(LABEL_TYPES))}")
+    bbox = rows.bbox
+    bad = np.flatnonzero((bbox[:, 2] < bbox[:, 0]) | (bbox[:, 3] < bbox[:, 1]))
+    if len(bad):
+        fail(int(bad[0]), "2D box is inverted (need x1 <= x2 and y1 <= y2)")
     if metric == "3d":
-        bad = np.flatnonzero((rows.dims_hwl <= 0).any(axis=1) & (rows.track_id >= 0))
+        real = rows.track_id >= 0
+        bad = np.flatnonzero((rows.dims_hwl <= 0).any(axis=1) & real)
         if len(bad):
             fail(int(bad[0]), "box size h, w, l must be positive for 3D evaluation")
+        bad = np.flatnonzero((np.abs(rows.location) > MAX_ABS_COORDINATE_M).any(axis=1) & real)
+        if len(bad):
+            fail(int(bad[0]), f"location {rows.location[bad[0]].tolist()} lies beyond "
+                              f"{MAX_ABS_COORDINATE_M:g} m")
+
+
+def _read_results(path: Path, sequence: str, allow_missing_scores: bool,
+                  notes: list[str]):
+    """The results file's rows, every score 1 where the column is missing (if allowed)."""
+    from flowmot.kitti import read_tracking
+
+    results = read_tracking(path)
+    if results.score is None:
+        if len(results) and not allow_missing_scores:
+            raise KittiFormatError(
+                "results have 17 columns, the score column is missing (the recall sweep "
+                "needs scores; --allow-missing-scores evaluates with every score 1)",
+                path, 1,
+            )
+        results.score = np.ones(len(results))
+        if len(results):
+            notes.append(f"{sequence}: no score column, every score taken as 1")
+    return results
+
+
+def _kept_frames(frame_ids: np.ndarray | None, keep_every: int, n_frames: int,
+                 sequence: str) -> np.ndarray:
+    """The frames whose ground truth is scored (every ``keep_every``-th by default)."""
+    if frame_ids is None:
+        return np.arange(0, n_frames, int(keep_every))
+    kept = np.unique(np.asarray(frame_ids, dtype=np.int64))
+    if len(kept) and (kept[0] < 0 or kept[-1] >= n_frames):
+        bad = int(kept[-1] if kept[-1] >= n_frames else kept[0])
+        raise InputError(f"kept frame {bad} is not in sequence {sequence} (0..{n_frames - 1})")
+    return kept
+
+
+def _evaluated_frames(kept: np.ndarray, n_frames: int, results, protocol: Protocol,
+                      sequence: str, notes: list[str]):
+    """The evaluated frames and the result rows scored in them (``frame_set``, module doc)."""
+    outside = ~np.isin(results.frame, kept)
+    if len(kept) < n_frames and protocol.frame_set == "sequence":
+        if outside.any():
+            notes.append(f"{sequence}: {int(outside.sum())} result rows outside the kept "
+                         "frames scored against no ground truth (--frame-set sequence)")
+        return np.arange(n_frames), results
+    if outside.any():
+        notes.append(f"{sequence}: {int(outside.sum())} result rows outside the "
+                     "evaluated frames dropped")
+    return kept, results.select(~outside)
+
+
+def _frame_slices(frame_col: np.ndarray, frames: np.ndarray) -> list[slice]:
+    """Row range of each evaluated frame in rows sorted by frame."""
+    lo = np.searchsorted(frame_col, frames, side="left")
+    hi = np.searchsorted(frame_col, frames, side="right")
+    return [slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True)]
+
+
+def _similarity(gt, results, gt_slices: list[slice], trk_slices: list[slice], metric: str,
+                protocol: Protocol, calib) -> list[np.ndarray]:
+    """Each frame's similarity matrix: 3D IoU (camera or LiDAR frame) or 2D IoU."""
+    if metric == "3d":
+        if protocol.iou_frame == "camera":
+            gt_boxes, trk_boxes = boxes_camera_axes(gt), boxes_camera_axes(results)
+        else:
+            gt_boxes, trk_boxes = gt.boxes_lidar(calib), results.boxes_lidar(calib)
+        return frame_iou3d(gt_boxes, trk_boxes, gt_slices, trk_slices)
+    if metric == "2d":
+        return [iou2d(gt.bbox[g], results.bbox[t])
+                for g, t in zip(gt_slices, trk_slices, strict=True)]
+    raise InputError(f"unknown metric {metric!r}; expected 3d or 2d")
+
+
+def _dontcare_share(results, dontcare, frames: np.ndarray,
+                    trk_slices: list[slice]) -> np.ndarray:
+    """Largest share of each result row's 2D box inside a DontCare box of its frame."""
+    share = np.zeros(len(results))
+    for f, ts in zip(frames, trk_slices, strict=True):
+        boxes = dontcare.bbox[dontcare.frame == f]
+        if len(boxes) and ts.stop > ts.start:
+            share[ts] = iou2d(results.bbox[ts], boxes, criterion="a").max(axis=1)
+    return share
 
 
 def load_sequence(
@@ -285,98 +371,47 @@ def load_sequence(
 
     Raises:
         KittiFormatError: a missing or malformed file, results for frames the
-            sequence lacks, duplicate (frame, id) pairs, missing scores.
+            sequence lacks, duplicate (frame, id) pairs, missing scores, rows
+            :func:`_check_rows` refuses.
     """
-    from flowmot.kitti import KittiSequence, read_tracking
+    from flowmot.kitti import KittiSequence, label_path, results_path
 
-    root = Path(root)
     seq = KittiSequence(root, sequence, load_points=False)
-    label_path = root / "training" / "label_02" / f"{seq.sequence}.txt"
+    labels_file, results_file = label_path(root, seq.sequence), results_path(results_dir,
+                                                                              seq.sequence)
     if seq.labels is None:
-        raise KittiFormatError("label file not found", label_path)
-    result_path = Path(results_dir) / "data" / f"{seq.sequence}.txt"
-    if not result_path.is_file():
-        raise KittiFormatError(f"no results for sequence {seq.sequence}", result_path)
-    labels, results = seq.labels, read_tracking(result_path)
+        raise KittiFormatError("label file not found", labels_file)
+    if not results_file.is_file():
+        raise KittiFormatError(f"no results for sequence {seq.sequence}", results_file)
     notes: list[str] = []
-    if results.score is None:
-        if len(results) and not allow_missing_scores:
-            raise KittiFormatError(
-                "results have 17 columns, the score column is missing (the recall sweep "
-                "needs scores; --allow-missing-scores evaluates with every score 1)",
-                result_path, 1,
-            )
-        results.score = np.ones(len(results))
-        if len(results):
-            notes.append(f"{seq.sequence}: no score column, every score taken as 1")
+    results = _read_results(results_file, seq.sequence, allow_missing_scores, notes)
     n_frames = int(seq.n_frames)
-    _check_rows(results, result_path, n_frames, metric)
-    _check_rows(labels, label_path, n_frames, metric)
-    dc = labels.dontcare_mask()
-    gt = labels.select(~dc)
-    dontcare = labels.select(dc)
+    _check_rows(results, results_file, n_frames, metric, results=True)
+    _check_rows(seq.labels, labels_file, n_frames, metric)
     negative = results.track_id < 0
     if negative.any():
         notes.append(f"{seq.sequence}: {int(negative.sum())} result rows with id -1 dropped")
-    results = results.select(~negative)
-
-    if frame_ids is None:
-        kept = np.arange(0, n_frames, int(keep_every))
-    else:
-        kept = np.unique(np.asarray(frame_ids, dtype=np.int64))
-        if len(kept) and (kept[0] < 0 or kept[-1] >= n_frames):
-            bad = int(kept[-1] if kept[-1] >= n_frames else kept[0])
-            raise InputError(f"kept frame {bad} is not in sequence {seq.sequence} "
-                             f"(0..{n_frames - 1})")
-    outside = ~np.isin(results.frame, kept)
-    frames = kept
-    if len(kept) < n_frames and protocol.frame_set == "sequence":
-        frames = np.arange(n_frames)
-        if outside.any():
-            notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the kept "
-                         "frames scored against no ground truth (--frame-set sequence)")
-    elif outside.any():
-        notes.append(f"{seq.sequence}: {int(outside.sum())} result rows outside the "
-                     "evaluated frames dropped")
-        results = results.select(~outside)
-    gt = gt.select(np.isin(gt.frame, kept))
-    dontcare = dontcare.select(np.isin(dontcare.frame, kept))
+    kept = _kept_frames(frame_ids, keep_every, n_frames, seq.sequence)
+    frames, results = _evaluated_frames(kept, n_frames, results.select(~negative), protocol,
+                                        seq.sequence, notes)
+    in_kept = np.isin(seq.labels.frame, kept)
+    dc = seq.labels.dontcare_mask()
+    gt, dontcare = seq.labels.select(~dc & in_kept), seq.labels.select(dc & in_kept)
     gt = gt.select(np.argsort(gt.frame, kind="stable"))
     results = results.select(np.argsort(results.frame, kind="stable"))
-
-    def slices(frame_col: np.ndarray) -> list[slice]:
-        lo = np.searchsorted(frame_col, frames, side="left")
-        hi = np.searchsorted(frame_col, frames, side="right")
-        return [slice(int(a), int(b)) for a, b in zip(lo, hi, strict=True)]
-
-    gt_slices, trk_slices = slices(gt.frame), slices(results.frame)
-    if metric == "3d":
-        if protocol.iou_frame == "camera":
-            gt_boxes, trk_boxes = boxes_camera_axes(gt), boxes_camera_axes(results)
-        else:
-            gt_boxes, trk_boxes = gt.boxes_lidar(seq.calib), results.boxes_lidar(seq.calib)
-        similarity = frame_iou3d(gt_boxes, trk_boxes, gt_slices, trk_slices)
-    elif metric == "2d":
-        similarity = [iou2d(gt.bbox[g], results.bbox[t]) for g, t in zip(gt_slices, trk_slices,
-                                                                          strict=True)]
-    else:
-        raise InputError(f"unknown metric {metric!r}; expected 3d or 2d")
+    gt_slices, trk_slices = _frame_slices(gt.frame, frames), _frame_slices(results.frame, frames)
+    similarity = _similarity(gt, results, gt_slices, trk_slices, metric, protocol, seq.calib)
     height = np.abs(results.bbox[:, 3] - results.bbox[:, 1])
     short = int(np.count_nonzero(height <= IgnoreRules().min_height))
     if len(results) and short > 0.5 * len(results):
         notes.append(f"{seq.sequence}: {short} of {len(results)} result rows have 2D boxes "
                      "<= 25 px tall (or none): unmatched, they can never count as FP")
-    in_dontcare = np.zeros(len(results))
-    for f, ts in zip(frames, trk_slices, strict=True):
-        boxes = dontcare.bbox[dontcare.frame == f]
-        if len(boxes) and ts.stop > ts.start:
-            in_dontcare[ts] = iou2d(results.bbox[ts], boxes, criterion="a").max(axis=1)
     return LoadedSequence(
         name=seq.sequence, frame_ids=frames, gt_types=gt.type, gt_ids=gt.track_id,
         gt_truncated=gt.truncated, gt_occluded=gt.occluded, trk_types=results.type,
         trk_ids=results.track_id, trk_scores=results.score, trk_height=height,
-        trk_dontcare=in_dontcare, gt_slices=gt_slices, trk_slices=trk_slices,
-        similarity=similarity, notes=notes,
+        trk_dontcare=_dontcare_share(results, dontcare, frames, trk_slices),
+        gt_slices=gt_slices, trk_slices=trk_slices, similarity=similarity, notes=notes,
     )
 
 
@@ -387,15 +422,17 @@ def check_result_files(root: str | Path, results_dir: str | Path, sequences: lis
         InputError: no ``RESULTS/data`` folder, a missing results file, or a
             results file for a sequence without a label file under ``root``.
     """
-    data = Path(results_dir) / "data"
+    from flowmot.kitti import label_path, results_path
+
+    data = results_path(results_dir, "0000").parent
     if not data.is_dir():
         raise InputError("results folder has no data/ sub-folder (expected data/SSSS.txt)",
                          results_dir)
-    labels = Path(root) / "training" / "label_02"
     for path in sorted(data.glob("*.txt")):
-        if not (labels / path.name).is_file():
+        if not label_path(root, path.stem).is_file():
             raise InputError(f"results for sequence {path.stem}, which has no label file "
-                             f"{labels / path.name}", path)
+                             f"{label_path(root, path.stem)}", path)
     for s in sequences:
-        if not (data / f"{s}.txt").is_file():
-            raise InputError(f"no results for sequence {s} of the split", data / f"{s}.txt")
+        if not results_path(results_dir, s).is_file():
+            raise InputError(f"no results for sequence {s} of the split",
+                             results_path(results_dir, s))

@@ -56,15 +56,17 @@ def to_float(token: str, column: str, path: PathLike, line: int) -> float:
 
 
 def to_int(token: str, column: str, path: PathLike, line: int) -> int:
-    """Parse an integer (``"3"`` or an integral float such as ``"3.0"``)."""
+    """Parse an integer (``"3"`` or an integral float such as ``"3.0"``) that fits int64."""
     try:
-        return int(token)
+        value = int(token)
     except ValueError:
-        pass
-    value = to_float(token, column, path, line)
-    if value != int(value):
-        raise KittiFormatError(f"{column} must be an integer: {token!r}", path, line)
-    return int(value)
+        number = to_float(token, column, path, line)
+        if number != int(number):
+            raise KittiFormatError(f"{column} must be an integer: {token!r}", path, line) from None
+        value = int(number)
+    if not -(2**63) <= value < 2**63:
+        raise KittiFormatError(f"{column} {token} does not fit a 64-bit integer", path, line)
+    return value
 
 
 def check_columns(
