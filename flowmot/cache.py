@@ -13,7 +13,10 @@ Each entry also stores a digest of the two point clouds it was computed from:
 if preprocessing changed (another field-of-view margin, ground threshold,
 ...), the entry no longer matches and is recomputed rather than reused
 silently. Entries are written to a temporary file and renamed, so a stopped
-run never leaves a half-written entry; an unreadable entry counts as a miss.
+run never leaves a half-written entry; an unreadable entry counts as a miss, and
+so does one holding NaN or inf flow (every estimator answers finite flow, so such
+an entry is corrupt): a FlowMOTWarning names its file, and the recomputed flow
+replaces it.
 """
 
 from __future__ import annotations
@@ -91,7 +94,14 @@ class FlowCache:
                 flow = np.asarray(data["flow"], dtype=np.float32)
         except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError):
             return None
-        return flow if flow.shape == (n_points, 3) else None
+        if flow.shape != (n_points, 3):
+            return None
+        if not np.isfinite(flow).all():
+            bad = int((~np.isfinite(flow).all(axis=1)).sum())
+            warnings.warn(f"scene-flow cache entry {path} holds NaN/inf flow for {bad} of "
+                          f"{len(flow)} points; recomputing it", FlowMOTWarning, stacklevel=3)
+            return None
+        return flow
 
     def store(
         self, cache_key: str, sequence: str, frame_a: int, frame_b: int, digest: str,
