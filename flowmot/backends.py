@@ -11,11 +11,19 @@ twice (Ray retries a task whose worker died) gives the same files as one that ra
   with ``address``, on an existing cluster (``ray start --head`` ... ; ``"auto"`` finds a
   cluster started on this machine). Files are written where the task runs, so ``--out``
   must be a path that every node sees (a shared filesystem); see ``docs/distributed.md``.
+
+An address is ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` (Ray Client, which needs the
+``ray[client]`` extra); anything else is refused before Ray sees it, and a ``HOST:PORT``
+where nothing accepts a connection within ``CONNECT_TIMEOUT_S`` is refused at once (Ray
+itself would retry for minutes).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import re
+import socket
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +35,12 @@ BACKENDS = ("local", "ray")
 
 #: How often Ray re-runs a task whose worker process died (a node lost, a worker killed).
 RAY_MAX_RETRIES = 3
+
+#: [s] how long a cluster address may take to accept a TCP connection.
+CONNECT_TIMEOUT_S = 5.0
+
+_ADDRESS = re.compile(r"^(?P<client>ray://)?(?P<host>[A-Za-z0-9._-]+|\[[0-9A-Fa-f:.]+\]):"
+                      r"(?P<port>[0-9]{1,5})$")
 
 
 @dataclass(frozen=True)
@@ -51,6 +65,44 @@ class Backend:
             raise InputError(f"--workers must be >= 1, got {self.workers}")
         if self.address is not None and self.name != "ray":
             raise InputError("--address needs --backend ray")
+        if self.address is not None and self.address != "auto":
+            _parse_address(self.address)
+
+    def check_reachable(self) -> None:
+        """Refuse a ``HOST:PORT`` address where nothing accepts a TCP connection.
+
+        Raises:
+            InputError: ``--address ...: cannot connect (reason)``.
+        """
+        if self.address is None or self.address == "auto":
+            return
+        host, port, _ = _parse_address(self.address)
+        try:
+            socket.create_connection((host.strip("[]"), port), timeout=CONNECT_TIMEOUT_S).close()
+        except OSError as error:
+            reason = "timed out" if isinstance(error, TimeoutError) else (
+                error.strerror or str(error))
+            raise InputError(f"--address {self.address}: cannot connect to a Ray cluster "
+                             f"there ({reason} within {CONNECT_TIMEOUT_S:g} s)") from None
+
+
+def _parse_address(address: str) -> tuple[str, int, bool]:
+    """``(host, port, is_client)`` of a ``[ray://]HOST:PORT`` address.
+
+    Raises:
+        InputError: not of that form, a port outside 1..65535, or a Ray Client address
+            without the ``ray[client]`` extra installed.
+    """
+    match = _ADDRESS.match(address.strip())
+    port = int(match["port"]) if match else 0
+    if not match or not 1 <= port <= 65535:
+        raise InputError(f"--address {address!r}: expected auto, HOST:PORT (e.g. "
+                         "10.0.0.5:6379) or ray://HOST:PORT")
+    client = match["client"] is not None
+    if client and importlib.util.find_spec("grpc") is None:
+        raise InputError(f"--address {address}: a ray:// address needs Ray Client: pip "
+                         "install 'ray[client]' (or give the cluster's HOST:6379)")
+    return match["host"], port, client
 
 
 def run_tasks(fn: Callable[..., Any], tasks: Sequence[tuple], backend: Backend,
@@ -120,8 +172,12 @@ def _run_ray(fn, tasks, backend: Backend, done) -> list[Any]:
     except ImportError:  # pragma: no cover - ray is a dependency
         raise InputError("--backend ray needs Ray: pip install 'ray>=2.9'") from None
     started_here = not ray.is_initialized()
+    reaper = None
     if started_here:
+        backend.check_reachable()
         _init_ray(ray, backend)
+        if backend.address is None:
+            reaper = _start_reaper(ray)
     try:
         remote = ray.remote(max_retries=RAY_MAX_RETRIES, num_cpus=1)(_call)
         refs = [remote.remote(fn, *task) for task in tasks]
@@ -137,6 +193,9 @@ def _run_ray(fn, tasks, backend: Backend, done) -> list[Any]:
     finally:
         if started_here:
             ray.shutdown()
+        if reaper is not None:
+            reaper.kill()
+            reaper.wait()
 
 
 def _call(fn: Callable[..., Any], *args: Any) -> Any:
@@ -161,3 +220,81 @@ def _init_ray(ray, backend: Backend) -> None:
         ray.init(**options)
     except ConnectionError as error:
         raise InputError(f"--address {backend.address}: no Ray cluster there ({error})") from None
+
+
+def _start_reaper(ray) -> Any:
+    """Start a watcher that kills the private Ray's processes if this process is killed.
+
+    A SIGKILLed command cannot call ``ray.shutdown()``; Ray's GCS and raylet then exit by
+    themselves, but the raylet's agents (dashboard and runtime-env agents) live on for
+    about a minute. The watcher (a child process, Linux only) keeps the list of the Ray
+    node's processes and their descendants, each with its start time, and once its parent
+    is gone it SIGKILLs those still running (the start time rules out a reused pid).
+    """
+    import subprocess
+    import sys
+
+    if not sys.platform.startswith("linux") or not Path("/proc/self/stat").exists():
+        return None
+    node = getattr(getattr(ray, "_private", None), "worker", None)
+    node = getattr(node, "_global_node", None)
+    if node is None:
+        return None
+    pids = [str(info.process.pid) for infos in node.all_processes.values() for info in infos
+            if getattr(info, "process", None) is not None]
+    import flowmot
+
+    code_root = str(Path(flowmot.__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (code_root, os.environ.get("PYTHONPATH", "")) if p)}
+    return subprocess.Popen(
+        [sys.executable, "-c", "import sys; from flowmot.backends import reap_orphans; "
+         "reap_orphans(int(sys.argv[1]), [int(p) for p in sys.argv[2:]])",
+         str(os.getpid()), *pids], env=env, stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _start_time(pid: int) -> int | None:
+    """A process's start time (clock ticks after boot, ``/proc/PID/stat`` field 22)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return None if fields[0] == "Z" else int(fields[19])
+
+
+def _process_tree(roots: Sequence[int]) -> dict[int, int]:
+    """``{pid: start time}`` of ``roots`` and all their live descendants (from /proc)."""
+    parent_of = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parent_of[int(entry.name)] = int(
+                    (entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    tree, frontier = set(), set(roots)
+    while frontier:
+        tree |= frontier
+        frontier = {pid for pid, parent in parent_of.items() if parent in frontier} - tree
+    return {pid: start for pid in tree if (start := _start_time(pid)) is not None}
+
+
+def reap_orphans(parent_pid: int, roots: Sequence[int], poll_s: float = 1.0) -> None:
+    """The watcher of :func:`_start_reaper`: follow ``roots``' process tree while
+    ``parent_pid`` lives, then SIGKILL what of it still runs."""
+    import signal
+    import time
+
+    known: dict[int, int] = {}
+    while True:
+        known.update(_process_tree(roots))
+        if os.getppid() != parent_pid:
+            break
+        time.sleep(poll_s)
+    for pid, start in known.items():
+        if _start_time(pid) == start:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass

@@ -18,12 +18,15 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
                         help="local: this process or a process pool (default); ray: Ray tasks "
                              "(a private Ray, or the cluster at --address)")
     parser.add_argument("--address", default=None, metavar="ADDR",
-                        help="an existing Ray cluster (auto, HOST:6379, ray://HOST:10001); the "
-                             "output folder must be on storage every node sees")
+                        help="an existing Ray cluster: auto or HOST:PORT (the head's "
+                             "HOST:6379; ray://HOST:10001 needs pip install 'ray[client]'); "
+                             "the output folder must be on storage every node sees")
 
 
 def backend_from_args(args: argparse.Namespace):
     """The :class:`flowmot.backends.Backend` the flags name (validated)."""
     from flowmot.backends import Backend
 
-    return Backend(args.backend, args.workers, args.address)
+    backend = Backend(args.backend, args.workers, args.address)
+    backend.check_reachable()
+    return backend

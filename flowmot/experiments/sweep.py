@@ -3,8 +3,13 @@
 A *cell* is one (env, speed scale, seed, frame rate, drop pattern, tracker,
 flow estimator) combination. Cells sharing (env, speed scale, seed) share one
 simulated root, simulated once. Every finished cell is written as
-``cells/<key>.json``; a re-run skips those, so an interrupted sweep resumes
-where it stopped.
+``cells/<key>.json`` with the simulation settings it was made with (sequences,
+frames, LiDAR, base rate); a re-run skips those, so an interrupted sweep resumes
+where it stopped. A cell file made with other settings is refused (one line naming
+the file and each setting); one that does not parse or lacks the cell's fields is
+run again, with a warning naming it. A resumed sweep first removes the hidden
+temporary files (``.NAME.*.tmp``) that a killed run left in its output, and a sweep
+interrupted once every cell is done still writes ``sweep.csv``/``sweep.json``.
 
 The unit of work is :func:`run_group` (one simulated root and its cells), a function of
 its arguments that writes only under ``out`` and skips what is finished there. The groups
@@ -19,6 +24,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,7 +32,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from flowmot.backends import Backend, run_tasks
-from flowmot.errors import InputError
+from flowmot.errors import FlowMOTWarning, InputError
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
 from flowmot.io import atomic_write_text, json_text
 
@@ -109,10 +115,47 @@ def make_cells(
     return cells
 
 
+def finished_row(path: Path, cell: Cell, sim_flags: dict) -> dict | None:
+    """The row of a finished cell file, or None if the cell must run (missing or damaged).
+
+    Raises:
+        InputError: the file was made with other simulation settings (``sim_flags``).
+    """
+    if not path.exists():
+        return None
+    try:
+        saved = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        saved, why = None, f"unreadable ({error})"
+    else:
+        why = "not a finished cell"
+    expected = asdict(cell)
+    if (isinstance(saved, dict) and all(k in saved for k in METRIC_KEYS)
+            and all(saved.get(k) == v for k, v in expected.items())):
+        made_with = saved.pop("simulation", None)
+        if made_with != sim_flags:
+            raise InputError(_settings_mismatch(made_with, sim_flags), path)
+        return saved
+    warnings.warn(f"{path}: {why}; running the cell again", FlowMOTWarning, stacklevel=2)
+    return None
+
+
+def _settings_mismatch(made_with: dict | None, asked: dict) -> str:
+    if not isinstance(made_with, dict):
+        return ("made without recorded simulation settings; use another --out or remove "
+                "the cells/ folder")
+    flags = {"sequences": "--sequences", "frames": "--frames", "lidar": "--lidar", "hz": "hz"}
+    differ = [f"{flags.get(k, k)} {made_with.get(k)!r} (asked {asked.get(k)!r})"
+              for k in sorted(set(made_with) | set(asked)) if made_with.get(k) != asked.get(k)]
+    return f"made with {', '.join(differ)}; use another --out or the same settings"
+
+
 def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
     """Simulate the root shared by ``cells`` (if needed) and run every unfinished cell."""
     first = cells[0]
     root = out / "data" / first.data_key
+    done = {cell.key: finished_row(out / "cells" / f"{cell.key}.json", cell, sim_flags)
+            for cell in cells}
     simulate(
         root,
         env=first.env,
@@ -123,9 +166,8 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
     )
     rows = []
     for cell in cells:
-        cell_path = out / "cells" / f"{cell.key}.json"
-        if cell_path.exists():
-            rows.append(json.loads(cell_path.read_text()))
+        if done[cell.key] is not None:
+            rows.append(done[cell.key])
             continue
         metrics = track_and_evaluate(
             root,
@@ -137,9 +179,22 @@ def run_group(out: Path, cells: Sequence[Cell], sim_flags: dict) -> list[dict]:
             drop_frames=dropped_frames(cell.drop, int(sim_flags.get("frames", 100))),
         )
         row = {**asdict(cell), **{k: metrics.get(k) for k in METRIC_KEYS}}
-        atomic_write_text(cell_path, json_text(row, indent=1))
+        atomic_write_text(out / "cells" / f"{cell.key}.json",
+                          json_text({**row, "simulation": sim_flags}, indent=1))
         rows.append(row)
     return rows
+
+
+def remove_stale_temporaries(out: Path) -> int:
+    """Delete the hidden ``.NAME.*.tmp`` files of :func:`flowmot.io.atomic_open` that a
+    killed run left under ``out`` (outside the simulated roots, which clean their own);
+    returns how many. Only safe while no other run writes into ``out``."""
+    removed = 0
+    for path in out.rglob(".*.tmp") if out.is_dir() else []:
+        if path.is_file() and "data" not in path.relative_to(out).parts[:1]:
+            path.unlink(missing_ok=True)
+            removed += 1
+    return removed
 
 
 def run_sweep(out: Path, cells: Sequence[Cell], sim_flags: dict, workers: int = 1,
@@ -147,16 +202,31 @@ def run_sweep(out: Path, cells: Sequence[Cell], sim_flags: dict, workers: int = 
     """Run every cell (resuming finished ones) and write ``sweep.csv`` / ``sweep.json``.
 
     ``backend`` (default: a local pool of ``workers`` processes) runs one task per
-    simulated root; rows come back in grid order whatever the backend.
+    simulated root; rows come back in grid order whatever the backend. Interrupted
+    (Ctrl-C) after every cell finished, the tables are still written.
     """
     backend = backend or Backend("local", workers)
     groups: dict[str, list[Cell]] = {}
     for cell in cells:
         groups.setdefault(cell.data_key, []).append(cell)
     group_list = list(groups.values())
-    with tqdm(total=len(cells), desc="sweep cells", unit="cell") as progress:
-        results = run_tasks(run_group, [(out, g, sim_flags) for g in group_list], backend,
-                            on_done=lambda index, rows: progress.update(len(group_list[index])))
+    for cell in cells:  # refuse cells of other settings, drop damaged ones, before any work
+        path = out / "cells" / f"{cell.key}.json"
+        if finished_row(path, cell, sim_flags) is None:
+            path.unlink(missing_ok=True)
+    remove_stale_temporaries(out)
+    try:
+        with tqdm(total=len(cells), desc="sweep cells", unit="cell") as progress:
+            results = run_tasks(
+                run_group, [(out, g, sim_flags) for g in group_list], backend,
+                on_done=lambda index, rows: progress.update(len(group_list[index])))
+    except KeyboardInterrupt:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FlowMOTWarning)
+            rows = [finished_row(out / "cells" / f"{c.key}.json", c, sim_flags) for c in cells]
+        if all(row is not None for row in rows):
+            write_table(out, rows)
+        raise
     rows = [row for group_rows in results for row in group_rows]
     write_table(out, rows)
     return rows
