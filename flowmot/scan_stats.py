@@ -7,10 +7,18 @@ z up; intensity in [0, 1]) and never read files, except :func:`scan_files`, whic
 
 Nothing here uses labels: ground, patches and rings are estimated from the points alone,
 the same way for a simulated root and for real KITTI scans, so the two are comparable.
+
+What is not a scan is not averaged in: a file with fewer than :data:`MIN_SCAN_POINTS`
+points (0 bytes, a single point) is skipped with a warning and counted apart, and an
+input with no scan left is an error. A ground plane needs 50 floor points; without them
+the ground statistics of that scan are missing (``-``), never the starting guess.
+Intensities outside [0, 1] (KITTI's reflectance range) and scans with more points than
+``--rays-per-scan`` are errors naming the file.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from flowmot.errors import InputError
+from flowmot.errors import FlowMOTWarning, InputError
 
 # Range bins [m] of the per-range ground statistics.
 RANGE_BINS: tuple[tuple[float, float], ...] = (
@@ -35,6 +43,10 @@ PATCH = 1.0  # [m] voxel edge of the surface-thickness patches
 PATCH_MIN_POINTS = 15
 LOW_CLUTTER_HEIGHT = 2.5  # [m] above the ground plane
 DARK = 0.02  # intensity below which a point is "dark"
+#: A file with fewer points is no revolution of any supported sensor (a VLP-16, the
+#: smallest, fires 28,800 rays a revolution; KITTI's scans hold ~120 k points).
+MIN_SCAN_POINTS = 100
+GROUND_MIN_POINTS = 50  # floor points a ground plane is fitted from
 
 
 @dataclass(frozen=True)
@@ -43,6 +55,7 @@ class GroundFit:
 
     coef: np.ndarray  # (3,) a, b, c
     mask: np.ndarray  # (N,) bool
+    measured: bool = True  # False: too few floor points, coef is the starting guess
 
     @property
     def height(self) -> float:
@@ -82,7 +95,7 @@ def fit_ground(points: np.ndarray) -> GroundFit:
     xyz = np.asarray(points[:, :3], np.float64)
     n = len(xyz)
     if n == 0:
-        return GroundFit(np.array([0.0, 0.0, 0.0]), np.zeros(0, bool))
+        return GroundFit(np.array([0.0, 0.0, 0.0]), np.zeros(0, bool), measured=False)
     cell = np.floor(xyz[:, :2] / GROUND_CELL).astype(np.int64)
     key = (cell[:, 0] + 100_000) * 200_003 + (cell[:, 1] + 100_000)
     uniq, inv = np.unique(key, return_inverse=True)
@@ -92,13 +105,17 @@ def fit_ground(points: np.ndarray) -> GroundFit:
     near_floor = xyz[:, 2] - floor[inv] <= GROUND_BAND
     cand = near_floor & (r >= 3.0) & (r <= 40.0) & (xyz[:, 2] < 0.0)
     coef = np.array([0.0, 0.0, np.median(xyz[cand, 2]) if cand.any() else -1.73])
+    fitted = False
     for tol in (0.5, 0.3, 0.15):
         res = xyz[:, 2] - (xyz[:, 0] * coef[0] + xyz[:, 1] * coef[1] + coef[2])
         use = cand & (np.abs(res) < tol)
-        if use.sum() < 50:
+        if use.sum() < GROUND_MIN_POINTS:
             break
         a = np.column_stack([xyz[use, 0], xyz[use, 1], np.ones(use.sum())])
         coef = np.linalg.lstsq(a, xyz[use, 2], rcond=None)[0]
+        fitted = True
+    if not fitted:
+        return GroundFit(np.asarray(coef, np.float64), np.zeros(n, bool), measured=False)
     plane_floor = floor[inv] - (xyz[:, 0] * coef[0] + xyz[:, 1] * coef[1] + coef[2])
     mask = near_floor & (np.abs(plane_floor) <= 0.4)
     return GroundFit(np.asarray(coef, np.float64), mask)
@@ -211,16 +228,19 @@ def scan_statistics(points: np.ndarray, rays_per_scan: int = RAYS_PER_SCAN) -> d
             "ground_intensity_median": _median(inten[in_bin]),
         }
     thick = surface_thickness(xyz[ng])
+    measured = ground.measured and n > 0
+    nan = float("nan")
     return {
         "points": n,
         "no_return_share": 1.0 - n / float(rays_per_scan),
         "max_range": float(rng.max()) if n else 0.0,
         "share_beyond_60m": float(np.mean(rng > 60.0)) if n else 0.0,
-        "ground_height": ground.height,
-        "ground_tilt_deg": ground.tilt_deg,
-        "ground_share": float(g.mean()) if n else 0.0,
-        "low_clutter_share": float(np.mean(ng & (above <= LOW_CLUTTER_HEIGHT))) if n else 0.0,
-        "high_share": float(np.mean(ng & (above > LOW_CLUTTER_HEIGHT))) if n else 0.0,
+        "ground_height": ground.height if measured else nan,
+        "ground_tilt_deg": ground.tilt_deg if measured else nan,
+        "ground_share": float(g.mean()) if measured else nan,
+        "low_clutter_share": float(np.mean(ng & (above <= LOW_CLUTTER_HEIGHT)))
+        if measured else nan,
+        "high_share": float(np.mean(ng & (above > LOW_CLUTTER_HEIGHT))) if measured else nan,
         "patch_thickness_median": _median(thick) if len(thick) >= 20 else float("nan"),
         "patches": int(len(thick)),
         "intensity_median": _median(inten),
@@ -320,17 +340,53 @@ def summarise(path: str | Path, max_scans: int | None = None,
     from flowmot.kitti.velodyne import read_velodyne
 
     files = pick_evenly(scan_files(path), max_scans)
-    per_scan = []
+    per_scan, skipped = [], []
     for f in tqdm(files, desc=f"scan-stats {Path(path).name}", disable=not progress):
-        per_scan.append(scan_statistics(read_velodyne(f), rays_per_scan))
+        points = read_velodyne(f)
+        check_scan_values(points, f, rays_per_scan)
+        if len(points) < MIN_SCAN_POINTS:
+            skipped.append((f, len(points)))
+            continue
+        per_scan.append(scan_statistics(points, rays_per_scan))
+    if not per_scan:
+        first, count = skipped[0]
+        raise InputError(f"none of its {len(files)} scans holds {MIN_SCAN_POINTS} points or "
+                         f"more (e.g. {first}: {count}); nothing to summarise", path)
+    if skipped:
+        warnings.warn(f"{path}: {len(skipped)} of {len(files)} scans skipped, fewer than "
+                      f"{MIN_SCAN_POINTS} points (first: {skipped[0][0]}, "
+                      f"{skipped[0][1]} points)", FlowMOTWarning, stacklevel=2)
     out = aggregate(per_scan)
+    out["skipped_scans"] = len(skipped)
     out["path"] = str(path)
     return out
+
+
+def check_scan_values(points: np.ndarray, path: Path, rays_per_scan: int) -> None:
+    """Refuse intensities outside [0, 1] and more points than rays a revolution.
+
+    Raises:
+        KittiFormatError: an intensity outside [0, 1] (a scan scaled to 0-255, say).
+        InputError: ``--rays-per-scan`` below the scan's point count.
+    """
+    from flowmot.errors import KittiFormatError
+
+    intensity = points[:, 3]
+    bad = np.flatnonzero((intensity < 0.0) | (intensity > 1.0))
+    if len(bad):
+        raise KittiFormatError(f"intensity {float(intensity[bad[0]]):g} of point {int(bad[0])} "
+                               f"lies outside [0, 1] ({len(bad)} points); KITTI stores "
+                               "reflectance in [0, 1] (divide a 0-255 scan by 255)", path)
+    if len(points) > rays_per_scan:
+        raise InputError(f"--rays-per-scan {rays_per_scan} is below the {len(points)} points "
+                         f"of {path}: give the rays the sensor fires a revolution "
+                         f"(HDL-64E: {RAYS_PER_SCAN})")
 
 
 # Rows of the printed table: (label, key path, format).
 TABLE_ROWS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("scans", ("scans",), "{:.0f}"),
+    (f"files skipped (< {MIN_SCAN_POINTS} points)", ("skipped_scans",), "{:.0f}"),
     ("points per scan", ("points",), "{:,.0f}"),
     ("rays with no return", ("no_return_share",), "{:.3f}"),
     ("max range seen [m]", ("max_range",), "{:.1f}"),
