@@ -11,7 +11,6 @@ LIMIT = 80
 
 #: (file under flowmot/, function) -> why it may be longer.
 EXCEPTIONS = {
-    ("evaluate/kitti_adapter.py", "load_sequence"): "owned by a concurrent change",
     ("evaluate/kitti_eval.py", "evaluate_kitti"): "owned by a concurrent change",
     ("evaluate/synthetic.py", "write_synthetic"): "owned by a concurrent change",
 }
