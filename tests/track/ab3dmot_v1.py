@@ -14,6 +14,11 @@ centre) for AB3DMOT, the same boxes through :func:`flowmot.kitti.camera_boxes_to
 for ours, whose output goes back through :func:`flowmot.kitti.lidar_boxes_to_camera`
 as ``flowmot track`` writes it. AB3DMOT is driven as its ``main.py`` does: one tracker
 per sequence, frames from the first to the last frame with a detection.
+
+``python -m tests.track.ab3dmot_v1`` rewrites the committed fixture;
+``python -m tests.track.ab3dmot_v1 ../shared/data/kitti-tracking-train-labels`` compares
+the two trackers on jittered labels of every sequence there (``NUMBA_DISABLE_JIT=1`` and,
+if filterpy is not installed, ``AB3DMOT_FILTERPY=FOLDER``).
 """
 
 from __future__ import annotations
@@ -216,5 +221,36 @@ def write_fixture() -> None:
     FIXTURE.write_text(json.dumps(payload, indent=None) + "\n")
 
 
+def compare_on_kitti(labels_root: Path, category: str = "Car") -> None:
+    """Print the row-for-row comparison on jittered labels of every sequence under
+    ``labels_root`` (``label_02/``, ``calib/``)."""
+    classes = load_v1()
+    if classes is None:
+        raise SystemExit(f"needs the AB3DMOT mirror at {MIRROR} and filterpy")
+    total: dict[str, float] = {"shared": 0, "only": 0, "after_last": 0, "position": 0.0,
+                               "size": 0.0, "heading": 0.0}
+    for label_file in sorted((labels_root / "label_02").glob("*.txt")):
+        seq = label_file.stem
+        labels = kitti.read_tracking(label_file)
+        dets = jittered_detections(labels, category, seed=int(seq))
+        result = compare(run_ours(dets, kitti.read_calib(labels_root / "calib" / f"{seq}.txt"),
+                                  int(labels.frame.max()) + 1, category),
+                         run_v1(classes, dets))
+        only = len(result["only_ours"]) + len(result["only_theirs"])
+        print(f"{seq}: {result['shared']} shared rows, {only} unshared, "
+              f"{result['after_last']} after AB3DMOT's last frame, position "
+              f"{result['position']:.1e} m, size {result['size']:.1e} m, heading "
+              f"{result['heading']:.1e} rad")
+        total["shared"] += result["shared"]
+        total["only"] += only
+        total["after_last"] += result["after_last"]
+        for key in ("position", "size", "heading"):
+            total[key] = max(total[key], result[key])
+    print("all:", total)
+
+
 if __name__ == "__main__":
-    write_fixture()
+    if len(sys.argv) > 1:  # python -m tests.track.ab3dmot_v1 LABELS_ROOT
+        compare_on_kitti(Path(sys.argv[1]))
+    else:
+        write_fixture()
