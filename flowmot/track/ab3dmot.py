@@ -33,13 +33,15 @@ matched detection's. A track dies once ``time_since_update >= max_age``.
 New tracks are born in AB3DMOT's order (unassigned detections ascending, then
 those whose assigned pair fell below ``iou_min``), so identities agree too.
 
-Where we differ from AB3DMOT's code, on purpose: the 3D IoU is exact
-(:func:`flowmot.boxes.iou3d`; AB3DMOT's clipping gives wrong values for
-identical or edge-touching boxes and can raise on degenerate overlaps), and
-the matrix is float64 (AB3DMOT's is float32, which can only change a Hungarian
-choice between pairs within 1e-7 of each other). AB3DMOT's driver also stops
-at the last frame with a detection, so it never outputs the coasting frame
-after it; an online tracker does not know which frame is last, and outputs it.
+The association is AB3DMOT's too: the IoU matrix rounded to float32, solved
+with detections as rows (:func:`assign_as_ab3dmot`). Where we differ from
+AB3DMOT's code, on purpose: the 3D IoU is exact (:func:`flowmot.boxes.iou3d`;
+AB3DMOT's clipping gives wrong values for identical or edge-touching boxes and
+can raise on degenerate overlaps). AB3DMOT's driver also stops at the last
+frame with a detection, so it never outputs the coasting frame after it; an
+online tracker does not know which frame is last, and outputs it. On jittered
+real KITTI labels and on the detector replay the rows equal those of
+AB3DMOT's own code (docs/tracking.md gives the figures).
 
 ``AB3DMOTTracker(told_frame_gap=True)`` is the *told-Δt* variant (CLI
 ``--tracker ab3dmot-dt``, not part of the original): its transition uses the
