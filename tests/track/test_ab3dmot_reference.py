@@ -84,3 +84,21 @@ def test_the_filter_state_is_the_bottom_centre():
     h = 2.0 + 11.0 / 12.0 * (3.0 - 2.0)
     assert out.boxes_lidar[0, 5] == pytest.approx(h)
     assert out.boxes_lidar[0, 2] == pytest.approx(h / 2)  # not 1 + 10011/10012 * 0.5
+
+
+def test_the_fixture_follows_ab3dmot_rules_worked_by_hand():
+    """The committed rows, checked against AB3DMOT's rules by hand (not through our code)."""
+    payload = json.loads(ab3dmot_v1.FIXTURE.read_text())
+    det = np.asarray(payload["detections"])  # frame h w l x y z ry score
+    rows = {(int(r[0]), int(r[1])): np.asarray(r[2:]) for r in payload["expected_rows"]["rows"]}
+    assert min(f for f, _ in rows) == 3  # nothing before the first detection
+    car = [det[(det[:, 0] == f) & (np.abs(det[:, 6] - 10.0) < 2)][0, 1:8] for f in (3, 4, 5)]
+    # frame 3: a newborn track is the detection (frame_count 1 <= min_hits: output at once)
+    np.testing.assert_allclose(rows[(3, 1)], car[0], atol=1e-12)
+    # frame 4: position K = 10011/10012 (P0 10, velocity 1e4, Q 1), size K = 11/12
+    want = car[0] + np.r_[[11 / 12] * 3, [10011 / 10012] * 3, 11 / 12] * (car[1] - car[0])
+    np.testing.assert_allclose(rows[(4, 1)], want, atol=1e-9)
+    # frame 5: a heading flipped by pi turns the prediction by pi; K = (23/12)/(35/12)
+    turned = want[6] + np.pi
+    np.testing.assert_allclose(rows[(5, 1)][6], turned + 23 / 35 * (car[2][6] - turned),
+                               atol=1e-9)
