@@ -23,6 +23,7 @@ from typing import Any
 
 from gymnasium.envs.registration import register, registry
 
+from envs.city import CityLidarEnv
 from envs.config import merge_config
 from envs.lidar_env import LidarTrafficEnv
 from flowmot.errors import InputError
@@ -167,6 +168,9 @@ class TwoWayLidarEnv(LidarTrafficEnv):
     @classmethod
     def default_config(cls) -> dict[str, Any]:
         return merge_config(super().default_config(), {"ego_lane_change": False, "cyclists": 4})
+
+
+scenario(CityLidarEnv)  # the city street, in its own module (envs.city)
 
 
 # ------------------------------------------------ lookups (scenario classes go above)

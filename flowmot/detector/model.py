@@ -50,6 +50,19 @@ class CategoryModel:
         ghost_jitter: per-frame std of a ghost's centre [m].
         fp_range: (near, far) distance band of false positives [m].
         score_tp, score_fp: (mean, std) of true- and false-positive scores.
+        yaw_phi: lag-1 correlation of the AR(1) heading error (0: independent per frame) [0, 1).
+        flip_stickiness: rho of the per-track two-state flip chain (flip rate stays
+            ``flip_prob``; 0: independent flips) [0, 1).
+        tail_share: share of frames a track spends in a poor-fit regime whose centre, z and
+            heading errors are ``tail_scale`` times larger; the other frames' errors shrink so
+            the overall variance is unchanged (``tail_share * tail_scale**2 < 1``) [0, 0.5].
+        tail_scale: error scale of the poor-fit regime [1, 10].
+        tail_stickiness: rho of the regime's two-state chain [0, 1).
+        slow_share: share of the centre-error variance in a slow AR(1) component of lag-1
+            ``phi_slow`` (long memory a Kalman filter cannot average away) [0, 1).
+        phi_slow: lag-1 correlation of the slow component [0, 1).
+        ghost_confident_share: share of ghosts scored like true positives (``score_tp``),
+            the confident false positives that survive tracking [0, 1].
     """
 
     logit_range: tuple[float, ...]
@@ -73,6 +86,19 @@ class CategoryModel:
     fp_range: tuple[float, float]
     score_tp: tuple[float, float]
     score_fp: tuple[float, float]
+    yaw_phi: float = 0.0
+    flip_stickiness: float = 0.0
+    tail_share: float = 0.0
+    tail_scale: float = 1.0
+    tail_stickiness: float = 0.0
+    slow_share: float = 0.0
+    phi_slow: float = 0.0
+    ghost_confident_share: float = 0.0
+
+    @property
+    def good_fit_scale(self) -> float:
+        """Error scale outside the poor-fit regime (keeps the overall variance)."""
+        return math.sqrt((1.0 - self.tail_share * self.tail_scale**2) / (1.0 - self.tail_share))
 
 
 # key -> (length or None for a scalar, low, high, high inclusive)
@@ -98,6 +124,14 @@ _BOUNDS: dict[str, tuple[int | None, float, float, bool]] = {
     "fp_range": (2, 0.0, 500.0, True),
     "score_tp": (2, -1e6, 1e6, True),
     "score_fp": (2, -1e6, 1e6, True),
+    "yaw_phi": (None, 0.0, 1.0, False),
+    "flip_stickiness": (None, 0.0, 1.0, False),
+    "tail_share": (None, 0.0, 0.5, True),
+    "tail_scale": (None, 1.0, 10.0, True),
+    "tail_stickiness": (None, 0.0, 1.0, False),
+    "slow_share": (None, 0.0, 1.0, False),
+    "phi_slow": (None, 0.0, 1.0, False),
+    "ghost_confident_share": (None, 0.0, 1.0, True),
 }
 assert set(_BOUNDS) == {f.name for f in fields(CategoryModel)}
 
@@ -114,17 +148,24 @@ class DetectorModel:
                 "categories": {c: asdict(m) for c, m in self.categories.items()}}
 
 
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer beyond float's range
+        return False
+
+
 def _check_value(key: str, value: Any, where: str) -> Any:
     length, low, high, closed = _BOUNDS[key]
     values = value if isinstance(value, list | tuple) else [value]
     if (length is None) != (not isinstance(value, list | tuple)) or (
             length is not None and len(values) != length):
         shape = "a number" if length is None else f"a list of {length} numbers"
-        raise InputError(f"key '{where}{key}' must be {shape}, got {value!r}")
+        raise InputError(f"key '{where}{key}' must be {shape}, got {value!r:.60}")
     for v in values:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not _finite(v):
             what = "a finite number" if length is None else "finite numbers"
-            raise InputError(f"key '{where}{key}' must be {what}, got {value!r}")
+            raise InputError(f"key '{where}{key}' must be {what}, got {value!r:.60}")
         if v < low or v > high or (v == high and not closed):
             bracket = "]" if closed else ")"
             raise InputError(f"key '{where}{key}' = {value!r} is out of range "
@@ -168,22 +209,48 @@ def model_from_dict(data: Any, source: str = "detector model") -> DetectorModel:
         if fp_range[0] >= fp_range[1]:
             raise InputError(f"key '{where}fp_range' must be (near, far) with near < far, "
                              f"got {list(fp_range)}", source)
+        if values["tail_share"] * values["tail_scale"] ** 2 >= 1.0:
+            raise InputError(f"keys '{where}tail_share' * '{where}tail_scale'^2 must be < 1, got "
+                             f"{values['tail_share']} * {values['tail_scale']}^2", source)
         out[category] = CategoryModel(**values)
     return DetectorModel(name, out)
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def read_json_file(path: str | Path, what: str) -> Any:
+    """Parse a UTF-8 JSON file strictly: no duplicate keys, NaN or Infinity.
+
+    Raises:
+        InputError: unreadable, not UTF-8, invalid JSON or a duplicate key (file named).
+    """
+    def refuse(name: str) -> None:
+        raise ValueError(f"{name} is not JSON")
+
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except OSError as error:
+        raise InputError(f"cannot read {what} ({error.strerror})", path) from None
+    except UnicodeDecodeError:
+        raise InputError(f"{what} is not UTF-8 text", path) from None
+    try:
+        return json.loads(text, object_pairs_hook=_unique_keys, parse_constant=refuse)
+    except json.JSONDecodeError as error:
+        raise InputError(f"not valid JSON ({error.msg})", path, error.lineno) from None
+    except ValueError as error:  # a duplicate key, NaN, or an integer too long to convert
+        raise InputError(f"not valid {what} JSON ({error})", path) from None
+
+
 def read_model(path: str | Path) -> DetectorModel:
     """Load and validate a model JSON file."""
-    try:
-        text = Path(path).read_text()
-    except OSError as error:
-        raise InputError(f"cannot read detector model ({error.strerror})", path) from None
-    try:
-        data = json.loads(text)
-    except ValueError as error:
-        raise InputError(f"not valid JSON ({error.msg})", path,
-                         getattr(error, "lineno", None)) from None
-    return model_from_dict(data, str(path))
+    return model_from_dict(read_json_file(path, "detector model"), str(path))
 
 
 def write_model(path: str | Path, model: DetectorModel) -> None:
