@@ -10,10 +10,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "flowmot"
 LIMIT = 80
 
 #: (file under flowmot/, function) -> why it may be longer.
-EXCEPTIONS = {
-    ("evaluate/kitti_eval.py", "evaluate_kitti"): "owned by a concurrent change",
-    ("evaluate/synthetic.py", "write_synthetic"): "owned by a concurrent change",
-}
+EXCEPTIONS: dict[tuple[str, str], str] = {}
 
 
 def _long_functions(package: Path = PACKAGE) -> dict[tuple[str, str], int]:

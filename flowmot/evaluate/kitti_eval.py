@@ -115,8 +115,6 @@ def evaluate_kitti(
     Raises:
         InputError: unusable input (see docs/evaluation.md).
     """
-    from tqdm import tqdm
-
     from flowmot.kitti import split_sequences
 
     root, results = Path(root), Path(results)
@@ -125,21 +123,44 @@ def evaluate_kitti(
         raise InputError("data root not found", root)
     if not results.is_dir():
         raise InputError("results folder not found", results)
-    wanted = [c.lower() for c in categories]
-    if "all" in wanted:
-        names = list(ka.CATEGORIES)
-    else:
-        for c in categories:
-            ka.class_rule(c, rules)  # rejects unknown names
-        names = [name for name in ka.CATEGORIES if name.lower() in wanted]
+    names = _category_names(categories, rules)
     iou = iou_threshold if iou_threshold is not None else (0.25 if metric == "3d" else 0.5)
     if not 0.0 < iou <= 1.0:
         raise InputError(f"the IoU threshold must be in (0, 1], got {iou}")
     sequences = split_sequences(root, split)
     ka.check_result_files(root, results, sequences)
     kept, kept_note = kept_frames_from_run(results, frames_every)
+    loaded = _load_sequences(root, results, sequences, kept, metric, allow_missing_scores,
+                             protocol, progress)
+    notes = ([kept_note] if kept_note else []) + [n for item in loaded for n in item.notes]
+    out = []
+    for name in names:
+        data = [item.category(name, rules) for item in loaded]
+        has_output = any(item.has_tracks(name, rules) for item in loaded)
+        out.append(evaluate_sequences(data, name, iou, metric, with_hota=with_hota,
+                                      has_output=has_output, protocol=protocol))
+    return KittiEvaluation(out, notes)
 
-    loaded, notes = [], [kept_note] if kept_note else []
+
+def _category_names(categories: Sequence[str], rules: ka.IgnoreRules) -> list[str]:
+    """The evaluated categories in :data:`~flowmot.evaluate.kitti_adapter.CATEGORIES`
+    order (``"all"``: every one); an unknown name is an InputError."""
+    wanted = [c.lower() for c in categories]
+    if "all" in wanted:
+        return list(ka.CATEGORIES)
+    for c in categories:
+        ka.class_rule(c, rules)  # rejects unknown names
+    return [name for name in ka.CATEGORIES if name.lower() in wanted]
+
+
+def _load_sequences(root: Path, results: Path, sequences: Sequence[str], kept, metric: str,
+                    allow_missing_scores: bool, protocol: Protocol,
+                    progress: bool) -> list[ka.LoadedSequence]:
+    """Every sequence through :func:`~flowmot.evaluate.kitti_adapter.load_sequence`, with
+    its kept frames (``kept``: a frame step, per-sequence frame lists, or None)."""
+    from tqdm import tqdm
+
+    loaded = []
     bar = tqdm(sequences, desc="reading", unit="seq", disable=not progress or len(sequences) < 3)
     for seq in bar:
         frame_ids, every = None, 1
@@ -150,15 +171,7 @@ def evaluate_kitti(
                 raise InputError(f"run.json lists no kept frames for sequence {seq}",
                                  results / "run.json")
             frame_ids = np.asarray(kept[seq], dtype=np.int64)
-        item = ka.load_sequence(root, seq, results, frame_ids, metric, allow_missing_scores,
-                                keep_every=every, protocol=protocol)
-        loaded.append(item)
-        notes += item.notes
-
-    out = []
-    for name in names:
-        data = [item.category(name, rules) for item in loaded]
-        has_output = any(item.has_tracks(name, rules) for item in loaded)
-        out.append(evaluate_sequences(data, name, iou, metric, with_hota=with_hota,
-                                      has_output=has_output, protocol=protocol))
-    return KittiEvaluation(out, notes)
+        loaded.append(ka.load_sequence(root, seq, results, frame_ids, metric,
+                                       allow_missing_scores, keep_every=every,
+                                       protocol=protocol))
+    return loaded
