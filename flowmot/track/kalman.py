@@ -2,7 +2,7 @@
 
 State ``[x, y, z, θ, l, w, h, vx, vy, vz]``, measurement ``[x, y, z, θ, l,
 w, h]`` (``H`` = identity on the first seven states). The constants are
-those of AB3DMOT's 2020 code, as listed in ``reference/ab3dmot.md`` §1.1:
+those of AB3DMOT's 2020 code (``AB3DMOT_libs/kalman_filter.py``):
 ``P0 = diag(10 x7, 1e4 x3)``, ``Q = diag(1 x7, 0.01 x3)``, ``R = I7``, time
 step one frame. Written by hand in numpy, batched over tracks (``(T, 10)``
 states, ``(T, 10, 10)`` covariances) so one frame costs a few array calls
