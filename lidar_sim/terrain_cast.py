@@ -11,8 +11,9 @@ interpolates.
 
 Why not Embree: a ground ray is the costly case of a BVH (it runs close above many small
 triangles before it meets one); with the lattice's structure known, the walk visits a
-few cells per ray, about 5x cheaper than the Embree cast of the same triangles on this
-machine, and needs no mesh (nothing to build when the sensor moves). Compiled with numba.
+few cells per ray, about 5x cheaper than the Embree cast of the same triangles (measured
+on a shared 2-core CPU), and needs no mesh (nothing to build when the sensor moves).
+Compiled with numba.
 """
 
 from __future__ import annotations

@@ -21,8 +21,8 @@ def apply_rigid(rot: np.ndarray, trans: np.ndarray, points: np.ndarray) -> np.nd
     """``points @ rot.T + trans`` as float64, ``(N, 3)`` (a column-major view).
 
     Written column by column on purpose: numpy's ``@`` on (N, 3) x (3, 3) goes through
-    multi-threaded OpenBLAS, which on a small shared machine was measured 5-20x slower
-    (thread contention) than these element-wise loops over contiguous columns.
+    multi-threaded OpenBLAS, which measures 5-20x slower on a shared 2-core CPU (thread
+    contention) than these element-wise loops over contiguous columns.
     """
     p = np.asarray(points)
     x, y, z = (p[:, k].astype(np.float64) for k in range(3))
