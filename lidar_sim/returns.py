@@ -8,8 +8,8 @@ and the range limits, as docs/lidar_sim.md defines them. The random numbers come
 the scan's ``numpy.random.Generator`` in a fixed order per hit (return, texture,
 dropout, noise), so the same seed gives the same bytes. Fused, the model costs about a
 third of the same steps as separate numpy passes (each a temporary array per step, and
-numpy's normal draws alone took 1.3 ms per 110 k values on a quiet core of the 2-core VM
-of docs/benchmarks.md, ~2.5 ms under load).
+numpy's normal draws alone take 1.3 ms per 110 k values on a quiet core of a 2-core VM,
+~2.5 ms under load).
 """
 
 from __future__ import annotations
