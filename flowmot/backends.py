@@ -9,8 +9,9 @@ twice (Ray retries a task whose worker died) gives the same files as one that ra
 - ``local``: ``workers == 1`` runs in this process; more use a spawn-context process pool.
 - ``ray``: Ray tasks (``ray.remote``) on a local Ray started here (``num_cpus=workers``) or,
   with ``address``, on an existing cluster (``ray start --head`` ... ; ``"auto"`` finds a
-  cluster started on this machine). Files are written where the task runs, so ``--out``
-  must be a path that every node sees (a shared filesystem); see ``docs/distributed.md``.
+  cluster started on the machine the command runs on). Files are written where the task
+  runs, so ``--out`` must be a path that every node sees (a shared filesystem); see
+  ``docs/distributed.md``.
 
 An address is ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` (Ray Client, which needs the
 ``ray[client]`` extra); anything else is refused before Ray sees it, and a ``HOST:PORT``
