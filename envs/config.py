@@ -102,7 +102,7 @@ CONFIG_KEYS: dict[str, Key] = {
     "ego_controller": Key("choice", doc="who drives the ego", choices=("idm", "action",
                                                                        "constant")),
     "ego_lane_change": Key(bool, doc="the IDM ego may change lanes (MOBIL)"),
-    "vehicle_types": Key("vehicle_types", doc="category -> p (>= 0, summing to > 0), lwh [m], "
+    "vehicle_types": Key("vehicle_types", doc="category -> p ([0, 1], summing to > 0), lwh [m], "
                          "spread (relative sd of the size), shape (lidar_sim)"),
     "parked_vehicles": Key(bool, doc="parked cars along the road edges"),
     "parked_density": Key(float, 0.0, 1.0, "", "fraction of 7 m roadside slots with a car"),
@@ -300,6 +300,10 @@ def _check_traffic(traffic: Mapping[str, Any], defaults: Mapping[str, Any] | Non
             check_value(where, TRAFFIC_KEYS[name], value)
         elif defaults is not None:
             _check_like(where, defaults[name], value)
+    lane, lanes = traffic.get("initial_lane_id"), traffic.get("lanes_count")
+    if lane is not None and lanes is not None and lane >= lanes:
+        raise InputError(f"config key 'traffic.initial_lane_id' must be below "
+                         f"traffic.lanes_count ({lanes}), got {lane}")
 
 
 def _check_like(name: str, default: Any, value: Any) -> None:

@@ -58,6 +58,8 @@ CASES = [
     # keys the env sets itself, or that this scenario's highway-env class does not have
     ("traffic.simulation_frequency", {"traffic": {"simulation_frequency": 5}},
      "'traffic.simulation_frequency' is set by frame_rate and min_simulation_frequency"),
+    ("ego lane beyond the lanes", {"traffic": {"initial_lane_id": 4}},
+     "'traffic.initial_lane_id' must be below traffic.lanes_count (4), got 4"),
     ("unknown traffic key", {"traffic": {"vehicle_count": 3}},
      "unknown config key 'traffic.vehicle_count' for scenario 'highway'"),
 ]
