@@ -112,3 +112,27 @@ def test_the_docs_list_exactly_the_registered_scenarios():
     listed = re.search(r"`<S>` is one of ([\w, ]+)\.", (docs / "rl.md").read_text())
     assert set(re.split(r",\s*", listed.group(1))) == titles
     assert set(re.findall(r"``(flowmot/\w+Lidar-v0)``", envs.__doc__)) == set(envs.ENV_IDS)
+
+
+def test_the_scenario_decorator_refuses_what_the_table_cannot_hold():
+    from envs.lidar_env import LidarTrafficEnv
+    from envs.scenarios import SCENARIOS, scenario
+
+    before = dict(SCENARIOS)
+
+    class Racetrack(LidarTrafficEnv):  # not <Title>LidarEnv: no id could be made
+        scenario = "racetrack"
+        traffic_path = "highway_env.envs.racetrack_env:RacetrackEnv"
+
+    class SecondHighwayLidarEnv(LidarTrafficEnv):  # a name the table has
+        scenario = "highway"
+        traffic_path = "highway_env.envs.highway_env:HighwayEnv"
+
+    with pytest.raises(TypeError, match="<Title>LidarEnv"):
+        scenario(Racetrack)
+    with pytest.raises(TypeError, match="exists already"):
+        scenario(SecondHighwayLidarEnv)
+    assert SCENARIOS == before
+    for row in SCENARIOS.values():  # each twin: the data class with the Drive overrides
+        assert issubclass(row.drive, row.lidar) and row.drive.scenario == row.name
+        assert row.drive.default_config()["ego_controller"] == "action"
