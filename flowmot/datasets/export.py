@@ -32,7 +32,13 @@ from flowmot.datasets.labels import (
     visible_fractions,
 )
 from flowmot.datasets.npz import save_npz
-from flowmot.detector import DEFAULT_DETECTOR, DETECTED_CATEGORIES, detector_name, make_detector
+from flowmot.detector import (
+    DEFAULT_DETECTOR,
+    DETECTED_CATEGORIES,
+    GroundTruthFrame,
+    detector_name,
+    make_detector,
+)
 
 # Geodetic origin of every simulated sequence (Karlsruhe, where KITTI drove).
 ORIGIN_LAT_LON_ALT = (49.011, 8.4237, 112.0)
@@ -174,7 +180,7 @@ def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSetting
         kitti.write_velodyne(layout.velodyne_path(partial_dir, seq, frame), points)
         levels = _levels(info, calib, ray_dirs, lidar.n_beams)
         label_parts.append(_frame_labels(frame, info, calib, levels))
-        det_parts.append(_frame_detections(frame, info, calib, detector, ground_z, levels))
+        det_parts.append(frame_detections(frame, info, calib, detector, ground_z, levels))
         poses.append(info["ego_pose"])
         current = {"xyz": np.ascontiguousarray(points[:, :3]), "instance": scan["instance"],
                    "ground": scan["ground"]}
@@ -230,16 +236,13 @@ def _frame_labels(frame: int, info: dict[str, Any], calib: Any,
     )
 
 
-def _frame_detections(frame: int, info: dict[str, Any], calib: Any, detector: Any,
+def frame_detections(frame: int, info: dict[str, Any], calib: Any, detector: Any,
                       ground_z: float, levels: tuple[np.ndarray, np.ndarray]) -> Any:
     """Simulated detections of one frame, kept in the camera view and the label range."""
     from flowmot import kitti
 
-    scan = info["lidar"]
-    dets = detector.detect(info["boxes"], info["categories"], info["num_points"],
-                           info["track_ids"], scan["points"], scan["instance"], scan["ground"],
-                           ground_z=ground_z, truncated=levels[0], occluded=levels[1],
-                           pose_world_lidar=info["ego_pose"])
+    dets = detector.detect(GroundTruthFrame.from_env(info, ground_z, truncated=levels[0],
+                                                     occluded=levels[1]))
     if len(dets) == 0:
         return kitti.Detections.empty()
     _, visible = in_camera_view(dets.boxes, calib)
