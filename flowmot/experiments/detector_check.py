@@ -32,6 +32,8 @@ from flowmot.pipeline import TrackConfig, track_root
 #: (class, IoU threshold) cells of the check, as the real detections were measured.
 CELLS: tuple[tuple[str, float], ...] = tuple(TRACKING_REFERENCE)
 TRACKERS_CHECKED = ("ab3dmot", "flowmot")
+#: The pair the check differences (FlowMOT minus AB3DMOT sAMOTA): table keys, not behaviour.
+BASELINE, COMPARED = TRACKERS_CHECKED
 METRICS = ("sAMOTA", "MOTA", "FRAG", "IDS", "FP", "FN")
 PERCENT = ("sAMOTA", "MOTA")  # the evaluator gives fractions; the tables say per cent
 # FlowMOT without scans never asks for flow; "zero" keeps the network unloaded.
@@ -136,8 +138,8 @@ def summary(per_seed: list[SeedResult]) -> dict[tuple[str, float, str], dict[str
                      float(np.std([r[key][m] for r in per_seed]))) for m in METRICS}
            for key in keys}
     for category, iou, tracker in list(keys):
-        if tracker == "ab3dmot" and (category, iou, "flowmot") in out:
-            diffs = [r[(category, iou, "flowmot")]["sAMOTA"] - r[(category, iou, "ab3dmot")]
+        if tracker == BASELINE and (category, iou, COMPARED) in out:
+            diffs = [r[(category, iou, COMPARED)]["sAMOTA"] - r[(category, iou, BASELINE)]
                      ["sAMOTA"] for r in per_seed]
             out[(category, iou, "diff")] = {"sAMOTA": (float(np.mean(diffs)),
                                                        float(np.std(diffs)))}
@@ -162,7 +164,7 @@ def within_target(metric: str, value: float, real: float | None) -> bool | None:
 def real_difference(category: str, iou: float) -> float:
     """FlowMOT minus AB3DMOT sAMOTA with the real detections."""
     cell = TRACKING_REFERENCE[(category, iou)]
-    return float(cell["flowmot"]["sAMOTA"] - cell["ab3dmot"]["sAMOTA"])
+    return float(cell[COMPARED]["sAMOTA"] - cell[BASELINE]["sAMOTA"])
 
 
 def format_check(per_seed: list[SeedResult], name: str) -> str:
@@ -171,7 +173,7 @@ def format_check(per_seed: list[SeedResult], name: str) -> str:
     lines = [f"{name}, {len(per_seed)} seed(s): mean ± std (real PointRCNN); ✗ misses its "
              "target", f"{'cell':<18} {'tracker':<8} " + " ".join(f"{m:>22}" for m in METRICS)]
     met = total = 0
-    for category, iou in [(c, i) for c, i, t in s if t == "ab3dmot"]:
+    for category, iou in [(c, i) for c, i, t in s if t == BASELINE]:
         for tracker in TRACKERS_CHECKED:
             real = TRACKING_REFERENCE[(category, iou)][tracker]
             cells = []
