@@ -46,8 +46,8 @@ DEFAULT_FLOW = "truth"
 # tracks observation removes the ground by the scan's per-point ground labels, so the
 # terrain's bumps, swell and verges (envs.config) change nothing the tracker sees but cost the
 # largest share of the cast (docs/rl.md, "Speed"). The KITTI-like sensor itself stays;
-# pass ``config={k: envs.config.DEFAULT_CONFIG[k] for k in TRACKS_OVERRIDES}`` for the
-# data envs' terrain.
+# pass ``config={k: LidarTrafficEnv.default_config()[k] for k in TRACKS_OVERRIDES}``
+# (envs.lidar_env) for the data envs' terrain.
 TRACKS_OVERRIDES: dict[str, Any] = {"terrain_roughness": 0.0, "terrain_undulation": 0.0,
                                     "terrain_verge": 0.0}
 TRACKS_IDS: dict[str, str] = {
