@@ -132,7 +132,7 @@ class TrafficWorld:
         if cfg["buildings"] and cfg["building_density"] > 0:
             self._place_buildings(lanes, road_poly, centre_hw, radius, taken)
         self._place_agents(lanes, road_poly, ego, taken)
-        if cfg["roadside_clutter"]:  # after the agents: their draws stay as they were
+        if cfg["roadside_clutter"]:  # after the agents, so their draws do not depend on it
             kerb = roadside.kerb_offset(cfg["parked_gap"])
             self.clutter = roadside.place_clutter(lanes, road_poly, centre_hw, radius,
                                                   self.rng, taken, kerb)
