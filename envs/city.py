@@ -37,6 +37,7 @@ from flowmot.errors import InputError
 LANE_WIDTH = 3.5  # [m] one urban lane
 STREET_LENGTH = 560.0  # [m] the main street
 CROSS_LENGTH = 160.0  # [m] each cross street, centred on the main street
+LANE_END = 2.0  # [m] a vehicle this close to its lane's end leaves the map
 TRAFFIC_WINDOW = (130.0, 330.0)  # [m] traffic is placed this far behind and ahead of the ego
 CROSSWALK = 2.5  # [m] from the junction box's edge to the crosswalk's centre line
 NO_PARKING = 5.0  # [m] from a cross street's edge (German traffic rules, StVO section 12)
@@ -48,35 +49,35 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "block_length_min": (70.0, 20.0, 500.0, "[m] junction spacing, drawn uniform"),
     "block_length_max": (130.0, 20.0, 500.0, "[m] (Karlsruhe inner-city blocks, KITTI)"),
     "speed_limit": (13.9, 1.0, 30.0, "[m/s] 50 km/h, the German urban limit (KITTI: Karlsruhe)"),
-    "ego_target_speed": (11.0, 0.0, 30.0, "[m/s] KITTI train: Car step p90 1.35 m at 10 Hz"),
+    "ego_target_speed": (12.5, 0.0, 30.0, "[m/s] KITTI train: Car step p90 1.35 m at 10 Hz"),
     "ego_start_to_line_min": (3.0, 3.0, 60.0, "[m] the ego starts this far before a stop line"),
     "ego_start_to_line_max": (40.0, 3.0, 60.0, "[m] (drawn uniform: it meets the light)"),
-    "cyclist_ahead_share": (0.3, 0.0, 1.0, "[] episodes with a cyclist ahead in the ego's lane"),
+    "cyclist_ahead_share": (0.25, 0.0, 1.0, "[] episodes with a cyclist ahead in the ego's lane"),
     "traffic_speed_min": (0.6, 0.1, 1.5, "[] vehicles' target speed / speed limit, drawn"),
     "traffic_speed_max": (1.0, 0.1, 1.5, "[] uniform (KITTI train: Car step p90 1.35 m)"),
     "vehicles_per_km": (28.0, 0.0, 150.0, "[1/km] moving vehicles per lane of the main street"),
     "cross_vehicles_per_km": (20.0, 0.0, 150.0, "[1/km] per lane of a cross street"),
-    "cyclists_per_km": (2.0, 0.0, 60.0, "[1/km] per lane (KITTI train: 0.13 cyclists a frame)"),
+    "cyclists_per_km": (1.0, 0.0, 60.0, "[1/km] per lane (KITTI train: 0.13 cyclists a frame)"),
     "cyclist_speed_min": (3.0, 0.5, 15.0, "[m/s] riding speed, drawn uniform"),
     "cyclist_speed_max": (6.0, 0.5, 15.0, "[m/s] (KITTI train: Cyclist step median 0.21 m)"),
     "signal_cycle": (60.0, 10.0, 240.0, "[s] fixed-time cycle"),
     "signal_main_share": (0.55, 0.05, 0.95, "[] share of the green time given to the main street"),
     "signal_amber": (3.0, 0.0, 10.0, "[s] amber (German guideline for 50 km/h)"),
     "signal_all_red": (2.0, 0.0, 10.0, "[s] all-red clearance"),
-    "walkers_per_100m": (0.5, 0.0, 20.0, "[1/100 m] pedestrians walking along a pavement"),
-    "standers_per_100m": (0.2, 0.0, 20.0, "[1/100 m] pedestrians standing on a pavement"),
-    "groups_per_100m": (0.1, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
-    "crossers_per_junction": (1.5, 0.0, 12.0, "[] pedestrians waiting to cross at a junction"),
+    "walkers_per_100m": (0.25, 0.0, 20.0, "[1/100 m] pedestrians walking along a pavement"),
+    "standers_per_100m": (0.08, 0.0, 20.0, "[1/100 m] pedestrians standing on a pavement"),
+    "groups_per_100m": (0.03, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
+    "crossers_per_junction": (0.5, 0.0, 12.0, "[] pedestrians waiting to cross at a junction"),
     "pedestrian_reach": (25.0, 10.0, 300.0, "[m] pedestrians within this of the ego's path"),
     "walk_speed_min": (0.9, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
     "walk_speed_max": (1.6, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
 }
-# Moving and parked vehicles: KITTI train labels hold 4.49 Cars, 0.51 Vans and 0.16 Trucks a
-# labelled frame (flowmot label-stats --category Van --category Truck); sizes as the other scenes
+# Moving and parked vehicles: KITTI train labels hold 4.49 Cars, 0.51 Vans and 0.24 Trucks a
+# labelled frame (flowmot label-stats --category Van --category Truck); the towns' sizes
 CITY_VEHICLE_TYPES: dict[str, dict[str, Any]] = {
-    "Car": {"p": 0.87, "lwh": (4.2, 1.75, 1.55), "spread": 0.08, "shape": "car"},
+    "Car": {"p": 0.86, "lwh": (4.2, 1.75, 1.55), "spread": 0.08, "shape": "car"},
     "Van": {"p": 0.10, "lwh": (5.1, 1.95, 2.2), "spread": 0.06, "shape": "van"},
-    "Truck": {"p": 0.03, "lwh": (6.5, 2.4, 3.0), "spread": 0.06, "shape": "truck"},
+    "Truck": {"p": 0.04, "lwh": (6.5, 2.4, 3.0), "spread": 0.06, "shape": "truck"},
 }
 # the densities a pavement can hold: one walker a metre and a half of pavement
 PAVEMENT_CAPACITY = 65.0  # [1/100 m] walkers + standers + 3 x groups
@@ -177,6 +178,14 @@ class CityTraffic(AbstractEnv):
 
     def _is_truncated(self) -> bool:
         return False
+
+    def step(self, action: Any):
+        """highway-env's step, after the vehicles that drove off their lane's end (off the
+        map: IDM sees no leader there) have left the road; the ego stays."""
+        self.road.vehicles = [
+            v for v in self.road.vehicles if v is self.vehicle
+            or v.lane.local_coordinates(v.position)[0] < float(v.lane.length) - LANE_END]
+        return super().step(action)
 
     # ---------------------------------------------------------------- the street
     def _make_junctions(self, city: dict[str, float]) -> list[Junction]:
@@ -380,7 +389,7 @@ class CityLidarEnv(LidarTrafficEnv):
             "vehicle_types": CITY_VEHICLE_TYPES,
             "ego_lane_change": False,
             "guard_rails": False,
-            "parked_density": 0.3,  # KITTI train: 4.49 Cars a labelled frame, range median 29.3 m
+            "parked_density": 0.35,  # KITTI train: 4.49 Cars a labelled frame, range median 29.3 m
             "building_setback": 7.0,  # [m] facades just behind the pavement
             "building_density": 0.7,
             "pedestrians": 0, "cyclists": 0, "crossing_pedestrians": 0,  # ours: city keys

@@ -27,6 +27,8 @@ WALK_BAND = (1.15, 1.5)  # [m] lateral band beyond the kerb where walkers pass b
 # furniture at the pavement's front edge (signs to 0.75) and the trees' trunks (from 1.9)
 STAND_BAND = (0.9, 2.9)  # [m] where pedestrians may stand (between the items)
 MARGIN = 0.1  # [m] clearance around a pedestrian's footprint
+PATH_SHARE = 0.2  # [] of the ego's target-speed travel its pedestrians are spread along
+# (it stops at the lights: median city speed about 5 m/s against a target of 11)
 TIME_STEP = 0.5  # [s] instants at which paths are checked
 TRIES = 30  # [] rejection-sampling attempts per pedestrian
 CROSS_PAVEMENT = 50.0  # [m] cross streets' pavements are peopled this far from the junction
@@ -109,7 +111,7 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any, city: dict[str, 
     cfg = world.config
     rng = world.rng
     lanes = road.network.lanes_list()
-    travel = 0.5 * city["ego_target_speed"] * float(cfg["duration"])  # [m] typical, with stops
+    travel = PATH_SHARE * city["ego_target_speed"] * float(cfg["duration"])  # [m], with stops
     centre = np.asarray(ego.position, dtype=np.float64) + [travel / 2, 0.0]  # ego drives +x
     reach = city["pedestrian_reach"] + travel / 2
     road_poly = roadside.road_polygon(lanes, centre, reach + 60.0)
@@ -130,7 +132,7 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any, city: dict[str, 
                 agents += _pavement(world, placer, rng, lane, (s0, s1), kerb, kind, city)
     ego_x = float(ego.position[0])
     for junction in getattr(road, "junctions", ()):
-        if not ego_x < junction.x < ego_x + city["pedestrian_reach"] + travel:
+        if not ego_x < junction.x < ego_x + reach:
             continue  # crossers at the junction the ego drives to
         for _ in range(int(rng.poisson(city["crossers_per_junction"]))):
             agents += _crosser(world, placer, rng, road, junction, kerb, city,

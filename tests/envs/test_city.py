@@ -128,8 +128,12 @@ def _footprints(boxes_world):
     return roadside.footprints(b[:, :2], b[:, 6], b[:, 3] - shrink, b[:, 4] - shrink)
 
 
-def _episode(seed, steps=80):
-    env = gym.make("flowmot/CityLidar-v0", config=FAST)
+BUSY = {"walkers_per_100m": 3.0, "standers_per_100m": 1.0, "groups_per_100m": 0.5,
+        "crossers_per_junction": 4.0, "cyclists_per_km": 6.0}  # more of everything to collide
+
+
+def _episode(seed, steps=80, city=None):
+    env = gym.make("flowmot/CityLidar-v0", config={**FAST, "traffic": {"city": city or {}}})
     env.reset(seed=seed)
     u = env.unwrapped
     road = u.traffic.road
@@ -167,7 +171,7 @@ def _episode(seed, steps=80):
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_city_episode_invariants(seed):
-    env, record = _episode(seed)
+    env, record = _episode(seed, city=BUSY)
     assert record["overlaps"] == []
     assert record["parked"] == []
     assert record["red_crossings"] == []
@@ -176,7 +180,7 @@ def test_city_episode_invariants(seed):
     assert len(u.world.parked) > 20
     counts = {c: u.world.objects(u.traffic.road.vehicles, u.traffic.vehicle).categories.count(c)
               for c in ("Car", "Pedestrian")}
-    assert counts["Car"] > 20 and counts["Pedestrian"] >= 1
+    assert counts["Car"] > 20 and counts["Pedestrian"] >= 5
 
 
 def test_the_ego_queues_at_red_in_some_episodes():
@@ -187,25 +191,23 @@ def test_the_ego_queues_at_red_in_some_episodes():
 def test_crossers_walk_only_while_the_traffic_they_cross_is_red():
     env = gym.make("flowmot/CityLidar-v0", config={**FAST, "traffic": {"city": {
         "crossers_per_junction": 8.0}}})
-    env.reset(seed=2)
-    u = env.unwrapped
-    crossers = [a for a in u.world.agents if isinstance(a, CityWalker) and a.across]
-    assert crossers
-    road = u.traffic.road
-    for agent in crossers:
-        junction = min(road.junctions, key=lambda j: abs(j.x - agent.lane.position(agent.s0, 0)[0])
-                       if agent.lane.direction[0] > 0.5 else 1e9) \
-            if agent.lane.direction[0] > 0.5 else None
-        group = MAIN if junction is None else CROSS  # main-street crossers: cross green
-        plan = (junction or _junction_of_cross_lane(road, agent.lane)).plan
-        for t in np.arange(0.0, 10.0, 0.1):
-            walked = agent.speed * (t - agent.wait)
-            if 0.0 < walked < agent.distance:  # on the carriageway or its edges
-                assert plan.state(group, t) == GREEN, (t, agent.track_id)
-
-
-def _junction_of_cross_lane(road, lane):
-    return min(road.junctions, key=lambda j: abs(j.x - float(lane.start[0])))
+    checked = 0
+    for seed in range(4):
+        env.reset(seed=seed)
+        road = env.unwrapped.traffic.road
+        for agent in env.unwrapped.world.agents:
+            if not (isinstance(agent, CityWalker) and agent.across):
+                continue
+            along_main = abs(agent.lane.direction[0]) > 0.5
+            x = agent.lane.position(agent.s0, 0.0)[0] if along_main else agent.lane.start[0]
+            junction = min(road.junctions, key=lambda j: abs(j.x - x))
+            group = CROSS if along_main else MAIN  # the green of the traffic not crossed
+            for t in np.arange(0.0, 120.0, 0.1):  # the schedule beyond the episode too
+                walked = agent.speed * (t - agent.wait)
+                if 0.0 < walked < agent.distance:  # off the kerb
+                    assert junction.plan.state(group, t) == GREEN, (seed, t, agent.track_id)
+                    checked += 1
+    assert checked > 20
 
 
 def test_cyclists_are_labelled_and_ride_in_the_lane():
