@@ -42,20 +42,22 @@ TRAFFIC_WINDOW = (130.0, 330.0)  # [m] traffic is placed this far behind and ahe
 CROSSWALK = 2.5  # [m] from the junction box's edge to the crosswalk's centre line
 NO_PARKING = 5.0  # [m] from a cross street's edge (German traffic rules, StVO section 12)
 STOP_SETBACK = 5.0  # [m] from the junction box's edge to the stop line
+SPAWN_CLEARANCE = STOP_SETBACK + 3.5  # [m] beyond the box: no vehicle starts over a line
 EGO_START_X = 150.0  # [m] the ego starts before the first junction beyond this
 
-# name: (default, low, high, unit and source). Ranges are what validate_city accepts.
+# name: (default, low, high, unit and source). Ranges are what validate_city accepts; "fit:"
+# marks a value calibrated with flowmot label-stats against KITTI's train labels.
 CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "block_length_min": (70.0, 20.0, 500.0, "[m] junction spacing, drawn uniform"),
-    "block_length_max": (130.0, 20.0, 500.0, "[m] (Karlsruhe inner-city blocks, KITTI)"),
+    "block_length_max": (130.0, 20.0, 500.0, "[m] (chosen: inner-city blocks, not from KITTI)"),
     "speed_limit": (13.9, 1.0, 30.0, "[m/s] 50 km/h, the German urban limit (KITTI: Karlsruhe)"),
     "ego_target_speed": (12.5, 0.0, 30.0, "[m/s] KITTI train: Car step p90 1.35 m at 10 Hz"),
     "ego_start_to_line_min": (3.0, 3.0, 60.0, "[m] the ego starts this far before a stop line"),
     "ego_start_to_line_max": (40.0, 3.0, 60.0, "[m] (drawn uniform: it meets the light)"),
-    "cyclist_ahead_share": (0.35, 0.0, 1.0, "[] episodes with a cyclist ahead in the ego's lane"),
+    "cyclist_ahead_share": (0.35, 0.0, 1.0, "[] cyclist ahead (fit: KITTI Cyclist step 0.21 m)"),
     "traffic_speed_min": (0.6, 0.1, 1.5, "[] vehicles' target speed / speed limit, drawn"),
     "traffic_speed_max": (1.0, 0.1, 1.5, "[] uniform (KITTI train: Car step p90 1.35 m)"),
-    "vehicles_per_km": (18.0, 0.0, 150.0, "[1/km] moving vehicles per lane of the main street"),
+    "vehicles_per_km": (18.0, 0.0, 150.0, "[1/km] a lane (fit: KITTI 4.49 Cars a frame)"),
     "cross_vehicles_per_km": (14.0, 0.0, 150.0, "[1/km] per lane of a cross street"),
     "cyclists_per_km": (1.5, 0.0, 60.0, "[1/km] per lane (KITTI train: 0.13 cyclists a frame)"),
     "cyclist_speed_min": (3.0, 0.5, 15.0, "[m/s] riding speed, drawn uniform"),
@@ -64,11 +66,11 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "signal_main_share": (0.55, 0.05, 0.95, "[] share of the green time given to the main street"),
     "signal_amber": (3.0, 0.0, 10.0, "[s] amber (German guideline for 50 km/h)"),
     "signal_all_red": (2.0, 0.0, 10.0, "[s] all-red clearance"),
-    "walkers_per_100m": (0.5, 0.0, 20.0, "[1/100 m] pedestrians walking along a pavement"),
-    "standers_per_100m": (0.03, 0.0, 20.0, "[1/100 m] pedestrians standing on a pavement"),
+    "walkers_per_100m": (0.5, 0.0, 20.0, "[1/100 m] walking (fit: KITTI 0.34 Peds a frame)"),
+    "standers_per_100m": (0.03, 0.0, 20.0, "[1/100 m] standing (fit as walkers)"),
     "groups_per_100m": (0.03, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
-    "crossers_per_junction": (0.5, 0.0, 12.0, "[] pedestrians waiting to cross at a junction"),
-    "pedestrian_reach": (25.0, 10.0, 300.0, "[m] pedestrians within this of the ego's path"),
+    "crossers_per_junction": (0.5, 0.0, 12.0, "[] at the junction ahead (fit as walkers)"),
+    "pedestrian_reach": (25.0, 10.0, 300.0, "[m] about the path (fit: KITTI Ped p90 30 m)"),
     "walk_speed_min": (0.9, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
     "walk_speed_max": (1.6, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
 }
@@ -290,7 +292,7 @@ class CityTraffic(AbstractEnv):
         s = high + 7.0
         while s > low:
             s -= 7.0 + float(rng.exponential(1000.0 / rate))
-            if s < low or self._in_junction(index, s, 4.0) \
+            if s < low or self._in_junction(index, s, SPAWN_CLEARANCE) \
                     or any(abs(s - o) < 8.0 for o in occupied):
                 continue
             if rng.uniform() < cyclist_share:
@@ -306,7 +308,7 @@ class CityTraffic(AbstractEnv):
     def _add_cyclist(self, lane: Any, index: tuple, s: float, city: dict[str, float]) -> None:
         """A cyclist at ``s`` on a lane, its size and speed drawn (VRU_TYPES' Cyclist)."""
         rng = self.np_random
-        if self._in_junction(index, s, 4.0) or any(
+        if self._in_junction(index, s, SPAWN_CLEARANCE) or any(
                 v.lane_index == index and abs(lane.local_coordinates(v.position)[0] - s) < 8.0
                 for v in self.road.vehicles):
             return
