@@ -5,8 +5,10 @@ without importing the registry module that registers them (no import cycle).
 
 Shared input handling: rows of pc1 or pc2 with NaN/inf coordinates are dropped with a
 ``RuntimeWarning``; the flow of every remaining pc1 point is returned in the original
-order and dropped pc1 rows get zero flow. An empty pc1 gives a (0, 3) result; an empty pc2
-(after dropping) gives zero flow.
+order and dropped pc1 rows get zero flow. An empty pc1 gives a (0, 3) result. Clouds of
+fewer than :data:`MIN_POINTS` finite points carry no measurable motion (a nearest
+neighbour would send a whole scan to one stray return): zero flow, with a
+``FlowMOTWarning`` naming the sizes and ``last_status = "too-few-points"``.
 """
 
 from __future__ import annotations
@@ -15,7 +17,10 @@ import warnings
 
 import numpy as np
 
-from flowmot.errors import InputError
+from flowmot.errors import FlowMOTWarning, InputError
+
+#: Fewer finite points than this in either cloud: zero flow, status ``"too-few-points"``.
+MIN_POINTS = 10
 
 
 def as_xyz(a, name: str) -> np.ndarray:
@@ -37,6 +42,9 @@ class Estimator:
     """Base class: input cleaning; subclasses implement ``_estimate`` on clean clouds."""
 
     cache_key: str = "estimator"
+    #: What the last call did: ``"ok"``, or why its flow is not the estimator's own
+    #: (``"too-few-points"``; subclasses add theirs).
+    last_status: str = "ok"
 
     def estimate(self, pc1, pc2) -> np.ndarray:
         """Flow (N1, 3) float32 of every pc1 point into pc2's frame."""
@@ -48,8 +56,16 @@ class Estimator:
                           "(their flow is zero)", RuntimeWarning, stacklevel=2)
         out = np.zeros((len(pc1), 3), np.float32)
         c1, c2 = pc1[ok1], pc2[ok2]
-        if len(c1) and len(c2):
-            out[ok1] = self._estimate(c1, c2)
+        if len(c1) == 0:
+            return out
+        if len(c1) < MIN_POINTS or len(c2) < MIN_POINTS:
+            self.last_status = "too-few-points"
+            warnings.warn(f"{self.cache_key}: clouds of {len(c1)} and {len(c2)} points "
+                          f"(fewer than {MIN_POINTS} in one): no motion can be measured; zero "
+                          "flow", FlowMOTWarning, stacklevel=2)
+            return out
+        self.last_status = "ok"
+        out[ok1] = self._estimate(c1, c2)
         return out
 
     def _estimate(self, pc1: np.ndarray, pc2: np.ndarray) -> np.ndarray:

@@ -30,10 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from flowmot.flow.base import Estimator, same_cloud
-
-#: Fewer finite points than this in either cloud: zero flow, status ``"too-few-points"``.
-MIN_POINTS = 10
+from flowmot.flow.base import MIN_POINTS, Estimator, same_cloud
 
 
 @dataclass(frozen=True)
@@ -292,10 +289,6 @@ class IcpFlowEstimator(Estimator):
         self.last_status, self.last_ego = "ok", np.eye(4)
         self.last_clusters = self.last_moving_clusters = 0
         n1 = len(pc1)
-        if n1 < MIN_POINTS or len(pc2) < MIN_POINTS:
-            self._flag("too-few-points", f"fewer than {MIN_POINTS} points "
-                       f"({n1} and {len(pc2)}); zero flow")
-            return np.zeros((n1, 3), np.float32)
         if same_cloud(pc1, pc2):
             self.last_status = "identical"
             return np.zeros((n1, 3), np.float32)

@@ -10,20 +10,90 @@ KITTI raw drive, which has no flow truth).
   disagreement, so no estimator scores 100 %; most points of a street are static.
 * **Identity test.** A scan against itself: the mean ``|flow|`` (should be ~0); and one
   random half of the scan against the other half (``identity_resampled_mean``).
+
+Scans that cannot stand for a sweep are left out before anything is scored, each with a
+warning naming the file (:func:`screen_drive`): a scan of fewer than
+:data:`MIN_SCAN_POINTS` points, and a scan holding the same bytes as the one before it (a
+stuck sensor or a copying slip: a "pair" with no motion in it). A drive left without one
+usable consecutive pair is refused (``InputError``), never scored as NaN.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
+import warnings
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
 
+from flowmot.errors import FlowMOTWarning, InputError
 from flowmot.flow.base import Estimator
 from flowmot.kitti.raw import RawDrive
+from flowmot.kitti.velodyne import POINT_BYTES
 
 #: Agreement thresholds [m] reported as ``within_<t>``.
 THRESHOLDS = (0.1, 0.3)
+#: A raw scan with fewer points is not a LiDAR sweep (an HDL-64E scan holds ~120 k points;
+#: the KITTI raw sample's fewest is ~110 k): it is left out of the checks.
+MIN_SCAN_POINTS = 1000
+
+
+@dataclass
+class DriveScreen:
+    """The scans of a raw drive that the checks may use (:func:`screen_drive`).
+
+    Attributes:
+        pairs: index pairs ``(i, i + 1)`` of consecutive frame ids, both scans usable and
+            not the same bytes.
+        scans: indices of usable scans (candidates for the identity test).
+        skipped: ``{"file", "reason"}`` of every scan left out.
+    """
+
+    pairs: list[tuple[int, int]]
+    scans: list[int]
+    skipped: list[dict] = field(default_factory=list)
+
+
+def screen_drive(drive: RawDrive, warn: bool = True) -> DriveScreen:
+    """Which scans and pairs of ``drive`` the checks use; a warning names each one left out.
+
+    Left out: scans of fewer than :data:`MIN_SCAN_POINTS` points (counted from the file
+    size, 16 bytes a point) and a scan with the same bytes as the previous frame's
+    (together with that pair).
+
+    Raises:
+        InputError: no usable pair of consecutive scans is left (one scan, only tiny or
+            repeated ones, or only gaps).
+    """
+    usable, repeated, skipped = [], set(), []
+    previous_digest = None
+    for i in range(len(drive)):
+        path = drive.scan_path(i)
+        points = path.stat().st_size // POINT_BYTES
+        digest = hashlib.sha1(path.read_bytes()).digest()
+        if points < MIN_SCAN_POINTS:
+            skipped.append({"file": str(path), "reason": f"holds {points} points (fewer than "
+                            f"{MIN_SCAN_POINTS}: not a LiDAR sweep)"})
+        elif digest == previous_digest:
+            repeated.add(i)
+            skipped.append({"file": str(path), "reason": "holds the same scan as the previous "
+                            "frame (no motion can be measured)"})
+        else:
+            usable.append(i)
+        previous_digest = digest
+    ok = set(usable)
+    pairs = [(i, j) for i, j in drive.consecutive_pairs() if i in ok and j in ok]
+    if warn:
+        for item in skipped:
+            warnings.warn(f"{item['file']}: {item['reason']}; left out of eval-flow",
+                          FlowMOTWarning, stacklevel=2)
+    if not pairs:
+        raise InputError(f"no usable pair of consecutive scans among {len(drive)} (eval-flow "
+                         f"needs two consecutive frames of >= {MIN_SCAN_POINTS} points each, "
+                         f"not the same scan; {len(skipped)} left out)", drive.path)
+    return DriveScreen(pairs, usable, skipped)
 
 
 def reference_pose(scan1: np.ndarray, scan2: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -54,7 +124,8 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
                         memo: dict | None = None) -> dict:
     """Static-point agreement over the drive's consecutive pairs, plus the identity test.
 
-    Returns a JSON-ready dict: ``estimator``, ``cache_key``, ``pairs``, ``points``,
+    Only the scans and pairs :func:`screen_drive` keeps are used (``skipped_scans`` lists
+    the others). Returns a JSON-ready dict: ``estimator``, ``cache_key``, ``pairs``, ``points``,
     ``median``, ``mean``, ``within_0.1``, ``within_0.3`` (fractions), ``identity_mean``
     and ``identity_resampled_mean`` (mean |flow| over ``identity_scans`` scans spread over
     the drive), ``per_pair``
@@ -67,12 +138,15 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
     """
     from flowmot.preprocess import flow_input_points
 
-    pairs = drive.consecutive_pairs()
+    memo = {} if memo is None else memo
+    if "screen" not in memo:
+        memo["screen"] = screen_drive(drive)
+    screen = memo["screen"]
+    pairs = screen.pairs
     if max_pairs > 0:
         pairs = pairs[:max_pairs]
     errors, per_pair, failed = [], [], []
     seconds = 0.0
-    memo = {} if memo is None else memo
     inputs = memo.setdefault("inputs", {})
     poses = memo.setdefault("poses", {})
 
@@ -100,7 +174,8 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
                          "ego_step": float(np.linalg.norm(pose[:3, 3])),
                          "median": float(np.median(err)), "within_0.1": float((err < 0.1).mean())})
     err = np.concatenate(errors) if errors else np.zeros(0)
-    picks = np.unique(np.linspace(0, len(drive) - 1, max(1, identity_scans)).astype(int))
+    spread = np.linspace(0, len(screen.scans) - 1, max(1, identity_scans)).astype(int)
+    picks = [screen.scans[k] for k in np.unique(spread)]
     identity = [identity_flow(estimator, cloud(int(k))) for k in picks]
     resampled = [identity_resampled_flow(estimator, cloud(int(k))) for k in picks]
     out = {"estimator": estimator.cache_key.split("-")[0], "cache_key": estimator.cache_key,
@@ -111,7 +186,8 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
         out[f"within_{t:g}"] = float((err < t).mean()) if len(err) else float("nan")
     out.update({"identity_mean": float(np.mean(identity)),
                 "identity_resampled_mean": float(np.mean(resampled)), "identity_scans": len(picks),
-                "registration_failed": failed, "per_pair": per_pair,
+                "registration_failed": failed, "skipped_scans": screen.skipped,
+                "per_pair": per_pair,
                 "seconds_per_pair": seconds / max(1, len(errors))})
     return out
 

@@ -51,9 +51,11 @@ def test_contract(name, tiny_ckpt):
 
 
 def test_nn_baseline_exact():
-    pc1 = np.array([[0.0, 0, 0], [10.0, 0, 0]], np.float32)
-    pc2 = np.array([[1.0, 0, 0], [10.0, 2, 0], [50, 50, 50]], np.float32)
-    np.testing.assert_allclose(make_estimator("nn").estimate(pc1, pc2), [[1, 0, 0], [0, 2, 0]])
+    far = np.c_[np.arange(10) * 10.0 + 100, np.zeros((10, 2))]  # in both clouds: flow 0
+    pc1 = np.r_[[[0.0, 0, 0], [10.0, 0, 0]], far].astype(np.float32)
+    pc2 = np.r_[[[1.0, 0, 0], [10.0, 2, 0], [50, 50, 50]], far].astype(np.float32)
+    flow = make_estimator("nn").estimate(pc1, pc2)
+    np.testing.assert_allclose(flow, np.r_[[[1, 0, 0], [0, 2, 0]], np.zeros((10, 3))])
 
 
 def test_truth_returns_provided_truth():

@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
+from flowmot.errors import FlowMOTWarning
 from flowmot.flow.estimators import make_estimator
 from flowmot.flow.icp import MIN_POINTS, IcpFlowEstimator, ego_pose, register_pair
 
@@ -95,7 +96,7 @@ def test_bad_input_gives_defined_flagged_results():
     est = IcpFlowEstimator()
     few = np.random.default_rng(0).normal(size=(MIN_POINTS - 1, 3)).astype(np.float32)
     pc1, pc2, _, _ = _scene(_pose(0, -1, 0), np.zeros(3))
-    with pytest.warns(RuntimeWarning, match="fewer than"):
+    with pytest.warns(FlowMOTWarning, match="fewer than"):
         out = est.estimate(few, pc2)
     assert out.shape == few.shape and (out == 0).all() and est.last_status == "too-few-points"
     assert est.estimate(np.zeros((0, 3)), pc2).shape == (0, 3)
