@@ -115,12 +115,15 @@ class FlowNet3DEstimator(Estimator):
 
         self.model = model.to(device).eval()
         self.ego_compensation = ego_compensation
+        if ego_compensation:  # kiss-icp loads only for checkpoints that need it
+            from flowmot.flow.odometry import Odometry
+            self.odometry = Odometry(planar=True)
         self.last_status = "ok"
         self.n_points, self.seed, self.shuffle_times = n_points, seed, shuffle_times
         self.device = torch.device(device)
         self.cache_key = f"flownet3d-{checkpoint_hash}-n{n_points}-s{seed}-x{shuffle_times}"
         if ego_compensation:
-            self.cache_key += "-ec"
+            self.cache_key += "-eco"  # ego by odometry over consecutive pairs
 
     def _estimate(self, pc1, pc2):
         self.last_status = "ok"
@@ -129,9 +132,7 @@ class FlowNet3DEstimator(Estimator):
             return np.zeros((len(pc1), 3), np.float32)
         if not self.ego_compensation:
             return self._network_flow(pc1, pc2)
-        from flowmot.flow.icp import ego_pose
-
-        pose, ok = ego_pose(pc1, pc2)
+        pose, ok = self.odometry.register(pc1, pc2)
         if not ok:
             self.last_status = "registration-failed"
             warnings.warn(f"{self.cache_key}: ego registration did not converge; the network "

@@ -1,9 +1,11 @@
 """A training-free scene-flow estimator in the spirit of ICP-Flow (Lin & Caesar, CVPR 2024).
 
-1. **Ego motion** by registering pc1 onto pc2 with KISS-ICP's point-to-point ICP (robust
-   Geman-McClure kernel, voxel hash map of pc2, coarse then fine pass): the rigid
-   ``T_ego`` with ``T_ego p1 ~ p2`` for static points. :func:`register_pair` is reused by
-   the label-free real-data checks (``flowmot.flow.realcheck``).
+1. **Ego motion** from :class:`flowmot.flow.odometry.Odometry`: the rigid ``T_ego`` with
+   ``T_ego p1 ~ p2`` for static points, as KISS-ICP odometry when the pair continues the
+   previous call's (constant-velocity start, local voxel map, adaptive threshold; one
+   registration), per pair otherwise (flagged in :attr:`IcpFlowEstimator.last_ego_status`).
+   The same class serves the ego-compensated FlowNet3D and the label-free real-data
+   checks (``flowmot.flow.realcheck``).
 2. **Ground removal** (``remove_ground=True``, :func:`flowmot.preprocess.ground_mask`): ground
    points get the ego flow and are not clustered. Off in the registered ``icp``: FlowMOT's
    tracker and ``eval-flow`` already pass non-ground clouds (docs/architecture.md's seam),
@@ -16,7 +18,8 @@
    explains pc2 clearly better than the static (ego-only) hypothesis.
 5. Everything else (noise points, static clusters) gets the ego flow.
 
-Bad input never raises: fewer than ``MIN_POINTS`` finite points, identical clouds, or a
+Bad input never raises: fewer than ``MIN_POINTS`` finite points (the base class), identical
+clouds, or a
 registration that does not converge (absurd pose, or worse than no motion) give zero or
 ego flow, and :attr:`IcpFlowEstimator.last_status` says which (the base class already
 drops NaN/inf rows with a warning).
@@ -30,18 +33,20 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from flowmot.flow.base import MIN_POINTS, Estimator, same_cloud
+from flowmot.flow.base import Estimator, same_cloud
+from flowmot.flow.odometry import (  # noqa: F401  (register_pair, ego_pose: public here too)
+    Odometry,
+    OdometrySettings,
+    _transform,
+    ego_pose,
+    register_pair,
+)
 
 
 @dataclass(frozen=True)
 class IcpSettings:
     """Tuning of :class:`IcpFlowEstimator` (metres unless stated)."""
 
-    voxel: float = 1.0            # KISS-ICP map voxel (source points at 1.5x)
-    coarse_distance: float = 4.0  # max correspondence distance, coarse pass (highway ego)
-    fine_distance: float = 0.6    # fine pass
-    max_translation: float = 6.0  # ego step beyond this: registration failed
-    max_yaw_deg: float = 35.0     # ego turn beyond this: registration failed
     cluster_voxel: float = 0.3    # DBSCAN runs on one point per voxel of this size
     cluster_eps: float = 0.75
     cluster_min_points: int = 8   # on the voxelised points
@@ -72,150 +77,6 @@ def _rigid_fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rot, cb - rot @ ca
 
 
-def _transform(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    return points @ pose[:3, :3].T + pose[:3, 3]
-
-
-def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
-                  coarse_distance: float = 4.0, fine_distance: float = 0.6,
-                  initial: np.ndarray | None = None, refine_iterations: int = 10,
-                  x_starts: tuple[float, ...] = (0.0, -1.0, -2.0, -3.0),
-                  planar: bool = False) -> np.ndarray:
-    """4x4 rigid pose ``T`` with ``T @ p1 ~ p2`` for the static scene.
-
-    Coarse: KISS-ICP. Its odometry pipeline (``KissICP.register_frame``) keeps a local map
-    and a constant-velocity prior across a sequence; two scans have no such prior, so we
-    use its building blocks directly: a ``VoxelHashMap`` holding pc2 and its robust
-    point-to-point ``Registration.align_points_to_map`` of the voxel-downsampled pc1
-    (wide, then narrower correspondences). It starts from each forward ego step in
-    ``x_starts`` (static points move by ``-step`` along x) and keeps the pose under which
-    most pc1 points land within 0.2 m of pc2: on a highway, traffic moving with the ego
-    makes "no motion" a strong local optimum, and guard rails do not fix the step along
-    the road (measured: from identity alone, 7 of 7 highway pairs failed).
-    Fine: scan-to-scan, point-to-point is biased by the two scans' different sampling
-    (on the KITTI sample its translation moved by up to 9 cm with the voxel size), so the
-    pose is refined by a robust point-to-plane ICP (:func:`refine_point_to_plane`).
-
-    ``planar=True`` solves only x, y and yaw (z, roll and pitch kept 0): for clouds
-    without ground, where the height of the step is barely observable (measured: up to
-    0.11 m of z error on simulated highway pairs, whose true step has none).
-    """
-    from kiss_icp.mapping import VoxelHashMap
-    from kiss_icp.registration import Registration
-    from kiss_icp.voxelization import voxel_down_sample
-
-    pc1, pc2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
-    src = voxel_down_sample(pc1, voxel * 1.5)
-    dst = voxel_down_sample(pc2, voxel * 0.5)
-    vmap = VoxelHashMap(voxel_size=voxel, max_distance=1e4, max_points_per_voxel=20)
-    vmap.add_points(dst)
-    reg = Registration(max_num_iterations=100, convergence_criterion=1e-4, max_num_threads=1)
-    base = np.eye(4) if initial is None else np.asarray(initial, np.float64)
-    probe = voxel_down_sample(pc1, 1.0)
-    tree = cKDTree(pc2)
-    best, best_share = base, -1.0
-    for x0 in x_starts if initial is None else (0.0,):
-        pose = base.copy()
-        pose[0, 3] += x0
-        for dist in (coarse_distance, coarse_distance / 3.0):
-            pose = reg.align_points_to_map(points=src, voxel_map=vmap, initial_guess=pose,
-                                           max_correspondance_distance=dist, kernel=dist / 3.0)
-        pose = np.asarray(pose, np.float64)
-        share = inlier_share(_transform(probe, pose), tree, 0.3)
-        if share > best_share + 1e-9:
-            best, best_share = pose, share
-        if best_share >= 0.9:
-            break  # nearly every point explained: no other start can do much better
-    best = np.asarray(reg.align_points_to_map(
-        points=src, voxel_map=vmap, initial_guess=best,
-        max_correspondance_distance=fine_distance, kernel=fine_distance / 3.0), np.float64)
-    if planar:
-        best = _planar(best)
-    if refine_iterations > 0:
-        best = refine_point_to_plane(voxel_down_sample(pc1, 0.6), pc2, best, tree=tree,
-                                     iterations=refine_iterations, max_distance=fine_distance,
-                                     planar=planar)
-    return best
-
-
-def _planar(pose: np.ndarray) -> np.ndarray:
-    """The yaw and xy translation of ``pose`` (z, roll, pitch dropped)."""
-    yaw = np.arctan2(pose[1, 0], pose[0, 0])
-    out = np.eye(4)
-    out[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-    out[:2, 3] = pose[:2, 3]
-    return out
-
-
-def _normals_at(points: np.ndarray, cloud: np.ndarray, tree: cKDTree,
-                k: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (smallest-eigenvalue direction of the k-NN covariance in ``cloud``) and
-    planarity ``(l2 - l1) / l3`` at ``points``."""
-    _, idx = tree.query(points, k=min(k, len(cloud)))
-    nb = cloud[idx] - cloud[idx].mean(1, keepdims=True)
-    w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
-    planarity = (w[:, 1] - w[:, 0]) / np.maximum(w[:, 2], 1e-12)
-    return v[:, :, 0], planarity
-
-
-def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
-                          iterations: int = 15, max_distance: float = 0.6,
-                          tree: cKDTree | None = None, planar: bool = False) -> np.ndarray:
-    """Robust (Geman-McClure) point-to-plane ICP of ``src`` onto ``dst`` from ``pose``.
-
-    Each step linearises the rotation, solves the 6x6 normal equations of
-    ``n_q . (R p + t - q)`` over correspondences within ``max_distance`` (shrinking to a
-    third of it), and composes the update. Returns ``pose`` unchanged when fewer than 12
-    usable correspondences exist.
-    """
-    if len(src) < 12 or len(dst) < 12:
-        return pose
-    tree = cKDTree(dst) if tree is None else tree
-    # Normals only where they are needed: at pc2 points near the initially moved source.
-    _, near = tree.query(src @ pose[:3, :3].T + pose[:3, 3], k=1)
-    need = np.unique(near)
-    normals = np.zeros((len(dst), 3))
-    planarity = np.zeros(len(dst))
-    normals[need], planarity[need] = _normals_at(dst[need], dst, tree)
-    pose = pose.copy()
-    for it in range(iterations):
-        dist = max_distance * (1.0 - (2.0 / 3.0) * it / max(1, iterations - 1))
-        moved = src @ pose[:3, :3].T + pose[:3, 3]
-        d, j = tree.query(moved, k=1, distance_upper_bound=dist)
-        ok = np.isfinite(d)
-        ok[ok] &= planarity[j[ok]] > 0.3
-        if ok.sum() < 12:
-            break
-        p, n, q = moved[ok], normals[j[ok]], dst[j[ok]]
-        r = ((p - q) * n).sum(1)
-        kernel = dist / 3.0
-        w = (kernel ** 2 / (kernel + r ** 2)) ** 2 / kernel ** 2
-        jac = np.hstack([np.cross(p, n), n])
-        if planar:  # unknowns: yaw, tx, ty
-            jac = jac[:, [2, 3, 4]]
-        x = np.linalg.solve((jac * w[:, None]).T @ jac + 1e-9 * np.eye(jac.shape[1]),
-                            -(jac.T @ (w * r)))
-        if planar:
-            x = np.array([0.0, 0.0, x[0], x[1], x[2], 0.0])
-        ax, ay, az = x[:3]
-        rot = np.array([[1.0, -az, ay], [az, 1.0, -ax], [-ay, ax, 1.0]])
-        u, _, vt = np.linalg.svd(rot)
-        step = np.eye(4)
-        step[:3, :3], step[:3, 3] = u @ vt, x[3:]
-        pose = step @ pose
-        if np.linalg.norm(x) < 1e-6:
-            break
-    return pose
-
-
-def inlier_share(a: np.ndarray, tree: cKDTree, distance: float) -> float:
-    """Share of points of ``a`` within ``distance`` of the points in ``tree``."""
-    if len(a) == 0:
-        return 0.0
-    d, _ = tree.query(a, k=1, distance_upper_bound=distance)
-    return float(np.isfinite(d).mean())
-
-
 def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
     """Mean distance from the points of ``a`` to their nearest neighbour in ``tree``, each
     clipped at ``clip`` (so a few unmatched points cannot dominate)."""
@@ -237,44 +98,25 @@ def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarr
     return first, inverse.reshape(-1)
 
 
-def ego_pose(pc1: np.ndarray, pc2: np.ndarray, settings: IcpSettings | None = None,
-             planar: bool = True, tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
-    """(4x4 ego pose, converged) from :func:`register_pair`, checked for sanity.
-
-    A step beyond ``max_translation`` / ``max_yaw_deg``, or a pose that leaves fewer than
-    10 % of pc1 points within ``inlier_distance`` of pc2, counts as not converged and
-    gives the identity (no ego motion assumed).
-    """
-    s = settings or IcpSettings()
-    p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
-    if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
-        return np.eye(4), False
-    tree2 = cKDTree(p2) if tree2 is None else tree2
-    ego = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar)
-    turn = np.degrees(abs(np.arctan2(ego[1, 0], ego[0, 0])))
-    ok = bool(np.isfinite(ego).all() and np.linalg.norm(ego[:3, 3]) <= s.max_translation
-              and turn <= s.max_yaw_deg)
-    if ok:
-        probe = p1[np.random.default_rng(s.seed).choice(len(p1), min(len(p1), 2000),
-                                                        replace=False)]
-        ok = inlier_share(_transform(probe, ego), tree2, s.inlier_distance) >= 0.1
-    return (ego, True) if ok else (np.eye(4), False)
-
-
 class IcpFlowEstimator(Estimator):
     """Ego registration + DBSCAN clusters + per-cluster rigid ICP (see the module docstring).
 
     After each call, :attr:`last_status` is one of ``"ok"``, ``"identical"`` (zero flow),
     ``"too-few-points"`` (zero flow), ``"registration-failed"`` (no ego motion assumed;
-    clusters still aligned) and :attr:`last_ego` the 4x4 ego pose used.
+    clusters still aligned), :attr:`last_ego` the 4x4 ego pose used and
+    :attr:`last_ego_status` how it was found (:attr:`Odometry.last_status`: ``"odometry"``,
+    ``"per-pair"``, ``"reinitialised"``, ``"failed"``).
     """
 
-    def __init__(self, settings: IcpSettings | None = None, remove_ground: bool = False):
+    def __init__(self, settings: IcpSettings | None = None, remove_ground: bool = False,
+                 odometry: OdometrySettings | None = None):
         self.settings = settings or IcpSettings()
         self.remove_ground = remove_ground
-        s = self.settings
-        self.cache_key = (f"icp-v1-vx{s.voxel:g}-e{s.cluster_eps:g}-r{s.search_radius:g}"
+        self.odometry = Odometry(odometry, planar=not remove_ground)
+        s, o = self.settings, self.odometry.settings
+        self.cache_key = (f"icp-v2-vx{o.voxel:g}-e{s.cluster_eps:g}-r{s.search_radius:g}"
                           f"-g{int(remove_ground)}")
+        self.last_ego_status = "none"
         self.last_status = "ok"
         self.last_ego = np.eye(4)
         self.last_clusters = 0
@@ -294,7 +136,8 @@ class IcpFlowEstimator(Estimator):
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
         tree2 = cKDTree(p2)
-        ego, ok = ego_pose(p1, p2, s, planar=not self.remove_ground, tree2=tree2)
+        ego, ok = self.odometry.register(p1, p2, tree2=tree2)
+        self.last_ego_status = self.odometry.last_status
         if not ok:
             self._flag("registration-failed", "ego registration did not converge; "
                        "assuming no ego motion")

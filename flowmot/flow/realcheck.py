@@ -3,10 +3,12 @@ KITTI raw drive, which has no flow truth).
 
 * **Static-point agreement.** The reference is the ego-motion flow ``T p - p`` of every
   point, with ``T`` from registering the two *full* scans (360 degrees, ground included,
-  6 degrees of freedom: :func:`flowmot.flow.icp.register_pair`), which the estimator never
+  6 degrees of freedom), which the estimator never
   sees: it gets FlowMOT's inputs, the non-ground points of the expanded field of view
   (:func:`flowmot.preprocess.flow_input_points`). Over those points: median and mean of
-  ``|pred - ego flow|`` and the shares within 0.1 m and 0.3 m. Moving objects count as
+  ``|pred - ego flow|`` and the shares within 0.1 m and 0.3 m. The drive's pairs are
+  registered in order as odometry (:class:`flowmot.flow.odometry.Odometry`: each from the
+  previous pair's motion; the first, and any after a gap or a jump, per pair). Moving objects count as
   disagreement, so no estimator scores 100 %; most points of a street are static.
 * **Identity test.** A scan against itself: the mean ``|flow|`` (should be ~0); and one
   random half of the scan against the other half (``identity_resampled_mean``).
@@ -30,6 +32,7 @@ from tqdm import tqdm
 
 from flowmot.errors import FlowMOTWarning, InputError
 from flowmot.flow.base import Estimator
+from flowmot.flow.odometry import Odometry, ego_pose
 from flowmot.kitti.raw import RawDrive
 from flowmot.kitti.velodyne import POINT_BYTES
 
@@ -96,11 +99,14 @@ def screen_drive(drive: RawDrive, warn: bool = True) -> DriveScreen:
     return DriveScreen(pairs, usable, skipped)
 
 
-def reference_pose(scan1: np.ndarray, scan2: np.ndarray) -> tuple[np.ndarray, bool]:
+def reference_pose(scan1: np.ndarray, scan2: np.ndarray,
+                   odometry: Odometry | None = None) -> tuple[np.ndarray, bool]:
     """Ego pose between two full scans (6-DoF registration, ground included) and whether
-    it converged (see :func:`flowmot.flow.icp.ego_pose`)."""
-    from flowmot.flow.icp import ego_pose
-    return ego_pose(scan1[:, :3], scan2[:, :3], planar=False)
+    it was found: by ``odometry`` over a drive's consecutive pairs (the pairs in order:
+    constant-velocity starts), per pair without one (:func:`flowmot.flow.odometry.ego_pose`)."""
+    if odometry is None:
+        return ego_pose(scan1[:, :3], scan2[:, :3], planar=False)
+    return odometry.register(scan1[:, :3], scan2[:, :3])
 
 
 def identity_flow(estimator: Estimator, cloud: np.ndarray) -> float:
@@ -149,6 +155,7 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
     seconds = 0.0
     inputs = memo.setdefault("inputs", {})
     poses = memo.setdefault("poses", {})
+    odometry = Odometry(planar=False)
 
     def cloud(i: int) -> np.ndarray:
         if i not in inputs:
@@ -158,7 +165,7 @@ def evaluate_label_free(estimator: Estimator, drive: RawDrive, max_pairs: int = 
     for i, j in tqdm(pairs, desc=f"eval-flow {estimator.cache_key}", disable=not progress,
                      leave=False):
         if (i, j) not in poses:
-            poses[i, j] = reference_pose(drive.points(i), drive.points(j))
+            poses[i, j] = reference_pose(drive.points(i), drive.points(j), odometry)
         pose, ok = poses[i, j]
         if not ok:
             failed.append(drive.frame_ids[i])

@@ -9,7 +9,8 @@ import pytest
 
 from flowmot.errors import FlowMOTWarning
 from flowmot.flow.estimators import make_estimator
-from flowmot.flow.icp import MIN_POINTS, IcpFlowEstimator, ego_pose, register_pair
+from flowmot.flow.base import MIN_POINTS
+from flowmot.flow.icp import IcpFlowEstimator, ego_pose, register_pair
 
 pytest.importorskip("kiss_icp")
 pytest.importorskip("sklearn")
@@ -141,7 +142,7 @@ def test_ego_compensated_flownet3d_adds_the_registered_ego_flow():
     ego = _pose(1.0, -1.2, 0.05)
     pc1, pc2, flow, box = _scene(ego, np.zeros(3))
     est = FlowNet3DEstimator(model, n_points=512, ego_compensation=True)
-    assert est.cache_key.endswith("-ec")
+    assert est.cache_key.endswith("-eco")
     pred = est.estimate(pc1, pc2)
     assert est.last_status == "ok"
     assert np.median(np.linalg.norm(pred - flow, axis=1)) < 0.05
@@ -155,5 +156,5 @@ def test_shipped_ego_checkpoint_switches_compensation_on():
     from flowmot.flow.checkpoint import SHIPPED, UNCOMPENSATED
 
     assert SHIPPED.name == "flownet3d_ego.pt"
-    assert make_estimator("flownet3d").cache_key.endswith("-ec")  # the default
-    assert not make_estimator("flownet3d", UNCOMPENSATED).cache_key.endswith("-ec")
+    assert make_estimator("flownet3d").cache_key.endswith("-eco")  # the default
+    assert not make_estimator("flownet3d", UNCOMPENSATED).cache_key.endswith("-eco")

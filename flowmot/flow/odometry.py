@@ -1,0 +1,387 @@
+"""Ego motion: the rigid pose between two LiDAR scans, per pair or as odometry over a sequence.
+
+Two paths, one class (:class:`Odometry`), used by every estimator that needs the ego
+motion (``icp``, the ego-compensated FlowNet3D) and by the label-free real-data checks:
+
+* **Odometry** (a sequence: this call's first cloud is the previous call's second). As
+  KISS-ICP's pipeline (Vizzo et al., RA-L 2023) does: the scan is registered onto a local
+  voxel map of the previous scans (``VoxelHashMap``) with its robust point-to-point ICP,
+  starting from the previous pair's motion (constant velocity), with its adaptive
+  correspondence threshold. One registration per pair.
+* **Per pair** (the first pair of a sequence, a lone pair, or a pair whose odometry
+  residual says the ego jumped: :func:`register_pair`): no prior, so several forward-step
+  starts, kept by inlier share, then a point-to-plane refinement. Flagged in
+  :attr:`Odometry.last_status` (``"per-pair"``, ``"reinitialised"``).
+
+A jump (a dropped frame, a teleport) shows as a residual: the share of the first cloud's
+points that the registered pose puts within ``inlier_distance`` of the second falls below
+``jump_ratio`` of the previous pair's. The pair is then also registered per pair; when
+that explains more points, it is taken, the map restarts from it (``"reinitialised"``) and
+the sequence goes on; otherwise the scene itself changed and the odometry pose stays. A
+pair that neither path registers gives the identity (``"failed"``) and the next pair
+starts afresh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from flowmot.flow.base import MIN_POINTS
+
+
+@dataclass(frozen=True)
+class OdometrySettings:
+    """Tuning of :class:`Odometry` and :func:`ego_pose` (metres unless stated)."""
+
+    voxel: float = 1.0            # KISS-ICP map voxel (map points at 0.5x, source at 1.5x)
+    coarse_distance: float = 4.0  # per pair: max correspondence distance, coarse pass
+    fine_distance: float = 0.6    # per pair: fine pass
+    max_range: float = 100.0      # map points farther than this from the sensor are dropped
+    max_points_per_voxel: int = 20
+    initial_threshold: float = 2.0  # KISS-ICP's adaptive threshold: first sigma ...
+    min_motion: float = 0.1       # ... and the smallest deviation it learns from
+    max_translation: float = 6.0  # ego step beyond this: registration failed
+    max_yaw_deg: float = 35.0     # ego turn beyond this: registration failed
+    inlier_distance: float = 0.25  # residual: points within this of the other cloud
+    min_inlier_share: float = 0.1  # fewer: registration failed
+    jump_ratio: float = 0.85      # odometry share below this x the previous pair's: a jump?
+    probe_points: int = 2000      # points of the first cloud the residual is measured on
+    refine_iterations: int = 10
+    seed: int = 0
+
+
+def _transform(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    return points @ pose[:3, :3].T + pose[:3, 3]
+
+
+def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
+                  coarse_distance: float = 4.0, fine_distance: float = 0.6,
+                  initial: np.ndarray | None = None, refine_iterations: int = 10,
+                  x_starts: tuple[float, ...] = (0.0, -1.0, -2.0, -3.0),
+                  planar: bool = False, tree: cKDTree | None = None) -> np.ndarray:
+    """4x4 rigid pose ``T`` with ``T @ p1 ~ p2`` for the static scene (``tree``: a
+    ``cKDTree`` of pc2, when the caller has one).
+
+    The per-pair path of :class:`Odometry` (a sequence has the previous pair's motion as
+    its prior; a lone pair has none). Coarse: KISS-ICP's building blocks: a ``VoxelHashMap`` holding pc2 and its robust
+    point-to-point ``Registration.align_points_to_map`` of the voxel-downsampled pc1
+    (wide, then narrower correspondences). It starts from each forward ego step in
+    ``x_starts`` (static points move by ``-step`` along x) and keeps the pose under which
+    most pc1 points land within 0.2 m of pc2: on a highway, traffic moving with the ego
+    makes "no motion" a strong local optimum, and guard rails do not fix the step along
+    the road (measured: from identity alone, 7 of 7 highway pairs failed).
+    Fine: scan-to-scan, point-to-point is biased by the two scans' different sampling
+    (on the KITTI sample its translation moved by up to 9 cm with the voxel size), so the
+    pose is refined by a robust point-to-plane ICP (:func:`refine_point_to_plane`).
+
+    ``planar=True`` solves x, y and yaw in the coarse passes and adds the height of the step
+    in the refinement (roll and pitch kept 0): for clouds without ground, where roll and
+    pitch couple with the height. Measured on a simulated highway root with terrain
+    (58 pairs, true steps of up to 0.12 m in z): 6 degrees of freedom miss the step by up
+    to 0.75 m in z, x-y-yaw alone by up to 0.12 m, x-y-z-yaw by <= 0.07 m on 57 pairs.
+    """
+    from kiss_icp.mapping import VoxelHashMap
+    from kiss_icp.registration import Registration
+    from kiss_icp.voxelization import voxel_down_sample
+
+    pc1, pc2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
+    src = voxel_down_sample(pc1, voxel * 1.5)
+    dst = voxel_down_sample(pc2, voxel * 0.5)
+    vmap = VoxelHashMap(voxel_size=voxel, max_distance=1e4, max_points_per_voxel=20)
+    vmap.add_points(dst)
+    reg = Registration(max_num_iterations=100, convergence_criterion=1e-4, max_num_threads=1)
+    base = np.eye(4) if initial is None else np.asarray(initial, np.float64)
+    probe = voxel_down_sample(pc1, 1.0)
+    tree = cKDTree(pc2) if tree is None else tree
+    best, best_share = base, -1.0
+    for x0 in x_starts if initial is None else (0.0,):
+        pose = base.copy()
+        pose[0, 3] += x0
+        for dist in (coarse_distance, coarse_distance / 3.0):
+            pose = reg.align_points_to_map(points=src, voxel_map=vmap, initial_guess=pose,
+                                           max_correspondance_distance=dist, kernel=dist / 3.0)
+        pose = np.asarray(pose, np.float64)
+        share = inlier_share(_transform(probe, pose), tree, 0.3)
+        if share > best_share + 1e-9:
+            best, best_share = pose, share
+        if best_share >= 0.9:
+            break  # nearly every point explained: no other start can do much better
+    best = np.asarray(reg.align_points_to_map(
+        points=src, voxel_map=vmap, initial_guess=best,
+        max_correspondance_distance=fine_distance, kernel=fine_distance / 3.0), np.float64)
+    if planar:
+        best = _planar(best)
+    if refine_iterations > 0:
+        best = refine_point_to_plane(voxel_down_sample(pc1, 0.6), pc2, best, tree=tree,
+                                     iterations=refine_iterations, max_distance=fine_distance,
+                                     planar=planar)
+    return best
+
+
+def _planar(pose: np.ndarray) -> np.ndarray:
+    """The yaw and xy translation of ``pose`` (z, roll, pitch dropped)."""
+    yaw = np.arctan2(pose[1, 0], pose[0, 0])
+    out = np.eye(4)
+    out[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    out[:2, 3] = pose[:2, 3]
+    return out
+
+
+def _normals_at(points: np.ndarray, cloud: np.ndarray, tree: cKDTree,
+                k: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (smallest-eigenvalue direction of the k-NN covariance in ``cloud``) and
+    planarity ``(l2 - l1) / l3`` at ``points``."""
+    _, idx = tree.query(points, k=min(k, len(cloud)))
+    nb = cloud[idx] - cloud[idx].mean(1, keepdims=True)
+    w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+    planarity = (w[:, 1] - w[:, 0]) / np.maximum(w[:, 2], 1e-12)
+    return v[:, :, 0], planarity
+
+
+def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
+                          iterations: int = 15, max_distance: float = 0.6,
+                          tree: cKDTree | None = None, planar: bool = False) -> np.ndarray:
+    """Robust (Geman-McClure) point-to-plane ICP of ``src`` onto ``dst`` from ``pose``.
+
+    Each step linearises the rotation, solves the 6x6 normal equations of
+    ``n_q . (R p + t - q)`` over correspondences within ``max_distance`` (shrinking to a
+    third of it), and composes the update. Returns ``pose`` unchanged when fewer than 12
+    usable correspondences exist.
+    """
+    if len(src) < 12 or len(dst) < 12:
+        return pose
+    tree = cKDTree(dst) if tree is None else tree
+    # Normals only where they are needed: at pc2 points near the initially moved source.
+    _, near = tree.query(src @ pose[:3, :3].T + pose[:3, 3], k=1)
+    need = np.unique(near)
+    normals = np.zeros((len(dst), 3))
+    planarity = np.zeros(len(dst))
+    normals[need], planarity[need] = _normals_at(dst[need], dst, tree)
+    pose = pose.copy()
+    for it in range(iterations):
+        dist = max_distance * (1.0 - (2.0 / 3.0) * it / max(1, iterations - 1))
+        moved = src @ pose[:3, :3].T + pose[:3, 3]
+        d, j = tree.query(moved, k=1, distance_upper_bound=dist)
+        ok = np.isfinite(d)
+        ok[ok] &= planarity[j[ok]] > 0.3
+        if ok.sum() < 12:
+            break
+        p, n, q = moved[ok], normals[j[ok]], dst[j[ok]]
+        r = ((p - q) * n).sum(1)
+        kernel = dist / 3.0
+        w = (kernel ** 2 / (kernel + r ** 2)) ** 2 / kernel ** 2
+        jac = np.hstack([np.cross(p, n), n])
+        if planar:  # unknowns: yaw, tx, ty, tz
+            jac = jac[:, [2, 3, 4, 5]]
+        x = np.linalg.solve((jac * w[:, None]).T @ jac + 1e-9 * np.eye(jac.shape[1]),
+                            -(jac.T @ (w * r)))
+        if planar:
+            x = np.array([0.0, 0.0, x[0], x[1], x[2], x[3]])
+        ax, ay, az = x[:3]
+        rot = np.array([[1.0, -az, ay], [az, 1.0, -ax], [-ay, ax, 1.0]])
+        u, _, vt = np.linalg.svd(rot)
+        step = np.eye(4)
+        step[:3, :3], step[:3, 3] = u @ vt, x[3:]
+        pose = step @ pose
+        if np.linalg.norm(x) < 1e-6:
+            break
+    return pose
+
+
+def inlier_share(a: np.ndarray, tree: cKDTree, distance: float) -> float:
+    """Share of points of ``a`` within ``distance`` of the points in ``tree``."""
+    if len(a) == 0:
+        return 0.0
+    d, _ = tree.query(a, k=1, distance_upper_bound=distance)
+    return float(np.isfinite(d).mean())
+
+
+
+def _sane(pose: np.ndarray, s: OdometrySettings) -> bool:
+    """A finite pose within the step and turn a car makes between two scans."""
+    turn = np.degrees(abs(np.arctan2(pose[1, 0], pose[0, 0])))
+    return bool(np.isfinite(pose).all() and np.linalg.norm(pose[:3, 3]) <= s.max_translation
+                and turn <= s.max_yaw_deg)
+
+
+def _probe(points: np.ndarray, s: OdometrySettings) -> np.ndarray:
+    """A fixed random subset of ``points`` the residual is measured on."""
+    if len(points) <= s.probe_points:
+        return points
+    pick = np.random.default_rng(s.seed).choice(len(points), s.probe_points, replace=False)
+    return points[pick]
+
+
+def ego_pose(pc1: np.ndarray, pc2: np.ndarray, settings: OdometrySettings | None = None,
+             planar: bool = True, tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
+    """(4x4 ego pose, converged) of one pair by :func:`register_pair`, checked for sanity.
+
+    A step beyond ``max_translation`` / ``max_yaw_deg``, or a pose that leaves fewer than
+    ``min_inlier_share`` of pc1 points within ``inlier_distance`` of pc2, counts as not
+    converged and gives the identity (no ego motion assumed).
+    """
+    pose, ok, _ = _per_pair(pc1, pc2, settings or OdometrySettings(), planar, tree2)
+    return pose, ok
+
+
+def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool,
+              tree2: cKDTree | None) -> tuple[np.ndarray, bool, float]:
+    p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
+    if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
+        return np.eye(4), False, 0.0
+    tree2 = cKDTree(p2) if tree2 is None else tree2
+    pose = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar,
+                         refine_iterations=s.refine_iterations, tree=tree2)
+    share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
+        if _sane(pose, s) else 0.0
+    if share < s.min_inlier_share:
+        return np.eye(4), False, share
+    return pose, True, share
+
+
+class Odometry:
+    """Ego motion of consecutive pairs of one sequence (see the module docstring).
+
+    :meth:`register` takes each pair ``(pc1, pc2)``; when ``pc1`` holds the same points as
+    the previous call's ``pc2``, the pair continues the sequence (odometry), otherwise it
+    starts one (per pair). After each call :attr:`last_status` is ``"odometry"``,
+    ``"per-pair"`` (no previous pair), ``"reinitialised"`` (the odometry residual showed a
+    jump; registered per pair) or ``"failed"`` (no pose found: identity),
+    and :attr:`last_inlier_share` the residual measure.
+
+    Args:
+        planar: solve x, y, z and yaw (roll, pitch 0), for clouds without ground (see
+            :func:`register_pair`).
+    """
+
+    def __init__(self, settings: OdometrySettings | None = None, planar: bool = False):
+        self.settings = settings or OdometrySettings()
+        self.planar = planar
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the sequence: the next pair is registered per pair."""
+        self._last: np.ndarray | None = None  # the previous pair's pc2
+        self._map = self._threshold = None
+        self._pose = np.eye(4)   # world (the sequence's first scan) from the last scan
+        self._delta = np.eye(4)  # the last scan-to-scan motion, for the next prediction
+        self._share = 0.0        # the previous pair's inlier share
+        self.last_status = "none"
+        self.last_inlier_share = float("nan")
+
+    def continues(self, pc1: np.ndarray) -> bool:
+        """Whether ``pc1`` is the previous pair's second cloud (the sequence goes on)."""
+        p1 = np.asarray(pc1, np.float64)[:, :3]
+        return self._last is not None and self._last.shape == p1.shape \
+            and bool(np.array_equal(self._last, p1))
+
+    def register(self, pc1: np.ndarray, pc2: np.ndarray,
+                 tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
+        """(4x4 pose ``T`` with ``T p1 ~ p2`` for the static scene, found).
+
+        ``tree2``: a ``cKDTree`` of pc2 when the caller has one. Not found: the identity.
+        """
+        s = self.settings
+        p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
+        if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
+            self.reset()
+            self.last_status = "failed"
+            return np.eye(4), False
+        tree2 = cKDTree(p2) if tree2 is None else tree2
+        status = "per-pair"
+        if self.continues(p1):
+            pose, world = self._track(p2)
+            if s.refine_iterations:
+                pose = self._refine(p1, p2, pose, tree2)
+                world = self._pose @ np.linalg.inv(pose)
+            share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
+                if _sane(pose, s) else 0.0
+            if share >= max(s.min_inlier_share, s.jump_ratio * self._share):
+                self._accept(p2, world, share, "odometry")
+                return pose, True
+            # A jump, or a scene that changed: the per-pair path decides by the residual.
+            fresh, ok, fresh_share = _per_pair(p1, p2, s, self.planar, tree2)
+            if share >= max(s.min_inlier_share, fresh_share):
+                self._accept(p2, world, share, "odometry")
+                return pose, True
+            status = "reinitialised"
+        pose, ok, share = _per_pair(p1, p2, s, self.planar, tree2) if status == "per-pair" \
+            else (fresh, ok, fresh_share)
+        if not ok:
+            self.reset()
+            self.last_status, self.last_inlier_share = "failed", share
+            return pose, False
+        self._start(p1, p2, pose, share, status)
+        return pose, True
+
+    def _refine(self, p1: np.ndarray, p2: np.ndarray, pose: np.ndarray,
+                tree2: cKDTree) -> np.ndarray:
+        """The scan-to-scan point-to-plane refinement of the odometry pose (as per pair:
+        point-to-point onto voxels is biased by the scans' different sampling)."""
+        from kiss_icp.voxelization import voxel_down_sample
+
+        return refine_point_to_plane(voxel_down_sample(p1, 0.6), p2, pose, tree=tree2,
+                                     iterations=self.settings.refine_iterations,
+                                     max_distance=self.settings.fine_distance,
+                                     planar=self.planar)
+
+    def _down(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(map points at half the voxel, source points at 1.5 voxels), as KISS-ICP."""
+        from kiss_icp.voxelization import voxel_down_sample
+
+        frame = voxel_down_sample(points, self.settings.voxel * 0.5)
+        return frame, voxel_down_sample(frame, self.settings.voxel * 1.5)
+
+    def _track(self, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pair pose, world-from-pc2 pose) of the next scan, by ICP onto the local map
+        from the constant-velocity prediction."""
+        from kiss_icp.registration import Registration
+
+        _, source = self._down(p2)
+        guess = self._pose @ self._delta
+        sigma = self._threshold.get_threshold()
+        reg = Registration(max_num_iterations=100, convergence_criterion=1e-4,
+                           max_num_threads=1)
+        world = np.asarray(reg.align_points_to_map(
+            points=source, voxel_map=self._map, initial_guess=guess,
+            max_correspondance_distance=3.0 * sigma, kernel=sigma), np.float64)
+        if self.planar:
+            world = _planar(world)
+        self._guess = guess
+        return np.linalg.inv(world) @ self._pose, world
+
+    def _accept(self, p2: np.ndarray, world: np.ndarray, share: float, status: str,
+                learn: bool = True) -> None:
+        """Take ``world`` as pc2's pose: the threshold learns the deviation from the
+        prediction (``learn``), the map takes pc2's points, the motion is the next prior."""
+        frame, _ = self._down(p2)
+        if learn:
+            self._threshold.update_model_deviation(np.linalg.inv(self._guess) @ world)
+        self._map.update(frame, world)
+        self._delta = np.linalg.inv(self._pose) @ world
+        self._pose = world
+        self._last, self._share = p2, share
+        self.last_status, self.last_inlier_share = status, share
+
+    def _start(self, p1: np.ndarray, p2: np.ndarray, pose: np.ndarray, share: float,
+               status: str) -> None:
+        """A new local map in pc1's frame holding pc1 and pc2 (at ``inverse(pose)``); the
+        per-pair pose is no prediction, so the threshold starts fresh and learns nothing."""
+        from kiss_icp.config import KISSConfig
+        from kiss_icp.mapping import VoxelHashMap
+        from kiss_icp.threshold import AdaptiveThreshold
+
+        s = self.settings
+        config = KISSConfig()
+        config.data.max_range = s.max_range
+        config.adaptive_threshold.initial_threshold = s.initial_threshold
+        config.adaptive_threshold.min_motion_th = s.min_motion
+        self._threshold = AdaptiveThreshold(config)
+        self._map = VoxelHashMap(voxel_size=s.voxel, max_distance=s.max_range,
+                                 max_points_per_voxel=s.max_points_per_voxel)
+        self._map.update(self._down(p1)[0], np.eye(4))
+        self._pose = np.eye(4)
+        self._accept(p2, np.linalg.inv(pose), share, status, learn=False)

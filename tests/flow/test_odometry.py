@@ -1,0 +1,71 @@
+"""Ego motion as odometry: constant-velocity registration over a sequence, the per-pair
+path, and jump detection, on synthetic streets with known poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowmot.flow.odometry import Odometry, OdometrySettings
+from tests.flow.test_icp import _world
+
+pytest.importorskip("kiss_icp")
+
+
+def _drive(positions: list[float], seed: int = 0) -> list[np.ndarray]:
+    """Scans of one static street from ego positions along x (independent samplings)."""
+    rng = np.random.default_rng(seed)
+    return [(_world(rng) - [x, 0.0, 0.0]).astype(np.float32) for x in positions]
+
+
+def _run(odometry: Odometry, scans: list[np.ndarray]) -> tuple[list[np.ndarray], list[str]]:
+    poses, status = [], []
+    for a, b in zip(scans[:-1], scans[1:]):
+        pose, ok = odometry.register(a, b)
+        assert ok
+        poses.append(pose)
+        status.append(odometry.last_status)
+    return poses, status
+
+
+def test_a_sequence_is_registered_as_odometry_from_the_previous_motion():
+    xs = [0.0, 1.3, 2.6, 3.9, 5.2]
+    poses, status = _run(Odometry(planar=True), _drive(xs))
+    assert status == ["per-pair"] + ["odometry"] * 3
+    for pose, step in zip(poses, np.diff(xs)):
+        np.testing.assert_allclose(pose[:2, 3], [-step, 0.0], atol=0.03)
+        assert abs(np.degrees(np.arctan2(pose[1, 0], pose[0, 0]))) < 0.2
+
+
+def test_a_pair_that_does_not_continue_the_sequence_is_registered_per_pair():
+    scans = _drive([0.0, 1.0, 2.0])
+    odometry = Odometry(planar=True)
+    odometry.register(scans[0], scans[1])
+    pose, ok = odometry.register(scans[0], scans[2])  # pc1 is not the last pc2
+    assert ok and odometry.last_status == "per-pair"
+    np.testing.assert_allclose(pose[:2, 3], [-2.0, 0.0], atol=0.03)
+
+
+def test_a_jump_is_detected_by_its_residual_and_the_sequence_goes_on():
+    # Three frames dropped after 3.6 m; a tight threshold (as after a steady drive) keeps
+    # the constant-velocity start from reaching the true step: it lands on an alias.
+    xs = [0.0, 1.2, 2.4, 3.6, 7.6, 8.8]
+    odometry = Odometry(OdometrySettings(initial_threshold=0.3), planar=True)
+    poses, status = _run(odometry, _drive(xs))
+    assert status == ["per-pair", "odometry", "odometry", "reinitialised", "odometry"]
+    for pose, step in zip(poses, np.diff(xs)):
+        np.testing.assert_allclose(pose[:2, 3], [-step, 0.0], atol=0.03)
+
+
+def test_unrelated_clouds_fail_and_the_next_pair_starts_afresh():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(500, 3)).astype(np.float32)
+    b = (rng.normal(size=(500, 3)) + [40.0, 40.0, 0.0]).astype(np.float32)
+    odometry = Odometry(planar=True)
+    pose, ok = odometry.register(a, b)
+    assert not ok and odometry.last_status == "failed" and (pose == np.eye(4)).all()
+    scans = _drive([0.0, 1.0])
+    odometry.register(b, scans[0])
+    pose, ok = odometry.register(scans[0], scans[1])
+    assert ok and odometry.last_status == "per-pair"
+    np.testing.assert_allclose(pose[:2, 3], [-1.0, 0.0], atol=0.03)
