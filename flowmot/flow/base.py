@@ -38,25 +38,53 @@ def same_cloud(pc1: np.ndarray, pc2: np.ndarray) -> bool:
     return pc1.shape == pc2.shape and bool(np.array_equal(pc1, pc2))
 
 
+def query_mask(query, n: int) -> np.ndarray:
+    """The ``(n,)`` boolean mask of a query: a boolean mask or an array of row indices."""
+    q = np.asarray(query)
+    if q.dtype == bool:
+        if q.shape != (n,):
+            raise InputError(f"query mask of shape {q.shape} for a cloud of {n} points")
+        return q
+    mask = np.zeros(n, bool)
+    idx = q.astype(np.int64).reshape(-1)
+    if len(idx) and (idx.min() < 0 or idx.max() >= n):
+        raise InputError(f"query indices outside 0..{n - 1}")
+    mask[idx] = True
+    return mask
+
+
 class Estimator:
-    """Base class: input cleaning; subclasses implement ``_estimate`` on clean clouds."""
+    """Base class: input cleaning; subclasses implement ``_estimate`` on clean clouds.
+
+    **Queries.** A caller that reads the flow of only some pc1 points (FlowMOT reads the
+    points in its tracklets' boxes) passes them as ``query``; the other rows come back NaN
+    (never read, and never mistaken for a measured zero). Estimators still see both whole
+    clouds as context. ``_estimate_at`` answers a query; its default computes the full
+    flow and keeps the query's rows, so every estimator answers queries, and those that
+    can save work (``icp``, FlowNet3D, ``nn``) override it with results equal to the
+    full path's on the queried rows.
+    """
 
     cache_key: str = "estimator"
     #: What the last call did: ``"ok"``, or why its flow is not the estimator's own
     #: (``"too-few-points"``; subclasses add theirs).
     last_status: str = "ok"
 
-    def estimate(self, pc1, pc2) -> np.ndarray:
-        """Flow (N1, 3) float32 of every pc1 point into pc2's frame."""
+    def estimate(self, pc1, pc2, query=None) -> np.ndarray:
+        """Flow (N1, 3) float32 of every pc1 point into pc2's frame (of the ``query`` rows
+        only, the rest NaN, when a query mask or index array is given)."""
         pc1, pc2 = as_xyz(pc1, "pc1"), as_xyz(pc2, "pc2")
+        want = None if query is None else query_mask(query, len(pc1))
         ok1, ok2 = np.isfinite(pc1).all(1), np.isfinite(pc2).all(1)
         if not (ok1.all() and ok2.all()):
             warnings.warn(f"{self.cache_key}: dropping {int((~ok1).sum())} pc1 and "
                           f"{int((~ok2).sum())} pc2 points with NaN/inf coordinates "
                           "(their flow is zero)", RuntimeWarning, stacklevel=2)
         out = np.zeros((len(pc1), 3), np.float32)
+        if want is not None:
+            out[~want] = np.nan
         c1, c2 = pc1[ok1], pc2[ok2]
-        if len(c1) == 0:
+        if len(c1) == 0 or (want is not None and not want.any()):
             return out
         if len(c1) < MIN_POINTS or len(c2) < MIN_POINTS:
             self.last_status = "too-few-points"
@@ -65,8 +93,16 @@ class Estimator:
                           "flow", FlowMOTWarning, stacklevel=2)
             return out
         self.last_status = "ok"
-        out[ok1] = self._estimate(c1, c2)
+        if want is None:
+            out[ok1] = self._estimate(c1, c2)
+        else:
+            rows = want[ok1]
+            out[np.flatnonzero(ok1)[rows]] = self._estimate_at(c1, c2, np.flatnonzero(rows))
         return out
 
     def _estimate(self, pc1: np.ndarray, pc2: np.ndarray) -> np.ndarray:
         raise NotImplementedError
+
+    def _estimate_at(self, pc1: np.ndarray, pc2: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Flow ``(len(rows), 3)`` of the pc1 points ``rows`` (clean clouds)."""
+        return self._estimate(pc1, pc2)[rows]

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from flowmot.errors import FlowMOTError, InputError
-from flowmot.flow.base import Estimator, as_xyz, same_cloud
+from flowmot.flow.base import Estimator, as_xyz, query_mask, same_cloud
 from flowmot.registry import Registry
 
 if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads fast
@@ -52,6 +52,9 @@ class ZeroEstimator(Estimator):
     def _estimate(self, pc1, pc2):
         return np.zeros((len(pc1), 3), np.float32)
 
+    def _estimate_at(self, pc1, pc2, rows):
+        return np.zeros((len(rows), 3), np.float32)
+
 
 class NearestNeighbourEstimator(Estimator):
     """Each pc1 point moves to its nearest pc2 point (KD-tree)."""
@@ -63,6 +66,9 @@ class NearestNeighbourEstimator(Estimator):
 
         _, j = cKDTree(pc2).query(pc1, k=1)
         return (pc2[j] - pc1).astype(np.float32)
+
+    def _estimate_at(self, pc1, pc2, rows):
+        return self._estimate(pc1[rows], pc2)
 
 
 class TruthEstimator(Estimator):
@@ -88,12 +94,15 @@ class TruthEstimator(Estimator):
             raise InputError(f"truth: flow shape {flow.shape} != pc1 shape {pc1.shape}")
         self._truth = {self._key(pc1): flow}  # one pair at a time
 
-    def estimate(self, pc1, pc2) -> np.ndarray:
+    def estimate(self, pc1, pc2, query=None) -> np.ndarray:
         pc1 = as_xyz(pc1, "pc1")
         flow = self._truth.get(self._key(pc1))
         if flow is None:
             raise FlowMOTError("truth: no ground truth provided for this pc1 (call provide())")
-        return flow.copy()
+        flow = flow.copy()
+        if query is not None:
+            flow[~query_mask(query, len(pc1))] = np.nan
+        return flow
 
 
 class FlowNet3DEstimator(Estimator):

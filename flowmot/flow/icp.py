@@ -127,6 +127,17 @@ class IcpFlowEstimator(Estimator):
         warnings.warn(f"{self.cache_key}: {message}", RuntimeWarning, stacklevel=3)
 
     def _estimate(self, pc1, pc2):
+        return self._flow(pc1, pc2, None)
+
+    def _estimate_at(self, pc1, pc2, rows):
+        return self._flow(pc1, pc2, rows)[rows]
+
+    def _flow(self, pc1: np.ndarray, pc2: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
+        """Flow of every pc1 point; with ``rows``, exact only there: the ego motion is
+        registered on the whole clouds, but only clusters holding a queried point are
+        aligned, and only the points near the query are clustered (a cluster of at most
+        ``max_cluster_extent`` holding a queried point lies within that of it, so its
+        membership is the full path's)."""
         s = self.settings
         self.last_status, self.last_ego = "ok", np.eye(4)
         self.last_clusters = self.last_moving_clusters = 0
@@ -149,16 +160,25 @@ class IcpFlowEstimator(Estimator):
             objects = np.flatnonzero(~ground_mask(p1))
         else:
             objects = np.arange(n1)
+        queried = None
+        if rows is not None:
+            queried = np.zeros(n1, bool)
+            queried[rows] = True
+            near, _ = cKDTree(warped[rows, :2]).query(
+                warped[objects, :2], k=1, p=np.inf, distance_upper_bound=s.max_cluster_extent)
+            objects = objects[np.isfinite(near)]
         if len(objects) >= s.cluster_min_points:
-            self._align_clusters(warped, objects, p2, tree2, flow)
+            self._align_clusters(warped, objects, p2, tree2, flow, queried)
         return flow.astype(np.float32)
 
-    def _align_clusters(self, warped, objects, p2, tree2, flow) -> None:
-        """Overwrite ``flow`` of clusters that move rigidly relative to the static scene."""
+    def _align_clusters(self, warped, objects, p2, tree2, flow, queried=None) -> None:
+        """Overwrite ``flow`` of clusters that move rigidly relative to the static scene
+        (only of those holding a ``queried`` point, when given). Each cluster draws its
+        random subsets from its own generator (seeded by its first point), so a cluster's
+        flow does not depend on which other clusters were aligned before it."""
         from sklearn.cluster import DBSCAN
 
         s = self.settings
-        rng = np.random.default_rng(s.seed)
         pts = warped[objects]
         reps, vox_of = voxel_labels(pts, s.cluster_voxel)
         dbscan = DBSCAN(eps=s.cluster_eps, min_samples=s.cluster_min_points)
@@ -173,6 +193,9 @@ class IcpFlowEstimator(Estimator):
         fresh = cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None
         for c in range(self.last_clusters):
             members = objects[order[bounds[c]:bounds[c + 1]]]
+            if queried is not None and not queried[members].any():
+                continue
+            rng = np.random.default_rng([s.seed, int(members.min())])
             cpts = warped[members]
             extent = np.ptp(cpts[:, :2], axis=0).max()
             if extent > s.max_cluster_extent or len(cpts) < 3:
