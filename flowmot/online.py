@@ -81,8 +81,17 @@ class LoopStats:
     preprocess_s: float = 0.0  # field-of-view crop and ground labelling (preprocess.ground_mask)
 
 
+#: [m] grown on each side of a tracklet's box when the loop asks for the flow of the points
+#: near it (the tracker reads the points inside the box itself).
+QUERY_MARGIN_M = 0.5
+
+
 class FlowSource(Protocol):
-    """Scene flow of the previous kept frame's points into the current frame."""
+    """Scene flow of the previous kept frame's points into the current frame.
+
+    A source with ``answers_queries = True`` also takes ``query=``, a boolean mask of the
+    ``prev_points`` whose flow is read; the other rows may come back NaN.
+    """
 
     cache_key: str | None
 
@@ -105,10 +114,24 @@ class EstimatorFlow:
         self.cache = cache if cache is not None else FlowCache(None)
         self.cache_key = getattr(estimator, "cache_key", None)
 
+    @property
+    def answers_queries(self) -> bool:
+        """Queries reach estimators that take them, when no on-disk cache is kept (a cache
+        stores whole-cloud flow, for any later run)."""
+        from flowmot.flow.base import Estimator
+
+        return self.cache.root is None and isinstance(self.estimator, Estimator)
+
     def flow(self, sequence: str, prev: Frame, prev_points: np.ndarray, frame: Frame,
-             points: np.ndarray) -> np.ndarray:
-        return self.cache.flow(self.estimator, sequence, prev.index, frame.index, prev_points,
-                               points)
+             points: np.ndarray, query: np.ndarray | None = None) -> np.ndarray:
+        if query is None or not self.answers_queries:
+            return self.cache.flow(self.estimator, sequence, prev.index, frame.index,
+                                   prev_points, points)
+        start = time.perf_counter()
+        flow = self.estimator.estimate(prev_points, points, query=query)
+        self.cache.stats.compute_s += time.perf_counter() - start
+        self.cache.stats.misses += 1
+        return flow
 
 
 class PairFlow:
@@ -175,13 +198,19 @@ class OnlineLoop:
             :class:`FieldOfView`); only called when there is a flow source.
         keep_every: frame step assumed before the first frame (the frame gap told there).
         stats: seconds spent preparing clouds are added here.
+        query_margin: when the tracker names the boxes it reads flow in (``flow_boxes()``)
+            and the source answers queries, flow is asked only for the previous points
+            inside those boxes grown by this many metres (``TrackStep.flow`` is NaN
+            elsewhere); ``None`` always asks for the whole cloud.
     """
 
     def __init__(self, tracker: Any, flow_source: FlowSource | None = None, *,
                  sequence: str = "live",
                  prepare: Callable[[np.ndarray], np.ndarray] | None = None,
-                 keep_every: int = 1, stats: LoopStats | None = None) -> None:
+                 keep_every: int = 1, stats: LoopStats | None = None,
+                 query_margin: float | None = QUERY_MARGIN_M) -> None:
         self.tracker, self.flow_source, self.sequence = tracker, flow_source, sequence
+        self.query_margin = query_margin
         self.prepare = prepare if prepare is not None else FieldOfView()
         self.keep_every = keep_every
         self.stats = stats if stats is not None else LoopStats()
@@ -197,13 +226,34 @@ class OnlineLoop:
         prev = self._prev
         if prev is not None and prev[1] is not None and points is not None \
                 and len(prev[1]) and len(points):
-            flow = self.flow_source.flow(self.sequence, prev[0], prev[1], frame, points)
+            query = self._query(prev[1])
+            if query is None:
+                flow = self.flow_source.flow(self.sequence, prev[0], prev[1], frame, points)
+            else:
+                flow = self.flow_source.flow(self.sequence, prev[0], prev[1], frame, points,
+                                             query=query)
         gap = frame.index - prev[0].index if prev is not None else self.keep_every
         tracklets = self.tracker.update(frame.detections, points=points, flow=flow, frame_gap=gap)
         self._prev = (frame, points)
         return TrackStep(frame.index, tracklets, points, flow,
                          int((~frame.detections.valid_mask()).sum()),
                          self.flow_source is not None and frame.points is None)
+
+
+    def _query(self, prev_points: np.ndarray) -> np.ndarray | None:
+        """Mask of the previous points near the boxes the tracker reads, or ``None``."""
+        boxes = getattr(self.tracker, "flow_boxes", None)
+        if self.query_margin is None or boxes is None \
+                or not getattr(self.flow_source, "answers_queries", False):
+            return None
+        from flowmot.boxes import box_point_pairs
+
+        grown = np.array(boxes(), dtype=np.float64).reshape(-1, 7)
+        grown[:, 3:6] += 2.0 * self.query_margin  # about the centre: grown on every face
+        mask = np.zeros(len(prev_points), bool)
+        if len(grown):
+            mask[box_point_pairs(prev_points, grown)[1]] = True
+        return mask
 
 
 def track_sequence(

@@ -59,10 +59,11 @@ class Estimator:
     **Queries.** A caller that reads the flow of only some pc1 points (FlowMOT reads the
     points in its tracklets' boxes) passes them as ``query``; the other rows come back NaN
     (never read, and never mistaken for a measured zero). Estimators still see both whole
-    clouds as context. ``_estimate_at`` answers a query; its default computes the full
-    flow and keeps the query's rows, so every estimator answers queries, and those that
-    can save work (``icp``, FlowNet3D, ``nn``) override it with results equal to the
-    full path's on the queried rows.
+    clouds as context. ``_estimate_at`` answers a query (an empty one too: a stateful
+    estimator, such as the odometry of ``icp``, still sees every pair of its sequence);
+    its default computes the full flow and keeps the query's rows, so every estimator
+    answers queries, and those that can save work (``icp``, FlowNet3D, ``nn``) override it
+    with results equal to the full path's on the queried rows.
     """
 
     cache_key: str = "estimator"
@@ -84,7 +85,7 @@ class Estimator:
         if want is not None:
             out[~want] = np.nan
         c1, c2 = pc1[ok1], pc2[ok2]
-        if len(c1) == 0 or (want is not None and not want.any()):
+        if len(c1) == 0:
             return out
         if len(c1) < MIN_POINTS or len(c2) < MIN_POINTS:
             self.last_status = "too-few-points"

@@ -164,9 +164,9 @@ class IcpFlowEstimator(Estimator):
         if rows is not None:
             queried = np.zeros(n1, bool)
             queried[rows] = True
-            near, _ = cKDTree(warped[rows, :2]).query(
-                warped[objects, :2], k=1, p=np.inf, distance_upper_bound=s.max_cluster_extent)
-            objects = objects[np.isfinite(near)]
+            objects = objects[:0] if len(rows) == 0 else objects[np.isfinite(cKDTree(
+                warped[rows, :2]).query(warped[objects, :2], k=1, p=np.inf,
+                                        distance_upper_bound=s.max_cluster_extent)[0])]
         if len(objects) >= s.cluster_min_points:
             self._align_clusters(warped, objects, p2, tree2, flow, queried)
         return flow.astype(np.float32)

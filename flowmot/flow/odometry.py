@@ -66,7 +66,8 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
     ``cKDTree`` of pc2, when the caller has one).
 
     The per-pair path of :class:`Odometry` (a sequence has the previous pair's motion as
-    its prior; a lone pair has none). Coarse: KISS-ICP's building blocks: a ``VoxelHashMap`` holding pc2 and its robust
+    its prior; a lone pair has none). Coarse: KISS-ICP's building blocks: a
+    ``VoxelHashMap`` holding pc2 and its robust
     point-to-point ``Registration.align_points_to_map`` of the voxel-downsampled pc1
     (wide, then narrower correspondences). It starts from each forward ego step in
     ``x_starts`` (static points move by ``-step`` along x) and keeps the pose under which

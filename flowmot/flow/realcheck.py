@@ -8,8 +8,8 @@ KITTI raw drive, which has no flow truth).
   (:func:`flowmot.preprocess.flow_input_points`). Over those points: median and mean of
   ``|pred - ego flow|`` and the shares within 0.1 m and 0.3 m. The drive's pairs are
   registered in order as odometry (:class:`flowmot.flow.odometry.Odometry`: each from the
-  previous pair's motion; the first, and any after a gap or a jump, per pair). Moving objects count as
-  disagreement, so no estimator scores 100 %; most points of a street are static.
+  previous pair's motion; the first, and any after a gap or a jump, per pair). Moving
+  objects count as disagreement, so no estimator scores 100 %; most points of a street are static.
 * **Identity test.** A scan against itself: the mean ``|flow|`` (should be ~0); and one
   random half of the scan against the other half (``identity_resampled_mean``).
 

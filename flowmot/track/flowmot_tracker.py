@@ -169,6 +169,13 @@ class FlowMOTTracker:
         self.timing.tracker_s += time.perf_counter() - start
         return tracklets
 
+    def flow_boxes(self) -> np.ndarray:
+        """``(T, 7)`` boxes (previous frame, LiDAR) whose points' flow the next
+        :meth:`update` reads: only those rows of ``flow`` are used."""
+        if not self._tracklets:
+            return np.zeros((0, 7))
+        return np.array([t.box_lidar for t in self._tracklets])
+
     def _predict(self, points_prev: np.ndarray | None, flow: np.ndarray | None) -> np.ndarray:
         """Predicted boxes ``(T, 7)`` of every tracklet in this frame's LiDAR frame."""
         if not self._tracklets:

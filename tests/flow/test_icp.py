@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from flowmot.errors import FlowMOTWarning
-from flowmot.flow.estimators import make_estimator
 from flowmot.flow.base import MIN_POINTS
+from flowmot.flow.estimators import make_estimator
 from flowmot.flow.icp import IcpFlowEstimator, ego_pose, register_pair
 
 pytest.importorskip("kiss_icp")

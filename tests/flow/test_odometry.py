@@ -20,7 +20,7 @@ def _drive(positions: list[float], seed: int = 0) -> list[np.ndarray]:
 
 def _run(odometry: Odometry, scans: list[np.ndarray]) -> tuple[list[np.ndarray], list[str]]:
     poses, status = [], []
-    for a, b in zip(scans[:-1], scans[1:]):
+    for a, b in zip(scans[:-1], scans[1:], strict=True):
         pose, ok = odometry.register(a, b)
         assert ok
         poses.append(pose)
@@ -32,7 +32,7 @@ def test_a_sequence_is_registered_as_odometry_from_the_previous_motion():
     xs = [0.0, 1.3, 2.6, 3.9, 5.2]
     poses, status = _run(Odometry(planar=True), _drive(xs))
     assert status == ["per-pair"] + ["odometry"] * 3
-    for pose, step in zip(poses, np.diff(xs)):
+    for pose, step in zip(poses, np.diff(xs), strict=True):
         np.testing.assert_allclose(pose[:2, 3], [-step, 0.0], atol=0.03)
         assert abs(np.degrees(np.arctan2(pose[1, 0], pose[0, 0]))) < 0.2
 
@@ -53,7 +53,7 @@ def test_a_jump_is_detected_by_its_residual_and_the_sequence_goes_on():
     odometry = Odometry(OdometrySettings(initial_threshold=0.3), planar=True)
     poses, status = _run(odometry, _drive(xs))
     assert status == ["per-pair", "odometry", "odometry", "reinitialised", "odometry"]
-    for pose, step in zip(poses, np.diff(xs)):
+    for pose, step in zip(poses, np.diff(xs), strict=True):
         np.testing.assert_allclose(pose[:2, 3], [-step, 0.0], atol=0.03)
 
 

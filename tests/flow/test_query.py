@@ -1,0 +1,62 @@
+"""Flow where it is read: an estimator's answer to a query equals its whole-cloud flow on
+the queried rows, and FlowMOT's mean box flow through the online loop's query path
+equals the whole-cloud one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowmot.flow.estimators import make_estimator
+from flowmot.online import EstimatorFlow, Frame, OnlineLoop, as_given
+from flowmot.track import TRACKERS, FrameDetections
+from flowmot.track.motion import mean_flow_in_boxes
+from tests.flow.test_icp import _box, _pose, _scene, _world
+
+pytest.importorskip("kiss_icp")
+pytest.importorskip("sklearn")
+
+
+@pytest.mark.parametrize("name", ["icp", "nn", "zero"])
+def test_a_query_gets_the_whole_cloud_flow_of_its_rows(name):
+    pc1, pc2, _, box = _scene(_pose(1.0, -1.0, 0.0), np.array([2.0, 0.3, 0.0]))
+    query = box.copy()
+    query[::50] = True  # a few static points too
+    full = make_estimator(name).estimate(pc1, pc2)
+    part = make_estimator(name).estimate(pc1, pc2, query=query)
+    np.testing.assert_allclose(part[query], full[query], atol=1e-5)
+    assert np.isnan(part[~query]).all()
+    assert make_estimator(name).estimate(pc1, pc2, query=np.flatnonzero(query)).shape == pc1.shape
+
+
+def _frames(n: int = 4) -> list[Frame]:
+    """A street driven at 1 m a frame with a car overtaking at 2 m a frame, its box detected."""
+    rng = np.random.default_rng(7)
+    frames = []
+    for k in range(n):
+        centre = np.array([15.0 + 2.0 * k - 1.0 * k, 2.0, 0.0])
+        street = _world(rng) - [1.0 * k, 0.0, 0.0]
+        cloud = np.concatenate([street, _box(rng, centre)]).astype(np.float64)
+        det = FrameDetections.from_boxes(np.array([[*centre[:2], 0.75, 4.0, 1.8, 1.5, 0.0]]))
+        frames.append(Frame(k, det, cloud))
+    return frames
+
+
+def test_flowmot_mean_box_flow_from_the_query_path_equals_the_whole_cloud_one():
+    means = {}
+    for margin in (0.5, None):
+        tracker = TRACKERS.create("flowmot")
+        loop = OnlineLoop(tracker, EstimatorFlow(make_estimator("icp")), prepare=as_given,
+                          query_margin=margin)
+        rows = []
+        for frame in _frames():
+            boxes, prev = tracker.flow_boxes(), loop._prev
+            step = loop.step(frame)
+            if step.flow is not None and len(boxes):
+                rows.append(mean_flow_in_boxes(prev[1], step.flow, boxes)[0])
+                assert np.isnan(step.flow).any() == (margin is not None)
+        means[margin] = np.concatenate(rows)
+    assert len(means[None]) >= 3
+    np.testing.assert_allclose(means[0.5], means[None], atol=0.01)
+    # the car's flow: its own 2 m a frame less the ego's 1 m, not the static scene's -1 m
+    assert (np.abs(means[None][:, 0] - 1.0) < 0.2).all()
