@@ -47,7 +47,7 @@ class TrackConfig:
     drop_frames: tuple[int, ...] = ()
     fov_margin_deg: float = preprocess.DEFAULT_FOV_MARGIN_DEG
     checkpoint: Path | None = None
-    device: str = "cpu"
+    device: str = "auto"
 
     @property
     def uses_flow(self) -> bool:

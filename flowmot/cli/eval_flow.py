@@ -26,7 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "flow")
     parser.add_argument("--checkpoint", help="FlowNet3D checkpoint (default: the shipped one)")
     parser.add_argument("--json", help="write the metrics to this JSON file")
-    parser.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    parser.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                        help="FlowNet3D's torch device (auto: CUDA when present)")
     parser.add_argument("--n-points", type=positive_int, default=6000,
                         help="FlowNet3D: points sampled per frame (default 6000, as FlowMOT)")
     parser.add_argument("--seed", type=seed_int, default=0, help="FlowNet3D sampling seed")

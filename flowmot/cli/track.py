@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default flownet3d); oracle uses label_02 + oxts")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="FlowNet3D checkpoint (default: the shipped one)")
-    parser.add_argument("--device", default="cpu", help="torch device for FlowNet3D")
+    parser.add_argument("--device", default="auto",
+                        help="torch device for FlowNet3D (auto: CUDA when present)")
     parser.add_argument("--category", default="Car", help="Car | Pedestrian | Cyclist")
     parser.add_argument("--detections", default=None,
                         help="detection folder under ROOT/detection (default: the one "

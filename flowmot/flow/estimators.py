@@ -118,10 +118,11 @@ class FlowNet3DEstimator(Estimator):
     """
 
     def __init__(self, model: FlowNet3D, n_points: int = 6000, seed: int = 0,
-                 device: str = "cpu", checkpoint_hash: str = "untracked",
+                 device: str = "auto", checkpoint_hash: str = "untracked",
                  shuffle_times: int = 1, ego_compensation: bool = False):
         import torch
 
+        device = torch_device(device)
         self.model = model.to(device).eval()
         self.ego_compensation = ego_compensation
         if ego_compensation:  # kiss-icp loads only for checkpoints that need it
@@ -135,27 +136,43 @@ class FlowNet3DEstimator(Estimator):
             self.cache_key += "-eco"  # ego by odometry over consecutive pairs
 
     def _estimate(self, pc1, pc2):
+        return self._flow(pc1, pc2, None)
+
+    def _estimate_at(self, pc1, pc2, rows):
+        return self._flow(pc1, pc2, rows)
+
+    def _flow(self, pc1: np.ndarray, pc2: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
+        """Flow of every pc1 point, or of the points ``rows`` only: the same draw and the
+        same network pass (so the same flow there), propagated to those rows alone; an
+        empty query skips the network (the ego motion is still registered, so the
+        odometry sees every pair)."""
+        n = len(pc1) if rows is None else len(rows)
         self.last_status = "ok"
         if same_cloud(pc1, pc2):  # a repeated scan: zero flow, flagged (as icp)
             self.last_status = "identical"
-            return np.zeros((len(pc1), 3), np.float32)
-        if not self.ego_compensation:
-            return self._network_flow(pc1, pc2)
-        pose, ok = self.odometry.register(pc1, pc2)
-        if not ok:
-            self.last_status = "registration-failed"
-            warnings.warn(f"{self.cache_key}: ego registration did not converge; the network "
-                          "sees the uncompensated pair", RuntimeWarning, stacklevel=3)
-        moved = (pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
-        return (moved - pc1) + self._network_flow(moved, pc2)
+            return np.zeros((n, 3), np.float32)
+        moved = pc1
+        if self.ego_compensation:
+            pose, ok = self.odometry.register(pc1, pc2)
+            if not ok:
+                self.last_status = "registration-failed"
+                warnings.warn(f"{self.cache_key}: ego registration did not converge; the "
+                              "network sees the uncompensated pair", RuntimeWarning,
+                              stacklevel=4)
+            moved = (pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+        ego = moved - pc1 if rows is None else moved[rows] - pc1[rows]
+        if n == 0:
+            return ego
+        return ego + self._network_flow(moved, pc2, rows)
 
-    def _network_flow(self, pc1, pc2):
+    def _network_flow(self, pc1, pc2, rows=None):
         import torch
 
         from flowmot.flow.data import sample_indices
 
         rng = np.random.default_rng(self.seed)
-        total = np.zeros((len(pc1), 3), np.float64)
+        targets = pc1 if rows is None else pc1[rows]
+        total = np.zeros((len(targets), 3), np.float64)
         for _ in range(self.shuffle_times):
             i1 = sample_indices(len(pc1), self.n_points, rng)
             i2 = sample_indices(len(pc2), self.n_points, rng)
@@ -163,7 +180,7 @@ class FlowNet3DEstimator(Estimator):
             p2 = torch.from_numpy(pc2[i2]).unsqueeze(0).to(self.device)
             with torch.no_grad():
                 flow_s = self.model(p1, p2)[0].float().cpu().numpy()
-            total += _propagate(pc1[i1], flow_s, pc1)
+            total += _propagate(pc1[i1], flow_s, targets)
         return (total / self.shuffle_times).astype(np.float32)
 
 
@@ -185,12 +202,25 @@ def _propagate(src_xyz: np.ndarray, src_flow: np.ndarray, dst_xyz: np.ndarray) -
     return flow[0].numpy()
 
 
-def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
-                   n_points: int = 6000, seed: int = 0, shuffle_times: int = 1,
-                   **_: object) -> FlowNet3DEstimator:
-    """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_ego.pt``)."""
+def torch_device(device: str = "auto") -> str:
+    """The torch device FlowNet3D runs on: ``"auto"`` is CUDA when torch sees a GPU, else the
+    CPU; ``"cuda"`` without a GPU is an InputError. Every step of the estimator runs on
+    either (``flowmot.flow.ops`` picks its neighbour search by the tensors' device)."""
     import torch
 
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError(f"--device {device}: CUDA requested but torch sees no GPU "
+                         "(use auto or cpu)")
+    return device
+
+
+def make_flownet3d(checkpoint: str | Path | None = None, device: str = "auto",
+                   n_points: int = 6000, seed: int = 0, shuffle_times: int = 1,
+                   **_: object) -> FlowNet3DEstimator:
+    """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_ego.pt``) on
+    ``device`` (:func:`torch_device`)."""
     from flowmot.flow.checkpoint import (
         SHIPPED,
         file_hash,
@@ -202,8 +232,7 @@ def make_flownet3d(checkpoint: str | Path | None = None, device: str = "cpu",
     if not path.exists():
         raise InputError("FlowNet3D checkpoint not found; train one with `python -m flowmot "
                          "train-flow --data ROOT --out CKPT` and pass --checkpoint CKPT", path)
-    if device == "cuda" and not torch.cuda.is_available():
-        raise InputError("CUDA requested but not available")
+    device = torch_device(device)
     ckpt = load_checkpoint(path)
     model = model_from_checkpoint(ckpt, path)
     ego = bool(ckpt.get("train_config", {}).get("ego_compensation", False))
@@ -239,7 +268,7 @@ ESTIMATORS.register("truth", lambda **_: TruthEstimator(), needs_truth=True,
                     summary="the simulator's exact flow of simulated pairs (scene_flow/*.npz)")
 
 
-def make_estimator(name: str, checkpoint: str | Path | None = None, device: str = "cpu",
+def make_estimator(name: str, checkpoint: str | Path | None = None, device: str = "auto",
                    n_points: int = 6000, seed: int = 0, shuffle_times: int = 1) -> Estimator:
     """Build a registered estimator by name (see ``ESTIMATORS.names()``).
 

@@ -122,3 +122,18 @@ def test_estimator_runs_on_model_directly():
     torch.manual_seed(0)
     est = FlowNet3DEstimator(FlowNet3D(model_config("tiny")), n_points=128)
     assert est.estimate(*_clouds(200, 200)).shape == (200, 3)
+
+
+def test_flownet3d_runs_on_cuda_when_present():
+    import torch
+
+    from flowmot.errors import InputError
+    from flowmot.flow.estimators import torch_device
+
+    assert torch_device("auto") == ("cuda" if torch.cuda.is_available() else "cpu")
+    est = make_estimator("flownet3d", n_points=256)
+    assert est.device.type == torch_device("auto")
+    assert next(est.model.parameters()).device.type == est.device.type
+    if not torch.cuda.is_available():
+        with pytest.raises(InputError, match="CUDA requested"):
+            make_estimator("flownet3d", device="cuda")

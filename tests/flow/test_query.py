@@ -17,16 +17,18 @@ pytest.importorskip("kiss_icp")
 pytest.importorskip("sklearn")
 
 
-@pytest.mark.parametrize("name", ["icp", "nn", "zero"])
+@pytest.mark.parametrize("name", ["icp", "flownet3d", "nn", "zero"])
 def test_a_query_gets_the_whole_cloud_flow_of_its_rows(name):
     pc1, pc2, _, box = _scene(_pose(1.0, -1.0, 0.0), np.array([2.0, 0.3, 0.0]))
     query = box.copy()
     query[::50] = True  # a few static points too
-    full = make_estimator(name).estimate(pc1, pc2)
-    part = make_estimator(name).estimate(pc1, pc2, query=query)
+    options = {"n_points": 1024} if name == "flownet3d" else {}
+    full = make_estimator(name, **options).estimate(pc1, pc2)
+    part = make_estimator(name, **options).estimate(pc1, pc2, query=query)
     np.testing.assert_allclose(part[query], full[query], atol=1e-5)
     assert np.isnan(part[~query]).all()
-    assert make_estimator(name).estimate(pc1, pc2, query=np.flatnonzero(query)).shape == pc1.shape
+    by_index = make_estimator(name, **options).estimate(pc1, pc2, query=np.flatnonzero(query))
+    np.testing.assert_array_equal(by_index, part)
 
 
 def _frames(n: int = 4) -> list[Frame]:
