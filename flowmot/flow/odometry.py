@@ -49,7 +49,9 @@ class OdometrySettings:
     min_inlier_share: float = 0.1  # fewer: registration failed
     jump_ratio: float = 0.85      # odometry share below this x the previous pair's: a jump?
     probe_points: int = 2000      # points of the first cloud the residual is measured on
-    refine_iterations: int = 10
+    refine_iterations: int = 10  # point-to-plane refinement, per pair ...
+    odometry_refine_iterations: int = 5  # ... and from the odometry pose (a closer start)
+    refine_voxel: float = 0.8     # odometry refinement: one source point per voxel of this
     seed: int = 0
 
 
@@ -295,7 +297,7 @@ class Odometry:
         status = "per-pair"
         if self.continues(p1):
             pose, world = self._track(p2)
-            if s.refine_iterations:
+            if s.odometry_refine_iterations:
                 pose = self._refine(p1, p2, pose, tree2)
                 world = self._pose @ np.linalg.inv(pose)
             share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
@@ -324,8 +326,9 @@ class Odometry:
         point-to-point onto voxels is biased by the scans' different sampling)."""
         from kiss_icp.voxelization import voxel_down_sample
 
-        return refine_point_to_plane(voxel_down_sample(p1, 0.6), p2, pose, tree=tree2,
-                                     iterations=self.settings.refine_iterations,
+        return refine_point_to_plane(voxel_down_sample(p1, self.settings.refine_voxel), p2,
+                                     pose, tree=tree2,
+                                     iterations=self.settings.odometry_refine_iterations,
                                      max_distance=self.settings.fine_distance,
                                      planar=self.planar)
 

@@ -47,9 +47,10 @@ def test_a_pair_that_does_not_continue_the_sequence_is_registered_per_pair():
 
 
 def test_a_jump_is_detected_by_its_residual_and_the_sequence_goes_on():
-    # Three frames dropped after 3.6 m; a tight threshold (as after a steady drive) keeps
+    # Frames dropped after 3.6 m (5 m of travel); a tight threshold (as after a steady
+    # drive) keeps
     # the constant-velocity start from reaching the true step: it lands on an alias.
-    xs = [0.0, 1.2, 2.4, 3.6, 7.6, 8.8]
+    xs = [0.0, 1.2, 2.4, 3.6, 8.6, 9.8]
     odometry = Odometry(OdometrySettings(initial_threshold=0.3), planar=True)
     poses, status = _run(odometry, _drive(xs))
     assert status == ["per-pair", "odometry", "odometry", "reinitialised", "odometry"]
