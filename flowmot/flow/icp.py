@@ -84,6 +84,25 @@ def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
     return float(np.minimum(d, clip).mean())
 
 
+def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarray:
+    """Mask of the ``points`` (xy) in or next to a ``reach``-sized grid cell holding a
+    ``query`` point: every point within ``reach`` (per axis) of a query point, and some
+    up to twice that."""
+    if len(query) == 0:
+        return np.zeros(len(points), bool)
+    cells = np.unique(np.floor(query / reach).astype(np.int64), axis=0)
+    grown = np.unique((cells[:, None, :] + np.array(
+        [[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)])[None]).reshape(-1, 2), axis=0)
+    key = np.floor(points / reach).astype(np.int64)
+    lo = grown.min(0)
+    span = grown.max(0) - lo + 1
+    inside = ((key >= lo) & (key < lo + span)).all(1)
+    flat = (key[inside] - lo) @ np.array([span[1], 1])
+    mask = np.zeros(len(points), bool)
+    mask[np.flatnonzero(inside)[np.isin(flat, (grown - lo) @ np.array([span[1], 1]))]] = True
+    return mask
+
+
 def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     """(index of one representative point per occupied voxel, voxel id of every point)."""
     if len(points) == 0:
@@ -135,9 +154,9 @@ class IcpFlowEstimator(Estimator):
     def _flow(self, pc1: np.ndarray, pc2: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
         """Flow of every pc1 point; with ``rows``, exact only there: the ego motion is
         registered on the whole clouds, but only clusters holding a queried point are
-        aligned, and only the points near the query are clustered (a cluster of at most
-        ``max_cluster_extent`` holding a queried point lies within that of it, so its
-        membership is the full path's)."""
+        aligned, and only the points near the query are clustered (those in or next to a
+        ``max_cluster_extent`` grid cell holding a queried point: a cluster of at most that
+        extent holding one lies within that of it, so its membership is the full path's)."""
         s = self.settings
         self.last_status, self.last_ego = "ok", np.eye(4)
         self.last_clusters = self.last_moving_clusters = 0
@@ -164,9 +183,8 @@ class IcpFlowEstimator(Estimator):
         if rows is not None:
             queried = np.zeros(n1, bool)
             queried[rows] = True
-            objects = objects[:0] if len(rows) == 0 else objects[np.isfinite(cKDTree(
-                warped[rows, :2]).query(warped[objects, :2], k=1, p=np.inf,
-                                        distance_upper_bound=s.max_cluster_extent)[0])]
+            objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
+                                         s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
             self._align_clusters(warped, objects, p2, tree2, flow, queried)
         return flow.astype(np.float32)
@@ -246,8 +264,11 @@ class IcpFlowEstimator(Estimator):
         if len(d) == 0:
             return None
         nb = int(np.ceil(2 * s.search_radius / s.hist_bin))
-        hist, ex, ey = np.histogram2d(d[:, 0], d[:, 1], bins=nb,
-                                      range=[[-s.search_radius, s.search_radius]] * 2)
+        # np.histogram2d's bins, counted with one bincount (a tenth of its time)
+        cell = np.minimum(((d + s.search_radius) * (nb / (2 * s.search_radius))).astype(np.int64),
+                          nb - 1)
+        hist = np.bincount(cell[:, 0] * nb + cell[:, 1], minlength=nb * nb).reshape(nb, nb)
+        ex = ey = np.linspace(-s.search_radius, s.search_radius, nb + 1)
         best = None
         for flat in np.argsort(hist, axis=None)[::-1][: s.peaks]:
             ix, iy = np.unravel_index(int(flat), hist.shape)
