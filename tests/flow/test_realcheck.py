@@ -86,7 +86,7 @@ def test_eval_flow_cli_on_a_raw_drive(tmp_path, capsys):
     folder.mkdir(parents=True)
     rng = np.random.default_rng(0)
     for fid in range(3):
-        write_velodyne(folder / f"{fid:010d}.bin", rng.normal(size=(300, 4)).astype(np.float32))
+        write_velodyne(folder / f"{fid:010d}.bin", rng.normal(size=(1500, 4)).astype(np.float32))
     assert main(["eval-flow", "--data", str(tmp_path / "d"), "--estimator", "zero",
                  "--no-progress", "--json", str(tmp_path / "r.json")]) == 0
     out = capsys.readouterr().out
