@@ -56,10 +56,10 @@ def run_root(root: Path, split: str, tracker: str, flow: str | None,
     """Timing of one tracking run of a root (``run.json``'s ``timing``), no flow cache."""
     from flowmot.pipeline import TrackConfig, track_root
 
-    config = TrackConfig(tracker=tracker, flow=flow, checkpoint=checkpoint)
+    config = TrackConfig(tracker=tracker, flow=flow, checkpoint=checkpoint, split=split,
+                         progress=False, use_cache=False)
     with tempfile.TemporaryDirectory() as tmp:
-        result = track_root(root, Path(tmp) / "out", config, split=split, progress=False,
-                            use_cache=False)
+        result = track_root(root, Path(tmp) / "out", config)
     return result.record["timing"]
 
 

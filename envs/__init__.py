@@ -12,7 +12,9 @@ id                                    scenario
 ``flowmot/RoundaboutLidar-v0``        roundabout (curved roads, real yaw rates)
 ``flowmot/IntersectionLidar-v0``      4-way junction, crossing traffic
 ``flowmot/TwoWayLidar-v0``            two-lane road with oncoming traffic
-``flowmot/<Scenario>Drive-v0``        the same five for RL: the action drives the ego,
+``flowmot/CityLidar-v0``              city street: signalised junctions, parked cars,
+                                      pedestrians, cyclists (docs/city.md)
+``flowmot/<Scenario>Drive-v0``        the same six for RL: the action drives the ego,
                                       highway-env's reward, crash ends the episode,
                                       ``truth`` object rows observed (docs/rl.md)
 ===================================== ==============================================

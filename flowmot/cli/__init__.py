@@ -25,12 +25,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("flowmot.cli.evaluate", "3D MOT evaluation (sAMOTA, AMOTA, MOTA, ...)"),
     "sweep": ("flowmot.cli.sweep", "frame-rate / speed robustness sweep"),
     "scan-stats": ("flowmot.cli.scan_stats", "statistics of LiDAR scans, simulated or real"),
+    "label-stats": ("flowmot.cli.label_stats", "statistics of a root's labels, simulated or real"),
     "demo": ("flowmot.cli.demo", "simulate, track with both trackers, evaluate, draw pictures"),
     "detect": ("flowmot.cli.detect", "replay a simulated detector on a root's labels"),
     "detector-stats": ("flowmot.cli.detector_stats",
                        "how detections err vs labels: recall, miss runs, error autocorrelation"),
     "fit-detector": ("flowmot.cli.fit_detector",
                      "fit the stateful detector model to a root's own detections"),
+    "view": ("flowmot.cli.view", "record scans, flow, truth, detections and tracks for Rerun"),
+    "detector-check": ("flowmot.cli.detector_check",
+                       "replay a detector, track with AB3DMOT and FlowMOT, compare to PointRCNN"),
 }
 
 
