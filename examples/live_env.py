@@ -95,10 +95,12 @@ def view_frames(steps: Iterator[tuple[TrackStep, np.ndarray]], frames_seen: list
         frame = frames_seen[-1]
         xyz = np.asarray(frame.points)[:, :3]
         dets, tracks = frame.detections, step.tracklets
+        # the loop asks for flow only near the tracklets: the other rows are NaN
+        read = None if step.flow is None else np.isfinite(step.flow).all(axis=1)
         yield ViewFrame(
             index=step.index, points_lidar=xyz, point_values=xyz[:, 2],
-            flow_origins_lidar=None if step.flow is None else prev_points,
-            flow_vectors=step.flow,
+            flow_origins_lidar=None if step.flow is None else prev_points[read],
+            flow_vectors=None if step.flow is None else step.flow[read],
             truth=BoxSet(frame.gt_boxes, frame.gt_ids, ["Car"] * len(frame.gt_ids)),
             detections=BoxSet(dets.boxes_lidar, np.full(len(dets), -1), dets.categories,
                               dets.scores),

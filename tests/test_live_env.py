@@ -30,7 +30,9 @@ def test_tracks_the_live_env_without_writing(tmp_path, monkeypatch):
     assert [s.index for s in steps] == list(range(6))
     assert steps[0].flow is None
     for prev, step in zip(steps, steps[1:], strict=False):
-        assert step.flow.shape == (len(prev.points), 3) and np.isfinite(step.flow).all()
+        assert step.flow.shape == (len(prev.points), 3)
+        read = np.isfinite(step.flow).all(axis=1)  # asked for near the tracklets: NaN elsewhere
+        assert read.any() and np.isnan(step.flow[~read]).all()
     assert min(covered[1:]) >= 1  # the tracklets sit on real cars
     # a car seen from the start keeps its id (no switch while it is matched every frame)
     first = set(steps[2].tracklets.track_ids.tolist())
