@@ -67,8 +67,8 @@ class TrackConfig:
     checkpoint: Path | None = field(default=None, metadata=option(
         type=Path, default_text="the shipped one"))
     """FlowNet3D checkpoint"""
-    device: str = "cpu"
-    """torch device for FlowNet3D"""
+    device: str = "auto"
+    """torch device for FlowNet3D (auto: CUDA when torch sees a GPU, else cpu)"""
     category: str = "Car"
     """KITTI class tracked: Car | Pedestrian | Cyclist"""
     detections: str | None = field(default=None, metadata=option(

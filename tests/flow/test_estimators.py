@@ -51,9 +51,11 @@ def test_contract(name, tiny_ckpt):
 
 
 def test_nn_baseline_exact():
-    pc1 = np.array([[0.0, 0, 0], [10.0, 0, 0]], np.float32)
-    pc2 = np.array([[1.0, 0, 0], [10.0, 2, 0], [50, 50, 50]], np.float32)
-    np.testing.assert_allclose(make_estimator("nn").estimate(pc1, pc2), [[1, 0, 0], [0, 2, 0]])
+    far = np.c_[np.arange(10) * 10.0 + 100, np.zeros((10, 2))]  # in both clouds: flow 0
+    pc1 = np.r_[[[0.0, 0, 0], [10.0, 0, 0]], far].astype(np.float32)
+    pc2 = np.r_[[[1.0, 0, 0], [10.0, 2, 0], [50, 50, 50]], far].astype(np.float32)
+    flow = make_estimator("nn").estimate(pc1, pc2)
+    np.testing.assert_allclose(flow, np.r_[[[1, 0, 0], [0, 2, 0]], np.zeros((10, 3))])
 
 
 def test_truth_returns_provided_truth():
@@ -120,3 +122,18 @@ def test_estimator_runs_on_model_directly():
     torch.manual_seed(0)
     est = FlowNet3DEstimator(FlowNet3D(model_config("tiny")), n_points=128)
     assert est.estimate(*_clouds(200, 200)).shape == (200, 3)
+
+
+def test_flownet3d_runs_on_cuda_when_present():
+    import torch
+
+    from flowmot.errors import InputError
+    from flowmot.flow.estimators import torch_device
+
+    assert torch_device("auto") == ("cuda" if torch.cuda.is_available() else "cpu")
+    est = make_estimator("flownet3d", n_points=256)
+    assert est.device.type == torch_device("auto")
+    assert next(est.model.parameters()).device.type == est.device.type
+    if not torch.cuda.is_available():
+        with pytest.raises(InputError, match="CUDA requested"):
+            make_estimator("flownet3d", device="cuda")
