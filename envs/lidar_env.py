@@ -11,8 +11,7 @@ what vector envs can stack: ``ego_pose (4, 4)`` world-from-LiDAR, ``time``,
 ``frame``, ``speed``, ``crashed``. The variable-length per-step data (the scan
 with per-point labels, boxes, track ids, flow) comes from the accessor
 :meth:`LidarTrafficEnv.labels` (``env.unwrapped.labels()``;
-``vector_env.call("labels")``), whose keys are those ``info`` had before
-(docs/rl.md, "Migrating"):
+``vector_env.call("labels")``; docs/rl.md):
 
 - ``lidar``: ``points (N, 4) float32``, ``instance (N,) int32`` track id
   or -1, ``ground (N,) bool``, and per point its ``ring``, ``azimuth_index``
@@ -121,6 +120,7 @@ class LidarTrafficEnv(gym.Env):
     scenario: ClassVar[str] = ""
     traffic_path: ClassVar[str] = ""
     npc_class: ClassVar[str] = DEFAULT_NPC_CLASS
+    world_class: ClassVar[type[TrafficWorld]] = TrafficWorld
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -187,7 +187,7 @@ class LidarTrafficEnv(gym.Env):
         """
         config = merge_config(cls.default_config(), overrides)
         config["env"] = cls.scenario
-        validate_config(config)
+        validate_config(config, traffic_class(cls.traffic_path).default_config())
         return config
 
     def __init__(self, config: dict[str, Any] | None = None,
@@ -231,7 +231,9 @@ class LidarTrafficEnv(gym.Env):
         elif self.mode == "bev":
             self.observation_space = obs_modes.bev_space(int(cfg["bev_cells"]))
         else:
-            self.observation_space = obs_modes.objects_space(int(cfg["objects_count"]))
+            self.observation_space = obs_modes.objects_space(
+                int(cfg["objects_count"]), bool(cfg["objects_normalize"]),
+                float(cfg["objects_range"]))
         self.world: TrafficWorld | None = None
         self._frame: _Frame | None = None
         self._prev: _Frame | None = None
@@ -260,7 +262,7 @@ class LidarTrafficEnv(gym.Env):
             ego.speed = float(cfg["ego_speed"])
             if hasattr(ego, "target_speed"):
                 ego.target_speed = float(cfg["ego_speed"])
-        self.world = TrafficWorld(cfg, self.np_random, scale)
+        self.world = self.world_class(cfg, self.np_random, scale)
         self.world.adopt_vehicles(road.vehicles, ego, on_new=self._on_new_vehicle)
         self.world.decorate(road, ego)
         rough, swell = float(cfg["terrain_roughness"]), float(cfg["terrain_undulation"])

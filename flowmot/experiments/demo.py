@@ -9,13 +9,15 @@ moved FlowMOT's tracklets.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from flowmot.config import RegistryChoices, option
 from flowmot.experiments.steps import METRIC_KEYS, simulate, track_and_evaluate
+from flowmot.flag_types import frame_count, seed_int, sequence_count
 from flowmot.track import TRACKERS
 
 #: The compared trackers; each one's name in the table is its registry label, and the one
@@ -25,17 +27,32 @@ TRACKER_NAMES = ("flowmot", "ab3dmot")
 
 @dataclass
 class DemoConfig:
-    """Built-in defaults of the demo (sized for a 2-core CPU in under 3 minutes)."""
+    """``flowmot demo``'s settings (sized for a 2-core CPU in under 3 minutes): each field
+    with a flag is one of the command's flags, its docstring the help (``flowmot.config``)."""
 
     env: str = "highway"
-    sequences: int = 2
-    frames: int = 40  # [frames at 10 Hz]
+    """environment to simulate"""
+    sequences: int = field(default=2, metadata=option(type=sequence_count))
+    """simulated sequences"""
+    frames: int = field(default=40, metadata=option(type=frame_count))
+    """frames per sequence at 10 Hz"""
     lidar: str = "hdl64e"
-    flow: str = "flownet3d"
-    seed: int = 0
-    category: str = "Car"
-    iou: float = 0.25
-    rates: tuple[float, ...] = (10.0, 5.0)  # [Hz]
+    """LiDAR preset"""
+    flow: str = field(default="flownet3d", metadata=option(
+        choices=RegistryChoices("flowmot.flow.estimators", "ESTIMATORS", needs_truth=False),
+        metavar="FLOW"))
+    """FlowMOT's scene-flow estimator"""
+    seed: int = field(default=0, metadata=option(type=seed_int))
+    """seed of the simulation"""
+    category: str = field(default="Car", metadata=option(cli=False))
+    """KITTI class tracked and scored"""
+    iou: float = field(default=0.25, metadata=option(cli=False))
+    """3D IoU threshold of the evaluation"""
+    rates: tuple[float, ...] = field(default=(10.0, 5.0), metadata=option(cli=False))
+    """frame rates tracked at, Hz"""
+    rerun: bool = False
+    """also write a Rerun recording, DIR/recording.rrd (flowmot view; needs pip install -e
+    ".[viz]")"""
 
 
 def fresh_run_dir(out: Path) -> Path:
@@ -87,7 +104,22 @@ def run_demo(out: Path, config: DemoConfig) -> tuple[Path, dict]:
             print(f"      {name:8s} at {hz:4g} Hz done in {time.perf_counter() - start:5.1f} s")
     print("[3/3] drawing bird's-eye views")
     draw_demo_pictures(run, root, config)
+    if config.rerun:
+        record_demo(run, root, config)
     return run, table
+
+
+def record_demo(run: Path, root: Path, config: DemoConfig) -> Path:
+    """``run/recording.rrd``: the pictures' sequence and rate with both trackers, in 3D."""
+    from flowmot import kitti
+    from flowmot.view import open_scene
+    from flowmot.view.record import record_scene
+
+    hz = min(config.rates)
+    results = [run / "results" / f"{tracker}_{hz:g}hz" for tracker in TRACKER_NAMES]
+    scene = open_scene(root, results, sequence=kitti.split_sequences(root, "all")[0])
+    record_scene(scene, save=run / "recording.rrd")
+    return run / "recording.rrd"
 
 
 def format_table(table: dict, config: DemoConfig) -> str:
