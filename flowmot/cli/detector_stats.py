@@ -1,9 +1,11 @@
 """``flowmot detector-stats``: how a root's detections err against its labels (docs/detector.md).
 
 The statistics of PointRCNN's KITTI reference (docs/detector.md) with exactly its
-definitions, printed as a table (``--reference`` adds PointRCNN's numbers and the issue-13
-tolerances), written as JSON (``--json``) and drawn as a PNG (``--plot``, default next to
-the JSON): recall vs range, the miss-run histogram, the error autocorrelation.
+definitions, the detection statistics and those that bear on tracking (miss placement, TP
+IoU quantiles, scores, FP structure, error memory), printed as a table (``--reference``
+adds PointRCNN's numbers and the tolerances), written as JSON (``--json``) and drawn as a
+PNG (``--plot``, default next to the JSON): recall vs range, the miss-run histogram, the
+error autocorrelation.
 """
 
 from __future__ import annotations
