@@ -96,10 +96,10 @@ def check_seed(root: Path, config: CheckConfig, seed: int, work: Path,
     for category in config.categories:
         for tracker in TRACKERS_CHECKED:
             results = work / "results" / f"seed{seed}" / f"{tracker}_{category}"
-            track_root(root, results, TrackConfig(tracker=tracker, flow=_NO_SCAN_FLOW,
-                                                  category=category),
-                       split=config.split, detections=f"{name}_{category}_{config.split}",
-                       use_cache=False, progress=False, allow_missing_lidar=True)
+            track_root(root, results, TrackConfig(
+                split=config.split, tracker=tracker, flow=_NO_SCAN_FLOW, category=category,
+                detections=f"{name}_{category}_{config.split}", use_cache=False,
+                progress=False, allow_missing_lidar=True))
             for cat, iou in config.cells:
                 if cat != category:
                     continue
