@@ -148,6 +148,13 @@ class DetectorModel:
                 "categories": {c: asdict(m) for c, m in self.categories.items()}}
 
 
+def _expected(key: str) -> str:
+    """What a key holds, with its range (for error messages)."""
+    length, low, high, closed = _BOUNDS[key]
+    shape = "a number" if length is None else f"a list of {length} numbers"
+    return f"{shape} in [{low}, {high}{']' if closed else ')'}"
+
+
 def _finite(value: float) -> bool:
     try:
         return math.isfinite(value)
@@ -199,7 +206,8 @@ def model_from_dict(data: Any, source: str = "detector model") -> DetectorModel:
         unknown = [k for k in params if k not in _BOUNDS]
         if missing or unknown:
             key = (missing or unknown)[0]
-            raise InputError(f"key '{where}{key}' is {'missing' if missing else 'unknown'}",
+            what = f"missing ({_expected(key)})" if missing else "unknown"
+            raise InputError(f"key '{where}{key}' is {what}",
                              source)
         try:
             values = {k: _check_value(k, params[k], where) for k in _BOUNDS}

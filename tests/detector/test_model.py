@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -36,11 +37,16 @@ def test_bundled_default_loads():
     (lambda d: d["categories"].update(Truck={}), "categories.Truck' is not one of"),
     (lambda d: d.pop("format"), "key 'format'"),
     (lambda d: d["categories"]["Car"].update(fp_range=[50.0, 5.0]), "fp_range"),
+    (lambda d: d["categories"]["Car"].pop("yaw_phi"),
+     "categories.Car.yaw_phi' is missing (a number in [0.0, 1.0))"),
+    (lambda d: d["categories"]["Car"].update(tail_scale=0.5), "tail_scale' = 0.5 is out of range"),
+    (lambda d: d["categories"]["Car"].update(tail_share=0.5, tail_scale=2.0),
+     "tail_share' * 'categories.Car.tail_scale'^2 must be < 1"),
 ])
 def test_bad_model_names_the_key(edit, message):
     data = json.loads(json.dumps(model_of(simple_model()).as_dict()))
     edit(data)
-    with pytest.raises(InputError, match=message.replace(".", r"\.").replace("[", r"\[")):
+    with pytest.raises(InputError, match=re.escape(message)):
         model_from_dict(data, "m.json")
 
 
