@@ -487,10 +487,23 @@ class LidarTrafficEnv(gym.Env):
         boxes = np.asarray(boxes_world, dtype=np.float64).reshape(-1, 7)
         return boxes if self._terrain is None else self._terrain.lift(boxes)
 
+    @property
+    def lidar_height(self) -> float:
+        """The sensor's height above the ground under it [m]: ``config["lidar_height"]``,
+        else the preset's mount height."""
+        height = self.config["lidar_height"]
+        return float(self.lidar.mount_height if height is None else height)
+
+    @property
+    def ground_z_lidar(self) -> float:
+        """The height of the level ground in the LiDAR frame [m] (minus the sensor height):
+        where simulated false positives stand and the BEV image's ground level."""
+        return -self.lidar_height
+
     def sensor_pose(self) -> np.ndarray:
         """World-from-LiDAR (4, 4) of the current instant."""
         ego_box = self.world.ego_box_world(self.traffic.vehicle)
-        height = self.config["lidar_height"] or self.lidar.mount_height
+        height = self.lidar_height
         offset = float(self.config["lidar_offset_x"])
         x = ego_box[0] + offset * np.cos(ego_box[6])
         y = ego_box[1] + offset * np.sin(ego_box[6])
@@ -558,7 +571,7 @@ class LidarTrafficEnv(gym.Env):
         if self.mode == "points":
             return obs_modes.padded_points(frame.scan.points, self.lidar.n_rays)
         if self.mode == "bev":
-            ground_z = -float(cfg["lidar_height"] or self.lidar.mount_height)
+            ground_z = self.ground_z_lidar
             return obs_modes.bev_image(frame.scan.points, frame.scan.ground, ground_z,
                                        float(cfg["bev_range"]), int(cfg["bev_cells"]))
         objects = self._in_range(frame)

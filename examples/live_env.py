@@ -37,10 +37,8 @@ def simulated_detector(env, preset: str = "pointrcnn-iid", seed: int = 0):
     from flowmot.detector import GroundTruthFrame, make_detector
 
     detector = make_detector(preset, seed=seed)
-    ground_z = -float(env.config["lidar_height"] or env.lidar.mount_height)
-
     def detect(info: dict) -> FrameDetections:
-        dets = detector.detect(GroundTruthFrame.from_env(info, ground_z))
+        dets = detector.detect(GroundTruthFrame.from_env(info, env.ground_z_lidar))
         if len(dets) == 0:
             return FrameDetections.empty()
         return FrameDetections.from_boxes(dets.boxes, dets.scores, list(dets.categories))

@@ -158,9 +158,8 @@ class TracksObservation(gym.Wrapper):
         base = self.env.unwrapped
         labels = base.labels(flow=False)
         scan = labels["lidar"]
-        ground_z = -float(base.config["lidar_height"] or base.lidar.mount_height)
         dets = self.detector.detect(GroundTruthFrame.from_env(
-            labels, ground_z, pose_world_lidar=info["ego_pose"]))
+            labels, base.ground_z_lidar, pose_world_lidar=info["ego_pose"]))
         detections = FrameDetections.from_boxes(dets.boxes, dets.scores, dets.categories)
         rois = np.concatenate([detections.boxes_lidar, self._last_boxes])
         keep = ~scan["ground"]

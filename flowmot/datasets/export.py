@@ -157,7 +157,7 @@ def _simulate_attempt(partial_dir: Path, index: int, settings: SimulationSetting
     calib = kitti.default_calib()
     lidar = env.lidar
     ray_dirs = lidar.ray_directions()
-    ground_z = -float(env.config["lidar_height"] or lidar.mount_height)
+    ground_z = env.ground_z_lidar
 
     velodyne_dir = layout.velodyne_dir(partial_dir, seq)
     for path in (velodyne_dir / "x", layout.scene_flow_path(partial_dir, seq, 0),
