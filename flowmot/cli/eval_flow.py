@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 
 from flowmot.cli.args import non_negative_int, positive_int, seed_int, thread_count
+from flowmot.preprocess import FLOW_SAMPLE_POINTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,8 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", help="write the metrics to this JSON file")
     parser.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                         help="FlowNet3D's torch device (auto: CUDA when present)")
-    parser.add_argument("--n-points", type=positive_int, default=6000,
-                        help="FlowNet3D: points sampled per frame (default 6000, as FlowMOT)")
+    parser.add_argument("--n-points", type=positive_int, default=FLOW_SAMPLE_POINTS,
+                        help=f"FlowNet3D: points sampled per frame (default "
+                             f"{FLOW_SAMPLE_POINTS}, as FlowMOT)")
     parser.add_argument("--seed", type=seed_int, default=0, help="FlowNet3D sampling seed")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--max-pairs", type=non_negative_int, default=0,

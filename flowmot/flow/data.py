@@ -25,6 +25,7 @@ from flowmot.kitti.splits import split_sequences as kitti_split_sequences
 from flowmot.kitti.velodyne import check_coordinates
 from flowmot.preprocess import (
     DEFAULT_FOV_MARGIN_DEG,
+    FLOW_SAMPLE_POINTS,
     KITTI_HALF_FOV_DEG,
     expanded_fov_mask,
     ground_mask_ransac,
@@ -210,7 +211,7 @@ class FlowPairDataset(torch.utils.data.Dataset):
     def __init__(
         self,
         files: list[Path],
-        n_points: int = 6000,
+        n_points: int = FLOW_SAMPLE_POINTS,
         augment: bool = False,
         seed: int = 0,
         yaw_deg: float = 10.0,

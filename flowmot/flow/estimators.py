@@ -20,6 +20,7 @@ import numpy as np
 
 from flowmot.errors import FlowMOTError, InputError
 from flowmot.flow.base import Estimator, as_xyz, query_mask, same_cloud
+from flowmot.preprocess import FLOW_SAMPLE_POINTS
 from flowmot.registry import Registry
 
 if TYPE_CHECKING:  # torch is imported where it is used, so the registry loads fast
@@ -117,7 +118,7 @@ class FlowNet3DEstimator(Estimator):
     ``shuffle_times > 1`` averages that many draws (FlowNet3D's evaluation trick).
     """
 
-    def __init__(self, model: FlowNet3D, n_points: int = 6000, seed: int = 0,
+    def __init__(self, model: FlowNet3D, n_points: int = FLOW_SAMPLE_POINTS, seed: int = 0,
                  device: str = "auto", checkpoint_hash: str = "untracked",
                  shuffle_times: int = 1, ego_compensation: bool = False):
         import torch
@@ -217,7 +218,7 @@ def torch_device(device: str = "auto") -> str:
 
 
 def make_flownet3d(checkpoint: str | Path | None = None, device: str = "auto",
-                   n_points: int = 6000, seed: int = 0, shuffle_times: int = 1,
+                   n_points: int = FLOW_SAMPLE_POINTS, seed: int = 0, shuffle_times: int = 1,
                    **_: object) -> FlowNet3DEstimator:
     """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_ego.pt``) on
     ``device`` (:func:`torch_device`)."""
@@ -269,7 +270,8 @@ ESTIMATORS.register("truth", lambda **_: TruthEstimator(), needs_truth=True,
 
 
 def make_estimator(name: str, checkpoint: str | Path | None = None, device: str = "auto",
-                   n_points: int = 6000, seed: int = 0, shuffle_times: int = 1) -> Estimator:
+                   n_points: int = FLOW_SAMPLE_POINTS, seed: int = 0,
+                   shuffle_times: int = 1) -> Estimator:
     """Build a registered estimator by name (see ``ESTIMATORS.names()``).
 
     Options an estimator does not use are ignored (only FlowNet3D reads ``checkpoint``,
