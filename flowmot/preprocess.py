@@ -27,7 +27,8 @@ import numpy as np
 KITTI_HALF_FOV_DEG = 41.2
 #: Default widening of the field of view on each side, degrees.
 DEFAULT_FOV_MARGIN_DEG = 10.0
-#: Points FlowNet3D samples from each flow-input cloud, as FlowMOT does (the paper's experimental protocol).
+#: Points FlowNet3D samples from each flow-input cloud, as FlowMOT does (the paper's
+#: experimental protocol).
 FLOW_SAMPLE_POINTS = 6000
 
 
