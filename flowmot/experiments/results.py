@@ -4,22 +4,30 @@ Run::
 
     python -m flowmot.experiments.results --out docs/results.md
 
-It simulates a benchmark root per detector preset (the same scans; only the
-detections differ), tracks it with FlowMOT (one row per ``--flow`` estimator; the
-first is the shipped FlowNet3D checkpoint by default) and AB3DMOT at 10 Hz and 5 Hz
-(even frames, as the paper), evaluates Car at 3D IoU 0.25 and 0.7 and Pedestrian at
-0.25 (when the simulated root has pedestrians), and writes the tables with the paper's
-KITTI numbers beside them, one set of tables per detector preset, and a summary of
+One set of tables per scene (``--env``; the first, ``city``, is the scene calibrated to
+KITTI's train labels, then ``highway``), each under its own folder of ``--work``. Per
+scene it simulates a benchmark root per detector preset (the same scans; only the
+detections differ), tracks it with FlowMOT (one row per ``--flow`` estimator; the first
+is the shipped FlowNet3D checkpoint by default) and AB3DMOT at 10 Hz and 5 Hz (even
+frames, as the paper), evaluates Car at 3D IoU 0.25 and 0.7 and Pedestrian at 0.25
+(when the scene's pedestrian root has pedestrians), and writes the tables with the
+paper's KITTI numbers beside them, one set per detector preset, and a summary of
 FlowMOT's margin over AB3DMOT per detector.
+
+Sections of the existing ``--out`` page between :data:`KEPT_BEGIN` and :data:`KEPT_END`
+(written by hand from other commands, such as the KITTI replay table) are carried over
+verbatim to the end of the regenerated page.
 """
 
 from __future__ import annotations
 
 import argparse
 import platform
+import sys
 import time
 from pathlib import Path
 
+from flowmot.errors import InputError
 from flowmot.experiments.steps import simulate, track_and_evaluate
 from flowmot.io import atomic_write_text, json_text
 from flowmot.track import TRACKERS
@@ -57,6 +65,22 @@ MIN_GT_BOXES = 100
 COLUMNS = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG")
 #: table name -> (tracker, flow estimator; a tracker without flow ignores its estimator)
 METHODS = {"AB3DMOT": ("ab3dmot", "zero"), "FlowMOT": ("flowmot", "flownet3d")}
+#: scene (``--env``) -> the scene simulated for its Pedestrian tables: the city has people
+#: on its pavements; highway-env's highways have few beside them, so the intersection's.
+PEDESTRIAN_ENV = {"city": "city", "highway": "intersection"}
+#: Markers around a hand-maintained section that a regeneration keeps verbatim.
+KEPT_BEGIN = "<!-- kept by flowmot.experiments.results: begin -->"
+KEPT_END = "<!-- kept by flowmot.experiments.results: end -->"
+#: Minutes the default invocation took on a fresh ``--work`` (both scenes, both detector
+#: presets, both flows; the two scenes as two processes side by side on a 2-core CPU).
+FRESH_RUN_MINUTES = 13.3
+SCENES = {
+    "city": "the city scene (`docs/city.md`: streets with parked cars on both sides, "
+            "pedestrians on the pavements, cyclists, signalised junctions where the ego "
+            "queues; calibrated to KITTI's train-label statistics)",
+    "highway": "highway-env's highway traffic, with the Pedestrian tables from a second "
+               "root of the intersection scene",
+}
 
 
 def _has_category(root: Path, category: str) -> bool:
@@ -122,43 +146,60 @@ TITLES = {
 }
 
 
-def format_markdown(tables: dict, command: str, sim_flags: dict, seconds: float) -> str:
-    """The results page: ``tables`` maps a detector preset to :func:`run_tables`' result."""
+def format_markdown(scenes: dict, command: str, sim_flags: dict, seconds: float,
+                    kept: str = "") -> str:
+    """The results page: ``scenes`` maps a scene (``--env``) to ``{detector preset:
+    run_tables' result}``, in page order; ``kept`` (hand-maintained sections, markers
+    included) goes verbatim at the end."""
     lines = [
         "# Results: the paper's tables on the simulated benchmark",
         "",
         f"Regenerate with `{command}` "
         f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused; "
-        "a fresh `--work` took 13.3 min with both detectors and both flows — "
-        f"on the 2-core CPU, {platform.processor() or platform.machine()}, "
-        f"{platform.python_version()}). Simulation (Car; Pedestrian from a second root of the "
-        "`--pedestrian-env` scene): "
+        f"a fresh `--work` took {FRESH_RUN_MINUTES:.1f} min with both scenes, both detectors "
+        f"and both flows — on the 2-core CPU, {platform.processor() or platform.machine()}, "
+        f"{platform.python_version()}). Simulation, per scene (Car; Pedestrian from the "
+        "scene's `--pedestrian-env` root): "
         + ", ".join(f"`--{k.replace('_', '-')} {v}`" for k, v in sim_flags.items())
         + ". Our numbers come from the tracking pipeline + `flowmot evaluate` (AB3DMOT's "
         "script protocol, its default) on the simulated val split; the paper's are KITTI val "
         "with PointRCNN detections, shown for reference.",
         "",
-        "**What differs from the paper.** The scenes are highway-env traffic ray-cast with a "
-        "simulated KITTI-like HDL-64E (`docs/lidar_sim.md`), not KITTI's urban drives; "
-        "detections come from our simulated detectors (`docs/detector.md`): the default "
+        "**What differs from the paper.** The scans are ray-cast with a simulated KITTI-like "
+        "HDL-64E (`docs/lidar_sim.md`) from simulated traffic, not KITTI's drives: "
+        + "; then ".join(f"`{scene}`, {SCENES.get(scene, 'the ' + scene + ' scene')}"
+                         for scene in scenes)
+        + ". Detections come from our simulated detectors (`docs/detector.md`): the default "
         "`pointrcnn-kitti` (stateful: box errors that persist, misses in runs, false "
         "positives that return; calibrated to PointRCNN's KITTI statistics) and, for "
         "comparison, the i.i.d. `pointrcnn-iid`; FlowNet3D is our pure-PyTorch "
         "re-implementation with the shipped checkpoint trained on simulated flow "
         "(`docs/flow.md`), where the paper used the FlyingThings3D-trained original; `icp` is "
-        "the training-free estimator; the ground is labelled by Patchwork++, not RandLA-Net. "
-        "Absolute numbers are therefore not comparable; the comparison that transfers is "
-        "FlowMOT against AB3DMOT on the same data, and each tracker's drop from 10 Hz to 5 Hz.",
+        "the training-free estimator; both take the ego's motion from the scan odometry; "
+        "the ground is labelled by Patchwork++, not RandLA-Net. Absolute numbers are "
+        "therefore not the paper's; the comparison that transfers is FlowMOT against "
+        "AB3DMOT on the same data, and each tracker's drop from 10 Hz to 5 Hz.",
         "",
     ]
-    lines += _summary_lines(tables)
+    for scene, tables in scenes.items():
+        lines += [f"## Scene `{scene}`", ""]
+        lines += _summary_lines(tables)
+        lines += _scene_tables(tables)
+    if kept:
+        lines += [kept, ""]
+    return "\n".join(lines)
+
+
+def _scene_tables(tables: dict) -> list[str]:
+    """Tables I-III of one scene, one set per detector preset."""
+    lines = []
     for detector, table in tables.items():
         for (category, hz), title in TITLES.items():
             keys = [k for k in table if k[0] == category and k[1] == hz]
             if not keys:
                 continue
             lines += [
-                f"## {title} — detector `{detector}`",
+                f"### {title} — detector `{detector}`",
                 "",
                 "| method | 3D IoU | source | " + " | ".join(COLUMNS) + " |",
                 "| --- | --- | --- | " + " | ".join("---:" for _ in COLUMNS) + " |",
@@ -167,7 +208,7 @@ def format_markdown(tables: dict, command: str, sim_flags: dict, seconds: float)
                 lines += _table_rows(key, table[key])
             lines += _comparison_lines(table, keys)
             lines.append("")
-    return "\n".join(lines)
+    return lines
 
 
 def _table_rows(key: tuple, cell: dict) -> list[str]:
@@ -194,7 +235,7 @@ def _summary_lines(tables: dict) -> list[str]:
     if not keys:
         return []
     head = " | ".join(f"{c} {hz} Hz IoU {iou:g}" for c, hz, iou in keys)
-    lines = ["## FlowMOT minus AB3DMOT, sAMOTA points, per detector", "",
+    lines = ["### FlowMOT minus AB3DMOT, sAMOTA points, per detector", "",
              f"| detector | {head} |", "| --- | " + " | ".join("---:" for _ in keys) + " |"]
     for detector, table in tables.items():
         cells = []
@@ -248,48 +289,91 @@ def _comparison_lines(table: dict, keys: list) -> list[str]:
     return [" ".join(out)] if out else []
 
 
-def main(argv: list[str] | None = None) -> int:
+def kept_sections(path: Path) -> str:
+    """The hand-maintained sections of an existing page, markers included ('' if none).
+
+    Raises:
+        InputError: a begin marker without its end marker (or the reverse).
+    """
+    if not path.exists():
+        return ""
+    kept, start = [], None
+    lines = path.read_text().splitlines()
+    for number, line in enumerate(lines, start=1):
+        if line.strip() == KEPT_BEGIN:
+            if start is not None:
+                raise InputError(f"a second {KEPT_BEGIN} before {KEPT_END}", path, number)
+            start = number
+        elif line.strip() == KEPT_END:
+            if start is None:
+                raise InputError(f"{KEPT_END} without {KEPT_BEGIN} before it", path, number)
+            kept.append("\n".join(lines[start - 1:number]))
+            start = None
+    if start is not None:
+        raise InputError(f"{KEPT_BEGIN} without {KEPT_END} after it", path, start)
+    return "\n\n".join(kept)
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/results.md"))
     parser.add_argument(
         "--work",
         type=Path,
         default=Path("results-work"),
-        help="folder for the simulated root, flow cache and tracker results",
+        help="folder for the simulated roots, flow caches and tracker results "
+             "(one subfolder per scene)",
     )
-    parser.add_argument("--env", default="highway")
+    parser.add_argument("--env", nargs="+", default=list(PEDESTRIAN_ENV),
+                        help="scenes, one set of tables each, in page order")
     parser.add_argument("--sequences", type=int, default=6)
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--flow", nargs="+", default=["flownet3d"],
+    parser.add_argument("--flow", nargs="+", default=["flownet3d", "icp"],
                         help="FlowMOT's estimators, one row each (the first is 'FlowMOT')")
     parser.add_argument("--detector", nargs="+", default=["pointrcnn-kitti", "pointrcnn-iid"],
                         help="simulated detector presets, one set of tables each")
     parser.add_argument(
-        "--pedestrian-env",
-        default="intersection",
-        help="environment simulated for the Pedestrian table",
+        "--pedestrian-env", nargs="+", default=None,
+        help="per --env, the scene simulated for its Pedestrian tables (default: "
+             + ", ".join(f"{k} -> {v}" for k, v in PEDESTRIAN_ENV.items())
+             + ", other scenes -> intersection)",
     )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
     args = parser.parse_args(argv)
-    sim_flags = {
-        "env": args.env,
-        "sequences": args.sequences,
-        "frames": args.frames,
-        "seed": args.seed,
-    }
+    pedestrian_envs = args.pedestrian_env or [PEDESTRIAN_ENV.get(e, "intersection")
+                                              for e in args.env]
+    if len(pedestrian_envs) != len(args.env):
+        parser.error(f"--pedestrian-env: give one scene per --env ({len(args.env)}), "
+                     f"not {len(pedestrian_envs)}")
+    try:
+        kept = kept_sections(args.out)
+    except InputError as error:
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
+        return 2
+    sim_flags = {"sequences": args.sequences, "frames": args.frames, "seed": args.seed}
     start = time.perf_counter()
-    tables = {detector: run_tables(args.work, sim_flags, flows=tuple(args.flow),
-                                   pedestrian_env=args.pedestrian_env, detector=detector)
+    scenes = {
+        env: {detector: run_tables(args.work / env, {"env": env, **sim_flags},
+                                   flows=tuple(args.flow), pedestrian_env=ped_env,
+                                   detector=detector)
               for detector in args.detector}
+        for env, ped_env in zip(args.env, pedestrian_envs, strict=True)
+    }
+    flags = {"env": args.env, "pedestrian_env": pedestrian_envs, **sim_flags,
+             "flow": args.flow, "detector": args.detector}
     command = "python -m flowmot.experiments.results " + " ".join(
         f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
-        for k, v in {**sim_flags, "flow": args.flow, "detector": args.detector}.items()
-    )
-    text = format_markdown(tables, command, sim_flags, time.perf_counter() - start)
+        for k, v in flags.items())
+    text = format_markdown(scenes, command, sim_flags, time.perf_counter() - start, kept)
     atomic_write_text(args.out, text)
     atomic_write_text(args.work / "results.json", json_text(
-        {d: {"|".join(map(str, k)): v for k, v in t.items()} for d, t in tables.items()},
-        indent=1))
+        {env: {d: {"|".join(map(str, k)): v for k, v in t.items()} for d, t in tables.items()}
+         for env, tables in scenes.items()}, indent=1))
     print(text)
     return 0
 
