@@ -50,7 +50,13 @@ def _make(env_id, config):
     return thunk
 
 
-@pytest.mark.parametrize("vector", [gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv])
+def _spawned(env_fns):
+    """AsyncVectorEnv with spawned workers: a forked worker inherits Embree's thread pool
+    from a parent that has cast scans, without its threads, and can hang in its first cast."""
+    return gym.vector.AsyncVectorEnv(env_fns, context="spawn")
+
+
+@pytest.mark.parametrize("vector", [gym.vector.SyncVectorEnv, _spawned])
 def test_vector_envs_of_four_run(vector):
     config = {**FAST, "observation": "points", "duration": 0.3}
     vec = vector([_make("flowmot/HighwayDrive-v0", config)] * 4)
