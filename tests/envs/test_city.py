@@ -17,7 +17,7 @@ from envs.city import CityCyclist, CityIDMVehicle, validate_city
 from envs.city_people import CityWalker
 from envs.signals import AMBER, CROSS, GREEN, MAIN, RED, SignalPlan, SignalRoad, StopLine
 from flowmot.errors import InputError
-from tests.envs.test_flow import point_triangle_distance
+from tests.envs.test_flow import actor_surface_hits
 
 FAST = {"cast_scan": False, "observation": "truth"}
 
@@ -254,19 +254,9 @@ def test_flow_is_exact_on_city_actors():
     prev_scan = u._frame.scan
     env.step(1)
     info = u.labels()
-    moved = prev_scan.points[:, :3].astype(np.float64) + info["flow"]
-    lidar_from_world = np.linalg.inv(info["ego_pose"])
-    checked = close = 0
-    kinds = set()
-    for tid in np.unique(prev_scan.instance[prev_scan.instance >= 0]):
-        actor = u._frame.scene.get(int(tid))
-        if actor is None:
-            continue
-        mask = prev_scan.instance == tid
-        verts = actor.vertices_world() @ lidar_from_world[:3, :3].T + lidar_from_world[:3, 3]
-        dist = point_triangle_distance(moved[mask], verts[actor.faces])
-        checked += int(mask.sum())
-        close += int((dist <= 0.01).sum())
-        kinds.add(actor.category)
+    hits = actor_surface_hits(prev_scan, info["flow"], u._frame.scene, info["ego_pose"])
+    checked = sum(n for _, n, _, _ in hits)
+    close = sum(c for _, _, c, _ in hits)
+    kinds = {category for category, _, _, _ in hits}
     assert checked > 200 and close / checked >= 0.99
     assert {"Car", "Cyclist"} <= kinds

@@ -41,6 +41,26 @@ def point_triangle_distance(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return best.min(axis=1)
 
 
+def actor_surface_hits(prev_scan, flow: np.ndarray, scene, pose_next: np.ndarray,
+                       tol: float = 0.01) -> list[tuple[str, int, int, np.ndarray]]:
+    """Per actor of ``prev_scan`` still in ``scene`` (the next scan's): its category, its
+    points, how many of them ``p + flow`` puts within ``tol`` of its surface (brute-force
+    point-to-triangle distance, in the next scan's LiDAR frame), and their mean flow."""
+    moved = prev_scan.points[:, :3].astype(np.float64) + flow
+    lidar_from_world = np.linalg.inv(pose_next)
+    hits = []
+    for tid in np.unique(prev_scan.instance[prev_scan.instance >= 0]):
+        actor = scene.get(int(tid))
+        if actor is None:
+            continue
+        mask = prev_scan.instance == tid
+        verts = actor.vertices_world() @ lidar_from_world[:3, :3].T + lidar_from_world[:3, 3]
+        dist = point_triangle_distance(moved[mask], verts[actor.faces])
+        hits.append((actor.category, int(mask.sum()), int((dist <= tol).sum()),
+                     flow[mask].mean(axis=0)))
+    return hits
+
+
 def test_point_triangle_distance_reference():
     tri = np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]])
     pts = np.array([[0.2, 0.2, 0.5], [2.0, 0.0, 0.0], [-1.0, -1.0, 0.0]])
@@ -60,23 +80,16 @@ def test_flow_lands_on_the_same_surface(env_id, steps):
     info = env.unwrapped.labels()
     flow, scene_next, pose_next = info["flow"], u._frame.scene, info["ego_pose"]
     assert flow.shape == (len(prev_scan.points), 3) and flow.dtype == np.float32
-    moved = prev_scan.points[:, :3].astype(np.float64) + flow
-    lidar_from_world = np.linalg.inv(pose_next)
-    checked, close, speeds = 0, 0, []
-    for tid in np.unique(prev_scan.instance[prev_scan.instance >= 0]):
-        actor = scene_next.get(int(tid))
-        if actor is None:
-            continue
-        mask = prev_scan.instance == tid
-        verts = actor.vertices_world() @ lidar_from_world[:3, :3].T + lidar_from_world[:3, 3]
-        dist = point_triangle_distance(moved[mask], verts[actor.faces])
-        checked += int(mask.sum())
-        close += int((dist <= 0.01).sum())
-        speeds.append(np.linalg.norm(flow[mask].mean(axis=0)))
+    hits = actor_surface_hits(prev_scan, flow, scene_next, pose_next)
+    checked = sum(n for _, n, _, _ in hits)
+    close = sum(c for _, _, c, _ in hits)
+    speeds = [np.linalg.norm(mean) for _, _, _, mean in hits]
     assert checked > 200
     assert close / checked >= 0.99
     assert max(speeds) > 0.5  # something really moved in the LiDAR frame
     # static world points move by the inverse ego motion only
+    moved = prev_scan.points[:, :3].astype(np.float64) + flow
+    lidar_from_world = np.linalg.inv(pose_next)
     static = (prev_scan.instance == -1)
     rigid = lidar_from_world @ u._prev.pose
     expected = prev_scan.points[static, :3] @ rigid[:3, :3].T + rigid[:3, 3]
