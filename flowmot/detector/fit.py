@@ -15,8 +15,10 @@ CategoryModel` has the meanings):
 - false positives: FP/frame ``F``, persistence ``P`` and ghost survival ``s`` (share of FPs
   linked to the previous frame that are also linked to the next) give the ghost count
   ``G = P F / s``, birth rate ``G (1 - s)`` and transient rate ``F - G``;
-- scores: means and stds; the share of ghosts scored like TPs from the FPs scoring above
-  the TP median;
+- scores: the FP scores' mean and std; the TP scores' line against the object's miss rate
+  (least squares: mean at miss rate 0 and slope), the std of what is left and its
+  per-track share (one minus the within-track variance over the total); the share of
+  ghosts scored like TPs from the FPs scoring above the TP median;
 - heading and flips: the lag-1 autocorrelation of the heading error and of flips; the
   poor-fit regime from the kurtosis of the normalised centre errors; the slow centre-error
   share from their lag-10 autocorrelation (:func:`fit_memory`).
@@ -189,7 +191,7 @@ def fit_category(m: Matches) -> CategoryModel:
         fp_transient_rate=float(fp_rate - ghosts), ghost_birth_rate=float(ghosts * (1 - survival)),
         ghost_survival=survival, ghost_jitter=_ghost_jitter(m),
         fp_range=(float(near), float(far)),
-        score_tp=(float(tp_s.mean()), float(tp_s.std())) if len(tp_s) else (0.0, 0.0),
+        **fit_tp_scores(e, p_miss[m.tp_pairs()[0]]),
         score_fp=(float(fp_s.mean()), float(fp_s.std())) if len(fp_s) else (0.0, 0.0),
         ghost_confident_share=_confident_share(tp_s, fp_s, ghosts, fp_rate), **memory,
     )
@@ -268,6 +270,28 @@ def fit_memory(e: dict[str, np.ndarray], radial: np.ndarray, lateral: np.ndarray
             "tail_share": TAIL_SHARE if scale > 1.0 else 0.0, "tail_scale": scale,
             "tail_stickiness": rho if scale > 1.0 else 0.0,
             "slow_share": share, "phi_slow": PHI_SLOW if share > 0 else 0.0}
+
+
+def fit_tp_scores(e: dict[str, np.ndarray], p_miss: np.ndarray) -> dict[str, object]:
+    """``score_tp``, ``score_miss_slope`` and ``score_track_share`` from the TP scores
+    ``e["score"]`` and the stationary miss rate of each TP's object (module doc)."""
+    scores = e["score"]
+    if len(scores) < 3:
+        return {"score_tp": (float(scores.mean()) if len(scores) else 0.0, 0.0)}
+    slope = 0.0
+    if np.std(p_miss) > 1e-6:
+        slope = float(np.clip(np.polyfit(p_miss, scores, 1)[0], -100.0, 100.0))
+    resid = scores - slope * p_miss
+    mean, total = float(resid.mean()), float(resid.var())
+    key = e["seq"] * (1 << 21) + e["track"]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    track_mean = np.bincount(inverse, resid) / counts
+    many = counts[inverse] > 1  # a track seen once says nothing about its spread
+    within = (float(np.sum((resid[many] - track_mean[inverse[many]]) ** 2))
+              / max(int(many.sum()) - int((counts > 1).sum()), 1))
+    share = float(np.clip(1.0 - within / total, 0.0, 0.98)) if total > 0 else 0.0
+    return {"score_tp": (mean, float(np.sqrt(total))), "score_miss_slope": slope,
+            "score_track_share": share}
 
 
 def _confident_share(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,

@@ -63,6 +63,16 @@ class CategoryModel:
         phi_slow: lag-1 correlation of the slow component [0, 1).
         ghost_confident_share: share of ghosts scored like true positives (``score_tp``),
             the confident false positives that survive tracking [0, 1].
+        score_track_share: share of the TP score variance that is a per-track constant (a
+            track scores high or low all its life, so a tracker's mean score ranks whole
+            tracks) [0, 1).
+        score_miss_slope: shift of the TP score per unit of the object's stationary miss
+            rate (negative: objects that are hard to see score low); ``score_tp[0]`` is then
+            the mean score at miss rate 0 [-100, 100].
+        shift_limit: the largest centre error along the box's length and width, as a
+            share of its half length and half width (a refined box stays on its object's
+            points, so its IoU with the object rarely falls below the matching threshold);
+            10 is no limit [0.1, 10].
     """
 
     logit_range: tuple[float, ...]
@@ -94,6 +104,9 @@ class CategoryModel:
     slow_share: float = 0.0
     phi_slow: float = 0.0
     ghost_confident_share: float = 0.0
+    score_track_share: float = 0.0
+    score_miss_slope: float = 0.0
+    shift_limit: float = 10.0
 
     @property
     def good_fit_scale(self) -> float:
@@ -132,6 +145,9 @@ _BOUNDS: dict[str, tuple[int | None, float, float, bool]] = {
     "slow_share": (None, 0.0, 1.0, False),
     "phi_slow": (None, 0.0, 1.0, False),
     "ghost_confident_share": (None, 0.0, 1.0, True),
+    "score_track_share": (None, 0.0, 1.0, False),
+    "score_miss_slope": (None, -100.0, 100.0, True),
+    "shift_limit": (None, 0.1, 10.0, True),
 }
 assert set(_BOUNDS) == {f.name for f in fields(CategoryModel)}
 

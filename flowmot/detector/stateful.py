@@ -32,7 +32,7 @@ FOV_HALF_ANGLE = np.deg2rad(40.0)  # false positives are drawn in front of the s
 # With a point count (live env, simulate), objects with fewer LiDAR points are never found:
 # they are not labelled either (flowmot.datasets.export.MIN_LABEL_POINTS), as in KITTI.
 MIN_POINTS = 5
-STATE_SIZE = 14  # per-track state columns (StatefulDetector._advance)
+STATE_SIZE = 15  # per-track state columns (StatefulDetector._advance)
 
 
 def range_bin(range_m: np.ndarray) -> np.ndarray:
@@ -110,7 +110,8 @@ class StatefulDetector:
         """Step every track's state one frame (new tracks start from the stationary law).
 
         State columns: 0 missed, 1-2 radial / lateral AR(1), 3-5 size bias, 6-8 size noise,
-        9 heading AR(1), 10 flipped, 11 poor-fit regime, 12-13 slow radial / lateral.
+        9 heading AR(1), 10 flipped, 11 poor-fit regime, 12-13 slow radial / lateral,
+        14 the track's score level (standard normal, constant; 0 when unused).
         """
         rng, n = self.rng, len(ids)
         u = rng.uniform(size=(n, 3))  # miss, flip, regime
@@ -121,7 +122,7 @@ class StatefulDetector:
             state[k] = self._tracks[int(ids[k])] if known[k] else np.concatenate(
                 [[np.nan], fresh[k, :2], fresh[k, 2:5] * p.size_bias_std,
                  fresh[k, 5:8] * p.size_noise_std, fresh[k, 8:9], [np.nan, np.nan],
-                 fresh[k, 9:11]])
+                 fresh[k, 9:11], [0.0]])
         previous = {col: np.where(known, state[:, col] > 0.5, False) for col in (0, 10, 11)}
         chains = ((0, p_miss, (p.miss_stickiness[0], p.miss_stickiness[1])),
                   (10, np.full(n, p.flip_prob), (p.flip_stickiness,) * 2),
@@ -137,6 +138,9 @@ class StatefulDetector:
                                          + np.sqrt(1.0 - phi**2) * steps[known])
         state[known, 6:9] = (p.phi_size * state[known, 6:9] + np.sqrt(1.0 - p.phi_size**2)
                              * p.size_noise_std * step[known, 2:5])
+        if p.score_track_share > 0:  # drawn only when used: other models keep their stream
+            level = rng.normal(size=n)
+            state[~known, 14] = level[~known]
         for k in range(n):
             self._tracks[int(ids[k])] = state[k]
         return state
@@ -157,12 +161,15 @@ class StatefulDetector:
         fast, slow = np.sqrt(1.0 - p.slow_share), np.sqrt(p.slow_share)
         e_rad = np.asarray(p.sigma_radial)[bins] * scale * (fast * s[:, 1] + slow * s[:, 12])
         e_lat = np.asarray(p.sigma_lateral)[bins] * scale * (fast * s[:, 2] + slow * s[:, 13])
-        tp[:, 0] += e_rad * ux - e_lat * uy
-        tp[:, 1] += e_rad * uy + e_lat * ux
+        tp[:, :2] += _limit_shift(np.column_stack([e_rad * ux - e_lat * uy,
+                                                   e_rad * uy + e_lat * ux]),
+                                  tp[:, 3:5], tp[:, 6], p.shift_limit)
         tp[:, 2] += p.z_std * scale * z_noise[found]
         tp[:, 3:6] *= np.clip(1.0 + s[:, 3:6] + s[:, 6:9], 0.5, 1.5)
         tp[:, 6] = wrap_angle(tp[:, 6] + p.yaw_std * scale * s[:, 9] + np.pi * (s[:, 10] > 0.5))
-        scores = p.score_tp[0] + p.score_tp[1] * score_noise[found]
+        share = p.score_track_share
+        scores = (p.score_tp[0] + p.score_miss_slope * p_miss[found] + p.score_tp[1]
+                  * (np.sqrt(share) * s[:, 14] + np.sqrt(1.0 - share) * score_noise[found]))
         return tp, ids[found], scores
 
     def _false_positives(self, category: str, p: CategoryModel, points_lidar, instance, ground,
@@ -212,6 +219,18 @@ class StatefulDetector:
         size = np.asarray(FP_SIZES[category], dtype=np.float64) * scale
         z = np.full(count, ground_z) + size[:, 2] / 2
         return np.column_stack([xy, z, size, yaw]).reshape(-1, 7)
+
+
+def _limit_shift(shift: np.ndarray, size_lw: np.ndarray, yaw: np.ndarray, limit: float
+                 ) -> np.ndarray:
+    """Centre errors ``(N, 2)`` clipped along each box's length and width axes to ``limit``
+    times its half length and half width."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    along = np.clip(shift[:, 0] * c + shift[:, 1] * s, -limit * size_lw[:, 0] / 2,
+                    limit * size_lw[:, 0] / 2)
+    across = np.clip(-shift[:, 0] * s + shift[:, 1] * c, -limit * size_lw[:, 1] / 2,
+                     limit * size_lw[:, 1] / 2)
+    return np.column_stack([along * c - across * s, along * s + across * c])
 
 
 def _move_boxes(boxes: np.ndarray, transform: np.ndarray) -> np.ndarray:

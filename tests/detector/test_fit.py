@@ -76,3 +76,18 @@ def test_fit_recovers_heading_memory_flips_slow_errors_and_the_poor_fit_regime()
     off = fit_category(match([_replayed(simple_model(fp_transient_rate=0.2), n_tracks=20,
                                         n_frames=300)]))
     assert off.slow_share < 0.12 and off.yaw_phi < 0.1 and off.tail_scale < 1.4
+
+
+def test_fit_recovers_the_score_model():
+    # occlusion 0-2 by track: miss rates of about 0.05 / 0.27 / 0.5, so the slope is seen
+    truth = simple_model(logit_range=(3.0,) * N_RANGE, logit_occlusion=(0.0, -2.0, -3.0, -3.0),
+                         score_tp=(9.0, 2.0), score_track_share=0.6, score_miss_slope=-6.0,
+                         fp_transient_rate=0.2, ghost_birth_rate=0.0)
+    fit = fit_category(match([_replayed(truth, n_tracks=30, n_frames=400)]))
+    assert fit.score_miss_slope == pytest.approx(-6.0, abs=1.5)
+    assert fit.score_tp[0] == pytest.approx(9.0, abs=0.4)
+    assert fit.score_tp[1] == pytest.approx(2.0, rel=0.15)
+    assert fit.score_track_share == pytest.approx(0.6, abs=0.15)
+    off = fit_category(match([_replayed(simple_model(fp_transient_rate=0.2), n_tracks=20,
+                                        n_frames=300)]))
+    assert off.score_track_share < 0.1 and abs(off.score_miss_slope) < 2.0

@@ -42,6 +42,10 @@ def test_bundled_default_loads():
     (lambda d: d["categories"]["Car"].update(tail_scale=0.5), "tail_scale' = 0.5 is out of range"),
     (lambda d: d["categories"]["Car"].update(tail_share=0.5, tail_scale=2.0),
      "tail_share' * 'categories.Car.tail_scale'^2 must be < 1"),
+    (lambda d: d["categories"]["Car"].pop("score_track_share"),
+     "categories.Car.score_track_share' is missing (a number in [0.0, 1.0))"),
+    (lambda d: d["categories"]["Car"].update(score_miss_slope=-101.0),
+     "score_miss_slope' = -101.0 is out of range [-100.0, 100.0]"),
 ])
 def test_bad_model_names_the_key(edit, message):
     data = json.loads(json.dumps(model_of(simple_model()).as_dict()))
