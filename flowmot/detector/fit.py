@@ -21,7 +21,9 @@ CategoryModel` has the meanings):
   ghosts scored like TPs from the FPs scoring above the TP median;
 - heading and flips: the lag-1 autocorrelation of the heading error and of flips; the
   poor-fit regime from the kurtosis of the normalised centre errors; the slow centre-error
-  share from their lag-10 autocorrelation (:func:`fit_memory`).
+  share from their lag-10 autocorrelation (:func:`fit_memory`);
+- the centre-error limit: a limit shows as errors piling up at one normalised shift along
+  the box's axes (:func:`fit_shift_limit`); without a pile-up there is none (10).
 """
 
 from __future__ import annotations
@@ -193,7 +195,8 @@ def fit_category(m: Matches) -> CategoryModel:
         fp_range=(float(near), float(far)),
         **fit_tp_scores(e, p_miss[m.tp_pairs()[0]]),
         score_fp=(float(fp_s.mean()), float(fp_s.std())) if len(fp_s) else (0.0, 0.0),
-        ghost_confident_share=_confident_share(tp_s, fp_s, ghosts, fp_rate), **memory,
+        ghost_confident_share=_confident_share(tp_s, fp_s, ghosts, fp_rate),
+        shift_limit=fit_shift_limit(m), **memory,
     )
 
 
@@ -292,6 +295,26 @@ def fit_tp_scores(e: dict[str, np.ndarray], p_miss: np.ndarray) -> dict[str, obj
     share = float(np.clip(1.0 - within / total, 0.0, 0.98)) if total > 0 else 0.0
     return {"score_tp": (mean, float(np.sqrt(total))), "score_miss_slope": slope,
             "score_track_share": share}
+
+
+PILE_UP = (0.005, 0.01)  # share of TPs within a relative distance of the largest shift
+
+
+def fit_shift_limit(m: Matches) -> float:
+    """The largest centre error along the labelled box's length and width, as a share of its
+    half length and half width, where at least ``PILE_UP[0]`` of the TPs lie within
+    ``PILE_UP[1]`` (relative) of it; 10 (no limit) otherwise."""
+    rows, dets = m.tp_pairs()
+    if len(rows) < 100:
+        return 10.0
+    lab, shift = m.boxes[rows], m.det_boxes[dets, :2] - m.boxes[rows, :2]
+    c, s = np.cos(lab[:, 6]), np.sin(lab[:, 6])
+    along = np.abs(shift[:, 0] * c + shift[:, 1] * s) / (lab[:, 3] / 2)
+    across = np.abs(-shift[:, 0] * s + shift[:, 1] * c) / (lab[:, 4] / 2)
+    worst = np.concatenate([along, across])
+    top = float(worst.max())
+    piled = np.mean(worst >= top * (1.0 - PILE_UP[1])) * 2.0  # per TP (two axes each)
+    return float(np.clip(top, 0.1, 10.0)) if piled >= PILE_UP[0] else 10.0
 
 
 def _confident_share(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,

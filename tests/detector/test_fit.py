@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -91,3 +93,14 @@ def test_fit_recovers_the_score_model():
     off = fit_category(match([_replayed(simple_model(fp_transient_rate=0.2), n_tracks=20,
                                         n_frames=300)]))
     assert off.score_track_share < 0.1 and abs(off.score_miss_slope) < 2.0
+
+
+def test_fit_finds_the_centre_error_limit():
+    # errors of 3x the std in the poor-fit regime: many pass half the box's width
+    truth = simple_model(logit_range=(4.0,) * N_RANGE, sigma_lateral=(0.3,) * N_RANGE,
+                         tail_share=0.1, tail_scale=3.0, shift_limit=0.5,
+                         fp_transient_rate=0.2, ghost_birth_rate=0.0)
+    assert fit_category(match([_replayed(truth, n_tracks=20, n_frames=300)])).shift_limit == (
+        pytest.approx(0.5, abs=0.01))
+    free = replace(truth, shift_limit=10.0)
+    assert fit_category(match([_replayed(free, n_tracks=20, n_frames=300)])).shift_limit == 10.0
