@@ -13,7 +13,11 @@ The real detection files are not redistributable, only their statistics
 3. then a few rounds of replay -> ``detector-stats`` adjust the miss chain's stickiness
    (mean miss run and share >= 3), the centre-error stds (dx / dy std per range), the
    size / z error scale (mean IoU), phi (lag-1) and the FP rates (FP/frame, persistence)
-   until the replayed statistics sit on the reference.
+   until the replayed statistics sit on the reference; the share of confident ghosts is a
+   prior set by the tracking check (:data:`CONFIDENT_GHOSTS`); the centre error is limited along
+   the box's axes (:data:`SHIFT_LIMIT`, not published);
+4. the TP scores fall with the object's miss rate (:data:`SCORE_MISS_SLOPE`, not
+   published), their mean and std over the expected TPs kept at the reference's.
 
 Run ``python -m flowmot.detector.calibrate ROOT`` (ROOT = the real train labels) to rewrite
 ``flowmot/detector/presets/pointrcnn-kitti.json``; docs/detector.md shows the result.
@@ -37,13 +41,27 @@ from flowmot.detector.model import (
     write_model,
 )
 from flowmot.detector.reference import REFERENCE
+from flowmot.detector.stateful import detection_probability
 from flowmot.detector.stats import ERROR_BINS, match, statistics
 
 NAME = "pointrcnn-kitti"
 # Log-odds of truncation 0-2 []: not published; strong enough that objects entering and
 # leaving the camera's view (truncated) are missed there, at the ends of their tracks, as
-# the real misses fall (tail share 0.16, head 0.28).
-TRUNCATION_PRIOR = (0.0, -2.0, -4.0)
+# the real misses fall (tail share 0.16, head 0.28, 2.2 mid gaps per 100 frames).
+TRUNCATION_PRIOR = (0.0, -4.0, -8.0)
+# Centre-error limit along the box's axes [share of half length / width]: not published;
+# PointRCNN's detections rarely sit near an object without matching it (0.6 % of its FPs
+# lie within 2 m of a labelled car), so its box errors stop short of the IoU 0.25 boundary.
+SHIFT_LIMIT = 0.6
+# Fall of a TP's score per unit of its object's miss rate, in TP-score stds []: not
+# published; objects that are hard to see score low, so their tracks rank below those of
+# well-seen ones (that is what keeps the tracks of poorly seen objects, which the misses
+# fragment, out of the best-MOTA operating point).
+SCORE_MISS_SLOPE = -5.0
+# Share of ghosts scored like TPs []: set by the tracking check (FP after tracking with
+# AB3DMOT: 715 / 11 / 40 with the real detections), not by a detection statistic; the FP
+# share scoring above the TP median then comes out within its tolerance.
+CONFIDENT_GHOSTS = {"Car": 0.06, "Pedestrian": 0.0, "Cyclist": 0.065}
 GHOST_SURVIVAL = 0.8  # not published: ghosts live 5 frames on average
 FP_RANGE = (3.0, 50.0)  # [m] not published
 BIAS_SHARE = 0.8  # share of the size-error variance that is a per-track bias (Car: 0.87)
@@ -116,7 +134,8 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
         score_tp=tuple(ref["score_tp"]), score_fp=tuple(ref["score_fp"]),
         yaw_phi=ref["tracking"]["memory"]["lag1"]["yaw"], flip_stickiness=FLIP_STICKINESS,
         tail_share=TAIL[0], tail_scale=TAIL[1], tail_stickiness=TAIL[2],
-        slow_share=SLOW[0], phi_slow=SLOW[1], ghost_confident_share=0.05,
+        slow_share=SLOW[0], phi_slow=SLOW[1], ghost_confident_share=CONFIDENT_GHOSTS[category],
+        shift_limit=SHIFT_LIMIT,
     )
 
 
@@ -124,8 +143,7 @@ def refine_tracking(model: CategoryModel, stats: dict, ref: dict) -> CategoryMod
     """Nudge the tracking-relevant parameters toward the reference: heading memory (its
     lag-1), the poor-fit regime's scale (the TP IoU spread, median minus p10; the mean IoU
     sets the level), the slow error share (the mean of the radial and lateral lag-10
-    autocorrelations, where measured), the confident ghosts (FP share above the TP
-    median)."""
+    autocorrelations, where measured)."""
     got, want = stats["tracking"], ref["tracking"]
     yaw_gap = want["memory"]["lag1"]["yaw"] - (got["memory"]["lag1"]["yaw"] or 0.0)
     spread_gap = ((want["tp_iou"]["median"] - want["tp_iou"]["p10"])
@@ -141,10 +159,8 @@ def refine_tracking(model: CategoryModel, stats: dict, ref: dict) -> CategoryMod
         if lateral_over > 0.03:
             gap = min(gap, -lateral_over)
         slow = float(np.clip(slow + 0.5 * gap, 0.0, 0.9))
-    above = want["scores"]["fp_above_tp_median"] - (got["scores"]["fp_above_tp_median"] or 0)
-    confident = float(np.clip(model.ghost_confident_share + 2.0 * above, 0.0, 1.0))
     return replace(model, yaw_phi=_nudge(model.yaw_phi, yaw_gap), tail_scale=scale,
-                   slow_share=slow, ghost_confident_share=confident,
+                   slow_share=slow,
                    logit_range=_recall_nudge(model.logit_range, stats["recall_by_range"],
                                              ref["recall_by_range"]))
 
@@ -216,10 +232,27 @@ def _nudge(phi: float, gap: float | None) -> float:
     return float(np.clip(phi + (gap or 0.0), 0.0, 0.97))
 
 
+def score_by_visibility(root: str, category: str, model: CategoryModel, split: str = "train"
+                        ) -> CategoryModel:
+    """TP scores that fall with the object's miss rate m (:data:`SCORE_MISS_SLOPE`), their
+    mean and std over the TPs the model expects on these labels still the reference's:
+    ``score_tp[0]`` is the mean at m = 0, ``score_tp[1]`` what the slope leaves of the std."""
+    mean, std = REFERENCE[category]["score_tp"]
+    rng, occ, trunc = _labels(root, category, split)
+    found = detection_probability(model, rng, occ, trunc)
+    miss = 1.0 - found
+    m_mean = float(np.sum(found * miss) / np.sum(found))
+    m_var = float(np.sum(found * (miss - m_mean) ** 2) / np.sum(found))
+    slope = SCORE_MISS_SLOPE * std
+    rest = float(np.sqrt(max(std**2 - slope**2 * m_var, 0.25 * std**2)))
+    return replace(model, score_miss_slope=slope, score_tp=(mean - slope * m_mean, rest))
+
+
 def calibrate(root: str, split: str = "train", rounds: int = 8) -> DetectorModel:
     """The default preset: every category calibrated on the real labels under ``root``."""
-    return DetectorModel(NAME, {c: refine(root, c, initial_category(root, c, split), split,
-                                          rounds) for c in REFERENCE})
+    return DetectorModel(NAME, {c: score_by_visibility(
+        root, c, refine(root, c, initial_category(root, c, split), split, rounds), split)
+        for c in REFERENCE})
 
 
 if __name__ == "__main__":
