@@ -248,7 +248,7 @@ def score_by_visibility(root: str, category: str, model: CategoryModel, split: s
     return replace(model, score_miss_slope=slope, score_tp=(mean - slope * m_mean, rest))
 
 
-def calibrate(root: str, split: str = "train", rounds: int = 8) -> DetectorModel:
+def calibrate(root: str, split: str = "train", rounds: int = 10) -> DetectorModel:
     """The default preset: every category calibrated on the real labels under ``root``."""
     return DetectorModel(NAME, {c: score_by_visibility(
         root, c, refine(root, c, initial_category(root, c, split), split, rounds), split)

@@ -13,7 +13,11 @@ Per ground-truth track it keeps a state, so one call per frame (in frame order) 
   that are born at a rate, live a geometric number of frames and stay where they were born
   (anchored to static structure in the world frame when the scan and the ego pose are given,
   else fixed in the sensor frame);
-- **scores**: normal, TPs above FPs (overlapping).
+- **box-centre limit**: the centre error clipped along the box's length and width
+  (``shift_limit`` of the half length / width), so a box stays on its object;
+- **scores**: normal, TPs above FPs (overlapping); a TP's mean falls with its object's
+  stationary miss rate (``score_miss_slope``) and part of its spread can be a per-track
+  level (``score_track_share``).
 
 Every draw comes from one seeded generator in a fixed order, so the same seed and the same
 frames give the same detections (byte-deterministic files).

@@ -46,6 +46,8 @@ def test_bundled_default_loads():
      "categories.Car.score_track_share' is missing (a number in [0.0, 1.0))"),
     (lambda d: d["categories"]["Car"].update(score_miss_slope=-101.0),
      "score_miss_slope' = -101.0 is out of range [-100.0, 100.0]"),
+    (lambda d: d["categories"]["Car"].update(shift_limit=0.0),
+     "shift_limit' = 0.0 is out of range [0.1, 10.0]"),
 ])
 def test_bad_model_names_the_key(edit, message):
     data = json.loads(json.dumps(model_of(simple_model()).as_dict()))
