@@ -23,7 +23,7 @@ import numpy as np
 from flowmot import kitti, preprocess
 from flowmot.cache import FlowCache
 from flowmot.errors import InputError
-from flowmot.track import FrameDetections, FrameTracklets
+from flowmot.track import TRACKERS, FrameDetections, FrameTracklets
 
 
 @dataclass(frozen=True)
@@ -198,10 +198,12 @@ class OnlineLoop:
             :class:`FieldOfView`); only called when there is a flow source.
         keep_every: frame step assumed before the first frame (the frame gap told there).
         stats: seconds spent preparing clouds are added here.
-        query_margin: when the tracker names the boxes it reads flow in (``flow_boxes()``)
-            and the source answers queries, flow is asked only for the previous points
-            inside those boxes grown by this many metres (``TrackStep.flow`` is NaN
-            elsewhere); ``None`` always asks for the whole cloud.
+        query_margin: when the tracker's registry entry has ``reads_flow_in_boxes`` (its
+            ``flow_boxes()`` names the boxes it reads flow in) and the source answers
+            queries, flow is asked only for the previous points inside those boxes grown
+            by this many metres (``TrackStep.flow`` is NaN elsewhere); ``None`` always
+            asks for the whole cloud, and so does a tracker built outside
+            ``flowmot.track.TRACKERS`` (the registry cannot vouch for it).
     """
 
     def __init__(self, tracker: Any, flow_source: FlowSource | None = None, *,
@@ -215,6 +217,8 @@ class OnlineLoop:
         self.keep_every = keep_every
         self.stats = stats if stats is not None else LoopStats()
         self._prev: tuple[Frame, np.ndarray | None] | None = None
+        entry = TRACKERS.entry_of(tracker)  # a tracker built outside the registry: None
+        self._reads_flow_in_boxes = entry is not None and entry.reads_flow_in_boxes
 
     def step(self, frame: Frame) -> TrackStep:
         """Track one frame (the next kept frame of the sequence)."""
@@ -242,13 +246,12 @@ class OnlineLoop:
 
     def _query(self, prev_points: np.ndarray) -> np.ndarray | None:
         """Mask of the previous points near the boxes the tracker reads, or ``None``."""
-        boxes = getattr(self.tracker, "flow_boxes", None)
-        if self.query_margin is None or boxes is None \
+        if self.query_margin is None or not self._reads_flow_in_boxes \
                 or not getattr(self.flow_source, "answers_queries", False):
             return None
         from flowmot.boxes import box_point_pairs
 
-        grown = np.array(boxes(), dtype=np.float64).reshape(-1, 7)
+        grown = np.array(self.tracker.flow_boxes(), dtype=np.float64).reshape(-1, 7)
         grown[:, 3:6] += 2.0 * self.query_margin  # about the centre: grown on every face
         mask = np.zeros(len(prev_points), bool)
         if len(grown):

@@ -2,8 +2,10 @@
 
 An entry is a factory plus the capabilities the rest of the code asks about ("does this
 tracker use scene flow?", "does this estimator need labels?"), so no module tests a name
-like ``tracker == "flowmot"``. CLI choices, docs tables and tests are read from the
-registry, and adding an estimator or a tracker is one new file plus one ``register`` call::
+like ``tracker == "flowmot"`` or probes an object for a method (:meth:`Registry.entry_of`
+finds the entry of an object the registry built). CLI choices, docs tables and tests are
+read from the registry, and adding an estimator or a tracker is one new file plus one
+``register`` call::
 
     from flowmot.flow.estimators import ESTIMATORS
 
@@ -16,6 +18,7 @@ See ``docs/architecture.md`` ("How to add ...") for each extension point.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
@@ -54,6 +57,7 @@ class Registry(Generic[T]):
         self.kind = kind
         self.defaults = defaults
         self._entries: dict[str, Entry[T]] = {}
+        self._built: dict[int, str] = {}  # id of a live object create() built -> its name
 
     def register(self, name: str, factory: Callable[..., T] | None = None, *,
                  summary: str = "", replace: bool = False, **capabilities: Any):
@@ -88,8 +92,20 @@ class Registry(Generic[T]):
                              f"{', '.join(self._entries)})") from None
 
     def create(self, name: str, **options: Any) -> T:
-        """Build the object registered as ``name``."""
-        return self.entry(name).factory(**options)
+        """Build the object registered as ``name`` (:meth:`entry_of` then answers its entry)."""
+        built = self.entry(name).factory(**options)
+        try:
+            weakref.finalize(built, self._built.pop, id(built), None)
+        except TypeError:  # not weak-referenceable: it cannot be told apart once freed
+            return built
+        self._built[id(built)] = name
+        return built
+
+    def entry_of(self, built: object) -> Entry[T] | None:
+        """The entry whose factory built ``built`` (through :meth:`create`), or ``None`` for
+        an object built some other way: callers ask its capabilities here, not the object."""
+        name = self._built.get(id(built))
+        return None if name is None else self._entries.get(name)
 
     def names(self, **where: Any) -> tuple[str, ...]:
         """Registered names, optionally only those whose capabilities match ``where``."""

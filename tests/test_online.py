@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from flowmot.cli import main
+from flowmot.flow.base import Estimator
 from flowmot.flow.estimators import ESTIMATORS
 from flowmot.online import (
     EstimatorFlow,
@@ -123,3 +124,56 @@ def test_eval_flow_offers_the_registry(capsys):
     text = " ".join(capsys.readouterr().out.split())
     for name in ESTIMATORS.names(per_pair=False):
         assert name in text
+
+
+class _QuerySpy(Estimator):
+    """An estimator (the shared base class, so it answers queries) recording each query."""
+
+    cache_key = "query-spy"
+
+    def __init__(self):
+        self.queries = []
+
+    def _estimate(self, pc1, pc2):
+        return np.full((len(pc1), 3), 0.25, np.float32)
+
+    def estimate(self, pc1, pc2, query=None):
+        self.queries.append(None if query is None else np.asarray(query).copy())
+        return super().estimate(pc1, pc2, query=query)
+
+
+def _street_frames(n=4):
+    """A car box 10 m ahead (its points inside it) in a cloud of 400 scattered points."""
+    rng = np.random.default_rng(3)
+    box = np.array([[10.0, 0, 0.75, 4, 2, 1.5, 0]])
+    car = rng.uniform([8.2, -0.9, 0.1], [11.8, 0.9, 1.4], (60, 3))
+    return [Frame(k, FrameDetections.from_boxes(box),
+                  np.concatenate([rng.uniform(-30, 30, (400, 3)), car])) for k in range(n)]
+
+
+def test_the_registry_says_which_tracker_reads_flow_in_boxes():
+    assert TRACKERS.names(reads_flow_in_boxes=True) == ("flowmot",)
+    built = TRACKERS.create("flowmot")
+    assert TRACKERS.entry_of(built) is TRACKERS.entry("flowmot")
+    assert TRACKERS.entry_of(FlowMOTTracker()) is None  # not built by the registry
+
+
+def test_only_a_tracker_with_the_capability_gets_the_query_path():
+    """The same FlowMOT tracker class: built by the registry (``reads_flow_in_boxes``) the
+    loop asks for the points near its tracklets' boxes; built directly, the registry cannot
+    vouch for it and the loop asks for the whole cloud; AB3DMOT (no capability) too."""
+    asked = {}
+    for label, tracker in (("registry", TRACKERS.create("flowmot")),
+                           ("direct", FlowMOTTracker()),
+                           ("ab3dmot", TRACKERS.create("ab3dmot"))):
+        spy = _QuerySpy()
+        loop = OnlineLoop(tracker, EstimatorFlow(spy), prepare=as_given)
+        steps = [loop.step(frame) for frame in _street_frames()]
+        asked[label] = spy.queries
+        whole = all(np.isfinite(s.flow).all() for s in steps[1:])
+        assert whole == (label != "registry"), label
+    assert len(asked["registry"]) == 3 and asked["registry"][0] is not None
+    near_car = asked["registry"][-1]
+    assert 60 <= near_car.sum() < 460  # the car's points and a few neighbours, not the street
+    assert near_car[400:].all()
+    assert all(q is None for q in asked["direct"] + asked["ab3dmot"])

@@ -49,8 +49,11 @@ __all__ = [
 #: an estimator of their own, and those with ``uses_flow`` count ``flow_predictions`` and
 #: ``fallback_predictions`` (tracklets predicted from flow / by the fallback).
 #: Capabilities: ``uses_flow`` (give it points and scene flow), ``told_frame_gap`` (it uses
-#: ``update(..., frame_gap=k)``), ``label`` (its name in tables and legends).
-TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False, label="")
+#: ``update(..., frame_gap=k)``), ``reads_flow_in_boxes`` (its ``flow_boxes()`` names the
+#: previous frame's boxes whose points' flow its next update reads, so the online loop asks
+#: the flow source for those rows only), ``label`` (its name in tables and legends).
+TRACKERS: Registry = Registry("tracker", uses_flow=False, told_frame_gap=False,
+                              reads_flow_in_boxes=False, label="")
 
 def _flowmot(**_: Any):
     from flowmot.track.flowmot_tracker import FlowMOTTracker
@@ -70,8 +73,8 @@ def _ab3dmot_dt(keep_every: int = 1, **_: Any):
     return AB3DMOTTracker(frame_dt=float(keep_every), told_frame_gap=True)
 
 
-TRACKERS.register("flowmot", _flowmot, uses_flow=True, label="FlowMOT",
-                  summary="FlowMOT: tracklets moved by the scene flow in them")
+TRACKERS.register("flowmot", _flowmot, uses_flow=True, reads_flow_in_boxes=True,
+                  label="FlowMOT", summary="FlowMOT: tracklets moved by the scene flow in them")
 TRACKERS.register("ab3dmot", _ab3dmot, label="AB3DMOT",
                   summary="AB3DMOT (2020): 3D Kalman filter, one step per frame")
 TRACKERS.register("ab3dmot-dt", _ab3dmot_dt, told_frame_gap=True, label="AB3DMOT (told dt)",
