@@ -21,14 +21,13 @@ from flowmot.cli.args import (
     sequence_count,
 )
 from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
-
-ENVS = ("highway", "merge", "roundabout", "intersection", "two-way", "city")
+from flowmot.cli.choices import SCENARIO_NAMES, scenario_name
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="ROOT", help="output dataset folder")
-    parser.add_argument("--env", default="highway", metavar="NAME",
-                        help=f"scenario: {', '.join(ENVS)} (default highway)")
+    parser.add_argument("--env", default="highway", metavar="NAME", type=scenario_name,
+                        choices=SCENARIO_NAMES, help="scenario: %(choices)s (default highway)")
     parser.add_argument("--sequences", nargs="+", default=None, metavar="N|ID",
                         help="number of sequences (4); with --replay: the ids to replay "
                              "(default: every labelled sequence of --split)")

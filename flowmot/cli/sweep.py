@@ -10,7 +10,7 @@ from flowmot.cli.backend_args import add_backend_arguments, backend_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from flowmot.cli.choices import TRACKING_FLOWS
+    from flowmot.cli.choices import SCENARIO_NAMES, TRACKING_FLOWS, scenario_name
     from flowmot.track import TRACKERS
 
     parser.add_argument("--out", required=True, type=Path, help="sweep folder (resumes if present)")
@@ -34,7 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--env",
         nargs="+",
         default=["highway"],
-        help="environments (highway merge roundabout intersection two-way)",
+        type=scenario_name,
+        choices=SCENARIO_NAMES,
+        metavar="NAME",
+        help="scenarios: %(choices)s (default highway)",
     )
     parser.add_argument(
         "--drop",
