@@ -3,18 +3,52 @@
 Embree is float32: geometry is moved into a frame near the sensor (the sensor frame for
 moving actors, a nearby anchor for cached structures) before it is handed over, and
 each hit's range is recomputed in float64 from the triangle planes given here.
+
+Every Embree scene (each with its own Embree device) is made by :func:`embree_scene`,
+which refuses to work in a process forked from one that had already made one: Embree's
+task scheduler (oneTBB) is process-wide and does not survive ``fork`` — the child
+inherits its state without its worker threads and can hang in its first BVH build. A
+clear error replaces that hang; ``spawn`` and ``forkserver`` workers start clean.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
+from lidar_sim.errors import LidarSimError
 from lidar_sim.scene import Actor, world_to_box
 from lidar_sim.shapes import shape_template
 from lidar_sim.transforms import apply_rigid
+
+_embree: dict[str, int | None] = {
+    "used_by": None,  # pid of this process once it has made an Embree scene
+    "forked_from": None,  # pid of the Embree-using parent this process was forked from
+}
+
+
+def _after_fork_in_child() -> None:
+    if _embree["used_by"] is not None:
+        _embree["forked_from"] = _embree["used_by"]
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def embree_scene() -> rtcore_scene.EmbreeScene:
+    """A new, empty Embree scene; a :class:`LidarSimError` in a process forked from one
+    that had already made an Embree scene (its thread pool can hang the child)."""
+    if _embree["forked_from"] is not None:
+        raise LidarSimError(
+            f"lidar_sim: process {os.getpid()} was forked from process "
+            f"{_embree['forked_from']}, which had already ray-cast with Embree, whose thread "
+            "pool does not survive fork (a cast here can hang); start worker processes "
+            "with 'spawn' or 'forkserver' (e.g. AsyncVectorEnv(..., context='spawn'))")
+    _embree["used_by"] = os.getpid()
+    return rtcore_scene.EmbreeScene()
 
 
 def reachable(actors: Sequence[Actor], origin: np.ndarray, max_range: float) -> list[Actor]:
@@ -75,7 +109,7 @@ def merged_mesh(verts: Sequence[np.ndarray], faces: Sequence[np.ndarray]):
     base = np.cumsum([0] + [len(v) for v in verts[:-1]])
     v_all = np.concatenate(verts).astype(np.float32)
     f_all = np.concatenate([f + b for f, b in zip(faces, base, strict=True)]).astype(np.int32)
-    e_scene = rtcore_scene.EmbreeScene()
+    e_scene = embree_scene()
     mesh_construction.TriangleMesh(e_scene, v_all, f_all)
     owner = np.repeat(np.arange(len(faces), dtype=np.int32), [len(f) for f in faces])
     return e_scene, owner

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from embreex import mesh_construction, rtcore_scene
+from embreex import mesh_construction
 from numba import njit
 
-from lidar_sim.meshes import triangle_planes
+from lidar_sim.meshes import embree_scene, triangle_planes
 from lidar_sim.spec import LidarSpec
 
 CULL_MARGIN = 1e-4  # [rad], [m]: widening of every bound of the ray culling (float32 Embree)
@@ -176,7 +176,7 @@ def first_hits(verts: np.ndarray, faces: np.ndarray, origins: np.ndarray, dirs: 
 
     Returns the hit mask ``(R,)`` and, per hit ray, the exact range, cos(incidence) and
     triangle index (float64 ranges from :func:`plane_range`)."""
-    e_scene = rtcore_scene.EmbreeScene()
+    e_scene = embree_scene()
     mesh_construction.TriangleMesh(e_scene, verts.astype(np.float32), faces)
     res = e_scene.run(
         origins.astype(np.float32), dirs.astype(np.float32), dists=tmax.astype(np.float32),
