@@ -9,6 +9,10 @@ hash and sampling settings for FlowNet3D), the sequence and the frame pair, so
 
     <cache>/<cache_key>/<sequence>/<frame_a>_<frame_b>.npz   (flow float32, digest)
 
+An entry is the flow of every point of frame a's cloud, never of a query's rows only:
+later runs read other rows (other tracklets, ``flowmot view``'s arrows), so a run that
+keeps a cache asks for the whole cloud (docs/architecture.md, "Python seams").
+
 Each entry also stores a digest of the two point clouds it was computed from:
 if preprocessing changed (another field-of-view margin, ground threshold,
 ...), the entry no longer matches and is recomputed rather than reused

@@ -87,7 +87,8 @@ class TrackConfig:
         type=Path, default_text="ROOT/cache/scene_flow"))
     """scene-flow cache folder"""
     use_cache: bool = field(default=True, metadata=option(negate="--no-cache"))
-    """do not read or write the cache"""
+    """do not read or write the cache: flow is then computed only near the tracklets (the
+    real-time path; a cache stores whole-cloud flow for later runs and flowmot view)"""
     progress: bool = field(default=True, metadata=option(negate="--quiet"))
     """no progress bar"""
     allow_missing_lidar: bool = False

@@ -62,3 +62,25 @@ def test_flowmot_mean_box_flow_from_the_query_path_equals_the_whole_cloud_one():
     np.testing.assert_allclose(means[0.5], means[None], atol=0.01)
     # the car's flow: its own 2 m a frame less the ego's 1 m, not the static scene's -1 m
     assert (np.abs(means[None][:, 0] - 1.0) < 0.2).all()
+
+
+@pytest.mark.parametrize("name", ["icp", "nn"])
+def test_a_query_through_the_flow_cache_is_served_its_rows_whole_cloud_flow(tmp_path, name):
+    """With an on-disk cache the source asks for (and stores) the whole cloud; a later
+    query of the pair is a hit whose queried rows equal a fresh answer to the query."""
+    from flowmot.cache import FlowCache
+
+    pc1, pc2, _, box = _scene(_pose(1.0, -1.0, 0.0), np.array([2.0, 0.3, 0.0]))
+    query = box.copy()
+    query[::50] = True
+    prev, frame = (Frame(k, FrameDetections.from_boxes(np.zeros((0, 7)))) for k in (0, 1))
+    first = EstimatorFlow(make_estimator(name), FlowCache(tmp_path))
+    assert not first.answers_queries  # a kept cache holds whole-cloud flow
+    stored = first.flow("0000", prev, pc1, frame, pc2, query=query)
+    assert np.isfinite(stored).all() and first.cache.stats.misses == 1
+    again = EstimatorFlow(make_estimator(name), FlowCache(tmp_path))
+    served = again.flow("0000", prev, pc1, frame, pc2, query=query)
+    assert again.cache.stats.hits == 1 and again.cache.stats.misses == 0
+    fresh = make_estimator(name).estimate(pc1, pc2, query=query)
+    np.testing.assert_allclose(served[query], fresh[query], atol=1e-5)
+    assert EstimatorFlow(make_estimator(name)).answers_queries  # no cache: the query path

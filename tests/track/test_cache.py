@@ -73,3 +73,19 @@ def test_uncacheable_estimator_is_never_stored(tmp_path):
     cache.flow(est, "0001", 0, 1, pc1, pc2)
     cache.flow(est, "0001", 0, 1, pc1, pc2)
     assert est.calls == 2 and not list(tmp_path.rglob("*.npz"))
+
+
+def test_an_entry_under_an_older_key_of_the_estimator_is_a_miss(tmp_path):
+    """An estimator whose settings or code changed gets a new ``cache_key``: the entry its
+    older key stored for the very same clouds (same digest) is never read."""
+    from flowmot.cache import cloud_digest
+
+    old, new = Counting(), Counting()
+    old.cache_key, new.cache_key = "count-v1", "count-v2"
+    cache = FlowCache(tmp_path)
+    pc1, pc2 = _clouds()
+    poison = np.full((len(pc1), 3), 99.0, np.float32)
+    cache.store(old.cache_key, "0001", 0, 1, cloud_digest(pc1, pc2), poison)
+    got = cache.flow(new, "0001", 0, 1, pc1, pc2)
+    assert new.calls == 1 and cache.stats.hits == 0 and (got == 1.0).all()
+    assert (cache.flow(old, "0001", 0, 1, pc1, pc2) == 99.0).all() and old.calls == 0
