@@ -297,13 +297,15 @@ def fit_tp_scores(e: dict[str, np.ndarray], p_miss: np.ndarray) -> dict[str, obj
             "score_track_share": share}
 
 
-PILE_UP = (0.005, 0.01)  # share of TPs within a relative distance of the largest shift
+PILE_UP = (0.0005, 1e-4)  # share of TPs at one normalised shift, relative width of "at"
 
 
 def fit_shift_limit(m: Matches) -> float:
-    """The largest centre error along the labelled box's length and width, as a share of its
-    half length and half width, where at least ``PILE_UP[0]`` of the TPs lie within
-    ``PILE_UP[1]`` (relative) of it; 10 (no limit) otherwise."""
+    """The centre-error limit: the normalised shift (along the labelled box's length and
+    width, as a share of its half length and half width) at which at least ``PILE_UP[0]``
+    of the TPs pile up within ``PILE_UP[1]`` (relative), searched in the top 2 % of shifts
+    (above it lie FPs that overlap a label enough to count as its TP); 10 (no limit) when
+    nothing piles up."""
     rows, dets = m.tp_pairs()
     if len(rows) < 100:
         return 10.0
@@ -311,10 +313,15 @@ def fit_shift_limit(m: Matches) -> float:
     c, s = np.cos(lab[:, 6]), np.sin(lab[:, 6])
     along = np.abs(shift[:, 0] * c + shift[:, 1] * s) / (lab[:, 3] / 2)
     across = np.abs(-shift[:, 0] * s + shift[:, 1] * c) / (lab[:, 4] / 2)
-    worst = np.concatenate([along, across])
-    top = float(worst.max())
-    piled = np.mean(worst >= top * (1.0 - PILE_UP[1])) * 2.0  # per TP (two axes each)
-    return float(np.clip(top, 0.1, 10.0)) if piled >= PILE_UP[0] else 10.0
+    worst = np.sort(np.concatenate([along, across]))
+    top = worst[int(0.98 * len(worst)):]
+    upper = np.searchsorted(worst, top * (1.0 + PILE_UP[1]), side="right")
+    lower = np.searchsorted(worst, top * (1.0 - PILE_UP[1]), side="left")
+    count = upper - lower
+    best = int(np.argmax(count))
+    if count[best] < max(5, PILE_UP[0] * len(rows)):
+        return 10.0
+    return float(np.clip(worst[upper[best] - 1], 0.1, 10.0))
 
 
 def _confident_share(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,
