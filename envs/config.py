@@ -113,7 +113,11 @@ CONFIG_KEYS: dict[str, Key] = {
     "buildings": Key(bool, doc="box buildings set back from the road edges"),
     "building_setback": Key(float, 0.0, 100.0, "m", "road edge to the facade"),
     "building_density": Key(float, 0.0, 1.0, "", "fraction of 18 m frontage slots built"),
+    "building_frontage_min": Key(float, 2.0, 18.0, "m", "a building's frontage, drawn uniform"),
+    "building_frontage_max": Key(float, 2.0, 18.0, "m", "(at most the 18 m slot)"),
     "roadside_clutter": Key(bool, doc="sidewalks, poles, signs, trees, hedges"),
+    "garden_walls": Key(float, 0.0, 1.0, "", "fraction of 5 m slots behind the sidewalk "
+                        "holding a garden wall (with roadside_clutter)"),
     "terrain_roughness": Key(float, 0.0, 0.3, "m", "sd of the ground's bumps (~1 m)"),
     "terrain_undulation": Key(float, 0.0, 0.3, "m", "sd of the ground's swell (~10 m)"),
     "terrain_verge": Key(float, 0.0, 0.3, "m", "sd of the verges' height"),
@@ -261,6 +265,10 @@ def validate_config(config: Mapping[str, Any],
     for name, key in CONFIG_KEYS.items():
         check_value(name, key, config[name])
     simulation_frequency(config["frame_rate"], config["min_simulation_frequency"])
+    if config["building_frontage_min"] > config["building_frontage_max"]:
+        raise InputError(f"config key 'building_frontage_min' must be at most "
+                         f"building_frontage_max ({config['building_frontage_max']:g}), "
+                         f"got {config['building_frontage_min']:g}")
     _check_vehicle_types(config["vehicle_types"])
     _check_traffic(config["traffic"], traffic_defaults, config.get("env", ""))
 

@@ -152,7 +152,11 @@ class LidarTrafficEnv(gym.Env):
             "buildings": True,  # box buildings set back from the road edges (unlabelled)
             "building_setback": 10.0,  # [m] from the road edge to the facade
             "building_density": 0.6,  # [] fraction of 18 m frontage slots holding a building
+            "building_frontage_min": 8.0,  # [m] a building's frontage along the road, drawn
+            "building_frontage_max": 16.0,  # uniform in [min, max] (the slot is 18 m)
             "roadside_clutter": True,  # raised sidewalks, poles, signs, trees, hedges (unlabelled)
+            "garden_walls": 0.0,  # [] fraction of 5 m slots behind the sidewalk with a garden
+            # wall 0.8-1.6 m high (with roadside_clutter; the city's: envs.world.STATIC_WORLD)
             "terrain_roughness": 0.02,  # [m] sd of the ground's bumps (lidar_sim.Terrain); 0: none
             "terrain_undulation": 0.12,  # [m] sd of the ground's long swell (~10 m); 0: none
             "terrain_verge": 0.2,  # [m] sd of the verges' height beyond the sidewalks (lawns,

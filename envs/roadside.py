@@ -34,6 +34,9 @@ POLE_STEP = 30.0  # [m] street-light slots
 SIGN_STEP = 40.0  # [m] sign slots
 HEDGE_STEP = 6.0  # [m] hedge slots behind the sidewalk
 HEDGE_PROB = 0.7
+WALL_STEP = 5.0  # [m] garden-wall slots along the sidewalk's back edge
+WALL_LENGTH = (4.4, 4.8)  # [m] one wall or fence panel (gaps between panels: gates, drives)
+WALL_HEIGHT = (0.8, 1.6)  # [m] the low walls and fences of front gardens
 PARKING_STRIP = 2.6  # [m] from the parked cars' road-side edge to the kerb
 VERGE_RAMP = 2.0  # [m] width of the bank from the sidewalk's back edge to the verge
 
@@ -266,9 +269,11 @@ def _item_boxes(slots: EdgeSlots, keep: np.ndarray, lwh: np.ndarray, base_z: np.
 
 
 def place_clutter(lanes: list[Any], road: Any, centre_hw: np.ndarray, radius: float,
-                  rng: np.random.Generator, taken: list[Any], kerb: float) -> Clutter:
-    """Sidewalks, street lights, signs, trees (trunk + porous crown) and hedges along every
-    road edge, ``kerb`` metres outside it (beyond the parking strip).
+                  rng: np.random.Generator, taken: list[Any], kerb: float,
+                  walls: float = 0.0) -> Clutter:
+    """Sidewalks, street lights, signs, trees (trunk + porous crown), hedges and, in a share
+    ``walls`` of the slots a hedge leaves free, garden walls along every road edge, ``kerb``
+    metres outside it (beyond the parking strip).
 
     Every candidate is dropped where its footprint comes within 0.1 m of a road or
     overlaps ``taken`` (parked cars, rails, buildings) or an item placed before it; the
@@ -297,6 +302,9 @@ def place_clutter(lanes: list[Any], road: Any, centre_hw: np.ndarray, radius: fl
         ("Vegetation", "foliage", SIDEWALK_WIDTH + 0.9, HEDGE_STEP, HEDGE_PROB, (2.0, 5.0),
          (1.0, 1.6), (1.0, 2.5), False),
     )
+    if walls > 0:  # drawn last and only when asked: the other items' draws stay the same
+        kinds += (("Wall", "box", SIDEWALK_WIDTH + 0.25, WALL_STEP, walls, WALL_LENGTH,
+                   (0.2, 0.3), WALL_HEIGHT, False),)
     for category, shape, offset, step, prob, l_rng, w_rng, h_rng, raised in kinds:
         slots = edge_slots(lanes, kerb + offset, step, centre_hw, radius, rng)
         n = len(slots.headings)
@@ -304,7 +312,10 @@ def place_clutter(lanes: list[Any], road: Any, centre_hw: np.ndarray, radius: fl
                                rng.uniform(*h_rng, n)])
         wanted = rng.uniform(size=n) < prob
         polys = footprints(slots.centres, slots.headings, lwh[:, 0], lwh[:, 1])
-        keep = wanted & free_of_road(road_all, polys, 0.1)
+        # a wall keeps behind the sidewalk of every lane (the slots of a lane's inner border
+        # would put it on the other side's parking strip)
+        clear = kerb + SIDEWALK_WIDTH + 0.05 if category == "Wall" else 0.1
+        keep = wanted & free_of_road(road_all, polys, clear)
         keep = non_overlapping(polys, keep, taken)
         base = np.full(n, CURB_HEIGHT if raised and on_walk else 0.0)
         if raised and on_walk:  # on the sidewalk only where one was laid

@@ -29,6 +29,15 @@ from envs.traffic import (
 
 EGO_TRACK_ID = 0
 BUILDING_SLOT = 18.0  # [m] frontage slot along the road edge
+# The static world of a scene where it differs from the base scene's: the scene's
+# default_config merges its entry. City: row houses (frontages 15-17.5 m of every 18 m
+# slot, 90 % built) and garden walls in 80 % of the slots behind the sidewalk, chosen by
+# `flowmot scan-stats` against the real KITTI raw sample, whose upper lasers return on
+# ~99 % of their side rays and whose low clutter is 0.60 of the points (docs/lidar_sim.md).
+STATIC_WORLD: dict[str, dict[str, float]] = {
+    "city": {"building_density": 0.9, "building_frontage_min": 15.0,
+             "building_frontage_max": 17.5, "garden_walls": 0.8},
+}
 
 
 @dataclass
@@ -135,17 +144,20 @@ class TrafficWorld:
         if cfg["roadside_clutter"]:  # after the agents, so their draws do not depend on it
             kerb = roadside.kerb_offset(cfg["parked_gap"])
             self.clutter = roadside.place_clutter(lanes, road_poly, centre_hw, radius,
-                                                  self.rng, taken, kerb)
+                                                  self.rng, taken, kerb,
+                                                  walls=float(cfg["garden_walls"]))
 
     def _place_buildings(self, lanes, road_poly, centre_hw, radius, taken) -> None:
-        """Box buildings facing the road: frontage 8-16 m, depth 8-14 m, height 4-14 m, the
-        facade ``building_setback`` metres from the edge; dropped where they would come
-        within 2 m of any road (junctions) or overlap a parked car or another building."""
+        """Box buildings facing the road: frontage drawn in [``building_frontage_min``,
+        ``building_frontage_max``], depth 8-14 m, height 4-14 m, the facade
+        ``building_setback`` metres from the edge; dropped where they would come within 2 m
+        of any road (junctions) or overlap a parked car or another building."""
         cfg = self.config
         setback = float(cfg["building_setback"])
         slots = roadside.edge_slots(lanes, setback + 7.0, BUILDING_SLOT, centre_hw, radius)
         n = len(slots.headings)
-        frontage = self.rng.uniform(8.0, 16.0, n)
+        frontage = self.rng.uniform(float(cfg["building_frontage_min"]),
+                                    float(cfg["building_frontage_max"]), n)
         depth = self.rng.uniform(8.0, 14.0, n)
         height = self.rng.uniform(4.0, 14.0, n)
         occupied = self.rng.uniform(size=n) < float(cfg["building_density"])

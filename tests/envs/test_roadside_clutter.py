@@ -118,3 +118,69 @@ def test_verge_begins_behind_the_sidewalk():
     env.close()
     with pytest.raises(InputError, match="terrain_verge"):
         make_lidar_env("two-way", {"terrain_verge": 0.5})
+
+
+def _footprint(box):
+    """World footprint of a box ``[x, y, z, l, w, h, yaw]`` (shapely, independent of
+    roadside.footprints)."""
+    rect = shapely.box(-box[3] / 2, -box[4] / 2, box[3] / 2, box[4] / 2)
+    rect = shapely.affinity.rotate(rect, float(box[6]), origin=(0, 0), use_radians=True)
+    return shapely.affinity.translate(rect, float(box[0]), float(box[1]))
+
+
+def test_garden_walls_stand_behind_the_sidewalk_and_draw_last():
+    """Walls lie just behind the sidewalk's back edge (kerb + 3 m from the lanes), within
+    their height range, off every other item; the other items, the parked cars and the
+    terrain are the same as without walls (the walls draw after everything else)."""
+    flat = {"terrain_roughness": 0.0, "terrain_undulation": 0.0, "terrain_verge": 0.0}
+    env, info = _env("two-way", garden_walls=1.0, **flat)
+    bare, _ = _env("two-way", **flat)
+    items = env.world.clutter.items
+    walls = [i.box_world for i in items if i.category == "Wall"]
+    others = [i.box_world for i in items if i.category != "Wall"]
+    assert len(walls) > 10  # in the gaps the hedges leave
+    np.testing.assert_array_equal(others, [i.box_world for i in bare.world.clutter.items])
+    assert [p.box_world.tolist() for p in env.world.parked] == \
+        [p.box_world.tolist() for p in bare.world.parked]
+    lanes = list(env.traffic.road.network.lanes_dict().values())
+    road = shapely.transform(
+        roadside.road_polygon(lanes, np.asarray(env.traffic.vehicle.position), 400.0),
+        hw_to_world_xy)
+    back = roadside.kerb_offset(0.6) + roadside.SIDEWALK_WIDTH
+    centre_d = shapely.distance(road, shapely.points(np.array(walls)[:, :2]))
+    np.testing.assert_allclose(centre_d, back + 0.25, atol=1e-6)  # a straight road
+    heights = np.array(walls)[:, 5]
+    assert heights.min() >= roadside.WALL_HEIGHT[0] and heights.max() <= roadside.WALL_HEIGHT[1]
+    standing = [b for b in others if b[2] - b[5] / 2 < 1.0]  # crowns overhang: left out
+    others_union = shapely.union_all([_footprint(b) for b in standing])
+    assert not any(shapely.intersects(_footprint(w), others_union) for w in walls)
+    # the walls return points, labelled background
+    lidar = info["lidar"]
+    assert (lidar["instance"] == -1).sum() > (~lidar["ground"]).sum() * 0.2
+    env.close()
+    bare.close()
+
+
+def test_building_frontage_and_walls_are_checked():
+    env, _ = _env("two-way", building_frontage_min=15.0, building_frontage_max=17.5)
+    frontage = np.array([b[3] for b in env.world.buildings_world])
+    assert len(frontage) > 5 and frontage.min() >= 15.0 and frontage.max() <= 17.5
+    env.close()
+    with pytest.raises(InputError, match="building_frontage_min.*at most"):
+        make_lidar_env("two-way", {"building_frontage_min": 12.0, "building_frontage_max": 9.0})
+    with pytest.raises(InputError, match="building_frontage_max"):
+        make_lidar_env("two-way", {"building_frontage_max": 20.0})
+    with pytest.raises(InputError, match="garden_walls"):
+        make_lidar_env("two-way", {"garden_walls": 1.5})
+
+
+def test_city_static_world_keys_are_config_keys():
+    from envs.config import CONFIG_KEYS, check_value
+    from envs.world import STATIC_WORLD
+    for name, value in STATIC_WORLD["city"].items():
+        check_value(name, CONFIG_KEYS[name], value)
+    env = make_lidar_env("city", {"duration": 1.0, **STATIC_WORLD["city"]})
+    env.reset(seed=2)
+    cats = [i.category for i in env.world.clutter.items]
+    assert cats.count("Wall") > 10
+    env.close()
