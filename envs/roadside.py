@@ -36,7 +36,7 @@ HEDGE_STEP = 6.0  # [m] hedge slots behind the sidewalk
 HEDGE_PROB = 0.7
 WALL_STEP = 5.0  # [m] garden-wall slots along the sidewalk's back edge
 WALL_LENGTH = (4.4, 4.8)  # [m] one wall or fence panel (gaps between panels: gates, drives)
-WALL_HEIGHT = (0.8, 1.6)  # [m] the low walls and fences of front gardens
+WALL_HEIGHT = (1.0, 2.0)  # [m] the low walls and fences of front gardens
 PARKING_STRIP = 2.6  # [m] from the parked cars' road-side edge to the kerb
 VERGE_RAMP = 2.0  # [m] width of the bank from the sidewalk's back edge to the verge
 
@@ -302,9 +302,10 @@ def place_clutter(lanes: list[Any], road: Any, centre_hw: np.ndarray, radius: fl
         ("Vegetation", "foliage", SIDEWALK_WIDTH + 0.9, HEDGE_STEP, HEDGE_PROB, (2.0, 5.0),
          (1.0, 1.6), (1.0, 2.5), False),
     )
-    if walls > 0:  # drawn last and only when asked: the other items' draws stay the same
-        kinds += (("Wall", "box", SIDEWALK_WIDTH + 0.25, WALL_STEP, walls, WALL_LENGTH,
-                   (0.2, 0.3), WALL_HEIGHT, False),)
+    if walls > 0:  # before the hedges, and only when asked: without walls, the draws stay
+        wall = ("Wall", "box", SIDEWALK_WIDTH + 0.25, WALL_STEP, walls, WALL_LENGTH,
+                (0.2, 0.3), WALL_HEIGHT, False)
+        kinds = (*kinds[:3], wall, kinds[3])
     for category, shape, offset, step, prob, l_rng, w_rng, h_rng, raised in kinds:
         slots = edge_slots(lanes, kerb + offset, step, centre_hw, radius, rng)
         n = len(slots.headings)

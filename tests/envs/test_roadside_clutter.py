@@ -128,18 +128,21 @@ def _footprint(box):
     return shapely.affinity.translate(rect, float(box[0]), float(box[1]))
 
 
-def test_garden_walls_stand_behind_the_sidewalk_and_draw_last():
+def test_garden_walls_stand_behind_the_sidewalk():
     """Walls lie just behind the sidewalk's back edge (kerb + 3 m from the lanes), within
-    their height range, off every other item; the other items, the parked cars and the
-    terrain are the same as without walls (the walls draw after everything else)."""
+    their height range, off every other item; the parked cars and the street furniture and
+    trees placed before them are the same as without walls (hedges fill the slots left)."""
     flat = {"terrain_roughness": 0.0, "terrain_undulation": 0.0, "terrain_verge": 0.0}
     env, info = _env("two-way", garden_walls=1.0, **flat)
     bare, _ = _env("two-way", **flat)
     items = env.world.clutter.items
     walls = [i.box_world for i in items if i.category == "Wall"]
     others = [i.box_world for i in items if i.category != "Wall"]
-    assert len(walls) > 10  # in the gaps the hedges leave
-    np.testing.assert_array_equal(others, [i.box_world for i in bare.world.clutter.items])
+    assert len(walls) > 40
+    def before(clutter):  # poles, signs, trunks and their crowns: drawn before the walls
+        return [i.box_world for i in clutter.items if i.category != "Wall"
+                and not (i.shape == "foliage" and i.box_world[2] - i.box_world[5] / 2 < 1.0)]
+    np.testing.assert_array_equal(before(env.world.clutter), before(bare.world.clutter))
     assert [p.box_world.tolist() for p in env.world.parked] == \
         [p.box_world.tolist() for p in bare.world.parked]
     lanes = list(env.traffic.road.network.lanes_dict().values())
