@@ -36,7 +36,7 @@ HEDGE_STEP = 6.0  # [m] hedge slots behind the sidewalk
 HEDGE_PROB = 0.7
 WALL_STEP = 5.0  # [m] garden-wall slots along the sidewalk's back edge
 WALL_LENGTH = (4.4, 4.8)  # [m] one wall or fence panel (gaps between panels: gates, drives)
-WALL_HEIGHT = (1.0, 2.0)  # [m] the low walls and fences of front gardens
+WALL_HEIGHT = (1.2, 2.2)  # [m] the low walls and fences of front gardens
 PARKING_STRIP = 2.6  # [m] from the parked cars' road-side edge to the kerb
 VERGE_RAMP = 2.0  # [m] width of the bank from the sidewalk's back edge to the verge
 

@@ -36,7 +36,7 @@ BUILDING_SLOT = 18.0  # [m] frontage slot along the road edge
 # ~99 % of their side rays and whose low clutter is 0.60 of the points (docs/lidar_sim.md).
 STATIC_WORLD: dict[str, dict[str, float]] = {
     "city": {"building_density": 0.9, "building_frontage_min": 15.0,
-             "building_frontage_max": 17.5, "garden_walls": 0.8},
+             "building_frontage_max": 17.5, "garden_walls": 1.0},
 }
 
 
