@@ -177,30 +177,37 @@ class FlowNet3DEstimator(Estimator):
         for _ in range(self.shuffle_times):
             i1 = sample_indices(len(pc1), self.n_points, rng)
             i2 = sample_indices(len(pc2), self.n_points, rng)
-            p1 = torch.from_numpy(pc1[i1]).unsqueeze(0).to(self.device)
-            p2 = torch.from_numpy(pc2[i2]).unsqueeze(0).to(self.device)
-            with torch.no_grad():
-                flow_s = self.model(p1, p2)[0].float().cpu().numpy()
-            total += _propagate(pc1[i1], flow_s, targets)
+            needed, weights, nearest = _propagation(pc1[i1], targets)
+            with torch.inference_mode():
+                flow_s = self.model(torch.from_numpy(pc1[i1])[None].to(self.device),
+                                    torch.from_numpy(pc2[i2])[None].to(self.device),
+                                    at=torch.from_numpy(needed)[None].to(self.device))
+            flow_s = flow_s[0].float().cpu().numpy()
+            total += np.einsum("tk,tkc->tc", weights, flow_s[nearest])
         return (total / self.shuffle_times).astype(np.float32)
 
 
-def _propagate(src_xyz: np.ndarray, src_flow: np.ndarray, dst_xyz: np.ndarray) -> np.ndarray:
-    """Inverse-distance 3-NN interpolation of flow from sampled points to all points.
+def _propagation(src_xyz: np.ndarray, dst_xyz: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How flow is propagated from sampled points to all points: inverse-distance 3-NN.
 
-    Repeated samples are dropped first, so a point drawn twice does not count twice.
+    Returns ``needed`` (the sampled points any destination interpolates from, indices into
+    ``src_xyz``), and per destination point the ``weights`` (D, k) and the ``nearest``
+    (D, k) positions in ``needed``, so that ``flow_dst = sum_k weights * flow[needed][nearest]``.
+    Repeated samples are dropped first, so a point drawn twice does not count twice; the
+    network is asked for the flow of ``needed`` only.
     """
     import torch
 
     from flowmot.flow import ops
 
-    uniq, first = np.unique(src_xyz, axis=0, return_index=True)
-    flow = ops.three_nn_interpolate(
-        torch.from_numpy(np.ascontiguousarray(dst_xyz))[None],
-        torch.from_numpy(uniq)[None],
-        torch.from_numpy(np.ascontiguousarray(src_flow[first]))[None],
-    )
-    return flow[0].numpy()
+    _, first = np.unique(src_xyz, axis=0, return_index=True)
+    distinct = np.sort(first)
+    dist, idx = ops.knn(torch.from_numpy(np.ascontiguousarray(dst_xyz))[None],
+                        torch.from_numpy(src_xyz[distinct])[None], min(3, len(distinct)))
+    used, nearest = np.unique(idx[0].numpy(), return_inverse=True)
+    weights = ops.inverse_distance_weights(dist)[0].numpy()
+    return distinct[used], weights, nearest.reshape(idx.shape[1:])
 
 
 def torch_device(device: str = "auto") -> str:

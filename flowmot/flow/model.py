@@ -100,7 +100,13 @@ def small_config(width: float = 0.5, npoint_scale: float = 1.0,
 
 
 class SharedMLP(nn.Module):
-    """Per-point Linear + BatchNorm + ReLU layers on the last axis (a 1x1 conv stack)."""
+    """Per-point Linear + BatchNorm + ReLU layers on the last axis (a 1x1 conv stack).
+
+    In eval mode each BatchNorm is an affine map of its running statistics and is folded
+    into the Linear before it (``W' = s W``, ``b' = s (b - mean) + beta``, ``s = gamma /
+    sqrt(var + eps)``): one ``addmm`` per layer instead of a matmul and a normalisation,
+    the same function up to float rounding.
+    """
 
     def __init__(self, c_in: int, widths: tuple[int, ...]):
         super().__init__()
@@ -111,30 +117,46 @@ class SharedMLP(nn.Module):
         self.layers = nn.ModuleList(layers)
         self.out_channels = c_in
 
-    def forward(self, x: torch.Tensor, skip_first_linear: bool = False) -> torch.Tensor:
-        """Apply the layers; with ``skip_first_linear`` the input is already the first
-        Linear's output (see :func:`_split_linear`)."""
-        shape = x.shape[:-1]
-        x = x.reshape(-1, x.shape[-1])
-        for i in range(0, len(self.layers), 3):
-            lin, bn = self.layers[i], self.layers[i + 1]
-            if not (skip_first_linear and i == 0):
-                x = lin(x)
-            x = torch.relu(bn(x))
-        return x.reshape(*shape, x.shape[-1])
-
     def first_linear(self) -> nn.Linear:
         return self.layers[0]
 
+    def affine(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Weight and bias of layer ``i``'s Linear, with its BatchNorm folded in (eval)."""
+        lin, bn = self.layers[3 * i], self.layers[3 * i + 1]
+        if self.training:
+            return lin.weight, lin.bias
+        scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+        return lin.weight * scale.unsqueeze(1), (lin.bias - bn.running_mean) * scale + bn.bias
 
-def _split_linear(lin: nn.Linear, sizes: list[int]) -> list[torch.Tensor]:
-    """Column blocks of a Linear's weight, one per concatenated input part.
+    def forward(self, x: torch.Tensor, skip_first_linear: bool = False) -> torch.Tensor:
+        """Apply the layers; with ``skip_first_linear`` the input is already the output of
+        :meth:`affine` ``(0)`` (the first Linear, and in eval its BatchNorm; see
+        :func:`_split_linear`)."""
+        shape = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        for i in range(len(self.layers) // 3):
+            first = skip_first_linear and i == 0
+            if self.training:
+                x = x if first else self.layers[3 * i](x)
+                x = torch.relu(self.layers[3 * i + 1](x))
+            elif first:
+                x = torch.relu(x)
+            else:
+                w, b = self.affine(i)
+                x = torch.addmm(b, x, w.t()).relu_()
+        return x.reshape(*shape, x.shape[-1])
+
+
+def _split_linear(mlp: SharedMLP, sizes: list[int]) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """Column blocks of a shared MLP's first weight, one per concatenated input part, and
+    its bias (both from :meth:`SharedMLP.affine`).
 
     A shared MLP's first layer on a group ``[a[idx], b]`` equals ``(a W_a)[idx] + b W_b``:
     applying the weight blocks per point *before* grouping is exact and avoids building the
     wide (B, M, K, C) concatenation, the costliest tensor in FlowNet3D.
     """
-    return list(torch.split(lin.weight, sizes, dim=1))
+    w, bias = mlp.affine(0)
+    return list(torch.split(w, sizes, dim=1)), bias
 
 
 class SetConv(nn.Module):
@@ -150,15 +172,14 @@ class SetConv(nn.Module):
         centre_idx = ops.farthest_point_sample(xyz, s.npoint)
         new_xyz = ops.gather_points(xyz, centre_idx)
         idx = ops.ball_query(new_xyz, xyz, s.radius, s.nsample)
-        lin = self.mlp.first_linear()
         if feat is None:
-            w_xyz = lin.weight
-            per_point = xyz @ w_xyz.t() + lin.bias
+            (w_xyz,), bias = _split_linear(self.mlp, [3])
+            per_point = torch.addmm(bias, xyz.reshape(-1, 3), w_xyz.t()).view(*xyz.shape[:2], -1)
         else:
-            w_xyz, w_feat = _split_linear(lin, [3, feat.shape[-1]])
-            per_point = xyz @ w_xyz.t() + feat @ w_feat.t() + lin.bias
+            (w_xyz, w_feat), bias = _split_linear(self.mlp, [3, feat.shape[-1]])
+            per_point = xyz @ w_xyz.t() + feat @ w_feat.t() + bias
         pre = ops.group(per_point, idx) - (new_xyz @ w_xyz.t()).unsqueeze(2)
-        return new_xyz, self.mlp(pre, skip_first_linear=True).max(2).values
+        return new_xyz, self.mlp(pre, skip_first_linear=True).amax(2)
 
 
 class FlowEmbedding(nn.Module):
@@ -171,13 +192,12 @@ class FlowEmbedding(nn.Module):
 
     def forward(self, xyz1, feat1, xyz2, feat2):
         _, idx = ops.knn(xyz1, xyz2, self.nsample)
-        lin = self.mlp.first_linear()
         c = feat1.shape[-1]
-        w_f2, w_f1, w_xyz = _split_linear(lin, [c, c, 3])
+        (w_f2, w_f1, w_xyz), bias = _split_linear(self.mlp, [c, c, 3])
         per_point2 = feat2 @ w_f2.t() + xyz2 @ w_xyz.t()
-        per_point1 = feat1 @ w_f1.t() - xyz1 @ w_xyz.t() + lin.bias
+        per_point1 = feat1 @ w_f1.t() - xyz1 @ w_xyz.t() + bias
         pre = ops.group(per_point2, idx) + per_point1.unsqueeze(2)
-        return self.mlp(pre, skip_first_linear=True).max(2).values
+        return self.mlp(pre, skip_first_linear=True).amax(2)
 
 
 class SetUpConv(nn.Module):
@@ -193,13 +213,12 @@ class SetUpConv(nn.Module):
         _, idx = ops.knn(fine_xyz, coarse_xyz, self.nsample)
         if not self.mlp.layers:
             rel = ops.group(coarse_xyz, idx) - fine_xyz.unsqueeze(2)
-            x = torch.cat([ops.group(coarse_feat, idx), rel], -1).max(2).values
+            x = torch.cat([ops.group(coarse_feat, idx), rel], -1).amax(2)
         else:
-            lin = self.mlp.first_linear()
-            w_feat, w_xyz = _split_linear(lin, [coarse_feat.shape[-1], 3])
-            per_point = coarse_feat @ w_feat.t() + coarse_xyz @ w_xyz.t() + lin.bias
+            (w_feat, w_xyz), bias = _split_linear(self.mlp, [coarse_feat.shape[-1], 3])
+            per_point = coarse_feat @ w_feat.t() + coarse_xyz @ w_xyz.t() + bias
             pre = ops.group(per_point, idx) - (fine_xyz @ w_xyz.t()).unsqueeze(2)
-            x = self.mlp(pre, skip_first_linear=True).max(2).values
+            x = self.mlp(pre, skip_first_linear=True).amax(2)
         return self.mlp2(torch.cat([x, skip_feat], -1))
 
 
@@ -234,8 +253,16 @@ class FlowNet3D(nn.Module):
         pos2: torch.Tensor,
         feat1: torch.Tensor | None = None,
         feat2: torch.Tensor | None = None,
+        at: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Predict the scene flow of every ``pos1`` point (same frame and units as inputs)."""
+        """Predict the scene flow of every ``pos1`` point (same frame and units as inputs),
+        or with ``at`` ((B, M) indices into ``pos1``) of those points only, (B, M, 3).
+
+        ``at`` gives the same values as indexing the full output: every layer after the
+        flow embedding's coarse levels is per point, so the last set upconv runs only at the
+        level-1 points that the requested points interpolate from, and the final layers only
+        at the requested points.
+        """
         centre = pos1.mean(1, keepdim=True)
         p1, p2 = pos1 - centre, pos2 - centre
         l1_xyz1, l1_f1 = self.sa1(p1, feat1)
@@ -247,11 +274,27 @@ class FlowNet3D(nn.Module):
         l4_xyz, l4_f = self.sa4(l3_xyz, l3_f)
         u3 = self.up1(l3_xyz, l4_xyz, l4_f, l3_f)
         u2 = self.up2(l2_xyz1, l3_xyz, u3, torch.cat([l2_f1, emb], -1))
-        u1 = self.up3(l1_xyz1, l2_xyz1, u2, l1_f1)
-        x = ops.three_nn_interpolate(p1, l1_xyz1, u1)
+        if at is not None:
+            p1 = ops.gather_points(p1, at)
+            feat1 = None if feat1 is None else ops.gather_points(feat1, at)
+        dist, idx = ops.knn(p1, l1_xyz1, min(3, l1_xyz1.shape[1]))
+        u1 = self._up3_at(idx, l1_xyz1, l2_xyz1, u2, l1_f1)
+        x = ops.interpolate(ops.inverse_distance_weights(dist), idx, u1)
         if feat1 is not None:
             x = torch.cat([x, feat1], -1)
         return self.out(self.head(self.fp(x)))
+
+    def _up3_at(self, idx: torch.Tensor, l1_xyz: torch.Tensor, l2_xyz: torch.Tensor,
+                u2: torch.Tensor, l1_feat: torch.Tensor) -> torch.Tensor:
+        """The last set upconv's (B, N1, C) output; only its rows in ``idx`` are computed
+        (the others are zero) when they are fewer than all."""
+        rows = torch.unique(idx)
+        if len(rows) == l1_xyz.shape[1]:
+            return self.up3(l1_xyz, l2_xyz, u2, l1_feat)
+        part = self.up3(l1_xyz[:, rows], l2_xyz, u2, l1_feat[:, rows])
+        out = part.new_zeros(l1_xyz.shape[0], l1_xyz.shape[1], part.shape[-1])
+        out[:, rows] = part
+        return out
 
 
 def count_parameters(model: nn.Module) -> int:

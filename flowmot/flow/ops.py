@@ -1,4 +1,4 @@
-"""Point-cloud operators for FlowNet3D in pure PyTorch (CPU and CUDA, no compiled extension).
+"""Point-cloud operators for FlowNet3D in PyTorch (CPU and CUDA) and numba (CPU sampling).
 
 Index-producing operators (farthest point sampling, k-NN, ball query) run without gradient:
 their outputs are integer indices. Gathering (:func:`group`) and inverse-distance
@@ -11,15 +11,16 @@ Design choices (measured in ``benchmarks/bench_flow.py``):
 * Ball query returns the ``k`` *nearest* points within the radius (nearest first), padded
   with the nearest point, rather than the CUDA op's "first ``k`` in index order". This makes
   grouping independent of the input point order and lets ball query share the k-NN code.
-* Farthest point sampling starts at index 0 (as the CUDA op does). On CPU each step updates
-  only the points within the current farthest distance of the new centre (KD-tree ball
-  query): exact, and 2-3x faster than the plain serial loop.
+* Farthest point sampling starts at index 0 (as the CUDA op does). On CPU it is compiled
+  with numba and skips the blocks of points a new centre cannot reach (:func:`_fps_blocks`):
+  exact, about 4x faster than the plain serial loop compiled alike at 6000 -> 1024.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
+from numba import njit
 from scipy.spatial import cKDTree
 
 _CHUNK_ELEMENTS = 1 << 24  # distance-matrix entries per chunk (64 MiB of float32)
@@ -123,26 +124,80 @@ def ball_query(
     return torch.where(outside, idx[..., :1].expand_as(idx), idx)
 
 
-def _fps_kdtree(xyz: np.ndarray, npoint: int) -> np.ndarray:
-    """Exact FPS of one (N, 3) cloud, updating only the points the new centre can affect.
+_FPS_BLOCK = 32  # points per block of the CPU farthest point sampling (fastest of 8..128)
 
-    A point's distance to the chosen set can only shrink if the new centre is closer than
-    its current distance, which is at most the current farthest distance r; so each step
-    updates only the points within r of the new centre (a KD-tree ball query). Same output
-    as the plain loop, 2-3x faster on CPU at 6000 -> 1024 (benchmarks/bench_flow.py).
+
+@njit(cache=True, nogil=True)
+def _morton_order(xyz: np.ndarray) -> np.ndarray:  # pragma: no cover - numba
+    """Order of the (N, 3) points along a Z-order curve of a 1024^3 grid over their box,
+    so that runs of consecutive points are spatially compact."""
+    n = xyz.shape[0]
+    lo = np.empty(3, np.float32)
+    span = np.empty(3, np.float32)
+    for a in range(3):
+        lo[a] = xyz[:, a].min()
+        span[a] = max(xyz[:, a].max() - lo[a], np.float32(1e-9))
+    codes = np.empty(n, np.int64)
+    for j in range(n):
+        code = 0
+        for a in range(3):
+            q = min(np.int64((xyz[j, a] - lo[a]) / span[a] * 1024.0), 1023)
+            for bit in range(10):
+                code |= ((q >> bit) & 1) << (3 * bit + a)
+        codes[j] = code
+    return np.argsort(codes, kind="mergesort")
+
+
+@njit(cache=True, nogil=True)
+def _fps_blocks(xyz: np.ndarray, npoint: int) -> np.ndarray:  # pragma: no cover - numba
+    """Exact farthest point sampling of one (N, 3) float32 cloud, from index 0.
+
+    The same picks as the plain loop (every point keeps its float32 squared distance to the
+    chosen set; the next pick is the first point, by index, of largest distance), with work
+    skipped that cannot change them: the points are cut into blocks of ``_FPS_BLOCK``
+    consecutive points along a Z-order curve, each block keeps its bounding box and its
+    largest distance, and a new centre updates only the blocks whose box is nearer to it
+    than that largest distance (with a 1e-4 relative margin, far above float32 rounding,
+    so a block whose points could change is never skipped).
     """
-    tree = cKDTree(xyz)
-    out = np.empty(npoint, dtype=np.int64)
-    d0 = xyz - xyz[0]
-    best = np.einsum("ij,ij->i", d0, d0).astype(np.float32)
-    out[0] = 0
-    for i in range(1, npoint):
-        far = int(best.argmax())
+    n = xyz.shape[0]
+    order = _morton_order(xyz)
+    pts = xyz[order]
+    nb = (n + _FPS_BLOCK - 1) // _FPS_BLOCK
+    lo = np.empty((nb, 3), np.float32)
+    hi = np.empty((nb, 3), np.float32)
+    block_max = np.full(nb, np.inf, np.float32)
+    block_arg = np.empty(nb, np.int64)  # original index of the block's farthest point
+    for b in range(nb):
+        s, e = b * _FPS_BLOCK, min(n, (b + 1) * _FPS_BLOCK)
+        for a in range(3):
+            lo[b, a] = pts[s:e, a].min()
+            hi[b, a] = pts[s:e, a].max()
+        block_arg[b] = order[s:e].min()
+    best = np.full(n, np.inf, np.float32)
+    out = np.empty(npoint, np.int64)
+    zero, margin = np.float32(0.0), np.float32(1.0001)
+    far = 0
+    for i in range(npoint):
         out[i] = far
-        sel = np.asarray(tree.query_ball_point(xyz[far], float(np.sqrt(best[far]))),
-                         dtype=np.int64)
-        diff = xyz[sel] - xyz[far]
-        best[sel] = np.minimum(best[sel], np.einsum("ij,ij->i", diff, diff))
+        cx, cy, cz = xyz[far, 0], xyz[far, 1], xyz[far, 2]
+        top, top_arg = np.float32(-1.0), 0
+        for b in range(nb):
+            ex = max(lo[b, 0] - cx, cx - hi[b, 0], zero)
+            ey = max(lo[b, 1] - cy, cy - hi[b, 1], zero)
+            ez = max(lo[b, 2] - cz, cz - hi[b, 2], zero)
+            if ex * ex + ey * ey + ez * ez <= block_max[b] * margin:
+                m, arg = np.float32(-1.0), 0
+                for j in range(b * _FPS_BLOCK, min(n, (b + 1) * _FPS_BLOCK)):
+                    dx, dy, dz = pts[j, 0] - cx, pts[j, 1] - cy, pts[j, 2] - cz
+                    d = min(best[j], dx * dx + dy * dy + dz * dz)
+                    best[j] = d
+                    if d > m or (d == m and order[j] < arg):
+                        m, arg = d, order[j]
+                block_max[b], block_arg[b] = m, arg
+            if block_max[b] > top or (block_max[b] == top and block_arg[b] < top_arg):
+                top, top_arg = block_max[b], block_arg[b]
+        far = top_arg
     return out
 
 
@@ -177,22 +232,42 @@ def farthest_point_sample(xyz: torch.Tensor, npoint: int) -> torch.Tensor:
         idx = torch.arange(npoint, device=xyz.device) % n
         return idx.unsqueeze(0).expand(b, -1).contiguous()
     if xyz.device.type == "cpu":
-        pts = xyz.detach().float().numpy()
-        return torch.from_numpy(np.stack([_fps_kdtree(pts[i], npoint) for i in range(b)]))
+        pts = np.ascontiguousarray(xyz.detach().float().numpy())
+        return torch.from_numpy(np.stack([_fps_blocks(pts[i], npoint) for i in range(b)]))
     return _fps_torch(xyz.detach().float(), npoint)
 
 
 def gather_points(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """Gather rows of ``points`` (B, N, C) by ``idx`` (B, ...) -> (B, ..., C); differentiable."""
-    b = points.shape[0]
+    """Gather rows of ``points`` (B, N, C) by ``idx`` (B, ...) -> (B, ..., C); differentiable.
+
+    One ``index_select`` on the flattened (B * N, C) rows: several times faster on CPU than
+    ``torch.gather`` with the index expanded over the channels, and the same values.
+    """
+    b, n, c = points.shape
     flat = idx.reshape(b, -1)
-    out = torch.gather(points, 1, flat.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
-    return out.reshape(*idx.shape, points.shape[-1])
+    if b > 1:
+        flat = flat + (torch.arange(b, device=idx.device) * n).unsqueeze(1)
+    out = points.reshape(b * n, c).index_select(0, flat.reshape(-1))
+    return out.reshape(*idx.shape, c)
 
 
 def group(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """Group features (B, N, C) by neighbour indices (B, M, K) -> (B, M, K, C)."""
     return gather_points(points, idx)
+
+
+def inverse_distance_weights(sq_dist: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """Weights 1 / (distance + eps) of each query's neighbours, normalised to sum to 1, from
+    the squared distances :func:`knn` returns ((B, M, k) -> (B, M, k)); no gradient."""
+    with torch.no_grad():
+        w = 1.0 / (sq_dist.sqrt() + eps)
+        return w / w.sum(-1, keepdim=True)
+
+
+def interpolate(weights: torch.Tensor, idx: torch.Tensor, ref_feat: torch.Tensor) -> torch.Tensor:
+    """Weighted sum of the features of each query's neighbours: ``weights`` and ``idx``
+    (B, M, k), ``ref_feat`` (B, N, C) -> (B, M, C); differentiable in ``ref_feat``."""
+    return (group(ref_feat, idx) * weights.unsqueeze(-1).to(ref_feat.dtype)).sum(2)
 
 
 def three_nn_interpolate(
@@ -214,7 +289,4 @@ def three_nn_interpolate(
     """
     k = min(3, ref_xyz.shape[1])
     dist, idx = knn(query_xyz, ref_xyz, k)
-    with torch.no_grad():
-        w = 1.0 / (dist.sqrt() + eps)
-        w = w / w.sum(-1, keepdim=True)
-    return (group(ref_feat, idx) * w.unsqueeze(-1).to(ref_feat.dtype)).sum(2)
+    return interpolate(inverse_distance_weights(dist, eps), idx, ref_feat)

@@ -8,7 +8,7 @@ import torch
 
 from flowmot.errors import FlowMOTError, InputError
 from flowmot.flow.checkpoint import save_checkpoint
-from flowmot.flow.estimators import FlowNet3DEstimator, _propagate, make_estimator
+from flowmot.flow.estimators import FlowNet3DEstimator, _propagation, make_estimator
 from flowmot.flow.model import FlowNet3D
 from flowmot.flow.train import model_config
 
@@ -96,6 +96,11 @@ def test_flownet3d_fewer_points_than_sample_size(tiny_ckpt):
     pc1, pc2 = _clouds(40, 30)
     out = make_estimator("flownet3d", tiny_ckpt, n_points=256).estimate(pc1, pc2)
     assert out.shape == (40, 3) and np.isfinite(out).all()
+
+
+def _propagate(src, flow, dst):
+    needed, weights, nearest = _propagation(src, dst)
+    return np.einsum("tk,tkc->tc", weights, flow[needed][nearest])
 
 
 def test_propagation_exact_at_samples_and_idw_between():

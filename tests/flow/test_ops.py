@@ -141,11 +141,16 @@ def test_knn_permutation_equivariance():
     np.testing.assert_array_equal(perm[i2.numpy()], i1.numpy())
 
 
-@settings(max_examples=30, deadline=None)
-@given(st.integers(2, 80), st.integers(1, 30), st.integers(0, 10**6), st.booleans())
-def test_kdtree_fps_equals_plain_loop(n, npoint, seed, duplicates):
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 700), st.integers(1, 300), st.integers(0, 10**6), st.booleans(),
+       st.sampled_from([0.01, 1.0, 40.0]), st.booleans())
+def test_block_fps_equals_plain_loop(n, npoint, seed, duplicates, scale, on_grid):
+    """The block-skipping FPS picks exactly what the plain loop picks, ties (duplicates,
+    points on a grid) included, at several blocks' worth of points and any scale."""
     rng = np.random.default_rng(seed)
-    x = rng.normal(size=(n, 3)).astype(np.float32)
+    x = rng.normal(size=(n, 3)).astype(np.float32) * np.float32(scale)
+    if on_grid:
+        x = np.round(x * 4 / scale).astype(np.float32)
     if duplicates:
         x[n // 2:] = x[: n - n // 2]
     npoint = min(npoint, n - 1) or 1
@@ -156,4 +161,4 @@ def test_kdtree_fps_equals_plain_loop(n, npoint, seed, duplicates):
         d = x - x[far]
         best = np.minimum(best, np.einsum("ij,ij->i", d, d))
         far = int(best.argmax())
-    np.testing.assert_array_equal(ops._fps_kdtree(x, npoint), ref)
+    np.testing.assert_array_equal(ops._fps_blocks(x, npoint), ref)
