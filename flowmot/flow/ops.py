@@ -62,7 +62,9 @@ def _knn_kdtree(query: torch.Tensor, ref: torch.Tensor,
     dist = np.empty((b, m, k), dtype=np.float32)
     idx = np.empty((b, m, k), dtype=np.int64)
     for i in range(b):
-        d_i, j_i = cKDTree(r[i]).query(q[i], k=k)
+        # built once per query set: unbalanced (sliding-midpoint) splits build faster
+        tree = cKDTree(r[i], balanced_tree=False, compact_nodes=False)
+        d_i, j_i = tree.query(q[i], k=k)
         if k == 1:
             d_i, j_i = d_i[:, None], j_i[:, None]
         dist[i] = d_i * d_i
