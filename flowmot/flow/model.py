@@ -286,10 +286,11 @@ class FlowNet3D(nn.Module):
 
     def _up3_at(self, idx: torch.Tensor, l1_xyz: torch.Tensor, l2_xyz: torch.Tensor,
                 u2: torch.Tensor, l1_feat: torch.Tensor) -> torch.Tensor:
-        """The last set upconv's (B, N1, C) output; only its rows in ``idx`` are computed
-        (the others are zero) when they are fewer than all."""
+        """The last set upconv's (B, N1, C) output; in eval mode only its rows in ``idx``
+        are computed (the others are zero) when they are fewer than all. Training computes
+        every row: BatchNorm's batch statistics there are taken over all of them."""
         rows = torch.unique(idx)
-        if len(rows) == l1_xyz.shape[1]:
+        if self.training or len(rows) == l1_xyz.shape[1]:
             return self.up3(l1_xyz, l2_xyz, u2, l1_feat)
         part = self.up3(l1_xyz[:, rows], l2_xyz, u2, l1_feat[:, rows])
         out = part.new_zeros(l1_xyz.shape[0], l1_xyz.shape[1], part.shape[-1])
