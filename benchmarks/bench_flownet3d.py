@@ -6,6 +6,8 @@ view, ~19 k). The query is what the online loop asks for: the frame-t-1 points w
 ``QUERY_MARGIN_M`` of boxes, here the car-sized clusters that ``bench_end_to_end.py``
 uses as detections of a raw drive.
 
+``bench_flow_query.py`` compares whole cloud and query for every estimator through the
+online loop in wall time; this one splits FlowNet3D's network pass from its ego odometry.
 CPU time (``time.process_time``) is printed beside wall time: on a shared machine the wall
 time of one core includes other people's work, the CPU time does not. Run under
 ``taskset -c 0`` with one thread, as the one-core end-to-end figures:
