@@ -10,8 +10,8 @@
    points get the ego flow and are not clustered. Off in the registered ``icp``: FlowMOT's
    tracker and ``eval-flow`` already pass non-ground clouds (docs/architecture.md's seam),
    and a second segmentation of a ground-free cloud would label object bottoms as ground.
-3. **Clustering** of the ego-compensated non-ground pc1 points (scikit-learn DBSCAN on a
-   voxel-downsampled copy, labels spread back to every point).
+3. **Clustering** of the ego-compensated non-ground pc1 points (DBSCAN,
+   :func:`dbscan_labels`, on a voxel-downsampled copy, labels spread back to every point).
 4. **Per cluster**: a *histogram-based initial translation* (the mode of the 2-D histogram
    of displacements from cluster points to nearby pc2 points), refined by a few rigid
    point-to-point ICP iterations against pc2; the cluster keeps the rigid flow only if it
@@ -67,14 +67,22 @@ class IcpSettings:
     seed: int = 0
 
 
-def _rigid_fit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping ``a`` onto ``b``."""
-    ca, cb = a.mean(0), b.mean(0)
-    h = (a[:, :2] - ca[:2]).T @ (b[:, :2] - cb[:2])
-    yaw = np.arctan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
+def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
+                        w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping ``a`` (M, 3) onto each
+    of P targets ``b`` (P, M, 3), over the rows of weight 1 in ``w`` (P, M): (P, 3, 3)
+    rotations, (P, 3) translations."""
+    count = w.sum(1)[:, None]
+    ca = (w @ a) / count
+    cb = np.einsum("pm,pmi->pi", w, b) / count
+    da = a[None, :, :2] - ca[:, None, :2]
+    db = b[:, :, :2] - cb[:, None, :2]
+    h = np.einsum("pm,pmi,pmj->pij", w, da, db)
+    yaw = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
     c, s = np.cos(yaw), np.sin(yaw)
-    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return rot, cb - rot @ ca
+    rot = np.zeros((len(yaw), 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    return rot, cb - np.einsum("pij,pj->pi", rot, ca)
 
 
 def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
@@ -90,16 +98,21 @@ def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarra
     up to twice that."""
     if len(query) == 0:
         return np.zeros(len(points), bool)
-    cells = np.unique(np.floor(query / reach).astype(np.int64), axis=0)
-    grown = np.unique((cells[:, None, :] + np.array(
-        [[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)])[None]).reshape(-1, 2), axis=0)
-    key = np.floor(points / reach).astype(np.int64)
-    lo = grown.min(0)
-    span = grown.max(0) - lo + 1
-    inside = ((key >= lo) & (key < lo + span)).all(1)
-    flat = (key[inside] - lo) @ np.array([span[1], 1])
+    cells = np.floor(query / reach).astype(np.int64)
+    lo = cells.min(0) - 1
+    span = cells.max(0) - lo + 2
+    held = np.zeros(span, bool)
+    held[cells[:, 0] - lo[0], cells[:, 1] - lo[1]] = True
+    grown = held.copy()  # the 3 x 3 neighbourhood of every held cell
+    grown[1:] |= held[:-1]
+    grown[:-1] |= held[1:]
+    row = grown.copy()
+    grown[:, 1:] |= row[:, :-1]
+    grown[:, :-1] |= row[:, 1:]
+    key = np.floor(points / reach).astype(np.int64) - lo
+    inside = ((key >= 0) & (key < span)).all(1)
     mask = np.zeros(len(points), bool)
-    mask[np.flatnonzero(inside)[np.isin(flat, (grown - lo) @ np.array([span[1], 1]))]] = True
+    mask[inside] = grown[key[inside, 0], key[inside, 1]]
     return mask
 
 
@@ -115,6 +128,44 @@ def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarr
     flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
     _, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
     return first, inverse.reshape(-1)
+
+
+def dbscan_labels(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """DBSCAN cluster labels (-1: noise), equal to scikit-learn's ``DBSCAN(eps,
+    min_samples).fit_predict`` (Ester et al., KDD 1996) at a fraction of its overhead.
+
+    Core points have at least ``min_samples`` points (themselves included) within ``eps``;
+    clusters are the connected components of core points within ``eps`` of each other,
+    numbered by their lowest point index (scikit-learn's visiting order); a non-core point
+    within ``eps`` of core points joins the lowest-numbered of their clusters (the first
+    that reaches it in that order).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(points)
+    labels = np.full(n, -1, np.int64)
+    if n == 0:
+        return labels
+    pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    core = 1 + np.bincount(i, minlength=n) + np.bincount(j, minlength=n) >= min_samples
+    core_idx = np.flatnonzero(core)
+    if len(core_idx) == 0:
+        return labels
+    both = core[i] & core[j]
+    graph = coo_matrix((np.ones(int(both.sum()), np.int8), (i[both], j[both])), shape=(n, n))
+    _, component = connected_components(graph, directed=False)
+    uniq, first = np.unique(component[core_idx], return_index=True)
+    rank = np.zeros(component.max() + 1, np.int64)
+    rank[uniq[np.argsort(first)]] = np.arange(len(uniq))
+    labels[core_idx] = rank[component[core_idx]]
+    border_i, border_j = core[i] & ~core[j], ~core[i] & core[j]
+    border = np.r_[j[border_i], i[border_j]]
+    joined = np.full(n, np.iinfo(np.int64).max)
+    np.minimum.at(joined, border, np.r_[labels[i[border_i]], labels[j[border_j]]])
+    labels[border] = joined[border]
+    return labels
 
 
 class IcpFlowEstimator(Estimator):
@@ -140,6 +191,8 @@ class IcpFlowEstimator(Estimator):
         self.last_ego = np.eye(4)
         self.last_clusters = 0
         self.last_moving_clusters = 0
+        # (pc2, its k-d tree) of the last pair: the next pair's pc1 when the sequence goes on
+        self._last_tree: tuple[np.ndarray, cKDTree] | None = None
 
     def _flag(self, status: str, message: str) -> None:
         self.last_status = status
@@ -165,7 +218,10 @@ class IcpFlowEstimator(Estimator):
             self.last_status = "identical"
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
+        last = self._last_tree
+        tree1 = last[1] if last is not None and same_cloud(last[0], p1) else None
         tree2 = cKDTree(p2)
+        self._last_tree = (p2, tree2)
         ego, ok = self.odometry.register(p1, p2, tree2=tree2)
         self.last_ego_status = self.odometry.last_status
         if not ok:
@@ -186,27 +242,34 @@ class IcpFlowEstimator(Estimator):
             objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
-            self._align_clusters(warped, objects, p2, tree2, flow, queried)
+            tree1 = cKDTree(p1) if tree1 is None else tree1
+            self._align_clusters(warped, objects, p2, tree2, flow, queried,
+                                 self._fresh(p2, ego, tree1))
         return flow.astype(np.float32)
 
-    def _align_clusters(self, warped, objects, p2, tree2, flow, queried=None) -> None:
+    def _fresh(self, p2: np.ndarray, ego: np.ndarray, tree1: cKDTree) -> np.ndarray:
+        """Mask of the pc2 points no ego-moved pc1 point explains (none within
+        ``inlier_distance``): found as pc2 moved back onto pc1 (``tree1``: pc1's k-d tree,
+        the last pair's pc2 tree in a sequence), distances being the same."""
+        inverse = np.linalg.inv(ego)
+        d, _ = tree1.query(_transform(p2, inverse), k=1,
+                           distance_upper_bound=self.settings.inlier_distance)
+        return ~np.isfinite(d)
+
+    def _align_clusters(self, warped, objects, p2, tree2, flow, queried, is_fresh) -> None:
         """Overwrite ``flow`` of clusters that move rigidly relative to the static scene
         (only of those holding a ``queried`` point, when given). Each cluster draws its
         random subsets from its own generator (seeded by its first point), so a cluster's
-        flow does not depend on which other clusters were aligned before it."""
-        from sklearn.cluster import DBSCAN
-
+        flow does not depend on which other clusters were aligned before it. ``is_fresh``:
+        :meth:`_fresh`'s mask of pc2."""
         s = self.settings
         pts = warped[objects]
         reps, vox_of = voxel_labels(pts, s.cluster_voxel)
-        dbscan = DBSCAN(eps=s.cluster_eps, min_samples=s.cluster_min_points)
-        labels_rep = dbscan.fit_predict(pts[reps])
+        labels_rep = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)
         labels = labels_rep[vox_of]
         order = np.argsort(labels, kind="stable")
         bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
         self.last_clusters = int(labels.max() + 1)
-        d_fresh, _ = cKDTree(warped).query(p2, k=1, distance_upper_bound=s.inlier_distance)
-        is_fresh = ~np.isfinite(d_fresh)
         fresh_pts = p2[is_fresh]
         fresh = cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None
         for c in range(self.last_clusters):
@@ -259,35 +322,69 @@ class IcpFlowEstimator(Estimator):
         pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
             rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
         hsub = sub if len(sub) <= 64 else sub[rng.choice(len(sub), 64, replace=False)]
-        d = (pick[None, :, :2] - hsub[:, None, :2]).reshape(-1, 2)
-        d = d[np.abs(d).max(1) <= s.search_radius]
-        if len(d) == 0:
+        r = s.search_radius
+        dx = (pick[None, :, 0] - hsub[:, None, 0]).reshape(-1)
+        dy = (pick[None, :, 1] - hsub[:, None, 1]).reshape(-1)
+        keep = (np.abs(dx) <= r) & (np.abs(dy) <= r)
+        if not keep.any():
             return None
-        nb = int(np.ceil(2 * s.search_radius / s.hist_bin))
+        nb = int(np.ceil(2 * r / s.hist_bin))
         # np.histogram2d's bins, counted with one bincount (a tenth of its time)
-        cell = np.minimum(((d + s.search_radius) * (nb / (2 * s.search_radius))).astype(np.int64),
-                          nb - 1)
-        hist = np.bincount(cell[:, 0] * nb + cell[:, 1], minlength=nb * nb).reshape(nb, nb)
-        ex = ey = np.linspace(-s.search_radius, s.search_radius, nb + 1)
-        best = None
+        cx = np.minimum(((dx[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
+        cy = np.minimum(((dy[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
+        hist = np.bincount(cx * nb + cy, minlength=nb * nb).reshape(nb, nb)
+        ex = np.linspace(-s.search_radius, s.search_radius, nb + 1)
+        starts = []
         for flat in np.argsort(hist, axis=None)[::-1][: s.peaks]:
             ix, iy = np.unravel_index(int(flat), hist.shape)
             if hist[ix, iy] <= 0:
                 break
-            trans = np.array([(ex[ix] + ex[ix + 1]) / 2, (ey[iy] + ey[iy + 1]) / 2, 0.0])
-            rot = np.eye(3)
-            for k in range(s.icp_iterations):
-                moved = sub @ rot.T + trans
-                radius = max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
-                dist, j = tree2.query(moved, k=1, distance_upper_bound=radius)
-                good = np.isfinite(dist)
-                if good.sum() < 3:
-                    break
-                rot, trans = _rigid_fit(sub[good], p2[j[good]])
-            score = clipped_distance(sub @ rot.T + trans, tree2, s.truncate)
-            if best is None or score < best[2]:
-                best = (rot, trans, score)
-        return best
+            starts.append([(ex[ix] + ex[ix + 1]) / 2, (ex[iy] + ex[iy + 1]) / 2, 0.0])
+        if not starts:
+            return None
+        rot, trans = self._icp_from(sub, p2, tree2, np.array(starts))
+        moved = np.einsum("pij,mj->pmi", rot, sub) + trans[:, None]
+        d, _ = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=s.truncate)
+        scores = np.minimum(d, s.truncate).reshape(len(starts), -1).mean(1)
+        best = int(np.argmin(scores))  # the first of equal scores, as the peaks are ranked
+        return rot[best], trans[best], float(scores[best])
+
+    def _icp_from(self, sub: np.ndarray, p2: np.ndarray, tree2: cKDTree,
+                  starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rigid point-to-point ICP (yaw + translation) of ``sub`` onto pc2 from each
+        translation in ``starts`` (P, 3), all P at once (one neighbour query per iteration);
+        a start that keeps fewer than 3 matches stops there. Returns (P, 3, 3) rotations
+        and (P, 3) translations.
+
+        A start whose matches repeat those its pose was fitted to, once the match radius
+        has shrunk to its floor, is at a fixed point (every later iteration would refit
+        the same pairs): it stops there with the pose the remaining iterations would give.
+        """
+        s = self.settings
+        n_starts, m = len(starts), len(sub)
+        rot = np.repeat(np.eye(3)[None], n_starts, 0)
+        trans = starts.astype(np.float64).copy()
+        radii = [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
+                 for k in range(s.icp_iterations)]
+        running = np.ones(n_starts, bool)
+        matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
+        for k, radius in enumerate(radii):
+            idx = np.flatnonzero(running)
+            moved = np.einsum("pij,mj->pmi", rot[idx], sub) + trans[idx, None]
+            dist, j = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=radius)
+            good = np.isfinite(dist).reshape(len(idx), m)
+            j = np.where(good, j.reshape(len(idx), m), -1)
+            fixed = (j == matched[idx]).all(1) if all(r == radius for r in radii[k:]) \
+                else np.zeros(len(idx), bool)
+            fit = (good.sum(1) >= 3) & ~fixed
+            running[idx[~fit]] = False
+            if not fit.any():
+                break
+            sel = idx[fit]
+            matched[sel] = j[fit]
+            rot[sel], trans[sel] = _rigid_fit_weighted(sub, p2[np.maximum(j[fit], 0)],
+                                                       good[fit].astype(np.float64))
+        return rot, trans
 
 
 def make_icp(**_: object) -> IcpFlowEstimator:
