@@ -3,7 +3,8 @@
 1. **Ego motion** from :class:`flowmot.flow.odometry.Odometry`: the rigid ``T_ego`` with
    ``T_ego p1 ~ p2`` for static points, as KISS-ICP odometry when the pair continues the
    previous call's (constant-velocity start, local voxel map, adaptive threshold; one
-   registration), per pair otherwise (flagged in :attr:`IcpFlowEstimator.last_ego_status`).
+   registration) or follows it after a gap (pairs served from a flow cache), per pair
+   otherwise (flagged in :attr:`IcpFlowEstimator.last_ego_status`).
    The same class serves the ego-compensated FlowNet3D and the label-free real-data
    checks (``flowmot.flow.realcheck``).
 2. **Ground removal** (``remove_ground=True``, :func:`flowmot.preprocess.ground_mask`): ground
@@ -175,7 +176,7 @@ class IcpFlowEstimator(Estimator):
     ``"too-few-points"`` (zero flow), ``"registration-failed"`` (no ego motion assumed;
     clusters still aligned), :attr:`last_ego` the 4x4 ego pose used and
     :attr:`last_ego_status` how it was found (:attr:`Odometry.last_status`: ``"odometry"``,
-    ``"per-pair"``, ``"reinitialised"``, ``"failed"``).
+    ``"resumed"``, ``"per-pair"``, ``"reinitialised"``, ``"failed"``).
     """
 
     def __init__(self, settings: IcpSettings | None = None, remove_ground: bool = False,

@@ -7,7 +7,10 @@ motion (``icp``, the ego-compensated FlowNet3D) and by the label-free real-data 
   KISS-ICP's pipeline (Vizzo et al., RA-L 2023) does: the scan is registered onto a local
   voxel map of the previous scans (``VoxelHashMap``) with its robust point-to-point ICP,
   starting from the previous pair's motion (constant velocity), with its adaptive
-  correspondence threshold. One registration per pair.
+  correspondence threshold. One registration per pair. A pair after a gap (its first
+  cloud is not the last call's second: pairs served from a flow cache never reach the
+  estimator) resumes the chain (``"resumed"``): a local map of its first cloud alone,
+  the same constant-velocity start, threshold and residual check.
 * **Per pair** (the first pair of a sequence, a lone pair, or a pair whose odometry
   residual says the ego jumped: :func:`register_pair`): no prior, so several forward-step
   starts, kept by inlier share, then a point-to-plane refinement. Flagged in
@@ -249,11 +252,13 @@ class Odometry:
     """Ego motion of consecutive pairs of one sequence (see the module docstring).
 
     :meth:`register` takes each pair ``(pc1, pc2)``; when ``pc1`` holds the same points as
-    the previous call's ``pc2``, the pair continues the sequence (odometry), otherwise it
-    starts one (per pair). After each call :attr:`last_status` is ``"odometry"``,
-    ``"per-pair"`` (no previous pair), ``"reinitialised"`` (the odometry residual showed a
-    jump; registered per pair) or ``"failed"`` (no pose found: identity),
-    and :attr:`last_inlier_share` the residual measure.
+    the previous call's ``pc2``, the pair continues the sequence (odometry); otherwise,
+    after a registered pair, it resumes the chain after a gap from the last motion, and
+    with no previous motion it starts one (per pair). After each call :attr:`last_status`
+    is ``"odometry"``, ``"resumed"`` (after a gap), ``"per-pair"`` (no previous pair),
+    ``"reinitialised"`` (the odometry residual showed a jump; registered per pair) or
+    ``"failed"`` (no pose found: identity), and :attr:`last_inlier_share` the residual
+    measure. :meth:`reset` forgets the motion: the next pair is registered per pair.
 
     Args:
         planar: solve x, y, z and yaw (roll, pitch 0), for clouds without ground (see
@@ -261,6 +266,13 @@ class Odometry:
     """
 
     def __init__(self, settings: OdometrySettings | None = None, planar: bool = False):
+        # KISS-ICP's modules load here, once, rather than inside the first pair's timing.
+        import kiss_icp.config  # noqa: F401
+        import kiss_icp.mapping  # noqa: F401
+        import kiss_icp.registration  # noqa: F401
+        import kiss_icp.threshold  # noqa: F401
+        import kiss_icp.voxelization  # noqa: F401
+
         self.settings = settings or OdometrySettings()
         self.planar = planar
         self.reset()
@@ -272,6 +284,7 @@ class Odometry:
         self._pose = np.eye(4)   # world (the sequence's first scan) from the last scan
         self._delta = np.eye(4)  # the last scan-to-scan motion, for the next prediction
         self._share = 0.0        # the previous pair's inlier share
+        self._downsampled: tuple[np.ndarray, tuple] | None = None  # (cloud, its _down)
         self.last_status = "none"
         self.last_inlier_share = float("nan")
 
@@ -295,7 +308,11 @@ class Odometry:
             return np.eye(4), False
         tree2 = cKDTree(p2) if tree2 is None else tree2
         status = "per-pair"
-        if self.continues(p1):
+        chain = "odometry" if self.continues(p1) else "resumed" if self._map is not None \
+            else None
+        if chain == "resumed":
+            self._restart(p1)
+        if chain is not None:
             pose, world = self._track(p2)
             if s.odometry_refine_iterations:
                 pose = self._refine(p1, p2, pose, tree2)
@@ -303,12 +320,12 @@ class Odometry:
             share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
                 if _sane(pose, s) else 0.0
             if share >= max(s.min_inlier_share, s.jump_ratio * self._share):
-                self._accept(p2, world, share, "odometry")
+                self._accept(p2, world, share, chain)
                 return pose, True
             # A jump, or a scene that changed: the per-pair path decides by the residual.
             fresh, ok, fresh_share = _per_pair(p1, p2, s, self.planar, tree2)
             if share >= max(s.min_inlier_share, fresh_share):
-                self._accept(p2, world, share, "odometry")
+                self._accept(p2, world, share, chain)
                 return pose, True
             status = "reinitialised"
         pose, ok, share = _per_pair(p1, p2, s, self.planar, tree2) if status == "per-pair" \
@@ -333,11 +350,16 @@ class Odometry:
                                      planar=self.planar)
 
     def _down(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(map points at half the voxel, source points at 1.5 voxels), as KISS-ICP."""
+        """(map points at half the voxel, source points at 1.5 voxels), as KISS-ICP (kept
+        for the last cloud asked: a pair's pc2 is registered, then added to the map)."""
         from kiss_icp.voxelization import voxel_down_sample
 
+        if self._downsampled is not None and self._downsampled[0] is points:
+            return self._downsampled[1]
         frame = voxel_down_sample(points, self.settings.voxel * 0.5)
-        return frame, voxel_down_sample(frame, self.settings.voxel * 1.5)
+        out = frame, voxel_down_sample(frame, self.settings.voxel * 1.5)
+        self._downsampled = (points, out)
+        return out
 
     def _track(self, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(pair pose, world-from-pc2 pose) of the next scan, by ICP onto the local map
@@ -369,6 +391,18 @@ class Odometry:
         self._pose = world
         self._last, self._share = p2, share
         self.last_status, self.last_inlier_share = status, share
+
+    def _restart(self, p1: np.ndarray) -> None:
+        """A local map of pc1 alone, in pc1's frame, for a pair that follows the sequence
+        after a gap (pairs it did not see: flow served from a cache): the motion prior,
+        the adaptive threshold and the last inlier share carry over."""
+        from kiss_icp.mapping import VoxelHashMap
+
+        s = self.settings
+        self._map = VoxelHashMap(voxel_size=s.voxel, max_distance=s.max_range,
+                                 max_points_per_voxel=s.max_points_per_voxel)
+        self._map.update(self._down(p1)[0], np.eye(4))
+        self._pose = np.eye(4)
 
     def _start(self, p1: np.ndarray, p2: np.ndarray, pose: np.ndarray, share: float,
                status: str) -> None:

@@ -37,13 +37,39 @@ def test_a_sequence_is_registered_as_odometry_from_the_previous_motion():
         assert abs(np.degrees(np.arctan2(pose[1, 0], pose[0, 0]))) < 0.2
 
 
-def test_a_pair_that_does_not_continue_the_sequence_is_registered_per_pair():
+def test_a_pair_after_a_gap_resumes_the_chain_from_the_last_motion():
+    # The pair (2.4 -> 3.6) never reaches the odometry (its flow came from a cache).
+    xs = [0.0, 1.2, 2.4, 3.6, 4.8, 6.0]
+    scans = _drive(xs)
+    odometry = Odometry(planar=True)
+    for a, b in ((0, 1), (1, 2), (3, 4), (4, 5)):
+        pose, ok = odometry.register(scans[a], scans[b])
+        assert ok
+        np.testing.assert_allclose(pose[:2, 3], [xs[a] - xs[b], 0.0], atol=0.03)
+        status = {(0, 1): "per-pair", (3, 4): "resumed"}.get((a, b), "odometry")
+        assert odometry.last_status == status
+
+
+def test_after_a_reset_a_pair_is_registered_per_pair():
     scans = _drive([0.0, 1.0, 2.0])
     odometry = Odometry(planar=True)
     odometry.register(scans[0], scans[1])
-    pose, ok = odometry.register(scans[0], scans[2])  # pc1 is not the last pc2
+    odometry.reset()
+    pose, ok = odometry.register(scans[0], scans[2])
     assert ok and odometry.last_status == "per-pair"
     np.testing.assert_allclose(pose[:2, 3], [-2.0, 0.0], atol=0.03)
+
+
+def test_a_resumed_pair_whose_prior_misleads_is_registered_per_pair():
+    # After 1.2 m steps, a lone pair 5 m apart: the constant-velocity start lands on an
+    # alias (a tight threshold, as after a steady drive); the residual sends it per pair.
+    xs = [0.0, 1.2, 2.4]
+    scans = _drive(xs + [20.0, 25.0])
+    odometry = Odometry(OdometrySettings(initial_threshold=0.3), planar=True)
+    _run(odometry, scans[:3])
+    pose, ok = odometry.register(scans[3], scans[4])
+    assert ok and odometry.last_status == "reinitialised"
+    np.testing.assert_allclose(pose[:2, 3], [-5.0, 0.0], atol=0.03)
 
 
 def test_a_jump_is_detected_by_its_residual_and_the_sequence_goes_on():
