@@ -109,8 +109,10 @@ def fit_ground_plane_ransac(
     if not level.any():
         return None
     normals, offsets = normals[level], offsets[level]
-    distances = np.abs(subsample @ normals.T + offsets)
-    best = int(np.argmax((distances < inlier_distance).sum(axis=0)))
+    distances = subsample @ normals.T  # in place from here: the largest array of the fit
+    distances += offsets
+    np.abs(distances, out=distances)
+    best = int(np.argmax(np.count_nonzero(distances < inlier_distance, axis=0)))
     inliers = xyz[np.abs(xyz @ normals[best] + offsets[best]) < inlier_distance]
     if len(inliers) < 3:
         return np.append(normals[best], offsets[best])
@@ -234,6 +236,6 @@ def flow_input_points(
     One function so that the tracker, the flow cache and the pictures all see
     the same clouds (the cache checks a digest of them).
     """
-    xyz = np.asarray(points_lidar, dtype=np.float64)[:, :3]
+    xyz = np.asarray(points_lidar)[:, :3].astype(np.float64)
     xyz = xyz[expanded_fov_mask(xyz, half_fov_deg, margin_deg)]
     return xyz[~ground_mask(xyz, method=ground, seed=seed)]
