@@ -11,7 +11,7 @@ printing the resident set size ten times (at least every 100 steps).
 
 Usage (one core, as the targets are stated):
     PYTHONPATH=. taskset -c 0 python benchmarks/bench_env.py [--steps 100] [--scenario highway]
-        [--lidar hdl64e] [--rss-steps 5000] [--rss-mode truth]
+        [--lidar hdl64e] [--rss-steps 5000] [--rss-mode truth] [--cases icp ...]
 """
 
 from __future__ import annotations
@@ -91,6 +91,8 @@ def main() -> None:
     parser.add_argument("--rss-steps", type=int, default=5000)
     parser.add_argument("--rss-mode", default="truth",
                         choices=["points", "bev", "truth", "tracks"])
+    parser.add_argument("--cases", nargs="+", default=None, metavar="TEXT",
+                        help="time only the cases whose label contains one of these")
     args = parser.parse_args()
     affinity = sorted(os.sched_getaffinity(0))
     print(f"cores usable: {affinity}; load average {os.getloadavg()[0]:.1f}; "
@@ -98,6 +100,8 @@ def main() -> None:
     print(f"{'mode':30s} {'wall ms/step':>20s} {'CPU ms/step':>20s}")
     print(f"{'':30s} {'median':>10s}{'mean':>10s} {'median':>10s}{'mean':>10s}")
     for label, env_id, config, kwargs in cases(args.scenario):
+        if args.cases and not any(text in label for text in args.cases):
+            continue
         env = gym.make(env_id, config={"lidar": args.lidar, **config}, **kwargs)
         wall, cpu = time_steps(env, args.steps)
         env.close()

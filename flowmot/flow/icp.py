@@ -39,6 +39,7 @@ from flowmot.flow.odometry import (  # noqa: F401  (register_pair, ego_pose: pub
     Odometry,
     OdometrySettings,
     _transform,
+    cloud_tree,
     ego_pose,
     register_pair,
 )
@@ -221,7 +222,7 @@ class IcpFlowEstimator(Estimator):
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
         last = self._last_tree
         tree1 = last[1] if last is not None and same_cloud(last[0], p1) else None
-        tree2 = cKDTree(p2)
+        tree2 = cloud_tree(p2)
         self._last_tree = (p2, tree2)
         ego, ok = self.odometry.register(p1, p2, tree2=tree2)
         self.last_ego_status = self.odometry.last_status
@@ -243,7 +244,7 @@ class IcpFlowEstimator(Estimator):
             objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
-            tree1 = cKDTree(p1) if tree1 is None else tree1
+            tree1 = cloud_tree(p1) if tree1 is None else tree1
             self._align_clusters(warped, objects, p2, tree2, flow, queried,
                                  self._fresh(p2, ego, tree1))
         return flow.astype(np.float32)

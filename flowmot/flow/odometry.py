@@ -58,6 +58,13 @@ class OdometrySettings:
     seed: int = 0
 
 
+def cloud_tree(points: np.ndarray) -> cKDTree:
+    """The k-d tree of a scan the registration and the flow query: sliding-midpoint splits
+    (``balanced_tree=False``), measured faster to build and to query on scans than median
+    splits; the neighbours found are the same."""
+    return cKDTree(points, balanced_tree=False)
+
+
 def _transform(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return points @ pose[:3, :3].T + pose[:3, 3]
 
@@ -101,7 +108,7 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
     reg = Registration(max_num_iterations=100, convergence_criterion=1e-4, max_num_threads=1)
     base = np.eye(4) if initial is None else np.asarray(initial, np.float64)
     probe = voxel_down_sample(pc1, 1.0)
-    tree = cKDTree(pc2) if tree is None else tree
+    tree = cloud_tree(pc2) if tree is None else tree
     best, best_share = base, -1.0
     for x0 in x_starts if initial is None else (0.0,):
         pose = base.copy()
@@ -159,7 +166,7 @@ def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
     """
     if len(src) < 12 or len(dst) < 12:
         return pose
-    tree = cKDTree(dst) if tree is None else tree
+    tree = cloud_tree(dst) if tree is None else tree
     # Normals only where they are needed: at pc2 points near the initially moved source.
     _, near = tree.query(src @ pose[:3, :3].T + pose[:3, 3], k=1)
     need = np.unique(near)
@@ -238,7 +245,7 @@ def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool,
     p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
     if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
         return np.eye(4), False, 0.0
-    tree2 = cKDTree(p2) if tree2 is None else tree2
+    tree2 = cloud_tree(p2) if tree2 is None else tree2
     pose = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar,
                          refine_iterations=s.refine_iterations, tree=tree2)
     share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
@@ -306,7 +313,7 @@ class Odometry:
             self.reset()
             self.last_status = "failed"
             return np.eye(4), False
-        tree2 = cKDTree(p2) if tree2 is None else tree2
+        tree2 = cloud_tree(p2) if tree2 is None else tree2
         status = "per-pair"
         chain = "odometry" if self.continues(p1) else "resumed" if self._map is not None \
             else None
