@@ -13,8 +13,11 @@ Two inputs:
   each boxed by its footprint's principal axes — real objects at real places, so FlowMOT
   reads flow where real cars are. The box oracle needs labels: not run on a raw drive.
 
-Prints frames per second of the whole loop and where the time went. AB3DMOT (no flow)
-is the yardstick. ``flow ms/pair`` divides by the pairs actually computed.
+Prints frames per second of the whole loop and where the time went (wall clock), and
+frames per CPU second of the whole run (setup included: the steadier figure on a shared
+machine). AB3DMOT (no flow) is the yardstick. ``flow ms/pair`` divides by the pairs
+actually computed. Estimators load what they need when they are built (the ``icp``
+odometry its KISS-ICP modules), so no import falls inside the first timed pair.
 
 ``--cores 1`` re-runs the script under ``taskset -c 0`` with every thread pool of 1
 (OpenMP, BLAS, torch): the one-core figures of docs/benchmarks.md.
@@ -59,8 +62,10 @@ def run_root(root: Path, split: str, tracker: str, flow: str | None,
     config = TrackConfig(tracker=tracker, flow=flow, checkpoint=checkpoint, split=split,
                          progress=False, use_cache=False)
     with tempfile.TemporaryDirectory() as tmp:
+        cpu = time.process_time()
         result = track_root(root, Path(tmp) / "out", config)
-    return result.record["timing"]
+        cpu = time.process_time() - cpu
+    return {**result.record["timing"], "cpu_s": cpu}
 
 
 def cluster_detections(points, half_fov_deg: float):
@@ -111,9 +116,11 @@ def run_raw(drive_path: Path, tracker_name: str, flow: str | None,
             yield Frame(fid, detections[i], drive.points(i)[:, :3] if needs_points else None)
 
     stats = LoopStats()
+    cpu = time.process_time()
     for _ in track_sequence(frames(), tracker, source, sequence="raw", stats=stats):
         pass
-    return {"frames": tracker.timing.frames, "tracker_s": tracker.timing.tracker_s,
+    cpu = time.process_time() - cpu
+    return {"cpu_s": cpu, "frames": tracker.timing.frames, "tracker_s": tracker.timing.tracker_s,
             "tracker_ms_per_frame": 1e3 * tracker.timing.tracker_s / max(1, len(drive)),
             "flow_s": cache.stats.compute_s, "flow_pairs_computed": cache.stats.misses,
             "preprocess_s": stats.preprocess_s, "read_s": stats.read_s}
@@ -125,7 +132,8 @@ def row(label: str, tracker: str, flow: str | None, t: dict) -> str:
     pairs = max(t["flow_pairs_computed"], 1)
     return (f"| {label} | {tracker} | {flow or '-'} | {t['frames']} | "
             f"{1e3 * t['flow_s'] / pairs:.1f} | {t['tracker_ms_per_frame']:.1f} | "
-            f"{1e3 * (t['preprocess_s'] + t['read_s']) / frames:.1f} | {frames / total:.2f} |")
+            f"{1e3 * (t['preprocess_s'] + t['read_s']) / frames:.1f} | {frames / total:.2f} | "
+            f"{frames / t['cpu_s']:.2f} |")
 
 
 def main() -> None:
@@ -150,8 +158,8 @@ def main() -> None:
           f"({affinity} usable here), load {os.getloadavg()[0]:.1f}; "
           f"threads {os.environ.get('OMP_NUM_THREADS', 'default')}")
     print("| input | tracker | flow | frames | flow ms/pair | tracker ms/frame | "
-          "read + preprocess ms/frame | end-to-end frames/s |")
-    print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |")
+          "read + preprocess ms/frame | end-to-end frames/s | frames per CPU s |")
+    print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     runs = [("ab3dmot", None)] + [("flowmot", f) for f in args.flows]
     if args.data is not None:
         run_root(args.data, args.split, "ab3dmot", None, None)  # warm-up: imports, first calls
