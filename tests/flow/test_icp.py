@@ -6,11 +6,19 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flowmot.errors import FlowMOTWarning
 from flowmot.flow.base import MIN_POINTS
 from flowmot.flow.estimators import make_estimator
-from flowmot.flow.icp import IcpFlowEstimator, ego_pose, register_pair
+from flowmot.flow.icp import (
+    IcpFlowEstimator,
+    dbscan_labels,
+    ego_pose,
+    near_cells,
+    register_pair,
+)
 
 pytest.importorskip("kiss_icp")
 pytest.importorskip("sklearn")
@@ -118,6 +126,30 @@ def test_bad_input_gives_defined_flagged_results():
     with pytest.warns(RuntimeWarning, match="did not converge"):
         out = est.estimate(a, b)
     assert est.last_status == "registration-failed" and np.isfinite(out).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(0, 250), eps=st.floats(0.2, 1.0), min_samples=st.integers(1, 10),
+       seed=st.integers(0, 2**16))
+def test_dbscan_labels_equal_scikit_learn(n, eps, min_samples, seed):
+    from sklearn.cluster import DBSCAN
+
+    # on a coarse lattice, so that points sit at exactly eps from each other too
+    points = np.random.default_rng(seed).integers(0, 12, (n, 3)) * 0.25
+    want = DBSCAN(eps=eps, min_samples=min_samples).fit_predict(points) if n else []
+    np.testing.assert_array_equal(dbscan_labels(points, eps, min_samples), want)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), reach=st.floats(0.5, 25.0), n_query=st.integers(0, 20))
+def test_near_cells_against_brute_force(seed, reach, n_query):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-50, 50, (300, 2))
+    query = points[rng.choice(300, n_query)]
+    held = {tuple(c) for c in np.floor(query / reach).astype(np.int64)}
+    want = [any((c[0] + i, c[1] + j) in held for i in (-1, 0, 1) for j in (-1, 0, 1))
+            for c in np.floor(points / reach).astype(np.int64)]
+    np.testing.assert_array_equal(near_cells(points, query, reach), want)
 
 
 def test_cache_key_names_the_settings():
