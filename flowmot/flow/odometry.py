@@ -9,8 +9,9 @@ motion (``icp``, the ego-compensated FlowNet3D) and by the label-free real-data 
   starting from the previous pair's motion (constant velocity), with its adaptive
   correspondence threshold. One registration per pair. A pair after a gap (its first
   cloud is not the last call's second: pairs served from a flow cache never reach the
-  estimator) resumes the chain (``"resumed"``): a local map of its first cloud alone,
-  the same constant-velocity start, threshold and residual check.
+  estimator) whose first cloud is where the last motion takes the last second cloud
+  resumes the chain (``"resumed"``): a local map of its first cloud alone, the same
+  constant-velocity start, threshold and residual check.
 * **Per pair** (the first pair of a sequence, a lone pair, or a pair whose odometry
   residual says the ego jumped: :func:`register_pair`): no prior, so several forward-step
   starts, kept by inlier share, then a point-to-plane refinement. Flagged in
@@ -259,9 +260,9 @@ class Odometry:
     """Ego motion of consecutive pairs of one sequence (see the module docstring).
 
     :meth:`register` takes each pair ``(pc1, pc2)``; when ``pc1`` holds the same points as
-    the previous call's ``pc2``, the pair continues the sequence (odometry); otherwise,
-    after a registered pair, it resumes the chain after a gap from the last motion, and
-    with no previous motion it starts one (per pair). After each call :attr:`last_status`
+    the previous call's ``pc2``, the pair continues the sequence (odometry); when ``pc1``
+    is where the last motion takes that ``pc2`` (a pair skipped in between), it resumes
+    the chain from the last motion; otherwise it starts one (per pair). After each call :attr:`last_status`
     is ``"odometry"``, ``"resumed"`` (after a gap), ``"per-pair"`` (no previous pair),
     ``"reinitialised"`` (the odometry residual showed a jump; registered per pair) or
     ``"failed"`` (no pose found: identity), and :attr:`last_inlier_share` the residual
@@ -301,6 +302,19 @@ class Odometry:
         return self._last is not None and self._last.shape == p1.shape \
             and bool(np.array_equal(self._last, p1))
 
+    def _follows(self, p1: np.ndarray) -> bool:
+        """Whether ``p1`` is the scan after the previous pair's pc2 at the last motion (a
+        pair in between never reached the odometry): that pc2, moved by the last pair's
+        pose, lands on ``p1`` as well as the last pair's residual, or at least
+        ``jump_ratio`` of it. A lone pair (another drive, a scan split in halves) does
+        not, and is registered per pair."""
+        s = self.settings
+        if self._map is None or self._last is None:
+            return False
+        moved = _transform(_probe(self._last, s), np.linalg.inv(self._delta))
+        share = inlier_share(moved, cloud_tree(p1), s.inlier_distance)
+        return share >= max(s.min_inlier_share, s.jump_ratio * self._share)
+
     def register(self, pc1: np.ndarray, pc2: np.ndarray,
                  tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
         """(4x4 pose ``T`` with ``T p1 ~ p2`` for the static scene, found).
@@ -315,7 +329,7 @@ class Odometry:
             return np.eye(4), False
         tree2 = cloud_tree(p2) if tree2 is None else tree2
         status = "per-pair"
-        chain = "odometry" if self.continues(p1) else "resumed" if self._map is not None \
+        chain = "odometry" if self.continues(p1) else "resumed" if self._follows(p1) \
             else None
         if chain == "resumed":
             self._restart(p1)

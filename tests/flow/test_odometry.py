@@ -60,16 +60,21 @@ def test_after_a_reset_a_pair_is_registered_per_pair():
     np.testing.assert_allclose(pose[:2, 3], [-2.0, 0.0], atol=0.03)
 
 
-def test_a_resumed_pair_whose_prior_misleads_is_registered_per_pair():
-    # After 1.2 m steps, a lone pair 5 m apart: the constant-velocity start lands on an
-    # alias (a tight threshold, as after a steady drive); the residual sends it per pair.
+def test_a_lone_pair_after_a_sequence_is_registered_per_pair():
+    # After 1.2 m steps, a pair elsewhere on the street (no pair skipped before it) and
+    # the two halves of one scan (the identity test's resampled pair): both per pair.
     xs = [0.0, 1.2, 2.4]
     scans = _drive(xs + [20.0, 25.0])
-    odometry = Odometry(OdometrySettings(initial_threshold=0.3), planar=True)
+    odometry = Odometry(planar=True)
     _run(odometry, scans[:3])
     pose, ok = odometry.register(scans[3], scans[4])
-    assert ok and odometry.last_status == "reinitialised"
+    assert ok and odometry.last_status == "per-pair"
     np.testing.assert_allclose(pose[:2, 3], [-5.0, 0.0], atol=0.03)
+    half = len(scans[1]) // 2
+    _run(odometry, scans[:3])
+    pose, ok = odometry.register(scans[1][:half], scans[1][half:])
+    assert ok and odometry.last_status == "per-pair"
+    np.testing.assert_allclose(pose[:2, 3], [0.0, 0.0], atol=0.1)  # half-density clouds
 
 
 def test_a_jump_is_detected_by_its_residual_and_the_sequence_goes_on():
