@@ -262,11 +262,12 @@ class Odometry:
     :meth:`register` takes each pair ``(pc1, pc2)``; when ``pc1`` holds the same points as
     the previous call's ``pc2``, the pair continues the sequence (odometry); when ``pc1``
     is where the last motion takes that ``pc2`` (a pair skipped in between), it resumes
-    the chain from the last motion; otherwise it starts one (per pair). After each call :attr:`last_status`
-    is ``"odometry"``, ``"resumed"`` (after a gap), ``"per-pair"`` (no previous pair),
-    ``"reinitialised"`` (the odometry residual showed a jump; registered per pair) or
-    ``"failed"`` (no pose found: identity), and :attr:`last_inlier_share` the residual
-    measure. :meth:`reset` forgets the motion: the next pair is registered per pair.
+    the chain from the last motion; otherwise it starts one (per pair). After each call
+    :attr:`last_status` is ``"odometry"``, ``"resumed"`` (after a gap), ``"per-pair"``
+    (no previous pair), ``"reinitialised"`` (the odometry residual showed a jump;
+    registered per pair) or ``"failed"`` (no pose found: identity), and
+    :attr:`last_inlier_share` the residual measure. :meth:`reset` forgets the motion: the
+    next pair is registered per pair.
 
     Args:
         planar: solve x, y, z and yaw (roll, pitch 0), for clouds without ground (see
