@@ -76,15 +76,15 @@ def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
     rotations, (P, 3) translations."""
     count = w.sum(1)[:, None]
     ca = (w @ a) / count
-    cb = np.einsum("pm,pmi->pi", w, b) / count
+    cb = (w[:, None, :] @ b)[:, 0] / count
     da = a[None, :, :2] - ca[:, None, :2]
     db = b[:, :, :2] - cb[:, None, :2]
-    h = np.einsum("pm,pmi,pmj->pij", w, da, db)
+    h = (da * w[:, :, None]).transpose(0, 2, 1) @ db
     yaw = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
     c, s = np.cos(yaw), np.sin(yaw)
     rot = np.zeros((len(yaw), 3, 3))
     rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
-    return rot, cb - np.einsum("pij,pj->pi", rot, ca)
+    return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
 
 
 def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
@@ -345,7 +345,7 @@ class IcpFlowEstimator(Estimator):
         if not starts:
             return None
         rot, trans = self._icp_from(sub, p2, tree2, np.array(starts))
-        moved = np.einsum("pij,mj->pmi", rot, sub) + trans[:, None]
+        moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
         d, _ = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=s.truncate)
         scores = np.minimum(d, s.truncate).reshape(len(starts), -1).mean(1)
         best = int(np.argmin(scores))  # the first of equal scores, as the peaks are ranked
@@ -372,7 +372,7 @@ class IcpFlowEstimator(Estimator):
         matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
         for k, radius in enumerate(radii):
             idx = np.flatnonzero(running)
-            moved = np.einsum("pij,mj->pmi", rot[idx], sub) + trans[idx, None]
+            moved = sub @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
             dist, j = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=radius)
             good = np.isfinite(dist).reshape(len(idx), m)
             j = np.where(good, j.reshape(len(idx), m), -1)
