@@ -283,6 +283,91 @@ def _detections(f: int, plan: ReplayPlan, scan, calib, detector):
                             (rows.truncated, rows.occluded))
 
 
+@dataclass(frozen=True)
+class StoredScan:
+    """A replayed frame's scan read back from its root: the ``.bin`` points and the
+    per-point instance and ground labels of its ``scene_flow`` pair."""
+
+    points: np.ndarray
+    instance: np.ndarray
+    ground: np.ndarray
+
+    @classmethod
+    def read(cls, root: Path, seq: str, frame: int, n_frames: int) -> StoredScan:
+        """Frame ``frame`` of ``seq``: labels from pair ``frame`` (the last frame: from
+        the pair before it, as its second cloud)."""
+        from flowmot import kitti
+
+        pair, side = (frame, "1") if frame + 1 < n_frames else (frame - 1, "2")
+        path = kitti.scene_flow_path(root, seq, pair)
+        if not path.is_file():
+            raise InputError("scene-flow pair not found: the root is not a complete replay",
+                             path)
+        with np.load(path) as pair_file:
+            instance, ground = pair_file[f"instance{side}"], pair_file[f"ground{side}"]
+        return cls(kitti.read_velodyne(kitti.velodyne_path(root, seq, frame)), instance, ground)
+
+
+def replayed_settings(root: Path) -> ReplaySettings:
+    """The settings a replayed root records (its dataset marker).
+
+    Raises:
+        InputError: no marker, or the root was not made by ``simulate --replay``.
+    """
+    from flowmot.datasets.layout import MARKER
+
+    marker = root / MARKER
+    try:
+        found = json.loads(marker.read_text())["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise InputError("no readable dataset marker: not a flowmot simulate root", marker) \
+            from None
+    if not found.get("replay"):
+        raise InputError("not a replayed root (made without --replay)", marker)
+    return ReplaySettings(found["source"], tuple(found["sequences"]), found["lidar"],
+                          found["detector"], int(found["seed"]), found["world"])
+
+
+def redetect_replay(root: str | os.PathLike[str], show_progress: bool = True) -> list[str]:
+    """Run the replay's simulated detector again on a replayed root's own scans.
+
+    Exactly what the replay did (the same plan from the source root's labels, the same
+    seeds, the same per-frame inputs read back from the root), with the detector preset
+    as the code defines it now: after a preset is recalibrated, this rewrites the root's
+    ``detection/<detector>_<Category>_<split>`` files while the scans, and so the flow
+    cache, stay valid. Returns the sequences rewritten.
+
+    Raises:
+        InputError: not a replayed root, its source root is gone, or a scan is missing.
+    """
+    from tqdm import tqdm
+
+    import lidar_sim
+    from flowmot.detector.data import root_subset
+
+    root = Path(root)
+    settings = replayed_settings(root)
+    source = Path(settings.source)
+    if not source.is_dir():
+        raise InputError("the replayed source root is gone (its labels place the objects)",
+                         source)
+    mount_height = lidar_sim.get_lidar_spec(settings.lidar).mount_height
+    sources = [read_source(source, root_subset(source), seq) for seq in settings.sequences]
+    with tqdm(total=sum(s.n_frames for s in sources), unit="frame", desc="redetect",
+              disable=not show_progress) as bar:
+        for index, src in enumerate(sources):
+            plan = plan_sequence(src, mount_height)
+            detector = make_detector(settings.detector,
+                                     seed=sequence_seeds(settings.seed, index)[1])
+            parts = []
+            for f in range(src.n_frames):
+                scan = StoredScan.read(root, src.seq, f, src.n_frames)
+                parts.append(_detections(f, plan, scan, src.calib, detector))
+                bar.update(1)
+            _write_detections(root, src, settings, parts)
+    return [s.seq for s in sources]
+
+
 def _write_files(partial: Path, src: SourceSequence, plan: ReplayPlan,
                  settings: ReplaySettings, det_parts: list) -> None:
     """Labels and calib copied, the replay's poses as oxts, the simulated detections."""
@@ -294,11 +379,19 @@ def _write_files(partial: Path, src: SourceSequence, plan: ReplayPlan,
     imu = kitti.lidar_poses_to_imu_poses(plan.poses, src.calib)
     kitti.write_oxts(kitti.oxts_path(partial, seq),
                      kitti.poses_to_oxts(imu, ORIGIN_LAT_LON_ALT, hz=HZ))
+    _write_detections(partial, src, settings, det_parts)
+
+
+def _write_detections(root: Path, src: SourceSequence, settings: ReplaySettings,
+                      det_parts: list) -> None:
+    """One sequence's simulated detections, a file per detected category (atomic)."""
+    from flowmot import kitti
+
     detections = kitti.Detections.concat(det_parts)
     for category in DETECTED_CATEGORIES:
         name = kitti.detection_folder_name(detector_name(settings.detector), category,
                                            src.split)
-        path = kitti.detection_path(partial, name, seq)
+        path = kitti.detection_path(root, name, src.seq)
         path.parent.mkdir(parents=True, exist_ok=True)
         kitti.write_detections(path, detections.of_type(category))
 
