@@ -2,7 +2,8 @@
 
 Run::
 
-    python -m flowmot.experiments.replay_table ROOT [--work DIR] [--keep-detections]
+    python -m flowmot.experiments.replay_table ROOT [--work DIR] [--flows F ...] [--hz 10 5]
+                                               [--keep-detections]
 
 On a root made by ``flowmot simulate --replay`` it runs the replay's simulated detector
 again on the root's scans (:func:`flowmot.datasets.replay.redetect_replay`: the preset as
@@ -29,8 +30,10 @@ from flowmot.experiments.steps import track_and_evaluate
 #: FlowMOT's flow estimators in the table, each a row of its own.
 FLOWS = ("icp", "flownet3d")
 FLOW_NAMES = {"icp": "`icp`", "flownet3d": "FlowNet3D"}
+RATES = (10, 5)  # [Hz] the paper's frame rates (5 Hz: the even frames)
+IOUS = (0.25, 0.7)  # the paper's 3D IoU thresholds for Car
 #: the table's columns: (frame rate [Hz], 3D IoU threshold)
-CELLS = ((10, 0.25), (10, 0.7), (5, 0.25), (5, 0.7))
+CELLS = tuple((hz, iou) for hz in RATES for iou in IOUS)
 
 
 def runs(flows: tuple[str, ...] = FLOWS) -> dict[str, tuple[str, str]]:
@@ -41,8 +44,10 @@ def runs(flows: tuple[str, ...] = FLOWS) -> dict[str, tuple[str, str]]:
 
 
 def replay_table(root: Path, work: Path, flows: tuple[str, ...] = FLOWS,
-                 redetect: bool = True) -> dict[str, dict[tuple[int, float], dict]]:
-    """Every cell of the table: ``{row name: {(hz, iou): evaluate's Car metrics}}``.
+                 redetect: bool = True, rates: tuple[int, ...] = RATES
+                 ) -> dict[str, dict[tuple[int, float], dict]]:
+    """Every cell of the table: ``{row name: {(hz, iou): evaluate's Car metrics}}``, the
+    columns of ``rates`` only.
 
     ``redetect``: run the detector again first (and drop the results in ``work``, which
     were tracked on the old detections); without it, finished runs in ``work`` are reused.
@@ -54,7 +59,7 @@ def replay_table(root: Path, work: Path, flows: tuple[str, ...] = FLOWS,
         shutil.rmtree(work, ignore_errors=True)  # our own results folder: stale detections
     table: dict[str, dict[tuple[int, float], dict]] = {}
     for name, (tracker, flow) in runs(flows).items():
-        for hz, iou in CELLS:
+        for hz, iou in ((hz, iou) for hz in rates for iou in IOUS):
             results = work / f"res-{tracker}-{flow}-{hz}hz"
             table.setdefault(name, {})[(hz, iou)] = track_and_evaluate(
                 root, results, tracker, flow, hz, split="all", category="Car", iou=iou,
@@ -64,22 +69,24 @@ def replay_table(root: Path, work: Path, flows: tuple[str, ...] = FLOWS,
 
 def format_table(table: dict[str, dict[tuple[int, float], dict]], source: str) -> str:
     """The markdown table: our rows (sAMOTA %), FlowMOT − AB3DMOT per flow, the paper's."""
+    cells = [c for c in CELLS if c in table["AB3DMOT"]]
     header = ["| method | source | " + " | ".join(f"Car {hz} Hz IoU {iou:g}"
-                                                  for hz, iou in CELLS) + " |",
-              "| --- | --- |" + " ---: |" * len(CELLS)]
+                                                  for hz, iou in cells) + " |",
+              "| --- | --- |" + " ---: |" * len(cells)]
 
     def row(name: str, where: str, values: list[float], signed: bool = False) -> str:
         text = [f"{v:+.2f}" if signed else f"{v:.2f}" for v in values]
         return f"| {name} | {where} | " + " | ".join(t.replace("-", "−") for t in text) + " |"
 
-    ours = {name: [100 * cells[c]["sAMOTA"] for c in CELLS] for name, cells in table.items()}
+    ours = {name: [100 * row_cells[c]["sAMOTA"] for c in cells]
+            for name, row_cells in table.items()}
     lines = header + [row(name, source, values) for name, values in ours.items()]
     base = ours["AB3DMOT"]
     lines += [row(f"{name} − AB3DMOT", "replay", [a - b for a, b in zip(values, base,
                                                                           strict=True)], True)
               for name, values in ours.items() if name != "AB3DMOT"]
     lines += [row(method, "paper (KITTI val, PointRCNN)",
-                  [PAPER[("Car", hz, iou)][method][0] for hz, iou in CELLS])
+                  [PAPER[("Car", hz, iou)][method][0] for hz, iou in cells])
               for method in ("AB3DMOT", "FlowMOT")]
     return "\n".join(lines)
 
@@ -91,6 +98,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="folder of the tracking results (default ROOT/replay_table)")
     parser.add_argument("--flows", nargs="+", default=list(FLOWS),
                         help=f"FlowMOT's flow estimators, a row each ({' '.join(FLOWS)})")
+    parser.add_argument("--hz", type=int, nargs="+", default=list(RATES), choices=RATES,
+                        help="the frame rates (columns) to build (10 5)")
     parser.add_argument("--keep-detections", action="store_true",
                         help="track the root's detections as they are (finished runs in "
                              "--work are reused)")
@@ -102,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     work = args.work or args.root / "replay_table"
     try:
         table = replay_table(args.root, work, tuple(args.flows),
-                             redetect=not args.keep_detections)
+                             redetect=not args.keep_detections, rates=tuple(args.hz))
     except InputError as error:
         print(f"replay_table: error: {error}", file=sys.stderr)
         return 2
