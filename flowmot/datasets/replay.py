@@ -408,14 +408,31 @@ def sequence_pieces(source: Path, seq: str, settings: ReplaySettings, split: str
     name = detector_name(settings.detector)
     pieces += [kitti.detection_path(here, kitti.detection_folder_name(name, c, split), seq)
                for c in DETECTED_CATEGORIES]
-    pieces += [Path("detection") / d.name / f"{seq}.txt" for d in _source_detections(source)
+    pieces += [Path("detection") / d.name / f"{seq}.txt"
+               for d in _source_detections(source, settings, split)[0]
                if (d / f"{seq}.txt").is_file()]
     return [str(p) for p in dict.fromkeys(pieces)]
 
 
-def _source_detections(source: Path) -> list[Path]:
+def _own_detection_folders(settings: ReplaySettings, split: str) -> set[str]:
+    """The detection folders the replay writes itself (its simulated detector's)."""
+    from flowmot import kitti
+
+    name = detector_name(settings.detector)
+    return {kitti.detection_folder_name(name, c, split) for c in DETECTED_CATEGORIES}
+
+
+def _source_detections(source: Path, settings: ReplaySettings,
+                       split: str) -> tuple[list[Path], list[str]]:
+    """The source's detection folders copied unchanged, and the names of those not copied:
+    a folder named like the replay's own simulated detections is the replay's (shadowed)."""
     folder = source / "detection"
-    return sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
+    if not folder.is_dir():
+        return [], []
+    own = _own_detection_folders(settings, split)
+    folders = sorted(d for d in folder.iterdir() if d.is_dir())
+    return ([d for d in folders if d.name not in own],
+            [d.name for d in folders if d.name in own])
 
 
 def run_sequence(root: Path, index: int, src: SourceSequence, settings: ReplaySettings,
@@ -430,9 +447,11 @@ def run_sequence(root: Path, index: int, src: SourceSequence, settings: ReplaySe
     partial = root / ".flowmot" / "partial" / src.seq
     shutil.rmtree(partial, ignore_errors=True)
     record = replay_sequence(partial, index, src, settings, progress)
+    copied, record["source_detections_shadowed"] = _source_detections(source, settings,
+                                                                      src.split)
     (partial / "replay").mkdir(parents=True, exist_ok=True)
     (partial / "replay" / f"{src.seq}.json").write_text(json_text(record, indent=1) + "\n")
-    for d in _source_detections(source):
+    for d in copied:
         if (d / f"{src.seq}.txt").is_file():
             (partial / "detection" / d.name).mkdir(parents=True, exist_ok=True)
             shutil.copyfile(d / f"{src.seq}.txt", partial / "detection" / d.name / f"{src.seq}.txt")

@@ -85,6 +85,18 @@ def test_labels_and_calib_are_copied_and_detections_written(source, replayed):
     assert (out / "splits" / "train.txt").read_text().split() == ["0000"]
 
 
+def test_source_detections_named_like_the_replays_own_are_not_copied(source, replayed):
+    # the simulated source holds its own pointrcnn-kitti files; the replay's detections are
+    # its own (detected on its scans), and the record names the folder it did not copy
+    out, records = replayed
+    name = "pointrcnn-kitti_Car_train"
+    assert (source / "detection" / name / "0000.txt").is_file()
+    assert records[0]["source_detections_shadowed"] == sorted(
+        d.name for d in (source / "detection").iterdir() if d.name.startswith("pointrcnn-kitti"))
+    assert (out / "detection" / name / "0000.txt").read_bytes() != \
+        (source / "detection" / name / "0000.txt").read_bytes()
+
+
 def test_flow_carries_points_onto_their_next_box(replayed):
     out, _ = replayed
     root = out / "training"
