@@ -162,7 +162,8 @@ def main() -> None:
     print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     runs = [("ab3dmot", None)] + [("flowmot", f) for f in args.flows]
     if args.data is not None:
-        run_root(args.data, args.split, "ab3dmot", None, None)  # warm-up: imports, first calls
+        for tracker, flow in (("ab3dmot", None), ("flowmot", "zero")):  # warm-up: imports,
+            run_root(args.data, args.split, tracker, flow, None)  # first calls, file cache
         for tracker, flow in runs:
             t = run_root(args.data, args.split, tracker, flow, args.checkpoint)
             print(row(args.data.name, tracker, flow, t), flush=True)
