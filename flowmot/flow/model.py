@@ -182,6 +182,16 @@ class SetConv(nn.Module):
         return new_xyz, self.mlp(pre, skip_first_linear=True).amax(2)
 
 
+#: Frame-1 points whose flow-embedding groups are built at once in eval mode. The groups
+#: (points x neighbours x channels) are the largest tensors of the network (4 MiB for 256
+#: points, 64 neighbours and 64 channels); built whole, each fresh one is a new mapping
+#: of the allocator whose pages fault in one by one, measured 25 ms of a 60 ms pass on
+#: one core. In blocks of 32 points they stay in the allocator's heap and the cache, and
+#: every output row is computed alike. Training builds them whole: BatchNorm's batch
+#: statistics are taken over all rows.
+FE_CHUNK_POINTS = 32
+
+
 class FlowEmbedding(nn.Module):
     """For each frame-1 point: k-NN in frame 2, MLP on [f2, f1, p2 - p1], max-pool."""
 
@@ -196,6 +206,13 @@ class FlowEmbedding(nn.Module):
         (w_f2, w_f1, w_xyz), bias = _split_linear(self.mlp, [c, c, 3])
         per_point2 = feat2 @ w_f2.t() + xyz2 @ w_xyz.t()
         per_point1 = feat1 @ w_f1.t() - xyz1 @ w_xyz.t() + bias
+        rows = idx.shape[1] if self.training else FE_CHUNK_POINTS
+        return torch.cat([self._pooled(per_point1[:, s:s + rows], per_point2,
+                                       idx[:, s:s + rows])
+                          for s in range(0, idx.shape[1], rows)], 1)
+
+    def _pooled(self, per_point1: torch.Tensor, per_point2: torch.Tensor,
+                idx: torch.Tensor) -> torch.Tensor:
         pre = ops.group(per_point2, idx) + per_point1.unsqueeze(2)
         return self.mlp(pre, skip_first_linear=True).amax(2)
 

@@ -121,9 +121,40 @@ def ball_query(
     Returns:
         (B, M, k) int64 indices into ``ref``.
     """
-    dist, idx = knn(query, ref, k, backend=backend)
+    if backend == "auto":
+        backend = "kdtree" if query.device.type == "cpu" else "dense"
+    if backend == "kdtree" and ref.shape[1] > 0:
+        dist, idx = _ball_kdtree(query, ref, radius, k)
+    else:
+        dist, idx = knn(query, ref, k, backend=backend)
     outside = dist >= radius * radius
     return torch.where(outside, idx[..., :1].expand_as(idx), idx)
+
+
+def _ball_kdtree(query: torch.Tensor, ref: torch.Tensor, radius: float,
+                 k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`knn`'s (squared distance, index) for :func:`ball_query`, searched only within
+    a hair over ``radius`` (the tree prunes the rest: several times faster on sparse
+    LiDAR samples). Within the radius the neighbours are the unbounded search's; a slot
+    beyond it gets an infinite distance (``ball_query`` pads it), and a query with no
+    point inside gets its nearest point, found without the bound, in the first slot."""
+    q = query.detach().float().cpu().numpy()
+    r = ref.detach().float().cpu().numpy()
+    b, m, _ = q.shape
+    kk = min(k, r.shape[1])
+    dist = np.full((b, m, k), np.inf, dtype=np.float32)
+    idx = np.zeros((b, m, k), dtype=np.int64)
+    for i in range(b):
+        tree = cKDTree(r[i], balanced_tree=False, compact_nodes=False)
+        d_i, j_i = tree.query(q[i], k=kk, distance_upper_bound=radius * (1.0 + 1e-5))
+        d_i, j_i = d_i.reshape(m, kk), j_i.reshape(m, kk)
+        empty = ~np.isfinite(d_i[:, 0])
+        if empty.any():
+            d_i[empty, 0], j_i[empty, 0] = tree.query(q[i][empty], k=1)
+        found = np.isfinite(d_i)
+        dist[i, :, :kk] = np.where(found, d_i * d_i, np.inf)
+        idx[i, :, :kk] = np.where(found, j_i, j_i[:, :1])
+    return torch.from_numpy(dist).to(query.device), torch.from_numpy(idx).to(query.device)
 
 
 _FPS_BLOCK = 32  # points per block of the CPU farthest point sampling (fastest of 8..128)

@@ -59,6 +59,27 @@ def test_ball_query_brute_force(backend):
             np.testing.assert_allclose(d2[b, i, idx[b, i]], d2[b, i, expect], atol=1e-4)
 
 
+
+@pytest.mark.parametrize("k", [4, 16])
+def test_ball_query_empty_balls_and_few_points(k):
+    """Queries with no reference point inside the radius get their nearest point in every
+    slot, and k above the number of points pads with the first slot, on both backends
+    (the CPU search is bounded by the radius, the dense one is not)."""
+    rng = np.random.default_rng(5)
+    r = rng.normal(size=(1, 9, 3)).astype(np.float32)
+    q = np.concatenate([r[:, :3] + 0.05, r[:, :3] + 40.0], 1).astype(np.float32)
+    radius = 0.8
+    got = {b: ops.ball_query(torch.from_numpy(q), torch.from_numpy(r), radius, k, b).numpy()
+           for b in ("kdtree", "dense")}
+    d2 = _brute_sqdist(q, r)[0]
+    for i in range(q.shape[1]):
+        inside = np.flatnonzero(d2[i] < radius ** 2)
+        expect = np.full(k, int(np.argmin(d2[i])))
+        expect[: min(k, len(inside))] = inside[np.argsort(d2[i, inside])][:k]
+        for b in got:
+            np.testing.assert_allclose(d2[i, got[b][0, i]], d2[i, expect], atol=1e-4)
+    assert (got["kdtree"][0, 3:] == np.argmin(d2[3:], 1)[:, None]).all()
+
 def _fps_reference(x, npoint):
     chosen = [0]
     best = ((x - x[0]) ** 2).sum(1)
