@@ -39,14 +39,7 @@ def test_box_error_is_ar1_with_the_model_phi_and_std():
     model = simple_model(logit_range=(30.0,) * N_RANGE, fp_transient_rate=0.0,
                          ghost_birth_rate=0.0, phi_radial=0.8, phi_lateral=0.3)
     frame, track, boxes, outs = _run(model)
-    err = np.full((len(outs), 8, 2), np.nan)
-    for f, out in enumerate(outs):
-        truth = boxes[frame == f][out.track_ids]
-        r = np.hypot(truth[:, 0], truth[:, 1])
-        ux, uy = truth[:, 0] / r, truth[:, 1] / r
-        d = out.boxes[:, :2] - truth[:, :2]
-        err[f, out.track_ids, 0] = d[:, 0] * ux + d[:, 1] * uy
-        err[f, out.track_ids, 1] = -d[:, 0] * uy + d[:, 1] * ux
+    err = _errors(frame, boxes, outs)
     for k, (phi, sigma) in enumerate(((0.8, 0.15), (0.3, 0.08))):
         e = err[..., k]
         assert np.nanstd(e) == pytest.approx(sigma, rel=0.08)
