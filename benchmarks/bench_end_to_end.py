@@ -17,7 +17,9 @@ Prints frames per second of the whole loop and where the time went (wall clock),
 frames per CPU second of the whole run (setup included: the steadier figure on a shared
 machine). AB3DMOT (no flow) is the yardstick. ``flow ms/pair`` divides by the pairs
 actually computed. Estimators load what they need when they are built (the ``icp``
-odometry its KISS-ICP modules), so no import falls inside the first timed pair.
+odometry its KISS-ICP modules), and each estimator runs once on a small random pair
+before the clock starts (first-call costs of numba, torch and scipy), so neither an import
+nor a first call falls inside the first timed pair.
 
 ``--cores 1`` re-runs the script under ``taskset -c 0`` with every thread pool of 1
 (OpenMP, BLAS, torch): the one-core figures of docs/benchmarks.md.
@@ -126,6 +128,22 @@ def run_raw(drive_path: Path, tracker_name: str, flow: str | None,
             "preprocess_s": stats.preprocess_s, "read_s": stats.read_s}
 
 
+def warm_up_estimators(flows: list[str], checkpoint: Path | None) -> None:
+    """One estimate on a small random pair per estimator, untimed: on their first call in a
+    process numba loads the compiled sampling kernels and torch and scipy set up their CPU
+    paths (FlowNet3D: 0.38 s on one core, against 0.04 s for a later pass), which would
+    otherwise fall inside the first pair the loop times."""
+    import numpy as np
+
+    from flowmot.flow.estimators import ESTIMATORS, make_estimator
+
+    rng = np.random.default_rng(0)
+    pc1 = (rng.random((2048, 3)) * [40.0, 40.0, 2.0]).astype(np.float32)
+    pc2 = (pc1 + [0.5, 0.0, 0.0]).astype(np.float32)
+    for name in set(flows) & set(ESTIMATORS.names(needs_truth=False, needs_labels=False)):
+        make_estimator(name, checkpoint=checkpoint).estimate(pc1, pc2)
+
+
 def row(label: str, tracker: str, flow: str | None, t: dict) -> str:
     frames = max(t["frames"], 1)
     total = t["flow_s"] + t["tracker_s"] + t["preprocess_s"] + t["read_s"]
@@ -161,6 +179,7 @@ def main() -> None:
           "read + preprocess ms/frame | end-to-end frames/s | frames per CPU s |")
     print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     runs = [("ab3dmot", None)] + [("flowmot", f) for f in args.flows]
+    warm_up_estimators(args.flows, args.checkpoint)
     if args.data is not None:
         for tracker, flow in (("ab3dmot", None), ("flowmot", "zero")):  # warm-up: imports,
             run_root(args.data, args.split, tracker, flow, None)  # first calls, file cache

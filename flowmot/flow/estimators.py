@@ -135,18 +135,6 @@ class FlowNet3DEstimator(Estimator):
         self.cache_key = f"flownet3d-{checkpoint_hash}-n{n_points}-s{seed}-x{shuffle_times}"
         if ego_compensation:
             self.cache_key += "-eco"  # ego by odometry over consecutive pairs
-        self._warm_up()
-
-    def _warm_up(self) -> None:
-        """One network pass on a small random pair, at build time: on their first call numba
-        loads the compiled sampling kernels and torch and scipy set up their CPU paths
-        (measured 0.38 s on one core, against 0.04 s for a later pass), which would
-        otherwise fall inside the first pair a caller times. No state is kept: every
-        pass draws from a fresh generator and the network is in eval mode."""
-        rng = np.random.default_rng(0)
-        pc1 = (rng.random((2048, 3)) * [40.0, 40.0, 2.0]).astype(np.float32)
-        pc2 = (pc1 + [0.5, 0.0, 0.0]).astype(np.float32)
-        self._network_flow(pc1, pc2, np.arange(16))
 
     def _estimate(self, pc1, pc2):
         return self._flow(pc1, pc2, None)
