@@ -388,9 +388,7 @@ def _write_detections(root: Path, src: SourceSequence, settings: ReplaySettings,
     from flowmot import kitti
 
     detections = kitti.Detections.concat(det_parts)
-    for category in DETECTED_CATEGORIES:
-        name = kitti.detection_folder_name(detector_name(settings.detector), category,
-                                           src.split)
+    for category, name in own_detection_folders(settings, src.split).items():
         path = kitti.detection_path(root, name, src.seq)
         path.parent.mkdir(parents=True, exist_ok=True)
         kitti.write_detections(path, detections.of_type(category))
@@ -405,21 +403,20 @@ def sequence_pieces(source: Path, seq: str, settings: ReplaySettings, split: str
     pieces = [kitti.velodyne_dir(here, seq), kitti.calib_path(here, seq),
               kitti.label_path(here, seq), kitti.oxts_path(here, seq),
               kitti.scene_flow_path(here, seq, 0).parent, Path("replay") / f"{seq}.json"]
-    name = detector_name(settings.detector)
-    pieces += [kitti.detection_path(here, kitti.detection_folder_name(name, c, split), seq)
-               for c in DETECTED_CATEGORIES]
+    pieces += [kitti.detection_path(here, name, seq)
+               for name in own_detection_folders(settings, split).values()]
     pieces += [Path("detection") / d.name / f"{seq}.txt"
                for d in _source_detections(source, settings, split)[0]
                if (d / f"{seq}.txt").is_file()]
     return [str(p) for p in dict.fromkeys(pieces)]
 
 
-def _own_detection_folders(settings: ReplaySettings, split: str) -> set[str]:
-    """The detection folders the replay writes itself (its simulated detector's)."""
+def own_detection_folders(settings: ReplaySettings, split: str) -> dict[str, str]:
+    """Category -> the detection folder the replay writes for it (its simulated detector's)."""
     from flowmot import kitti
 
     name = detector_name(settings.detector)
-    return {kitti.detection_folder_name(name, c, split) for c in DETECTED_CATEGORIES}
+    return {c: kitti.detection_folder_name(name, c, split) for c in DETECTED_CATEGORIES}
 
 
 def _source_detections(source: Path, settings: ReplaySettings,
@@ -429,7 +426,7 @@ def _source_detections(source: Path, settings: ReplaySettings,
     folder = source / "detection"
     if not folder.is_dir():
         return [], []
-    own = _own_detection_folders(settings, split)
+    own = set(own_detection_folders(settings, split).values())
     folders = sorted(d for d in folder.iterdir() if d.is_dir())
     return ([d for d in folders if d.name not in own],
             [d.name for d in folders if d.name in own])
