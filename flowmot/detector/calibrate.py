@@ -17,7 +17,8 @@ The real detection files are not redistributable, only their statistics
    prior set by the tracking check (:data:`CONFIDENT_GHOSTS`); the centre error is limited along
    the box's axes (:data:`SHIFT_LIMIT`, not published);
 4. the TP scores fall with the object's miss rate (:data:`SCORE_MISS_SLOPE`, not
-   published), their mean and std over the expected TPs kept at the reference's.
+   published), their mean and std over the expected TPs kept at the reference's, and in
+   the poor-fit regime (:data:`SCORE_POOR_FIT`, not published).
 
 Run ``python -m flowmot.detector.calibrate ROOT`` (ROOT = the real train labels) to rewrite
 ``flowmot/detector/presets/pointrcnn-kitti.json``; docs/detector.md shows the result.
@@ -41,7 +42,7 @@ from flowmot.detector.model import (
     write_model,
 )
 from flowmot.detector.reference import REFERENCE
-from flowmot.detector.stateful import detection_probability
+from flowmot.detector.stateful import detection_probability, track_scale
 from flowmot.detector.stats import ERROR_BINS, match, statistics
 
 NAME = "pointrcnn-kitti"
@@ -61,12 +62,31 @@ SCORE_MISS_SLOPE = -5.0
 # Share of ghosts scored like TPs []: set by the tracking check (FP after tracking with
 # AB3DMOT: 715 / 11 / 40 with the real detections), not by a detection statistic; the FP
 # share scoring above the TP median then comes out within its tolerance.
-CONFIDENT_GHOSTS = {"Car": 0.06, "Pedestrian": 0.0, "Cyclist": 0.065}
+CONFIDENT_GHOSTS = {"Car": 0.08, "Pedestrian": 0.0, "Cyclist": 0.065}
+# Per-track detectability: std of each track's offset of the detection log-odds []: not
+# published; the tracking check sets it (Car, seed 0: sAMOTA 81.0 -> 86.0 and AB3DMOT FRAG
+# 81 -> 39 at 1.5 with the confident ghosts below): misses gather on hard-to-see objects
+# instead of interrupting every track, as the real misses end tracks rather than cut them.
+# Pedestrian and Cyclist (1,346 and 529 labels) keep none: with 2.0 their misses left the
+# evaluated frames and MOTA rose 4 / 26 points above PointRCNN's.
+TRACK_STD = {"Car": 2.0, "Pedestrian": 0.0, "Cyclist": 0.0}
+# Scores of the confident ghosts, (mean offset, std) in TP-score stds from the reference's
+# TP mean []: not published; they score like poorly seen objects, below most TPs, so they
+# survive at the best-MOTA operating point (FP after tracking) without ranking above the
+# well-seen tracks at every recall level of the sweep (sAMOTA).
+# Pedestrian and Cyclist keep the TP law (0, 1): their few confident ghosts are what
+# survives tracking at all (FP after tracking 11 / 40 with the real detections).
+CONFIDENT_SCORE = {"Car": (-0.6, 0.4), "Pedestrian": (0.0, 1.0), "Cyclist": (0.0, 1.0)}
+# Shift of a TP's score in the poor-fit regime, in TP-score stds []: not published; a
+# detector's confidence follows its box's fit, so the tracks of badly fitted boxes rank low
+# (Car, seed 0: sAMOTA at IoU 0.7 62.2 -> 65.1 for AB3DMOT, 63.5 -> 68.6 for FlowMOT).
+# Pedestrian and Cyclist: not measured, none.
+SCORE_POOR_FIT = {"Car": -0.8, "Pedestrian": 0.0, "Cyclist": 0.0}
 GHOST_SURVIVAL = 0.8  # not published: ghosts live 5 frames on average
 FP_RANGE = (3.0, 50.0)  # [m] not published
 BIAS_SHARE = 0.8  # share of the size-error variance that is a per-track bias (Car: 0.87)
 FLIP_STICKINESS = 0.5  # not published
-TAIL = (0.1, 2.5, 0.6)  # poor-fit regime: share, scale, stickiness (start; scale is tuned)
+TAIL = (0.1, 2.5, 0.9)  # poor-fit regime: share, scale, stickiness (start; scale is tuned)
 SLOW = (0.35, 0.96)  # slow centre-error share and lag-1 (Car's lag-10 memory)
 
 
@@ -111,8 +131,11 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
     for o in (1, 2, 3):
         r = ref["recall_by_occlusion"][o]
         counts.append((ref["recall"] if r is None else r) * np.sum(occ == o))
-    offset = np.asarray(TRUNCATION_PRIOR)[np.clip(trunc, 0, 2)]
-    w = logistic_fit(x, counts=np.asarray(counts), offset=offset)
+    # the counts are population averages over tracks; a track's own log-odds are about
+    # track_scale(std) times the population's (the logistic-normal's probit approximation)
+    k = track_scale(TRACK_STD[category])
+    offset = np.asarray(TRUNCATION_PRIOR)[np.clip(trunc, 0, 2)] / k
+    w = k * logistic_fit(x, counts=np.asarray(counts), offset=offset)
     logit_r, logit_o, _ = split_logits(np.concatenate([w, [0.0, 0.0]]))
     logit_r = tuple(float(np.clip(v, -12, 12)) for v in logit_r)
     logit_o = tuple(float(np.clip(v, -12, 12)) for v in logit_o)
@@ -135,7 +158,9 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
         yaw_phi=ref["tracking"]["memory"]["lag1"]["yaw"], flip_stickiness=FLIP_STICKINESS,
         tail_share=TAIL[0], tail_scale=TAIL[1], tail_stickiness=TAIL[2],
         slow_share=SLOW[0], phi_slow=SLOW[1], ghost_confident_share=CONFIDENT_GHOSTS[category],
-        shift_limit=SHIFT_LIMIT,
+        shift_limit=SHIFT_LIMIT, logit_track_std=TRACK_STD[category],
+        score_confident=(ref["score_tp"][0] + CONFIDENT_SCORE[category][0] * ref["score_tp"][1],
+                         CONFIDENT_SCORE[category][1] * ref["score_tp"][1]),
     )
 
 
@@ -239,13 +264,19 @@ def score_by_visibility(root: str, category: str, model: CategoryModel, split: s
     ``score_tp[0]`` is the mean at m = 0, ``score_tp[1]`` what the slope leaves of the std."""
     mean, std = REFERENCE[category]["score_tp"]
     rng, occ, trunc = _labels(root, category, split)
-    found = detection_probability(model, rng, occ, trunc)
-    miss = 1.0 - found
+    nodes, weights = np.polynomial.hermite_e.hermegauss(15)
+    # every label at each quadrature node of its track's detectability, weighted
+    found = np.concatenate([detection_probability(model, rng, occ, trunc, np.full(
+        len(rng), model.logit_track_std * z)) * w for z, w in zip(nodes, weights, strict=True)])
+    miss = 1.0 - np.concatenate([detection_probability(model, rng, occ, trunc, np.full(
+        len(rng), model.logit_track_std * z)) for z in nodes])
     m_mean = float(np.sum(found * miss) / np.sum(found))
     m_var = float(np.sum(found * (miss - m_mean) ** 2) / np.sum(found))
     slope = SCORE_MISS_SLOPE * std
     rest = float(np.sqrt(max(std**2 - slope**2 * m_var, 0.25 * std**2)))
-    return replace(model, score_miss_slope=slope, score_tp=(mean - slope * m_mean, rest))
+    poor = SCORE_POOR_FIT[category] * std  # the regime's frames, tail_share of them
+    return replace(model, score_miss_slope=slope, score_poor_fit=poor,
+                   score_tp=(mean - slope * m_mean - model.tail_share * poor, rest))
 
 
 def calibrate(root: str, split: str = "train", rounds: int = 10) -> DetectorModel:

@@ -15,10 +15,14 @@ CategoryModel` has the meanings):
 - false positives: FP/frame ``F``, persistence ``P`` and ghost survival ``s`` (share of FPs
   linked to the previous frame that are also linked to the next) give the ghost count
   ``G = P F / s``, birth rate ``G (1 - s)`` and transient rate ``F - G``;
-- scores: the FP scores' mean and std; the TP scores' line against the object's miss rate
-  (least squares: mean at miss rate 0 and slope), the std of what is left and its
-  per-track share (one minus the within-track variance over the total); the share of
-  ghosts scored like TPs from the FPs scoring above the TP median;
+- scores: the TP scores' plane against the object's miss rate and the probability that
+  the box is in the poor-fit regime (least squares: mean, slope and the regime's shift),
+  the std of what is left and its per-track share (one minus the within-track variance
+  over the total); the ordinary FP scores, the confident ghosts' scores and their share
+  from a two-component normal mixture of the FP scores (:func:`fit_fp_scores`);
+- per-track detectability: the std of a per-track offset of the detection log-odds by
+  maximum likelihood over each track's miss chain, the offset integrated out
+  (:func:`fit_track_std`); the log-odds are then a track's own, not the population's;
 - heading and flips: the lag-1 autocorrelation of the heading error and of flips; the
   poor-fit regime from the kurtosis of the normalised centre errors; the slow centre-error
   share from their lag-10 autocorrelation (:func:`fit_memory`);
@@ -37,7 +41,7 @@ from flowmot.detector.model import (
     CategoryModel,
     DetectorModel,
 )
-from flowmot.detector.stateful import miss_probability, range_bin
+from flowmot.detector.stateful import miss_probability, range_bin, track_scale
 from flowmot.detector.stats import Matches, autocorrelation, lag_pairs, tp_errors
 
 LONG_LAG = 10
@@ -144,9 +148,17 @@ def fit_category(m: Matches) -> CategoryModel:
     matched = (m.det >= 0).astype(np.float64)
     x = design(m.range, m.occluded, m.truncated)
     w = logistic_fit(x, matched)
-    logit_r, logit_o, logit_t = split_logits(w)
     p_miss = 1.0 / (1.0 + np.exp(np.clip(x @ w, -30, 30)))
-    rho = fit_stickiness(m, p_miss)
+    rho, track_std, track_z = fit_stickiness(m, p_miss), 0.0, np.zeros(len(p_miss))
+    for _ in range(TRACK_ROUNDS):  # the chain's memory and the tracks' spread, in turn
+        track_std, track_z = fit_track_std(m, x @ w, rho)
+        if track_std == 0:
+            break
+        p_miss = 1.0 / (1.0 + np.exp(np.clip(track_scale(track_std) * (x @ w)
+                                             + track_std * track_z, -30, 30)))
+        rho = fit_stickiness(m, p_miss)
+    w = w * track_scale(track_std)  # a track's own log-odds, not the population's
+    logit_r, logit_o, logit_t = split_logits(w)
 
     e = tp_errors(m)
     sig_r = binned_std(e["radial"], e["range"])
@@ -193,10 +205,10 @@ def fit_category(m: Matches) -> CategoryModel:
         fp_transient_rate=float(fp_rate - ghosts), ghost_birth_rate=float(ghosts * (1 - survival)),
         ghost_survival=survival, ghost_jitter=_ghost_jitter(m),
         fp_range=(float(near), float(far)),
-        **fit_tp_scores(e, p_miss[m.tp_pairs()[0]]),
-        score_fp=(float(fp_s.mean()), float(fp_s.std())) if len(fp_s) else (0.0, 0.0),
-        ghost_confident_share=_confident_share(tp_s, fp_s, ghosts, fp_rate),
-        shift_limit=fit_shift_limit(m), **memory,
+        **fit_tp_scores(e, p_miss[m.tp_pairs()[0]],
+                        poor_fit_posterior(radial, lateral, memory["tail_scale"])),
+        **fit_fp_scores(tp_s, fp_s, ghosts, fp_rate),
+        shift_limit=fit_shift_limit(m), logit_track_std=track_std, **memory,
     )
 
 
@@ -275,16 +287,40 @@ def fit_memory(e: dict[str, np.ndarray], radial: np.ndarray, lateral: np.ndarray
             "slow_share": share, "phi_slow": PHI_SLOW if share > 0 else 0.0}
 
 
-def fit_tp_scores(e: dict[str, np.ndarray], p_miss: np.ndarray) -> dict[str, object]:
-    """``score_tp``, ``score_miss_slope`` and ``score_track_share`` from the TP scores
-    ``e["score"]`` and the stationary miss rate of each TP's object (module doc)."""
+def poor_fit_posterior(radial: np.ndarray, lateral: np.ndarray, scale: float) -> np.ndarray:
+    """Probability that each TP's box is in the poor-fit regime given its normalised centre
+    error (radial, lateral), from the regime's share :data:`TAIL_SHARE` and ``scale``: the
+    two scaled normal laws' densities weighed by their shares (0 without a regime)."""
+    if scale <= 1.0 or not len(radial):
+        return np.zeros(len(radial))
+    good = np.sqrt((1.0 - TAIL_SHARE * scale**2) / (1.0 - TAIL_SHARE))
+    d2 = np.minimum(radial**2 + lateral**2, TRIM**2)
+
+    def log_density(c: float) -> np.ndarray:
+        return -0.5 * d2 / c**2 - 2.0 * np.log(c)
+
+    odds = (np.log(TAIL_SHARE / (1.0 - TAIL_SHARE)) + log_density(scale) - log_density(good))
+    return 1.0 / (1.0 + np.exp(-np.clip(odds, -30, 30)))
+
+
+def fit_tp_scores(e: dict[str, np.ndarray], p_miss: np.ndarray, poor: np.ndarray | None = None
+                  ) -> dict[str, object]:
+    """``score_tp``, ``score_miss_slope``, ``score_poor_fit`` and ``score_track_share`` from
+    the TP scores ``e["score"]``, the stationary miss rate of each TP's object and the
+    probability that its box is in the poor-fit regime (``poor``): least squares of the
+    score on both (E[score | error] = mean + slope m + shift P(poor | error)), then the
+    std of what is left and its per-track share."""
     scores = e["score"]
     if len(scores) < 3:
         return {"score_tp": (float(scores.mean()) if len(scores) else 0.0, 0.0)}
-    slope = 0.0
-    if np.std(p_miss) > 1e-6:
-        slope = float(np.clip(np.polyfit(p_miss, scores, 1)[0], -100.0, 100.0))
-    resid = scores - slope * p_miss
+    poor = np.zeros(len(scores)) if poor is None else poor
+    columns = [c for c in (p_miss, poor) if np.std(c) > 1e-6]
+    coef = (np.linalg.lstsq(np.column_stack([np.ones(len(scores))] + columns), scores,
+                            rcond=None)[0][1:] if columns else [])
+    coef = iter(float(np.clip(c, -100.0, 100.0)) for c in coef)
+    slope = next(coef) if np.std(p_miss) > 1e-6 else 0.0
+    shift = next(coef) if np.std(poor) > 1e-6 else 0.0
+    resid = scores - slope * p_miss - shift * poor
     mean, total = float(resid.mean()), float(resid.var())
     key = e["seq"] * (1 << 21) + e["track"]
     _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
@@ -294,7 +330,7 @@ def fit_tp_scores(e: dict[str, np.ndarray], p_miss: np.ndarray) -> dict[str, obj
               / max(int(many.sum()) - int((counts > 1).sum()), 1))
     share = float(np.clip(1.0 - within / total, 0.0, 0.98)) if total > 0 else 0.0
     return {"score_tp": (mean, float(np.sqrt(total))), "score_miss_slope": slope,
-            "score_track_share": share}
+            "score_poor_fit": shift, "score_track_share": share}
 
 
 PILE_UP = (0.0005, 1e-4)  # share of TPs at one normalised shift, relative width of "at"
@@ -324,14 +360,90 @@ def fit_shift_limit(m: Matches) -> float:
     return float(np.clip(worst[upper[best] - 1], 0.1, 10.0))
 
 
-def _confident_share(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,
-                     fp_rate: float) -> float:
-    """Share of ghosts scored like TPs: about half of them score above the TP median, so
-    twice the FPs above it, over the ghosts among the FPs."""
-    if not len(tp_scores) or not len(fp_scores) or ghosts <= 0:
-        return 0.0
-    above = float((fp_scores > np.median(tp_scores)).mean())
-    return float(np.clip(2.0 * above * fp_rate / ghosts, 0.0, 1.0))
+def fit_fp_scores(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,
+                  fp_rate: float, iterations: int = 200) -> dict[str, object]:
+    """``score_fp``, ``score_confident`` and ``ghost_confident_share``: a two-component
+    normal mixture fitted to the FP scores by EM, one component started on the FPs below
+    the midpoint of the FP and TP median scores (ordinary FPs), the other on those above it
+    (confident ghosts); every confident FP is a ghost, so the ghosts' confident share is the
+    component's weight times FP/frame over ghosts. With fewer than two FPs on either side,
+    or where the second component does not pay for its parameters (BIC), there is none."""
+    if not len(fp_scores):
+        return {"score_fp": (0.0, 0.0), "score_confident": (0.0, 1.0),
+                "ghost_confident_share": 0.0}
+    plain = (float(fp_scores.mean()), float(fp_scores.std()))
+    cut = 0.5 * (np.median(fp_scores) + np.median(tp_scores)) if len(tp_scores) else np.inf
+    high = fp_scores > cut
+    if ghosts <= 0 or high.sum() < 2 or (~high).sum() < 2:
+        return {"score_fp": plain, "score_confident": (float(np.median(tp_scores))
+                                                       if len(tp_scores) else 0.0, 1.0),
+                "ghost_confident_share": 0.0}
+    mean = np.array([fp_scores[~high].mean(), fp_scores[high].mean()])
+    std = np.array([fp_scores[~high].std(), fp_scores[high].std()]) + 1e-3
+    weight = np.array([1.0 - high.mean(), high.mean()])
+    for _ in range(iterations):
+        dens = weight * np.exp(-0.5 * ((fp_scores[:, None] - mean) / std) ** 2) / std
+        resp = dens / np.maximum(dens.sum(axis=1, keepdims=True), 1e-300)
+        weight = resp.mean(axis=0)
+        mean = (resp * fp_scores[:, None]).sum(axis=0) / resp.sum(axis=0)
+        std = np.sqrt((resp * (fp_scores[:, None] - mean) ** 2).sum(axis=0)
+                      / resp.sum(axis=0)) + 1e-3
+    dens = weight * np.exp(-0.5 * ((fp_scores[:, None] - mean) / std) ** 2) / std
+    two = float(np.sum(np.log(np.maximum(dens.sum(axis=1), 1e-300))))
+    one = float(np.sum(-0.5 * ((fp_scores - plain[0]) / (plain[1] + 1e-3)) ** 2
+                       - np.log(plain[1] + 1e-3)))
+    if two - one < 1.5 * np.log(len(fp_scores)) or mean[1] <= mean[0]:
+        # BIC: three more parameters must buy more than 1.5 log n; else one law
+        return {"score_fp": plain, "score_confident": (float(np.median(tp_scores)), 1.0),
+                "ghost_confident_share": 0.0}
+    return {"score_fp": (float(mean[0]), float(std[0])),
+            "score_confident": (float(mean[1]), float(std[1])),
+            "ghost_confident_share": float(np.clip(weight[1] * fp_rate / ghosts, 0.0, 1.0))}
+
+
+TRACK_STD_GRID = np.arange(0.0, 4.01, 0.25)
+TRACK_ROUNDS = 3
+# A fine even grid of the standard normal offset: a long track's likelihood is too sharp in
+# its offset for a few Gauss-Hermite nodes (15 of them bias the std low by a fifth).
+_NODES = np.linspace(-5.0, 5.0, 81)
+_WEIGHTS = np.exp(-0.5 * _NODES**2)
+
+
+def fit_track_std(m: Matches, logit: np.ndarray, rho: tuple[float, float]
+                  ) -> tuple[float, np.ndarray]:
+    """Maximum-likelihood std of a per-track offset of the detection log-odds, and each
+    label row's posterior mean offset (standard units).
+
+    ``logit`` is the population's log-odds of each label row; at std s a track's own are
+    ``track_scale(s) * logit + s z``, z standard normal per track, integrated out by
+    quadrature on a fine grid over the miss chain's likelihood of each track's frames
+    (stickiness ``rho``). The grid is :data:`TRACK_STD_GRID`.
+    """
+    i, j = lag_pairs(m.seq, m.track, m.frame, 1)
+    missed = m.det < 0
+    _, group = np.unique(m.seq * (1 << 21) + m.track, return_inverse=True)
+    prev, has_prev = np.zeros(len(missed), bool), np.zeros(len(missed), bool)
+    prev[j], has_prev[j] = missed[i], True
+    fits = [track_loglik(missed, prev, has_prev, group, logit, rho, s) for s in TRACK_STD_GRID]
+    best = int(np.argmax([f[0] for f in fits]))
+    return float(TRACK_STD_GRID[best]), fits[best][1][group]
+
+
+def track_loglik(missed: np.ndarray, prev: np.ndarray, has_prev: np.ndarray, group: np.ndarray,
+                 logit: np.ndarray, rho: tuple[float, float], s: float
+                 ) -> tuple[float, np.ndarray]:
+    """Log-likelihood of every track's misses at track std ``s`` (offset integrated out) and
+    each track's posterior mean offset (see :func:`fit_track_std`)."""
+    per_node = []
+    for z in _NODES:
+        pm = 1.0 / (1.0 + np.exp(np.clip(track_scale(s) * logit + s * z, -30, 30)))
+        q = np.clip(np.where(has_prev, miss_probability(pm, rho, prev), pm), 1e-9, 1 - 1e-9)
+        per_node.append(np.bincount(group, np.where(missed, np.log(q), np.log1p(-q))))
+    ll = np.stack(per_node, axis=1) + np.log(_WEIGHTS / _WEIGHTS.sum())
+    top = ll.max(axis=1, keepdims=True)
+    post = np.exp(ll - top)
+    return (float(np.sum(top[:, 0] + np.log(post.sum(axis=1)))),
+            (post * _NODES).sum(axis=1) / post.sum(axis=1))
 
 
 def _ghost_jitter(m: Matches) -> float:

@@ -73,6 +73,14 @@ class CategoryModel:
             share of its half length and half width (a refined box stays on its object's
             points, so its IoU with the object rarely falls below the matching threshold);
             10 is no limit [0.1, 10].
+        logit_track_std: std of a per-track offset of the detection log-odds, drawn once
+            per track (some objects are hard to see all their life: their misses gather on
+            them instead of interrupting every track) [0, 10].
+        score_confident: (mean, std) of the confident ghosts' scores (they score like
+            poorly seen objects, below most true positives).
+        score_poor_fit: shift of a TP's score while its track is in the poor-fit regime
+            (negative: a badly fitted box scores low, as a detector's confidence follows
+            its box's fit) [-100, 100].
     """
 
     logit_range: tuple[float, ...]
@@ -107,6 +115,9 @@ class CategoryModel:
     score_track_share: float = 0.0
     score_miss_slope: float = 0.0
     shift_limit: float = 10.0
+    logit_track_std: float = 0.0
+    score_confident: tuple[float, float] = (0.0, 1.0)
+    score_poor_fit: float = 0.0
 
     @property
     def good_fit_scale(self) -> float:
@@ -148,6 +159,9 @@ _BOUNDS: dict[str, tuple[int | None, float, float, bool]] = {
     "score_track_share": (None, 0.0, 1.0, False),
     "score_miss_slope": (None, -100.0, 100.0, True),
     "shift_limit": (None, 0.1, 10.0, True),
+    "logit_track_std": (None, 0.0, 10.0, True),
+    "score_confident": (2, -1e6, 1e6, True),
+    "score_poor_fit": (None, -100.0, 100.0, True),
 }
 assert set(_BOUNDS) == {f.name for f in fields(CategoryModel)}
 

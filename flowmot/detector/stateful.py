@@ -46,12 +46,23 @@ def range_bin(range_m: np.ndarray) -> np.ndarray:
 
 
 def detection_probability(model: CategoryModel, range_m: np.ndarray, occluded: np.ndarray,
-                          truncated: np.ndarray) -> np.ndarray:
-    """Stationary probability that an object is detected, from its visibility."""
+                          truncated: np.ndarray, track_offset: np.ndarray | None = None
+                          ) -> np.ndarray:
+    """Stationary probability that an object is detected, from its visibility (and its
+    track's detectability offset of the log-odds, when given)."""
     logit = (np.asarray(model.logit_range)[range_bin(range_m)]
              + np.asarray(model.logit_occlusion)[np.clip(occluded, 0, 3)]
              + np.asarray(model.logit_truncation)[np.clip(truncated, 0, 2)])
+    if track_offset is not None:
+        logit = logit + track_offset
     return 1.0 / (1.0 + np.exp(-logit))
+
+
+def track_scale(track_std: float) -> float:
+    """About how much a per-track log-odds offset of std ``track_std`` flattens the
+    population's detection curve: ``E[sigmoid(l + s z)] ~ sigmoid(l / track_scale(s))``
+    (the logistic-normal integral's probit approximation)."""
+    return float(np.sqrt(1.0 + np.pi * track_std**2 / 8.0))
 
 
 def stickiness(p_miss: np.ndarray, rho: tuple[float, float]) -> np.ndarray:
@@ -83,6 +94,8 @@ class StatefulDetector:
         # each ghost is a confident one (scored like a true positive)
         self._ghosts: dict[str, np.ndarray] = {c: np.zeros((0, 7)) for c in model.categories}
         self._confident: dict[str, np.ndarray] = {c: np.zeros(0, bool) for c in model.categories}
+        # track id -> the track's detectability (standard normal, constant over its life)
+        self._detectability: dict[int, float] = {}
 
     def detect(self, frame: GroundTruthFrame) -> SimDetections:
         """Detections of the next frame (visibility from ``frame.occluded`` / ``truncated``
@@ -100,7 +113,7 @@ class StatefulDetector:
             fp, confident = self._false_positives(category, params, frame.points,
                                                   frame.instance, frame.ground, frame.ground_z,
                                                   frame.pose_world_lidar)
-            law = np.where(confident[:, None], params.score_tp, params.score_fp)
+            law = np.where(confident[:, None], params.score_confident, params.score_fp)
             fp_scores = law[:, 0] + self.rng.normal(size=len(fp)) * law[:, 1]
             out_boxes += [tp, fp]
             out_cats += [category] * (len(tp) + len(fp))
@@ -154,7 +167,8 @@ class StatefulDetector:
         rng, n = self.rng, len(boxes)
         z_noise, score_noise = rng.normal(size=n), rng.normal(size=n)
         range_m = np.hypot(boxes[:, 0], boxes[:, 1])
-        p_miss = 1.0 - detection_probability(p, range_m, occ, trunc)
+        p_miss = 1.0 - detection_probability(p, range_m, occ, trunc,
+                                             self._track_offsets(p, ids))
         state = self._advance(p, ids, p_miss)
         found = ~(state[:, 0] > 0.5) & visible  # the chain runs on; too few points hide it
         tp, s = boxes[found].copy(), state[found]
@@ -173,8 +187,19 @@ class StatefulDetector:
         tp[:, 6] = wrap_angle(tp[:, 6] + p.yaw_std * scale * s[:, 9] + np.pi * (s[:, 10] > 0.5))
         share = p.score_track_share
         scores = (p.score_tp[0] + p.score_miss_slope * p_miss[found] + p.score_tp[1]
-                  * (np.sqrt(share) * s[:, 14] + np.sqrt(1.0 - share) * score_noise[found]))
+                  * (np.sqrt(share) * s[:, 14] + np.sqrt(1.0 - share) * score_noise[found])
+                  + p.score_poor_fit * (s[:, 11] > 0.5))
         return tp, ids[found], scores
+
+    def _track_offsets(self, p: CategoryModel, ids: np.ndarray) -> np.ndarray | None:
+        """Each track's detection log-odds offset, ``logit_track_std`` times a standard
+        normal drawn when the track first appears (None when the model has none)."""
+        if p.logit_track_std == 0:  # drawn only when used: other models keep their stream
+            return None
+        new = [int(i) for i in ids if int(i) not in self._detectability]
+        for i, z in zip(new, self.rng.normal(size=len(new)), strict=True):
+            self._detectability[i] = float(z)
+        return p.logit_track_std * np.array([self._detectability[int(i)] for i in ids])
 
     def _false_positives(self, category: str, p: CategoryModel, points_lidar, instance, ground,
                          ground_z: float, pose: np.ndarray | None

@@ -104,3 +104,37 @@ def test_fit_finds_the_centre_error_limit():
         pytest.approx(0.5, abs=0.01))
     free = replace(truth, shift_limit=10.0)
     assert fit_category(match([_replayed(free, n_tracks=20, n_frames=300)])).shift_limit == 10.0
+
+
+def test_fit_recovers_track_detectability_and_the_confident_ghosts():
+    # tracks of one visibility whose own log-odds spread by 1.5; a third of the ghosts scored
+    # N(5, 0.7), the rest N(1.5, 2.5)
+    truth = simple_model(logit_range=(1.5,) * N_RANGE, logit_occlusion=(0.0,) * 4,
+                         miss_stickiness=(0.3, 0.3), logit_track_std=1.5,
+                         ghost_confident_share=0.35, score_confident=(5.0, 0.7),
+                         fp_transient_rate=0.3, ghost_birth_rate=0.3)
+    # many tracks: with few a range bin and occlusion level, their fixed log-odds would
+    # take up the tracks' spread
+    fit = fit_category(match([_replayed(truth, n_tracks=150, n_frames=160)]))
+    assert fit.logit_track_std == pytest.approx(1.5, abs=0.4)
+    assert fit.logit_range[2] == pytest.approx(1.5, abs=0.5)
+    assert fit.score_confident[0] == pytest.approx(5.0, abs=0.4)
+    assert fit.score_fp[0] == pytest.approx(1.5, abs=0.4)
+    assert fit.ghost_confident_share == pytest.approx(0.35, abs=0.12)
+    plain = fit_category(match([_replayed(replace(truth, logit_track_std=0.0,
+                                                  ghost_confident_share=0.0),
+                                          n_tracks=150, n_frames=160)]))
+    assert plain.logit_track_std <= 0.25 and plain.ghost_confident_share < 0.1
+
+
+def test_fit_recovers_the_poor_fit_score_shift():
+    # boxes in the poor-fit regime (3x the errors, a tenth of the frames) score 3 lower
+    truth = simple_model(logit_range=(4.0,) * N_RANGE, tail_share=0.1, tail_scale=3.0,
+                         tail_stickiness=0.5, score_poor_fit=-3.0, fp_transient_rate=0.2,
+                         ghost_birth_rate=0.0)
+    fit = fit_category(match([_replayed(truth, n_tracks=20, n_frames=400)]))
+    assert fit.score_poor_fit == pytest.approx(-3.0, abs=0.8)
+    assert fit.score_tp[0] == pytest.approx(8.0, abs=0.3)
+    off = fit_category(match([_replayed(replace(truth, score_poor_fit=0.0), n_tracks=20,
+                                        n_frames=400)]))
+    assert abs(off.score_poor_fit) < 0.8

@@ -48,6 +48,14 @@ def test_bundled_default_loads():
      "score_miss_slope' = -101.0 is out of range [-100.0, 100.0]"),
     (lambda d: d["categories"]["Car"].update(shift_limit=0.0),
      "shift_limit' = 0.0 is out of range [0.1, 10.0]"),
+    (lambda d: d["categories"]["Car"].pop("logit_track_std"),
+     "categories.Car.logit_track_std' is missing (a number in [0.0, 10.0])"),
+    (lambda d: d["categories"]["Car"].update(logit_track_std=-0.5),
+     "logit_track_std' = -0.5 is out of range [0.0, 10.0]"),
+    (lambda d: d["categories"]["Car"].update(score_poor_fit=200.0),
+     "score_poor_fit' = 200.0 is out of range [-100.0, 100.0]"),
+    (lambda d: d["categories"]["Car"].pop("score_confident"),
+     "categories.Car.score_confident' is missing (a list of 2 numbers"),
 ])
 def test_bad_model_names_the_key(edit, message):
     data = json.loads(json.dumps(model_of(simple_model()).as_dict()))

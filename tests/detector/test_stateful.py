@@ -90,13 +90,58 @@ def test_slow_memory_heading_memory_and_the_poor_fit_regime_have_their_analytic_
     assert np.mean(z**4) / np.mean(z**2) ** 2 / 3 == pytest.approx(kurtosis, rel=0.15)
 
 
-def test_confident_ghosts_are_scored_like_true_positives():
-    quiet = dict(logit_range=(-30.0,) * N_RANGE, fp_transient_rate=0.0, ghost_birth_rate=0.5)
+def test_confident_ghosts_are_scored_by_their_own_law():
+    quiet = dict(logit_range=(-30.0,) * N_RANGE, fp_transient_rate=0.0, ghost_birth_rate=0.5,
+                 score_confident=(5.0, 0.5))
     scores = [np.concatenate([o.scores for o in _run(simple_model(**quiet, **extra),
                                                      n_frames=400)[3]])
               for extra in ({}, {"ghost_confident_share": 1.0})]
     assert np.mean(scores[0]) == pytest.approx(1.5, abs=0.3)  # score_fp
-    assert np.mean(scores[1]) == pytest.approx(8.0, abs=0.5)  # score_tp
+    assert np.mean(scores[1]) == pytest.approx(5.0, abs=0.2)  # score_confident
+    assert np.std(scores[1]) == pytest.approx(0.5, abs=0.1)
+
+
+def test_poor_fit_boxes_score_lower_by_the_shift():
+    # a tenth of the frames in the regime: the mean score falls by a tenth of the shift, and
+    # the frames with the largest errors (mostly the regime's) score about the shift lower
+    model = simple_model(logit_range=(30.0,) * N_RANGE, tail_share=0.1, tail_scale=3.0,
+                         score_poor_fit=-4.0, fp_transient_rate=0.0, ghost_birth_rate=0.0)
+    frame, track, boxes, outs = _run(model, n_frames=1500)
+    scores = np.concatenate([o.scores for o in outs])
+    err = np.concatenate([np.hypot(*(o.boxes[:, :2] - boxes[frame == f][o.track_ids, :2]).T)
+                          / np.hypot(0.15, 0.08) for f, o in enumerate(outs)])
+    assert scores.mean() == pytest.approx(8.0 - 0.4, abs=0.1)
+    assert scores[err > 4].mean() - scores[err < 1].mean() == pytest.approx(-4.0, abs=0.6)
+
+
+def test_track_detectability_has_the_logistic_normal_laws():
+    # no miss memory (rho 0): a track's hit rate is sigmoid(l + s z) for its own z, so over
+    # tracks the rates spread as the logistic-normal (numerical integral) and average to it
+    from scipy import integrate, stats
+
+    from flowmot.detector.stateful import track_scale
+
+    logit, s, n_tracks, n_frames = 1.0, 1.5, 60, 300
+    model = simple_model(logit_range=(logit,) * N_RANGE, miss_stickiness=(0.0, 0.0),
+                         fp_transient_rate=0.0, ghost_birth_rate=0.0, logit_track_std=s)
+    _, _, _, outs = _run(model, n_tracks=n_tracks, n_frames=n_frames)
+    found = np.zeros((n_frames, n_tracks), bool)
+    for f, out in enumerate(outs):
+        found[f, out.track_ids] = True
+    rate = found.mean(axis=0)
+
+    def moment(k):
+        return integrate.quad(lambda z: stats.norm.pdf(z) / (1 + np.exp(-logit - s * z)) ** k,
+                              -10, 10)[0]
+
+    mean, var = moment(1), moment(2) - moment(1) ** 2
+    binomial = (mean - moment(2)) / n_frames  # the frames' own spread around each rate
+    assert rate.mean() == pytest.approx(mean, abs=0.04)
+    assert rate.var() == pytest.approx(var + binomial, rel=0.35)
+    # the probit approximation the calibration uses, against the integral
+    flat = integrate.quad(lambda z: stats.norm.pdf(z) / (1 + np.exp(-2.0 * track_scale(s)
+                                                                    - s * z)), -10, 10)[0]
+    assert flat == pytest.approx(1 / (1 + np.exp(-2.0)), abs=0.01)
 
 
 def test_miss_chain_has_the_stationary_rate_and_the_run_length_of_its_rho():
