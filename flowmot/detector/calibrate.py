@@ -74,9 +74,10 @@ TRACK_STD = {"Car": 2.0, "Pedestrian": 0.0, "Cyclist": 0.0}
 # TP mean []: not published; they score like poorly seen objects, below most TPs, so they
 # survive at the best-MOTA operating point (FP after tracking) without ranking above the
 # well-seen tracks at every recall level of the sweep (sAMOTA).
-# Pedestrian and Cyclist keep the TP law (0, 1): their few confident ghosts are what
-# survives tracking at all (FP after tracking 11 / 40 with the real detections).
-CONFIDENT_SCORE = {"Car": (-0.6, 0.4), "Pedestrian": (0.0, 1.0), "Cyclist": (0.0, 1.0)}
+# Pedestrian and Cyclist (None) score them like their TPs at miss rate 0: their few
+# confident ghosts are what survives tracking at all (FP after tracking 11 / 40 with the
+# real detections).
+CONFIDENT_SCORE = {"Car": (-0.6, 0.4), "Pedestrian": None, "Cyclist": None}
 # Shift of a TP's score in the poor-fit regime, in TP-score stds []: not published; a
 # detector's confidence follows its box's fit, so the tracks of badly fitted boxes rank low
 # (Car, seed 0: sAMOTA at IoU 0.7 62.2 -> 65.1 for AB3DMOT, 63.5 -> 68.6 for FlowMOT).
@@ -86,7 +87,11 @@ GHOST_SURVIVAL = 0.8  # not published: ghosts live 5 frames on average
 FP_RANGE = (3.0, 50.0)  # [m] not published
 BIAS_SHARE = 0.8  # share of the size-error variance that is a per-track bias (Car: 0.87)
 FLIP_STICKINESS = 0.5  # not published
-TAIL = (0.1, 2.5, 0.9)  # poor-fit regime: share, scale, stickiness (start; scale is tuned)
+TAIL = (0.1, 2.5)  # poor-fit regime: share, starting scale (the scale is tuned)
+# The regime's stickiness: Car's long stretches of badly fitted boxes fragment tracks at
+# IoU 0.7 less (Car, seed 0: AB3DMOT FRAG 475 at 0.6, 239 at 0.9; PointRCNN 293);
+# Pedestrian and Cyclist: not measured, 0.6.
+TAIL_STICKINESS = {"Car": 0.9, "Pedestrian": 0.6, "Cyclist": 0.6}
 SLOW = (0.35, 0.96)  # slow centre-error share and lag-1 (Car's lag-10 memory)
 
 
@@ -156,12 +161,19 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
         ghost_survival=GHOST_SURVIVAL, ghost_jitter=0.1, fp_range=FP_RANGE,
         score_tp=tuple(ref["score_tp"]), score_fp=tuple(ref["score_fp"]),
         yaw_phi=ref["tracking"]["memory"]["lag1"]["yaw"], flip_stickiness=FLIP_STICKINESS,
-        tail_share=TAIL[0], tail_scale=TAIL[1], tail_stickiness=TAIL[2],
+        tail_share=TAIL[0], tail_scale=TAIL[1], tail_stickiness=TAIL_STICKINESS[category],
         slow_share=SLOW[0], phi_slow=SLOW[1], ghost_confident_share=CONFIDENT_GHOSTS[category],
         shift_limit=SHIFT_LIMIT, logit_track_std=TRACK_STD[category],
-        score_confident=(ref["score_tp"][0] + CONFIDENT_SCORE[category][0] * ref["score_tp"][1],
-                         CONFIDENT_SCORE[category][1] * ref["score_tp"][1]),
+        score_confident=_confident_score(category),
     )
+
+
+def _confident_score(category: str) -> tuple[float, float]:
+    """The confident ghosts' score law from :data:`CONFIDENT_SCORE` (the reference's TP law
+    where None; :func:`score_by_visibility` then moves it with the TPs')."""
+    mean, std = REFERENCE[category]["score_tp"]
+    law = CONFIDENT_SCORE[category]
+    return (mean, std) if law is None else (mean + law[0] * std, law[1] * std)
 
 
 def refine_tracking(model: CategoryModel, stats: dict, ref: dict) -> CategoryModel:
@@ -275,8 +287,10 @@ def score_by_visibility(root: str, category: str, model: CategoryModel, split: s
     slope = SCORE_MISS_SLOPE * std
     rest = float(np.sqrt(max(std**2 - slope**2 * m_var, 0.25 * std**2)))
     poor = SCORE_POOR_FIT[category] * std  # the regime's frames, tail_share of them
-    return replace(model, score_miss_slope=slope, score_poor_fit=poor,
-                   score_tp=(mean - slope * m_mean - model.tail_share * poor, rest))
+    score_tp = (mean - slope * m_mean - model.tail_share * poor, rest)
+    return replace(model, score_miss_slope=slope, score_poor_fit=poor, score_tp=score_tp,
+                   score_confident=(score_tp if CONFIDENT_SCORE[category] is None
+                                    else model.score_confident))
 
 
 def calibrate(root: str, split: str = "train", rounds: int = 10) -> DetectorModel:
