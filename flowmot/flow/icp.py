@@ -71,13 +71,13 @@ class IcpSettings:
 
 def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
                         w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping ``a`` (M, 3) onto each
-    of P targets ``b`` (P, M, 3), over the rows of weight 1 in ``w`` (P, M): (P, 3, 3)
-    rotations, (P, 3) translations."""
+    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping each of P point sets
+    ``a`` (P, M, 3) onto its target ``b`` (P, M, 3), over the rows of weight 1 in ``w``
+    (P, M): (P, 3, 3) rotations, (P, 3) translations."""
     count = w.sum(1)[:, None]
-    ca = (w @ a) / count
+    ca = (w[:, None, :] @ a)[:, 0] / count
     cb = (w[:, None, :] @ b)[:, 0] / count
-    da = a[None, :, :2] - ca[:, None, :2]
+    da = a[:, :, :2] - ca[:, None, :2]
     db = b[:, :, :2] - cb[:, None, :2]
     h = (da * w[:, :, None]).transpose(0, 2, 1) @ db
     yaw = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
@@ -263,107 +263,147 @@ class IcpFlowEstimator(Estimator):
         (only of those holding a ``queried`` point, when given). Each cluster draws its
         random subsets from its own generator (seeded by its first point), so a cluster's
         flow does not depend on which other clusters were aligned before it. ``is_fresh``:
-        :meth:`_fresh`'s mask of pc2."""
+        :meth:`_fresh`'s mask of pc2.
+
+        The clusters are handled together, stage by stage (their static fits in one
+        neighbour query, their starts' ICP in one query per iteration, their landings in
+        one): the same arithmetic per cluster as one at a time, without a Python round
+        per cluster and iteration (measured: most of the time of the env's ``icp`` step)."""
         s = self.settings
         pts = warped[objects]
         reps, vox_of = voxel_labels(pts, s.cluster_voxel)
-        labels_rep = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)
-        labels = labels_rep[vox_of]
+        labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
         order = np.argsort(labels, kind="stable")
         bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
         self.last_clusters = int(labels.max() + 1)
-        fresh_pts = p2[is_fresh]
-        fresh = cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None
+        clusters = []  # (members, points, matching subset, generator)
         for c in range(self.last_clusters):
             members = objects[order[bounds[c]:bounds[c + 1]]]
             if queried is not None and not queried[members].any():
                 continue
             rng = np.random.default_rng([s.seed, int(members.min())])
             cpts = warped[members]
-            extent = np.ptp(cpts[:, :2], axis=0).max()
-            if extent > s.max_cluster_extent or len(cpts) < 3:
+            if np.ptp(cpts[:, :2], axis=0).max() > s.max_cluster_extent or len(cpts) < 3:
                 continue
             sub = cpts if len(cpts) <= s.max_cluster_points else cpts[
                 rng.choice(len(cpts), s.max_cluster_points, replace=False)]
-            static = clipped_distance(sub, tree2, s.truncate)
-            if static < s.static_fit:
-                continue
-            fit = self._fit_cluster(sub, p2, tree2, fresh, rng)
-            if fit is None:
-                continue
-            rot, trans, rigid = fit
+            clusters.append((members, cpts, sub, rng))
+        if not clusters:
+            return
+        static = _clipped_distances([c[2] for c in clusters], tree2, s.truncate)
+        clusters = [(*c, st) for c, st in zip(clusters, static, strict=True)
+                    if st >= s.static_fit]
+        fresh_pts = p2[is_fresh]
+        starts = self._starts([c[2] for c in clusters],
+                              cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None,
+                              [c[3] for c in clusters])
+        fitted = [(c, st) for c, st in zip(clusters, starts, strict=True) if st is not None]
+        if not fitted:
+            return
+        fits = self._best_fits([c[2] for c, _ in fitted], [st for _, st in fitted], p2, tree2)
+        kept = []
+        for (members, cpts, sub, _, static), (rot, trans, rigid) in zip(
+                (c for c, _ in fitted), fits, strict=True):
             if rigid > static - s.min_gain or rigid > s.max_ratio * static:
                 continue
             centre = sub.mean(0)
             if np.linalg.norm(rot @ centre + trans - centre) < s.min_motion:
                 continue  # within sampling noise of static: keep the ego flow
-            # A moving cluster lands where pc2 has points no static pc1 point explains; a
-            # static one matched to a look-alike (the next pole, a repeated facade) does not.
-            _, j = tree2.query(sub @ rot.T + trans, k=1)
-            if is_fresh[j].mean() < s.min_fresh:
+            kept.append((members, cpts, sub @ rot.T + trans, rot, trans))
+        if not kept:
+            return
+        # A moving cluster lands where pc2 has points no static pc1 point explains; a
+        # static one matched to a look-alike (the next pole, a repeated facade) does not.
+        _, j = tree2.query(np.concatenate([k[2] for k in kept]), k=1)
+        landed = np.split(is_fresh[j], np.cumsum([len(k[2]) for k in kept])[:-1])
+        for (members, cpts, _, rot, trans), fresh_share in zip(kept, landed, strict=True):
+            if fresh_share.mean() < s.min_fresh:
                 continue
             flow[members] = (cpts @ rot.T + trans) - warped[members] + flow[members]
             self.last_moving_clusters += 1
 
-    def _fit_cluster(self, sub, p2, tree2, fresh, rng):
-        """(rot, trans, mean clipped distance) of a cluster subset's rigid motion, or None.
+    def _starts(self, subs: list[np.ndarray], fresh: cKDTree | None,
+                rngs: list[np.random.Generator]) -> list[np.ndarray | None]:
+        """Initial translations ``(P, 3)`` of each cluster subset (None: no start).
 
-        Initial translations are the modes of the xy histogram of displacements from the
-        subset to *fresh* pc2 points near it (those no ego-moved pc1 point explains: where
-        moving things arrived; guard rails and walls drop out). That is the ICP-Flow idea:
-        the true motion is the displacement most point pairs agree on. The ``peaks`` best
-        modes are each refined by rigid ICP (yaw + translation); the best fit is returned.
+        They are the modes of the xy histogram of displacements from the subset to *fresh*
+        pc2 points near it (those no ego-moved pc1 point explains: where moving things
+        arrived; guard rails and walls drop out). That is the ICP-Flow idea: the true
+        motion is the displacement most point pairs agree on; the ``peaks`` best modes are
+        each refined by rigid ICP (:meth:`_best_fits`).
         """
         s = self.settings
-        centre = sub.mean(0)
-        reach = s.search_radius + np.ptp(sub[:, :2], 0).max()
-        near_fresh = fresh.query_ball_point(centre, r=reach) if fresh is not None else []
-        if len(near_fresh) < 3:
-            return None
-        fresh_pts = fresh.data[near_fresh]
-        pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
-            rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
-        hsub = sub if len(sub) <= 64 else sub[rng.choice(len(sub), 64, replace=False)]
-        r = s.search_radius
-        dx = (pick[None, :, 0] - hsub[:, None, 0]).reshape(-1)
-        dy = (pick[None, :, 1] - hsub[:, None, 1]).reshape(-1)
-        keep = (np.abs(dx) <= r) & (np.abs(dy) <= r)
-        if not keep.any():
-            return None
-        nb = int(np.ceil(2 * r / s.hist_bin))
-        # np.histogram2d's bins, counted with one bincount (a tenth of its time)
-        cx = np.minimum(((dx[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
-        cy = np.minimum(((dy[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
-        hist = np.bincount(cx * nb + cy, minlength=nb * nb).reshape(nb, nb)
-        ex = np.linspace(-s.search_radius, s.search_radius, nb + 1)
-        starts = []
-        for flat in np.argsort(hist, axis=None)[::-1][: s.peaks]:
-            ix, iy = np.unravel_index(int(flat), hist.shape)
-            if hist[ix, iy] <= 0:
-                break
-            starts.append([(ex[ix] + ex[ix + 1]) / 2, (ex[iy] + ex[iy + 1]) / 2, 0.0])
-        if not starts:
-            return None
-        rot, trans = self._icp_from(sub, p2, tree2, np.array(starts))
-        moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
-        d, _ = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=s.truncate)
-        scores = np.minimum(d, s.truncate).reshape(len(starts), -1).mean(1)
-        best = int(np.argmin(scores))  # the first of equal scores, as the peaks are ranked
-        return rot[best], trans[best], float(scores[best])
+        if fresh is None or not subs:
+            return [None] * len(subs)
+        centres = np.array([sub.mean(0) for sub in subs])
+        reach = np.array([s.search_radius + np.ptp(sub[:, :2], 0).max() for sub in subs])
+        # unsorted: each point's indices in the tree's order, as a one-point query gives them
+        near = fresh.query_ball_point(centres, r=reach, return_sorted=False)
+        r, nb = s.search_radius, int(np.ceil(2 * s.search_radius / s.hist_bin))
+        mids = (np.linspace(-r, r, nb + 1)[:-1] + np.linspace(-r, r, nb + 1)[1:]) / 2
+        out: list[np.ndarray | None] = []
+        for sub, near_fresh, rng in zip(subs, near, rngs, strict=True):
+            if len(near_fresh) < 3:
+                out.append(None)
+                continue
+            fresh_pts = fresh.data[near_fresh]
+            pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
+                rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
+            hsub = sub if len(sub) <= 64 else sub[rng.choice(len(sub), 64, replace=False)]
+            dx = (pick[None, :, 0] - hsub[:, None, 0]).reshape(-1)
+            dy = (pick[None, :, 1] - hsub[:, None, 1]).reshape(-1)
+            keep = (np.abs(dx) <= r) & (np.abs(dy) <= r)
+            if not keep.any():
+                out.append(None)
+                continue
+            # np.histogram2d's bins, counted with one bincount (a tenth of its time)
+            cx = np.minimum(((dx[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
+            cy = np.minimum(((dy[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
+            hist = np.bincount(cx * nb + cy, minlength=nb * nb)
+            top = np.argsort(hist)[::-1][: s.peaks]
+            top = top[hist[top] > 0]  # counts fall along the ranking: a stop at the first 0
+            out.append(np.c_[mids[top // nb], mids[top % nb], np.zeros(len(top))]
+                       if len(top) else None)
+        return out
 
-    def _icp_from(self, sub: np.ndarray, p2: np.ndarray, tree2: cKDTree,
+    def _best_fits(self, subs: list[np.ndarray], starts: list[np.ndarray], p2: np.ndarray,
+                   tree2: cKDTree) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """(rot, trans, mean clipped distance) of each subset's best start after rigid ICP
+        (:meth:`_icp_from`): the first of equal scores, as the starts are ranked."""
+        s = self.settings
+        owner = np.repeat(np.arange(len(subs)), [len(st) for st in starts])
+        sizes = np.array([len(sub) for sub in subs])
+        padded = np.zeros((len(subs), sizes.max(), 3))
+        valid = np.arange(sizes.max())[None] < sizes[:, None]
+        padded[valid] = np.concatenate(subs)
+        rot, trans = self._icp_from(padded[owner], valid[owner], p2, tree2,
+                                    np.concatenate(starts))
+        moved = padded[owner] @ rot.transpose(0, 2, 1) + trans[:, None]
+        live = valid[owner]
+        d, _ = tree2.query(moved[live], k=1, distance_upper_bound=s.truncate)
+        rows_d = np.split(np.minimum(d, s.truncate), np.cumsum(live.sum(1))[:-1])
+        scores = np.array([row.mean() for row in rows_d])
+        out = []
+        for i in range(len(subs)):
+            rows = np.flatnonzero(owner == i)
+            best = rows[int(np.argmin(scores[rows]))]
+            out.append((rot[best], trans[best], float(scores[best])))
+        return out
+
+    def _icp_from(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray, tree2: cKDTree,
                   starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rigid point-to-point ICP (yaw + translation) of ``sub`` onto pc2 from each
-        translation in ``starts`` (P, 3), all P at once (one neighbour query per iteration);
-        a start that keeps fewer than 3 matches stops there. Returns (P, 3, 3) rotations
-        and (P, 3) translations.
+        """Rigid point-to-point ICP (yaw + translation) of ``subs`` (R, M, 3; the rows of
+        ``valid`` (R, M) are the points, the rest padding) onto pc2 from each translation
+        in ``starts`` (R, 3), all R at once (one neighbour query per iteration); a start
+        that keeps fewer than 3 matches stops there. Returns (R, 3, 3) rotations and (R, 3)
+        translations.
 
         A start whose matches repeat those its pose was fitted to, once the match radius
         has shrunk to its floor, is at a fixed point (every later iteration would refit
         the same pairs): it stops there with the pose the remaining iterations would give.
         """
         s = self.settings
-        n_starts, m = len(starts), len(sub)
+        n_starts, m = valid.shape
         rot = np.repeat(np.eye(3)[None], n_starts, 0)
         trans = starts.astype(np.float64).copy()
         radii = [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
@@ -372,10 +412,12 @@ class IcpFlowEstimator(Estimator):
         matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
         for k, radius in enumerate(radii):
             idx = np.flatnonzero(running)
-            moved = sub @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
-            dist, j = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=radius)
-            good = np.isfinite(dist).reshape(len(idx), m)
-            j = np.where(good, j.reshape(len(idx), m), -1)
+            live = valid[idx]
+            moved = subs[idx] @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
+            j = np.full(live.shape, -1)
+            dist, near = tree2.query(moved[live], k=1, distance_upper_bound=radius)
+            j[live] = np.where(np.isfinite(dist), near, -1)
+            good = j >= 0
             fixed = (j == matched[idx]).all(1) if all(r == radius for r in radii[k:]) \
                 else np.zeros(len(idx), bool)
             fit = (good.sum(1) >= 3) & ~fixed
@@ -384,9 +426,16 @@ class IcpFlowEstimator(Estimator):
                 break
             sel = idx[fit]
             matched[sel] = j[fit]
-            rot[sel], trans[sel] = _rigid_fit_weighted(sub, p2[np.maximum(j[fit], 0)],
+            rot[sel], trans[sel] = _rigid_fit_weighted(subs[sel], p2[np.maximum(j[fit], 0)],
                                                        good[fit].astype(np.float64))
         return rot, trans
+
+
+def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float) -> list[float]:
+    """:func:`clipped_distance` of each subset, in one neighbour query."""
+    d, _ = tree.query(np.concatenate(subsets), k=1, distance_upper_bound=clip)
+    parts = np.split(np.minimum(d, clip), np.cumsum([len(a) for a in subsets])[:-1])
+    return [float(part.mean()) for part in parts]
 
 
 def make_icp(**_: object) -> IcpFlowEstimator:
