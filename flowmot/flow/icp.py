@@ -32,6 +32,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from flowmot.flow.base import Estimator, same_cloud
@@ -85,6 +86,54 @@ def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
     rot = np.zeros((len(yaw), 3, 3))
     rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
     return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
+
+
+def _column_keys(points: np.ndarray, origin: np.ndarray, size: float,
+                 rows: int) -> np.ndarray:
+    """The xy grid column of each point (cells of ``size``, ``rows`` columns along y)."""
+    cells = np.floor((points[:, :2] - origin) / size).astype(np.int64)
+    return cells[:, 0] * rows + cells[:, 1]
+
+
+def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
+    """Mask of the ``queries`` with a ``cloud`` point closer than ``radius`` (Euclidean:
+    squared distance below ``radius**2``, as ``cKDTree.query``'s ``distance_upper_bound``
+    tests it).
+
+    The cloud is sorted into xy columns of ``radius``; a query scans the 3 x 3 columns
+    around its own and stops at the first hit. Equal to the k-d tree's answer (tested)
+    at a fraction of its time where most queries have a neighbour: the tree finds the
+    nearest point, this only asks whether one exists.
+    """
+    cloud = np.ascontiguousarray(cloud[:, :3], np.float64)
+    queries = np.ascontiguousarray(queries[:, :3], np.float64)
+    if len(cloud) == 0 or len(queries) == 0:
+        return np.zeros(len(queries), bool)
+    origin = cloud[:, :2].min(0) - radius
+    rows = int(np.floor((cloud[:, 1].max() - origin[1]) / radius)) + 3
+    keys = _column_keys(cloud, origin, radius, rows)
+    order = np.argsort(keys, kind="stable")
+    query_keys = _column_keys(queries, origin, radius, rows)
+    return _any_in_columns(cloud[order], keys[order], queries, query_keys, rows,
+                           radius * radius)
+
+
+@njit(cache=True, nogil=True)
+def _any_in_columns(cloud, keys, queries, query_keys, rows, r2):  # pragma: no cover - numba
+    out = np.zeros(len(queries), np.bool_)
+    for q in range(len(queries)):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        for dx in (0, -1, 1):
+            start = np.searchsorted(keys, query_keys[q] + dx * rows - 1)
+            stop = np.searchsorted(keys, query_keys[q] + dx * rows + 1, side="right")
+            for i in range(start, stop):
+                ex, ey, ez = cloud[i, 0] - x, cloud[i, 1] - y, cloud[i, 2] - z
+                if ex * ex + ey * ey + ez * ez < r2:
+                    out[q] = True
+                    break
+            if out[q]:
+                break
+    return out
 
 
 def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
@@ -193,8 +242,6 @@ class IcpFlowEstimator(Estimator):
         self.last_ego = np.eye(4)
         self.last_clusters = 0
         self.last_moving_clusters = 0
-        # (pc2, its k-d tree) of the last pair: the next pair's pc1 when the sequence goes on
-        self._last_tree: tuple[np.ndarray, cKDTree] | None = None
 
     def _flag(self, status: str, message: str) -> None:
         self.last_status = status
@@ -220,10 +267,7 @@ class IcpFlowEstimator(Estimator):
             self.last_status = "identical"
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
-        last = self._last_tree
-        tree1 = last[1] if last is not None and same_cloud(last[0], p1) else None
         tree2 = cloud_tree(p2)
-        self._last_tree = (p2, tree2)
         ego, ok = self.odometry.register(p1, p2, tree2=tree2)
         self.last_ego_status = self.odometry.last_status
         if not ok:
@@ -244,19 +288,16 @@ class IcpFlowEstimator(Estimator):
             objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
-            tree1 = cloud_tree(p1) if tree1 is None else tree1
             self._align_clusters(warped, objects, p2, tree2, flow, queried,
-                                 self._fresh(p2, ego, tree1))
+                                 self._fresh(p1, p2, ego))
         return flow.astype(np.float32)
 
-    def _fresh(self, p2: np.ndarray, ego: np.ndarray, tree1: cKDTree) -> np.ndarray:
+    def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray) -> np.ndarray:
         """Mask of the pc2 points no ego-moved pc1 point explains (none within
-        ``inlier_distance``): found as pc2 moved back onto pc1 (``tree1``: pc1's k-d tree,
-        the last pair's pc2 tree in a sequence), distances being the same."""
-        inverse = np.linalg.inv(ego)
-        d, _ = tree1.query(_transform(p2, inverse), k=1,
-                           distance_upper_bound=self.settings.inlier_distance)
-        return ~np.isfinite(d)
+        ``inlier_distance``): found as pc2 moved back onto pc1, distances being the same
+        (:func:`has_neighbour`: whether a point is near, not which)."""
+        return ~has_neighbour(p1, _transform(p2, np.linalg.inv(ego)),
+                              self.settings.inlier_distance)
 
     def _align_clusters(self, warped, objects, p2, tree2, flow, queried, is_fresh) -> None:
         """Overwrite ``flow`` of clusters that move rigidly relative to the static scene

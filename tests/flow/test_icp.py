@@ -16,6 +16,7 @@ from flowmot.flow.icp import (
     IcpFlowEstimator,
     dbscan_labels,
     ego_pose,
+    has_neighbour,
     near_cells,
     register_pair,
 )
@@ -150,6 +151,19 @@ def test_near_cells_against_brute_force(seed, reach, n_query):
     want = [any((c[0] + i, c[1] + j) in held for i in (-1, 0, 1) for j in (-1, 0, 1))
             for c in np.floor(points / reach).astype(np.int64)]
     np.testing.assert_array_equal(near_cells(points, query, reach), want)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(0, 300), n_query=st.integers(0, 200), radius=st.floats(0.05, 3.0),
+       spread=st.floats(0.5, 40.0), seed=st.integers(0, 2**16))
+def test_has_neighbour_equals_brute_force(n, n_query, radius, spread, seed):
+    rng = np.random.default_rng(seed)
+    cloud = rng.normal(0, spread, (n, 3))
+    queries = np.r_[rng.normal(0, spread, (n_query, 3)),
+                    cloud[: n_query // 4] + rng.normal(0, radius, (min(n, n_query // 4), 3))]
+    d2 = ((queries[:, None] - cloud[None]) ** 2).sum(-1)
+    want = (d2 < radius ** 2).any(1) if n else np.zeros(len(queries), bool)
+    np.testing.assert_array_equal(has_neighbour(cloud, queries, radius), want)
 
 
 def test_cache_key_names_the_settings():
