@@ -51,7 +51,8 @@ class OdometrySettings:
     max_yaw_deg: float = 35.0     # ego turn beyond this: registration failed
     inlier_distance: float = 0.25  # residual: points within this of the other cloud
     min_inlier_share: float = 0.1  # fewer: registration failed
-    jump_ratio: float = 0.85      # odometry share below this x the previous pair's: a jump?
+    jump_ratio: float = 0.7       # odometry share below this x the recent mean: a jump?
+    jump_window: int = 5          # pairs in that mean
     probe_points: int = 2000      # points of the first cloud the residual is measured on
     refine_iterations: int = 10  # point-to-plane refinement, per pair ...
     odometry_refine_iterations: int = 5  # ... and from the odometry pose (a closer start)
@@ -289,10 +290,9 @@ class Odometry:
     def reset(self) -> None:
         """Forget the sequence: the next pair is registered per pair."""
         self._last: np.ndarray | None = None  # the previous pair's pc2
-        self._map = self._threshold = None
-        self._pose = np.eye(4)   # world (the sequence's first scan) from the last scan
-        self._delta = np.eye(4)  # the last scan-to-scan motion, for the next prediction
-        self._share = 0.0        # the previous pair's inlier share
+        self._threshold = None
+        self._delta = np.eye(4)  # the last motion (pc2's pose in pc1's frame): the prior
+        self._shares: list[float] = []  # inlier shares of the chain's latest pairs
         self._downsampled: tuple[np.ndarray, tuple] | None = None  # (cloud, its _down)
         self.last_status = "none"
         self.last_inlier_share = float("nan")
@@ -303,18 +303,24 @@ class Odometry:
         return self._last is not None and self._last.shape == p1.shape \
             and bool(np.array_equal(self._last, p1))
 
+    def _expected(self) -> float:
+        """The share below which a pair's residual says the ego jumped: ``jump_ratio`` of
+        the mean share of the chain's last ``jump_window`` pairs (a mean, as the share of a
+        ground-free cloud swings with the traffic in it: 0.53-0.73 from pair to pair on a
+        simulated two-way road), and at least ``min_inlier_share``."""
+        s = self.settings
+        return max(s.min_inlier_share, s.jump_ratio * float(np.mean(self._shares)))
+
     def _follows(self, p1: np.ndarray) -> bool:
         """Whether ``p1`` is the scan after the previous pair's pc2 at the last motion (a
         pair in between never reached the odometry): that pc2, moved by the last pair's
-        pose, lands on ``p1`` as well as the last pair's residual, or at least
-        ``jump_ratio`` of it. A lone pair (another drive, a scan split in halves) does
-        not, and is registered per pair."""
+        pose, lands on ``p1`` with a share the jump test accepts. A lone pair (another
+        drive, a scan split in halves) does not, and is registered per pair."""
         s = self.settings
-        if self._map is None or self._last is None:
+        if self._threshold is None or self._last is None:
             return False
         moved = _transform(_probe(self._last, s), np.linalg.inv(self._delta))
-        share = inlier_share(moved, cloud_tree(p1), s.inlier_distance)
-        return share >= max(s.min_inlier_share, s.jump_ratio * self._share)
+        return inlier_share(moved, cloud_tree(p1), s.inlier_distance) >= self._expected()
 
     def register(self, pc1: np.ndarray, pc2: np.ndarray,
                  tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
@@ -332,22 +338,19 @@ class Odometry:
         status = "per-pair"
         chain = "odometry" if self.continues(p1) else "resumed" if self._follows(p1) \
             else None
-        if chain == "resumed":
-            self._restart(p1)
         if chain is not None:
-            pose, world = self._track(p2)
+            pose, guess = self._track(p1, p2)
             if s.odometry_refine_iterations:
                 pose = self._refine(p1, p2, pose, tree2)
-                world = self._pose @ np.linalg.inv(pose)
             share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
                 if _sane(pose, s) else 0.0
-            if share >= max(s.min_inlier_share, s.jump_ratio * self._share):
-                self._accept(p2, world, share, chain)
+            if share >= self._expected():
+                self._accept(p2, pose, share, chain, guess)
                 return pose, True
             # A jump, or a scene that changed: the per-pair path decides by the residual.
             fresh, ok, fresh_share = _per_pair(p1, p2, s, self.planar, tree2)
             if share >= max(s.min_inlier_share, fresh_share):
-                self._accept(p2, world, share, chain)
+                self._accept(p2, pose, share, chain, guess)
                 return pose, True
             status = "reinitialised"
         pose, ok, share = _per_pair(p1, p2, s, self.planar, tree2) if status == "per-pair" \
@@ -356,7 +359,7 @@ class Odometry:
             self.reset()
             self.last_status, self.last_inlier_share = "failed", share
             return pose, False
-        self._start(p1, p2, pose, share, status)
+        self._start(p2, pose, share, status)
         return pose, True
 
     def _refine(self, p1: np.ndarray, p2: np.ndarray, pose: np.ndarray,
@@ -373,7 +376,7 @@ class Odometry:
 
     def _down(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(map points at half the voxel, source points at 1.5 voxels), as KISS-ICP (kept
-        for the last cloud asked: a pair's pc2 is registered, then added to the map)."""
+        for the last cloud asked: a pair's pc2 is its source, then the next pair's map)."""
         from kiss_icp.voxelization import voxel_down_sample
 
         if self._downsampled is not None and self._downsampled[0] is points:
@@ -383,55 +386,51 @@ class Odometry:
         self._downsampled = (points, out)
         return out
 
-    def _track(self, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(pair pose, world-from-pc2 pose) of the next scan, by ICP onto the local map
-        from the constant-velocity prediction."""
+    def _track(self, p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pair pose, the prediction) of the next scan: KISS-ICP's robust ICP of pc2 onto
+        a voxel map of pc1 from the constant-velocity prediction, with its adaptive
+        threshold. The map holds pc1 alone, not KISS-ICP's trail of past scans: in a
+        ground-free cloud a large share of the points move, and their trail in a map
+        pulls the pose (measured on simulated two-way and highway roots, 19 and 58 pairs:
+        the largest step error 7.3 and 6.8 cm with the trail, 4.3 and 6.1 cm without)."""
+        from kiss_icp.mapping import VoxelHashMap
         from kiss_icp.registration import Registration
 
+        s = self.settings
+        vmap = VoxelHashMap(voxel_size=s.voxel, max_distance=s.max_range,
+                            max_points_per_voxel=s.max_points_per_voxel)
+        vmap.update(self._down(p1)[0], np.eye(4))
         _, source = self._down(p2)
-        guess = self._pose @ self._delta
+        guess = self._delta
         sigma = self._threshold.get_threshold()
         reg = Registration(max_num_iterations=100, convergence_criterion=1e-4,
                            max_num_threads=1)
-        world = np.asarray(reg.align_points_to_map(
-            points=source, voxel_map=self._map, initial_guess=guess,
+        moved = np.asarray(reg.align_points_to_map(
+            points=source, voxel_map=vmap, initial_guess=guess,
             max_correspondance_distance=3.0 * sigma, kernel=sigma), np.float64)
         if self.planar:
-            world = _planar(world)
-        self._guess = guess
-        return np.linalg.inv(world) @ self._pose, world
+            moved = _planar(moved)
+        return np.linalg.inv(moved), guess
 
-    def _accept(self, p2: np.ndarray, world: np.ndarray, share: float, status: str,
-                learn: bool = True) -> None:
-        """Take ``world`` as pc2's pose: the threshold learns the deviation from the
-        prediction (``learn``), the map takes pc2's points, the motion is the next prior."""
-        frame, _ = self._down(p2)
-        if learn:
-            self._threshold.update_model_deviation(np.linalg.inv(self._guess) @ world)
-        self._map.update(frame, world)
-        self._delta = np.linalg.inv(self._pose) @ world
-        self._pose = world
-        self._last, self._share = p2, share
+    def _accept(self, p2: np.ndarray, pose: np.ndarray, share: float, status: str,
+                guess: np.ndarray | None) -> None:
+        """Take ``pose`` as the pair's: the threshold learns its deviation from the
+        prediction ``guess`` (None: no prediction), the motion is the next prior, the share
+        joins the jump test's window."""
+        moved = np.linalg.inv(pose)  # pc2's pose in pc1's frame
+        if guess is not None:
+            self._threshold.update_model_deviation(np.linalg.inv(guess) @ moved)
+        self._delta = moved
+        self._shares = (self._shares + [share])[-self.settings.jump_window:]
+        self._last = p2
         self.last_status, self.last_inlier_share = status, share
 
-    def _restart(self, p1: np.ndarray) -> None:
-        """A local map of pc1 alone, in pc1's frame, for a pair that follows the sequence
-        after a gap (pairs it did not see: flow served from a cache): the motion prior,
-        the adaptive threshold and the last inlier share carry over."""
-        from kiss_icp.mapping import VoxelHashMap
-
-        s = self.settings
-        self._map = VoxelHashMap(voxel_size=s.voxel, max_distance=s.max_range,
-                                 max_points_per_voxel=s.max_points_per_voxel)
-        self._map.update(self._down(p1)[0], np.eye(4))
-        self._pose = np.eye(4)
-
-    def _start(self, p1: np.ndarray, p2: np.ndarray, pose: np.ndarray, share: float,
-               status: str) -> None:
-        """A new local map in pc1's frame holding pc1 and pc2 (at ``inverse(pose)``); the
-        per-pair pose is no prediction, so the threshold starts fresh and learns nothing."""
+    def _start(self, p2: np.ndarray, pose: np.ndarray, share: float, status: str) -> None:
+        """A new chain from a per-pair pose: the threshold starts fresh and learns nothing
+        (the pose is no prediction), the jump test's window holds this pair alone. After a
+        jump the prior stays the motion before it (a dropped frame or a teleport is no
+        velocity); a new sequence takes this pair's."""
         from kiss_icp.config import KISSConfig
-        from kiss_icp.mapping import VoxelHashMap
         from kiss_icp.threshold import AdaptiveThreshold
 
         s = self.settings
@@ -440,8 +439,8 @@ class Odometry:
         config.adaptive_threshold.initial_threshold = s.initial_threshold
         config.adaptive_threshold.min_motion_th = s.min_motion
         self._threshold = AdaptiveThreshold(config)
-        self._map = VoxelHashMap(voxel_size=s.voxel, max_distance=s.max_range,
-                                 max_points_per_voxel=s.max_points_per_voxel)
-        self._map.update(self._down(p1)[0], np.eye(4))
-        self._pose = np.eye(4)
-        self._accept(p2, np.linalg.inv(pose), share, status, learn=False)
+        prior = self._delta
+        self._shares = []
+        self._accept(p2, pose, share, status, None)
+        if status == "reinitialised":
+            self._delta = prior
