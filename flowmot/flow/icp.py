@@ -235,7 +235,7 @@ class IcpFlowEstimator(Estimator):
         self.remove_ground = remove_ground
         self.odometry = Odometry(odometry, planar=not remove_ground)
         s, o = self.settings, self.odometry.settings
-        self.cache_key = (f"icp-v2-vx{o.voxel:g}-e{s.cluster_eps:g}-r{s.search_radius:g}"
+        self.cache_key = (f"icp-v3-vx{o.voxel:g}-e{s.cluster_eps:g}-r{s.search_radius:g}"
                           f"-g{int(remove_ground)}")
         self.last_ego_status = "none"
         self.last_status = "ok"

@@ -4,14 +4,14 @@ Two paths, one class (:class:`Odometry`), used by every estimator that needs the
 motion (``icp``, the ego-compensated FlowNet3D) and by the label-free real-data checks:
 
 * **Odometry** (a sequence: this call's first cloud is the previous call's second). As
-  KISS-ICP's pipeline (Vizzo et al., RA-L 2023) does: the scan is registered onto a local
-  voxel map of the previous scans (``VoxelHashMap``) with its robust point-to-point ICP,
-  starting from the previous pair's motion (constant velocity), with its adaptive
-  correspondence threshold. One registration per pair. A pair after a gap (its first
-  cloud is not the last call's second: pairs served from a flow cache never reach the
-  estimator) whose first cloud is where the last motion takes the last second cloud
-  resumes the chain (``"resumed"``): a local map of its first cloud alone, the same
-  constant-velocity start, threshold and residual check.
+  KISS-ICP's pipeline (Vizzo et al., RA-L 2023) does: the scan is registered with its
+  robust point-to-point ICP onto a voxel map (``VoxelHashMap``), starting from the
+  previous pair's motion (constant velocity), with its adaptive correspondence threshold;
+  then refined point-to-plane against the scan before. One registration per pair. Unlike
+  KISS-ICP, the map holds the previous scan alone (see :meth:`Odometry._track`). A pair
+  after a gap (its first cloud is not the last call's second: pairs served from a flow
+  cache never reach the estimator) whose first cloud is where the last motion takes the
+  last second cloud resumes the chain (``"resumed"``) the same way.
 * **Per pair** (the first pair of a sequence, a lone pair, or a pair whose odometry
   residual says the ego jumped: :func:`register_pair`): no prior, so several forward-step
   starts, kept by inlier share, then a point-to-plane refinement. Flagged in
@@ -19,11 +19,12 @@ motion (``icp``, the ego-compensated FlowNet3D) and by the label-free real-data 
 
 A jump (a dropped frame, a teleport) shows as a residual: the share of the first cloud's
 points that the registered pose puts within ``inlier_distance`` of the second falls below
-``jump_ratio`` of the previous pair's. The pair is then also registered per pair; when
-that explains more points, it is taken, the map restarts from it (``"reinitialised"``) and
-the sequence goes on; otherwise the scene itself changed and the odometry pose stays. A
-pair that neither path registers gives the identity (``"failed"``) and the next pair
-starts afresh.
+``jump_ratio`` of the mean share of the chain's last ``jump_window`` pairs. The pair is
+then also registered per pair; when that explains more points, it is taken
+(``"reinitialised"``: a new chain, whose prior stays the motion before the jump) and the
+sequence goes on; otherwise the scene itself changed and the odometry pose stays. A pair
+that neither path registers gives the identity (``"failed"``) and the next pair starts
+afresh.
 """
 
 from __future__ import annotations

@@ -101,3 +101,39 @@ def test_unrelated_clouds_fail_and_the_next_pair_starts_afresh():
     pose, ok = odometry.register(scans[0], scans[1])
     assert ok and odometry.last_status == "per-pair"
     np.testing.assert_allclose(pose[:2, 3], [-1.0, 0.0], atol=0.03)
+
+
+def _traffic(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` points on car-sized boxes at random places on the road (a new draw each scan:
+    nothing of it matches the next scan, as traffic seen by a ground-free cloud)."""
+    from tests.flow.test_icp import _box
+
+    cars = [_box(rng, [rng.uniform(5, 45), rng.uniform(-4, 4), 0.0], n // 10) for _ in range(10)]
+    return np.concatenate(cars)
+
+
+def _busy_drive(positions: list[float]) -> list[np.ndarray]:
+    """:func:`_drive` with traffic: every other scan holds twice as much of it."""
+    rng = np.random.default_rng(1)
+    return [np.concatenate([s, _traffic(rng, 8000 if k % 2 else 3000)]).astype(np.float32)
+            for k, s in enumerate(_drive(positions))]
+
+
+def test_a_residual_that_swings_with_the_traffic_raises_no_jump():
+    # The static share of a pair swings between ~0.5 and ~0.7 (a pair at ~0.7x the one
+    # before), as on a simulated two-way road: no pair is flagged.
+    xs = [0.0, 1.2, 2.4, 3.6, 4.8, 6.0, 7.2]
+    odometry = Odometry(planar=True)
+    poses, status = _run(odometry, _busy_drive(xs))
+    assert status == ["per-pair"] + ["odometry"] * 5
+    for pose, step in zip(poses, np.diff(xs), strict=True):
+        np.testing.assert_allclose(pose[:2, 3], [-step, 0.0], atol=0.05)
+    # The same traffic with frames dropped after 3.6 m (5 m of travel): that pair, and
+    # only it, is flagged, and the steps after it are odometry again.
+    xs = [0.0, 1.2, 2.4, 3.6, 8.6, 9.8, 11.0]
+    odometry = Odometry(OdometrySettings(initial_threshold=0.3), planar=True)
+    poses, status = _run(odometry, _busy_drive(xs))
+    assert status == ["per-pair", "odometry", "odometry", "reinitialised", "odometry",
+                      "odometry"]
+    for pose, step in zip(poses, np.diff(xs), strict=True):
+        np.testing.assert_allclose(pose[:2, 3], [-step, 0.0], atol=0.05)
