@@ -97,22 +97,30 @@ def method_name(tracker_name: str, flow: str, first_flow: str) -> str:
 def run_tables(
     work: Path, sim_flags: dict, flows: tuple[str, ...] = ("flownet3d",),
     pedestrian_env: str = "intersection", detector: str | None = None,
+    pedestrian_sequences: int | None = None,
 ) -> dict:
     """Simulate, track and evaluate every table cell; returns ``{(cat, hz, iou): {name: m}}``.
 
     Cars come from ``sim_flags["env"]``; pedestrians from a second root of
-    ``pedestrian_env`` (highway-env's highways have few people beside them). ``detector``
+    ``pedestrian_env`` (highway-env's highways have few people beside them), with
+    ``pedestrian_sequences`` sequences (default: as many as the Car root): a city street
+    carries about 0.3 labelled pedestrians a frame (KITTI's train labels), so its tables
+    need more frames than the Car ones to reach ``MIN_GT_BOXES``. ``detector``
     (default: the simulator's) names the roots; the flow cache is shared between the
     roots of different detectors (same scans).
     """
     tag = "" if detector is None else f"_{detector}"
     roots = {"Car": simulate(work / f"data{tag}", **sim_flags, detector=detector)}
-    ped_flags = {**sim_flags, "env": pedestrian_env}
-    roots["Pedestrian"] = (
-        roots["Car"]
-        if pedestrian_env == sim_flags.get("env")
-        else simulate(work / f"data_{pedestrian_env}{tag}", **ped_flags, detector=detector)
-    )
+    car_sequences = sim_flags.get("sequences", 4)
+    ped_sequences = car_sequences if pedestrian_sequences is None else pedestrian_sequences
+    if pedestrian_env == sim_flags.get("env") and ped_sequences == car_sequences:
+        roots["Pedestrian"] = roots["Car"]
+    else:
+        name = f"data_{pedestrian_env}" + (
+            "" if ped_sequences == car_sequences else f"_{ped_sequences}seq")
+        roots["Pedestrian"] = simulate(work / f"{name}{tag}", **{
+            **sim_flags, "env": pedestrian_env, "sequences": ped_sequences},
+            detector=detector)
     caches = {"Car": work / "cache" / sim_flags.get("env", "highway"),
               "Pedestrian": work / "cache" / pedestrian_env}
     cells = [("Car", hz, iou) for hz in (10, 5) for iou in (0.25, 0.7)]
@@ -161,7 +169,7 @@ def format_markdown(scenes: dict, command: str, sim_flags: dict, seconds: float,
         "and both flows, in one process on one core of a 2-core CPU "
         f"whose other core ran other jobs, {platform.processor() or platform.machine()}, "
         f"{platform.python_version()}). Simulation, per scene (Car; Pedestrian from the "
-        "scene's `--pedestrian-env` root): "
+        "scene's `--pedestrian-env` root of `--pedestrian-sequences` sequences): "
         + ", ".join(f"`--{k.replace('_', '-')} {v}`" for k, v in sim_flags.items())
         + ". Our numbers come from the tracking pipeline + `flowmot evaluate` (AB3DMOT's "
         "script protocol, its default) on the simulated val split; the paper's are KITTI val "
@@ -341,6 +349,10 @@ def _parser() -> argparse.ArgumentParser:
              + ", ".join(f"{k} -> {v}" for k, v in PEDESTRIAN_ENV.items())
              + ", other scenes -> intersection)",
     )
+    parser.add_argument(
+        "--pedestrian-sequences", type=int, nargs="+", default=None,
+        help="per --env, the sequences of its Pedestrian tables' root (default: --sequences)",
+    )
     return parser
 
 
@@ -352,6 +364,14 @@ def main(argv: list[str] | None = None) -> int:
     if len(pedestrian_envs) != len(args.env):
         parser.error(f"--pedestrian-env: give one scene per --env ({len(args.env)}), "
                      f"not {len(pedestrian_envs)}")
+    pedestrian_sequences = args.pedestrian_sequences or [args.sequences] * len(args.env)
+    if len(pedestrian_sequences) != len(args.env):
+        parser.error(f"--pedestrian-sequences: give one count per --env ({len(args.env)}), "
+                     f"not {len(pedestrian_sequences)}")
+    for flag, value in (("sequences", args.sequences),
+                        *(("pedestrian-sequences", n) for n in pedestrian_sequences)):
+        if value < 1:
+            parser.error(f"--{flag}: must be at least 1, not {value}")
     try:
         kept = kept_sections(args.out)
     except InputError as error:
@@ -362,12 +382,15 @@ def main(argv: list[str] | None = None) -> int:
     scenes = {
         env: {detector: run_tables(args.work / env, {"env": env, **sim_flags},
                                    flows=tuple(args.flow), pedestrian_env=ped_env,
-                                   detector=detector)
+                                   detector=detector, pedestrian_sequences=ped_sequences)
               for detector in args.detector}
-        for env, ped_env in zip(args.env, pedestrian_envs, strict=True)
+        for env, ped_env, ped_sequences in zip(args.env, pedestrian_envs, pedestrian_sequences,
+                                               strict=True)
     }
     flags = {"env": args.env, "pedestrian_env": pedestrian_envs, **sim_flags,
              "flow": args.flow, "detector": args.detector}
+    if args.pedestrian_sequences is not None:
+        flags["pedestrian_sequences"] = pedestrian_sequences
     command = "python -m flowmot.experiments.results " + " ".join(
         f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
         for k, v in flags.items())

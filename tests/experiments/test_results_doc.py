@@ -124,3 +124,17 @@ def test_pedestrian_env_needs_one_scene_per_env(tmp_path, capsys):
 def test_the_committed_page_keeps_its_kitti_replay_section():
     page = Path(__file__).resolve().parents[2] / "docs" / "results.md"
     assert "## KITTI replay" in kept_sections(page)
+
+
+@pytest.mark.parametrize("counts, message", [
+    (["12"], "--pedestrian-sequences: give one count per --env (2), not 1"),
+    (["12", "0"], "--pedestrian-sequences: must be at least 1, not 0"),
+])
+def test_pedestrian_sequences_are_one_positive_count_per_env(tmp_path, capsys, counts,
+                                                             message):
+    with pytest.raises(SystemExit) as caught:
+        main(["--work", str(tmp_path), "--env", "city", "highway",
+              "--pedestrian-sequences", *counts])
+    assert caught.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
