@@ -88,11 +88,8 @@ def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
     return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
 
 
-def _column_keys(points: np.ndarray, origin: np.ndarray, size: float,
-                 rows: int) -> np.ndarray:
-    """The xy grid column of each point (cells of ``size``, ``rows`` columns along y)."""
-    cells = np.floor((points[:, :2] - origin) / size).astype(np.int64)
-    return cells[:, 0] * rows + cells[:, 1]
+#: most xy columns :func:`has_neighbour` lays out (wider columns past it: still exact)
+MAX_COLUMNS = 4_000_000
 
 
 def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
@@ -100,33 +97,39 @@ def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.n
     squared distance below ``radius**2``, as ``cKDTree.query``'s ``distance_upper_bound``
     tests it).
 
-    The cloud is sorted into xy columns of ``radius``; a query scans the 3 x 3 columns
-    around its own and stops at the first hit. Equal to the k-d tree's answer (tested)
-    at a fraction of its time where most queries have a neighbour: the tree finds the
-    nearest point, this only asks whether one exists.
+    The cloud is sorted into xy columns at least ``radius`` wide (a counting sort); a query
+    scans the 3 x 3 columns around its own and stops at the first hit. Equal to the k-d
+    tree's answer (tested) at a fraction of its time where most queries have a
+    neighbour: the tree finds the nearest point, this only asks whether one exists.
     """
     cloud = np.ascontiguousarray(cloud[:, :3], np.float64)
     queries = np.ascontiguousarray(queries[:, :3], np.float64)
     if len(cloud) == 0 or len(queries) == 0:
         return np.zeros(len(queries), bool)
-    origin = cloud[:, :2].min(0) - radius
-    rows = int(np.floor((cloud[:, 1].max() - origin[1]) / radius)) + 3
-    keys = _column_keys(cloud, origin, radius, rows)
+    low, high = cloud[:, :2].min(0), cloud[:, :2].max(0)
+    size = max(radius, float(np.sqrt(np.prod(high - low + radius) / MAX_COLUMNS)))
+    shape = np.floor((high - low) / size).astype(np.int64) + 1
+    cells = np.floor((cloud[:, :2] - low) / size).astype(np.int64)
+    keys = cells[:, 0] * shape[1] + cells[:, 1]
     order = np.argsort(keys, kind="stable")
-    query_keys = _column_keys(queries, origin, radius, rows)
-    return _any_in_columns(cloud[order], keys[order], queries, query_keys, rows,
+    starts = np.zeros(int(shape[0] * shape[1]) + 1, np.int64)
+    np.cumsum(np.bincount(keys, minlength=len(starts) - 1), out=starts[1:])
+    return _any_in_columns(cloud[order], starts, queries, low, size, shape[0], shape[1],
                            radius * radius)
 
 
 @njit(cache=True, nogil=True)
-def _any_in_columns(cloud, keys, queries, query_keys, rows, r2):  # pragma: no cover - numba
+def _any_in_columns(cloud, starts, queries, low, size, nx, ny, r2):  # pragma: no cover
     out = np.zeros(len(queries), np.bool_)
     for q in range(len(queries)):
         x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
-        for dx in (0, -1, 1):
-            start = np.searchsorted(keys, query_keys[q] + dx * rows - 1)
-            stop = np.searchsorted(keys, query_keys[q] + dx * rows + 1, side="right")
-            for i in range(start, stop):
+        cx = int(np.floor((x - low[0]) / size))
+        cy = int(np.floor((y - low[1]) / size))
+        if cx < -1 or cx > nx or cy < -1 or cy > ny:
+            continue  # off the grid by a column or more: nothing within one column width
+        y0, y1 = max(cy - 1, 0), min(cy + 1, ny - 1)
+        for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+            for i in range(starts[ix * ny + y0], starts[ix * ny + y1 + 1]):
                 ex, ey, ez = cloud[i, 0] - x, cloud[i, 1] - y, cloud[i, 2] - z
                 if ex * ex + ey * ey + ez * ez < r2:
                     out[q] = True
