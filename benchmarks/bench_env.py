@@ -7,11 +7,14 @@ with FlowMOT (the exact ``truth`` flow, the box ``oracle`` flow, and ``icp`` whe
 estimator is registered) and AB3DMOT, and the tracks ids with the data envs' rough terrain
 and with the idealised sensor (what those choices cost). CPU time is the steadier figure
 on a shared machine. Then ``--rss-steps`` steps in one mode with a reset at each episode end,
-printing the resident set size ten times (at least every 100 steps).
+printing the resident set size ten times (at least every 100 steps). With ``--breakdown``,
+the ``icp`` case also prints the CPU milliseconds a step of each stage of the flow (the
+estimator's and the odometry's methods, timed where they are called; nested stages count
+in their callers too).
 
 Usage (one core, as the targets are stated):
     PYTHONPATH=. taskset -c 0 python benchmarks/bench_env.py [--steps 100] [--scenario highway]
-        [--lidar hdl64e] [--rss-steps 5000] [--rss-mode truth] [--cases icp ...]
+        [--lidar hdl64e] [--rss-steps 5000] [--rss-mode truth] [--cases icp ...] [--breakdown]
 """
 
 from __future__ import annotations
@@ -74,6 +77,46 @@ def time_steps(env: gym.Env, steps: int, seed: int = 0) -> tuple[np.ndarray, np.
     return np.array(wall), np.array(cpu)
 
 
+#: (owner module, class or None, attribute) of each stage ``--breakdown`` times
+ICP_STAGES = (("flowmot.flow.icp", "IcpFlowEstimator", "_flow"),
+              ("flowmot.flow.icp", "IcpFlowEstimator", "_align_clusters"),
+              ("flowmot.flow.icp", "IcpFlowEstimator", "_best_fits"),
+              ("flowmot.flow.icp", "IcpFlowEstimator", "_icp_from"),
+              ("flowmot.flow.icp", "IcpFlowEstimator", "_starts"),
+              ("flowmot.flow.icp", "IcpFlowEstimator", "_fresh"),
+              ("flowmot.flow.icp", None, "dbscan_labels"),
+              ("flowmot.flow.icp", None, "voxel_labels"),
+              ("flowmot.flow.icp", None, "near_cells"),
+              ("flowmot.flow.icp", None, "cloud_tree"),
+              ("flowmot.flow.odometry", "Odometry", "register"),
+              ("flowmot.flow.odometry", "Odometry", "_track"),
+              ("flowmot.flow.odometry", "Odometry", "_refine"),
+              ("flowmot.flow.odometry", None, "inlier_share"))
+
+
+def time_stages(stages=ICP_STAGES) -> dict[str, float]:
+    """Wrap each stage so that its CPU seconds add up in the returned mapping (by name)."""
+    import importlib
+
+    spent: dict[str, float] = {}
+    for module_name, owner_name, attribute in stages:
+        module = importlib.import_module(module_name)
+        owner = getattr(module, owner_name) if owner_name else module
+        if not hasattr(owner, attribute):
+            continue
+        inner, name = getattr(owner, attribute), f"{owner_name or module_name}.{attribute}"
+
+        def timed(*args, _inner=inner, _name=name, **kwargs):
+            start = time.process_time()
+            try:
+                return _inner(*args, **kwargs)
+            finally:
+                spent[_name] = spent.get(_name, 0.0) + time.process_time() - start
+
+        setattr(owner, attribute, timed)
+    return spent
+
+
 def rss_mib() -> float:
     """Resident set size of this process [MiB] (Linux /proc)."""
     with open("/proc/self/status") as f:
@@ -93,6 +136,8 @@ def main() -> None:
                         choices=["points", "bev", "truth", "tracks"])
     parser.add_argument("--cases", nargs="+", default=None, metavar="TEXT",
                         help="time only the cases whose label contains one of these")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="also print the CPU ms a step of each stage of the icp flow")
     args = parser.parse_args()
     affinity = sorted(os.sched_getaffinity(0))
     print(f"cores usable: {affinity}; load average {os.getloadavg()[0]:.1f}; "
@@ -103,10 +148,14 @@ def main() -> None:
         if args.cases and not any(text in label for text in args.cases):
             continue
         env = gym.make(env_id, config={"lidar": args.lidar, **config}, **kwargs)
+        spent = time_stages() if args.breakdown and kwargs.get("flow") == "icp" else None
         wall, cpu = time_steps(env, args.steps)
         env.close()
         print(f"{label:30s} {np.median(wall) * 1e3:10.1f}{wall.mean() * 1e3:10.1f} "
               f"{np.median(cpu) * 1e3:10.1f}{cpu.mean() * 1e3:10.1f}", flush=True)
+        for name, seconds in sorted((spent or {}).items(), key=lambda kv: -kv[1]):
+            # the warm-up steps count too: divided by every step the stage ran in
+            print(f"  {name:40s} {seconds / (args.steps + 3) * 1e3:8.1f} CPU ms/step")
     if args.rss_steps <= 0:
         return
     tracks = args.rss_mode == "tracks"
