@@ -204,3 +204,27 @@ def test_shipped_ego_checkpoint_switches_compensation_on():
     assert SHIPPED.name == "flownet3d_ego.pt"
     assert make_estimator("flownet3d").cache_key.endswith("-eco")  # the default
     assert not make_estimator("flownet3d", UNCOMPENSATED).cache_key.endswith("-eco")
+
+
+def test_clusters_fitted_together_get_the_fits_they_get_alone():
+    # Two boxes moved by different motions, their subsets of different sizes and start
+    # counts: fitted in one batch, each gets the pose it gets when fitted alone.
+    rng = np.random.default_rng(4)
+    b1, b2 = _box(rng, [10, 2, 0], 300), _box(rng, [25, -3, 0], 300)
+    pc2 = np.concatenate([_world(rng), b1 + [1.5, 0.2, 0.0], b2 + [-0.8, 0.0, 0.0]])
+    from flowmot.flow.odometry import cloud_tree
+
+    tree2 = cloud_tree(pc2)
+    subs = [b1[:128], b2[:77], b1[128:131]]
+    starts = [np.array([[1.4, 0.2, 0.0], [0.0, 0.0, 0.0], [1.0, 1.0, 0.0]]),
+              np.array([[-0.6, 0.1, 0.0]]), np.array([[1.5, 0.2, 0.0], [0.2, 0.0, 0.0]])]
+    est = IcpFlowEstimator()
+    together = est._best_fits(subs, starts, pc2, tree2)
+    for sub, start, (rot, trans, score) in zip(subs, starts, together, strict=True):
+        alone_rot, alone_trans, alone_score = est._best_fits([sub], [start], pc2, tree2)[0]
+        np.testing.assert_allclose(rot, alone_rot, atol=1e-12)
+        np.testing.assert_allclose(trans, alone_trans, atol=1e-12)
+        assert score == pytest.approx(alone_score, abs=1e-12)
+    # and the fits are the motions: the first box's 1.5 m, the second's -0.8 m
+    np.testing.assert_allclose(together[0][1][:2], [1.5, 0.2], atol=0.05)
+    np.testing.assert_allclose(together[1][1][:2], [-0.8, 0.0], atol=0.05)
