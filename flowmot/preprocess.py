@@ -63,11 +63,15 @@ def expanded_fov_mask(
     limit = np.radians(min(half_fov_deg + margin_deg, 180.0))
     if limit >= np.pi:
         return np.isfinite(points_lidar[:, :3]).all(axis=1)
-    # |azimuth| <= limit  <=>  x >= cos(limit) * |(x, y)|: no arctan2 (3x faster on a scan);
-    # NaN/inf rows compare False.
     x, y = points_lidar[:, 0], points_lidar[:, 1]
     with np.errstate(invalid="ignore", over="ignore"):
-        inside = x >= np.cos(limit) * np.hypot(x, y)
+        if limit < np.pi / 2:
+            # |azimuth| <= limit  <=>  |y| <= tan(limit) x: no arctan2, no hypot (4x faster
+            # on a scan than the azimuth); float64 factor, so float32 scans compare in float64.
+            inside = np.abs(y) <= np.float64(np.tan(limit)) * x
+        else:  # a view past the sides: x >= cos(limit) |(x, y)|
+            inside = x >= np.cos(limit) * np.hypot(x, y)
+    # NaN/inf rows compare False.
     return inside & np.isfinite(points_lidar[:, 2])
 
 
@@ -193,18 +197,21 @@ def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None
     """
     xyz = np.asarray(points, dtype=np.float64)[:, :3]
     mask = np.zeros(len(xyz), dtype=bool)
-    finite = np.flatnonzero(np.isfinite(xyz).all(axis=1))
-    if len(finite) < 3:
+    finite = None  # None: every row (the fast check: NaN/inf would poison the sum)
+    if not np.isfinite(xyz.sum()):
+        finite = np.flatnonzero(np.isfinite(xyz).all(axis=1))
+        xyz = xyz[finite]
+    if len(xyz) < 3:
         return mask
     if sensor_height is None:  # from every k-th point: the plane of a scan needs no more
-        stride = max(1, len(finite) // HEIGHT_FIT_POINTS)
-        plane = fit_ground_plane_ransac(xyz[finite[::stride]])
+        plane = fit_ground_plane_ransac(xyz[:: max(1, len(xyz) // HEIGHT_FIT_POINTS)])
         sensor_height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
         if not 0.2 <= sensor_height <= 5.0:
             sensor_height = DEFAULT_SENSOR_HEIGHT
     segmenter = _patchwork(round(float(sensor_height), 2))
-    segmenter.estimateGround(np.ascontiguousarray(xyz[finite]))
-    mask[finite[np.asarray(segmenter.getGroundIndices(), dtype=np.int64)]] = True
+    segmenter.estimateGround(np.ascontiguousarray(xyz))
+    ground = np.asarray(segmenter.getGroundIndices(), dtype=np.int64)
+    mask[ground if finite is None else finite[ground]] = True
     return mask
 
 
@@ -236,6 +243,8 @@ def flow_input_points(
     One function so that the tracker, the flow cache and the pictures all see
     the same clouds (the cache checks a digest of them).
     """
-    xyz = np.asarray(points_lidar)[:, :3].astype(np.float64)
-    xyz = xyz[expanded_fov_mask(xyz, half_fov_deg, margin_deg)]
+    points_lidar = np.asarray(points_lidar)
+    # Crop first, then convert: the cast touches the ~30 % of the scan in view only.
+    xyz = points_lidar[expanded_fov_mask(points_lidar, half_fov_deg, margin_deg), :3]
+    xyz = xyz.astype(np.float64)
     return xyz[~ground_mask(xyz, method=ground, seed=seed)]
