@@ -13,9 +13,12 @@ Two inputs:
   each boxed by its footprint's principal axes — real objects at real places, so FlowMOT
   reads flow where real cars are. The box oracle needs labels: not run on a raw drive.
 
-Prints frames per second of the whole loop and where the time went (wall clock), and
-frames per CPU second of the whole run (setup included: the steadier figure on a shared
-machine). AB3DMOT (no flow) is the yardstick. ``flow ms/pair`` divides by the pairs
+Prints frames per second of the whole loop and where the time went (wall clock: reading
+the frames, preparing their clouds, flow, tracker), and frames per CPU second of the whole
+run (setup included: the steadier figure on a shared machine). First, per input, the
+parts of read + preprocess of one scan (the ``.bin`` read, the field-of-view crop, the
+sensor-height fit, Patchwork++, dropping the ground), each timed on its own, wall clock
+and CPU. AB3DMOT (no flow) is the yardstick. ``flow ms/pair`` divides by the pairs
 actually computed. Estimators load what they need when they are built (the ``icp``
 odometry its KISS-ICP modules), and each estimator runs once on a small random pair
 before the clock starts (first-call costs of numba, torch and scipy), so neither an import
@@ -150,8 +153,50 @@ def row(label: str, tracker: str, flow: str | None, t: dict) -> str:
     pairs = max(t["flow_pairs_computed"], 1)
     return (f"| {label} | {tracker} | {flow or '-'} | {t['frames']} | "
             f"{1e3 * t['flow_s'] / pairs:.1f} | {t['tracker_ms_per_frame']:.1f} | "
+            f"{1e3 * t['read_s'] / frames:.1f} | {1e3 * t['preprocess_s'] / frames:.1f} | "
             f"{1e3 * (t['preprocess_s'] + t['read_s']) / frames:.1f} | {frames / total:.2f} | "
             f"{frames / t['cpu_s']:.2f} |")
+
+
+#: The parts of reading and preparing one scan, in the order the loop runs them.
+PARTS = ("read .bin", "crop + float64", "sensor height", "Patchwork++", "drop ground")
+
+
+def preprocess_parts(scan_files: list[Path]) -> str:
+    """Median milliseconds a scan of each part of read + preprocess, wall clock and CPU
+    (the process's: on a shared machine the wall clock also counts the time other
+    processes hold the core). Each part is timed on its own with the functions the loop
+    calls (``read_velodyne``, then the pieces of ``preprocess.flow_input_points``), and
+    then the whole ``flow_input_points``."""
+    import numpy as np
+
+    from flowmot import preprocess
+    from flowmot.kitti import read_velodyne
+
+    wall = np.zeros((len(scan_files), len(PARTS) + 1))
+    cpu = np.zeros_like(wall)
+    for i, path in enumerate(scan_files):
+        clocks = [(time.perf_counter(), time.process_time())]
+        points = read_velodyne(path)[:, :3]
+        clocks.append((time.perf_counter(), time.process_time()))
+        xyz = points[preprocess.expanded_fov_mask(points)].astype(np.float64)
+        clocks.append((time.perf_counter(), time.process_time()))
+        height = preprocess.estimate_sensor_height(xyz)
+        clocks.append((time.perf_counter(), time.process_time()))
+        ground = preprocess.ground_mask_patchwork(xyz, sensor_height=height)
+        clocks.append((time.perf_counter(), time.process_time()))
+        xyz[~ground]
+        clocks.append((time.perf_counter(), time.process_time()))
+        preprocess.flow_input_points(points)
+        clocks.append((time.perf_counter(), time.process_time()))
+        wall[i], cpu[i] = np.diff(np.array(clocks), axis=0).T
+
+    def line(times):
+        ms = 1e3 * np.median(times, axis=0)
+        return (" | ".join(f"{name} {t:.1f}" for name, t in zip(PARTS, ms, strict=False))
+                + f" | sum {ms[:-1].sum():.1f} (flow_input_points alone {ms[-1]:.1f})")
+    return (f"wall: {line(wall)}; CPU: {line(cpu)} ms/scan, median of {len(scan_files)} "
+            "scans")
 
 
 def main() -> None:
@@ -171,13 +216,23 @@ def main() -> None:
         import torch
         torch.set_num_threads(args.cores)
 
+    from flowmot.kitti.raw import RawDrive
+
     affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "?"
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
           f"({affinity} usable here), load {os.getloadavg()[0]:.1f}; "
           f"threads {os.environ.get('OMP_NUM_THREADS', 'default')}")
+    raw = RawDrive(args.kitti_raw) if args.kitti_raw is not None else None
+    for name, files in (("data", sorted(args.data.glob("*/velodyne/*/*.bin")) if args.data
+                         else []),
+                        ("kitti-raw", [raw.scan_path(i) for i in range(len(raw))] if raw
+                         else [])):
+        if files:
+            print(f"read + preprocess parts ({name}): {preprocess_parts(files)}", flush=True)
     print("| input | tracker | flow | frames | flow ms/pair | tracker ms/frame | "
-          "read + preprocess ms/frame | end-to-end frames/s | frames per CPU s |")
-    print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+          "read ms/frame | preprocess ms/frame | read + preprocess ms/frame | "
+          "end-to-end frames/s | frames per CPU s |")
+    print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     runs = [("ab3dmot", None)] + [("flowmot", f) for f in args.flows]
     warm_up_estimators(args.flows, args.checkpoint)
     if args.data is not None:
@@ -188,7 +243,6 @@ def main() -> None:
             print(row(args.data.name, tracker, flow, t), flush=True)
     if args.kitti_raw is not None:
         from flowmot import preprocess
-        from flowmot.kitti.raw import RawDrive
 
         drive = RawDrive(args.kitti_raw)
         start = time.perf_counter()

@@ -188,12 +188,22 @@ def _patchwork(sensor_height: float):
         os.close(saved)
 
 
+def estimate_sensor_height(xyz: np.ndarray) -> float:
+    """Height of the sensor above the road [m]: the distance from the origin of a RANSAC
+    ground plane fitted on every k-th of the finite ``(N, 3)`` LiDAR-frame points
+    (:data:`HEIGHT_FIT_POINTS`: the plane of a scan needs no more); outside 0.2-5 m, or with
+    no plane, :data:`DEFAULT_SENSOR_HEIGHT`."""
+    plane = fit_ground_plane_ransac(xyz[:: max(1, len(xyz) // HEIGHT_FIT_POINTS)])
+    height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
+    return height if 0.2 <= height <= 5.0 else DEFAULT_SENSOR_HEIGHT
+
+
 def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None) -> np.ndarray:
     """Label ground points with Patchwork++ (``pypatchworkpp``).
 
     ``sensor_height`` (m above the road) seeds Patchwork++'s lowest-point search; None
-    takes it from a RANSAC plane fit (the plane's distance from the sensor origin), so
-    the same call serves sensors at any mounting height. Non-finite rows are never ground.
+    takes it from :func:`estimate_sensor_height`, so the same call serves sensors at any
+    mounting height. Non-finite rows are never ground.
     """
     xyz = np.asarray(points, dtype=np.float64)[:, :3]
     mask = np.zeros(len(xyz), dtype=bool)
@@ -203,11 +213,8 @@ def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None
         xyz = xyz[finite]
     if len(xyz) < 3:
         return mask
-    if sensor_height is None:  # from every k-th point: the plane of a scan needs no more
-        plane = fit_ground_plane_ransac(xyz[:: max(1, len(xyz) // HEIGHT_FIT_POINTS)])
-        sensor_height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
-        if not 0.2 <= sensor_height <= 5.0:
-            sensor_height = DEFAULT_SENSOR_HEIGHT
+    if sensor_height is None:
+        sensor_height = estimate_sensor_height(xyz)
     segmenter = _patchwork(round(float(sensor_height), 2))
     segmenter.estimateGround(np.ascontiguousarray(xyz))
     ground = np.asarray(segmenter.getGroundIndices(), dtype=np.int64)

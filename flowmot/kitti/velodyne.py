@@ -50,6 +50,8 @@ def read_velodyne(path: PathLike) -> np.ndarray:
     except OSError as error:
         raise KittiFormatError(f"cannot read velodyne file: {error.strerror}", path) from None
     points = data.reshape(-1, 4).astype(np.float32, copy=False)
+    if len(data) and -MAX_ABS_COORDINATE_M <= data.min() and data.max() <= MAX_ABS_COORDINATE_M:
+        return points  # every value in range, reflectance too (NaN fails): the fast check
     if not np.isfinite(points.sum(dtype=np.float64)):  # fast check: NaN/inf poison the sum
         finite = np.isfinite(points).all(axis=1)
         if finite.all():
@@ -68,8 +70,6 @@ def check_coordinates(xyz: np.ndarray, path: PathLike, what: str = "point") -> N
     Raises:
         KittiFormatError: naming ``path``, the first bad row and its value.
     """
-    if len(xyz) and -MAX_ABS_COORDINATE_M <= xyz.min() and xyz.max() <= MAX_ABS_COORDINATE_M:
-        return  # the fast check (10x on a scan); a NaN makes min/max NaN, which fails it
     bad = ~(np.abs(xyz) <= MAX_ABS_COORDINATE_M).all(axis=1)  # NaN compares False: bad too
     if bad.any():
         index = int(np.flatnonzero(bad)[0])
