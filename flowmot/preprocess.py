@@ -159,11 +159,13 @@ DEFAULT_SENSOR_HEIGHT = 1.73
 PATCHWORK_TH_DIST = 0.05
 
 
-#: Points (every k-th of the scan) the sensor-height plane of :func:`ground_mask_patchwork`
-#: is fitted on. On the 40 KITTI raw sample scans, 8,000 of the ~30 k in view move the
-#: height by at most 0.03 m (25 of 40 unchanged at Patchwork++'s 0.01 m) and change no
-#: ground label (of 1.3 M), at half the cost of the fit on every point.
-HEIGHT_FIT_POINTS = 8000
+#: Points (every k-th of the scan) the sensor-height plane of :func:`estimate_sensor_height`
+#: is fitted on, every one of them scoring each RANSAC candidate. The height only seeds
+#: Patchwork++'s lowest-point search and elevation tests: on the 40 KITTI raw sample scans
+#: and 40 simulated ones (two-way, highway), 2,000 of the ~30 k in view move it by at most
+#: 0.06 m from a fit on 8,000 (scoring 4,000) and change no ground label, at 40 % of the
+#: cost (1.2 vs 2.9 ms a scan on one core); 1,500 changed 1,799 labels of one real scan.
+HEIGHT_FIT_POINTS = 2000
 
 
 def _patchwork(sensor_height: float):
@@ -193,7 +195,8 @@ def estimate_sensor_height(xyz: np.ndarray) -> float:
     ground plane fitted on every k-th of the finite ``(N, 3)`` LiDAR-frame points
     (:data:`HEIGHT_FIT_POINTS`: the plane of a scan needs no more); outside 0.2-5 m, or with
     no plane, :data:`DEFAULT_SENSOR_HEIGHT`."""
-    plane = fit_ground_plane_ransac(xyz[:: max(1, len(xyz) // HEIGHT_FIT_POINTS)])
+    plane = fit_ground_plane_ransac(xyz[:: max(1, len(xyz) // HEIGHT_FIT_POINTS)],
+                                    sample_size=HEIGHT_FIT_POINTS)
     height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
     return height if 0.2 <= height <= 5.0 else DEFAULT_SENSOR_HEIGHT
 
