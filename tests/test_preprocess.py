@@ -1,18 +1,24 @@
-"""Expanded field of view and RANSAC ground labelling."""
+"""Expanded field of view, sensor height and ground labelling (RANSAC, Patchwork++)."""
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flowmot.errors import InputError
 from flowmot.preprocess import (
+    DEFAULT_SENSOR_HEIGHT,
     GROUND_METHODS,
     camera_half_fov_deg,
+    estimate_sensor_height,
     expanded_fov_mask,
     fit_ground_plane_ransac,
     flow_input_points,
     ground_mask,
+    ground_mask_patchwork,
     ground_mask_ransac,
 )
 
@@ -107,3 +113,48 @@ def test_patchwork_is_deterministic_and_handles_bad_rows():
     assert not ground_mask(np.array([[0, 0, 0], [1, 1, 1.0]])).any()
     with pytest.raises(InputError, match="unknown ground method"):
         ground_mask(points, method="magic")
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), limit=st.floats(5.0, 179.0),
+       dtype=st.sampled_from([np.float32, np.float64]))
+def test_fov_mask_is_the_azimuth_test(seed, limit, dtype):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-60, 60, (2000, 3)).astype(dtype)
+    azimuth = np.degrees(np.arctan2(points[:, 1].astype(np.float64), points[:, 0]))
+    clear = np.abs(np.abs(azimuth) - limit) > 1e-6  # off the boundary, where rounding decides
+    mask = expanded_fov_mask(points, limit, 0.0)
+    np.testing.assert_array_equal(mask[clear], (np.abs(azimuth) <= limit)[clear])
+
+
+def test_fov_mask_drops_non_finite_rows():
+    points = np.array([[10, 0, 0], [np.nan, 0, 0], [10, np.nan, 0], [10, 0, np.inf]])
+    assert expanded_fov_mask(points, 41.2, 10.0).tolist() == [True, False, False, False]
+
+
+def test_sensor_height_of_a_flat_scene():
+    points, _ = make_scene(np.random.default_rng(4))  # ground at z = -1.73, 0.02 m noise
+    assert estimate_sensor_height(points) == pytest.approx(1.73, abs=0.02)
+    wall = np.column_stack([np.full(500, 5.0), np.linspace(-5, 5, 500), np.linspace(0, 3, 500)])
+    assert estimate_sensor_height(wall) == DEFAULT_SENSOR_HEIGHT  # no level plane
+
+
+REAL_SCANS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / \
+    "kitti-raw-2011_09_26-sample" / "velodyne_points" / "data"
+
+
+@pytest.mark.skipif(not REAL_SCANS.is_dir(), reason="real KITTI sample not present")
+def test_height_fit_on_few_points_keeps_the_ground_labels_of_real_scans():
+    """The fit on :data:`HEIGHT_FIT_POINTS` against a fit on 8,000 points scoring 4,000 (a
+    second, heavier estimate of the same height): Patchwork++'s labels of the points in
+    view agree to 0.1 % on every scan checked."""
+    from flowmot.kitti import read_velodyne
+
+    for path in sorted(REAL_SCANS.glob("*.bin"))[::10]:
+        scan = read_velodyne(path)[:, :3]
+        xyz = scan[expanded_fov_mask(scan)].astype(np.float64)
+        heavy = fit_ground_plane_ransac(xyz[:: len(xyz) // 8000], sample_size=4000)[3]
+        height = estimate_sensor_height(xyz)
+        assert abs(height - heavy) < 0.1
+        changed = ground_mask_patchwork(xyz) != ground_mask_patchwork(xyz, sensor_height=heavy)
+        assert changed.mean() <= 0.001, path.name
