@@ -1,7 +1,8 @@
 """Ground segmenters of ``flowmot.preprocess.ground_mask``: Patchwork++ vs RANSAC.
 
 * Real KITTI raw sample (no labels): share of points labelled ground, overall and by range,
-  and seconds per scan; ``--figure`` draws a bird's-eye view of one scan in both labellings.
+  and milliseconds per whole scan (median; wall clock and CPU, the steadier on a shared
+  machine); ``--figure`` draws a bird's-eye view of one scan in both labellings.
 * Simulated roots (exact ground labels ``ground1`` in the pair files): precision, recall
   and IoU of the ground class, and the share of *object* (instance) points called ground —
   the error that pulls FlowMOT's box flow toward the ego flow.
@@ -31,19 +32,20 @@ def kitti(folder: Path, every: int) -> dict:
     for method in GROUND_METHODS:
         n = g = 0
         by_range = np.zeros((len(RANGES), 2))
-        secs = []
+        secs, cpu = [], []
         for i in range(0, len(drive), every):
             pts = drive.points(i)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             m = ground_mask(pts, method=method)
             secs.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             n, g = n + len(m), g + int(m.sum())
             r = np.linalg.norm(pts[:, :2], axis=1)
             for k, (lo, hi) in enumerate(RANGES):
                 s = (r >= lo) & (r < hi)
                 by_range[k] += [m[s].sum(), s.sum()]
         out[method] = {"share": g / n, "by_range": (by_range[:, 0] / np.maximum(by_range[:, 1], 1)),
-                       "seconds": float(np.median(secs))}
+                       "seconds": float(np.median(secs)), "cpu_seconds": float(np.median(cpu))}
     return out
 
 
@@ -108,7 +110,7 @@ def main() -> None:
         for method, r in res.items():
             rng = " ".join(f"{100 * v:5.1f}" for v in r["by_range"])
             print(f"  {method:<10} {100 * r['share']:5.1f} %   by range: {rng}   "
-                  f"{r['seconds']:.3f} s/scan")
+                  f"{1e3 * r['seconds']:.1f} ms/scan wall, {1e3 * r['cpu_seconds']:.1f} CPU")
         if args.figure:
             figure(args.kitti, args.figure, 0)
             print(f"wrote {args.figure}")
