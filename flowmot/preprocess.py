@@ -160,11 +160,13 @@ PATCHWORK_TH_DIST = 0.05
 
 
 #: Points (every k-th of the scan) the sensor-height plane of :func:`estimate_sensor_height`
-#: is fitted on, every one of them scoring each RANSAC candidate. The height only seeds
+#: is fitted on, and the points that score each RANSAC candidate. The height only seeds
 #: Patchwork++'s lowest-point search and elevation tests: on the 40 KITTI raw sample scans
 #: and 40 simulated ones (two-way, highway), 2,000 of the ~30 k in view move it by at most
-#: 0.06 m from a fit on 8,000 (scoring 4,000) and change no ground label, at 40 % of the
-#: cost (1.2 vs 2.9 ms a scan on one core); 1,500 changed 1,799 labels of one real scan.
+#: 0.06 m from a fit on 8,000 (scoring 4,000) and change no ground label in view, at 40 % of
+#: the cost (1.2 vs 2.9 ms a scan on one core); 1,500 changed 1,799 labels of one real scan.
+#: On whole real scans (~113 k points) 2 of the 40 change 1.7 and 2.0 % of their labels:
+#: Patchwork++'s labels jump at some heights, a few centimetres apart.
 HEIGHT_FIT_POINTS = 2000
 
 
