@@ -63,11 +63,15 @@ def expanded_fov_mask(
     limit = np.radians(min(half_fov_deg + margin_deg, 180.0))
     if limit >= np.pi:
         return np.isfinite(points_lidar[:, :3]).all(axis=1)
-    # |azimuth| <= limit  <=>  x >= cos(limit) * |(x, y)|: no arctan2 (3x faster on a scan);
-    # NaN/inf rows compare False.
     x, y = points_lidar[:, 0], points_lidar[:, 1]
     with np.errstate(invalid="ignore", over="ignore"):
-        inside = x >= np.cos(limit) * np.hypot(x, y)
+        if limit < np.pi / 2:
+            # |azimuth| <= limit  <=>  |y| <= tan(limit) x: no arctan2, no hypot (4x faster
+            # on a scan than the azimuth); float64 factor, so float32 scans compare in float64.
+            inside = np.abs(y) <= np.float64(np.tan(limit)) * x
+        else:  # a view past the sides: x >= cos(limit) |(x, y)|
+            inside = x >= np.cos(limit) * np.hypot(x, y)
+    # NaN/inf rows compare False.
     return inside & np.isfinite(points_lidar[:, 2])
 
 
@@ -155,11 +159,15 @@ DEFAULT_SENSOR_HEIGHT = 1.73
 PATCHWORK_TH_DIST = 0.05
 
 
-#: Points (every k-th of the scan) the sensor-height plane of :func:`ground_mask_patchwork`
-#: is fitted on. On the 40 KITTI raw sample scans, 8,000 of the ~30 k in view move the
-#: height by at most 0.03 m (25 of 40 unchanged at Patchwork++'s 0.01 m) and change no
-#: ground label (of 1.3 M), at half the cost of the fit on every point.
-HEIGHT_FIT_POINTS = 8000
+#: Points (every k-th of the scan) the sensor-height plane of :func:`estimate_sensor_height`
+#: is fitted on, and the points that score each RANSAC candidate. The height only seeds
+#: Patchwork++'s lowest-point search and elevation tests: on the 40 KITTI raw sample scans
+#: and 40 simulated ones (two-way, highway), 2,000 of the ~30 k in view move it by at most
+#: 0.06 m from a fit on 8,000 (scoring 4,000) and change no ground label in view, at 40 % of
+#: the cost (1.2 vs 2.9 ms a scan on one core); 1,500 changed 1,799 labels of one real scan.
+#: On whole real scans (~113 k points) 2 of the 40 change 1.7 and 2.0 % of their labels:
+#: Patchwork++'s labels jump at some heights, a few centimetres apart.
+HEIGHT_FIT_POINTS = 2000
 
 
 def _patchwork(sensor_height: float):
@@ -184,27 +192,38 @@ def _patchwork(sensor_height: float):
         os.close(saved)
 
 
+def estimate_sensor_height(xyz: np.ndarray) -> float:
+    """Height of the sensor above the road [m]: the distance from the origin of a RANSAC
+    ground plane fitted on every k-th of the finite ``(N, 3)`` LiDAR-frame points
+    (:data:`HEIGHT_FIT_POINTS`: the plane of a scan needs no more); outside 0.2-5 m, or with
+    no plane, :data:`DEFAULT_SENSOR_HEIGHT`."""
+    plane = fit_ground_plane_ransac(xyz[:: max(1, len(xyz) // HEIGHT_FIT_POINTS)],
+                                    sample_size=HEIGHT_FIT_POINTS)
+    height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
+    return height if 0.2 <= height <= 5.0 else DEFAULT_SENSOR_HEIGHT
+
+
 def ground_mask_patchwork(points: np.ndarray, sensor_height: float | None = None) -> np.ndarray:
     """Label ground points with Patchwork++ (``pypatchworkpp``).
 
     ``sensor_height`` (m above the road) seeds Patchwork++'s lowest-point search; None
-    takes it from a RANSAC plane fit (the plane's distance from the sensor origin), so
-    the same call serves sensors at any mounting height. Non-finite rows are never ground.
+    takes it from :func:`estimate_sensor_height`, so the same call serves sensors at any
+    mounting height. Non-finite rows are never ground.
     """
     xyz = np.asarray(points, dtype=np.float64)[:, :3]
     mask = np.zeros(len(xyz), dtype=bool)
-    finite = np.flatnonzero(np.isfinite(xyz).all(axis=1))
-    if len(finite) < 3:
+    finite = None  # None: every row (the fast check: NaN/inf would poison the sum)
+    if not np.isfinite(xyz.sum()):
+        finite = np.flatnonzero(np.isfinite(xyz).all(axis=1))
+        xyz = xyz[finite]
+    if len(xyz) < 3:
         return mask
-    if sensor_height is None:  # from every k-th point: the plane of a scan needs no more
-        stride = max(1, len(finite) // HEIGHT_FIT_POINTS)
-        plane = fit_ground_plane_ransac(xyz[finite[::stride]])
-        sensor_height = DEFAULT_SENSOR_HEIGHT if plane is None else float(plane[3])
-        if not 0.2 <= sensor_height <= 5.0:
-            sensor_height = DEFAULT_SENSOR_HEIGHT
+    if sensor_height is None:
+        sensor_height = estimate_sensor_height(xyz)
     segmenter = _patchwork(round(float(sensor_height), 2))
-    segmenter.estimateGround(np.ascontiguousarray(xyz[finite]))
-    mask[finite[np.asarray(segmenter.getGroundIndices(), dtype=np.int64)]] = True
+    segmenter.estimateGround(np.ascontiguousarray(xyz))
+    ground = np.asarray(segmenter.getGroundIndices(), dtype=np.int64)
+    mask[ground if finite is None else finite[ground]] = True
     return mask
 
 
@@ -236,6 +255,8 @@ def flow_input_points(
     One function so that the tracker, the flow cache and the pictures all see
     the same clouds (the cache checks a digest of them).
     """
-    xyz = np.asarray(points_lidar)[:, :3].astype(np.float64)
-    xyz = xyz[expanded_fov_mask(xyz, half_fov_deg, margin_deg)]
+    points_lidar = np.asarray(points_lidar)
+    # Crop first, then convert: the cast touches the ~30 % of the scan in view only.
+    xyz = points_lidar[expanded_fov_mask(points_lidar, half_fov_deg, margin_deg), :3]
+    xyz = xyz.astype(np.float64)
     return xyz[~ground_mask(xyz, method=ground, seed=seed)]
