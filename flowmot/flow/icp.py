@@ -32,6 +32,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from flowmot.flow.base import Estimator, same_cloud
@@ -71,13 +72,13 @@ class IcpSettings:
 
 def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
                         w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping ``a`` (M, 3) onto each
-    of P targets ``b`` (P, M, 3), over the rows of weight 1 in ``w`` (P, M): (P, 3, 3)
-    rotations, (P, 3) translations."""
+    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping each of P point sets
+    ``a`` (P, M, 3) onto its target ``b`` (P, M, 3), over the rows of weight 1 in ``w``
+    (P, M): (P, 3, 3) rotations, (P, 3) translations."""
     count = w.sum(1)[:, None]
-    ca = (w @ a) / count
+    ca = (w[:, None, :] @ a)[:, 0] / count
     cb = (w[:, None, :] @ b)[:, 0] / count
-    da = a[None, :, :2] - ca[:, None, :2]
+    da = a[:, :, :2] - ca[:, None, :2]
     db = b[:, :, :2] - cb[:, None, :2]
     h = (da * w[:, :, None]).transpose(0, 2, 1) @ db
     yaw = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
@@ -85,6 +86,57 @@ def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
     rot = np.zeros((len(yaw), 3, 3))
     rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
     return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
+
+
+#: most xy columns :func:`has_neighbour` lays out (wider columns past it: still exact)
+MAX_COLUMNS = 4_000_000
+
+
+def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
+    """Mask of the ``queries`` with a ``cloud`` point closer than ``radius`` (Euclidean:
+    squared distance below ``radius**2``, as ``cKDTree.query``'s ``distance_upper_bound``
+    tests it).
+
+    The cloud is sorted into xy columns at least ``radius`` wide (a counting sort); a query
+    scans the 3 x 3 columns around its own and stops at the first hit. Equal to the k-d
+    tree's answer (tested) at a fraction of its time where most queries have a
+    neighbour: the tree finds the nearest point, this only asks whether one exists.
+    """
+    cloud = np.ascontiguousarray(cloud[:, :3], np.float64)
+    queries = np.ascontiguousarray(queries[:, :3], np.float64)
+    if len(cloud) == 0 or len(queries) == 0:
+        return np.zeros(len(queries), bool)
+    low, high = cloud[:, :2].min(0), cloud[:, :2].max(0)
+    size = max(radius, float(np.sqrt(np.prod(high - low + radius) / MAX_COLUMNS)))
+    shape = np.floor((high - low) / size).astype(np.int64) + 1
+    cells = np.floor((cloud[:, :2] - low) / size).astype(np.int64)
+    keys = cells[:, 0] * shape[1] + cells[:, 1]
+    order = np.argsort(keys, kind="stable")
+    starts = np.zeros(int(shape[0] * shape[1]) + 1, np.int64)
+    np.cumsum(np.bincount(keys, minlength=len(starts) - 1), out=starts[1:])
+    return _any_in_columns(cloud[order], starts, queries, low, size, shape[0], shape[1],
+                           radius * radius)
+
+
+@njit(cache=True, nogil=True)
+def _any_in_columns(cloud, starts, queries, low, size, nx, ny, r2):  # pragma: no cover
+    out = np.zeros(len(queries), np.bool_)
+    for q in range(len(queries)):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        cx = int(np.floor((x - low[0]) / size))
+        cy = int(np.floor((y - low[1]) / size))
+        if cx < -1 or cx > nx or cy < -1 or cy > ny:
+            continue  # off the grid by a column or more: nothing within one column width
+        y0, y1 = max(cy - 1, 0), min(cy + 1, ny - 1)
+        for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+            for i in range(starts[ix * ny + y0], starts[ix * ny + y1 + 1]):
+                ex, ey, ez = cloud[i, 0] - x, cloud[i, 1] - y, cloud[i, 2] - z
+                if ex * ex + ey * ey + ez * ez < r2:
+                    out[q] = True
+                    break
+            if out[q]:
+                break
+    return out
 
 
 def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
@@ -186,15 +238,13 @@ class IcpFlowEstimator(Estimator):
         self.remove_ground = remove_ground
         self.odometry = Odometry(odometry, planar=not remove_ground)
         s, o = self.settings, self.odometry.settings
-        self.cache_key = (f"icp-v2-vx{o.voxel:g}-e{s.cluster_eps:g}-r{s.search_radius:g}"
+        self.cache_key = (f"icp-v3-vx{o.voxel:g}-e{s.cluster_eps:g}-r{s.search_radius:g}"
                           f"-g{int(remove_ground)}")
         self.last_ego_status = "none"
         self.last_status = "ok"
         self.last_ego = np.eye(4)
         self.last_clusters = 0
         self.last_moving_clusters = 0
-        # (pc2, its k-d tree) of the last pair: the next pair's pc1 when the sequence goes on
-        self._last_tree: tuple[np.ndarray, cKDTree] | None = None
 
     def _flag(self, status: str, message: str) -> None:
         self.last_status = status
@@ -220,10 +270,7 @@ class IcpFlowEstimator(Estimator):
             self.last_status = "identical"
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
-        last = self._last_tree
-        tree1 = last[1] if last is not None and same_cloud(last[0], p1) else None
         tree2 = cloud_tree(p2)
-        self._last_tree = (p2, tree2)
         ego, ok = self.odometry.register(p1, p2, tree2=tree2)
         self.last_ego_status = self.odometry.last_status
         if not ok:
@@ -244,126 +291,163 @@ class IcpFlowEstimator(Estimator):
             objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
-            tree1 = cloud_tree(p1) if tree1 is None else tree1
             self._align_clusters(warped, objects, p2, tree2, flow, queried,
-                                 self._fresh(p2, ego, tree1))
+                                 self._fresh(p1, p2, ego))
         return flow.astype(np.float32)
 
-    def _fresh(self, p2: np.ndarray, ego: np.ndarray, tree1: cKDTree) -> np.ndarray:
+    def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray) -> np.ndarray:
         """Mask of the pc2 points no ego-moved pc1 point explains (none within
-        ``inlier_distance``): found as pc2 moved back onto pc1 (``tree1``: pc1's k-d tree,
-        the last pair's pc2 tree in a sequence), distances being the same."""
-        inverse = np.linalg.inv(ego)
-        d, _ = tree1.query(_transform(p2, inverse), k=1,
-                           distance_upper_bound=self.settings.inlier_distance)
-        return ~np.isfinite(d)
+        ``inlier_distance``): found as pc2 moved back onto pc1, distances being the same
+        (:func:`has_neighbour`: whether a point is near, not which)."""
+        return ~has_neighbour(p1, _transform(p2, np.linalg.inv(ego)),
+                              self.settings.inlier_distance)
 
     def _align_clusters(self, warped, objects, p2, tree2, flow, queried, is_fresh) -> None:
         """Overwrite ``flow`` of clusters that move rigidly relative to the static scene
         (only of those holding a ``queried`` point, when given). Each cluster draws its
         random subsets from its own generator (seeded by its first point), so a cluster's
         flow does not depend on which other clusters were aligned before it. ``is_fresh``:
-        :meth:`_fresh`'s mask of pc2."""
+        :meth:`_fresh`'s mask of pc2.
+
+        The clusters are handled together, stage by stage (their static fits in one
+        neighbour query, their starts' ICP in one query per iteration, their landings in
+        one): the same arithmetic per cluster as one at a time, without a Python round
+        per cluster and iteration (measured: most of the time of the env's ``icp`` step)."""
         s = self.settings
         pts = warped[objects]
         reps, vox_of = voxel_labels(pts, s.cluster_voxel)
-        labels_rep = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)
-        labels = labels_rep[vox_of]
+        labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
         order = np.argsort(labels, kind="stable")
         bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
         self.last_clusters = int(labels.max() + 1)
-        fresh_pts = p2[is_fresh]
-        fresh = cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None
+        clusters = []  # (members, points, matching subset, generator)
         for c in range(self.last_clusters):
             members = objects[order[bounds[c]:bounds[c + 1]]]
             if queried is not None and not queried[members].any():
                 continue
             rng = np.random.default_rng([s.seed, int(members.min())])
             cpts = warped[members]
-            extent = np.ptp(cpts[:, :2], axis=0).max()
-            if extent > s.max_cluster_extent or len(cpts) < 3:
+            if np.ptp(cpts[:, :2], axis=0).max() > s.max_cluster_extent or len(cpts) < 3:
                 continue
             sub = cpts if len(cpts) <= s.max_cluster_points else cpts[
                 rng.choice(len(cpts), s.max_cluster_points, replace=False)]
-            static = clipped_distance(sub, tree2, s.truncate)
-            if static < s.static_fit:
-                continue
-            fit = self._fit_cluster(sub, p2, tree2, fresh, rng)
-            if fit is None:
-                continue
-            rot, trans, rigid = fit
+            clusters.append((members, cpts, sub, rng))
+        if not clusters:
+            return
+        static = _clipped_distances([c[2] for c in clusters], tree2, s.truncate)
+        clusters = [(*c, st) for c, st in zip(clusters, static, strict=True)
+                    if st >= s.static_fit]
+        fresh_pts = p2[is_fresh]
+        starts = self._starts([c[2] for c in clusters],
+                              cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None,
+                              [c[3] for c in clusters])
+        fitted = [(c, st) for c, st in zip(clusters, starts, strict=True) if st is not None]
+        if not fitted:
+            return
+        fits = self._best_fits([c[2] for c, _ in fitted], [st for _, st in fitted], p2, tree2)
+        kept = []
+        for (members, cpts, sub, _, static), (rot, trans, rigid) in zip(
+                (c for c, _ in fitted), fits, strict=True):
             if rigid > static - s.min_gain or rigid > s.max_ratio * static:
                 continue
             centre = sub.mean(0)
             if np.linalg.norm(rot @ centre + trans - centre) < s.min_motion:
                 continue  # within sampling noise of static: keep the ego flow
-            # A moving cluster lands where pc2 has points no static pc1 point explains; a
-            # static one matched to a look-alike (the next pole, a repeated facade) does not.
-            _, j = tree2.query(sub @ rot.T + trans, k=1)
-            if is_fresh[j].mean() < s.min_fresh:
+            kept.append((members, cpts, sub @ rot.T + trans, rot, trans))
+        if not kept:
+            return
+        # A moving cluster lands where pc2 has points no static pc1 point explains; a
+        # static one matched to a look-alike (the next pole, a repeated facade) does not.
+        _, j = tree2.query(np.concatenate([k[2] for k in kept]), k=1)
+        landed = np.split(is_fresh[j], np.cumsum([len(k[2]) for k in kept])[:-1])
+        for (members, cpts, _, rot, trans), fresh_share in zip(kept, landed, strict=True):
+            if fresh_share.mean() < s.min_fresh:
                 continue
             flow[members] = (cpts @ rot.T + trans) - warped[members] + flow[members]
             self.last_moving_clusters += 1
 
-    def _fit_cluster(self, sub, p2, tree2, fresh, rng):
-        """(rot, trans, mean clipped distance) of a cluster subset's rigid motion, or None.
+    def _starts(self, subs: list[np.ndarray], fresh: cKDTree | None,
+                rngs: list[np.random.Generator]) -> list[np.ndarray | None]:
+        """Initial translations ``(P, 3)`` of each cluster subset (None: no start).
 
-        Initial translations are the modes of the xy histogram of displacements from the
-        subset to *fresh* pc2 points near it (those no ego-moved pc1 point explains: where
-        moving things arrived; guard rails and walls drop out). That is the ICP-Flow idea:
-        the true motion is the displacement most point pairs agree on. The ``peaks`` best
-        modes are each refined by rigid ICP (yaw + translation); the best fit is returned.
+        They are the modes of the xy histogram of displacements from the subset to *fresh*
+        pc2 points near it (those no ego-moved pc1 point explains: where moving things
+        arrived; guard rails and walls drop out). That is the ICP-Flow idea: the true
+        motion is the displacement most point pairs agree on; the ``peaks`` best modes are
+        each refined by rigid ICP (:meth:`_best_fits`).
         """
         s = self.settings
-        centre = sub.mean(0)
-        reach = s.search_radius + np.ptp(sub[:, :2], 0).max()
-        near_fresh = fresh.query_ball_point(centre, r=reach) if fresh is not None else []
-        if len(near_fresh) < 3:
-            return None
-        fresh_pts = fresh.data[near_fresh]
-        pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
-            rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
-        hsub = sub if len(sub) <= 64 else sub[rng.choice(len(sub), 64, replace=False)]
-        r = s.search_radius
-        dx = (pick[None, :, 0] - hsub[:, None, 0]).reshape(-1)
-        dy = (pick[None, :, 1] - hsub[:, None, 1]).reshape(-1)
-        keep = (np.abs(dx) <= r) & (np.abs(dy) <= r)
-        if not keep.any():
-            return None
-        nb = int(np.ceil(2 * r / s.hist_bin))
-        # np.histogram2d's bins, counted with one bincount (a tenth of its time)
-        cx = np.minimum(((dx[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
-        cy = np.minimum(((dy[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
-        hist = np.bincount(cx * nb + cy, minlength=nb * nb).reshape(nb, nb)
-        ex = np.linspace(-s.search_radius, s.search_radius, nb + 1)
-        starts = []
-        for flat in np.argsort(hist, axis=None)[::-1][: s.peaks]:
-            ix, iy = np.unravel_index(int(flat), hist.shape)
-            if hist[ix, iy] <= 0:
-                break
-            starts.append([(ex[ix] + ex[ix + 1]) / 2, (ex[iy] + ex[iy + 1]) / 2, 0.0])
-        if not starts:
-            return None
-        rot, trans = self._icp_from(sub, p2, tree2, np.array(starts))
-        moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
-        d, _ = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=s.truncate)
-        scores = np.minimum(d, s.truncate).reshape(len(starts), -1).mean(1)
-        best = int(np.argmin(scores))  # the first of equal scores, as the peaks are ranked
-        return rot[best], trans[best], float(scores[best])
+        if fresh is None or not subs:
+            return [None] * len(subs)
+        centres = np.array([sub.mean(0) for sub in subs])
+        reach = np.array([s.search_radius + np.ptp(sub[:, :2], 0).max() for sub in subs])
+        # unsorted: each point's indices in the tree's order, as a one-point query gives them
+        near = fresh.query_ball_point(centres, r=reach, return_sorted=False)
+        r, nb = s.search_radius, int(np.ceil(2 * s.search_radius / s.hist_bin))
+        mids = (np.linspace(-r, r, nb + 1)[:-1] + np.linspace(-r, r, nb + 1)[1:]) / 2
+        out: list[np.ndarray | None] = []
+        for sub, near_fresh, rng in zip(subs, near, rngs, strict=True):
+            if len(near_fresh) < 3:
+                out.append(None)
+                continue
+            fresh_pts = fresh.data[near_fresh]
+            pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
+                rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
+            hsub = sub if len(sub) <= 64 else sub[rng.choice(len(sub), 64, replace=False)]
+            dx = (pick[None, :, 0] - hsub[:, None, 0]).reshape(-1)
+            dy = (pick[None, :, 1] - hsub[:, None, 1]).reshape(-1)
+            keep = (np.abs(dx) <= r) & (np.abs(dy) <= r)
+            if not keep.any():
+                out.append(None)
+                continue
+            # np.histogram2d's bins, counted with one bincount (a tenth of its time)
+            cx = np.minimum(((dx[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
+            cy = np.minimum(((dy[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
+            hist = np.bincount(cx * nb + cy, minlength=nb * nb)
+            top = np.argsort(hist)[::-1][: s.peaks]
+            top = top[hist[top] > 0]  # counts fall along the ranking: a stop at the first 0
+            out.append(np.c_[mids[top // nb], mids[top % nb], np.zeros(len(top))]
+                       if len(top) else None)
+        return out
 
-    def _icp_from(self, sub: np.ndarray, p2: np.ndarray, tree2: cKDTree,
+    def _best_fits(self, subs: list[np.ndarray], starts: list[np.ndarray], p2: np.ndarray,
+                   tree2: cKDTree) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """(rot, trans, mean clipped distance) of each subset's best start after rigid ICP
+        (:meth:`_icp_from`): the first of equal scores, as the starts are ranked."""
+        s = self.settings
+        owner = np.repeat(np.arange(len(subs)), [len(st) for st in starts])
+        sizes = np.array([len(sub) for sub in subs])
+        padded = np.zeros((len(subs), sizes.max(), 3))
+        valid = np.arange(sizes.max())[None] < sizes[:, None]
+        padded[valid] = np.concatenate(subs)
+        rot, trans = self._icp_from(padded[owner], valid[owner], p2, tree2,
+                                    np.concatenate(starts))
+        moved = padded[owner] @ rot.transpose(0, 2, 1) + trans[:, None]
+        live = valid[owner]
+        d, _ = tree2.query(moved[live], k=1, distance_upper_bound=s.truncate)
+        rows_d = np.split(np.minimum(d, s.truncate), np.cumsum(live.sum(1))[:-1])
+        scores = np.array([row.mean() for row in rows_d])
+        out = []
+        for i in range(len(subs)):
+            rows = np.flatnonzero(owner == i)
+            best = rows[int(np.argmin(scores[rows]))]
+            out.append((rot[best], trans[best], float(scores[best])))
+        return out
+
+    def _icp_from(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray, tree2: cKDTree,
                   starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rigid point-to-point ICP (yaw + translation) of ``sub`` onto pc2 from each
-        translation in ``starts`` (P, 3), all P at once (one neighbour query per iteration);
-        a start that keeps fewer than 3 matches stops there. Returns (P, 3, 3) rotations
-        and (P, 3) translations.
+        """Rigid point-to-point ICP (yaw + translation) of ``subs`` (R, M, 3; the rows of
+        ``valid`` (R, M) are the points, the rest padding) onto pc2 from each translation
+        in ``starts`` (R, 3), all R at once (one neighbour query per iteration); a start
+        that keeps fewer than 3 matches stops there. Returns (R, 3, 3) rotations and (R, 3)
+        translations.
 
         A start whose matches repeat those its pose was fitted to, once the match radius
         has shrunk to its floor, is at a fixed point (every later iteration would refit
         the same pairs): it stops there with the pose the remaining iterations would give.
         """
         s = self.settings
-        n_starts, m = len(starts), len(sub)
+        n_starts, m = valid.shape
         rot = np.repeat(np.eye(3)[None], n_starts, 0)
         trans = starts.astype(np.float64).copy()
         radii = [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
@@ -372,10 +456,12 @@ class IcpFlowEstimator(Estimator):
         matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
         for k, radius in enumerate(radii):
             idx = np.flatnonzero(running)
-            moved = sub @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
-            dist, j = tree2.query(moved.reshape(-1, 3), k=1, distance_upper_bound=radius)
-            good = np.isfinite(dist).reshape(len(idx), m)
-            j = np.where(good, j.reshape(len(idx), m), -1)
+            live = valid[idx]
+            moved = subs[idx] @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
+            j = np.full(live.shape, -1)
+            dist, near = tree2.query(moved[live], k=1, distance_upper_bound=radius)
+            j[live] = np.where(np.isfinite(dist), near, -1)
+            good = j >= 0
             fixed = (j == matched[idx]).all(1) if all(r == radius for r in radii[k:]) \
                 else np.zeros(len(idx), bool)
             fit = (good.sum(1) >= 3) & ~fixed
@@ -384,9 +470,16 @@ class IcpFlowEstimator(Estimator):
                 break
             sel = idx[fit]
             matched[sel] = j[fit]
-            rot[sel], trans[sel] = _rigid_fit_weighted(sub, p2[np.maximum(j[fit], 0)],
+            rot[sel], trans[sel] = _rigid_fit_weighted(subs[sel], p2[np.maximum(j[fit], 0)],
                                                        good[fit].astype(np.float64))
         return rot, trans
+
+
+def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float) -> list[float]:
+    """:func:`clipped_distance` of each subset, in one neighbour query."""
+    d, _ = tree.query(np.concatenate(subsets), k=1, distance_upper_bound=clip)
+    parts = np.split(np.minimum(d, clip), np.cumsum([len(a) for a in subsets])[:-1])
+    return [float(part.mean()) for part in parts]
 
 
 def make_icp(**_: object) -> IcpFlowEstimator:
