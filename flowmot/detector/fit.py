@@ -367,7 +367,9 @@ def fit_fp_scores(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,
     the midpoint of the FP and TP median scores (ordinary FPs), the other on those above it
     (confident ghosts); every confident FP is a ghost, so the ghosts' confident share is the
     component's weight times FP/frame over ghosts. With fewer than two FPs on either side,
-    or where the second component does not pay for its parameters (BIC), there is none."""
+    or where the second component does not pay for its parameters (AIC: the confident
+    ghosts overlap the ordinary FPs' upper tail, so the gain is small even where they are
+    real, 7.6 on a replay of the Car preset), there is none."""
     if not len(fp_scores):
         return {"score_fp": (0.0, 0.0), "score_confident": (0.0, 1.0),
                 "ghost_confident_share": 0.0}
@@ -392,8 +394,8 @@ def fit_fp_scores(tp_scores: np.ndarray, fp_scores: np.ndarray, ghosts: float,
     two = float(np.sum(np.log(np.maximum(dens.sum(axis=1), 1e-300))))
     one = float(np.sum(-0.5 * ((fp_scores - plain[0]) / (plain[1] + 1e-3)) ** 2
                        - np.log(plain[1] + 1e-3)))
-    if two - one < 1.5 * np.log(len(fp_scores)) or mean[1] <= mean[0]:
-        # BIC: three more parameters must buy more than 1.5 log n; else one law
+    if two - one < 3.0 or mean[1] <= mean[0]:
+        # AIC: three more parameters must buy more than 3 in log-likelihood; else one law
         return {"score_fp": plain, "score_confident": (float(np.median(tp_scores)), 1.0),
                 "ghost_confident_share": 0.0}
     return {"score_fp": (float(mean[0]), float(std[0])),
