@@ -120,21 +120,28 @@ class FlowNet3DEstimator(Estimator):
 
     def __init__(self, model: FlowNet3D, n_points: int = FLOW_SAMPLE_POINTS, seed: int = 0,
                  device: str = "auto", checkpoint_hash: str = "untracked",
-                 shuffle_times: int = 1, ego_compensation: bool = False):
+                 shuffle_times: int = 1, ego_compensation: bool = False,
+                 refine: bool = True):
         import torch
 
         device = torch_device(device)
         self.model = model.to(device).eval()
         self.ego_compensation = ego_compensation
+        self.refiner = None
         if ego_compensation:  # kiss-icp loads only for checkpoints that need it
             from flowmot.flow.odometry import Odometry
             self.odometry = Odometry(planar=True)
+            if refine:
+                from flowmot.flow.refine import RigidRefiner
+                self.refiner = RigidRefiner()
         self.last_status = "ok"
         self.n_points, self.seed, self.shuffle_times = n_points, seed, shuffle_times
         self.device = torch.device(device)
         self.cache_key = f"flownet3d-{checkpoint_hash}-n{n_points}-s{seed}-x{shuffle_times}"
         if ego_compensation:
             self.cache_key += "-eco"  # ego by odometry over consecutive pairs
+        if self.refiner is not None:
+            self.cache_key += "-rr1"  # per-object rigid refinement
 
     def _estimate(self, pc1, pc2):
         return self._flow(pc1, pc2, None)
@@ -153,18 +160,40 @@ class FlowNet3DEstimator(Estimator):
             self.last_status = "identical"
             return np.zeros((n, 3), np.float32)
         moved = pc1
+        self.last_ego = np.eye(4)
         if self.ego_compensation:
             pose, ok = self.odometry.register(pc1, pc2)
+            self.last_ego = pose
             if not ok:
                 self.last_status = "registration-failed"
                 warnings.warn(f"{self.cache_key}: ego registration did not converge; the "
                               "network sees the uncompensated pair", RuntimeWarning,
                               stacklevel=4)
             moved = (pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+        if self.refiner is not None:
+            return self._refined_flow(pc1, moved, pc2, rows)
         ego = moved - pc1 if rows is None else moved[rows] - pc1[rows]
         if n == 0:
             return ego
         return ego + self._network_flow(moved, pc2, rows)
+
+    def _refined_flow(self, pc1: np.ndarray, moved: np.ndarray, pc2: np.ndarray,
+                      rows: np.ndarray | None) -> np.ndarray:
+        """Network flow refined per object (:class:`flowmot.flow.refine.RigidRefiner`).
+        With a query the network is asked for the queried rows and the members of the
+        clusters holding them (the refinement reads those), so the queried rows get the
+        whole-cloud flow."""
+        clusters = self.refiner.clusters(moved, rows)
+        if rows is None:
+            needed = np.arange(len(pc1))
+        elif len(rows) == 0:
+            return np.zeros((0, 3), np.float32)
+        else:
+            needed = np.unique(np.concatenate([rows, *clusters]))
+        flow = np.full((len(pc1), 3), np.nan)
+        flow[needed] = moved[needed] - pc1[needed] + self._network_flow(moved, pc2, needed)
+        flow = self.refiner.refine(pc1, moved, pc2, self.last_ego, flow, clusters)
+        return (flow if rows is None else flow[rows]).astype(np.float32)
 
     def _network_flow(self, pc1, pc2, rows=None):
         import torch
@@ -227,9 +256,10 @@ def torch_device(device: str = "auto") -> str:
 
 def make_flownet3d(checkpoint: str | Path | None = None, device: str = "auto",
                    n_points: int = FLOW_SAMPLE_POINTS, seed: int = 0, shuffle_times: int = 1,
-                   **_: object) -> FlowNet3DEstimator:
+                   refine: bool = True, **_: object) -> FlowNet3DEstimator:
     """FlowNet3D from ``checkpoint`` (default: the shipped ``flownet3d_ego.pt``) on
-    ``device`` (:func:`torch_device`)."""
+    ``device`` (:func:`torch_device`); an ego-compensated checkpoint's flow is refined per
+    object (``refine``, :class:`flowmot.flow.refine.RigidRefiner`)."""
     from flowmot.flow.checkpoint import (
         SHIPPED,
         file_hash,
@@ -247,7 +277,7 @@ def make_flownet3d(checkpoint: str | Path | None = None, device: str = "auto",
     ego = bool(ckpt.get("train_config", {}).get("ego_compensation", False))
     return FlowNet3DEstimator(model, n_points=n_points, seed=seed, device=device,
                               checkpoint_hash=file_hash(path), shuffle_times=shuffle_times,
-                              ego_compensation=ego)
+                              ego_compensation=ego, refine=refine)
 
 
 ESTIMATORS.register("flownet3d", make_flownet3d, learned=True,

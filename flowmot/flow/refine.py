@@ -1,0 +1,178 @@
+"""Per-object rigid refinement of an ego-compensated FlowNet3D's flow.
+
+Why: after ego compensation a car that drives with the ego (highway traffic) has a
+residual of its whole world motion, ~1.5-2.5 m a frame, and the network's residual there
+is coarse (on a simulated highway root, moving-point EPE 0.43 m where a nearest neighbour
+in the sensor frame gets 0.18 m). Objects are rigid, so each cluster of the ego-moved pc1
+is aligned onto pc2 by rigid ICP (yaw + translation) from three starts: no residual
+motion (static), the network's mean residual over the cluster, and no motion in the
+sensor frame (moving with the ego). The best fit replaces the network's flow only if
+
+1. it explains pc2 better than the network's own flow does;
+2. it beats the static hypothesis by ``min_gain`` and by the factor ``max_ratio`` (a
+   cluster whose static fit is already within ``static_fit`` stays as it is);
+3. at least ``min_fresh`` of its moved points land on *fresh* pc2 points (no ego-moved pc1
+   point explains them: where moving things arrived), as ``icp``'s rule;
+4. where the static hypothesis cannot be scored (it carries the cluster out of pc2's
+   field of view, as a guard rail at the cropped view's edge), the network agrees: its
+   mean residual reaches ``network_agreement`` of the fit's translation along it. At the
+   view's edge a rail piece fits "no motion in the sensor frame" as well as a car does.
+
+Fits are scored by the mean distance of the moved points to pc2, each clipped at
+``truncate``, over the points that land inside pc2's azimuth span (the caller's crop).
+Clustering, ICP and the fresh test are ``flowmot.flow.icp``'s, with its settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from flowmot.flow.icp import IcpFlowEstimator, IcpSettings, dbscan_labels, near_cells, voxel_labels
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Tuning of :class:`RigidRefiner` (metres unless stated)."""
+
+    truncate: float = 1.0          # fit distances are clipped here
+    static_fit: float = 0.05       # clusters whose static fit is this good stay as they are
+    min_gain: float = 0.03         # the fit must beat static by this ...
+    max_ratio: float = 0.6         # ... and by this factor
+    min_fresh: float = 0.3         # share of moved points landing on fresh pc2 points
+    network_agreement: float = 0.05  # network residual along the fit's translation, share
+    min_visible: float = 0.5       # share of moved points inside pc2's view to score a fit
+    max_cluster_points: int = 128  # points per cluster used for fitting (random subset)
+    #: icp's clustering, and its rigid ICP with 12 iterations whose match radius starts at
+    #: two ``hist_bin`` (1 m) and shrinks to ``inlier_distance``: the network's start can
+    #: be 0.5-1 m off along a car's side, where a 0.4 m radius finds no pull along it.
+    icp: IcpSettings = field(default_factory=lambda: IcpSettings(hist_bin=0.5,
+                                                                 icp_iterations=12))
+
+
+def azimuth_span(points: np.ndarray) -> tuple[float, float] | None:
+    """(min, max) azimuth [rad] of a cloud cropped to a forward view, or None when it spans
+    (nearly) the whole turn: every direction counts as seen."""
+    if len(points) == 0:
+        return None
+    az = np.arctan2(points[:, 1], points[:, 0])
+    lo, hi = float(az.min()), float(az.max())
+    return None if hi - lo > np.deg2rad(350.0) else (lo, hi)
+
+
+def fit_score(moved: np.ndarray, tree2: cKDTree, span: tuple[float, float] | None,
+              truncate: float, min_visible: float) -> float:
+    """Mean clipped distance of ``moved`` points to pc2 over those inside pc2's azimuth
+    ``span``; inf if fewer than ``min_visible`` of them (or 3) are inside."""
+    d, _ = tree2.query(moved, k=1, distance_upper_bound=truncate)
+    d = np.minimum(d, truncate)
+    if span is None:
+        return float(d.mean())
+    az = np.arctan2(moved[:, 1], moved[:, 0])
+    seen = (az >= span[0]) & (az <= span[1])
+    if seen.sum() < max(3, min_visible * len(seen)):
+        return np.inf
+    return float(d[seen].mean())
+
+
+class RigidRefiner:
+    """Refines an ego-compensated flow per cluster (module docstring). Stateless between
+    calls; :attr:`last_clusters` and :attr:`last_refined` count the last call's clusters
+    examined and replaced."""
+
+    def __init__(self, settings: RefineSettings | None = None):
+        self.settings = settings or RefineSettings()
+        self._icp = IcpFlowEstimator(self.settings.icp)  # its rigid ICP and fresh test
+        self.last_clusters = 0
+        self.last_refined = 0
+
+    def clusters(self, warped: np.ndarray, rows: np.ndarray | None) -> list[np.ndarray]:
+        """Member rows (sorted) of the clusters of ``warped`` (ego-moved pc1) that hold a
+        queried row (every cluster when ``rows`` is None), smaller than icp's
+        ``max_cluster_extent``. With ``rows`` only the points near them are clustered
+        (icp's ``near_cells``), so the clusters found are the whole cloud's."""
+        s = self.settings.icp
+        objects = np.arange(len(warped))
+        if rows is not None:
+            objects = objects[near_cells(warped[:, :2], warped[rows, :2],
+                                         s.max_cluster_extent)]
+        if len(objects) < s.cluster_min_points:
+            return []
+        pts = warped[objects]
+        reps, vox_of = voxel_labels(pts, s.cluster_voxel)
+        labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
+        order = np.argsort(labels, kind="stable")
+        bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
+        queried = None
+        if rows is not None:
+            queried = np.zeros(len(warped), bool)
+            queried[rows] = True
+        out = []
+        for c in range(int(labels.max()) + 1):
+            members = objects[order[bounds[c]:bounds[c + 1]]]
+            if len(members) < 3 or (queried is not None and not queried[members].any()):
+                continue
+            if np.ptp(warped[members, :2], axis=0).max() > s.max_cluster_extent:
+                continue
+            out.append(np.sort(members))
+        return out
+
+    def refine(self, pc1: np.ndarray, warped: np.ndarray, pc2: np.ndarray, ego: np.ndarray,
+               flow: np.ndarray, clusters: list[np.ndarray]) -> np.ndarray:
+        """``flow`` (pc1's rows, float64 copy returned) with the accepted clusters' rows
+        replaced by their rigid flow. ``flow`` must be valid on every cluster row; other
+        rows are passed through."""
+        flow = np.array(flow, np.float64)
+        self.last_clusters, self.last_refined = len(clusters), 0
+        if not clusters:
+            return flow
+        tree2 = cKDTree(pc2)
+        span = azimuth_span(pc2)
+        fresh = None  # built on the first fit that needs it
+        for members in clusters:
+            fit = self._fit(pc1, warped, pc2, tree2, span, flow, members)
+            if fit is None:
+                continue
+            rot, trans, landing = fit
+            if fresh is None:
+                fresh = self._icp._fresh(pc2, ego, cKDTree(pc1))
+            if fresh[landing].mean() < self.settings.min_fresh:
+                continue
+            flow[members] = warped[members] @ rot.T + trans - pc1[members]
+            self.last_refined += 1
+        return flow
+
+    def _fit(self, pc1, warped, pc2, tree2, span, flow, members):
+        """(rot, trans, pc2 rows the fit's moved subset lands on) of the best rigid fit of
+        one cluster when it passes rules 1, 2 and 4, else None."""
+        s = self.settings
+        rng = np.random.default_rng([s.icp.seed, int(members[0])])
+        pick = members if len(members) <= s.max_cluster_points else np.sort(
+            rng.choice(members, s.max_cluster_points, replace=False))
+        sub = warped[pick]
+
+        def score(moved):
+            return fit_score(moved, tree2, span, s.truncate, s.min_visible)
+
+        static = score(sub)
+        if static < s.static_fit:
+            return None
+        network = pc1[pick] + flow[pick]
+        starts = np.array([np.zeros(3), (network - sub).mean(0), (pc1[pick] - sub).mean(0)])
+        rot, trans = self._icp._icp_from(sub, pc2, tree2, starts)
+        moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
+        scores = np.array([score(m) for m in moved])
+        best = int(np.argmin(scores))  # the first of equal scores
+        fitted = scores[best]
+        if not (fitted < score(network) and fitted < static - s.min_gain
+                and fitted < s.max_ratio * static):
+            return None  # inf static passes: rule 4 decides below
+        if not np.isfinite(static):
+            shift = moved[best].mean(0) - sub.mean(0)
+            residual = (network - sub).mean(0)
+            if residual @ shift < s.network_agreement * (shift @ shift):
+                return None
+        _, landing = tree2.query(moved[best], k=1)
+        return rot[best], trans[best], landing
