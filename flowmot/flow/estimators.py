@@ -159,10 +159,12 @@ class FlowNet3DEstimator(Estimator):
         if same_cloud(pc1, pc2):  # a repeated scan: zero flow, flagged (as icp)
             self.last_status = "identical"
             return np.zeros((n, 3), np.float32)
-        moved = pc1
+        moved, tree2 = pc1, None
         self.last_ego = np.eye(4)
         if self.ego_compensation:
-            pose, ok = self.odometry.register(pc1, pc2)
+            from flowmot.flow.odometry import cloud_tree
+            tree2 = cloud_tree(pc2)  # one k-d tree of pc2 for the odometry and refinement
+            pose, ok = self.odometry.register(pc1, pc2, tree2=tree2)
             self.last_ego = pose
             if not ok:
                 self.last_status = "registration-failed"
@@ -171,14 +173,14 @@ class FlowNet3DEstimator(Estimator):
                               stacklevel=4)
             moved = (pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
         if self.refiner is not None:
-            return self._refined_flow(pc1, moved, pc2, rows)
+            return self._refined_flow(pc1, moved, pc2, rows, tree2)
         ego = moved - pc1 if rows is None else moved[rows] - pc1[rows]
         if n == 0:
             return ego
         return ego + self._network_flow(moved, pc2, rows)
 
     def _refined_flow(self, pc1: np.ndarray, moved: np.ndarray, pc2: np.ndarray,
-                      rows: np.ndarray | None) -> np.ndarray:
+                      rows: np.ndarray | None, tree2) -> np.ndarray:
         """Network flow refined per object (:class:`flowmot.flow.refine.RigidRefiner`).
         With a query the network is asked for the queried rows and the members of the
         clusters holding them (the refinement reads those), so the queried rows get the
@@ -192,7 +194,7 @@ class FlowNet3DEstimator(Estimator):
             needed = np.unique(np.concatenate([rows, *clusters]))
         flow = np.full((len(pc1), 3), np.nan)
         flow[needed] = moved[needed] - pc1[needed] + self._network_flow(moved, pc2, needed)
-        flow = self.refiner.refine(pc1, moved, pc2, self.last_ego, flow, clusters)
+        flow = self.refiner.refine(pc1, moved, pc2, self.last_ego, flow, clusters, tree2)
         return (flow if rows is None else flow[rows]).astype(np.float32)
 
     def _network_flow(self, pc1, pc2, rows=None):

@@ -12,7 +12,7 @@ sensor frame (moving with the ego). The best fit replaces the network's flow onl
 2. it beats the static hypothesis by ``min_gain`` and by the factor ``max_ratio`` (a
    cluster whose static fit is already within ``static_fit`` stays as it is);
 3. at least ``min_fresh`` of its moved points land on *fresh* pc2 points (no ego-moved pc1
-   point explains them: where moving things arrived), as ``icp``'s rule;
+   point within icp's ``inlier_distance``: where moving things arrived), as ``icp``'s rule;
 4. where the static hypothesis cannot be scored (it carries the cluster out of pc2's
    field of view, as a guard rail at the cropped view's edge), the network agrees: its
    mean residual reaches ``network_agreement`` of the fit's translation along it. At the
@@ -20,7 +20,7 @@ sensor frame (moving with the ego). The best fit replaces the network's flow onl
 
 Fits are scored by the mean distance of the moved points to pc2, each clipped at
 ``truncate``, over the points that land inside pc2's azimuth span (the caller's crop).
-Clustering, ICP and the fresh test are ``flowmot.flow.icp``'s, with its settings.
+Clustering and ICP are ``flowmot.flow.icp``'s (its settings, with a wider ICP start).
 """
 
 from __future__ import annotations
@@ -30,7 +30,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from flowmot.flow.base import same_cloud
 from flowmot.flow.icp import IcpFlowEstimator, IcpSettings, dbscan_labels, near_cells, voxel_labels
+from flowmot.flow.odometry import cloud_tree
 
 
 @dataclass(frozen=True)
@@ -44,12 +46,14 @@ class RefineSettings:
     min_fresh: float = 0.3         # share of moved points landing on fresh pc2 points
     network_agreement: float = 0.05  # network residual along the fit's translation, share
     min_visible: float = 0.5       # share of moved points inside pc2's view to score a fit
-    max_cluster_points: int = 128  # points per cluster used for fitting (random subset)
-    #: icp's clustering, and its rigid ICP with 12 iterations whose match radius starts at
-    #: two ``hist_bin`` (1 m) and shrinks to ``inlier_distance``: the network's start can
-    #: be 0.5-1 m off along a car's side, where a 0.4 m radius finds no pull along it.
-    icp: IcpSettings = field(default_factory=lambda: IcpSettings(hist_bin=0.5,
-                                                                 icp_iterations=12))
+    max_cluster_points: int = 64   # points per cluster used for fitting (random subset)
+    same_start: float = 0.1        # starts closer than this to an earlier one are dropped
+    #: icp's clustering (clusters over 15 m, walls and rails, keep the network's flow), and
+    #: its rigid ICP with 12 iterations whose match radius starts at two ``hist_bin`` (1 m)
+    #: and shrinks to ``inlier_distance``: the network's start can be 0.5-1 m off along a
+    #: car's side, where a 0.4 m radius finds no pull along it.
+    icp: IcpSettings = field(default_factory=lambda: IcpSettings(
+        hist_bin=0.5, icp_iterations=12, max_cluster_extent=15.0))
 
 
 def azimuth_span(points: np.ndarray) -> tuple[float, float] | None:
@@ -78,13 +82,14 @@ def fit_score(moved: np.ndarray, tree2: cKDTree, span: tuple[float, float] | Non
 
 
 class RigidRefiner:
-    """Refines an ego-compensated flow per cluster (module docstring). Stateless between
-    calls; :attr:`last_clusters` and :attr:`last_refined` count the last call's clusters
-    examined and replaced."""
+    """Refines an ego-compensated flow per cluster (module docstring). Keeps only the last
+    pair's pc2 and its k-d tree (the next pair's pc1 in a sequence); :attr:`last_clusters`
+    and :attr:`last_refined` count the last call's clusters examined and replaced."""
 
     def __init__(self, settings: RefineSettings | None = None):
         self.settings = settings or RefineSettings()
-        self._icp = IcpFlowEstimator(self.settings.icp)  # its rigid ICP and fresh test
+        self._icp = IcpFlowEstimator(self.settings.icp)  # its rigid ICP
+        self._last: tuple[np.ndarray, cKDTree] | None = None  # the last pair's (pc2, tree)
         self.last_clusters = 0
         self.last_refined = 0
 
@@ -120,25 +125,32 @@ class RigidRefiner:
         return out
 
     def refine(self, pc1: np.ndarray, warped: np.ndarray, pc2: np.ndarray, ego: np.ndarray,
-               flow: np.ndarray, clusters: list[np.ndarray]) -> np.ndarray:
+               flow: np.ndarray, clusters: list[np.ndarray],
+               tree2: cKDTree | None = None) -> np.ndarray:
         """``flow`` (pc1's rows, float64 copy returned) with the accepted clusters' rows
         replaced by their rigid flow. ``flow`` must be valid on every cluster row; other
-        rows are passed through."""
+        rows are passed through. ``tree2``: a ``cKDTree`` of pc2 when the caller has one."""
         flow = np.array(flow, np.float64)
         self.last_clusters, self.last_refined = len(clusters), 0
+        tree2 = cloud_tree(pc2) if tree2 is None else tree2
+        last, self._last = self._last, (pc2, tree2)
         if not clusters:
             return flow
-        tree2 = cKDTree(pc2)
         span = azimuth_span(pc2)
-        fresh = None  # built on the first fit that needs it
+        tree1 = None  # pc1's k-d tree for the fresh test: the last pc2's in a sequence
+        back = np.linalg.inv(ego)
         for members in clusters:
             fit = self._fit(pc1, warped, pc2, tree2, span, flow, members)
             if fit is None:
                 continue
             rot, trans, landing = fit
-            if fresh is None:
-                fresh = self._icp._fresh(pc2, ego, cKDTree(pc1))
-            if fresh[landing].mean() < self.settings.min_fresh:
+            if tree1 is None:
+                tree1 = last[1] if last is not None and same_cloud(last[0], pc1) \
+                    else cloud_tree(pc1)
+            # fresh: no ego-moved pc1 point within inlier_distance (pc2 moved back instead)
+            d, _ = tree1.query(pc2[landing] @ back[:3, :3].T + back[:3, 3], k=1,
+                               distance_upper_bound=self.settings.icp.inlier_distance)
+            if (~np.isfinite(d)).mean() < self.settings.min_fresh:
                 continue
             flow[members] = warped[members] @ rot.T + trans - pc1[members]
             self.last_refined += 1
@@ -160,7 +172,11 @@ class RigidRefiner:
         if static < s.static_fit:
             return None
         network = pc1[pick] + flow[pick]
-        starts = np.array([np.zeros(3), (network - sub).mean(0), (pc1[pick] - sub).mean(0)])
+        starts = [np.zeros(3)]
+        for t in ((network - sub).mean(0), (pc1[pick] - sub).mean(0)):
+            if min(np.linalg.norm(t - u) for u in starts) >= s.same_start:
+                starts.append(t)
+        starts = np.array(starts)
         rot, trans = self._icp._icp_from(sub, pc2, tree2, starts)
         moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
         scores = np.array([score(m) for m in moved])
