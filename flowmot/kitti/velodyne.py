@@ -50,6 +50,8 @@ def read_velodyne(path: PathLike) -> np.ndarray:
     except OSError as error:
         raise KittiFormatError(f"cannot read velodyne file: {error.strerror}", path) from None
     points = data.reshape(-1, 4).astype(np.float32, copy=False)
+    if len(data) and -MAX_ABS_COORDINATE_M <= data.min() and data.max() <= MAX_ABS_COORDINATE_M:
+        return points  # every value in range, reflectance too (NaN fails): the fast check
     if not np.isfinite(points.sum(dtype=np.float64)):  # fast check: NaN/inf poison the sum
         finite = np.isfinite(points).all(axis=1)
         if finite.all():
