@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flowmot.flow.base import same_cloud
-from flowmot.flow.icp import IcpFlowEstimator, IcpSettings, dbscan_labels, near_cells, voxel_labels
+from flowmot.flow.icp import IcpSettings, dbscan_labels, near_cells, voxel_labels
 from flowmot.flow.odometry import cloud_tree
 
 
@@ -88,7 +88,6 @@ class RigidRefiner:
 
     def __init__(self, settings: RefineSettings | None = None):
         self.settings = settings or RefineSettings()
-        self._icp = IcpFlowEstimator(self.settings.icp)  # its rigid ICP
         self._last: tuple[np.ndarray, cKDTree] | None = None  # the last pair's (pc2, tree)
         self.last_clusters = 0
         self.last_refined = 0
@@ -129,21 +128,30 @@ class RigidRefiner:
                tree2: cKDTree | None = None) -> np.ndarray:
         """``flow`` (pc1's rows, float64 copy returned) with the accepted clusters' rows
         replaced by their rigid flow. ``flow`` must be valid on every cluster row; other
-        rows are passed through. ``tree2``: a ``cKDTree`` of pc2 when the caller has one."""
+        rows are passed through. ``tree2``: a ``cKDTree`` of pc2 when the caller has one.
+        The ICP of every start of every cluster runs as one batch."""
         flow = np.array(flow, np.float64)
         self.last_clusters, self.last_refined = len(clusters), 0
         tree2 = cloud_tree(pc2) if tree2 is None else tree2
         last, self._last = self._last, (pc2, tree2)
-        if not clusters:
-            return flow
         span = azimuth_span(pc2)
+        cases = [c for c in (self._case(pc1, warped, tree2, span, flow, m) for m in clusters)
+                 if c is not None]
+        if not cases:
+            return flow
+        owner = np.concatenate([np.full(len(c["starts"]), k) for k, c in enumerate(cases)])
+        subs = np.stack([cases[k]["sub"] for k in owner])
+        valid = np.stack([cases[k]["valid"] for k in owner])
+        rot, trans = batch_icp(subs, valid, np.concatenate([c["starts"] for c in cases]),
+                               pc2, tree2, self.settings.icp)
         tree1 = None  # pc1's k-d tree for the fresh test: the last pc2's in a sequence
         back = np.linalg.inv(ego)
-        for members in clusters:
-            fit = self._fit(pc1, warped, pc2, tree2, span, flow, members)
+        for k, case in enumerate(cases):
+            mine = np.flatnonzero(owner == k)
+            fit = self._accept(case, rot[mine], trans[mine], tree2, span)
             if fit is None:
                 continue
-            rot, trans, landing = fit
+            r, t, landing = fit
             if tree1 is None:
                 tree1 = last[1] if last is not None and same_cloud(last[0], pc1) \
                     else cloud_tree(pc1)
@@ -152,23 +160,20 @@ class RigidRefiner:
                                distance_upper_bound=self.settings.icp.inlier_distance)
             if (~np.isfinite(d)).mean() < self.settings.min_fresh:
                 continue
-            flow[members] = warped[members] @ rot.T + trans - pc1[members]
+            members = case["members"]
+            flow[members] = warped[members] @ r.T + t - pc1[members]
             self.last_refined += 1
         return flow
 
-    def _fit(self, pc1, warped, pc2, tree2, span, flow, members):
-        """(rot, trans, pc2 rows the fit's moved subset lands on) of the best rigid fit of
-        one cluster when it passes rules 1, 2 and 4, else None."""
+    def _case(self, pc1, warped, tree2, span, flow, members) -> dict | None:
+        """One cluster's fitting subset (padded to ``max_cluster_points``), its static and
+        network scores and its ICP starts; None when its static fit is already good."""
         s = self.settings
         rng = np.random.default_rng([s.icp.seed, int(members[0])])
         pick = members if len(members) <= s.max_cluster_points else np.sort(
             rng.choice(members, s.max_cluster_points, replace=False))
         sub = warped[pick]
-
-        def score(moved):
-            return fit_score(moved, tree2, span, s.truncate, s.min_visible)
-
-        static = score(sub)
+        static = fit_score(sub, tree2, span, s.truncate, s.min_visible)
         if static < s.static_fit:
             return None
         network = pc1[pick] + flow[pick]
@@ -176,19 +181,83 @@ class RigidRefiner:
         for t in ((network - sub).mean(0), (pc1[pick] - sub).mean(0)):
             if min(np.linalg.norm(t - u) for u in starts) >= s.same_start:
                 starts.append(t)
-        starts = np.array(starts)
-        rot, trans = self._icp._icp_from(sub, pc2, tree2, starts)
+        padded = np.zeros((s.max_cluster_points, 3))
+        padded[:len(sub)] = sub
+        return {"members": members, "sub": padded, "valid": np.arange(len(padded)) < len(sub),
+                "n": len(sub), "static": static, "starts": np.array(starts),
+                "network": fit_score(network, tree2, span, s.truncate, s.min_visible),
+                "residual": (network - sub).mean(0)}
+
+    def _accept(self, case: dict, rot: np.ndarray, trans: np.ndarray, tree2: cKDTree,
+                span) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(rot, trans, pc2 rows its moved subset lands on) of a cluster's best fit among
+        its starts' ICP results when it passes rules 1, 2 and 4, else None."""
+        s = self.settings
+        sub = case["sub"][:case["n"]]
         moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
-        scores = np.array([score(m) for m in moved])
+        scores = [fit_score(m, tree2, span, s.truncate, s.min_visible) for m in moved]
         best = int(np.argmin(scores))  # the first of equal scores
-        fitted = scores[best]
-        if not (fitted < score(network) and fitted < static - s.min_gain
+        fitted, static = scores[best], case["static"]
+        if not (fitted < case["network"] and fitted < static - s.min_gain
                 and fitted < s.max_ratio * static):
             return None  # inf static passes: rule 4 decides below
         if not np.isfinite(static):
             shift = moved[best].mean(0) - sub.mean(0)
-            residual = (network - sub).mean(0)
-            if residual @ shift < s.network_agreement * (shift @ shift):
+            if case["residual"] @ shift < s.network_agreement * (shift @ shift):
                 return None
         _, landing = tree2.query(moved[best], k=1)
         return rot[best], trans[best], landing
+
+
+def _rigid_fit_batch(a: np.ndarray, b: np.ndarray,
+                     w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping each ``a[p]`` (M, 3)
+    onto ``b[p]`` over the rows of weight 1 in ``w`` (P, M): (P, 3, 3) rotations, (P, 3)
+    translations (``flowmot.flow.icp``'s fit with one source per target)."""
+    count = w.sum(1)[:, None]
+    ca = (w[:, None, :] @ a)[:, 0] / count
+    cb = (w[:, None, :] @ b)[:, 0] / count
+    da = a[:, :, :2] - ca[:, None, :2]
+    db = b[:, :, :2] - cb[:, None, :2]
+    h = (da * w[:, :, None]).transpose(0, 2, 1) @ db
+    yaw = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
+    c, s = np.cos(yaw), np.sin(yaw)
+    rot = np.zeros((len(yaw), 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
+
+
+def batch_icp(subs: np.ndarray, valid: np.ndarray, starts: np.ndarray, pc2: np.ndarray,
+              tree2: cKDTree, settings: IcpSettings) -> tuple[np.ndarray, np.ndarray]:
+    """``flowmot.flow.icp``'s rigid ICP (yaw + translation, the match radius shrinking from
+    two ``hist_bin`` to ``inlier_distance``, stopped at a fixed point or below 3 matches)
+    of P point sets at once: ``subs`` (P, M, 3) with rows ``valid`` (P, M), each from the
+    translation ``starts[p]``; one neighbour query per iteration for all of them. Returns
+    (P, 3, 3) rotations and (P, 3) translations, each start's as icp's ICP gives it."""
+    s = settings
+    n_sets, m = valid.shape
+    rot = np.repeat(np.eye(3)[None], n_sets, 0)
+    trans = starts.astype(np.float64).copy()
+    radii = [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
+             for k in range(s.icp_iterations)]
+    running = np.ones(n_sets, bool)
+    matched = np.full((n_sets, m), -1)  # the pc2 point each was fitted to (-1: none)
+    for k, radius in enumerate(radii):
+        idx = np.flatnonzero(running)
+        if len(idx) == 0:
+            break
+        moved = subs[idx] @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
+        j = np.full((len(idx), m), -1)
+        dist, near = tree2.query(moved[valid[idx]], k=1, distance_upper_bound=radius)
+        found = np.zeros((len(idx), m), bool)
+        found[valid[idx]] = np.isfinite(dist)
+        j[found] = near[np.isfinite(dist)]
+        fixed = (j == matched[idx]).all(1) if all(r == radius for r in radii[k:]) \
+            else np.zeros(len(idx), bool)
+        fit = (found.sum(1) >= 3) & ~fixed
+        running[idx[~fit]] = False
+        sel = idx[fit]
+        matched[sel] = j[fit]
+        rot[sel], trans[sel] = _rigid_fit_batch(subs[sel], pc2[np.maximum(j[fit], 0)],
+                                                found[fit].astype(np.float64))
+    return rot, trans

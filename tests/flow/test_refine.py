@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from flowmot.flow.refine import RefineSettings, RigidRefiner, azimuth_span, fit_score
-from tests.flow.test_icp import _pose, _scene
+from flowmot.flow.icp import IcpFlowEstimator
+from flowmot.flow.refine import (
+    RefineSettings,
+    RigidRefiner,
+    azimuth_span,
+    batch_icp,
+    fit_score,
+)
+from tests.flow.test_icp import _box, _pose, _scene
 
 pytest.importorskip("kiss_icp")
 
@@ -34,6 +41,30 @@ def test_fit_score_is_the_mean_clipped_distance_over_the_points_in_view():
     ring = np.c_[np.cos(np.linspace(-np.pi, np.pi, 360)), np.sin(np.linspace(-np.pi, np.pi, 360)),
                  np.zeros(360)]
     assert azimuth_span(10 * ring) is None
+
+
+def test_batch_icp_gives_each_set_what_icps_own_icp_gives_it():
+    """Sets of different sizes (padded), starts near and far: one batch equals icp's rigid
+    ICP run on each set alone."""
+    rng = np.random.default_rng(4)
+    settings = RefineSettings().icp
+    pc2 = np.concatenate([_box(rng, [15, 2, 0]), _box(rng, [8, -4, 0]), _box(rng, [25, 6, 0])])
+    tree2 = cKDTree(pc2)
+    sizes, centres = [64, 40, 64, 12, 64], [[14.2, 2.3, 0], [8.5, -4, 0], [25, 5.2, 0],
+                                            [15, 2, 0], [40, 0, 0]]
+    subs, valid = np.zeros((5, 64, 3)), np.zeros((5, 64), bool)
+    for p, (n, c) in enumerate(zip(sizes, centres, strict=True)):
+        subs[p, :n], valid[p, :n] = _box(rng, c, n), True
+    starts = np.array([[0.6, -0.2, 0], [-0.4, 0, 0], [0, 0.7, 0.1], [0, 0, 0], [0, 0, 0]])
+    rot, trans = batch_icp(subs, valid, starts, pc2, tree2, settings)
+    alone = IcpFlowEstimator(settings)
+    for p, n in enumerate(sizes):
+        r, t = alone._icp_from(subs[p, :n], pc2, tree2, starts[p:p + 1])
+        np.testing.assert_allclose(rot[p], r[0], atol=1e-9)
+        np.testing.assert_allclose(trans[p], t[0], atol=1e-9)
+    moved = subs[0] @ rot[0].T + trans[0]  # pulled in from 0.2-0.3 m off, onto the box
+    assert np.abs(moved.mean(0) - subs[0].mean(0) - [0.8, -0.3, 0]).max() < 0.15
+    np.testing.assert_array_equal(trans[4], [0, 0, 0])  # nothing within reach: unmoved
 
 
 def _refine_scene(box_motion, network_error):
