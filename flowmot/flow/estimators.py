@@ -116,6 +116,10 @@ class FlowNet3DEstimator(Estimator):
     ``np.random.default_rng(seed)`` per call, so results are deterministic given the seed
     and input order; a permuted input gives a different draw (sampling noise, not bias).
     ``shuffle_times > 1`` averages that many draws (FlowNet3D's evaluation trick).
+
+    With ``ego_compensation`` (the checkpoint predicts the residual after the odometry's
+    ego motion) and ``refine``, each object's flow is then refined rigidly
+    (:class:`flowmot.flow.refine.RigidRefiner`); ``last_ego`` is the ego pose used.
     """
 
     def __init__(self, model: FlowNet3D, n_points: int = FLOW_SAMPLE_POINTS, seed: int = 0,
@@ -138,10 +142,10 @@ class FlowNet3DEstimator(Estimator):
         self.n_points, self.seed, self.shuffle_times = n_points, seed, shuffle_times
         self.device = torch.device(device)
         self.cache_key = f"flownet3d-{checkpoint_hash}-n{n_points}-s{seed}-x{shuffle_times}"
-        if ego_compensation:
-            self.cache_key += "-eco"  # ego by odometry over consecutive pairs
         if self.refiner is not None:
             self.cache_key += "-rr1"  # per-object rigid refinement
+        if ego_compensation:
+            self.cache_key += "-eco"  # ego by odometry over consecutive pairs
 
     def _estimate(self, pc1, pc2):
         return self._flow(pc1, pc2, None)
