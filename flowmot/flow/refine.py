@@ -209,22 +209,32 @@ class RigidRefiner:
         return rot[best], trans[best], landing
 
 
-def _rigid_fit_batch(a: np.ndarray, b: np.ndarray,
-                     w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _yaw_fit_batch(a: np.ndarray, b: np.ndarray,
+                   w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping each ``a[p]`` (M, 3)
-    onto ``b[p]`` over the rows of weight 1 in ``w`` (P, M): (P, 3, 3) rotations, (P, 3)
-    translations (``flowmot.flow.icp``'s fit with one source per target)."""
+    onto ``b[p]`` over the rows of weight 1 in ``w`` (P, M): (P,) cosines and sines of the
+    yaws and (P, 3) translations (``flowmot.flow.icp``'s fit with one source per target)."""
     count = w.sum(1)[:, None]
-    ca = (w[:, None, :] @ a)[:, 0] / count
-    cb = (w[:, None, :] @ b)[:, 0] / count
-    da = a[:, :, :2] - ca[:, None, :2]
-    db = b[:, :, :2] - cb[:, None, :2]
-    h = (da * w[:, :, None]).transpose(0, 2, 1) @ db
-    yaw = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
+    ca = np.einsum("pm,pmk->pk", w, a) / count
+    cb = np.einsum("pm,pmk->pk", w, b) / count
+    ax, ay = a[:, :, 0] - ca[:, :1], a[:, :, 1] - ca[:, 1:2]
+    bx, by = b[:, :, 0] - cb[:, :1], b[:, :, 1] - cb[:, 1:2]
+    yaw = np.arctan2(((ax * by - ay * bx) * w).sum(1), ((ax * bx + ay * by) * w).sum(1))
     c, s = np.cos(yaw), np.sin(yaw)
-    rot = np.zeros((len(yaw), 3, 3))
-    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
-    return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
+    trans = cb.copy()
+    trans[:, 0] -= c * ca[:, 0] - s * ca[:, 1]
+    trans[:, 1] -= s * ca[:, 0] + c * ca[:, 1]
+    trans[:, 2] -= ca[:, 2]
+    return c, s, trans
+
+
+def _yaw_move(points: np.ndarray, c: np.ndarray, s: np.ndarray,
+              trans: np.ndarray) -> np.ndarray:
+    """``points`` (P, M, 3) turned by each yaw (cosine, sine) about z and moved."""
+    x, y = points[:, :, 0], points[:, :, 1]
+    return np.stack([c[:, None] * x - s[:, None] * y + trans[:, None, 0],
+                     s[:, None] * x + c[:, None] * y + trans[:, None, 1],
+                     points[:, :, 2] + trans[:, None, 2]], axis=-1)
 
 
 def batch_icp(subs: np.ndarray, valid: np.ndarray, starts: np.ndarray, pc2: np.ndarray,
@@ -236,7 +246,7 @@ def batch_icp(subs: np.ndarray, valid: np.ndarray, starts: np.ndarray, pc2: np.n
     (P, 3, 3) rotations and (P, 3) translations, each start's as icp's ICP gives it."""
     s = settings
     n_sets, m = valid.shape
-    rot = np.repeat(np.eye(3)[None], n_sets, 0)
+    cos, sin = np.ones(n_sets), np.zeros(n_sets)
     trans = starts.astype(np.float64).copy()
     radii = [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
              for k in range(s.icp_iterations)]
@@ -246,7 +256,7 @@ def batch_icp(subs: np.ndarray, valid: np.ndarray, starts: np.ndarray, pc2: np.n
         idx = np.flatnonzero(running)
         if len(idx) == 0:
             break
-        moved = subs[idx] @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
+        moved = _yaw_move(subs[idx], cos[idx], sin[idx], trans[idx])
         j = np.full((len(idx), m), -1)
         dist, near = tree2.query(moved[valid[idx]], k=1, distance_upper_bound=radius)
         found = np.zeros((len(idx), m), bool)
@@ -258,6 +268,8 @@ def batch_icp(subs: np.ndarray, valid: np.ndarray, starts: np.ndarray, pc2: np.n
         running[idx[~fit]] = False
         sel = idx[fit]
         matched[sel] = j[fit]
-        rot[sel], trans[sel] = _rigid_fit_batch(subs[sel], pc2[np.maximum(j[fit], 0)],
-                                                found[fit].astype(np.float64))
+        cos[sel], sin[sel], trans[sel] = _yaw_fit_batch(
+            subs[sel], pc2[np.maximum(j[fit], 0)], found[fit].astype(np.float64))
+    rot = np.zeros((n_sets, 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = cos, -sin, sin, cos, 1
     return rot, trans
