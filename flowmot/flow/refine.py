@@ -48,12 +48,12 @@ class RefineSettings:
     min_visible: float = 0.5       # share of moved points inside pc2's view to score a fit
     max_cluster_points: int = 64   # points per cluster used for fitting (random subset)
     same_start: float = 0.1        # starts closer than this to an earlier one are dropped
-    #: icp's clustering (clusters over 15 m, walls and rails, keep the network's flow), and
+    #: icp's clustering (clusters over 12 m, walls and rails, keep the network's flow), and
     #: its rigid ICP with 12 iterations whose match radius starts at two ``hist_bin`` (1 m)
     #: and shrinks to ``inlier_distance``: the network's start can be 0.5-1 m off along a
     #: car's side, where a 0.4 m radius finds no pull along it.
     icp: IcpSettings = field(default_factory=lambda: IcpSettings(
-        hist_bin=0.5, icp_iterations=12, max_cluster_extent=15.0))
+        hist_bin=0.5, icp_iterations=12, max_cluster_extent=12.0))
 
 
 def azimuth_span(points: np.ndarray) -> tuple[float, float] | None:
