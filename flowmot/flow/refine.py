@@ -6,7 +6,8 @@ is coarse (on a simulated highway root, moving-point EPE 0.43 m where a nearest 
 in the sensor frame gets 0.18 m). Objects are rigid, so each cluster of the ego-moved pc1
 is aligned onto pc2 by rigid ICP (yaw + translation) from three starts: no residual
 motion (static), the network's mean residual over the cluster, and no motion in the
-sensor frame (moving with the ego). The best fit replaces the network's flow only if
+sensor frame (moving with the ego); every start of every cluster runs in one batch of
+icp's ICP. The best fit replaces the network's flow only if
 
 1. it explains pc2 better than the network's own flow does;
 2. it beats the static hypothesis by ``min_gain`` and by the factor ``max_ratio`` (a
@@ -31,7 +32,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flowmot.flow.base import same_cloud
-from flowmot.flow.icp import IcpSettings, dbscan_labels, near_cells, voxel_labels
+from flowmot.flow.icp import (
+    IcpFlowEstimator,
+    IcpSettings,
+    dbscan_labels,
+    near_cells,
+    voxel_labels,
+)
 from flowmot.flow.odometry import cloud_tree
 
 
@@ -88,6 +95,7 @@ class RigidRefiner:
 
     def __init__(self, settings: RefineSettings | None = None):
         self.settings = settings or RefineSettings()
+        self._icp = IcpFlowEstimator(self.settings.icp)  # its batched rigid ICP
         self._last: tuple[np.ndarray, cKDTree] | None = None  # the last pair's (pc2, tree)
         self.last_clusters = 0
         self.last_refined = 0
@@ -142,8 +150,8 @@ class RigidRefiner:
         owner = np.concatenate([np.full(len(c["starts"]), k) for k, c in enumerate(cases)])
         subs = np.stack([cases[k]["sub"] for k in owner])
         valid = np.stack([cases[k]["valid"] for k in owner])
-        rot, trans = batch_icp(subs, valid, np.concatenate([c["starts"] for c in cases]),
-                               pc2, tree2, self.settings.icp)
+        rot, trans = self._icp._icp_from(subs, valid, pc2, tree2,
+                                         np.concatenate([c["starts"] for c in cases]))
         tree1 = None  # pc1's k-d tree for the fresh test: the last pc2's in a sequence
         back = np.linalg.inv(ego)
         for k, case in enumerate(cases):
@@ -207,69 +215,3 @@ class RigidRefiner:
                 return None
         _, landing = tree2.query(moved[best], k=1)
         return rot[best], trans[best], landing
-
-
-def _yaw_fit_batch(a: np.ndarray, b: np.ndarray,
-                   w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Least-squares yaw (Kabsch in xy) plus 3-D translation mapping each ``a[p]`` (M, 3)
-    onto ``b[p]`` over the rows of weight 1 in ``w`` (P, M): (P,) cosines and sines of the
-    yaws and (P, 3) translations (``flowmot.flow.icp``'s fit with one source per target)."""
-    count = w.sum(1)[:, None]
-    ca = np.einsum("pm,pmk->pk", w, a) / count
-    cb = np.einsum("pm,pmk->pk", w, b) / count
-    ax, ay = a[:, :, 0] - ca[:, :1], a[:, :, 1] - ca[:, 1:2]
-    bx, by = b[:, :, 0] - cb[:, :1], b[:, :, 1] - cb[:, 1:2]
-    yaw = np.arctan2(((ax * by - ay * bx) * w).sum(1), ((ax * bx + ay * by) * w).sum(1))
-    c, s = np.cos(yaw), np.sin(yaw)
-    trans = cb.copy()
-    trans[:, 0] -= c * ca[:, 0] - s * ca[:, 1]
-    trans[:, 1] -= s * ca[:, 0] + c * ca[:, 1]
-    trans[:, 2] -= ca[:, 2]
-    return c, s, trans
-
-
-def _yaw_move(points: np.ndarray, c: np.ndarray, s: np.ndarray,
-              trans: np.ndarray) -> np.ndarray:
-    """``points`` (P, M, 3) turned by each yaw (cosine, sine) about z and moved."""
-    x, y = points[:, :, 0], points[:, :, 1]
-    return np.stack([c[:, None] * x - s[:, None] * y + trans[:, None, 0],
-                     s[:, None] * x + c[:, None] * y + trans[:, None, 1],
-                     points[:, :, 2] + trans[:, None, 2]], axis=-1)
-
-
-def batch_icp(subs: np.ndarray, valid: np.ndarray, starts: np.ndarray, pc2: np.ndarray,
-              tree2: cKDTree, settings: IcpSettings) -> tuple[np.ndarray, np.ndarray]:
-    """``flowmot.flow.icp``'s rigid ICP (yaw + translation, the match radius shrinking from
-    two ``hist_bin`` to ``inlier_distance``, stopped at a fixed point or below 3 matches)
-    of P point sets at once: ``subs`` (P, M, 3) with rows ``valid`` (P, M), each from the
-    translation ``starts[p]``; one neighbour query per iteration for all of them. Returns
-    (P, 3, 3) rotations and (P, 3) translations, each start's as icp's ICP gives it."""
-    s = settings
-    n_sets, m = valid.shape
-    cos, sin = np.ones(n_sets), np.zeros(n_sets)
-    trans = starts.astype(np.float64).copy()
-    radii = [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
-             for k in range(s.icp_iterations)]
-    running = np.ones(n_sets, bool)
-    matched = np.full((n_sets, m), -1)  # the pc2 point each was fitted to (-1: none)
-    for k, radius in enumerate(radii):
-        idx = np.flatnonzero(running)
-        if len(idx) == 0:
-            break
-        moved = _yaw_move(subs[idx], cos[idx], sin[idx], trans[idx])
-        j = np.full((len(idx), m), -1)
-        dist, near = tree2.query(moved[valid[idx]], k=1, distance_upper_bound=radius)
-        found = np.zeros((len(idx), m), bool)
-        found[valid[idx]] = np.isfinite(dist)
-        j[found] = near[np.isfinite(dist)]
-        fixed = (j == matched[idx]).all(1) if all(r == radius for r in radii[k:]) \
-            else np.zeros(len(idx), bool)
-        fit = (found.sum(1) >= 3) & ~fixed
-        running[idx[~fit]] = False
-        sel = idx[fit]
-        matched[sel] = j[fit]
-        cos[sel], sin[sel], trans[sel] = _yaw_fit_batch(
-            subs[sel], pc2[np.maximum(j[fit], 0)], found[fit].astype(np.float64))
-    rot = np.zeros((n_sets, 3, 3))
-    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = cos, -sin, sin, cos, 1
-    return rot, trans
