@@ -1,0 +1,217 @@
+"""Per-object rigid refinement of an ego-compensated FlowNet3D's flow.
+
+Why: after ego compensation a car that drives with the ego (highway traffic) has a
+residual of its whole world motion, ~1.5-2.5 m a frame, and the network's residual there
+is coarse (on a simulated highway root, moving-point EPE 0.43 m where a nearest neighbour
+in the sensor frame gets 0.18 m). Objects are rigid, so each cluster of the ego-moved pc1
+is aligned onto pc2 by rigid ICP (yaw + translation) from three starts: no residual
+motion (static), the network's mean residual over the cluster, and no motion in the
+sensor frame (moving with the ego); every start of every cluster runs in one batch of
+icp's ICP. The best fit replaces the network's flow only if
+
+1. it explains pc2 better than the network's own flow does;
+2. it beats the static hypothesis by ``min_gain`` and by the factor ``max_ratio`` (a
+   cluster whose static fit is already within ``static_fit`` stays as it is);
+3. at least ``min_fresh`` of its moved points land on *fresh* pc2 points (no ego-moved pc1
+   point within icp's ``inlier_distance``: where moving things arrived), as ``icp``'s rule;
+4. where the static hypothesis cannot be scored (it carries the cluster out of pc2's
+   field of view, as a guard rail at the cropped view's edge), the network agrees: its
+   mean residual reaches ``network_agreement`` of the fit's translation along it. At the
+   view's edge a rail piece fits "no motion in the sensor frame" as well as a car does.
+
+Fits are scored by the mean distance of the moved points to pc2, each clipped at
+``truncate``, over the points that land inside pc2's azimuth span (the caller's crop).
+Clustering and ICP are ``flowmot.flow.icp``'s (its settings, with a wider ICP start).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from flowmot.flow.base import same_cloud
+from flowmot.flow.icp import (
+    IcpFlowEstimator,
+    IcpSettings,
+    dbscan_labels,
+    near_cells,
+    voxel_labels,
+)
+from flowmot.flow.odometry import cloud_tree
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Tuning of :class:`RigidRefiner` (metres unless stated)."""
+
+    truncate: float = 1.0          # fit distances are clipped here
+    static_fit: float = 0.05       # clusters whose static fit is this good stay as they are
+    min_gain: float = 0.03         # the fit must beat static by this ...
+    max_ratio: float = 0.6         # ... and by this factor
+    min_fresh: float = 0.3         # share of moved points landing on fresh pc2 points
+    network_agreement: float = 0.05  # network residual along the fit's translation, share
+    min_visible: float = 0.5       # share of moved points inside pc2's view to score a fit
+    max_cluster_points: int = 64   # points per cluster used for fitting (random subset)
+    same_start: float = 0.1        # starts closer than this to an earlier one are dropped
+    #: icp's clustering (clusters over 12 m, walls and rails, keep the network's flow), and
+    #: its rigid ICP with 12 iterations whose match radius starts at two ``hist_bin`` (1 m)
+    #: and shrinks to ``inlier_distance``: the network's start can be 0.5-1 m off along a
+    #: car's side, where a 0.4 m radius finds no pull along it.
+    icp: IcpSettings = field(default_factory=lambda: IcpSettings(
+        hist_bin=0.5, icp_iterations=12, max_cluster_extent=12.0))
+
+
+def azimuth_span(points: np.ndarray) -> tuple[float, float] | None:
+    """(min, max) azimuth [rad] of a cloud cropped to a forward view, or None when it spans
+    (nearly) the whole turn: every direction counts as seen."""
+    if len(points) == 0:
+        return None
+    az = np.arctan2(points[:, 1], points[:, 0])
+    lo, hi = float(az.min()), float(az.max())
+    return None if hi - lo > np.deg2rad(350.0) else (lo, hi)
+
+
+def fit_score(moved: np.ndarray, tree2: cKDTree, span: tuple[float, float] | None,
+              truncate: float, min_visible: float) -> float:
+    """Mean clipped distance of ``moved`` points to pc2 over those inside pc2's azimuth
+    ``span``; inf if fewer than ``min_visible`` of them (or 3) are inside."""
+    d, _ = tree2.query(moved, k=1, distance_upper_bound=truncate)
+    d = np.minimum(d, truncate)
+    if span is None:
+        return float(d.mean())
+    az = np.arctan2(moved[:, 1], moved[:, 0])
+    seen = (az >= span[0]) & (az <= span[1])
+    if seen.sum() < max(3, min_visible * len(seen)):
+        return np.inf
+    return float(d[seen].mean())
+
+
+class RigidRefiner:
+    """Refines an ego-compensated flow per cluster (module docstring). Keeps only the last
+    pair's pc2 and its k-d tree (the next pair's pc1 in a sequence); :attr:`last_clusters`
+    and :attr:`last_refined` count the last call's clusters examined and replaced."""
+
+    def __init__(self, settings: RefineSettings | None = None):
+        self.settings = settings or RefineSettings()
+        self._icp = IcpFlowEstimator(self.settings.icp)  # its batched rigid ICP
+        self._last: tuple[np.ndarray, cKDTree] | None = None  # the last pair's (pc2, tree)
+        self.last_clusters = 0
+        self.last_refined = 0
+
+    def clusters(self, warped: np.ndarray, rows: np.ndarray | None) -> list[np.ndarray]:
+        """Member rows (sorted) of the clusters of ``warped`` (ego-moved pc1) that hold a
+        queried row (every cluster when ``rows`` is None), smaller than icp's
+        ``max_cluster_extent``. With ``rows`` only the points near them are clustered
+        (icp's ``near_cells``), so the clusters found are the whole cloud's."""
+        s = self.settings.icp
+        objects = np.arange(len(warped))
+        if rows is not None:
+            objects = objects[near_cells(warped[:, :2], warped[rows, :2],
+                                         s.max_cluster_extent)]
+        if len(objects) < s.cluster_min_points:
+            return []
+        pts = warped[objects]
+        reps, vox_of = voxel_labels(pts, s.cluster_voxel)
+        labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
+        order = np.argsort(labels, kind="stable")
+        bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
+        queried = None
+        if rows is not None:
+            queried = np.zeros(len(warped), bool)
+            queried[rows] = True
+        out = []
+        for c in range(int(labels.max()) + 1):
+            members = objects[order[bounds[c]:bounds[c + 1]]]
+            if len(members) < 3 or (queried is not None and not queried[members].any()):
+                continue
+            if np.ptp(warped[members, :2], axis=0).max() > s.max_cluster_extent:
+                continue
+            out.append(np.sort(members))
+        return out
+
+    def refine(self, pc1: np.ndarray, warped: np.ndarray, pc2: np.ndarray, ego: np.ndarray,
+               flow: np.ndarray, clusters: list[np.ndarray],
+               tree2: cKDTree | None = None) -> np.ndarray:
+        """``flow`` (pc1's rows, float64 copy returned) with the accepted clusters' rows
+        replaced by their rigid flow. ``flow`` must be valid on every cluster row; other
+        rows are passed through. ``tree2``: a ``cKDTree`` of pc2 when the caller has one.
+        The ICP of every start of every cluster runs as one batch."""
+        flow = np.array(flow, np.float64)
+        self.last_clusters, self.last_refined = len(clusters), 0
+        tree2 = cloud_tree(pc2) if tree2 is None else tree2
+        last, self._last = self._last, (pc2, tree2)
+        span = azimuth_span(pc2)
+        cases = [c for c in (self._case(pc1, warped, tree2, span, flow, m) for m in clusters)
+                 if c is not None]
+        if not cases:
+            return flow
+        owner = np.concatenate([np.full(len(c["starts"]), k) for k, c in enumerate(cases)])
+        subs = np.stack([cases[k]["sub"] for k in owner])
+        valid = np.stack([cases[k]["valid"] for k in owner])
+        rot, trans = self._icp._icp_from(subs, valid, pc2, tree2,
+                                         np.concatenate([c["starts"] for c in cases]))
+        tree1 = None  # pc1's k-d tree for the fresh test: the last pc2's in a sequence
+        back = np.linalg.inv(ego)
+        for k, case in enumerate(cases):
+            mine = np.flatnonzero(owner == k)
+            fit = self._accept(case, rot[mine], trans[mine], tree2, span)
+            if fit is None:
+                continue
+            r, t, landing = fit
+            if tree1 is None:
+                tree1 = last[1] if last is not None and same_cloud(last[0], pc1) \
+                    else cloud_tree(pc1)
+            # fresh: no ego-moved pc1 point within inlier_distance (pc2 moved back instead)
+            d, _ = tree1.query(pc2[landing] @ back[:3, :3].T + back[:3, 3], k=1,
+                               distance_upper_bound=self.settings.icp.inlier_distance)
+            if (~np.isfinite(d)).mean() < self.settings.min_fresh:
+                continue
+            members = case["members"]
+            flow[members] = warped[members] @ r.T + t - pc1[members]
+            self.last_refined += 1
+        return flow
+
+    def _case(self, pc1, warped, tree2, span, flow, members) -> dict | None:
+        """One cluster's fitting subset (padded to ``max_cluster_points``), its static and
+        network scores and its ICP starts; None when its static fit is already good."""
+        s = self.settings
+        rng = np.random.default_rng([s.icp.seed, int(members[0])])
+        pick = members if len(members) <= s.max_cluster_points else np.sort(
+            rng.choice(members, s.max_cluster_points, replace=False))
+        sub = warped[pick]
+        static = fit_score(sub, tree2, span, s.truncate, s.min_visible)
+        if static < s.static_fit:
+            return None
+        network = pc1[pick] + flow[pick]
+        starts = [np.zeros(3)]
+        for t in ((network - sub).mean(0), (pc1[pick] - sub).mean(0)):
+            if min(np.linalg.norm(t - u) for u in starts) >= s.same_start:
+                starts.append(t)
+        padded = np.zeros((s.max_cluster_points, 3))
+        padded[:len(sub)] = sub
+        return {"members": members, "sub": padded, "valid": np.arange(len(padded)) < len(sub),
+                "n": len(sub), "static": static, "starts": np.array(starts),
+                "network": fit_score(network, tree2, span, s.truncate, s.min_visible),
+                "residual": (network - sub).mean(0)}
+
+    def _accept(self, case: dict, rot: np.ndarray, trans: np.ndarray, tree2: cKDTree,
+                span) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(rot, trans, pc2 rows its moved subset lands on) of a cluster's best fit among
+        its starts' ICP results when it passes rules 1, 2 and 4, else None."""
+        s = self.settings
+        sub = case["sub"][:case["n"]]
+        moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
+        scores = [fit_score(m, tree2, span, s.truncate, s.min_visible) for m in moved]
+        best = int(np.argmin(scores))  # the first of equal scores
+        fitted, static = scores[best], case["static"]
+        if not (fitted < case["network"] and fitted < static - s.min_gain
+                and fitted < s.max_ratio * static):
+            return None  # inf static passes: rule 4 decides below
+        if not np.isfinite(static):
+            shift = moved[best].mean(0) - sub.mean(0)
+            if case["residual"] @ shift < s.network_agreement * (shift @ shift):
+                return None
+        _, landing = tree2.query(moved[best], k=1)
+        return rot[best], trans[best], landing
