@@ -145,7 +145,7 @@ class FlowNet3DEstimator(Estimator):
         if self.refiner is not None:
             self.cache_key += "-rr1"  # per-object rigid refinement
         if ego_compensation:
-            self.cache_key += "-eco"  # ego by odometry over consecutive pairs
+            self.cache_key += "-eco2"  # ego by odometry (version 2: the map is the previous scan)
 
     def _estimate(self, pc1, pc2):
         return self._flow(pc1, pc2, None)

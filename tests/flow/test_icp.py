@@ -188,7 +188,7 @@ def test_ego_compensated_flownet3d_adds_the_registered_ego_flow():
     ego = _pose(1.0, -1.2, 0.05)
     pc1, pc2, flow, box = _scene(ego, np.zeros(3))
     est = FlowNet3DEstimator(model, n_points=512, ego_compensation=True)
-    assert est.cache_key.endswith("-eco")
+    assert est.cache_key.endswith("-eco2")
     pred = est.estimate(pc1, pc2)
     assert est.last_status == "ok"
     assert np.median(np.linalg.norm(pred - flow, axis=1)) < 0.05
@@ -202,8 +202,8 @@ def test_shipped_ego_checkpoint_switches_compensation_on():
     from flowmot.flow.checkpoint import SHIPPED, UNCOMPENSATED
 
     assert SHIPPED.name == "flownet3d_ego.pt"
-    assert make_estimator("flownet3d").cache_key.endswith("-eco")  # the default
-    assert not make_estimator("flownet3d", UNCOMPENSATED).cache_key.endswith("-eco")
+    assert make_estimator("flownet3d").cache_key.endswith("-eco2")  # the default
+    assert "-eco" not in make_estimator("flownet3d", UNCOMPENSATED).cache_key
 
 
 def test_clusters_fitted_together_get_the_fits_they_get_alone():
