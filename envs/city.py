@@ -55,6 +55,8 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "ego_start_to_line_min": (3.0, 3.0, 60.0, "[m] the ego starts this far before a stop line"),
     "ego_start_to_line_max": (40.0, 3.0, 60.0, "[m] (drawn uniform: it meets the light)"),
     "cyclist_ahead_share": (0.35, 0.0, 1.0, "[] cyclist ahead (fit: KITTI Cyclist step 0.21 m)"),
+    "cyclist_ahead_min": (10.0, 5.0, 100.0, "[m] its start ahead of the ego, drawn uniform"),
+    "cyclist_ahead_max": (30.0, 5.0, 100.0, "[m] (fit: KITTI Cyclist range median 23.9 m)"),
     "traffic_speed_min": (0.6, 0.1, 1.5, "[] vehicles' target speed / speed limit, drawn"),
     "traffic_speed_max": (1.0, 0.1, 1.5, "[] uniform (KITTI train: Car step p90 1.35 m)"),
     "vehicles_per_km": (18.0, 0.0, 150.0, "[1/km] a lane (fit: KITTI 4.49 Cars a frame)"),
@@ -66,6 +68,8 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "signal_main_share": (0.55, 0.05, 0.95, "[] share of the green time given to the main street"),
     "signal_amber": (3.0, 0.0, 10.0, "[s] amber (German guideline for 50 km/h)"),
     "signal_all_red": (2.0, 0.0, 10.0, "[s] all-red clearance"),
+    "parking_run_mean": (1000.0, 1.0, 1000.0, "[m] a kerb's stretch of parking, exponential"),
+    "parking_break_mean": (1.0, 1.0, 1000.0, "[m] a break between two (fit: KITTI Car occ 0 0.47)"),
     "walkers_per_100m": (0.5, 0.0, 20.0, "[1/100 m] walking (fit: KITTI 0.34 Peds a frame)"),
     "standers_per_100m": (0.03, 0.0, 20.0, "[1/100 m] standing (fit as walkers)"),
     "groups_per_100m": (0.03, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
@@ -110,6 +114,7 @@ def validate_city(city: dict[str, Any]) -> dict[str, float]:
         out[key] = float(value)
     for lo, hi in (("block_length_min", "block_length_max"),
                    ("ego_start_to_line_min", "ego_start_to_line_max"),
+                   ("cyclist_ahead_min", "cyclist_ahead_max"),
                    ("traffic_speed_min", "traffic_speed_max"),
                    ("cyclist_speed_min", "cyclist_speed_max"),
                    ("walk_speed_min", "walk_speed_max")):
@@ -260,8 +265,10 @@ class CityTraffic(AbstractEnv):
         self.vehicle = ego
         npc = utils.class_from_path(self.config["other_vehicles_type"])
         if rng.uniform() < city["cyclist_ahead_share"]:
-            self._add_cyclist(ego_lane, ("w", "e", 0), s_ego + float(rng.uniform(10.0, 30.0)),
-                              city)
+            s = s_ego + float(rng.uniform(*city_range(city, "cyclist_ahead")))
+            while self._in_junction(("w", "e", 0), s, SPAWN_CLEARANCE):
+                s += 1.0  # not over a line: just beyond the junction instead
+            self._add_cyclist(ego_lane, ("w", "e", 0), s, city)
         behind, ahead = TRAFFIC_WINDOW
         x_lo, x_hi = s_ego - behind, s_ego + ahead
         self._fill_lane(("w", "e", 0), city["vehicles_per_km"], city, npc, (x_lo, x_hi))
@@ -353,9 +360,47 @@ class CityWorld(TrafficWorld):
 
     def decorate(self, road: Any, ego: Any) -> None:
         super().decorate(road, ego)
-        self.parked = [p for p in self.parked if not _near_junction(p.box_world, road)]
         city = validate_city(self.config["traffic"].get("city", {}))
+        runs = _ParkingRuns(self.rng, city["parking_run_mean"], city["parking_break_mean"])
+        self.parked = [p for p in self.parked
+                       if not _near_junction(p.box_world, road) and runs.parks(p.box_world, road)]
         self.agents.extend(place_pedestrians(self, road, ego, city, LANE_WIDTH, CROSSWALK))
+
+
+class _ParkingRuns:
+    """Stretches of each kerb where cars park (a seeded alternating renewal process of
+    exponential run and break lengths, drawn when a kerb is first asked about): parked
+    cars stand in rows, bumper to bumper where the slots are full, with driveways and
+    no-parking stretches between the rows."""
+
+    def __init__(self, rng: np.random.Generator, run_mean: float, break_mean: float):
+        self.rng, self.means = rng, (run_mean, break_mean)
+        self.kerbs: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+    def parks(self, box_world: np.ndarray, road: Any) -> bool:
+        """The parked car's centre lies in a run of its kerb."""
+        x, y = float(box_world[0]), -float(box_world[1])  # world -> highway-env plane
+        if abs(y) < LANE_WIDTH + NO_PARKING:  # the main street: kerbs by side, along x
+            kerb, s = ("main", y > 0), x
+        else:  # a cross street: kerbs by junction and side, along y
+            j = min(range(len(road.junctions)), key=lambda k: abs(road.junctions[k].x - x))
+            kerb, s = ("cross", j, x > road.junctions[j].x), y
+        if kerb not in self.kerbs:
+            self.kerbs[kerb] = self._draw()
+        starts, parking = self.kerbs[kerb]
+        return bool(parking[np.searchsorted(starts, s, side="right") - 1])
+
+    def _draw(self) -> tuple[np.ndarray, np.ndarray]:
+        """Segment starts from -STREET_LENGTH on, and whether each is a run of parking."""
+        run, gap = self.means
+        state = bool(self.rng.uniform() < run / (run + gap))
+        starts, parking, s = [-STREET_LENGTH], [state], -STREET_LENGTH
+        while s < 2 * STREET_LENGTH:
+            s += float(self.rng.exponential(run if state else gap))
+            state = not state
+            starts.append(s)
+            parking.append(state)
+        return np.asarray(starts), np.asarray(parking)
 
 
 def _near_junction(box_world: np.ndarray, road: Any) -> bool:

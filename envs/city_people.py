@@ -1,11 +1,13 @@
 """The city's pedestrians: walkers, standers and groups on the pavements, crossers at the
-junctions (:class:`CityWalker`), placed by seeded rejection sampling.
+junctions (:class:`CityWalker`), placed by seeded rejection sampling around the junction the
+ego drives to (where it waits at red, as KITTI's ego waits among its pedestrians).
 
 A candidate is kept when its footprint, sampled every half second over the episode, stays
 off the road (pavement pedestrians), off the parked cars, buildings and street furniture,
 and off every pedestrian placed before it at the same instants. Crossers wait at the kerb
 for their crosswalk's green (the green of the traffic they do not cross) and walk across
-in time to finish within it.
+in time to finish within it: at a seeded instant of the green on at the start, or 1 s into
+the next one.
 """
 
 from __future__ import annotations
@@ -27,8 +29,6 @@ WALK_BAND = (1.15, 1.5)  # [m] lateral band beyond the kerb where walkers pass b
 # furniture at the pavement's front edge (signs to 0.75) and the trees' trunks (from 1.9)
 STAND_BAND = (0.9, 2.9)  # [m] where pedestrians may stand (between the items)
 MARGIN = 0.1  # [m] clearance around a pedestrian's footprint
-PATH_SHARE = 0.2  # [] of the ego's target-speed travel its pedestrians are spread along
-# (it stops at the lights: median city speed about 5 m/s against a target of 11)
 TIME_STEP = 0.5  # [s] instants at which paths are checked
 TRIES = 30  # [] rejection-sampling attempts per pedestrian
 CROSS_PAVEMENT = 50.0  # [m] cross streets' pavements are peopled this far from the junction
@@ -111,29 +111,28 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any, city: dict[str, 
     cfg = world.config
     rng = world.rng
     lanes = road.network.lanes_list()
-    travel = PATH_SHARE * city["ego_target_speed"] * float(cfg["duration"])  # [m], with stops
-    centre = np.asarray(ego.position, dtype=np.float64) + [travel / 2, 0.0]  # ego drives +x
-    reach = city["pedestrian_reach"] + travel / 2
+    ego_x = float(ego.position[0])
+    ahead = [j for j in getattr(road, "junctions", ()) if j.x > ego_x]
+    reach = city["pedestrian_reach"]
+    focus = ahead[0].x if ahead else ego_x + reach  # the ego drives +x and stops there at red
+    centre = np.array([focus, 0.0])
     road_poly = roadside.road_polygon(lanes, centre, reach + 60.0)
     placer = _Placer(world, road_poly, float(cfg["duration"]))
     kerb = roadside.kerb_offset(cfg["parked_gap"])
     agents: list[Any] = []
     for lane in lanes:
         s0, s1 = roadside.lane_s_range(lane, centre, reach)
-        if abs(float(lane.direction[1])) > 0.5:  # a cross street: its first block only
+        if abs(float(lane.direction[1])) > 0.5:  # a cross street: near the main street only
+            if abs(float(lane.start[0]) - focus) > reach:
+                continue
             mid = float(lane.length) / 2
             s0, s1 = max(s0, mid - CROSS_PAVEMENT), min(s1, mid + CROSS_PAVEMENT)
-            if abs(float(lane.start[0]) - centre[0]) > reach:
-                continue
         length = max(0.0, s1 - s0)
         for kind, key in (("walk", "walkers_per_100m"), ("stand", "standers_per_100m"),
                           ("group", "groups_per_100m")):
             for _ in range(int(rng.poisson(city[key] * length / 100.0))):
                 agents += _pavement(world, placer, rng, lane, (s0, s1), kerb, kind, city)
-    ego_x = float(ego.position[0])
-    for junction in getattr(road, "junctions", ()):
-        if not ego_x < junction.x < ego_x + reach:
-            continue  # crossers at the junction the ego drives to
+    for junction in ahead[:1]:  # crossers at the junction the ego drives to
         for _ in range(int(rng.poisson(city["crossers_per_junction"]))):
             agents += _crosser(world, placer, rng, road, junction, kerb, city,
                                (lane_width, crosswalk))
@@ -199,10 +198,14 @@ def _crosser(world, placer, rng, road, junction, kerb, city, street) -> list[Any
         start_near = rng.uniform() < 0.5
         r0, direction = (near, -1.0) if start_near else (far, 1.0)
         distance = near - far
-        green = junction.plan.green_length(group)
-        speed = max(float(rng.uniform(city["walk_speed_min"], city["walk_speed_max"])),
-                    distance / max(green - 2.0, 1.0))
-        wait = junction.plan.wait_for_green(group, 0.0) + 1.0
+        speed = float(rng.uniform(city["walk_speed_min"], city["walk_speed_max"]))
+        left = junction.plan.green_left(group, 0.0) - 1.0  # [s] of green now, less a margin
+        if left > distance / speed:  # it is green: cross at a seeded time within it
+            wait = float(rng.uniform(0.0, left - distance / speed))
+        else:  # cross 1 s into the next green, fast enough to finish within it
+            green = junction.plan.green_length(group)
+            speed = max(speed, distance / max(green - 2.0, 1.0))
+            wait = junction.plan.wait_for_green(group, 0.0) + 1.0
         agent = _new_agent(world, lane, s, r0, speed, direction, rng, across=True,
                            wait=wait, distance=distance)
         if _keep(world, placer, [agent], on_road_ok=True):

@@ -65,6 +65,11 @@ class SignalPlan:
         """Seconds from ``t`` to the next start of the group's green (0 at its start)."""
         return (self.green_start(group) - (t + self.offset)) % self.cycle
 
+    def green_left(self, group: int, t: float) -> float:
+        """Seconds of the group's green left at ``t`` (0 when it is not green)."""
+        local = (t + self.offset - self.green_start(group)) % self.cycle
+        return max(0.0, self.green_length(group) - local)
+
     def state(self, group: int, t: float) -> str:
         """``green``, ``amber`` or ``red`` of a signal group at time ``t`` [s]."""
         first = self.green_length(group)

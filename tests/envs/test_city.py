@@ -260,3 +260,24 @@ def test_flow_is_exact_on_city_actors():
     kinds = {category for category, _, _, _ in hits}
     assert checked > 200 and close / checked >= 0.99
     assert {"Car", "Cyclist"} <= kinds
+
+
+def test_parking_runs_keep_the_renewal_share_of_each_kerb():
+    """An alternating renewal process of exponential runs (mean 30 m) and breaks (20 m)
+    covers 30 / (30 + 20) = 0.6 of a long kerb, in about 1500 / 50 runs."""
+    from types import SimpleNamespace
+
+    from envs.city import _ParkingRuns
+
+    runs = _ParkingRuns(np.random.default_rng(0), 30.0, 20.0)
+    road = SimpleNamespace(junctions=())
+    xs = np.arange(-500.0, 1000.0, 0.5)
+    for y_world in (-5.2, 5.2):  # both kerbs of the main street, drawn independently
+        kept = np.array([runs.parks(np.array([x, y_world, 0.8, 4.2, 1.8, 1.6, 0.0]), road)
+                         for x in xs])
+        assert abs(kept.mean() - 0.6) < 0.1
+        assert 15 < np.count_nonzero(np.diff(kept.astype(int)) == 1) < 50
+    assert len(runs.kerbs) == 2
+    every = _ParkingRuns(np.random.default_rng(0), 1000.0, 1.0)  # the no-break limit
+    assert np.mean([every.parks(np.array([x, 5.2, 0.8, 4.2, 1.8, 1.6, 0.0]), road)
+                    for x in xs]) > 0.99
