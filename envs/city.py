@@ -31,7 +31,7 @@ from envs.config import VRU_TYPES, merge_config
 from envs.lidar_env import LidarTrafficEnv
 from envs.signals import CROSS, MAIN, SignalPlan, SignalRoad, StopLine
 from envs.traffic import TrafficIDMVehicle, draw_size, set_vehicle_size
-from envs.world import TrafficWorld
+from envs.world import STATIC_WORLD, TrafficWorld
 from flowmot.errors import InputError
 
 LANE_WIDTH = 3.5  # [m] one urban lane
@@ -438,7 +438,7 @@ class CityLidarEnv(LidarTrafficEnv):
             "guard_rails": False,
             "parked_density": 0.65,  # fit: KITTI train 4.49 Cars a frame, 0.47 with occluded = 0
             "building_setback": 7.0,  # [m] facades just behind the pavement
-            "building_density": 0.7,
+            **STATIC_WORLD["city"],  # row houses and garden walls (docs/lidar_sim.md)
             "pedestrians": 0, "cyclists": 0, "crossing_pedestrians": 0,  # ours: city keys
             "traffic": {"city": default_city()},
         })
