@@ -53,17 +53,22 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "speed_limit": (13.9, 1.0, 30.0, "[m/s] 50 km/h, the German urban limit (KITTI: Karlsruhe)"),
     "ego_target_speed": (12.5, 0.0, 30.0, "[m/s] KITTI train: Car step p90 1.35 m at 10 Hz"),
     "ego_start_to_line_min": (3.0, 3.0, 60.0, "[m] the ego starts this far before a stop line"),
-    "ego_start_to_line_max": (40.0, 3.0, 60.0, "[m] (drawn uniform: it meets the light)"),
-    "ego_red_share": (0.5, 0.0, 1.0, "[] episodes whose ego starts at its first light's red"),
-    "ego_red_left_min": (2.0, 0.0, 200.0, "[s] of that red left at the start, drawn uniform"),
-    "ego_red_left_max": (10.0, 0.0, 200.0, "[s] (fit: KITTI Ped step median 0.17 m)"),
-    "cyclist_ahead_share": (0.35, 0.0, 1.0, "[] (fit: KITTI Cyclist step median 0.21 m)"),
+    "ego_start_to_line_max": (25.0, 3.0, 60.0, "[m] (drawn uniform; fit: KITTI Ped range 14.8 m)"),
+    "ego_red_share": (0.4, 0.0, 1.0, "[] episodes starting at the ego light's red (fit: Ped step)"),
+    "ego_red_left_min": (14.0, 0.0, 200.0, "[s] of that red left at the start, drawn uniform: the"),
+    "ego_red_left_max": (26.0, 0.0, 200.0, "[s] crossers walk in front (fit: KITTI Ped step 0.17)"),
+    "ego_green_left_min": (10.0, 0.0, 200.0, "[s] otherwise green left at the start, drawn"),
+    "ego_green_left_max": (25.0, 0.0, 200.0, "[s] uniform (fit: KITTI Car step median 0.72 m)"),
+    "green_pedestrian_scale": (0.3, 0.0, 1.0, "[] pedestrians' density where the ego's light is"),
+    # green, times the red episodes' (fit: KITTI Ped step median 0.17 m: its people are
+    # seen mostly while its ego waits among them)
+    "cyclist_ahead_share": (0.15, 0.0, 1.0, "[] (fit: KITTI Cyclist step median 0.21 m)"),
     "cyclist_ahead_min": (10.0, 5.0, 100.0, "[m] its start ahead of the ego, drawn uniform"),
     "cyclist_ahead_max": (30.0, 5.0, 100.0, "[m] (fit: KITTI Cyclist range median 23.9 m)"),
     "traffic_speed_min": (0.6, 0.1, 1.5, "[] vehicles' target speed / speed limit, drawn"),
     "traffic_speed_max": (1.0, 0.1, 1.5, "[] uniform (KITTI train: Car step p90 1.35 m)"),
-    "vehicles_per_km": (18.0, 0.0, 150.0, "[1/km] a lane (fit: KITTI 4.49 Cars a frame)"),
-    "cross_vehicles_per_km": (14.0, 0.0, 150.0, "[1/km] per lane of a cross street"),
+    "vehicles_per_km": (35.0, 0.0, 150.0, "[1/km] a lane (fit: KITTI Car range median 29.3 m)"),
+    "cross_vehicles_per_km": (25.0, 0.0, 150.0, "[1/km] per lane of a cross street"),
     "cyclists_per_km": (1.5, 0.0, 60.0, "[1/km] per lane (fit: KITTI train 0.13 Cyclists a frame)"),
     "cyclist_speed_min": (3.0, 0.5, 15.0, "[m/s] riding speed, drawn uniform"),
     "cyclist_speed_max": (6.0, 0.5, 15.0, "[m/s] (KITTI train: Cyclist step median 0.21 m)"),
@@ -71,15 +76,15 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "signal_main_share": (0.55, 0.05, 0.95, "[] share of the green time given to the main street"),
     "signal_amber": (3.0, 0.0, 10.0, "[s] amber (German guideline for 50 km/h)"),
     "signal_all_red": (2.0, 0.0, 10.0, "[s] all-red clearance"),
-    "parking_run_mean": (1000.0, 1.0, 1000.0, "[m] a kerb's stretch of parking, exponential"),
-    "parking_break_mean": (1.0, 1.0, 1000.0, "[m] a break (fit: KITTI Car occluded-0 0.47)"),
-    "walkers_per_100m": (0.5, 0.0, 20.0, "[1/100 m] walking (fit: KITTI 0.34 Peds a frame)"),
-    "standers_per_100m": (0.03, 0.0, 20.0, "[1/100 m] standing (fit as walkers)"),
-    "groups_per_100m": (0.03, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
-    "crossers_per_junction": (0.5, 0.0, 12.0, "[] ahead (fit: KITTI 0.34 Peds a frame)"),
-    "pedestrian_reach": (25.0, 10.0, 300.0, "[m] about the junction (fit: KITTI Ped p90 30.4 m)"),
-    "walk_speed_min": (0.9, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
-    "walk_speed_max": (1.6, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
+    "parking_run_mean": (40.0, 1.0, 1000.0, "[m] a kerb's stretch of parking, exponential"),
+    "parking_break_mean": (15.0, 1.0, 1000.0, "[m] a break (fit: KITTI Car occluded-0 0.47)"),
+    "walkers_per_100m": (0.3, 0.0, 20.0, "[1/100 m] walking (fit: KITTI 0.34 Peds a frame)"),
+    "standers_per_100m": (0.1, 0.0, 20.0, "[1/100 m] standing (fit as walkers)"),
+    "groups_per_100m": (0.05, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
+    "crossers_per_junction": (2.0, 0.0, 12.0, "[] at the junction ahead (fit: KITTI 0.34 Peds)"),
+    "pedestrian_reach": (20.0, 10.0, 300.0, "[m] about the junction ahead (fit: Ped p90 30 m)"),
+    "walk_speed_min": (1.0, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
+    "walk_speed_max": (1.8, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
 }
 # Moving and parked vehicles: KITTI train labels hold 4.49 Cars, 0.51 Vans and 0.24 Trucks a
 # labelled frame (flowmot label-stats --category Van --category Truck); the towns' sizes
@@ -119,6 +124,7 @@ def validate_city(city: dict[str, Any]) -> dict[str, float]:
                    ("ego_start_to_line_min", "ego_start_to_line_max"),
                    ("cyclist_ahead_min", "cyclist_ahead_max"),
                    ("ego_red_left_min", "ego_red_left_max"),
+                   ("ego_green_left_min", "ego_green_left_max"),
                    ("traffic_speed_min", "traffic_speed_max"),
                    ("cyclist_speed_min", "cyclist_speed_max"),
                    ("walk_speed_min", "walk_speed_max")):
@@ -219,24 +225,27 @@ class CityTraffic(AbstractEnv):
         return junctions
 
     def _set_ego_light(self, city: dict[str, float]) -> None:
-        """In a seeded share ``ego_red_share`` of the episodes, the ego's first junction
-        shows its approach red at the start, a seeded ``ego_red_left`` seconds before its
-        green (the ego waits at the line, the crossers walk in front of it); otherwise its
-        offset stays uniform like every junction's."""
+        """The two kinds of episode, by the ego's first light: in a seeded share
+        ``ego_red_share`` it shows red at the start, ``ego_red_left`` seconds before its
+        green (the ego waits at the line while the crossers walk in front of it), in the
+        others green with ``ego_green_left`` seconds left (the ego drives through)."""
         rng = self.np_random
-        if not rng.uniform() < city["ego_red_share"]:
-            return
+        self.ego_red = False
         k = next((k for k, j in enumerate(self.junctions) if j.x > EGO_START_X), None)
         if k is None:  # no junction ahead of the ego (blocks longer than the street)
             return
         plan = self.junctions[k].plan
         red = plan.cycle - plan.main_green - plan.amber  # the main street's red [s]
-        if city["ego_red_left_max"] > red:
-            raise InputError(f"city.ego_red_left_max ({city['ego_red_left_max']:g} s) exceeds "
-                             f"the main street's red (valid: <= {red:g} s)")
-        left = float(rng.uniform(*city_range(city, "ego_red_left")))
+        kind, longest = ("red", red) if rng.uniform() < city["ego_red_share"] \
+            else ("green", plan.main_green)
+        if city[f"ego_{kind}_left_max"] > longest:
+            raise InputError(f"city.ego_{kind}_left_max ({city[f'ego_{kind}_left_max']:g} s) "
+                             f"exceeds the main street's {kind} (valid: <= {longest:g} s)")
+        self.ego_red = kind == "red"
+        left = float(rng.uniform(*city_range(city, f"ego_{kind}_left")))
+        start = -left if kind == "red" else plan.main_green - left  # into main's cycle at 0
         self.junctions[k] = Junction(self.junctions[k].x,
-                                     replace(plan, offset=(-left) % plan.cycle))
+                                     replace(plan, offset=start % plan.cycle))
 
     def _make_road(self, city: dict[str, float]) -> None:
         net = RoadNetwork()
@@ -265,6 +274,7 @@ class CityTraffic(AbstractEnv):
                                record_history=self.config["show_trajectories"],
                                stop_lines=tuple(lines))
         self.road.junctions = tuple(self.junctions)  # for the pedestrians' crosswalks
+        self.road.ego_red = self.ego_red  # the episode's kind, for the pedestrians' density
 
     def _in_junction(self, lane_index: tuple, s: float, margin: float) -> bool:
         """A vehicle centred at ``s`` on the lane would stand within ``margin`` of a box."""
@@ -461,7 +471,7 @@ class CityLidarEnv(LidarTrafficEnv):
             "vehicle_types": CITY_VEHICLE_TYPES,
             "ego_lane_change": False,
             "guard_rails": False,
-            "parked_density": 0.35,  # KITTI train: 4.49 Cars a labelled frame, range median 29.3 m
+            "parked_density": 0.6,  # in runs (parking_run_mean); fit: KITTI Car range median
             "building_setback": 7.0,  # [m] facades just behind the pavement
             **STATIC_WORLD["city"],  # row houses and garden walls (docs/lidar_sim.md)
             "pedestrians": 0, "cyclists": 0, "crossing_pedestrians": 0,  # ours: city keys

@@ -119,6 +119,7 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any, city: dict[str, 
     road_poly = roadside.road_polygon(lanes, centre, reach + 60.0)
     placer = _Placer(world, road_poly, float(cfg["duration"]))
     kerb = roadside.kerb_offset(cfg["parked_gap"])
+    scale = 1.0 if getattr(road, "ego_red", True) else city["green_pedestrian_scale"]
     agents: list[Any] = []
     for lane in lanes:
         s0, s1 = roadside.lane_s_range(lane, centre, reach)
@@ -130,10 +131,12 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any, city: dict[str, 
         length = max(0.0, s1 - s0)
         for kind, key in (("walk", "walkers_per_100m"), ("stand", "standers_per_100m"),
                           ("group", "groups_per_100m")):
-            for _ in range(int(rng.poisson(city[key] * length / 100.0))):
+            for _ in range(int(rng.poisson(scale * city[key] * length / 100.0))):
                 agents += _pavement(world, placer, rng, lane, (s0, s1), kerb, kind, city)
     for junction in ahead[:1]:  # crossers at the junction the ego drives to
-        for _ in range(int(rng.poisson(city["crossers_per_junction"]))):
+        mean = scale * city["crossers_per_junction"]  # its integer part, one more at the
+        count = int(mean) + int(rng.uniform() < mean % 1.0)  # fraction's odds: a crossing
+        for _ in range(count):  # with people at every red, not a Poisson lottery
             agents += _crosser(world, placer, rng, road, junction, kerb, city,
                                (lane_width, crosswalk))
     return agents

@@ -129,7 +129,8 @@ def _footprints(boxes_world):
 
 
 BUSY = {"walkers_per_100m": 3.0, "standers_per_100m": 1.0, "groups_per_100m": 0.5,
-        "crossers_per_junction": 4.0, "cyclists_per_km": 6.0}  # more of everything to collide
+        "crossers_per_junction": 4.0, "cyclists_per_km": 6.0,
+        "green_pedestrian_scale": 1.0}  # more of everything to collide
 
 
 def _episode(seed, steps=80, city=None):
@@ -281,3 +282,60 @@ def test_parking_runs_keep_the_renewal_share_of_each_kerb():
     every = _ParkingRuns(np.random.default_rng(0), 1000.0, 1.0)  # the no-break limit
     assert np.mean([every.parks(np.array([x, 5.2, 0.8, 4.2, 1.8, 1.6, 0.0]), road)
                     for x in xs]) > 0.99
+
+
+@pytest.mark.parametrize("city, key", [
+    ({"ego_red_share": 1.0, "ego_red_left_max": 100.0, "ego_red_left_min": 1.0},
+     "ego_red_left_max .* exceeds the main street's red"),
+    ({"ego_red_share": 0.0, "ego_green_left_max": 100.0}, "ego_green_left_max .* exceeds"),
+    ({"ego_red_left_min": 20.0, "ego_red_left_max": 10.0}, "ego_red_left_min"),
+    ({"green_pedestrian_scale": 1.5}, "green_pedestrian_scale must be in [0, 1]"),
+])
+def test_bad_episode_kind_keys_are_one_line_errors(city, key):
+    with pytest.raises(InputError, match=key.replace("[", r"\[").replace("]", r"\]")) as err:
+        env = gym.make("flowmot/CityLidar-v0", config={**FAST, "traffic": {"city": city}})
+        env.reset(seed=0)
+    assert "\n" not in str(err.value)
+
+
+def _first_change(road, line, state, dt=0.05):
+    """Seconds from 0 until the line's light leaves ``state``, found by scanning the
+    plan's state function (independent of the offset arithmetic that set it)."""
+    t = 0.0
+    while line.plan.state(line.group, t) == state:
+        t += dt
+    return t
+
+
+@pytest.mark.parametrize("kind", ["red", "green"])
+def test_the_ego_light_starts_red_or_green_for_the_drawn_time(kind):
+    city = {"ego_red_share": 1.0 if kind == "red" else 0.0,
+            "ego_red_left_min": 6.0, "ego_red_left_max": 9.0,
+            "ego_green_left_min": 12.0, "ego_green_left_max": 15.0}
+    env = gym.make("flowmot/CityLidar-v0", config={**FAST, "traffic": {"city": city}})
+    lefts = []
+    for seed in range(6):
+        env.reset(seed=seed)
+        road, ego = env.unwrapped.traffic.road, env.unwrapped.traffic.vehicle
+        line, gap = road.next_line(ego)
+        assert road.state(line) == (RED if kind == "red" else GREEN) and gap > 0
+        assert road.ego_red is (kind == "red")
+        lefts.append(_first_change(road, line, RED if kind == "red" else GREEN))
+    low, high = (6.0, 9.0) if kind == "red" else (12.0, 15.0)
+    assert all(low - 0.06 <= t <= high + 0.06 for t in lefts), lefts
+    assert max(lefts) - min(lefts) > 0.5  # drawn, not fixed
+
+
+def test_crossers_come_in_the_integer_part_or_one_more():
+    """crossers_per_junction 2.5 at a red: 2 or 3 crossers, never a Poisson 0 or 5; none
+    where the ego's light is green and green_pedestrian_scale is 0."""
+    def crossers(city, seed):
+        env = gym.make("flowmot/CityLidar-v0", config={**FAST, "traffic": {"city": {
+            "crossers_per_junction": 2.5, **city}}})
+        env.reset(seed=seed)
+        return sum(isinstance(a, CityWalker) and a.across for a in env.unwrapped.world.agents)
+
+    red = [crossers({"ego_red_share": 1.0}, seed) for seed in range(8)]
+    assert set(red) <= {2, 3} and 2 in red and 3 in red
+    green = {"ego_red_share": 0.0, "green_pedestrian_scale": 0.0}
+    assert [crossers(green, seed) for seed in range(3)] == [0, 0, 0]
