@@ -16,6 +16,7 @@ from flowmot.flow.icp import (
     IcpFlowEstimator,
     dbscan_labels,
     ego_pose,
+    has_neighbour,
     near_cells,
     register_pair,
 )
@@ -152,6 +153,19 @@ def test_near_cells_against_brute_force(seed, reach, n_query):
     np.testing.assert_array_equal(near_cells(points, query, reach), want)
 
 
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(0, 300), n_query=st.integers(0, 200), radius=st.floats(0.05, 3.0),
+       spread=st.floats(0.5, 40.0), seed=st.integers(0, 2**16))
+def test_has_neighbour_equals_brute_force(n, n_query, radius, spread, seed):
+    rng = np.random.default_rng(seed)
+    cloud = rng.normal(0, spread, (n, 3))
+    queries = np.r_[rng.normal(0, spread, (n_query, 3)),
+                    cloud[: n_query // 4] + rng.normal(0, radius, (min(n, n_query // 4), 3))]
+    d2 = ((queries[:, None] - cloud[None]) ** 2).sum(-1)
+    want = (d2 < radius ** 2).any(1) if n else np.zeros(len(queries), bool)
+    np.testing.assert_array_equal(has_neighbour(cloud, queries, radius), want)
+
+
 def test_cache_key_names_the_settings():
     assert IcpFlowEstimator().cache_key.startswith("icp-")
     assert IcpFlowEstimator().cache_key != IcpFlowEstimator(remove_ground=True).cache_key
@@ -190,3 +204,27 @@ def test_shipped_ego_checkpoint_switches_compensation_on():
     assert SHIPPED.name == "flownet3d_ego.pt"
     assert make_estimator("flownet3d").cache_key.endswith("-eco")  # the default
     assert not make_estimator("flownet3d", UNCOMPENSATED).cache_key.endswith("-eco")
+
+
+def test_clusters_fitted_together_get_the_fits_they_get_alone():
+    # Two boxes moved by different motions, their subsets of different sizes and start
+    # counts: fitted in one batch, each gets the pose it gets when fitted alone.
+    rng = np.random.default_rng(4)
+    b1, b2 = _box(rng, [10, 2, 0], 300), _box(rng, [25, -3, 0], 300)
+    pc2 = np.concatenate([_world(rng), b1 + [1.5, 0.2, 0.0], b2 + [-0.8, 0.0, 0.0]])
+    from flowmot.flow.odometry import cloud_tree
+
+    tree2 = cloud_tree(pc2)
+    subs = [b1[:128], b2[:77], b1[128:131]]
+    starts = [np.array([[1.4, 0.2, 0.0], [0.0, 0.0, 0.0], [1.0, 1.0, 0.0]]),
+              np.array([[-0.6, 0.1, 0.0]]), np.array([[1.5, 0.2, 0.0], [0.2, 0.0, 0.0]])]
+    est = IcpFlowEstimator()
+    together = est._best_fits(subs, starts, pc2, tree2)
+    for sub, start, (rot, trans, score) in zip(subs, starts, together, strict=True):
+        alone_rot, alone_trans, alone_score = est._best_fits([sub], [start], pc2, tree2)[0]
+        np.testing.assert_allclose(rot, alone_rot, atol=1e-12)
+        np.testing.assert_allclose(trans, alone_trans, atol=1e-12)
+        assert score == pytest.approx(alone_score, abs=1e-12)
+    # and the fits are the motions: the first box's 1.5 m, the second's -0.8 m
+    np.testing.assert_allclose(together[0][1][:2], [1.5, 0.2], atol=0.05)
+    np.testing.assert_allclose(together[1][1][:2], [-0.8, 0.0], atol=0.05)
