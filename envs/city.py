@@ -17,7 +17,7 @@ generator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -53,26 +53,38 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "speed_limit": (13.9, 1.0, 30.0, "[m/s] 50 km/h, the German urban limit (KITTI: Karlsruhe)"),
     "ego_target_speed": (12.5, 0.0, 30.0, "[m/s] KITTI train: Car step p90 1.35 m at 10 Hz"),
     "ego_start_to_line_min": (3.0, 3.0, 60.0, "[m] the ego starts this far before a stop line"),
-    "ego_start_to_line_max": (40.0, 3.0, 60.0, "[m] (drawn uniform: it meets the light)"),
-    "cyclist_ahead_share": (0.35, 0.0, 1.0, "[] cyclist ahead (fit: KITTI Cyclist step 0.21 m)"),
+    "ego_start_to_line_max": (25.0, 3.0, 60.0, "[m] (drawn uniform; fit: KITTI Ped range 14.8 m)"),
+    "ego_red_share": (0.4, 0.0, 1.0, "[] episodes starting at the ego light's red (fit: Ped step)"),
+    "ego_red_left_min": (14.0, 0.0, 200.0, "[s] of that red left at the start, drawn uniform: the"),
+    "ego_red_left_max": (26.0, 0.0, 200.0, "[s] crossers walk in front (fit: KITTI Ped step 0.17)"),
+    "ego_green_left_min": (10.0, 0.0, 200.0, "[s] otherwise green left at the start, drawn"),
+    "ego_green_left_max": (25.0, 0.0, 200.0, "[s] uniform (fit: KITTI Car step median 0.72 m)"),
+    "green_pedestrian_scale": (0.3, 0.0, 1.0, "[] pedestrians' density where the ego's light is"),
+    # green, times the red episodes' (fit: KITTI Ped step median 0.17 m: its people are
+    # seen mostly while its ego waits among them)
+    "cyclist_ahead_share": (0.15, 0.0, 1.0, "[] (fit: KITTI Cyclist step median 0.21 m)"),
+    "cyclist_ahead_min": (10.0, 5.0, 100.0, "[m] its start ahead of the ego, drawn uniform"),
+    "cyclist_ahead_max": (30.0, 5.0, 100.0, "[m] (fit: KITTI Cyclist range median 23.9 m)"),
     "traffic_speed_min": (0.6, 0.1, 1.5, "[] vehicles' target speed / speed limit, drawn"),
     "traffic_speed_max": (1.0, 0.1, 1.5, "[] uniform (KITTI train: Car step p90 1.35 m)"),
-    "vehicles_per_km": (18.0, 0.0, 150.0, "[1/km] a lane (fit: KITTI 4.49 Cars a frame)"),
-    "cross_vehicles_per_km": (14.0, 0.0, 150.0, "[1/km] per lane of a cross street"),
-    "cyclists_per_km": (1.5, 0.0, 60.0, "[1/km] per lane (KITTI train: 0.13 cyclists a frame)"),
+    "vehicles_per_km": (35.0, 0.0, 150.0, "[1/km] a lane (fit: KITTI Car range median 29.3 m)"),
+    "cross_vehicles_per_km": (25.0, 0.0, 150.0, "[1/km] per lane of a cross street"),
+    "cyclists_per_km": (1.5, 0.0, 60.0, "[1/km] per lane (fit: KITTI train 0.13 Cyclists a frame)"),
     "cyclist_speed_min": (3.0, 0.5, 15.0, "[m/s] riding speed, drawn uniform"),
     "cyclist_speed_max": (6.0, 0.5, 15.0, "[m/s] (KITTI train: Cyclist step median 0.21 m)"),
     "signal_cycle": (60.0, 10.0, 240.0, "[s] fixed-time cycle"),
     "signal_main_share": (0.55, 0.05, 0.95, "[] share of the green time given to the main street"),
     "signal_amber": (3.0, 0.0, 10.0, "[s] amber (German guideline for 50 km/h)"),
     "signal_all_red": (2.0, 0.0, 10.0, "[s] all-red clearance"),
-    "walkers_per_100m": (0.5, 0.0, 20.0, "[1/100 m] walking (fit: KITTI 0.34 Peds a frame)"),
-    "standers_per_100m": (0.03, 0.0, 20.0, "[1/100 m] standing (fit as walkers)"),
-    "groups_per_100m": (0.03, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
-    "crossers_per_junction": (0.5, 0.0, 12.0, "[] at the junction ahead (fit as walkers)"),
-    "pedestrian_reach": (25.0, 10.0, 300.0, "[m] about the path (fit: KITTI Ped p90 30 m)"),
-    "walk_speed_min": (0.9, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
-    "walk_speed_max": (1.6, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
+    "parking_run_mean": (40.0, 1.0, 1000.0, "[m] a kerb's stretch of parking, exponential"),
+    "parking_break_mean": (15.0, 1.0, 1000.0, "[m] a break (fit: KITTI Car occluded-0 0.47)"),
+    "walkers_per_100m": (0.3, 0.0, 20.0, "[1/100 m] walking (fit: KITTI 0.34 Peds a frame)"),
+    "standers_per_100m": (0.1, 0.0, 20.0, "[1/100 m] standing (fit as walkers)"),
+    "groups_per_100m": (0.05, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
+    "crossers_per_junction": (2.0, 0.0, 12.0, "[] at the junction ahead (fit: KITTI 0.34 Peds)"),
+    "pedestrian_reach": (20.0, 10.0, 300.0, "[m] about the junction ahead (fit: Ped p90 30 m)"),
+    "walk_speed_min": (1.0, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
+    "walk_speed_max": (1.8, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
 }
 # Moving and parked vehicles: KITTI train labels hold 4.49 Cars, 0.51 Vans and 0.24 Trucks a
 # labelled frame (flowmot label-stats --category Van --category Truck); the towns' sizes
@@ -110,6 +122,9 @@ def validate_city(city: dict[str, Any]) -> dict[str, float]:
         out[key] = float(value)
     for lo, hi in (("block_length_min", "block_length_max"),
                    ("ego_start_to_line_min", "ego_start_to_line_max"),
+                   ("cyclist_ahead_min", "cyclist_ahead_max"),
+                   ("ego_red_left_min", "ego_red_left_max"),
+                   ("ego_green_left_min", "ego_green_left_max"),
                    ("traffic_speed_min", "traffic_speed_max"),
                    ("cyclist_speed_min", "cyclist_speed_max"),
                    ("walk_speed_min", "walk_speed_max")):
@@ -164,6 +179,7 @@ class CityTraffic(AbstractEnv):
     def _reset(self) -> None:
         city = validate_city(self.config["city"])
         self.junctions = self._make_junctions(city)
+        self._set_ego_light(city)
         self._make_road(city)
         self._make_vehicles(city)
 
@@ -208,6 +224,29 @@ class CityTraffic(AbstractEnv):
             x += float(rng.uniform(city["block_length_min"], city["block_length_max"]))
         return junctions
 
+    def _set_ego_light(self, city: dict[str, float]) -> None:
+        """The two kinds of episode, by the ego's first light: in a seeded share
+        ``ego_red_share`` it shows red at the start, ``ego_red_left`` seconds before its
+        green (the ego waits at the line while the crossers walk in front of it), in the
+        others green with ``ego_green_left`` seconds left (the ego drives through)."""
+        rng = self.np_random
+        self.ego_red = False
+        k = next((k for k, j in enumerate(self.junctions) if j.x > EGO_START_X), None)
+        if k is None:  # no junction ahead of the ego (blocks longer than the street)
+            return
+        plan = self.junctions[k].plan
+        red = plan.cycle - plan.main_green - plan.amber  # the main street's red [s]
+        kind, longest = ("red", red) if rng.uniform() < city["ego_red_share"] \
+            else ("green", plan.main_green)
+        if city[f"ego_{kind}_left_max"] > longest:
+            raise InputError(f"city.ego_{kind}_left_max ({city[f'ego_{kind}_left_max']:g} s) "
+                             f"exceeds the main street's {kind} (valid: <= {longest:g} s)")
+        self.ego_red = kind == "red"
+        left = float(rng.uniform(*city_range(city, f"ego_{kind}_left")))
+        start = -left if kind == "red" else plan.main_green - left  # into main's cycle at 0
+        self.junctions[k] = Junction(self.junctions[k].x,
+                                     replace(plan, offset=start % plan.cycle))
+
     def _make_road(self, city: dict[str, float]) -> None:
         net = RoadNetwork()
         w, length, half = LANE_WIDTH, STREET_LENGTH, CROSS_LENGTH / 2
@@ -235,6 +274,7 @@ class CityTraffic(AbstractEnv):
                                record_history=self.config["show_trajectories"],
                                stop_lines=tuple(lines))
         self.road.junctions = tuple(self.junctions)  # for the pedestrians' crosswalks
+        self.road.ego_red = self.ego_red  # the episode's kind, for the pedestrians' density
 
     def _in_junction(self, lane_index: tuple, s: float, margin: float) -> bool:
         """A vehicle centred at ``s`` on the lane would stand within ``margin`` of a box."""
@@ -260,8 +300,10 @@ class CityTraffic(AbstractEnv):
         self.vehicle = ego
         npc = utils.class_from_path(self.config["other_vehicles_type"])
         if rng.uniform() < city["cyclist_ahead_share"]:
-            self._add_cyclist(ego_lane, ("w", "e", 0), s_ego + float(rng.uniform(10.0, 30.0)),
-                              city)
+            s = s_ego + float(rng.uniform(*city_range(city, "cyclist_ahead")))
+            while self._in_junction(("w", "e", 0), s, SPAWN_CLEARANCE):
+                s += 1.0  # not over a line: just beyond the junction instead
+            self._add_cyclist(ego_lane, ("w", "e", 0), s, city)
         behind, ahead = TRAFFIC_WINDOW
         x_lo, x_hi = s_ego - behind, s_ego + ahead
         self._fill_lane(("w", "e", 0), city["vehicles_per_km"], city, npc, (x_lo, x_hi))
@@ -353,9 +395,47 @@ class CityWorld(TrafficWorld):
 
     def decorate(self, road: Any, ego: Any) -> None:
         super().decorate(road, ego)
-        self.parked = [p for p in self.parked if not _near_junction(p.box_world, road)]
         city = validate_city(self.config["traffic"].get("city", {}))
+        runs = _ParkingRuns(self.rng, city["parking_run_mean"], city["parking_break_mean"])
+        self.parked = [p for p in self.parked
+                       if not _near_junction(p.box_world, road) and runs.parks(p.box_world, road)]
         self.agents.extend(place_pedestrians(self, road, ego, city, LANE_WIDTH, CROSSWALK))
+
+
+class _ParkingRuns:
+    """Stretches of each kerb where cars park (a seeded alternating renewal process of
+    exponential run and break lengths, drawn when a kerb is first asked about): parked
+    cars stand in rows, bumper to bumper where the slots are full, with driveways and
+    no-parking stretches between the rows."""
+
+    def __init__(self, rng: np.random.Generator, run_mean: float, break_mean: float):
+        self.rng, self.means = rng, (run_mean, break_mean)
+        self.kerbs: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+    def parks(self, box_world: np.ndarray, road: Any) -> bool:
+        """The parked car's centre lies in a run of its kerb."""
+        x, y = float(box_world[0]), -float(box_world[1])  # world -> highway-env plane
+        if abs(y) < LANE_WIDTH + NO_PARKING:  # the main street: kerbs by side, along x
+            kerb, s = ("main", y > 0), x
+        else:  # a cross street: kerbs by junction and side, along y
+            j = min(range(len(road.junctions)), key=lambda k: abs(road.junctions[k].x - x))
+            kerb, s = ("cross", j, x > road.junctions[j].x), y
+        if kerb not in self.kerbs:
+            self.kerbs[kerb] = self._draw()
+        starts, parking = self.kerbs[kerb]
+        return bool(parking[np.searchsorted(starts, s, side="right") - 1])
+
+    def _draw(self) -> tuple[np.ndarray, np.ndarray]:
+        """Segment starts from -STREET_LENGTH on, and whether each is a run of parking."""
+        run, gap = self.means
+        state = bool(self.rng.uniform() < run / (run + gap))
+        starts, parking, s = [-STREET_LENGTH], [state], -STREET_LENGTH
+        while s < 2 * STREET_LENGTH:
+            s += float(self.rng.exponential(run if state else gap))
+            state = not state
+            starts.append(s)
+            parking.append(state)
+        return np.asarray(starts), np.asarray(parking)
 
 
 def _near_junction(box_world: np.ndarray, road: Any) -> bool:
@@ -391,7 +471,7 @@ class CityLidarEnv(LidarTrafficEnv):
             "vehicle_types": CITY_VEHICLE_TYPES,
             "ego_lane_change": False,
             "guard_rails": False,
-            "parked_density": 0.35,  # KITTI train: 4.49 Cars a labelled frame, range median 29.3 m
+            "parked_density": 0.6,  # in runs (parking_run_mean); fit: KITTI Car range median
             "building_setback": 7.0,  # [m] facades just behind the pavement
             **STATIC_WORLD["city"],  # row houses and garden walls (docs/lidar_sim.md)
             "pedestrians": 0, "cyclists": 0, "crossing_pedestrians": 0,  # ours: city keys
