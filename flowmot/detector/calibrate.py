@@ -6,8 +6,10 @@ The real detection files are not redistributable, only their statistics
 
 1. the detection log-odds per range bin and occlusion level are solved so the model's
    expected recall per range bin and per occlusion level equals the reference on exactly
-   these labels (:func:`~flowmot.detector.fit.logistic_fit` with target counts); the
-   truncation effect is not published and is a fixed prior (:data:`TRUNCATION_PRIOR`);
+   these labels (:func:`~flowmot.detector.fit.logistic_fit` with target counts), then
+   scaled to a track's own log-odds by the per-track detectability (:data:`TRACK_STD`,
+   not published); the truncation effect is not published and is a fixed prior
+   (:data:`TRUNCATION_PRIOR`);
 2. the centre-error stds start at the reference's per-range dx / dy stds, phi at the
    reference lag-1 values, half the size-error variance is per-track bias;
 3. then a few rounds of replay -> ``detector-stats`` adjust the miss chain's stickiness

@@ -15,9 +15,12 @@ Per ground-truth track it keeps a state, so one call per frame (in frame order) 
   else fixed in the sensor frame);
 - **box-centre limit**: the centre error clipped along the box's length and width
   (``shift_limit`` of the half length / width), so a box stays on its object;
-- **scores**: normal, TPs above FPs (overlapping); a TP's mean falls with its object's
-  stationary miss rate (``score_miss_slope``) and part of its spread can be a per-track
-  level (``score_track_share``).
+- **per-track detectability**: each track's log-odds carry a constant offset
+  (``logit_track_std``), so misses gather on hard-to-see objects;
+- **scores**: normal, TPs above FPs (overlapping), confident ghosts by their own law
+  (``score_confident``); a TP's mean falls with its object's stationary miss rate
+  (``score_miss_slope``) and in the poor-fit regime (``score_poor_fit``), and part of its
+  spread can be a per-track level (``score_track_share``).
 
 Every draw comes from one seeded generator in a fixed order, so the same seed and the same
 frames give the same detections (byte-deterministic files).
