@@ -29,7 +29,7 @@ def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val
     acc = SplitMetrics()
     av2 = Av2Metrics()
     seconds = 0.0
-    identity = halves = None
+    identity = halves = first_cloud = None
     for path in tqdm(files, desc=f"eval-flow {estimator.cache_key}", disable=not progress,
                      leave=False):
         pair = load_pair(path)
@@ -45,11 +45,15 @@ def evaluate_estimator(estimator: Estimator, root: str | Path, split: str = "val
         fg = item.instance >= 0 if item.instance is not None else (
             item.moving if item.moving is not None else np.zeros(len(pred), bool))
         av2.add(pred, item.flow, ego_flow, fg)
-        if identity is None and not isinstance(estimator, TruthEstimator):
-            # Identity test: the first pair's pc1 against itself (true flow 0).
-            from flowmot.flow.realcheck import identity_flow, identity_resampled_flow
-            identity = identity_flow(estimator, item.pc1)
-            halves = identity_resampled_flow(estimator, item.pc1)
+        if first_cloud is None:
+            first_cloud = item.pc1
+    if first_cloud is not None and not isinstance(estimator, TruthEstimator):
+        # Identity test: the first pair's pc1 against itself (true flow 0). After the
+        # pairs: a stateful estimator (the odometry) would take the test's clouds for a
+        # step of its sequence.
+        from flowmot.flow.realcheck import identity_flow, identity_resampled_flow
+        identity = identity_flow(estimator, first_cloud)
+        halves = identity_resampled_flow(estimator, first_cloud)
     res = acc.as_dict()
     out = {"estimator": estimator.cache_key.split("-")[0], "cache_key": estimator.cache_key,
            "pairs": len(files), **{k: res["all"][k] for k in ("EPE3D", "Acc3DS", "Acc3DR",
