@@ -186,8 +186,8 @@ class FlowNet3DEstimator(Estimator):
     def _refined_flow(self, pc1: np.ndarray, moved: np.ndarray, pc2: np.ndarray,
                       rows: np.ndarray | None, tree2) -> np.ndarray:
         """Network flow refined per object (:class:`flowmot.flow.refine.RigidRefiner`).
-        With a query the network is asked for the queried rows and the members of the
-        clusters holding them (the refinement reads those), so the queried rows get the
+        With a query the network is asked for the queried rows and the fitting rows of
+        the clusters holding them (all the refinement reads), so the queried rows get the
         whole-cloud flow."""
         clusters = self.refiner.clusters(moved, rows)
         if rows is None:
@@ -195,7 +195,8 @@ class FlowNet3DEstimator(Estimator):
         elif len(rows) == 0:
             return np.zeros((0, 3), np.float32)
         else:
-            needed = np.unique(np.concatenate([rows, *clusters]))
+            needed = np.unique(np.concatenate(
+                [rows, *(self.refiner.fitting_rows(m) for m in clusters)]))
         flow = np.full((len(pc1), 3), np.nan)
         flow[needed] = moved[needed] - pc1[needed] + self._network_flow(moved, pc2, needed)
         flow = self.refiner.refine(pc1, moved, pc2, self.last_ego, flow, clusters, tree2)

@@ -105,7 +105,11 @@ class SharedMLP(nn.Module):
     In eval mode each BatchNorm is an affine map of its running statistics and is folded
     into the Linear before it (``W' = s W``, ``b' = s (b - mean) + beta``, ``s = gamma /
     sqrt(var + eps)``): one ``addmm`` per layer instead of a matmul and a normalisation,
-    the same function up to float rounding.
+    the same function up to float rounding. Without autograd the folded pair is kept and
+    reused while the six tensors it is made of are the same storage at the same version
+    (an in-place update such as ``load_state_dict`` or an optimiser step bumps the version,
+    ``.to()`` makes new storage): the same values, without its 48 small tensor operations
+    a FlowNet3D pass (12 of ~110 CPU ms a pair on one core).
     """
 
     def __init__(self, c_in: int, widths: tuple[int, ...]):
@@ -116,6 +120,7 @@ class SharedMLP(nn.Module):
             c_in = c
         self.layers = nn.ModuleList(layers)
         self.out_channels = c_in
+        self._folded: dict[int, tuple[tuple, tuple[torch.Tensor, torch.Tensor]]] = {}
 
     def first_linear(self) -> nn.Linear:
         return self.layers[0]
@@ -125,8 +130,22 @@ class SharedMLP(nn.Module):
         lin, bn = self.layers[3 * i], self.layers[3 * i + 1]
         if self.training:
             return lin.weight, lin.bias
+        parts = (lin.weight, lin.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var)
+        key = None  # a kept tensor must not carry a graph; inference tensors have no version
+        if not torch.is_grad_enabled():
+            try:
+                key = (bn.eps, *((t.data_ptr(), t._version) for t in parts))
+            except RuntimeError:  # parameters made under torch.inference_mode
+                key = None
+            kept = self._folded.get(i)
+            if key is not None and kept is not None and kept[0] == key:
+                return kept[1]
         scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
-        return lin.weight * scale.unsqueeze(1), (lin.bias - bn.running_mean) * scale + bn.bias
+        folded = (lin.weight * scale.unsqueeze(1),
+                  (lin.bias - bn.running_mean) * scale + bn.bias)
+        if key is not None:
+            self._folded[i] = (key, folded)
+        return folded
 
     def forward(self, x: torch.Tensor, skip_first_linear: bool = False) -> torch.Tensor:
         """Apply the layers; with ``skip_first_linear`` the input is already the output of

@@ -77,15 +77,31 @@ def fit_score(moved: np.ndarray, tree2: cKDTree, span: tuple[float, float] | Non
               truncate: float, min_visible: float) -> float:
     """Mean clipped distance of ``moved`` points to pc2 over those inside pc2's azimuth
     ``span``; inf if fewer than ``min_visible`` of them (or 3) are inside."""
+    return float(fit_scores([moved], tree2, span, truncate, min_visible)[0])
+
+
+def fit_scores(sets: list[np.ndarray], tree2: cKDTree, span: tuple[float, float] | None,
+               truncate: float, min_visible: float) -> np.ndarray:
+    """:func:`fit_score` of each point set, with one neighbour query and one azimuth pass
+    over all of them (the per-set means are taken over the same values in the same order,
+    so each score equals the set's own call)."""
+    sizes = [len(m) for m in sets]
+    moved = np.concatenate(sets) if sets else np.zeros((0, 3))
     d, _ = tree2.query(moved, k=1, distance_upper_bound=truncate)
     d = np.minimum(d, truncate)
+    ends = np.cumsum(sizes)
+    scores = np.empty(len(sets))
     if span is None:
-        return float(d.mean())
+        for k, (start, end) in enumerate(zip(ends - sizes, ends, strict=True)):
+            scores[k] = d[start:end].mean()
+        return scores
     az = np.arctan2(moved[:, 1], moved[:, 0])
     seen = (az >= span[0]) & (az <= span[1])
-    if seen.sum() < max(3, min_visible * len(seen)):
-        return np.inf
-    return float(d[seen].mean())
+    for k, (start, end) in enumerate(zip(ends - sizes, ends, strict=True)):
+        mine = seen[start:end]
+        scores[k] = np.inf if mine.sum() < max(3, min_visible * len(mine)) \
+            else d[start:end][mine].mean()
+    return scores
 
 
 class RigidRefiner:
@@ -131,32 +147,58 @@ class RigidRefiner:
             out.append(np.sort(members))
         return out
 
+    def fitting_rows(self, members: np.ndarray) -> np.ndarray:
+        """The rows of a cluster its fit reads (all, or a seeded random subset of
+        ``max_cluster_points``): the only rows of the cluster whose network flow
+        :meth:`refine` reads."""
+        s = self.settings
+        if len(members) <= s.max_cluster_points:
+            return members
+        rng = np.random.default_rng([s.icp.seed, int(members[0])])
+        return np.sort(rng.choice(members, s.max_cluster_points, replace=False))
+
     def refine(self, pc1: np.ndarray, warped: np.ndarray, pc2: np.ndarray, ego: np.ndarray,
                flow: np.ndarray, clusters: list[np.ndarray],
                tree2: cKDTree | None = None) -> np.ndarray:
         """``flow`` (pc1's rows, float64 copy returned) with the accepted clusters' rows
-        replaced by their rigid flow. ``flow`` must be valid on every cluster row; other
-        rows are passed through. ``tree2``: a ``cKDTree`` of pc2 when the caller has one.
-        The ICP of every start of every cluster runs as one batch."""
+        replaced by their rigid flow. ``flow`` must be valid on each cluster's
+        :meth:`fitting_rows`; other rows are passed through. ``tree2``: a ``cKDTree`` of pc2
+        when the caller has one. The ICP of every start of every cluster runs as one batch,
+        and the fits of all clusters are scored with one neighbour query per stage."""
+        s = self.settings
         flow = np.array(flow, np.float64)
         self.last_clusters, self.last_refined = len(clusters), 0
         tree2 = cloud_tree(pc2) if tree2 is None else tree2
         last, self._last = self._last, (pc2, tree2)
         span = azimuth_span(pc2)
-        cases = [c for c in (self._case(pc1, warped, tree2, span, flow, m) for m in clusters)
+        picks = [self.fitting_rows(m) for m in clusters]
+        subs = [warped[p] for p in picks]
+        networks = [pc1[p] + flow[p] for p in picks]
+        scores = fit_scores(subs + networks, tree2, span, s.truncate, s.min_visible)
+        cases = [c for c in (self._case(pc1[p], m, sub, net, static, network)
+                             for p, m, sub, net, static, network
+                             in zip(picks, clusters, subs, networks, scores[:len(picks)],
+                                    scores[len(picks):], strict=True))
                  if c is not None]
         if not cases:
             return flow
         owner = np.concatenate([np.full(len(c["starts"]), k) for k, c in enumerate(cases)])
-        subs = np.stack([cases[k]["sub"] for k in owner])
+        padded = np.stack([cases[k]["sub"] for k in owner])
         valid = np.stack([cases[k]["valid"] for k in owner])
-        rot, trans = self._icp._icp_from(subs, valid, pc2, tree2,
+        rot, trans = self._icp._icp_from(padded, valid, pc2, tree2,
                                          np.concatenate([c["starts"] for c in cases]))
+        moved = []  # each start's moved subset, per cluster as one stacked product
+        for k, case in enumerate(cases):
+            mine = owner == k
+            moved += list(case["sub"][:case["n"]] @ rot[mine].transpose(0, 2, 1)
+                          + trans[mine][:, None])
+        fitted = fit_scores(moved, tree2, span, s.truncate, s.min_visible)
         tree1 = None  # pc1's k-d tree for the fresh test: the last pc2's in a sequence
         back = np.linalg.inv(ego)
         for k, case in enumerate(cases):
             mine = np.flatnonzero(owner == k)
-            fit = self._accept(case, rot[mine], trans[mine], tree2, span)
+            fit = self._accept(case, rot[mine], trans[mine], [moved[i] for i in mine],
+                               fitted[mine], tree2)
             if fit is None:
                 continue
             r, t, landing = fit
@@ -165,45 +207,40 @@ class RigidRefiner:
                     else cloud_tree(pc1)
             # fresh: no ego-moved pc1 point within inlier_distance (pc2 moved back instead)
             d, _ = tree1.query(pc2[landing] @ back[:3, :3].T + back[:3, 3], k=1,
-                               distance_upper_bound=self.settings.icp.inlier_distance)
-            if (~np.isfinite(d)).mean() < self.settings.min_fresh:
+                               distance_upper_bound=s.icp.inlier_distance)
+            if (~np.isfinite(d)).mean() < s.min_fresh:
                 continue
             members = case["members"]
             flow[members] = warped[members] @ r.T + t - pc1[members]
             self.last_refined += 1
         return flow
 
-    def _case(self, pc1, warped, tree2, span, flow, members) -> dict | None:
-        """One cluster's fitting subset (padded to ``max_cluster_points``), its static and
-        network scores and its ICP starts; None when its static fit is already good."""
+    def _case(self, pc1_pick: np.ndarray, members: np.ndarray, sub: np.ndarray,
+              network: np.ndarray, static: float, network_score: float) -> dict | None:
+        """One cluster's fitting subset ``sub`` (ego-moved, padded to
+        ``max_cluster_points``), its static and network scores and its ICP starts; None
+        when its static fit is already good."""
         s = self.settings
-        rng = np.random.default_rng([s.icp.seed, int(members[0])])
-        pick = members if len(members) <= s.max_cluster_points else np.sort(
-            rng.choice(members, s.max_cluster_points, replace=False))
-        sub = warped[pick]
-        static = fit_score(sub, tree2, span, s.truncate, s.min_visible)
         if static < s.static_fit:
             return None
-        network = pc1[pick] + flow[pick]
         starts = [np.zeros(3)]
-        for t in ((network - sub).mean(0), (pc1[pick] - sub).mean(0)):
+        for t in ((network - sub).mean(0), (pc1_pick - sub).mean(0)):
             if min(np.linalg.norm(t - u) for u in starts) >= s.same_start:
                 starts.append(t)
         padded = np.zeros((s.max_cluster_points, 3))
         padded[:len(sub)] = sub
         return {"members": members, "sub": padded, "valid": np.arange(len(padded)) < len(sub),
                 "n": len(sub), "static": static, "starts": np.array(starts),
-                "network": fit_score(network, tree2, span, s.truncate, s.min_visible),
-                "residual": (network - sub).mean(0)}
+                "network": network_score, "residual": (network - sub).mean(0)}
 
-    def _accept(self, case: dict, rot: np.ndarray, trans: np.ndarray, tree2: cKDTree,
-                span) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def _accept(self, case: dict, rot: np.ndarray, trans: np.ndarray,
+                moved: list[np.ndarray], scores: np.ndarray,
+                tree2: cKDTree) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(rot, trans, pc2 rows its moved subset lands on) of a cluster's best fit among
-        its starts' ICP results when it passes rules 1, 2 and 4, else None."""
+        its starts' ICP results (``moved`` subsets, fit ``scores``) when it passes rules 1,
+        2 and 4, else None."""
         s = self.settings
         sub = case["sub"][:case["n"]]
-        moved = sub @ rot.transpose(0, 2, 1) + trans[:, None]
-        scores = [fit_score(m, tree2, span, s.truncate, s.min_visible) for m in moved]
         best = int(np.argmin(scores))  # the first of equal scores
         fitted, static = scores[best], case["static"]
         if not (fitted < case["network"] and fitted < static - s.min_gain
