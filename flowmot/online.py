@@ -350,7 +350,9 @@ def kitti_frames(reader: kitti.KittiSequence, frame_ids: Iterable[int], category
         if with_points:
             path = reader.velodyne_path(index)
             if path.is_file():
-                points = kitti.read_velodyne(path)[:, :3].astype(np.float64)
+                # float32 as read: the loop's preparation crops first and converts the
+                # points in view only (a whole-scan float64 copy: ~0.7 ms a scan)
+                points = kitti.read_velodyne(path)[:, :3]
                 repeated = last_points is not None and np.array_equal(points, last_points)
                 last_points = points
                 if len(points) == 0 or repeated:  # 0-byte, or a repeated scan
