@@ -187,10 +187,19 @@ class SetConv(nn.Module):
         self.mlp = SharedMLP(c_in + 3, spec.mlp)
 
     def forward(self, xyz: torch.Tensor, feat: torch.Tensor | None):
+        return self.pool(xyz, feat, *self.groups(xyz))
+
+    def groups(self, xyz: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The centres (B, npoint, 3) and their ball-query groups (B, npoint, nsample)
+        indices into ``xyz``): geometry only, so a caller can tell which input rows the
+        layer reads before their features exist."""
         s = self.spec
-        centre_idx = ops.farthest_point_sample(xyz, s.npoint)
-        new_xyz = ops.gather_points(xyz, centre_idx)
-        idx = ops.ball_query(new_xyz, xyz, s.radius, s.nsample)
+        new_xyz = ops.gather_points(xyz, ops.farthest_point_sample(xyz, s.npoint))
+        return new_xyz, ops.ball_query(new_xyz, xyz, s.radius, s.nsample)
+
+    def pool(self, xyz: torch.Tensor, feat: torch.Tensor | None, new_xyz: torch.Tensor,
+             idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The layer's (centres, pooled features) from :meth:`groups`' output."""
         if feat is None:
             (w_xyz,), bias = _split_linear(self.mlp, [3])
             per_point = torch.addmm(bias, xyz.reshape(-1, 3), w_xyz.t()).view(*xyz.shape[:2], -1)
@@ -245,8 +254,11 @@ class SetUpConv(nn.Module):
         self.mlp = SharedMLP(c_coarse + 3, spec.mlp)
         self.mlp2 = SharedMLP(self.mlp.out_channels + c_skip, spec.mlp2)
 
-    def forward(self, fine_xyz, coarse_xyz, coarse_feat, skip_feat):
-        _, idx = ops.knn(fine_xyz, coarse_xyz, self.nsample)
+    def forward(self, fine_xyz, coarse_xyz, coarse_feat, skip_feat, idx=None):
+        """``idx``: the k-NN of ``fine_xyz`` among ``coarse_xyz`` (:meth:`neighbours`),
+        when the caller has it."""
+        if idx is None:
+            idx = self.neighbours(fine_xyz, coarse_xyz)
         if not self.mlp.layers:
             rel = ops.group(coarse_xyz, idx) - fine_xyz.unsqueeze(2)
             x = torch.cat([ops.group(coarse_feat, idx), rel], -1).amax(2)
@@ -256,6 +268,11 @@ class SetUpConv(nn.Module):
             pre = ops.group(per_point, idx) - (fine_xyz @ w_xyz.t()).unsqueeze(2)
             x = self.mlp(pre, skip_first_linear=True).amax(2)
         return self.mlp2(torch.cat([x, skip_feat], -1))
+
+
+    def neighbours(self, fine_xyz: torch.Tensor, coarse_xyz: torch.Tensor) -> torch.Tensor:
+        """(B, M, nsample) indices of the coarse points each fine point groups."""
+        return ops.knn(fine_xyz, coarse_xyz, self.nsample)[1]
 
 
 class FlowNet3D(nn.Module):
@@ -294,10 +311,13 @@ class FlowNet3D(nn.Module):
         """Predict the scene flow of every ``pos1`` point (same frame and units as inputs),
         or with ``at`` ((B, M) indices into ``pos1``) of those points only, (B, M, 3).
 
-        ``at`` gives the same values as indexing the full output: every layer after the
-        flow embedding's coarse levels is per point, so the last set upconv runs only at the
-        level-1 points that the requested points interpolate from, and the final layers only
-        at the requested points.
+        ``at`` gives the same values as indexing the full output. In eval mode every layer
+        whose rows are read one by one downstream runs only at the rows that are: the final
+        layers at the requested points, the last set upconv at the level-1 points they
+        interpolate from, the second at the level-2 points those group, and the flow
+        embedding at those and at the members of the third set conv's groups (the only
+        other reader of its rows). Training computes every row: BatchNorm's batch
+        statistics are taken over all of them.
         """
         centre = pos1.mean(1, keepdim=True)
         p1, p2 = pos1 - centre, pos2 - centre
@@ -305,33 +325,62 @@ class FlowNet3D(nn.Module):
         l2_xyz1, l2_f1 = self.sa2(l1_xyz1, l1_f1)
         l1_xyz2, l1_f2 = self.sa1(p2, feat2)
         l2_xyz2, l2_f2 = self.sa2(l1_xyz2, l1_f2)
-        emb = self.fe(l2_xyz1, l2_f1, l2_xyz2, l2_f2)
-        l3_xyz, l3_f = self.sa3(l2_xyz1, emb)
-        l4_xyz, l4_f = self.sa4(l3_xyz, l3_f)
-        u3 = self.up1(l3_xyz, l4_xyz, l4_f, l3_f)
-        u2 = self.up2(l2_xyz1, l3_xyz, u3, torch.cat([l2_f1, emb], -1))
         if at is not None:
             p1 = ops.gather_points(p1, at)
             feat1 = None if feat1 is None else ops.gather_points(feat1, at)
         dist, idx = ops.knn(p1, l1_xyz1, min(3, l1_xyz1.shape[1]))
-        u1 = self._up3_at(idx, l1_xyz1, l2_xyz1, u2, l1_f1)
+        l3_centres = self.sa3.groups(l2_xyz1)
+        l1_rows = l2_rows = emb_rows = None  # None: every row
+        up3_idx = None
+        if at is not None and not self.training:
+            l1_rows = _fewer_rows(idx, l1_xyz1.shape[1])
+            up3_idx = self.up3.neighbours(_take(l1_xyz1, l1_rows), l2_xyz1)
+            l2_rows = _fewer_rows(up3_idx, l2_xyz1.shape[1])
+            if l2_rows is not None:
+                emb_rows = _fewer_rows(torch.cat([l2_rows, l3_centres[1].reshape(-1)]),
+                                       l2_xyz1.shape[1])
+        emb = _at_rows(self.fe, emb_rows, l2_xyz1.shape[1],
+                       l2_xyz1, l2_f1, (l2_xyz2, l2_f2))
+        l3_xyz, l3_f = self.sa3.pool(l2_xyz1, emb, *l3_centres)
+        l4_xyz, l4_f = self.sa4(l3_xyz, l3_f)
+        u3 = self.up1(l3_xyz, l4_xyz, l4_f, l3_f)
+        u2 = _at_rows(self.up2, l2_rows, l2_xyz1.shape[1],
+                      l2_xyz1, torch.cat([l2_f1, emb], -1), (l3_xyz, u3), skip_last=True)
+        u1 = _at_rows(self.up3, l1_rows, l1_xyz1.shape[1], l1_xyz1, l1_f1, (l2_xyz1, u2),
+                      skip_last=True, idx=up3_idx)
         x = ops.interpolate(ops.inverse_distance_weights(dist), idx, u1)
         if feat1 is not None:
             x = torch.cat([x, feat1], -1)
         return self.out(self.head(self.fp(x)))
 
-    def _up3_at(self, idx: torch.Tensor, l1_xyz: torch.Tensor, l2_xyz: torch.Tensor,
-                u2: torch.Tensor, l1_feat: torch.Tensor) -> torch.Tensor:
-        """The last set upconv's (B, N1, C) output; in eval mode only its rows in ``idx``
-        are computed (the others are zero) when they are fewer than all. Training computes
-        every row: BatchNorm's batch statistics there are taken over all of them."""
-        rows = torch.unique(idx)
-        if self.training or len(rows) == l1_xyz.shape[1]:
-            return self.up3(l1_xyz, l2_xyz, u2, l1_feat)
-        part = self.up3(l1_xyz[:, rows], l2_xyz, u2, l1_feat[:, rows])
-        out = part.new_zeros(l1_xyz.shape[0], l1_xyz.shape[1], part.shape[-1])
-        out[:, rows] = part
-        return out
+
+def _fewer_rows(idx: torch.Tensor, n: int) -> torch.Tensor | None:
+    """The distinct rows of ``idx`` (over the batch), or None when that is all ``n``."""
+    rows = torch.unique(idx)
+    return None if len(rows) == n else rows
+
+
+def _take(x: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+    return x if rows is None else x[:, rows]
+
+
+def _at_rows(layer: nn.Module, rows: torch.Tensor | None, n: int, xyz: torch.Tensor,
+             feat: torch.Tensor, other: tuple, skip_last: bool = False,
+             idx: torch.Tensor | None = None) -> torch.Tensor:
+    """A per-point layer's (B, n, C) output computed at ``rows`` only (the others zero,
+    never read), or at every row when ``rows`` is None. The flow embedding takes
+    ``(xyz, feat, *other)``; a set upconv ``(xyz, *other, feat)`` (``skip_last``), with
+    its neighbours ``idx`` of the rows when the caller has them."""
+    x, f = _take(xyz, rows), _take(feat, rows)
+    if skip_last:
+        part = layer(x, *other, f, idx=idx)
+    else:
+        part = layer(x, f, *other)
+    if rows is None:
+        return part
+    out = part.new_zeros(part.shape[0], n, part.shape[-1])
+    out[:, rows] = part
+    return out
 
 
 def count_parameters(model: nn.Module) -> int:
