@@ -133,14 +133,16 @@ class RigidRefiner:
         labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
         order = np.argsort(labels, kind="stable")
         bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
-        queried = None
+        wanted = np.arange(int(labels.max()) + 1)  # clusters holding a queried row
         if rows is not None:
             queried = np.zeros(len(warped), bool)
             queried[rows] = True
+            wanted = np.flatnonzero(np.bincount(labels[queried[objects]] + 1,
+                                                minlength=len(wanted) + 1)[1:])
         out = []
-        for c in range(int(labels.max()) + 1):
+        for c in wanted:
             members = objects[order[bounds[c]:bounds[c + 1]]]
-            if len(members) < 3 or (queried is not None and not queried[members].any()):
+            if len(members) < 3:
                 continue
             if np.ptp(warped[members, :2], axis=0).max() > s.max_cluster_extent:
                 continue
