@@ -56,8 +56,16 @@ def mean_flow_in_boxes(
         the number of points averaged.
     """
     n_boxes = len(np.asarray(boxes_prev_lidar).reshape(-1, 7))
-    box_index, point_index = box_point_pairs(points_prev_lidar, boxes_prev_lidar)
-    rows = np.asarray(flow)[point_index]
+    flow = np.asarray(flow)
+    known = np.isfinite(flow).all(axis=1)
+    if known.all():
+        box_index, point_index = box_point_pairs(points_prev_lidar, boxes_prev_lidar)
+    else:  # a query's flow (NaN away from the boxes): only its rows are tested, in order,
+        keep = np.flatnonzero(known)  # so each box sums the same points in the same order
+        box_index, point_index = box_point_pairs(np.asarray(points_prev_lidar)[keep],
+                                                 boxes_prev_lidar)
+        point_index = keep[point_index]
+    rows = flow[point_index]
     sums, counts = _sum_by_box(box_index, rows, n_boxes)
     if not np.isfinite(sums).all():  # rare: drop the points whose flow is NaN/inf, sum again
         good = np.isfinite(rows.sum(axis=1))
