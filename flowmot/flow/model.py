@@ -108,8 +108,8 @@ class SharedMLP(nn.Module):
     the same function up to float rounding. Without autograd the folded pair is kept and
     reused while the six tensors it is made of are the same storage at the same version
     (an in-place update such as ``load_state_dict`` or an optimiser step bumps the version,
-    ``.to()`` makes new storage): the same values, without its 48 small tensor operations
-    a FlowNet3D pass (12 of ~110 CPU ms a pair on one core).
+    ``.to()`` makes new storage): the same values, without refolding the 48 layers of a
+    FlowNet3D pass (~2 of ~75 CPU ms a whole-cloud pass on one core).
     """
 
     def __init__(self, c_in: int, widths: tuple[int, ...]):
