@@ -36,10 +36,17 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from flowmot.flow.base import Estimator, same_cloud
+from flowmot.flow.neighbours import (  # noqa: F401  (MAX_COLUMNS: public here too)
+    MAX_COLUMNS,
+    Columns,
+    column_bounds,
+    extent,
+)
 from flowmot.flow.odometry import (  # noqa: F401  (register_pair, ego_pose: public here too)
     Odometry,
     OdometrySettings,
     _transform,
+    cloud_columns,
     cloud_tree,
     ego_pose,
     register_pair,
@@ -88,55 +95,18 @@ def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
     return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
 
 
-#: most xy columns :func:`has_neighbour` lays out (wider columns past it: still exact)
-MAX_COLUMNS = 4_000_000
-
-
 def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
     """Mask of the ``queries`` with a ``cloud`` point closer than ``radius`` (Euclidean:
     squared distance below ``radius**2``, as ``cKDTree.query``'s ``distance_upper_bound``
     tests it).
 
-    The cloud is sorted into xy columns at least ``radius`` wide (a counting sort); a query
-    scans the 3 x 3 columns around its own and stops at the first hit. Equal to the k-d
-    tree's answer (tested) at a fraction of its time where most queries have a
-    neighbour: the tree finds the nearest point, this only asks whether one exists.
+    The cloud is sorted into xy columns ``radius`` wide (:class:`Columns`); a query scans
+    the 3 x 3 columns around its own, over heights within ``radius`` of its own, and stops
+    at the first hit. Equal to the k-d tree's answer (tested) at a fraction of its time
+    where most queries have a neighbour: the tree finds the nearest point, this only asks
+    whether one exists.
     """
-    cloud = np.ascontiguousarray(cloud[:, :3], np.float64)
-    queries = np.ascontiguousarray(queries[:, :3], np.float64)
-    if len(cloud) == 0 or len(queries) == 0:
-        return np.zeros(len(queries), bool)
-    low, high = cloud[:, :2].min(0), cloud[:, :2].max(0)
-    size = max(radius, float(np.sqrt(np.prod(high - low + radius) / MAX_COLUMNS)))
-    shape = np.floor((high - low) / size).astype(np.int64) + 1
-    cells = np.floor((cloud[:, :2] - low) / size).astype(np.int64)
-    keys = cells[:, 0] * shape[1] + cells[:, 1]
-    order = np.argsort(keys, kind="stable")
-    starts = np.zeros(int(shape[0] * shape[1]) + 1, np.int64)
-    np.cumsum(np.bincount(keys, minlength=len(starts) - 1), out=starts[1:])
-    return _any_in_columns(cloud[order], starts, queries, low, size, shape[0], shape[1],
-                           radius * radius)
-
-
-@njit(cache=True, nogil=True)
-def _any_in_columns(cloud, starts, queries, low, size, nx, ny, r2):  # pragma: no cover
-    out = np.zeros(len(queries), np.bool_)
-    for q in range(len(queries)):
-        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
-        cx = int(np.floor((x - low[0]) / size))
-        cy = int(np.floor((y - low[1]) / size))
-        if cx < -1 or cx > nx or cy < -1 or cy > ny:
-            continue  # off the grid by a column or more: nothing within one column width
-        y0, y1 = max(cy - 1, 0), min(cy + 1, ny - 1)
-        for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
-            for i in range(starts[ix * ny + y0], starts[ix * ny + y1 + 1]):
-                ex, ey, ez = cloud[i, 0] - x, cloud[i, 1] - y, cloud[i, 2] - z
-                if ex * ex + ey * ey + ez * ez < r2:
-                    out[q] = True
-                    break
-            if out[q]:
-                break
-    return out
+    return Columns(cloud, radius).any_within(queries, radius)
 
 
 def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
@@ -153,8 +123,9 @@ def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarra
     if len(query) == 0:
         return np.zeros(len(points), bool)
     cells = np.floor(query / reach).astype(np.int64)
-    lo = cells.min(0) - 1
-    span = cells.max(0) - lo + 2
+    lo, hi = column_bounds(cells)
+    lo = lo - 1
+    span = hi - lo + 2
     held = np.zeros(span, bool)
     held[cells[:, 0] - lo[0], cells[:, 1] - lo[1]] = True
     grown = held.copy()  # the 3 x 3 neighbourhood of every held cell
@@ -175,8 +146,9 @@ def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarr
     if len(points) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     keys = np.floor(points / voxel).astype(np.int64)
-    keys -= keys.min(0)
-    span = keys.max(0) + 1
+    lo, hi = column_bounds(keys)
+    keys -= lo
+    span = hi - lo + 1
     # One int64 per voxel, ordered as the rows (x, y, z): 1-D unique is ~4x faster than
     # unique over rows and gives the same voxels in the same order.
     flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
@@ -271,7 +243,8 @@ class IcpFlowEstimator(Estimator):
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
         tree2 = cloud_tree(p2)
-        ego, ok = self.odometry.register(p1, p2, tree2=tree2)
+        columns2 = self._columns(p2)
+        ego, ok = self.odometry.register(p1, p2, tree2=tree2, columns2=columns2)
         self.last_ego_status = self.odometry.last_status
         if not ok:
             self._flag("registration-failed", "ego registration did not converge; "
@@ -292,8 +265,19 @@ class IcpFlowEstimator(Estimator):
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
             self._align_clusters(warped, objects, p2, tree2, flow, queried,
-                                 self._fresh(p1, p2, ego))
+                                 self._fresh(p1, p2, ego), columns2)
         return flow.astype(np.float32)
+
+    def _radii(self) -> list[float]:
+        """The match radius of each ICP iteration (:meth:`_icp_from`): from twice the
+        histogram bin (a start is that close to the mode) down to ``inlier_distance``."""
+        s = self.settings
+        return [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
+                for k in range(s.icp_iterations)]
+
+    def _columns(self, p2: np.ndarray) -> Columns:
+        """pc2's :class:`Columns` for the odometry's and the ICP's queries."""
+        return cloud_columns(p2, self.settings.inlier_distance)
 
     def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray) -> np.ndarray:
         """Mask of the pc2 points no ego-moved pc1 point explains (none within
@@ -302,12 +286,13 @@ class IcpFlowEstimator(Estimator):
         return ~has_neighbour(p1, _transform(p2, np.linalg.inv(ego)),
                               self.settings.inlier_distance)
 
-    def _align_clusters(self, warped, objects, p2, tree2, flow, queried, is_fresh) -> None:
+    def _align_clusters(self, warped, objects, p2, tree2, flow, queried, is_fresh,
+                        columns2=None) -> None:
         """Overwrite ``flow`` of clusters that move rigidly relative to the static scene
         (only of those holding a ``queried`` point, when given). Each cluster draws its
         random subsets from its own generator (seeded by its first point), so a cluster's
         flow does not depend on which other clusters were aligned before it. ``is_fresh``:
-        :meth:`_fresh`'s mask of pc2.
+        :meth:`_fresh`'s mask of pc2; ``columns2``: pc2's :meth:`_columns`.
 
         The clusters are handled together, stage by stage (their static fits in one
         neighbour query, their starts' ICP in one query per iteration, their landings in
@@ -327,7 +312,7 @@ class IcpFlowEstimator(Estimator):
                 continue
             rng = np.random.default_rng([s.seed, int(members.min())])
             cpts = warped[members]
-            if np.ptp(cpts[:, :2], axis=0).max() > s.max_cluster_extent or len(cpts) < 3:
+            if extent(cpts[:, :2]) > s.max_cluster_extent or len(cpts) < 3:
                 continue
             sub = cpts if len(cpts) <= s.max_cluster_points else cpts[
                 rng.choice(len(cpts), s.max_cluster_points, replace=False)]
@@ -344,7 +329,8 @@ class IcpFlowEstimator(Estimator):
         fitted = [(c, st) for c, st in zip(clusters, starts, strict=True) if st is not None]
         if not fitted:
             return
-        fits = self._best_fits([c[2] for c, _ in fitted], [st for _, st in fitted], p2, tree2)
+        fits = self._best_fits([c[2] for c, _ in fitted], [st for _, st in fitted], p2, tree2,
+                               columns2)
         kept = []
         for (members, cpts, sub, _, static), (rot, trans, rigid) in zip(
                 (c for c, _ in fitted), fits, strict=True):
@@ -380,7 +366,7 @@ class IcpFlowEstimator(Estimator):
         if fresh is None or not subs:
             return [None] * len(subs)
         centres = np.array([sub.mean(0) for sub in subs])
-        reach = np.array([s.search_radius + np.ptp(sub[:, :2], 0).max() for sub in subs])
+        reach = np.array([s.search_radius + extent(sub[:, :2]) for sub in subs])
         # unsorted: each point's indices in the tree's order, as a one-point query gives them
         near = fresh.query_ball_point(centres, r=reach, return_sorted=False)
         r, nb = s.search_radius, int(np.ceil(2 * s.search_radius / s.hist_bin))
@@ -394,16 +380,12 @@ class IcpFlowEstimator(Estimator):
             pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
                 rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
             hsub = sub if len(sub) <= 64 else sub[rng.choice(len(sub), 64, replace=False)]
-            dx = (pick[None, :, 0] - hsub[:, None, 0]).reshape(-1)
-            dy = (pick[None, :, 1] - hsub[:, None, 1]).reshape(-1)
-            keep = (np.abs(dx) <= r) & (np.abs(dy) <= r)
-            if not keep.any():
+            hist = _displacement_histogram(np.ascontiguousarray(pick[:, :2]),
+                                           np.ascontiguousarray(hsub[:, :2]), r, nb,
+                                           nb / (2 * r))
+            if not hist.any():
                 out.append(None)
                 continue
-            # np.histogram2d's bins, counted with one bincount (a tenth of its time)
-            cx = np.minimum(((dx[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
-            cy = np.minimum(((dy[keep] + r) * (nb / (2 * r))).astype(np.int64), nb - 1)
-            hist = np.bincount(cx * nb + cy, minlength=nb * nb)
             top = np.argsort(hist)[::-1][: s.peaks]
             top = top[hist[top] > 0]  # counts fall along the ranking: a stop at the first 0
             out.append(np.c_[mids[top // nb], mids[top % nb], np.zeros(len(top))]
@@ -411,7 +393,8 @@ class IcpFlowEstimator(Estimator):
         return out
 
     def _best_fits(self, subs: list[np.ndarray], starts: list[np.ndarray], p2: np.ndarray,
-                   tree2: cKDTree) -> list[tuple[np.ndarray, np.ndarray, float]]:
+                   tree2: cKDTree, columns2: Columns | None = None
+                   ) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """(rot, trans, mean clipped distance) of each subset's best start after rigid ICP
         (:meth:`_icp_from`): the first of equal scores, as the starts are ranked."""
         s = self.settings
@@ -421,7 +404,7 @@ class IcpFlowEstimator(Estimator):
         valid = np.arange(sizes.max())[None] < sizes[:, None]
         padded[valid] = np.concatenate(subs)
         rot, trans = self._icp_from(padded[owner], valid[owner], p2, tree2,
-                                    np.concatenate(starts))
+                                    np.concatenate(starts), columns2)
         moved = padded[owner] @ rot.transpose(0, 2, 1) + trans[:, None]
         live = valid[owner]
         d, _ = tree2.query(moved[live], k=1, distance_upper_bound=s.truncate)
@@ -435,23 +418,25 @@ class IcpFlowEstimator(Estimator):
         return out
 
     def _icp_from(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray, tree2: cKDTree,
-                  starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                  starts: np.ndarray, columns2: Columns | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """Rigid point-to-point ICP (yaw + translation) of ``subs`` (R, M, 3; the rows of
         ``valid`` (R, M) are the points, the rest padding) onto pc2 from each translation
         in ``starts`` (R, 3), all R at once (one neighbour query per iteration); a start
         that keeps fewer than 3 matches stops there. Returns (R, 3, 3) rotations and (R, 3)
-        translations.
+        translations. The matches are asked of ``columns2`` (pc2's :meth:`_columns`; built
+        here when not given), the nearest pc2 point within the radius as ``tree2`` gives
+        it (:class:`Columns`), in about half its time.
 
         A start whose matches repeat those its pose was fitted to, once the match radius
         has shrunk to its floor, is at a fixed point (every later iteration would refit
         the same pairs): it stops there with the pose the remaining iterations would give.
         """
-        s = self.settings
         n_starts, m = valid.shape
         rot = np.repeat(np.eye(3)[None], n_starts, 0)
         trans = starts.astype(np.float64).copy()
-        radii = [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
-                 for k in range(s.icp_iterations)]
+        radii = self._radii()
+        columns2 = self._columns(p2) if columns2 is None else columns2
         running = np.ones(n_starts, bool)
         matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
         for k, radius in enumerate(radii):
@@ -459,7 +444,8 @@ class IcpFlowEstimator(Estimator):
             live = valid[idx]
             moved = subs[idx] @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
             j = np.full(live.shape, -1)
-            dist, near = tree2.query(moved[live], k=1, distance_upper_bound=radius)
+            # the previous iteration's matches as hints: the same answers, found sooner
+            dist, near = columns2.nearest(moved[live], radius, matched[idx][live] if k else None)
             j[live] = np.where(np.isfinite(dist), near, -1)
             good = j >= 0
             fixed = (j == matched[idx]).all(1) if all(r == radius for r in radii[k:]) \
@@ -473,6 +459,23 @@ class IcpFlowEstimator(Estimator):
             rot[sel], trans[sel] = _rigid_fit_weighted(subs[sel], p2[np.maximum(j[fit], 0)],
                                                        good[fit].astype(np.float64))
         return rot, trans
+
+
+@njit(cache=True, nogil=True)
+def _displacement_histogram(pick, hsub, r, nb, scale):  # pragma: no cover
+    """Counts (nb * nb,) of the xy displacements from each ``hsub`` point to each ``pick``
+    point within ``r`` per axis, in ``nb`` bins a side over [-r, r] (np.histogram2d's
+    bins: the last closed; ``scale = nb / (2 r)``), without the (H, K) arrays."""
+    hist = np.zeros(nb * nb, np.int64)
+    for a in range(len(hsub)):
+        for b in range(len(pick)):
+            dx = pick[b, 0] - hsub[a, 0]
+            dy = pick[b, 1] - hsub[a, 1]
+            if abs(dx) <= r and abs(dy) <= r:
+                cx = min(int((dx + r) * scale), nb - 1)
+                cy = min(int((dy + r) * scale), nb - 1)
+                hist[cx * nb + cy] += 1
+    return hist
 
 
 def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float) -> list[float]:

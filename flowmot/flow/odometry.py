@@ -35,6 +35,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flowmot.flow.base import MIN_POINTS
+from flowmot.flow.neighbours import Columns
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,14 @@ def cloud_tree(points: np.ndarray) -> cKDTree:
     return cKDTree(points, balanced_tree=False)
 
 
+def cloud_columns(points: np.ndarray, width: float = 0.25) -> Columns:
+    """The xy columns of a scan that the fixed-radius queries of the registration (the
+    refinement's correspondences, the residual) and of ``icp``'s cluster ICP ask: as wide
+    as the most frequent radius (the residual's and the ICP's last ``inlier_distance``);
+    wider radii scan more columns."""
+    return Columns(points, width)
+
+
 def _transform(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return points @ pose[:3, :3].T + pose[:3, 3]
 
@@ -76,9 +85,10 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
                   coarse_distance: float = 4.0, fine_distance: float = 0.6,
                   initial: np.ndarray | None = None, refine_iterations: int = 10,
                   x_starts: tuple[float, ...] = (0.0, -1.0, -2.0, -3.0),
-                  planar: bool = False, tree: cKDTree | None = None) -> np.ndarray:
+                  planar: bool = False, tree: cKDTree | None = None,
+                  columns: Columns | None = None) -> np.ndarray:
     """4x4 rigid pose ``T`` with ``T @ p1 ~ p2`` for the static scene (``tree``: a
-    ``cKDTree`` of pc2, when the caller has one).
+    ``cKDTree`` of pc2, ``columns`` its :func:`cloud_columns`, when the caller has them).
 
     The per-pair path of :class:`Odometry` (a sequence has the previous pair's motion as
     its prior; a lone pair has none). Coarse: KISS-ICP's building blocks: a
@@ -112,6 +122,7 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
     base = np.eye(4) if initial is None else np.asarray(initial, np.float64)
     probe = voxel_down_sample(pc1, 1.0)
     tree = cloud_tree(pc2) if tree is None else tree
+    columns = cloud_columns(pc2) if columns is None else columns
     best, best_share = base, -1.0
     for x0 in x_starts if initial is None else (0.0,):
         pose = base.copy()
@@ -120,7 +131,7 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
             pose = reg.align_points_to_map(points=src, voxel_map=vmap, initial_guess=pose,
                                            max_correspondance_distance=dist, kernel=dist / 3.0)
         pose = np.asarray(pose, np.float64)
-        share = inlier_share(_transform(probe, pose), tree, 0.3)
+        share = inlier_share(_transform(probe, pose), tree, 0.3, columns)
         if share > best_share + 1e-9:
             best, best_share = pose, share
         if best_share >= 0.9:
@@ -133,7 +144,7 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
     if refine_iterations > 0:
         best = refine_point_to_plane(voxel_down_sample(pc1, 0.6), pc2, best, tree=tree,
                                      iterations=refine_iterations, max_distance=fine_distance,
-                                     planar=planar)
+                                     planar=planar, columns=columns)
     return best
 
 
@@ -159,17 +170,21 @@ def _normals_at(points: np.ndarray, cloud: np.ndarray, tree: cKDTree,
 
 def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
                           iterations: int = 15, max_distance: float = 0.6,
-                          tree: cKDTree | None = None, planar: bool = False) -> np.ndarray:
+                          tree: cKDTree | None = None, planar: bool = False,
+                          columns: Columns | None = None) -> np.ndarray:
     """Robust (Geman-McClure) point-to-plane ICP of ``src`` onto ``dst`` from ``pose``.
 
     Each step linearises the rotation, solves the 6x6 normal equations of
     ``n_q . (R p + t - q)`` over correspondences within ``max_distance`` (shrinking to a
     third of it), and composes the update. Returns ``pose`` unchanged when fewer than 12
-    usable correspondences exist.
+    usable correspondences exist. ``tree``: ``dst``'s k-d tree, ``columns`` its
+    :class:`Columns` at least ``max_distance`` wide (the correspondences' queries), when
+    the caller has them.
     """
     if len(src) < 12 or len(dst) < 12:
         return pose
     tree = cloud_tree(dst) if tree is None else tree
+    columns = cloud_columns(dst) if columns is None else columns
     # Normals only where they are needed: at pc2 points near the initially moved source.
     _, near = tree.query(src @ pose[:3, :3].T + pose[:3, 3], k=1)
     need = np.unique(near)
@@ -180,7 +195,9 @@ def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
     for it in range(iterations):
         dist = max_distance * (1.0 - (2.0 / 3.0) * it / max(1, iterations - 1))
         moved = src @ pose[:3, :3].T + pose[:3, 3]
-        d, j = tree.query(moved, k=1, distance_upper_bound=dist)
+        # = tree.query(moved, 1, distance_upper_bound=dist); hints: the last matches
+        d, j = columns.nearest(moved, dist, near)
+        near = j
         ok = np.isfinite(d)
         ok[ok] &= planarity[j[ok]] > 0.3
         if ok.sum() < 12:
@@ -207,10 +224,14 @@ def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
     return pose
 
 
-def inlier_share(a: np.ndarray, tree: cKDTree, distance: float) -> float:
-    """Share of points of ``a`` within ``distance`` of the points in ``tree``."""
+def inlier_share(a: np.ndarray, tree: cKDTree, distance: float,
+                 columns: Columns | None = None) -> float:
+    """Share of points of ``a`` within ``distance`` of the points in ``tree`` (asked of
+    ``columns``, the same cloud's, when given)."""
     if len(a) == 0:
         return 0.0
+    if columns is not None:
+        return float(columns.any_within(a, distance).mean())
     d, _ = tree.query(a, k=1, distance_upper_bound=distance)
     return float(np.isfinite(d).mean())
 
@@ -239,20 +260,21 @@ def ego_pose(pc1: np.ndarray, pc2: np.ndarray, settings: OdometrySettings | None
     ``min_inlier_share`` of pc1 points within ``inlier_distance`` of pc2, counts as not
     converged and gives the identity (no ego motion assumed).
     """
-    pose, ok, _ = _per_pair(pc1, pc2, settings or OdometrySettings(), planar, tree2)
+    pose, ok, _ = _per_pair(pc1, pc2, settings or OdometrySettings(), planar, tree2, None)
     return pose, ok
 
 
-def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool,
-              tree2: cKDTree | None) -> tuple[np.ndarray, bool, float]:
+def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool, tree2: cKDTree | None,
+              columns2: Columns | None) -> tuple[np.ndarray, bool, float]:
     p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
     if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
         return np.eye(4), False, 0.0
     tree2 = cloud_tree(p2) if tree2 is None else tree2
+    columns2 = cloud_columns(p2, s.inlier_distance) if columns2 is None else columns2
     pose = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar,
-                         refine_iterations=s.refine_iterations, tree=tree2)
-    share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
-        if _sane(pose, s) else 0.0
+                         refine_iterations=s.refine_iterations, tree=tree2, columns=columns2)
+    share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance,
+                         columns2) if _sane(pose, s) else 0.0
     if share < s.min_inlier_share:
         return np.eye(4), False, share
     return pose, True, share
@@ -323,11 +345,12 @@ class Odometry:
         moved = _transform(_probe(self._last, s), np.linalg.inv(self._delta))
         return inlier_share(moved, cloud_tree(p1), s.inlier_distance) >= self._expected()
 
-    def register(self, pc1: np.ndarray, pc2: np.ndarray,
-                 tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
+    def register(self, pc1: np.ndarray, pc2: np.ndarray, tree2: cKDTree | None = None,
+                 columns2: Columns | None = None) -> tuple[np.ndarray, bool]:
         """(4x4 pose ``T`` with ``T p1 ~ p2`` for the static scene, found).
 
-        ``tree2``: a ``cKDTree`` of pc2 when the caller has one. Not found: the identity.
+        ``tree2``: a ``cKDTree`` of pc2, ``columns2`` its :func:`cloud_columns`, when the
+        caller has them. Not found: the identity.
         """
         s = self.settings
         p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
@@ -336,26 +359,27 @@ class Odometry:
             self.last_status = "failed"
             return np.eye(4), False
         tree2 = cloud_tree(p2) if tree2 is None else tree2
+        columns2 = cloud_columns(p2, s.inlier_distance) if columns2 is None else columns2
         status = "per-pair"
         chain = "odometry" if self.continues(p1) else "resumed" if self._follows(p1) \
             else None
         if chain is not None:
             pose, guess = self._track(p1, p2)
             if s.odometry_refine_iterations:
-                pose = self._refine(p1, p2, pose, tree2)
-            share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance) \
-                if _sane(pose, s) else 0.0
+                pose = self._refine(p1, p2, pose, tree2, columns2)
+            share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance,
+                                 columns2) if _sane(pose, s) else 0.0
             if share >= self._expected():
                 self._accept(p2, pose, share, chain, guess)
                 return pose, True
             # A jump, or a scene that changed: the per-pair path decides by the residual.
-            fresh, ok, fresh_share = _per_pair(p1, p2, s, self.planar, tree2)
+            fresh, ok, fresh_share = _per_pair(p1, p2, s, self.planar, tree2, columns2)
             if share >= max(s.min_inlier_share, fresh_share):
                 self._accept(p2, pose, share, chain, guess)
                 return pose, True
             status = "reinitialised"
-        pose, ok, share = _per_pair(p1, p2, s, self.planar, tree2) if status == "per-pair" \
-            else (fresh, ok, fresh_share)
+        pose, ok, share = _per_pair(p1, p2, s, self.planar, tree2, columns2) \
+            if status == "per-pair" else (fresh, ok, fresh_share)
         if not ok:
             self.reset()
             self.last_status, self.last_inlier_share = "failed", share
@@ -364,7 +388,7 @@ class Odometry:
         return pose, True
 
     def _refine(self, p1: np.ndarray, p2: np.ndarray, pose: np.ndarray,
-                tree2: cKDTree) -> np.ndarray:
+                tree2: cKDTree, columns2: Columns | None = None) -> np.ndarray:
         """The scan-to-scan point-to-plane refinement of the odometry pose (as per pair:
         point-to-point onto voxels is biased by the scans' different sampling)."""
         from kiss_icp.voxelization import voxel_down_sample
@@ -373,7 +397,7 @@ class Odometry:
                                      pose, tree=tree2,
                                      iterations=self.settings.odometry_refine_iterations,
                                      max_distance=self.settings.fine_distance,
-                                     planar=self.planar)
+                                     planar=self.planar, columns=columns2)
 
     def _down(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(map points at half the voxel, source points at 1.5 voxels), as KISS-ICP (kept

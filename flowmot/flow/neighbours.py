@@ -1,0 +1,215 @@
+"""Fixed-radius neighbour queries on a scan sorted into xy columns (numba).
+
+The flow's ICP loops (:mod:`flowmot.flow.icp`'s cluster ICP, :mod:`flowmot.flow.odometry`'s
+point-to-plane refinement and residual) ask thousands of times a call for the nearest pc2
+point *within a small radius* (0.2-1 m). A k-d tree answers each such query from its root;
+:class:`Columns` answers it from the 3 x 3 xy columns around the query (columns at least
+as wide as the radius, laid out once by a counting sort), which holds every point within
+the radius. The answers are :meth:`scipy.spatial.cKDTree.query`'s with the same
+``distance_upper_bound``: the same squared distance (summed x, y, z in that order), the
+same strict test ``d**2 < radius**2``, the same ``sqrt`` (tested against the tree);
+between two points exactly as near (measure zero on scans) the lower index is returned.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def column_bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(per-column minimum, maximum) of a 2-D array: ``a.min(0), a.max(0)``, one column at a
+    time (measured: an axis-0 min or max of a tall (N, 3) array takes ~15x longer than the
+    three column reductions; the values are the same)."""
+    lo = np.array([a[:, k].min() for k in range(a.shape[1])], a.dtype)
+    hi = np.array([a[:, k].max() for k in range(a.shape[1])], a.dtype)
+    return lo, hi
+
+
+def extent(a: np.ndarray) -> float:
+    """The largest per-column range of a 2-D array: ``np.ptp(a, axis=0).max()``."""
+    lo, hi = column_bounds(a)
+    return (hi - lo).max()
+
+
+#: most xy columns :class:`Columns` lays out (wider columns past it: still exact)
+MAX_COLUMNS = 1_000_000
+
+
+class Columns:
+    """``cloud`` (N, 3+) sorted into xy columns at least ``width`` wide, each by height:
+    queries of radius up to ``width`` (:meth:`nearest`, :meth:`any_within`) scan the
+    3 x 3 columns around the query, each from ``z - radius`` to ``z + radius``."""
+
+    def __init__(self, cloud: np.ndarray, width: float):
+        cloud = np.ascontiguousarray(cloud[:, :3], np.float64)
+        self.cloud = cloud  # in its own order (the hints' indices)
+        self.n, self.width = len(cloud), float(width)
+        if self.n == 0:
+            self.low, self.size, self.shape = np.zeros(2), self.width, np.ones(2, np.int64)
+            self.points, self.order = cloud, np.zeros(0, np.int64)
+            self.starts = np.zeros(2, np.int64)
+            return
+        low, high = column_bounds(cloud[:, :2])
+        self.low = low
+        # a hair wider than asked, so that rounding in the column of a point never puts
+        # one within ``width`` of a query two columns away
+        self.size = max(self.width * (1 + 1e-9), float(np.sqrt(np.prod(high - low + self.width)
+                                                                / MAX_COLUMNS)))
+        self.shape = np.floor((high - low) / self.size).astype(np.int64) + 1
+        self.order, self.starts, self.points = _sort_columns(
+            cloud, np.argsort(cloud[:, 2]), low, self.size, int(self.shape[0]),
+            int(self.shape[1]))
+
+    def _reach(self, radius: float) -> int:
+        """Columns a query of ``radius`` scans on each side of its own."""
+        return max(1, int(np.ceil(radius / self.size + 1e-12)))
+
+    def nearest(self, queries: np.ndarray, radius: float,
+                hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, index) of each query's nearest point closer than ``radius`` (inf and
+        ``n`` where none), as ``cKDTree.query(queries, k=1, distance_upper_bound=radius)``.
+
+        ``hint``: per query, the index of a point likely near (an ICP's previous match; -1
+        or ``n``: none). It changes no answer: its distance only bounds the search, which
+        is then a fraction of the radius."""
+        queries = np.ascontiguousarray(queries[:, :3], np.float64)
+        hint = np.zeros(0, np.int64) if hint is None else np.ascontiguousarray(hint, np.int64)
+        if len(hint) and len(hint) != len(queries):
+            raise ValueError(f"{len(hint)} hints for {len(queries)} queries")
+        return _nearest_in_columns(self.points, self.cloud, self.order, self.starts, queries,
+                                   hint, self.low, self.size, int(self.shape[0]),
+                                   int(self.shape[1]), float(radius), radius * radius,
+                                   self._reach(radius))
+
+    def any_within(self, queries: np.ndarray, radius: float) -> np.ndarray:
+        """Mask of the ``queries`` with a point closer than ``radius``."""
+        queries = np.ascontiguousarray(queries[:, :3], np.float64)
+        if self.n == 0 or len(queries) == 0:
+            return np.zeros(len(queries), bool)
+        return _any_in_columns(self.points, self.order, self.starts, queries, self.low,
+                               self.size, int(self.shape[0]), int(self.shape[1]),
+                               float(radius), radius * radius, self._reach(radius))
+
+
+@njit(cache=True, nogil=True)
+def _sort_columns(cloud, by_height, low, size, nx, ny):  # pragma: no cover
+    """(order of the points by column, then height; start of each column in it; the
+    points in that order), from their order by height."""
+    n = len(cloud)
+    keys = np.empty(n, np.int64)
+    for i in range(n):
+        keys[i] = (int(np.floor((cloud[i, 0] - low[0]) / size)) * ny
+                   + int(np.floor((cloud[i, 1] - low[1]) / size)))
+    starts = np.zeros(nx * ny + 1, np.int64)
+    for i in range(n):
+        starts[keys[i] + 1] += 1
+    for c in range(nx * ny):
+        starts[c + 1] += starts[c]
+    fill = starts[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in by_height:  # a counting sort by column, stable over the height order
+        order[fill[keys[i]]] = i
+        fill[keys[i]] += 1
+    points = np.empty((n, 3))
+    for k in range(n):
+        points[k, 0], points[k, 1], points[k, 2] = cloud[order[k], 0], cloud[order[k], 1], \
+            cloud[order[k], 2]
+    return order, starts, points
+
+
+@njit(cache=True, nogil=True)
+def _scan_column(cloud, order, lo, hi, x, y, z, best, arg, n, first):  # pragma: no cover
+    """:func:`_scan` over one column's points ``lo:hi`` (sorted by height)."""
+    # A point at |dz| with dz * dz above the best squared distance is no nearer: rounding
+    # is monotonic, so its squared distance (a sum of non-negative terms) is not below.
+    # The search starts a hair below z - sqrt(best) and stops above z + sqrt(best).
+    z_from = z - np.sqrt(best) - 1e-6 * (1.0 + abs(z))
+    end = hi
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cloud[mid, 2] < z_from:
+            lo = mid + 1
+        else:
+            hi = mid
+    for i in range(lo, end):
+        ez = cloud[i, 2] - z
+        if ez > 0.0 and ez * ez > best:
+            break
+        ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
+        d2 = ex * ex + ey * ey + ez * ez
+        if d2 < best or (d2 == best and arg < n and order[i] < arg):
+            best, arg = d2, order[i]
+            if first:
+                break
+    return best, arg
+
+
+@njit(cache=True, nogil=True)
+def _scan(cloud, order, starts, x, y, z, low, size, nx, ny, r2, n, reach, first,
+          best, arg):  # pragma: no cover
+    """(squared distance, index) of the nearest point closer than ``sqrt(r2)`` to (x, y, z)
+    ((r2, n): none) among the columns up to ``reach`` columns away; with ``first``, of the
+    first such point found. ``best, arg``: the best so far (``r2, n``: none). The query's
+    own column comes first; a column farther in xy than the best so far (with a margin far
+    above rounding) is skipped."""
+    cx = int(np.floor((x - low[0]) / size))
+    cy = int(np.floor((y - low[1]) / size))
+    if cx < -reach or cx >= nx + reach or cy < -reach or cy >= ny + reach:
+        return best, arg  # off the grid by more than the reach: nothing within r
+    if 0 <= cx < nx and 0 <= cy < ny:
+        c = cx * ny + cy
+        best, arg = _scan_column(cloud, order, starts[c], starts[c + 1], x, y, z, best, arg,
+                                 n, first)
+        if first and arg < n:
+            return best, arg
+    for ix in range(max(cx - reach, 0), min(cx + reach, nx - 1) + 1):
+        gx = max(0.0, low[0] + ix * size - x, x - (low[0] + (ix + 1) * size)) - 1e-7
+        gx = max(gx, 0.0)
+        for iy in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
+            if ix == cx and iy == cy:
+                continue
+            gy = max(0.0, low[1] + iy * size - y, y - (low[1] + (iy + 1) * size)) - 1e-7
+            gy = max(gy, 0.0)
+            if gx * gx + gy * gy > best:
+                continue
+            c = ix * ny + iy
+            best, arg = _scan_column(cloud, order, starts[c], starts[c + 1], x, y, z, best,
+                                     arg, n, first)
+            if first and arg < n:
+                return best, arg
+    return best, arg
+
+
+@njit(cache=True, nogil=True)
+def _any_in_columns(cloud, order, starts, queries, low, size, nx, ny, r, r2,
+                    reach):  # pragma: no cover
+    out = np.zeros(len(queries), np.bool_)
+    n = len(cloud)
+    for q in range(len(queries)):
+        _, arg = _scan(cloud, order, starts, queries[q, 0], queries[q, 1], queries[q, 2],
+                       low, size, nx, ny, r2, n, reach, True, r2, n)
+        out[q] = arg < n
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _nearest_in_columns(cloud, original, order, starts, queries, hint, low, size, nx, ny, r,
+                        r2, reach):  # pragma: no cover
+    n = len(cloud)
+    dist = np.full(len(queries), np.inf)
+    index = np.full(len(queries), n, np.int64)
+    for q in range(len(queries)):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        best, arg = r2, n
+        h = hint[q] if len(hint) else -1
+        if 0 <= h < n:  # the hint's distance bounds the search (the same arithmetic)
+            ex, ey, ez = original[h, 0] - x, original[h, 1] - y, original[h, 2] - z
+            d2 = ex * ex + ey * ey + ez * ez
+            if d2 < r2:
+                best, arg = d2, h
+        best, arg = _scan(cloud, order, starts, x, y, z, low, size, nx, ny, r2, n, reach,
+                          False, best, arg)
+        if arg < n:
+            dist[q], index[q] = np.sqrt(best), arg
+    return dist, index
