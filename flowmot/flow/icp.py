@@ -277,7 +277,7 @@ class IcpFlowEstimator(Estimator):
 
     def _columns(self, p2: np.ndarray) -> Columns:
         """pc2's :class:`Columns` for the odometry's and the ICP's queries."""
-        return cloud_columns(p2, self.settings.inlier_distance)
+        return cloud_columns(p2)
 
     def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray) -> np.ndarray:
         """Mask of the pc2 points no ego-moved pc1 point explains (none within

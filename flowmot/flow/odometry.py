@@ -69,11 +69,15 @@ def cloud_tree(points: np.ndarray) -> cKDTree:
     return cKDTree(points, balanced_tree=False)
 
 
-def cloud_columns(points: np.ndarray, width: float = 0.25) -> Columns:
+#: width [m] of :func:`cloud_columns`: measured fastest for the ICP loops' queries, which
+#: pass their last matches as hints (0.25-1.2 m on a highway env's pairs: 0.25 m 1.6x the
+#: time of 0.8 m, wider no faster)
+COLUMN_WIDTH = 0.8
+
+
+def cloud_columns(points: np.ndarray, width: float = COLUMN_WIDTH) -> Columns:
     """The xy columns of a scan that the fixed-radius queries of the registration (the
-    refinement's correspondences, the residual) and of ``icp``'s cluster ICP ask: as wide
-    as the most frequent radius (the residual's and the ICP's last ``inlier_distance``);
-    wider radii scan more columns."""
+    refinement's correspondences, the residual) and of ``icp``'s cluster ICP ask."""
     return Columns(points, width)
 
 
@@ -270,7 +274,7 @@ def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool, tree2: cKDTree | None
     if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
         return np.eye(4), False, 0.0
     tree2 = cloud_tree(p2) if tree2 is None else tree2
-    columns2 = cloud_columns(p2, s.inlier_distance) if columns2 is None else columns2
+    columns2 = cloud_columns(p2) if columns2 is None else columns2
     pose = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar,
                          refine_iterations=s.refine_iterations, tree=tree2, columns=columns2)
     share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance,
@@ -359,12 +363,14 @@ class Odometry:
             self.last_status = "failed"
             return np.eye(4), False
         tree2 = cloud_tree(p2) if tree2 is None else tree2
-        columns2 = cloud_columns(p2, s.inlier_distance) if columns2 is None else columns2
+        columns2 = cloud_columns(p2) if columns2 is None else columns2
         status = "per-pair"
         chain = "odometry" if self.continues(p1) else "resumed" if self._follows(p1) \
             else None
         if chain is not None:
-            pose, guess = self._track(p1, p2)
+            # continuing, p1 holds the points of the last pc2: that array's map points
+            # are already down-sampled (:meth:`_down` keeps them)
+            pose, guess = self._track(self._last if chain == "odometry" else p1, p2)
             if s.odometry_refine_iterations:
                 pose = self._refine(p1, p2, pose, tree2, columns2)
             share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance,
