@@ -160,37 +160,86 @@ def dbscan_labels(points: np.ndarray, eps: float, min_samples: int) -> np.ndarra
     """DBSCAN cluster labels (-1: noise), equal to scikit-learn's ``DBSCAN(eps,
     min_samples).fit_predict`` (Ester et al., KDD 1996) at a fraction of its overhead.
 
-    Core points have at least ``min_samples`` points (themselves included) within ``eps``;
-    clusters are the connected components of core points within ``eps`` of each other,
-    numbered by their lowest point index (scikit-learn's visiting order); a non-core point
-    within ``eps`` of core points joins the lowest-numbered of their clusters (the first
-    that reaches it in that order).
+    Core points have at least ``min_samples`` points (themselves included) within ``eps``
+    (distance at most ``eps``, as ``cKDTree.query_pairs``); clusters are the connected
+    components of core points within ``eps`` of each other, numbered by their lowest point
+    index (scikit-learn's visiting order); a non-core point within ``eps`` of core points
+    joins the lowest-numbered of their clusters (the first that reaches it in that order).
+    Neighbours come from xy columns ``eps`` wide (:class:`Columns`), components from a
+    union-find, all in one numba pass per stage.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
+    points = np.asarray(points, np.float64)
     n = len(points)
-    labels = np.full(n, -1, np.int64)
     if n == 0:
-        return labels
-    pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    core = 1 + np.bincount(i, minlength=n) + np.bincount(j, minlength=n) >= min_samples
-    core_idx = np.flatnonzero(core)
-    if len(core_idx) == 0:
-        return labels
-    both = core[i] & core[j]
-    graph = coo_matrix((np.ones(int(both.sum()), np.int8), (i[both], j[both])), shape=(n, n))
-    _, component = connected_components(graph, directed=False)
-    uniq, first = np.unique(component[core_idx], return_index=True)
-    rank = np.zeros(component.max() + 1, np.int64)
-    rank[uniq[np.argsort(first)]] = np.arange(len(uniq))
-    labels[core_idx] = rank[component[core_idx]]
-    border_i, border_j = core[i] & ~core[j], ~core[i] & core[j]
-    border = np.r_[j[border_i], i[border_j]]
-    joined = np.full(n, np.iinfo(np.int64).max)
-    np.minimum.at(joined, border, np.r_[labels[i[border_i]], labels[j[border_j]]])
-    labels[border] = joined[border]
+        return np.full(0, -1, np.int64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"dbscan_labels: points of shape {points.shape}; (N, 3) expected")
+    cols = Columns(points, eps)
+    return _dbscan(cols.points, cols.order, cols.starts, cols.low, cols.size,
+                   int(cols.shape[0]), int(cols.shape[1]), float(eps) * float(eps),
+                   int(min_samples))
+
+
+@njit(cache=True, nogil=True)
+def _root(parent, i):  # pragma: no cover
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@njit(cache=True, nogil=True)
+def _dbscan(cloud, order, starts, low, size, nx, ny, eps2, min_samples):  # pragma: no cover
+    """:func:`dbscan_labels` on points sorted into columns at least ``sqrt(eps2)`` wide."""
+    n = len(cloud)
+    count = np.ones(n, np.int64)  # by original index: the point itself
+    for stage in range(3):  # 0: neighbour counts, 1: core components, 2: border points
+        if stage == 1:
+            core = count >= min_samples
+            parent = np.arange(n)
+        elif stage == 2:
+            labels = np.full(n, -1, np.int64)
+            rank = np.full(n, -1, np.int64)
+            next_label = 0
+            for i in range(n):  # clusters numbered by their lowest core point
+                if core[i]:
+                    r = _root(parent, i)
+                    if rank[r] < 0:
+                        rank[r] = next_label
+                        next_label += 1
+                    labels[i] = rank[r]
+            if next_label == 0:
+                return labels
+        for k in range(n):
+            a = order[k]
+            if stage == 1 and not core[a]:
+                continue
+            if stage == 2 and core[a]:
+                continue
+            x, y, z = cloud[k, 0], cloud[k, 1], cloud[k, 2]
+            cx = int(np.floor((x - low[0]) / size))
+            cy = int(np.floor((y - low[1]) / size))
+            best = -1
+            for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+                for iy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+                    for m in range(starts[ix * ny + iy], starts[ix * ny + iy + 1]):
+                        if m == k:
+                            continue
+                        ex, ey, ez = cloud[m, 0] - x, cloud[m, 1] - y, cloud[m, 2] - z
+                        if ex * ex + ey * ey + ez * ez > eps2:
+                            continue
+                        b = order[m]
+                        if stage == 0:
+                            count[a] += 1
+                        elif stage == 1:
+                            if core[b]:
+                                ra, rb = _root(parent, a), _root(parent, b)
+                                if ra != rb:
+                                    parent[max(ra, rb)] = min(ra, rb)
+                        elif core[b] and (best < 0 or labels[b] < best):
+                            best = labels[b]
+            if stage == 2 and best >= 0:
+                labels[a] = best
     return labels
 
 
