@@ -266,6 +266,7 @@ class IcpFlowEstimator(Estimator):
         self.last_ego = np.eye(4)
         self.last_clusters = 0
         self.last_moving_clusters = 0
+        _load_kernels()
 
     def _flag(self, status: str, message: str) -> None:
         self.last_status = status
@@ -532,6 +533,18 @@ def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float) ->
     d, _ = tree.query(np.concatenate(subsets), k=1, distance_upper_bound=clip)
     parts = np.split(np.minimum(d, clip), np.cumsum([len(a) for a in subsets])[:-1])
     return [float(part.mean()) for part in parts]
+
+
+def _load_kernels() -> None:
+    """Run each numba kernel once on a few points, so that loading them from numba's cache
+    (a fraction of a second) happens when the estimator is built, not inside the first pair
+    it is timed on."""
+    grid = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0), [0.0]), -1).reshape(-1, 3)
+    columns = Columns(grid, 1.0)
+    columns.nearest(grid, 0.5, np.arange(len(grid)))
+    columns.any_within(grid, 0.5)
+    dbscan_labels(grid, 1.0, 2)
+    _displacement_histogram(grid[:, :2], grid[:, :2], 1.0, 4, 2.0)
 
 
 def make_icp(**_: object) -> IcpFlowEstimator:

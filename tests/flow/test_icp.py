@@ -166,6 +166,45 @@ def test_has_neighbour_equals_brute_force(n, n_query, radius, spread, seed):
     np.testing.assert_array_equal(has_neighbour(cloud, queries, radius), want)
 
 
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(0, 300), n_query=st.integers(0, 200), radius=st.floats(0.05, 3.0),
+       width=st.floats(0.1, 2.0), lattice=st.booleans(), seed=st.integers(0, 2**16))
+def test_columns_nearest_equals_the_kd_tree(n, n_query, radius, width, lattice, seed):
+    """The nearest point within a radius from :class:`Columns` is the k-d tree's (the
+    same distances, bit for bit, and indices), with or without hints, right or wrong,
+    and for radii wider than the columns; on a lattice, points tie at the radius too."""
+    from scipy.spatial import cKDTree
+
+    from flowmot.flow.neighbours import Columns
+
+    rng = np.random.default_rng(seed)
+    if lattice:
+        cloud = rng.integers(0, 8, (n, 3)) * 0.25
+        queries = rng.integers(0, 8, (n_query, 3)) * 0.25
+        cloud = np.unique(cloud, axis=0)  # no exact duplicates: equidistant ties by index
+    else:
+        cloud = rng.normal(0, 5.0, (n, 3))
+        queries = np.r_[rng.normal(0, 5.0, (n_query, 3)),
+                        cloud[: n_query // 2] + rng.normal(0, radius, (min(n, n_query // 2), 3))]
+    columns = Columns(cloud, width)
+    if len(cloud) == 0:
+        d, j = columns.nearest(queries, radius)
+        assert np.isinf(d).all() and (j == 0).all()
+        return
+    want_d, want_j = cKDTree(cloud).query(queries, k=1, distance_upper_bound=radius)
+    right = np.where(np.isfinite(want_d), want_j, -1)
+    for hint in (None, right, rng.integers(-1, len(cloud) + 1, len(queries))):
+        d, j = columns.nearest(queries, radius, hint)
+        np.testing.assert_array_equal(d, want_d)
+        if not lattice:  # equidistant points (lattice): the tree's pick is its own
+            np.testing.assert_array_equal(j, want_j)
+        else:
+            found = np.isfinite(d)
+            np.testing.assert_array_equal(np.linalg.norm(cloud[j[found]] - queries[found], axis=1),
+                                          d[found])
+    np.testing.assert_array_equal(columns.any_within(queries, radius), np.isfinite(want_d))
+
+
 def test_cache_key_names_the_settings():
     assert IcpFlowEstimator().cache_key.startswith("icp-")
     assert IcpFlowEstimator().cache_key != IcpFlowEstimator(remove_ground=True).cache_key
