@@ -536,13 +536,10 @@ def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float) ->
 
 
 def _load_kernels() -> None:
-    """Run each numba kernel once on a few points, so that loading them from numba's cache
-    (a fraction of a second) happens when the estimator is built, not inside the first pair
-    it is timed on."""
+    """Run this module's numba kernels once on a few points, so that loading them from
+    numba's cache (a fraction of a second) happens when the estimator is built, not inside
+    the first pair it is timed on (the odometry loads :class:`Columns`' when built)."""
     grid = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0), [0.0]), -1).reshape(-1, 3)
-    columns = Columns(grid, 1.0)
-    columns.nearest(grid, 0.5, np.arange(len(grid)))
-    columns.any_within(grid, 0.5)
     dbscan_labels(grid, 1.0, 2)
     _displacement_histogram(grid[:, :2], grid[:, :2], 1.0, 4, 2.0)
 

@@ -32,6 +32,16 @@ def extent(a: np.ndarray) -> float:
     return (hi - lo).max()
 
 
+def load_kernels() -> None:
+    """Run each numba kernel of :class:`Columns` once on a few points, so that loading them
+    from numba's cache (a fraction of a second) happens when their user is built (the
+    odometry, the ``icp`` estimator), not inside the first pair it is timed on."""
+    grid = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0), [0.0]), -1).reshape(-1, 3)
+    columns = Columns(grid, 1.0)
+    columns.nearest(grid, 0.5, np.arange(len(grid)))
+    columns.any_within(grid, 0.5)
+
+
 #: most xy columns :class:`Columns` lays out (wider columns past it: still exact)
 MAX_COLUMNS = 1_000_000
 

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from flowmot.flow.base import MIN_POINTS
-from flowmot.flow.neighbours import Columns
+from flowmot.flow.neighbours import Columns, load_kernels
 
 
 @dataclass(frozen=True)
@@ -309,7 +309,7 @@ class Odometry:
         import kiss_icp.registration  # noqa: F401
         import kiss_icp.threshold  # noqa: F401
         import kiss_icp.voxelization  # noqa: F401
-
+        load_kernels()  # and the numba kernels of the neighbour queries
         self.settings = settings or OdometrySettings()
         self.planar = planar
         self.reset()
