@@ -81,7 +81,7 @@ def time_steps(env: gym.Env, steps: int, seed: int = 0) -> tuple[np.ndarray, np.
 ICP_STAGES = (("flowmot.flow.icp", "IcpFlowEstimator", "_flow"),
               ("flowmot.flow.icp", "IcpFlowEstimator", "_align_clusters"),
               ("flowmot.flow.icp", "IcpFlowEstimator", "_best_fits"),
-              ("flowmot.flow.icp", "IcpFlowEstimator", "_icp_from"),
+              ("flowmot.flow.icp", "IcpFlowEstimator", "_icp_matches"),
               ("flowmot.flow.icp", "IcpFlowEstimator", "_starts"),
               ("flowmot.flow.icp", "IcpFlowEstimator", "_fresh"),
               ("flowmot.flow.icp", None, "dbscan_labels"),

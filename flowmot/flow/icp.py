@@ -264,6 +264,7 @@ class IcpFlowEstimator(Estimator):
         self.last_ego_status = "none"
         self.last_status = "ok"
         self.last_ego = np.eye(4)
+        self._last_columns: tuple[np.ndarray, Columns] | None = None  # (last pc2, its columns)
         self.last_clusters = 0
         self.last_moving_clusters = 0
         _load_kernels()
@@ -294,6 +295,10 @@ class IcpFlowEstimator(Estimator):
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
         tree2 = cloud_tree(p2)
         columns2 = self._columns(p2)
+        # in a sequence pc1 holds the last pc2's points: its columns serve the fresh test
+        last, self._last_columns = self._last_columns, (p2, columns2)
+        columns1 = last[1] if last is not None and last[0].shape == p1.shape \
+            and np.array_equal(last[0], p1) else None
         ego, ok = self.odometry.register(p1, p2, tree2=tree2, columns2=columns2)
         self.last_ego_status = self.odometry.last_status
         if not ok:
@@ -315,7 +320,7 @@ class IcpFlowEstimator(Estimator):
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
             self._align_clusters(warped, objects, p2, tree2, flow, queried,
-                                 self._fresh(p1, p2, ego), columns2)
+                                 self._fresh(p1, p2, ego, columns1), columns2)
         return flow.astype(np.float32)
 
     def _radii(self) -> list[float]:
@@ -329,12 +334,16 @@ class IcpFlowEstimator(Estimator):
         """pc2's :class:`Columns` for the odometry's and the ICP's queries."""
         return cloud_columns(p2)
 
-    def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray) -> np.ndarray:
+    def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray,
+               columns1: Columns | None = None) -> np.ndarray:
         """Mask of the pc2 points no ego-moved pc1 point explains (none within
         ``inlier_distance``): found as pc2 moved back onto pc1, distances being the same
-        (:func:`has_neighbour`: whether a point is near, not which)."""
-        return ~has_neighbour(p1, _transform(p2, np.linalg.inv(ego)),
-                              self.settings.inlier_distance)
+        (:func:`has_neighbour`: whether a point is near, not which; asked of ``columns1``,
+        pc1's :class:`Columns`, when given)."""
+        back = _transform(p2, np.linalg.inv(ego))
+        if columns1 is not None:
+            return ~columns1.any_within(back, self.settings.inlier_distance)
+        return ~has_neighbour(p1, back, self.settings.inlier_distance)
 
     def _align_clusters(self, warped, objects, p2, tree2, flow, queried, is_fresh,
                         columns2=None) -> None:
@@ -453,11 +462,14 @@ class IcpFlowEstimator(Estimator):
         padded = np.zeros((len(subs), sizes.max(), 3))
         valid = np.arange(sizes.max())[None] < sizes[:, None]
         padded[valid] = np.concatenate(subs)
-        rot, trans = self._icp_from(padded[owner], valid[owner], p2, tree2,
-                                    np.concatenate(starts), columns2)
+        columns2 = self._columns(p2) if columns2 is None else columns2
+        rot, trans, matched = self._icp_matches(padded[owner], valid[owner], p2,
+                                                np.concatenate(starts), columns2)
         moved = padded[owner] @ rot.transpose(0, 2, 1) + trans[:, None]
         live = valid[owner]
-        d, _ = tree2.query(moved[live], k=1, distance_upper_bound=s.truncate)
+        # = tree2.query(moved[live], k=1, distance_upper_bound=s.truncate); hints: the
+        # points the final poses were fitted to
+        d, _ = columns2.nearest(moved[live], s.truncate, matched[live])
         rows_d = np.split(np.minimum(d, s.truncate), np.cumsum(live.sum(1))[:-1])
         scores = np.array([row.mean() for row in rows_d])
         out = []
@@ -482,6 +494,14 @@ class IcpFlowEstimator(Estimator):
         has shrunk to its floor, is at a fixed point (every later iteration would refit
         the same pairs): it stops there with the pose the remaining iterations would give.
         """
+        rot, trans, _ = self._icp_matches(subs, valid, p2, starts, columns2)
+        return rot, trans
+
+    def _icp_matches(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray,
+                     starts: np.ndarray, columns2: Columns | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_icp_from`, and the pc2 point (R, M) each row's final pose was fitted to
+        (-1: none)."""
         n_starts, m = valid.shape
         rot = np.repeat(np.eye(3)[None], n_starts, 0)
         trans = starts.astype(np.float64).copy()
@@ -508,7 +528,7 @@ class IcpFlowEstimator(Estimator):
             matched[sel] = j[fit]
             rot[sel], trans[sel] = _rigid_fit_weighted(subs[sel], p2[np.maximum(j[fit], 0)],
                                                        good[fit].astype(np.float64))
-        return rot, trans
+        return rot, trans, matched
 
 
 @njit(cache=True, nogil=True)
