@@ -2,13 +2,15 @@
 
 The flow's ICP loops (:mod:`flowmot.flow.icp`'s cluster ICP, :mod:`flowmot.flow.odometry`'s
 point-to-plane refinement and residual) ask thousands of times a call for the nearest pc2
-point *within a small radius* (0.2-1 m). A k-d tree answers each such query from its root;
-:class:`Columns` answers it from the 3 x 3 xy columns around the query (columns at least
-as wide as the radius, laid out once by a counting sort), which holds every point within
-the radius. The answers are :meth:`scipy.spatial.cKDTree.query`'s with the same
-``distance_upper_bound``: the same squared distance (summed x, y, z in that order), the
-same strict test ``d**2 < radius**2``, the same ``sqrt`` (tested against the tree);
-between two points exactly as near (measure zero on scans) the lower index is returned.
+point *within a small radius* (0.2-1 m), mostly near the point they matched the iteration
+before. A k-d tree answers each query from its root; :class:`Columns` answers it from the
+xy columns within the radius (laid out once by a counting sort, each sorted by height),
+the query's own column first, over the heights within the best distance so far, skipping
+columns farther than it; a hint (the last match) starts that distance small. The answers
+are :meth:`scipy.spatial.cKDTree.query`'s with the same ``distance_upper_bound``: the same
+squared distance (summed x, y, z in that order), the same strict test
+``d**2 < radius**2``, the same ``sqrt`` (tested against the tree); between two points
+exactly as near (measure zero on scans) the lower index is returned.
 """
 
 from __future__ import annotations
@@ -47,9 +49,11 @@ MAX_COLUMNS = 1_000_000
 
 
 class Columns:
-    """``cloud`` (N, 3+) sorted into xy columns at least ``width`` wide, each by height:
-    queries of radius up to ``width`` (:meth:`nearest`, :meth:`any_within`) scan the
-    3 x 3 columns around the query, each from ``z - radius`` to ``z + radius``."""
+    """``cloud`` (N, 3+) sorted into xy columns at least ``width`` wide, each by height.
+
+    A query of radius r (:meth:`nearest`, :meth:`any_within`; any r) scans the columns
+    within ``ceil(r / width)`` of its own, each over the heights within r (within the best
+    distance found so far, for :meth:`nearest`)."""
 
     def __init__(self, cloud: np.ndarray, width: float):
         cloud = np.ascontiguousarray(cloud[:, :3], np.float64)
