@@ -4,12 +4,11 @@ vehicles, signalised junctions, parked cars, pedestrians on the pavements, cycli
 The street runs along highway-env's x axis with one lane each way; cross streets (one lane
 each way) meet it at junctions a seeded block length apart, each with a fixed-time signal
 plan (:mod:`envs.signals`) whose stop lines hold IDM traffic, the IDM ego included, so
-queues form and the ego stops. Cyclists ride in the lane (IDM vehicles with a cyclist's
-size and speed: traffic queues behind them instead of driving through them) or on the
-cycle lane at the carriageway's edge (:mod:`envs.city_people`), where the ego passes or
-meets them. Pedestrians (:class:`envs.city_people.CityWalker`) walk or stand on the
-pavements, alone or in groups, and cross the street at the junctions while their crossing
-is red for traffic.
+queues form and the ego stops. Cyclists are IDM vehicles with a cyclist's size and speed
+on the carriageway: traffic queues behind them instead of driving through them.
+Pedestrians (:class:`envs.city_people.CityWalker`) walk or stand on the pavements, alone
+or in groups, and cross the street at the junctions while their crossing is red for
+traffic.
 
 Every parameter is a key of ``default_config()["city"]`` (:data:`CITY_DEFAULTS`), with a
 one-line source where the number comes from KITTI; every draw comes from the env's seeded
@@ -63,11 +62,9 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "green_pedestrian_scale": (0.3, 0.0, 1.0, "[] pedestrians' density where the ego's light is"),
     # green, times the red episodes' (fit: KITTI Ped step median 0.17 m: its people are
     # seen mostly while its ego waits among them)
-    "path_cyclist_share": (0.35, 0.0, 1.0, "[] episodes with a cyclist on the cycle lane"),
-    # (fit: KITTI train 0.13 Cyclists a frame, 41-frame tracks)
-    "path_cyclist_oncoming_share": (0.3, 0.0, 1.0, "[] of them riding towards the ego"),
-    "path_cyclist_ahead_min": (20.0, 0.0, 100.0, "[m] its start ahead of the ego, drawn"),
-    "path_cyclist_ahead_max": (60.0, 0.0, 100.0, "[m] uniform (fit: KITTI Cyclist range 23.9 m)"),
+    "cyclist_ahead_share": (0.15, 0.0, 1.0, "[] (fit: KITTI Cyclist step median 0.21 m)"),
+    "cyclist_ahead_min": (10.0, 5.0, 100.0, "[m] its start ahead of the ego, drawn uniform"),
+    "cyclist_ahead_max": (30.0, 5.0, 100.0, "[m] (fit: KITTI Cyclist range median 23.9 m)"),
     "traffic_speed_min": (0.6, 0.1, 1.5, "[] vehicles' target speed / speed limit, drawn"),
     "traffic_speed_max": (1.0, 0.1, 1.5, "[] uniform (KITTI train: Car step p90 1.35 m)"),
     "vehicles_per_km": (35.0, 0.0, 150.0, "[1/km] a lane (fit: KITTI Car range median 29.3 m)"),
@@ -83,9 +80,8 @@ CITY_DEFAULTS: dict[str, tuple[float, float, float, str]] = {
     "parking_break_mean": (15.0, 1.0, 1000.0, "[m] a break (fit: KITTI Car occluded-0 0.47)"),
     "walkers_per_100m": (0.3, 0.0, 20.0, "[1/100 m] walking (fit: KITTI 0.34 Peds a frame)"),
     "standers_per_100m": (0.1, 0.0, 20.0, "[1/100 m] standing (fit as walkers)"),
-    "groups_per_100m": (0.03, 0.0, 10.0, "[1/100 m] groups of 2-4 (fit: KITTI 0.34 Peds)"),
-    "crossers_per_junction": (1.0, 0.0, 12.0, "[] at the junction ahead (fit: KITTI 0.34 Peds;"),
-    # 2 a junction gave 0.94 and 0.73 a frame on seeds 0 and 1)
+    "groups_per_100m": (0.05, 0.0, 10.0, "[1/100 m] groups of 2-4 on a pavement"),
+    "crossers_per_junction": (2.0, 0.0, 12.0, "[] at the junction ahead (fit: KITTI 0.34 Peds)"),
     "pedestrian_reach": (20.0, 10.0, 300.0, "[m] about the junction ahead (fit: Ped p90 30 m)"),
     "walk_speed_min": (1.0, 0.1, 3.0, "[m/s] walking speed, drawn uniform"),
     "walk_speed_max": (1.8, 0.1, 3.0, "[m/s] (KITTI train: Pedestrian step median 0.17 m)"),
@@ -126,7 +122,7 @@ def validate_city(city: dict[str, Any]) -> dict[str, float]:
         out[key] = float(value)
     for lo, hi in (("block_length_min", "block_length_max"),
                    ("ego_start_to_line_min", "ego_start_to_line_max"),
-                   ("path_cyclist_ahead_min", "path_cyclist_ahead_max"),
+                   ("cyclist_ahead_min", "cyclist_ahead_max"),
                    ("ego_red_left_min", "ego_red_left_max"),
                    ("ego_green_left_min", "ego_green_left_max"),
                    ("traffic_speed_min", "traffic_speed_max"),
@@ -303,6 +299,11 @@ class CityTraffic(AbstractEnv):
         road.vehicles.append(ego)
         self.vehicle = ego
         npc = utils.class_from_path(self.config["other_vehicles_type"])
+        if rng.uniform() < city["cyclist_ahead_share"]:
+            s = s_ego + float(rng.uniform(*city_range(city, "cyclist_ahead")))
+            while self._in_junction(("w", "e", 0), s, SPAWN_CLEARANCE):
+                s += 1.0  # not over a line: just beyond the junction instead
+            self._add_cyclist(ego_lane, ("w", "e", 0), s, city)
         behind, ahead = TRAFFIC_WINDOW
         x_lo, x_hi = s_ego - behind, s_ego + ahead
         self._fill_lane(("w", "e", 0), city["vehicles_per_km"], city, npc, (x_lo, x_hi))
@@ -470,7 +471,7 @@ class CityLidarEnv(LidarTrafficEnv):
             "vehicle_types": CITY_VEHICLE_TYPES,
             "ego_lane_change": False,
             "guard_rails": False,
-            "parked_density": 0.55,  # in runs (parking_run_mean); fit: KITTI Car track median
+            "parked_density": 0.6,  # in runs (parking_run_mean); fit: KITTI Car range median
             "building_setback": 7.0,  # [m] facades just behind the pavement
             **STATIC_WORLD["city"],  # row houses and garden walls (docs/lidar_sim.md)
             "pedestrians": 0, "cyclists": 0, "crossing_pedestrians": 0,  # ours: city keys

@@ -1,10 +1,6 @@
 """The city's pedestrians: walkers, standers and groups on the pavements, crossers at the
 junctions (:class:`CityWalker`), placed by seeded rejection sampling around the junction the
-ego drives to (where it waits at red, as KITTI's ego waits among its pedestrians); and the
-cyclist on the main street's cycle lane (a strip at the carriageway's edge, between the
-traffic and the parked cars, as painted on many German town streets), whom the ego passes
-or meets, or who comes towards the ego at a red and waits at the far stop line. Cars
-keep to their lane's centre, so they pass it without touching; nothing reacts to it.
+ego drives to (where it waits at red, as KITTI's ego waits among its pedestrians).
 
 A candidate is kept when its footprint, sampled every half second over the episode, stays
 off the road (pavement pedestrians), off the parked cars, buildings and street furniture,
@@ -25,7 +21,7 @@ import shapely
 from envs import roadside
 from envs.agents import ScriptedAgent
 from envs.config import VRU_TYPES
-from envs.signals import CROSS, GREEN, MAIN
+from envs.signals import CROSS, MAIN
 from envs.traffic import draw_size
 from envs.world import TrafficWorld
 
@@ -37,46 +33,24 @@ TIME_STEP = 0.5  # [s] instants at which paths are checked
 TRIES = 30  # [] rejection-sampling attempts per pedestrian
 CROSS_PAVEMENT = 50.0  # [m] cross streets' pavements are peopled this far from the junction
 CROSSWALK_EXTRA = 1.0  # [m] a crosser waits this far beyond the kerb
-CROSSWALK_LANES = (0.0, 0.8, -0.8)  # [m] off the crosswalk's centre line (a 4 m crosswalk):
-# a retry moves the crosser to the next, so people pass each other and wait side by side
-WALK_ON_SHIFT = 0.3  # [m] a crosser ends 1.3 m beyond the far kerb, in the walking band
-CYCLE_LANE = 0.1  # [m] a cyclist's centre beyond its lane's edge: on the strip between the
-# traffic (a truck's side within 1.45 m of the lane's centre) and the parked cars (parked_gap)
 
 
 @dataclass
 class CityWalker(ScriptedAgent):
-    """A scripted pedestrian or cyclist that may wait ``wait`` seconds before it moves and
-    stops after ``distance`` metres (a crossing ends on the far pavement, a cyclist at the
-    kerb of a red; None: it goes on). A crosser with ``then`` +1 / -1 walks on along the far
-    pavement in that direction of the lane once across (0: it stands there)."""
+    """A scripted pedestrian that may wait ``wait`` seconds before it walks and stops after
+    ``distance`` metres (a crossing ends at the far kerb; None: it walks on)."""
 
     wait: float = 0.0
     distance: float | None = None
-    then: float = 0.0
 
     def lane_coordinates(self, t: float) -> tuple[float, float]:
-        moved = self.speed * max(0.0, t - self.wait)
-        travelled = moved if self.distance is None else min(moved, self.distance)
+        travelled = self.speed * max(0.0, t - self.wait)
+        if self.distance is not None:
+            travelled = min(travelled, self.distance)
         travelled *= self.direction
         if self.across:
-            s = self.s0 + self.then * (moved - travelled * self.direction)
-            return s, self.r0 + travelled
+            return self.s0, self.r0 + travelled
         return self.s0 + travelled, self.r0
-
-    def walking_on(self, t: float) -> bool:
-        """A crosser across the street and walking on along the pavement at ``t``."""
-        return bool(self.across and self.then and self.distance is not None
-                    and self.speed * (t - self.wait) > self.distance)
-
-    def pose_hw(self, t: float | None = None) -> tuple[np.ndarray, float]:
-        t = self.t if t is None else t
-        centre, heading = super().pose_hw(t)
-        if self.walking_on(t):  # along the lane now, not across it
-            s, _ = self.lane_coordinates(t)
-            heading = float(roadside.lane_headings(self.lane, np.array([s]))[0]) \
-                + (np.pi if self.then < 0 else 0.0)
-        return centre, heading
 
 
 def _obstacles(world: TrafficWorld) -> list[Any]:
@@ -145,12 +119,8 @@ def place_pedestrians(world: TrafficWorld, road: Any, ego: Any, city: dict[str, 
     road_poly = roadside.road_polygon(lanes, centre, reach + 60.0)
     placer = _Placer(world, road_poly, float(cfg["duration"]))
     kerb = roadside.kerb_offset(cfg["parked_gap"])
-    red = getattr(road, "ego_red", True)
-    scale = 1.0 if red else city["green_pedestrian_scale"]
+    scale = 1.0 if getattr(road, "ego_red", True) else city["green_pedestrian_scale"]
     agents: list[Any] = []
-    if rng.uniform() < city["path_cyclist_share"]:  # first: the longest path to fit
-        agents += _path_cyclist(world, placer, rng, road, ego_x, ahead[:1], red, kerb, city,
-                                lane_width)
     for lane in lanes:
         s0, s1 = roadside.lane_s_range(lane, centre, reach)
         if abs(float(lane.direction[1])) > 0.5:  # a cross street: near the main street only
@@ -213,96 +183,34 @@ def _pavement(world, placer, rng, lane, s_range, kerb, kind, city) -> list[Any]:
 
 
 def _crosser(world, placer, rng, road, junction, kerb, city, street) -> list[Any]:
-    """A pedestrian at one of the junction's four crosswalks whose green is on or comes
-    within the episode (those whose crossing lies beyond it are not there yet): it crosses
-    at a seeded moment of the green (hurrying where little is left) or 1 s into the next,
-    reaches the far kerb before the green ends and walks on along the far pavement, away
-    from the junction."""
+    """A pedestrian waiting at one of the junction's four crosswalks, who crosses at the
+    start of its green and reaches the far kerb before the green ends."""
     w, crosswalk = street
     j = road.junctions.index(junction)
-    near, far = w / 2 + kerb + CROSSWALK_EXTRA, -(w / 2 + w + kerb + CROSSWALK_EXTRA)
-    distance = near - far + WALK_ON_SHIFT  # to the walking band of the far pavement
-    fastest = distance / city["walk_speed_max"]  # [s] the quickest crossing
-    duration = float(world.config["duration"])
-    plan = junction.plan
-    groups = (CROSS, CROSS, MAIN, MAIN)  # the green each arm's crossers walk in
-    soon = [a for a in range(4)  # the people who cross within the episode are the ones there
-            if plan.green_left(groups[a], 0.0) - 1.0 > fastest
-            or plan.wait_for_green(groups[a], 0.0) + 1.0 < duration - fastest]
-    for k in range(TRIES):
-        arm = int(rng.choice(soon)) if soon else int(rng.integers(4))
-        side = crosswalk + CROSSWALK_LANES[k % len(CROSSWALK_LANES)]  # [m] from the box
+    for _ in range(TRIES):
+        arm = int(rng.integers(4))
         if arm < 2:  # across the main street, west (0) or east (1) of the box: cross green
             lane = road.network.get_lane(("w", "e", 0))
-            s = junction.x + (-1 if arm == 0 else 1) * (w + side)
+            s = junction.x + (-1 if arm == 0 else 1) * (w + crosswalk)
+            group = CROSS
         else:  # across the cross street, north (2) or south (3) of the box: main green
             lane = road.network.get_lane((f"n{j}", f"s{j}", 0))
-            s = float(lane.length) / 2 + (-1 if arm == 2 else 1) * (w + side)
-        group = groups[arm]
+            s = float(lane.length) / 2 + (-1 if arm == 2 else 1) * (w + crosswalk)
+            group = MAIN
+        near, far = w / 2 + kerb + CROSSWALK_EXTRA, -(w / 2 + w + kerb + CROSSWALK_EXTRA)
         start_near = rng.uniform() < 0.5
         r0, direction = (near, -1.0) if start_near else (far, 1.0)
-        box = junction.x if arm < 2 else float(lane.length) / 2  # the junction, along lane
-        then = 1.0 if s > box else -1.0  # then on along the pavement, away from it
+        distance = near - far
         speed = float(rng.uniform(city["walk_speed_min"], city["walk_speed_max"]))
-        left = plan.green_left(group, 0.0) - 1.0  # [s] of green now, less a margin
+        left = junction.plan.green_left(group, 0.0) - 1.0  # [s] of green now, less a margin
         if left > distance / speed:  # it is green: cross at a seeded time within it
             wait = float(rng.uniform(0.0, left - distance / speed))
-        elif left > fastest:  # little green left: start now, hurrying to finish within it
-            speed, wait = distance / left, 0.0
         else:  # cross 1 s into the next green, fast enough to finish within it
-            green = plan.green_length(group)
+            green = junction.plan.green_length(group)
             speed = max(speed, distance / max(green - 2.0, 1.0))
-            wait = plan.wait_for_green(group, 0.0) + 1.0
+            wait = junction.plan.wait_for_green(group, 0.0) + 1.0
         agent = _new_agent(world, lane, s, r0, speed, direction, rng, across=True,
-                           wait=wait, distance=distance, then=then)
+                           wait=wait, distance=distance)
         if _keep(world, placer, [agent], on_road_ok=True):
             return [agent]
     return []
-
-
-def _path_cyclist(world, placer, rng, road, ego_x, junction, red, kerb, city,
-                  lane_width) -> list[Any]:
-    """A cyclist on the cycle lane of the main street (see module doc). Where the ego's
-    light is green it starts ``path_cyclist_ahead`` metres ahead of the ego, riding with it
-    or, with the odds ``path_cyclist_oncoming_share``, towards it; where it is red it starts
-    as far beyond the junction's stop line on the far side, comes towards the ego and stops
-    at that line (the same red). A candidate that would be over a cross street while the
-    main street's light there is not green is redrawn."""
-    spec = VRU_TYPES["Cyclist"]
-    oncoming = red or rng.uniform() < city["path_cyclist_oncoming_share"]
-    index = ("E", "W", 0) if oncoming else ("w", "e", 0)
-    lane = road.network.get_lane(index)
-    r = lane.width_at(0.0) / 2 + CYCLE_LANE
-    lines = [line for line in getattr(road, "stop_lines", ())
-             if line.lane_index == index and junction and line.plan is junction[0].plan]
-    times = np.arange(0.0, float(world.config["duration"]) + 1e-9, 0.1)
-    # at red it rides up to the far stop line: its start is measured from there, not the ego
-    origin = lane.position(lines[0].s_stop, 0.0)[0] if lines and red else ego_x
-    for _ in range(TRIES):
-        x = origin + float(rng.uniform(city["path_cyclist_ahead_min"],
-                                       city["path_cyclist_ahead_max"]))
-        s = float(lane.local_coordinates(np.array([x, 0.0]))[0])
-        speed = float(rng.uniform(city["cyclist_speed_min"], city["cyclist_speed_max"]))
-        size = draw_size(rng, spec)
-        distance = None
-        if lines and red:  # the junction's far stop line, its front wheel on it
-            s_stop = lines[0].s_stop - size[0] / 2
-            if s <= s_stop < s + speed * times[-1]:
-                distance = s_stop - s
-        agent = CityWalker(0, "Cyclist", size, spec["shape"], lane, s, r, speed, 1.0,
-                           distance=distance)
-        if _over_red_box(agent, road, times, lane_width) \
-                or not _keep(world, placer, [agent], on_road_ok=True):
-            continue
-        return [agent]
-    return []
-
-
-def _over_red_box(agent: CityWalker, road: Any, times: np.ndarray, lane_width: float) -> bool:
-    """The cyclist's box reaches over a cross street at some instant when the main street's
-    light there is not green (cross traffic may be in the junction then)."""
-    x = np.array([agent.pose_hw(t)[0][0] for t in times])
-    reach = lane_width + agent.size_lwh[0] / 2 + MARGIN
-    return any(junction.plan.state(MAIN, float(t)) != GREEN
-               for junction in getattr(road, "junctions", ())
-               for t in times[np.abs(x - junction.x) < reach])

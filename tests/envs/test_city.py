@@ -130,7 +130,7 @@ def _footprints(boxes_world):
 
 BUSY = {"walkers_per_100m": 3.0, "standers_per_100m": 1.0, "groups_per_100m": 0.5,
         "crossers_per_junction": 4.0, "cyclists_per_km": 6.0,
-        "green_pedestrian_scale": 1.0, "path_cyclist_share": 1.0}  # more of everything
+        "green_pedestrian_scale": 1.0}  # more of everything to collide
 
 
 def _episode(seed, steps=80, city=None):
@@ -248,7 +248,7 @@ def test_flow_is_exact_on_city_actors():
     included (brute-force point-to-triangle distance)."""
     env = gym.make("flowmot/CityLidar-v0", config={
         "lidar": "vlp16", "lidar_noise": False, "frame_rate": 5.0,
-        "traffic": {"city": {"path_cyclist_share": 1.0, "crossers_per_junction": 6.0}}})
+        "traffic": {"city": {"cyclist_ahead_share": 1.0, "crossers_per_junction": 6.0}}})
     env.reset(seed=4)
     u = env.unwrapped
     env.step(1)
@@ -339,81 +339,3 @@ def test_crossers_come_in_the_integer_part_or_one_more():
     assert set(red) <= {2, 3} and 2 in red and 3 in red
     green = {"ego_red_share": 0.0, "green_pedestrian_scale": 0.0}
     assert [crossers(green, seed) for seed in range(3)] == [0, 0, 0]
-
-
-@pytest.mark.parametrize("red_share", [0.0, 1.0])
-def test_lane_cyclists_cross_junctions_on_green_and_wait_at_the_line(red_share):
-    """Cycle-lane cyclists are over a cross street (its strip built here from the lane's
-    ends and width) only while the main street's light there is green; where the ego's
-    light is red, one that reaches the junction stands still from then on with its front
-    on the stop line (5 m before the junction box)."""
-    env = gym.make("flowmot/CityLidar-v0", config={**FAST, "traffic": {"city": {
-        "path_cyclist_share": 1.0, "ego_red_share": red_share}}})
-    seen = stopped = crossed = 0
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
-        road = u.traffic.road
-        strips = {j: [shapely.LineString([lane.start, lane.end]).buffer(
-            lane.width / 2, cap_style="flat") for lane in road.network.lanes_list()
-            if abs(lane.direction[1]) > 0.5 and abs(lane.start[0] - junction.x) < 3.0]
-            for j, junction in enumerate(road.junctions)}
-        times = np.arange(0.0, float(u.config["duration"]) + 1e-9, 0.1)
-        for agent in (a for a in u.world.agents if a.category == "Cyclist"):
-            seen += 1
-            poses = [agent.pose_hw(t) for t in times]
-            polys = roadside.footprints(np.array([p[0] for p in poses]),
-                                        np.array([p[1] for p in poses]),
-                                        np.full(len(times), agent.size_lwh[0]),
-                                        np.full(len(times), agent.size_lwh[1]))
-            for j, junction in enumerate(road.junctions):
-                over = np.logical_or.reduce([shapely.intersects(strip, polys)
-                                             for strip in strips[j]])
-                crossed += int(over.any())
-                assert all(junction.plan.state(MAIN, t) == GREEN for t in times[over]), seed
-            if agent.distance is not None:
-                assert red_share == 1.0
-                stopped += 1
-                t_stop = agent.distance / agent.speed
-                still = np.array([p[0] for p, t in zip(poses, times, strict=True)
-                                  if t >= t_stop])
-                assert np.ptp(still, axis=0).max() < 1e-9
-                forward = float(agent.lane.direction[0])  # +1 eastbound, -1 westbound
-                front = still[0][0] + forward * agent.size_lwh[0] / 2
-                gap = min((j.x - front) * forward for j in road.junctions
-                           if (j.x - front) * forward > 0)
-                assert gap == pytest.approx(3.5 + 5.0, abs=1e-6)  # half the box + setback
-    assert seen >= 4 and (stopped > 0) == (red_share == 1.0)
-    assert crossed > 0 or red_share == 1.0
-
-
-def test_crossers_walk_on_along_the_far_pavement_away_from_the_junction():
-    """Once across, a crosser walks along the far pavement (off every lane strip, built here
-    from the lanes' ends and widths), its distance from the junction's centre along the
-    street growing at its walking speed."""
-    env = gym.make("flowmot/CityLidar-v0", config={**FAST, "duration": 20.0, "traffic": {
-        "city": {"crossers_per_junction": 6.0, "ego_red_share": 1.0}}})
-    checked = 0
-    for seed in range(6):
-        env.reset(seed=seed)
-        road = env.unwrapped.traffic.road
-        strips = [shapely.LineString([lane.start, lane.end]).buffer(lane.width / 2,
-                                                                    cap_style="flat")
-                  for lane in road.network.lanes_list()]
-        for agent in env.unwrapped.world.agents:
-            if not (isinstance(agent, CityWalker) and agent.across):
-                continue
-            across_at = agent.wait + agent.distance / agent.speed
-            centre = agent.pose_hw(across_at)[0]
-            junction = min(road.junctions, key=lambda j: np.hypot(j.x - centre[0], centre[1]))
-            hub = np.array([junction.x, 0.0])
-            for dt in (1.0, 3.0):
-                c, heading = agent.pose_hw(across_at + dt)
-                along = np.asarray(agent.lane.direction)  # the pavement runs along the lane
-                away = abs(np.dot(c - hub, along)) - abs(np.dot(centre - hub, along))
-                assert away == pytest.approx(agent.speed * dt, rel=0.05, abs=0.2)
-                box = roadside.footprints(c[None], np.array([heading]),
-                                          agent.size_lwh[:1], agent.size_lwh[1:2])[0]
-                assert not any(strip.intersects(box) for strip in strips)
-                checked += 1
-    assert checked >= 6
