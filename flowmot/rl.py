@@ -163,8 +163,10 @@ class TracksObservation(gym.Wrapper):
         detections = FrameDetections.from_boxes(dets.boxes, dets.scores, dets.categories)
         rois = np.concatenate([detections.boxes_lidar, self._last_boxes])
         keep = ~scan["ground"]
-        keep[keep] = near_boxes(scan["points"][keep], rois, self.roi_margin)
-        points = scan["points"][keep, :3].astype(np.float64)
+        candidates = scan["points"][keep]  # the non-ground points, copied once
+        near = near_boxes(candidates, rois, self.roi_margin)
+        keep[keep] = near
+        points = candidates[near, :3].astype(np.float64)
         return EnvFrame(int(info["frame"]), detections, points, labels["boxes"],
                         labels["track_ids"], info["ego_pose"], keep=keep)
 

@@ -364,21 +364,31 @@ class IcpFlowEstimator(Estimator):
         order = np.argsort(labels, kind="stable")
         bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
         self.last_clusters = int(labels.max() + 1)
+        if self.last_clusters == 0:
+            return
+        # per cluster, in one pass over the clustered points (sorted by cluster): whether
+        # it holds a queried point, its lowest point index, its xy extent (extent())
+        grouped = objects[order[bounds[0]:]]
+        heads = bounds[:-1] - bounds[0]
+        xy = warped[grouped, :2]
+        spans = [np.maximum.reduceat(xy[:, k], heads) - np.minimum.reduceat(xy[:, k], heads)
+                 for k in range(2)]
+        usable = (np.maximum(spans[0], spans[1]) <= s.max_cluster_extent) \
+            & (np.diff(bounds) >= 3)
+        if queried is not None:
+            usable &= np.logical_or.reduceat(queried[grouped], heads)
+        lowest = np.minimum.reduceat(grouped, heads)
         clusters = []  # (members, points, matching subset, generator)
-        for c in range(self.last_clusters):
-            members = objects[order[bounds[c]:bounds[c + 1]]]
-            if queried is not None and not queried[members].any():
-                continue
-            rng = np.random.default_rng([s.seed, int(members.min())])
+        for c in np.flatnonzero(usable).tolist():
+            members = grouped[heads[c]:bounds[c + 1] - bounds[0]]
+            rng = np.random.default_rng([s.seed, int(lowest[c])])
             cpts = warped[members]
-            if extent(cpts[:, :2]) > s.max_cluster_extent or len(cpts) < 3:
-                continue
             sub = cpts if len(cpts) <= s.max_cluster_points else cpts[
                 rng.choice(len(cpts), s.max_cluster_points, replace=False)]
             clusters.append((members, cpts, sub, rng))
         if not clusters:
             return
-        static = _clipped_distances([c[2] for c in clusters], tree2, s.truncate)
+        static = _clipped_distances([c[2] for c in clusters], tree2, s.truncate, columns2)
         clusters = [(*c, st) for c, st in zip(clusters, static, strict=True)
                     if st >= s.static_fit]
         fresh_pts = p2[is_fresh]
@@ -473,10 +483,11 @@ class IcpFlowEstimator(Estimator):
         rows_d = np.split(np.minimum(d, s.truncate), np.cumsum(live.sum(1))[:-1])
         scores = np.array([row.mean() for row in rows_d])
         out = []
-        for i in range(len(subs)):
-            rows = np.flatnonzero(owner == i)
-            best = rows[int(np.argmin(scores[rows]))]
+        first = 0
+        for st in starts:  # each subset's rows are consecutive (owner ascends)
+            best = first + int(np.argmin(scores[first:first + len(st)]))
             out.append((rot[best], trans[best], float(scores[best])))
+            first += len(st)
         return out
 
     def _icp_from(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray, tree2: cKDTree,
@@ -511,14 +522,16 @@ class IcpFlowEstimator(Estimator):
         matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
         for k, radius in enumerate(radii):
             idx = np.flatnonzero(running)
-            live = valid[idx]
-            moved = subs[idx] @ rot[idx].transpose(0, 2, 1) + trans[idx, None]
+            every = len(idx) == n_starts  # then the running rows are the arrays themselves
+            live, at_idx = (valid, matched) if every else (valid[idx], matched[idx])
+            moved = (subs if every else subs[idx]) @ rot[idx].transpose(0, 2, 1) \
+                + trans[idx, None]
             j = np.full(live.shape, -1)
             # the previous iteration's matches as hints: the same answers, found sooner
-            dist, near = columns2.nearest(moved[live], radius, matched[idx][live] if k else None)
+            dist, near = columns2.nearest(moved[live], radius, at_idx[live] if k else None)
             j[live] = np.where(np.isfinite(dist), near, -1)
             good = j >= 0
-            fixed = (j == matched[idx]).all(1) if all(r == radius for r in radii[k:]) \
+            fixed = (j == at_idx).all(1) if all(r == radius for r in radii[k:]) \
                 else np.zeros(len(idx), bool)
             fit = (good.sum(1) >= 3) & ~fixed
             running[idx[~fit]] = False
@@ -548,9 +561,15 @@ def _displacement_histogram(pick, hsub, r, nb, scale):  # pragma: no cover
     return hist
 
 
-def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float) -> list[float]:
-    """:func:`clipped_distance` of each subset, in one neighbour query."""
-    d, _ = tree.query(np.concatenate(subsets), k=1, distance_upper_bound=clip)
+def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float,
+                       columns: Columns | None = None) -> list[float]:
+    """:func:`clipped_distance` of each subset, in one neighbour query (asked of
+    ``columns``, the tree's cloud's :class:`Columns`, when given: the same distances)."""
+    queries = np.concatenate(subsets)
+    if columns is not None:
+        d, _ = columns.nearest(queries, clip)
+    else:
+        d, _ = tree.query(queries, k=1, distance_upper_bound=clip)
     parts = np.split(np.minimum(d, clip), np.cumsum([len(a) for a in subsets])[:-1])
     return [float(part.mean()) for part in parts]
 
