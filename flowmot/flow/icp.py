@@ -134,10 +134,12 @@ def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarra
     row = grown.copy()
     grown[:, 1:] |= row[:, :-1]
     grown[:, :-1] |= row[:, 1:]
-    key = np.floor(points / reach).astype(np.int64) - lo
-    inside = ((key >= 0) & (key < span)).all(1)
+    # column by column (x, then y): the same cells, without (N, 2) temporaries
+    kx = np.floor(points[:, 0] / reach).astype(np.int64) - lo[0]
+    ky = np.floor(points[:, 1] / reach).astype(np.int64) - lo[1]
+    inside = (kx >= 0) & (kx < span[0]) & (ky >= 0) & (ky < span[1])
     mask = np.zeros(len(points), bool)
-    mask[inside] = grown[key[inside, 0], key[inside, 1]]
+    mask[inside] = grown[kx[inside], ky[inside]]
     return mask
 
 

@@ -29,6 +29,7 @@ afresh.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,7 +167,8 @@ def _normals_at(points: np.ndarray, cloud: np.ndarray, tree: cKDTree,
     """Unit normals (smallest-eigenvalue direction of the k-NN covariance in ``cloud``) and
     planarity ``(l2 - l1) / l3`` at ``points``."""
     _, idx = tree.query(points, k=min(k, len(cloud)))
-    nb = cloud[idx] - cloud[idx].mean(1, keepdims=True)
+    near = cloud[idx]
+    nb = near - near.mean(1, keepdims=True)
     w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
     planarity = (w[:, 1] - w[:, 0]) / np.maximum(w[:, 2], 1e-12)
     return v[:, :, 0], planarity
@@ -252,8 +254,16 @@ def _probe(points: np.ndarray, s: OdometrySettings) -> np.ndarray:
     """A fixed random subset of ``points`` the residual is measured on."""
     if len(points) <= s.probe_points:
         return points
-    pick = np.random.default_rng(s.seed).choice(len(points), s.probe_points, replace=False)
-    return points[pick]
+    return points[_probe_rows(len(points), s.probe_points, s.seed)]
+
+
+@functools.lru_cache(maxsize=64)
+def _probe_rows(n: int, count: int, seed: int) -> np.ndarray:
+    """The rows :func:`_probe` picks of ``n`` points (a function of ``n`` alone for given
+    settings: drawn once per cloud size, ~0.3 ms a draw of 2000 of 27k rows)."""
+    pick = np.random.default_rng(seed).choice(n, count, replace=False)
+    pick.flags.writeable = False
+    return pick
 
 
 def ego_pose(pc1: np.ndarray, pc2: np.ndarray, settings: OdometrySettings | None = None,
