@@ -295,13 +295,13 @@ class IcpFlowEstimator(Estimator):
             self.last_status = "identical"
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
-        tree2 = cloud_tree(p2)
         columns2 = self._columns(p2)
         # in a sequence pc1 holds the last pc2's points: its columns serve the fresh test
         last, self._last_columns = self._last_columns, (p2, columns2)
         columns1 = last[1] if last is not None and last[0].shape == p1.shape \
             and np.array_equal(last[0], p1) else None
-        ego, ok = self.odometry.register(p1, p2, tree2=tree2, columns2=columns2)
+        # every query of pc2 is asked of its columns (a k-d tree's answers, without one)
+        ego, ok = self.odometry.register(p1, p2, columns2=columns2)
         self.last_ego_status = self.odometry.last_status
         if not ok:
             self._flag("registration-failed", "ego registration did not converge; "
@@ -321,7 +321,7 @@ class IcpFlowEstimator(Estimator):
             objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
-            self._align_clusters(warped, objects, p2, tree2, flow, queried,
+            self._align_clusters(warped, objects, p2, None, flow, queried,
                                  self._fresh(p1, p2, ego, columns1), columns2)
         return flow.astype(np.float32)
 
@@ -360,6 +360,7 @@ class IcpFlowEstimator(Estimator):
         one): the same arithmetic per cluster as one at a time, without a Python round
         per cluster and iteration (measured: most of the time of the env's ``icp`` step)."""
         s = self.settings
+        columns2 = self._columns(p2) if columns2 is None else columns2
         pts = warped[objects]
         reps, vox_of = voxel_labels(pts, s.cluster_voxel)
         labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
@@ -415,7 +416,7 @@ class IcpFlowEstimator(Estimator):
             return
         # A moving cluster lands where pc2 has points no static pc1 point explains; a
         # static one matched to a look-alike (the next pole, a repeated facade) does not.
-        _, j = tree2.query(np.concatenate([k[2] for k in kept]), k=1)
+        _, j = columns2.knn(np.concatenate([k[2] for k in kept]), k=1)
         landed = np.split(is_fresh[j], np.cumsum([len(k[2]) for k in kept])[:-1])
         for (members, cpts, _, rot, trans), fresh_share in zip(kept, landed, strict=True):
             if fresh_share.mean() < s.min_fresh:
@@ -563,7 +564,7 @@ def _displacement_histogram(pick, hsub, r, nb, scale):  # pragma: no cover
     return hist
 
 
-def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree, clip: float,
+def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree | None, clip: float,
                        columns: Columns | None = None) -> list[float]:
     """:func:`clipped_distance` of each subset, in one neighbour query (asked of
     ``columns``, the tree's cloud's :class:`Columns`, when given: the same distances)."""

@@ -96,6 +96,16 @@ class Columns:
                                    int(self.shape[1]), float(radius), radius * radius,
                                    self._reach(radius))
 
+    def knn(self, queries: np.ndarray, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, index) of each query's ``k`` nearest points, nearest first, as
+        ``cKDTree.query(queries, k)`` (shapes ``(Q,)`` for ``k=1``, else ``(Q, k)``; inf and
+        ``n`` past the cloud's size): the same squared distances and ``sqrt``, no radius."""
+        queries = np.ascontiguousarray(queries[:, :3], np.float64)
+        d2, index = _knn_in_columns(self.points, self.order, self.starts, queries, self.low,
+                                    self.size, int(self.shape[0]), int(self.shape[1]), int(k))
+        dist = np.sqrt(d2)
+        return (dist[:, 0], index[:, 0]) if k == 1 else (dist, index)
+
     def any_within(self, queries: np.ndarray, radius: float) -> np.ndarray:
         """Mask of the ``queries`` with a point closer than ``radius``."""
         queries = np.ascontiguousarray(queries[:, :3], np.float64)
@@ -227,3 +237,69 @@ def _nearest_in_columns(cloud, original, order, starts, queries, hint, low, size
         if arg < n:
             dist[q], index[q] = np.sqrt(best), arg
     return dist, index
+
+
+@njit(cache=True, nogil=True)
+def _knn_in_columns(cloud, order, starts, queries, low, size, nx, ny, k):  # pragma: no cover
+    """(squared distances, indices) ``(Q, k)`` of each query's ``k`` nearest points, nearest
+    first (ties: the lower index first), by rings of columns around the query's own: a
+    ring is searched only while a column of it can hold a point nearer than the k-th so
+    far, and the search stops once no column outside the rings searched can."""
+    n = len(cloud)
+    best = np.full((len(queries), k), np.inf)
+    arg = np.full((len(queries), k), n, np.int64)
+    for q in range(len(queries)):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        bd, bi = best[q], arg[q]
+        cx = int(np.floor((x - low[0]) / size))
+        cy = int(np.floor((y - low[1]) / size))
+        r = 0
+        while True:
+            for ix in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
+                gx = max(0.0, low[0] + ix * size - x, x - (low[0] + (ix + 1) * size)) - 1e-7
+                gx = max(gx, 0.0)
+                edge_x = ix == cx - r or ix == cx + r
+                for iy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                    if not edge_x and iy != cy - r and iy != cy + r:
+                        continue  # inside the ring: searched before
+                    gy = max(0.0, low[1] + iy * size - y, y - (low[1] + (iy + 1) * size)) - 1e-7
+                    gy = max(gy, 0.0)
+                    worst = bd[k - 1]
+                    if gx * gx + gy * gy > worst:
+                        continue
+                    c = ix * ny + iy
+                    lo, hi = starts[c], starts[c + 1]
+                    if worst < np.inf:  # the heights within the k-th distance (as _scan_column)
+                        z_from = z - np.sqrt(worst) - 1e-6 * (1.0 + abs(z))
+                        a, b = lo, hi
+                        while a < b:
+                            mid = (a + b) // 2
+                            if cloud[mid, 2] < z_from:
+                                a = mid + 1
+                            else:
+                                b = mid
+                        lo = a
+                    for i in range(lo, hi):
+                        ez = cloud[i, 2] - z
+                        worst = bd[k - 1]
+                        if ez > 0.0 and ez * ez > worst:
+                            break
+                        ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
+                        d2 = ex * ex + ey * ey + ez * ez
+                        p = order[i]
+                        if d2 > worst or (d2 == worst and p > bi[k - 1]):
+                            continue
+                        s = k - 1  # insertion into the sorted k best
+                        while s > 0 and (bd[s - 1] > d2 or (bd[s - 1] == d2 and bi[s - 1] > p)):
+                            bd[s], bi[s] = bd[s - 1], bi[s - 1]
+                            s -= 1
+                        bd[s], bi[s] = d2, p
+            # nearest a point outside the rings searched can be: the square's border
+            margin = min(x - (low[0] + (cx - r) * size), low[0] + (cx + r + 1) * size - x,
+                         y - (low[1] + (cy - r) * size), low[1] + (cy + r + 1) * size - y)
+            margin = max(margin - 1e-7, 0.0)
+            covers = cx - r <= 0 and cx + r >= nx - 1 and cy - r <= 0 and cy + r >= ny - 1
+            if covers or bd[k - 1] <= margin * margin:
+                break
+            r += 1
+    return best, arg

@@ -92,8 +92,9 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
                   x_starts: tuple[float, ...] = (0.0, -1.0, -2.0, -3.0),
                   planar: bool = False, tree: cKDTree | None = None,
                   columns: Columns | None = None) -> np.ndarray:
-    """4x4 rigid pose ``T`` with ``T @ p1 ~ p2`` for the static scene (``tree``: a
-    ``cKDTree`` of pc2, ``columns`` its :func:`cloud_columns`, when the caller has them).
+    """4x4 rigid pose ``T`` with ``T @ p1 ~ p2`` for the static scene (``columns``: pc2's
+    :func:`cloud_columns`, when the caller has them; every neighbour query is asked of
+    them, so ``tree``, a k-d tree of pc2, is not needed and is accepted unused).
 
     The per-pair path of :class:`Odometry` (a sequence has the previous pair's motion as
     its prior; a lone pair has none). Coarse: KISS-ICP's building blocks: a
@@ -126,7 +127,6 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
     reg = Registration(max_num_iterations=100, convergence_criterion=1e-4, max_num_threads=1)
     base = np.eye(4) if initial is None else np.asarray(initial, np.float64)
     probe = voxel_down_sample(pc1, 1.0)
-    tree = cloud_tree(pc2) if tree is None else tree
     columns = cloud_columns(pc2) if columns is None else columns
     best, best_share = base, -1.0
     for x0 in x_starts if initial is None else (0.0,):
@@ -147,7 +147,7 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
     if planar:
         best = _planar(best)
     if refine_iterations > 0:
-        best = refine_point_to_plane(voxel_down_sample(pc1, 0.6), pc2, best, tree=tree,
+        best = refine_point_to_plane(voxel_down_sample(pc1, 0.6), pc2, best,
                                      iterations=refine_iterations, max_distance=fine_distance,
                                      planar=planar, columns=columns)
     return best
@@ -162,11 +162,12 @@ def _planar(pose: np.ndarray) -> np.ndarray:
     return out
 
 
-def _normals_at(points: np.ndarray, cloud: np.ndarray, tree: cKDTree,
+def _normals_at(points: np.ndarray, cloud: np.ndarray, columns: Columns,
                 k: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (smallest-eigenvalue direction of the k-NN covariance in ``cloud``) and
-    planarity ``(l2 - l1) / l3`` at ``points``."""
-    _, idx = tree.query(points, k=min(k, len(cloud)))
+    planarity ``(l2 - l1) / l3`` at ``points`` (the neighbours asked of ``columns``,
+    ``cloud``'s :class:`Columns`: the k-d tree's, nearest first)."""
+    _, idx = columns.knn(points, k=min(k, len(cloud)))
     near = cloud[idx]
     nb = near - near.mean(1, keepdims=True)
     w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
@@ -176,27 +177,25 @@ def _normals_at(points: np.ndarray, cloud: np.ndarray, tree: cKDTree,
 
 def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
                           iterations: int = 15, max_distance: float = 0.6,
-                          tree: cKDTree | None = None, planar: bool = False,
-                          columns: Columns | None = None) -> np.ndarray:
+                          planar: bool = False, columns: Columns | None = None) -> np.ndarray:
     """Robust (Geman-McClure) point-to-plane ICP of ``src`` onto ``dst`` from ``pose``.
 
     Each step linearises the rotation, solves the 6x6 normal equations of
     ``n_q . (R p + t - q)`` over correspondences within ``max_distance`` (shrinking to a
     third of it), and composes the update. Returns ``pose`` unchanged when fewer than 12
-    usable correspondences exist. ``tree``: ``dst``'s k-d tree, ``columns`` its
-    :class:`Columns` at least ``max_distance`` wide (the correspondences' queries), when
-    the caller has them.
+    usable correspondences exist. ``columns``: ``dst``'s :func:`cloud_columns`, when the
+    caller has them; every neighbour query is asked of them (the nearest points, the
+    normals' neighbours, the correspondences: a k-d tree's answers).
     """
     if len(src) < 12 or len(dst) < 12:
         return pose
-    tree = cloud_tree(dst) if tree is None else tree
     columns = cloud_columns(dst) if columns is None else columns
     # Normals only where they are needed: at pc2 points near the initially moved source.
-    _, near = tree.query(src @ pose[:3, :3].T + pose[:3, 3], k=1)
+    _, near = columns.knn(src @ pose[:3, :3].T + pose[:3, 3], k=1)
     need = np.unique(near)
     normals = np.zeros((len(dst), 3))
     planarity = np.zeros(len(dst))
-    normals[need], planarity[need] = _normals_at(dst[need], dst, tree)
+    normals[need], planarity[need] = _normals_at(dst[need], dst, columns)
     pose = pose.copy()
     for it in range(iterations):
         dist = max_distance * (1.0 - (2.0 / 3.0) * it / max(1, iterations - 1))
@@ -283,7 +282,6 @@ def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool, tree2: cKDTree | None
     p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
     if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
         return np.eye(4), False, 0.0
-    tree2 = cloud_tree(p2) if tree2 is None else tree2
     columns2 = cloud_columns(p2) if columns2 is None else columns2
     pose = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar,
                          refine_iterations=s.refine_iterations, tree=tree2, columns=columns2)
@@ -363,8 +361,9 @@ class Odometry:
                  columns2: Columns | None = None) -> tuple[np.ndarray, bool]:
         """(4x4 pose ``T`` with ``T p1 ~ p2`` for the static scene, found).
 
-        ``tree2``: a ``cKDTree`` of pc2, ``columns2`` its :func:`cloud_columns`, when the
-        caller has them. Not found: the identity.
+        ``columns2``: pc2's :func:`cloud_columns`, when the caller has them (every query of
+        pc2 is asked of them: ``tree2``, its k-d tree, is accepted unused). Not found: the
+        identity.
         """
         s = self.settings
         p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
@@ -372,7 +371,6 @@ class Odometry:
             self.reset()
             self.last_status = "failed"
             return np.eye(4), False
-        tree2 = cloud_tree(p2) if tree2 is None else tree2
         columns2 = cloud_columns(p2) if columns2 is None else columns2
         status = "per-pair"
         chain = "odometry" if self.continues(p1) else "resumed" if self._follows(p1) \
@@ -410,7 +408,7 @@ class Odometry:
         from kiss_icp.voxelization import voxel_down_sample
 
         return refine_point_to_plane(voxel_down_sample(p1, self.settings.refine_voxel), p2,
-                                     pose, tree=tree2,
+                                     pose,
                                      iterations=self.settings.odometry_refine_iterations,
                                      max_distance=self.settings.fine_distance,
                                      planar=self.planar, columns=columns2)

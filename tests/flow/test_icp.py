@@ -153,6 +153,27 @@ def test_near_cells_against_brute_force(seed, reach, n_query):
     np.testing.assert_array_equal(near_cells(points, query, reach), want)
 
 
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**16), clip=st.floats(0.1, 2.0), sizes=st.lists(
+    st.integers(1, 40), min_size=1, max_size=5))
+def test_clipped_distances_from_columns_equal_brute_force(seed, clip, sizes):
+    """The clusters' static fits asked of pc2's columns: each subset's mean distance to its
+    nearest cloud point, clipped, as a brute-force search gives it (and the k-d tree)."""
+    from scipy.spatial import cKDTree
+
+    from flowmot.flow.icp import _clipped_distances, cloud_columns
+
+    rng = np.random.default_rng(seed)
+    cloud = rng.uniform(-5, 5, (400, 3))
+    subsets = [rng.uniform(-6, 6, (k, 3)) for k in sizes]
+    want = [float(np.minimum(np.sqrt(((sub[:, None] - cloud[None]) ** 2).sum(-1)).min(1),
+                             clip).mean()) for sub in subsets]
+    tree = cKDTree(cloud)
+    got = _clipped_distances(subsets, tree, clip, cloud_columns(cloud))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert got == _clipped_distances(subsets, tree, clip)
+
+
 @settings(max_examples=60, deadline=None)
 @given(n=st.integers(0, 300), n_query=st.integers(0, 200), radius=st.floats(0.05, 3.0),
        spread=st.floats(0.5, 40.0), seed=st.integers(0, 2**16))
@@ -267,3 +288,23 @@ def test_clusters_fitted_together_get_the_fits_they_get_alone():
     # and the fits are the motions: the first box's 1.5 m, the second's -0.8 m
     np.testing.assert_allclose(together[0][1][:2], [1.5, 0.2], atol=0.05)
     np.testing.assert_allclose(together[1][1][:2], [-0.8, 0.0], atol=0.05)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 300), n_query=st.integers(0, 100), k=st.sampled_from([1, 3, 10]),
+       width=st.floats(0.1, 2.0), far=st.booleans(), seed=st.integers(0, 2**16))
+def test_columns_knn_equals_the_kd_tree(n, n_query, k, width, far, seed):
+    """The k nearest points from :class:`Columns` (no radius) are the k-d tree's, nearest
+    first: the same distances, bit for bit, and indices; for queries inside the cloud and
+    far off its grid, and for k above the cloud's size (inf and n past it)."""
+    from scipy.spatial import cKDTree
+
+    from flowmot.flow.neighbours import Columns
+
+    rng = np.random.default_rng(seed)
+    cloud = rng.normal(0, 5.0, (n, 3))
+    queries = rng.normal(0, 5.0, (n_query, 3)) + (rng.uniform(-80, 80, 3) if far else 0.0)
+    want_d, want_j = cKDTree(cloud).query(queries, k=k)
+    d, j = Columns(cloud, width).knn(queries, k)
+    np.testing.assert_array_equal(d, want_d)
+    np.testing.assert_array_equal(j, want_j)
