@@ -187,6 +187,13 @@ def _scan(cloud, order, starts, x, y, z, low, size, nx, ny, r2, n, reach, first,
                                  n, first)
         if first and arg < n:
             return best, arg
+        # every other column is farther than one of its own column's borders (with the
+        # margin of the test below): past all four, none can hold a nearer point
+        g = min(x - (low[0] + cx * size), low[0] + (cx + 1) * size - x,
+                y - (low[1] + cy * size), low[1] + (cy + 1) * size - y) - 1e-7
+        g = max(g, 0.0)
+        if g * g > best:
+            return best, arg
     for ix in range(max(cx - reach, 0), min(cx + reach, nx - 1) + 1):
         gx = max(0.0, low[0] + ix * size - x, x - (low[0] + (ix + 1) * size)) - 1e-7
         gx = max(gx, 0.0)
