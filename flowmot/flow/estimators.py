@@ -163,12 +163,12 @@ class FlowNet3DEstimator(Estimator):
         if same_cloud(pc1, pc2):  # a repeated scan: zero flow, flagged (as icp)
             self.last_status = "identical"
             return np.zeros((n, 3), np.float32)
-        moved, tree2 = pc1, None
+        moved, columns2 = pc1, None
         self.last_ego = np.eye(4)
         if self.ego_compensation:
-            from flowmot.flow.odometry import cloud_tree
-            tree2 = cloud_tree(pc2)  # one k-d tree of pc2 for the odometry and refinement
-            pose, ok = self.odometry.register(pc1, pc2, tree2=tree2)
+            from flowmot.flow.odometry import cloud_columns
+            columns2 = cloud_columns(pc2)  # pc2's columns for the odometry and refinement
+            pose, ok = self.odometry.register(pc1, pc2, columns2=columns2)
             self.last_ego = pose
             if not ok:
                 self.last_status = "registration-failed"
@@ -177,14 +177,14 @@ class FlowNet3DEstimator(Estimator):
                               stacklevel=4)
             moved = (pc1 @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
         if self.refiner is not None:
-            return self._refined_flow(pc1, moved, pc2, rows, tree2)
+            return self._refined_flow(pc1, moved, pc2, rows, columns2)
         ego = moved - pc1 if rows is None else moved[rows] - pc1[rows]
         if n == 0:
             return ego
         return ego + self._network_flow(moved, pc2, rows)
 
     def _refined_flow(self, pc1: np.ndarray, moved: np.ndarray, pc2: np.ndarray,
-                      rows: np.ndarray | None, tree2) -> np.ndarray:
+                      rows: np.ndarray | None, columns2) -> np.ndarray:
         """Network flow refined per object (:class:`flowmot.flow.refine.RigidRefiner`).
         With a query the network is asked for the queried rows and the fitting rows of
         the clusters holding them (all the refinement reads), so the queried rows get the
@@ -199,7 +199,8 @@ class FlowNet3DEstimator(Estimator):
                 [rows, *(self.refiner.fitting_rows(m) for m in clusters)]))
         flow = np.full((len(pc1), 3), np.nan)
         flow[needed] = moved[needed] - pc1[needed] + self._network_flow(moved, pc2, needed)
-        flow = self.refiner.refine(pc1, moved, pc2, self.last_ego, flow, clusters, tree2)
+        flow = self.refiner.refine(pc1, moved, pc2, self.last_ego, flow, clusters,
+                                   columns2=columns2)
         return (flow if rows is None else flow[rows]).astype(np.float32)
 
     def _network_flow(self, pc1, pc2, rows=None):

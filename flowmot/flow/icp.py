@@ -295,11 +295,10 @@ class IcpFlowEstimator(Estimator):
             self.last_status = "identical"
             return np.zeros((n1, 3), np.float32)
         p1, p2 = pc1.astype(np.float64), pc2.astype(np.float64)
-        columns2 = self._columns(p2)
+        columns2 = cloud_columns(p2)
         # in a sequence pc1 holds the last pc2's points: its columns serve the fresh test
         last, self._last_columns = self._last_columns, (p2, columns2)
-        columns1 = last[1] if last is not None and last[0].shape == p1.shape \
-            and np.array_equal(last[0], p1) else None
+        columns1 = last[1] if last is not None and same_cloud(last[0], p1) else None
         # every query of pc2 is asked of its columns (a k-d tree's answers, without one)
         ego, ok = self.odometry.register(p1, p2, columns2=columns2)
         self.last_ego_status = self.odometry.last_status
@@ -321,7 +320,7 @@ class IcpFlowEstimator(Estimator):
             objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
                                          s.max_cluster_extent)]
         if len(objects) >= s.cluster_min_points:
-            self._align_clusters(warped, objects, p2, None, flow, queried,
+            self._align_clusters(warped, objects, p2, flow, queried,
                                  self._fresh(p1, p2, ego, columns1), columns2)
         return flow.astype(np.float32)
 
@@ -331,10 +330,6 @@ class IcpFlowEstimator(Estimator):
         s = self.settings
         return [max(s.inlier_distance, s.hist_bin * 2 * (1 - k / s.icp_iterations))
                 for k in range(s.icp_iterations)]
-
-    def _columns(self, p2: np.ndarray) -> Columns:
-        """pc2's :class:`Columns` for the odometry's and the ICP's queries."""
-        return cloud_columns(p2)
 
     def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray,
                columns1: Columns | None = None) -> np.ndarray:
@@ -347,20 +342,20 @@ class IcpFlowEstimator(Estimator):
             return ~columns1.any_within(back, self.settings.inlier_distance)
         return ~has_neighbour(p1, back, self.settings.inlier_distance)
 
-    def _align_clusters(self, warped, objects, p2, tree2, flow, queried, is_fresh,
+    def _align_clusters(self, warped, objects, p2, flow, queried, is_fresh,
                         columns2=None) -> None:
         """Overwrite ``flow`` of clusters that move rigidly relative to the static scene
         (only of those holding a ``queried`` point, when given). Each cluster draws its
         random subsets from its own generator (seeded by its first point), so a cluster's
         flow does not depend on which other clusters were aligned before it. ``is_fresh``:
-        :meth:`_fresh`'s mask of pc2; ``columns2``: pc2's :meth:`_columns`.
+        :meth:`_fresh`'s mask of pc2; ``columns2``: pc2's :func:`cloud_columns`.
 
         The clusters are handled together, stage by stage (their static fits in one
         neighbour query, their starts' ICP in one query per iteration, their landings in
         one): the same arithmetic per cluster as one at a time, without a Python round
         per cluster and iteration (measured: most of the time of the env's ``icp`` step)."""
         s = self.settings
-        columns2 = self._columns(p2) if columns2 is None else columns2
+        columns2 = cloud_columns(p2) if columns2 is None else columns2
         pts = warped[objects]
         reps, vox_of = voxel_labels(pts, s.cluster_voxel)
         labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
@@ -391,7 +386,7 @@ class IcpFlowEstimator(Estimator):
             clusters.append((members, cpts, sub, rng))
         if not clusters:
             return
-        static = _clipped_distances([c[2] for c in clusters], tree2, s.truncate, columns2)
+        static = _clipped_distances([c[2] for c in clusters], columns2, s.truncate)
         clusters = [(*c, st) for c, st in zip(clusters, static, strict=True)
                     if st >= s.static_fit]
         fresh_pts = p2[is_fresh]
@@ -401,7 +396,7 @@ class IcpFlowEstimator(Estimator):
         fitted = [(c, st) for c, st in zip(clusters, starts, strict=True) if st is not None]
         if not fitted:
             return
-        fits = self._best_fits([c[2] for c, _ in fitted], [st for _, st in fitted], p2, tree2,
+        fits = self._best_fits([c[2] for c, _ in fitted], [st for _, st in fitted], p2,
                                columns2)
         kept = []
         for (members, cpts, sub, _, static), (rot, trans, rigid) in zip(
@@ -465,7 +460,7 @@ class IcpFlowEstimator(Estimator):
         return out
 
     def _best_fits(self, subs: list[np.ndarray], starts: list[np.ndarray], p2: np.ndarray,
-                   tree2: cKDTree, columns2: Columns | None = None
+                   columns2: Columns | None = None
                    ) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """(rot, trans, mean clipped distance) of each subset's best start after rigid ICP
         (:meth:`_icp_from`): the first of equal scores, as the starts are ranked."""
@@ -475,7 +470,7 @@ class IcpFlowEstimator(Estimator):
         padded = np.zeros((len(subs), sizes.max(), 3))
         valid = np.arange(sizes.max())[None] < sizes[:, None]
         padded[valid] = np.concatenate(subs)
-        columns2 = self._columns(p2) if columns2 is None else columns2
+        columns2 = cloud_columns(p2) if columns2 is None else columns2
         rot, trans, matched = self._icp_matches(padded[owner], valid[owner], p2,
                                                 np.concatenate(starts), columns2)
         moved = padded[owner] @ rot.transpose(0, 2, 1) + trans[:, None]
@@ -493,16 +488,16 @@ class IcpFlowEstimator(Estimator):
             first += len(st)
         return out
 
-    def _icp_from(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray, tree2: cKDTree,
+    def _icp_from(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray,
                   starts: np.ndarray, columns2: Columns | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
         """Rigid point-to-point ICP (yaw + translation) of ``subs`` (R, M, 3; the rows of
         ``valid`` (R, M) are the points, the rest padding) onto pc2 from each translation
         in ``starts`` (R, 3), all R at once (one neighbour query per iteration); a start
         that keeps fewer than 3 matches stops there. Returns (R, 3, 3) rotations and (R, 3)
-        translations. The matches are asked of ``columns2`` (pc2's :meth:`_columns`; built
-        here when not given), the nearest pc2 point within the radius as ``tree2`` gives
-        it (:class:`Columns`), in about half its time.
+        translations. The matches are asked of ``columns2`` (pc2's :func:`cloud_columns`;
+        built here when not given): the nearest pc2 point within the radius, as a k-d
+        tree's bounded query gives it (:class:`Columns`), in about half its time.
 
         A start whose matches repeat those its pose was fitted to, once the match radius
         has shrunk to its floor, is at a fixed point (every later iteration would refit
@@ -520,7 +515,7 @@ class IcpFlowEstimator(Estimator):
         rot = np.repeat(np.eye(3)[None], n_starts, 0)
         trans = starts.astype(np.float64).copy()
         radii = self._radii()
-        columns2 = self._columns(p2) if columns2 is None else columns2
+        columns2 = cloud_columns(p2) if columns2 is None else columns2
         running = np.ones(n_starts, bool)
         matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
         for k, radius in enumerate(radii):
@@ -564,15 +559,12 @@ def _displacement_histogram(pick, hsub, r, nb, scale):  # pragma: no cover
     return hist
 
 
-def _clipped_distances(subsets: list[np.ndarray], tree: cKDTree | None, clip: float,
-                       columns: Columns | None = None) -> list[float]:
-    """:func:`clipped_distance` of each subset, in one neighbour query (asked of
-    ``columns``, the tree's cloud's :class:`Columns`, when given: the same distances)."""
+def _clipped_distances(subsets: list[np.ndarray], columns: Columns,
+                       clip: float) -> list[float]:
+    """:func:`clipped_distance` of each subset onto the cloud of ``columns`` (its
+    :class:`Columns`: a k-d tree's distances), in one neighbour query."""
     queries = np.concatenate(subsets)
-    if columns is not None:
-        d, _ = columns.nearest(queries, clip)
-    else:
-        d, _ = tree.query(queries, k=1, distance_upper_bound=clip)
+    d, _ = columns.nearest(queries, clip)
     parts = np.split(np.minimum(d, clip), np.cumsum([len(a) for a in subsets])[:-1])
     return [float(part.mean()) for part in parts]
 

@@ -64,7 +64,8 @@ class OdometrySettings:
 
 
 def cloud_tree(points: np.ndarray) -> cKDTree:
-    """The k-d tree of a scan the registration and the flow query: sliding-midpoint splits
+    """The k-d tree of a scan the flow queries (the per-object refinement's fit scores,
+    ``icp``'s fresh points): sliding-midpoint splits
     (``balanced_tree=False``), measured faster to build and to query on scans than median
     splits; the neighbours found are the same."""
     return cKDTree(points, balanced_tree=False)
@@ -90,11 +91,10 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
                   coarse_distance: float = 4.0, fine_distance: float = 0.6,
                   initial: np.ndarray | None = None, refine_iterations: int = 10,
                   x_starts: tuple[float, ...] = (0.0, -1.0, -2.0, -3.0),
-                  planar: bool = False, tree: cKDTree | None = None,
-                  columns: Columns | None = None) -> np.ndarray:
+                  planar: bool = False, columns: Columns | None = None) -> np.ndarray:
     """4x4 rigid pose ``T`` with ``T @ p1 ~ p2`` for the static scene (``columns``: pc2's
-    :func:`cloud_columns`, when the caller has them; every neighbour query is asked of
-    them, so ``tree``, a k-d tree of pc2, is not needed and is accepted unused).
+    :func:`cloud_columns`, when the caller has them; every neighbour query of pc2 is asked
+    of them).
 
     The per-pair path of :class:`Odometry` (a sequence has the previous pair's motion as
     its prior; a lone pair has none). Coarse: KISS-ICP's building blocks: a
@@ -136,7 +136,7 @@ def register_pair(pc1: np.ndarray, pc2: np.ndarray, voxel: float = 1.0,
             pose = reg.align_points_to_map(points=src, voxel_map=vmap, initial_guess=pose,
                                            max_correspondance_distance=dist, kernel=dist / 3.0)
         pose = np.asarray(pose, np.float64)
-        share = inlier_share(_transform(probe, pose), tree, 0.3, columns)
+        share = inlier_share(_transform(probe, pose), columns, 0.3)
         if share > best_share + 1e-9:
             best, best_share = pose, share
         if best_share >= 0.9:
@@ -229,16 +229,12 @@ def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
     return pose
 
 
-def inlier_share(a: np.ndarray, tree: cKDTree, distance: float,
-                 columns: Columns | None = None) -> float:
-    """Share of points of ``a`` within ``distance`` of the points in ``tree`` (asked of
-    ``columns``, the same cloud's, when given)."""
+def inlier_share(a: np.ndarray, columns: Columns, distance: float) -> float:
+    """Share of points of ``a`` closer than ``distance`` to a point of the cloud of
+    ``columns`` (its :func:`cloud_columns`: a k-d tree's bounded query's answers)."""
     if len(a) == 0:
         return 0.0
-    if columns is not None:
-        return float(columns.any_within(a, distance).mean())
-    d, _ = tree.query(a, k=1, distance_upper_bound=distance)
-    return float(np.isfinite(d).mean())
+    return float(columns.any_within(a, distance).mean())
 
 
 
@@ -266,27 +262,27 @@ def _probe_rows(n: int, count: int, seed: int) -> np.ndarray:
 
 
 def ego_pose(pc1: np.ndarray, pc2: np.ndarray, settings: OdometrySettings | None = None,
-             planar: bool = True, tree2: cKDTree | None = None) -> tuple[np.ndarray, bool]:
+             planar: bool = True) -> tuple[np.ndarray, bool]:
     """(4x4 ego pose, converged) of one pair by :func:`register_pair`, checked for sanity.
 
     A step beyond ``max_translation`` / ``max_yaw_deg``, or a pose that leaves fewer than
     ``min_inlier_share`` of pc1 points within ``inlier_distance`` of pc2, counts as not
     converged and gives the identity (no ego motion assumed).
     """
-    pose, ok, _ = _per_pair(pc1, pc2, settings or OdometrySettings(), planar, tree2, None)
+    pose, ok, _ = _per_pair(pc1, pc2, settings or OdometrySettings(), planar, None)
     return pose, ok
 
 
-def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool, tree2: cKDTree | None,
+def _per_pair(pc1, pc2, s: OdometrySettings, planar: bool,
               columns2: Columns | None) -> tuple[np.ndarray, bool, float]:
     p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
     if len(p1) < MIN_POINTS or len(p2) < MIN_POINTS:
         return np.eye(4), False, 0.0
     columns2 = cloud_columns(p2) if columns2 is None else columns2
     pose = register_pair(p1, p2, s.voxel, s.coarse_distance, s.fine_distance, planar=planar,
-                         refine_iterations=s.refine_iterations, tree=tree2, columns=columns2)
-    share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance,
-                         columns2) if _sane(pose, s) else 0.0
+                         refine_iterations=s.refine_iterations, columns=columns2)
+    share = inlier_share(_transform(_probe(p1, s), pose), columns2, s.inlier_distance) \
+        if _sane(pose, s) else 0.0
     if share < s.min_inlier_share:
         return np.eye(4), False, share
     return pose, True, share
@@ -355,15 +351,14 @@ class Odometry:
         if self._threshold is None or self._last is None:
             return False
         moved = _transform(_probe(self._last, s), np.linalg.inv(self._delta))
-        return inlier_share(moved, cloud_tree(p1), s.inlier_distance) >= self._expected()
+        return inlier_share(moved, cloud_columns(p1), s.inlier_distance) >= self._expected()
 
-    def register(self, pc1: np.ndarray, pc2: np.ndarray, tree2: cKDTree | None = None,
+    def register(self, pc1: np.ndarray, pc2: np.ndarray,
                  columns2: Columns | None = None) -> tuple[np.ndarray, bool]:
         """(4x4 pose ``T`` with ``T p1 ~ p2`` for the static scene, found).
 
         ``columns2``: pc2's :func:`cloud_columns`, when the caller has them (every query of
-        pc2 is asked of them: ``tree2``, its k-d tree, is accepted unused). Not found: the
-        identity.
+        pc2 is asked of them). Not found: the identity.
         """
         s = self.settings
         p1, p2 = np.asarray(pc1, np.float64)[:, :3], np.asarray(pc2, np.float64)[:, :3]
@@ -380,19 +375,19 @@ class Odometry:
             # are already down-sampled (:meth:`_down` keeps them)
             pose, guess = self._track(self._last if chain == "odometry" else p1, p2)
             if s.odometry_refine_iterations:
-                pose = self._refine(p1, p2, pose, tree2, columns2)
-            share = inlier_share(_transform(_probe(p1, s), pose), tree2, s.inlier_distance,
-                                 columns2) if _sane(pose, s) else 0.0
+                pose = self._refine(p1, p2, pose, columns2)
+            share = inlier_share(_transform(_probe(p1, s), pose), columns2,
+                                 s.inlier_distance) if _sane(pose, s) else 0.0
             if share >= self._expected():
                 self._accept(p2, pose, share, chain, guess)
                 return pose, True
             # A jump, or a scene that changed: the per-pair path decides by the residual.
-            fresh, ok, fresh_share = _per_pair(p1, p2, s, self.planar, tree2, columns2)
+            fresh, ok, fresh_share = _per_pair(p1, p2, s, self.planar, columns2)
             if share >= max(s.min_inlier_share, fresh_share):
                 self._accept(p2, pose, share, chain, guess)
                 return pose, True
             status = "reinitialised"
-        pose, ok, share = _per_pair(p1, p2, s, self.planar, tree2, columns2) \
+        pose, ok, share = _per_pair(p1, p2, s, self.planar, columns2) \
             if status == "per-pair" else (fresh, ok, fresh_share)
         if not ok:
             self.reset()
@@ -402,7 +397,7 @@ class Odometry:
         return pose, True
 
     def _refine(self, p1: np.ndarray, p2: np.ndarray, pose: np.ndarray,
-                tree2: cKDTree, columns2: Columns | None = None) -> np.ndarray:
+                columns2: Columns | None = None) -> np.ndarray:
         """The scan-to-scan point-to-plane refinement of the odometry pose (as per pair:
         point-to-point onto voxels is biased by the scans' different sampling)."""
         from kiss_icp.voxelization import voxel_down_sample

@@ -33,6 +33,7 @@ from scipy.spatial import cKDTree
 
 from flowmot.flow.base import same_cloud
 from flowmot.flow.icp import (
+    Columns,
     IcpFlowEstimator,
     IcpSettings,
     dbscan_labels,
@@ -161,11 +162,13 @@ class RigidRefiner:
 
     def refine(self, pc1: np.ndarray, warped: np.ndarray, pc2: np.ndarray, ego: np.ndarray,
                flow: np.ndarray, clusters: list[np.ndarray],
-               tree2: cKDTree | None = None) -> np.ndarray:
+               tree2: cKDTree | None = None,
+               columns2: Columns | None = None) -> np.ndarray:
         """``flow`` (pc1's rows, float64 copy returned) with the accepted clusters' rows
         replaced by their rigid flow. ``flow`` must be valid on each cluster's
-        :meth:`fitting_rows`; other rows are passed through. ``tree2``: a ``cKDTree`` of pc2
-        when the caller has one. The ICP of every start of every cluster runs as one batch,
+        :meth:`fitting_rows`; other rows are passed through. ``tree2``: a ``cKDTree`` of pc2,
+        ``columns2``: its :func:`~flowmot.flow.odometry.cloud_columns` (the ICP's matches),
+        when the caller has them. The ICP of every start of every cluster runs as one batch,
         and the fits of all clusters are scored with one neighbour query per stage."""
         s = self.settings
         flow = np.array(flow, np.float64)
@@ -187,8 +190,9 @@ class RigidRefiner:
         owner = np.concatenate([np.full(len(c["starts"]), k) for k, c in enumerate(cases)])
         padded = np.stack([cases[k]["sub"] for k in owner])
         valid = np.stack([cases[k]["valid"] for k in owner])
-        rot, trans = self._icp._icp_from(padded, valid, pc2, tree2,
-                                         np.concatenate([c["starts"] for c in cases]))
+        rot, trans = self._icp._icp_from(padded, valid, pc2,
+                                         np.concatenate([c["starts"] for c in cases]),
+                                         columns2)
         moved = []  # each start's moved subset, per cluster as one stacked product
         for k, case in enumerate(cases):
             mine = owner == k

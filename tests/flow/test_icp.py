@@ -161,7 +161,7 @@ def test_clipped_distances_from_columns_equal_brute_force(seed, clip, sizes):
     nearest cloud point, clipped, as a brute-force search gives it (and the k-d tree)."""
     from scipy.spatial import cKDTree
 
-    from flowmot.flow.icp import _clipped_distances, cloud_columns
+    from flowmot.flow.icp import _clipped_distances, clipped_distance, cloud_columns
 
     rng = np.random.default_rng(seed)
     cloud = rng.uniform(-5, 5, (400, 3))
@@ -169,9 +169,9 @@ def test_clipped_distances_from_columns_equal_brute_force(seed, clip, sizes):
     want = [float(np.minimum(np.sqrt(((sub[:, None] - cloud[None]) ** 2).sum(-1)).min(1),
                              clip).mean()) for sub in subsets]
     tree = cKDTree(cloud)
-    got = _clipped_distances(subsets, tree, clip, cloud_columns(cloud))
+    got = _clipped_distances(subsets, cloud_columns(cloud), clip)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-    assert got == _clipped_distances(subsets, tree, clip)
+    assert got == [clipped_distance(sub, tree, clip) for sub in subsets]
 
 
 @settings(max_examples=60, deadline=None)
@@ -272,16 +272,13 @@ def test_clusters_fitted_together_get_the_fits_they_get_alone():
     rng = np.random.default_rng(4)
     b1, b2 = _box(rng, [10, 2, 0], 300), _box(rng, [25, -3, 0], 300)
     pc2 = np.concatenate([_world(rng), b1 + [1.5, 0.2, 0.0], b2 + [-0.8, 0.0, 0.0]])
-    from flowmot.flow.odometry import cloud_tree
-
-    tree2 = cloud_tree(pc2)
     subs = [b1[:128], b2[:77], b1[128:131]]
     starts = [np.array([[1.4, 0.2, 0.0], [0.0, 0.0, 0.0], [1.0, 1.0, 0.0]]),
               np.array([[-0.6, 0.1, 0.0]]), np.array([[1.5, 0.2, 0.0], [0.2, 0.0, 0.0]])]
     est = IcpFlowEstimator()
-    together = est._best_fits(subs, starts, pc2, tree2)
+    together = est._best_fits(subs, starts, pc2)
     for sub, start, (rot, trans, score) in zip(subs, starts, together, strict=True):
-        alone_rot, alone_trans, alone_score = est._best_fits([sub], [start], pc2, tree2)[0]
+        alone_rot, alone_trans, alone_score = est._best_fits([sub], [start], pc2)[0]
         np.testing.assert_allclose(rot, alone_rot, atol=1e-12)
         np.testing.assert_allclose(trans, alone_trans, atol=1e-12)
         assert score == pytest.approx(alone_score, abs=1e-12)
