@@ -143,20 +143,33 @@ def _sort_columns(cloud, by_height, low, size, nx, ny):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _scan_column(cloud, order, lo, hi, x, y, z, best, arg, n, first):  # pragma: no cover
-    """:func:`_scan` over one column's points ``lo:hi`` (sorted by height)."""
-    # A point at |dz| with dz * dz above the best squared distance is no nearer: rounding
-    # is monotonic, so its squared distance (a sum of non-negative terms) is not below.
-    # The search starts a hair below z - sqrt(best) and stops above z + sqrt(best).
+def _first_within_height(cloud, lo, hi, z, best):  # pragma: no cover
+    """The first row of ``lo:hi`` (a column's points, sorted by height) that can lie within
+    ``sqrt(best)`` of height ``z``. A point at |dz| with dz * dz above the best squared
+    distance is no nearer: rounding is monotonic, so its squared distance (a sum of
+    non-negative terms) is not below; the search starts a hair below z - sqrt(best)."""
     z_from = z - np.sqrt(best) - 1e-6 * (1.0 + abs(z))
-    end = hi
     while lo < hi:
         mid = (lo + hi) // 2
         if cloud[mid, 2] < z_from:
             lo = mid + 1
         else:
             hi = mid
-    for i in range(lo, end):
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def _gap(v, low, index, size):  # pragma: no cover
+    """Distance along one axis from ``v`` to column ``index`` (0 inside it), less a margin
+    far above rounding, so that a column is never skipped for rounding alone."""
+    return max(max(0.0, low + index * size - v, v - (low + (index + 1) * size)) - 1e-7, 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _scan_column(cloud, order, lo, hi, x, y, z, best, arg, n, first):  # pragma: no cover
+    """:func:`_scan` over one column's points ``lo:hi`` (sorted by height)."""
+    # The search stops above z + sqrt(best) (see _first_within_height).
+    for i in range(_first_within_height(cloud, lo, hi, z, best), hi):
         ez = cloud[i, 2] - z
         if ez > 0.0 and ez * ez > best:
             break
@@ -195,13 +208,11 @@ def _scan(cloud, order, starts, x, y, z, low, size, nx, ny, r2, n, reach, first,
         if g * g > best:
             return best, arg
     for ix in range(max(cx - reach, 0), min(cx + reach, nx - 1) + 1):
-        gx = max(0.0, low[0] + ix * size - x, x - (low[0] + (ix + 1) * size)) - 1e-7
-        gx = max(gx, 0.0)
+        gx = _gap(x, low[0], ix, size)
         for iy in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
             if ix == cx and iy == cy:
                 continue
-            gy = max(0.0, low[1] + iy * size - y, y - (low[1] + (iy + 1) * size)) - 1e-7
-            gy = max(gy, 0.0)
+            gy = _gap(y, low[1], iy, size)
             if gx * gx + gy * gy > best:
                 continue
             c = ix * ny + iy
@@ -263,29 +274,19 @@ def _knn_in_columns(cloud, order, starts, queries, low, size, nx, ny, k):  # pra
         r = 0
         while True:
             for ix in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
-                gx = max(0.0, low[0] + ix * size - x, x - (low[0] + (ix + 1) * size)) - 1e-7
-                gx = max(gx, 0.0)
+                gx = _gap(x, low[0], ix, size)
                 edge_x = ix == cx - r or ix == cx + r
                 for iy in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
                     if not edge_x and iy != cy - r and iy != cy + r:
                         continue  # inside the ring: searched before
-                    gy = max(0.0, low[1] + iy * size - y, y - (low[1] + (iy + 1) * size)) - 1e-7
-                    gy = max(gy, 0.0)
+                    gy = _gap(y, low[1], iy, size)
                     worst = bd[k - 1]
                     if gx * gx + gy * gy > worst:
                         continue
                     c = ix * ny + iy
                     lo, hi = starts[c], starts[c + 1]
-                    if worst < np.inf:  # the heights within the k-th distance (as _scan_column)
-                        z_from = z - np.sqrt(worst) - 1e-6 * (1.0 + abs(z))
-                        a, b = lo, hi
-                        while a < b:
-                            mid = (a + b) // 2
-                            if cloud[mid, 2] < z_from:
-                                a = mid + 1
-                            else:
-                                b = mid
-                        lo = a
+                    if worst < np.inf:  # the heights within the k-th distance
+                        lo = _first_within_height(cloud, lo, hi, z, worst)
                     for i in range(lo, hi):
                         ez = cloud[i, 2] - z
                         worst = bd[k - 1]
