@@ -107,6 +107,12 @@ def test_amber_drive_through_when_too_close_to_stop():
     ({"block_length_min": 200.0, "block_length_max": 100.0}, "block_length_min"),
     ({"signal_cycle": 12.0, "signal_amber": 5.0}, "leaves no green"),
     ({"pedestrians": 3}, "unknown city key 'pedestrians'"),
+    # the episode kinds' keys
+    ({"ego_red_share": 1.0, "ego_red_left_max": 100.0, "ego_red_left_min": 1.0},
+     "ego_red_left_max .* exceeds the main street's red"),
+    ({"ego_red_share": 0.0, "ego_green_left_max": 100.0}, "ego_green_left_max .* exceeds"),
+    ({"ego_red_left_min": 20.0, "ego_red_left_max": 10.0}, "ego_red_left_min"),
+    ({"green_pedestrian_scale": 1.5}, "green_pedestrian_scale must be in [0, 1]"),
 ])
 def test_bad_city_keys_are_one_line_errors(city, key):
     with pytest.raises(InputError, match=key.replace("[", r"\[").replace("]", r"\]")) as err:
@@ -282,20 +288,6 @@ def test_parking_runs_keep_the_renewal_share_of_each_kerb():
     every = _ParkingRuns(np.random.default_rng(0), 1000.0, 1.0)  # the no-break limit
     assert np.mean([every.parks(np.array([x, 5.2, 0.8, 4.2, 1.8, 1.6, 0.0]), road)
                     for x in xs]) > 0.99
-
-
-@pytest.mark.parametrize("city, key", [
-    ({"ego_red_share": 1.0, "ego_red_left_max": 100.0, "ego_red_left_min": 1.0},
-     "ego_red_left_max .* exceeds the main street's red"),
-    ({"ego_red_share": 0.0, "ego_green_left_max": 100.0}, "ego_green_left_max .* exceeds"),
-    ({"ego_red_left_min": 20.0, "ego_red_left_max": 10.0}, "ego_red_left_min"),
-    ({"green_pedestrian_scale": 1.5}, "green_pedestrian_scale must be in [0, 1]"),
-])
-def test_bad_episode_kind_keys_are_one_line_errors(city, key):
-    with pytest.raises(InputError, match=key.replace("[", r"\[").replace("]", r"\]")) as err:
-        env = gym.make("flowmot/CityLidar-v0", config={**FAST, "traffic": {"city": city}})
-        env.reset(seed=0)
-    assert "\n" not in str(err.value)
 
 
 def _first_change(road, line, state, dt=0.05):
