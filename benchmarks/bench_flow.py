@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from flowmot.flow import ops
 from flowmot.flow.estimators import FlowNet3DEstimator, make_estimator
@@ -42,13 +43,16 @@ def lidar_like(n: int, seed: int) -> np.ndarray:
 def bench_ops(dev: torch.device) -> None:
     pts = torch.from_numpy(lidar_like(6000, 0))[None].to(dev)
     q = pts[:, :1024]
-    for backend in (["kdtree", "dense"] if dev.type == "cpu" else ["dense"]):
-        t = best_of(lambda b=backend: ops.knn(q, pts, 16, backend=b))
-        print(f"knn 1024 queries in 6000, k=16, {backend:>6}: {1e3 * t:8.2f} ms")
     q2, r2 = pts[:, :256], pts[:, :1024]
-    for backend in (["kdtree", "dense"] if dev.type == "cpu" else ["dense"]):
-        t = best_of(lambda b=backend: ops.knn(q2, r2, 64, backend=b))
-        print(f"knn 256 queries in 1024, k=64, {backend:>6}: {1e3 * t:8.2f} ms")
+    for label, (qq, rr, k) in {"1024 queries in 6000, k=16": (q, pts, 16),
+                               "256 queries in 1024, k=64": (q2, r2, 64)}.items():
+        for backend in (["columns", "dense"] if dev.type == "cpu" else ["dense"]):
+            t = best_of(lambda b=backend, qq=qq, rr=rr, k=k: ops.knn(qq, rr, k, backend=b))
+            print(f"knn {label}, {backend:>7}: {1e3 * t:8.2f} ms")
+        if dev.type == "cpu":  # the reference the columns' answers equal
+            qn, rn = qq[0].numpy(), rr[0].numpy()
+            t = best_of(lambda qn=qn, rn=rn, k=k: cKDTree(rn).query(qn, k=k))
+            print(f"knn {label}, cKDTree: {1e3 * t:8.2f} ms (build + query)")
     t_fps = best_of(lambda: ops.farthest_point_sample(pts, 1024))
     print(f"FPS 6000 -> 1024 (default path, {dev.type}): {1e3 * t_fps:8.2f} ms")
     t_fps_t = best_of(lambda: ops._fps_torch(pts, 1024), repeat=1)

@@ -6,8 +6,12 @@ interpolation (:func:`three_nn_interpolate`) are differentiable in the features.
 
 Design choices (measured in ``benchmarks/bench_flow.py``):
 
-* k-NN on CPU uses ``scipy.spatial.cKDTree`` (faster than a dense distance matrix at the
-  sizes FlowNet3D uses); on CUDA, a chunked dense distance matrix plus ``topk``.
+* k-NN on CPU sorts the reference points into xy columns
+  (:class:`flowmot.flow.neighbours.Columns`, numba) about as wide as the mean spacing of
+  the points: the answers of ``scipy.spatial.cKDTree.query`` (the same float64 distances,
+  nearest first), in 0.5-0.7 of its time at every size a FlowNet3D pass asks (16 to
+  6,000 reference points, k from 3 to 64); on CUDA, a chunked dense distance matrix plus
+  ``topk``.
 * Ball query returns the ``k`` *nearest* points within the radius (nearest first), padded
   with the nearest point, rather than the CUDA op's "first ``k`` in index order". This makes
   grouping independent of the input point order and lets ball query share the k-NN code.
@@ -21,7 +25,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 from numba import njit
-from scipy.spatial import cKDTree
+
+from flowmot.flow.neighbours import Columns
 
 _CHUNK_ELEMENTS = 1 << 24  # distance-matrix entries per chunk (64 MiB of float32)
 
@@ -54,17 +59,25 @@ def _knn_dense(query: torch.Tensor, ref: torch.Tensor, k: int) -> tuple[torch.Te
     return torch.cat(dists, 1), torch.cat(idxs, 1)
 
 
-def _knn_kdtree(query: torch.Tensor, ref: torch.Tensor,
-                k: int) -> tuple[torch.Tensor, torch.Tensor]:
+def column_width(points: np.ndarray) -> float:
+    """Width of the xy columns of a :class:`Columns` search over ``points`` (N, 3): 1.2 times
+    the side of the xy area per point (the fastest of 0.5-4 m measured on FlowNet3D's
+    sampled LiDAR sets, 16 to 6,000 points), at least a thousandth of the cloud's extent
+    (a cloud along a line) and 1 mm."""
+    lo, hi = points[:, :2].min(0), points[:, :2].max(0)
+    span = hi - lo
+    return float(max(1.2 * np.sqrt(span[0] * span[1] / len(points)), span.max() / 1000, 1e-3))
+
+
+def _knn_columns(query: torch.Tensor, ref: torch.Tensor,
+                 k: int) -> tuple[torch.Tensor, torch.Tensor]:
     q = query.detach().float().cpu().numpy()
     r = ref.detach().float().cpu().numpy()
     b, m, _ = q.shape
     dist = np.empty((b, m, k), dtype=np.float32)
     idx = np.empty((b, m, k), dtype=np.int64)
     for i in range(b):
-        # built once per query set: unbalanced (sliding-midpoint) splits build faster
-        tree = cKDTree(r[i], balanced_tree=False, compact_nodes=False)
-        d_i, j_i = tree.query(q[i], k=k)
+        d_i, j_i = Columns(r[i], column_width(r[i])).knn(q[i], k)
         if k == 1:
             d_i, j_i = d_i[:, None], j_i[:, None]
         dist[i] = d_i * d_i
@@ -83,8 +96,8 @@ def knn(
         ref: (B, N, 3) with N >= 1. When k > N the nearest indices repeat (padded with the
             last found neighbour), so callers never see an invalid index.
         k: neighbours per query.
-        backend: "kdtree" (scipy, CPU), "dense" (chunked distance matrix + topk) or "auto"
-            (kdtree on CPU, dense elsewhere).
+        backend: "columns" (numba xy columns, CPU), "dense" (chunked distance matrix +
+            topk) or "auto" (columns on CPU, dense elsewhere).
 
     Returns:
         (sq_dist (B, M, k) float32, idx (B, M, k) int64), nearest first.
@@ -94,9 +107,9 @@ def knn(
         raise ValueError("knn: empty reference set")
     kk = min(k, n)
     if backend == "auto":
-        backend = "kdtree" if query.device.type == "cpu" else "dense"
-    if backend == "kdtree":
-        dist, idx = _knn_kdtree(query, ref, kk)
+        backend = "columns" if query.device.type == "cpu" else "dense"
+    if backend == "columns":
+        dist, idx = _knn_columns(query, ref, kk)
     elif backend == "dense":
         dist, idx = _knn_dense(query, ref, kk)
     else:
@@ -116,45 +129,17 @@ def ball_query(
 
     Slots with no neighbour inside the radius repeat the nearest neighbour (which, when the
     query points are a subset of ``ref``, is the query point itself), so a max-pool over the
-    group is unaffected by padding.
+    group is unaffected by padding. The neighbours are :func:`knn`'s (``backend`` as
+    there), those at ``radius`` or beyond replaced.
 
     Returns:
         (B, M, k) int64 indices into ``ref``.
     """
-    if backend == "auto":
-        backend = "kdtree" if query.device.type == "cpu" else "dense"
-    if backend == "kdtree" and ref.shape[1] > 0:
-        dist, idx = _ball_kdtree(query, ref, radius, k)
-    else:
-        dist, idx = knn(query, ref, k, backend=backend)
+    dist, idx = knn(query, ref, k, backend=backend)
     outside = dist >= radius * radius
+    if k > ref.shape[1]:  # knn's padding past the cloud's size
+        outside[..., ref.shape[1]:] = True
     return torch.where(outside, idx[..., :1].expand_as(idx), idx)
-
-
-def _ball_kdtree(query: torch.Tensor, ref: torch.Tensor, radius: float,
-                 k: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`knn`'s (squared distance, index) for :func:`ball_query`, searched only within
-    a hair over ``radius`` (the tree prunes the rest: several times faster on sparse
-    LiDAR samples). Within the radius the neighbours are the unbounded search's; a slot
-    beyond it gets an infinite distance (``ball_query`` pads it), and a query with no
-    point inside gets its nearest point, found without the bound, in the first slot."""
-    q = query.detach().float().cpu().numpy()
-    r = ref.detach().float().cpu().numpy()
-    b, m, _ = q.shape
-    kk = min(k, r.shape[1])
-    dist = np.full((b, m, k), np.inf, dtype=np.float32)
-    idx = np.zeros((b, m, k), dtype=np.int64)
-    for i in range(b):
-        tree = cKDTree(r[i], balanced_tree=False, compact_nodes=False)
-        d_i, j_i = tree.query(q[i], k=kk, distance_upper_bound=radius * (1.0 + 1e-5))
-        d_i, j_i = d_i.reshape(m, kk), j_i.reshape(m, kk)
-        empty = ~np.isfinite(d_i[:, 0])
-        if empty.any():
-            d_i[empty, 0], j_i[empty, 0] = tree.query(q[i][empty], k=1)
-        found = np.isfinite(d_i)
-        dist[i, :, :kk] = np.where(found, d_i * d_i, np.inf)
-        idx[i, :, :kk] = np.where(found, j_i, j_i[:, :1])
-    return torch.from_numpy(dist).to(query.device), torch.from_numpy(idx).to(query.device)
 
 
 _FPS_BLOCK = 32  # points per block of the CPU farthest point sampling (fastest of 8..128)

@@ -7,6 +7,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 
 from flowmot.flow import ops
 
@@ -21,7 +22,7 @@ def _brute_sqdist(q, r):
     return ((q[:, :, None, :].astype(np.float64) - r[:, None, :, :]) ** 2).sum(-1)
 
 
-@pytest.mark.parametrize("backend", ["kdtree", "dense"])
+@pytest.mark.parametrize("backend", ["columns", "dense"])
 @pytest.mark.parametrize("k", [1, 5, 16])
 def test_knn_matches_brute_force(backend, k):
     q, r = _clouds(0)
@@ -43,7 +44,7 @@ def test_knn_pads_when_k_exceeds_points():
     assert set(np.unique(idx[0, 0, :4].numpy())) == {0, 1, 2, 3}
 
 
-@pytest.mark.parametrize("backend", ["kdtree", "dense"])
+@pytest.mark.parametrize("backend", ["columns", "dense"])
 def test_ball_query_brute_force(backend):
     q, r = _clouds(2)
     radius, k = 1.2, 8
@@ -63,14 +64,13 @@ def test_ball_query_brute_force(backend):
 @pytest.mark.parametrize("k", [4, 16])
 def test_ball_query_empty_balls_and_few_points(k):
     """Queries with no reference point inside the radius get their nearest point in every
-    slot, and k above the number of points pads with the first slot, on both backends
-    (the CPU search is bounded by the radius, the dense one is not)."""
+    slot, and k above the number of points pads with the first slot, on both backends."""
     rng = np.random.default_rng(5)
     r = rng.normal(size=(1, 9, 3)).astype(np.float32)
     q = np.concatenate([r[:, :3] + 0.05, r[:, :3] + 40.0], 1).astype(np.float32)
     radius = 0.8
     got = {b: ops.ball_query(torch.from_numpy(q), torch.from_numpy(r), radius, k, b).numpy()
-           for b in ("kdtree", "dense")}
+           for b in ("columns", "dense")}
     d2 = _brute_sqdist(q, r)[0]
     for i in range(q.shape[1]):
         inside = np.flatnonzero(d2[i] < radius ** 2)
@@ -78,7 +78,7 @@ def test_ball_query_empty_balls_and_few_points(k):
         expect[: min(k, len(inside))] = inside[np.argsort(d2[i, inside])][:k]
         for b in got:
             np.testing.assert_allclose(d2[i, got[b][0, i]], d2[i, expect], atol=1e-4)
-    assert (got["kdtree"][0, 3:] == np.argmin(d2[3:], 1)[:, None]).all()
+    assert (got["columns"][0, 3:] == np.argmin(d2[3:], 1)[:, None]).all()
 
 def _fps_reference(x, npoint):
     chosen = [0]
@@ -148,9 +148,47 @@ def test_knn_backends_agree_property(m, n, k, seed):
     rng = np.random.default_rng(seed)
     q = torch.from_numpy(rng.normal(size=(1, m, 3)).astype(np.float32))
     r = torch.from_numpy(rng.normal(size=(1, n, 3)).astype(np.float32))
-    d1, _ = ops.knn(q, r, k, backend="kdtree")
+    d1, _ = ops.knn(q, r, k, backend="columns")
     d2, _ = ops.knn(q, r, k, backend="dense")
     torch.testing.assert_close(d1, d2, atol=1e-4, rtol=1e-4)
+
+
+def _lidar_like(n, seed):
+    rng = np.random.default_rng(seed)
+    r, a = rng.uniform(3, 50, n), rng.uniform(-0.9, 0.9, n)
+    return np.stack([r * np.cos(a), r * np.sin(a), rng.uniform(-1.5, 2, n)], 1).astype(np.float32)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 300), st.integers(1, 400), st.integers(1, 20), st.integers(0, 10**6),
+       st.sampled_from(["lidar", "line", "one spot", "grid"]))
+def test_cpu_knn_is_the_kdtree_answer(m, n, k, seed, shape):
+    """The CPU k-NN (xy columns) returns scipy's cKDTree answers: the same indices and the
+    same squared distances, bit for bit, on LiDAR-like sets and on degenerate ones (points
+    along a line, all in one spot, on a grid: exact ties, which both break by index)."""
+    rng = np.random.default_rng(seed)
+    if shape == "lidar":
+        r = _lidar_like(n, seed)
+    elif shape == "line":
+        r = np.zeros((n, 3), np.float32)
+        r[:, 0] = rng.uniform(0, 80, n)
+    elif shape == "one spot":
+        r = np.full((n, 3), 1.5, np.float32)
+    else:
+        r = np.stack(np.meshgrid(np.arange(20.0), np.arange(20.0), [0.0]), -1).reshape(-1, 3)
+        r = r[:n].astype(np.float32)
+    n = len(r)
+    q = np.concatenate([r[rng.integers(0, n, m // 2)], _lidar_like(m - m // 2, seed + 1)])
+    kk = min(k, n)
+    dist, idx = ops.knn(torch.from_numpy(q)[None], torch.from_numpy(r)[None], k, "columns")
+    d, j = cKDTree(r).query(q, k=kk)
+    d, j = d.reshape(len(q), kk), j.reshape(len(q), kk)
+    if shape == "lidar":  # no ties: the same indices in the same order
+        np.testing.assert_array_equal(idx[0, :, :kk].numpy(), j)
+    np.testing.assert_array_equal(dist[0, :, :kk].numpy(), (d * d).astype(np.float32))
+    brute = _brute_sqdist(q[None], r[None])[0]
+    np.testing.assert_array_equal(np.take_along_axis(brute, idx[0, :, :kk].numpy(), 1),
+                                  np.take_along_axis(brute, j, 1))
 
 
 def test_knn_permutation_equivariance():
