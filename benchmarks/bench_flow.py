@@ -51,7 +51,8 @@ def bench_ops(dev: torch.device) -> None:
             print(f"knn {label}, {backend:>7}: {1e3 * t:8.2f} ms")
         if dev.type == "cpu":  # the reference the columns' answers equal
             qn, rn = qq[0].numpy(), rr[0].numpy()
-            t = best_of(lambda qn=qn, rn=rn, k=k: cKDTree(rn).query(qn, k=k))
+            t = best_of(lambda qn=qn, rn=rn, k=k: cKDTree(rn, balanced_tree=False,
+                                                           compact_nodes=False).query(qn, k=k))
             print(f"knn {label}, cKDTree: {1e3 * t:8.2f} ms (build + query)")
     t_fps = best_of(lambda: ops.farthest_point_sample(pts, 1024))
     print(f"FPS 6000 -> 1024 (default path, {dev.type}): {1e3 * t_fps:8.2f} ms")
