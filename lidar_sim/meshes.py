@@ -63,10 +63,21 @@ def reachable(actors: Sequence[Actor], origin: np.ndarray, max_range: float) -> 
 
 
 def containing(actors: Sequence[Actor], point_world: np.ndarray) -> tuple[int, ...]:
-    """Ids of the actors whose box contains ``point_world`` (faces included)."""
+    """Ids of the actors whose box contains ``point_world`` (faces included).
+
+    Only the actors whose bounding sphere (grown by a relative 1e-9 and 1e-9 m, far more
+    than the rounding of either test) holds the point get the exact box test: a scan has
+    ~10^2 actors and the sensor is inside almost none, so one vectorised distance test
+    replaces ~10^2 per-actor transforms."""
+    if not actors:
+        return ()
+    boxes = np.stack([a.box for a in actors])
+    gap = np.linalg.norm(boxes[:, :3] - point_world, axis=1) - 0.5 * np.linalg.norm(
+        boxes[:, 3:6], axis=1) * (1.0 + 1e-9)
     return tuple(
-        a.actor_id for a in actors
-        if np.all(np.abs(world_to_box(a.box, point_world[None])[0]) <= a.box[3:6] / 2)
+        actors[i].actor_id for i in np.flatnonzero(gap <= 1e-9)
+        if np.all(np.abs(world_to_box(actors[i].box, point_world[None])[0])
+                  <= actors[i].box[3:6] / 2)
     )  # fmt: skip
 
 

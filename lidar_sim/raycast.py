@@ -38,7 +38,7 @@ import numpy as np
 
 from lidar_sim.errors import LidarSimError
 from lidar_sim.meshes import containing, merged_mesh, meshes_in_frame, reachable, triangle_planes
-from lidar_sim.rays import actor_rays, plane_hits, ray_arrays
+from lidar_sim.rays import actor_rays, plane_ground, plane_hits, ray_arrays
 from lidar_sim.scan import Scan, as_rng, assemble_scan, check_pose
 from lidar_sim.scene import REFLECTANCE, Actor, Scene
 from lidar_sim.spec import LidarSpec
@@ -92,12 +92,10 @@ def cast_scan(
         else:
             n_w, offset = scene.terrain.plane(scene.ground_z)
         n_g = rot.T @ n_w  # no `@` on the rays: see transforms.apply_rigid
-        cx, cy, cz = rays.cols
-        cos_all = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_all = (offset - float(n_w @ origin)) / cos_all
-        ground_hit = (t_all > 0) & (t_all <= spec.max_range)
-        tmax = np.where(ground_hit, t_all, spec.max_range).astype(np.float32)
+        cos_all, t_all = np.empty(n_rays), np.empty(n_rays)
+        ground_hit, tmax = np.empty(n_rays, bool), np.empty(n_rays, np.float32)
+        plane_ground(*rays.cols, n_g, float(offset - float(n_w @ origin)),
+                     float(spec.max_range), t_all, cos_all, ground_hit, tmax)
     else:  # no ground, or a rough terrain (its exact lattice walk)
         cos_all = np.zeros(n_rays)
         t_all = np.full(n_rays, np.inf)

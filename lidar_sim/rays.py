@@ -159,6 +159,25 @@ def plane_hits(cand, prim, sx, sy, sz, rot, origin, nx, ny, nz, plane_d, owner, 
     return flat[:n_flat]
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def plane_ground(sx, sy, sz, n_g, num, max_range, t_all, cos_all, ground_hit, tmax):
+    """Every ray's hit on the ground plane, in one pass: ``cos_all = n_g . dir`` (the ground
+    normal ``n_g`` in the sensor frame), ``t_all = num / cos_all`` (``num``: the plane's
+    offset minus ``n . origin``; +-inf or NaN where the ray is parallel to it, as numpy
+    divides), ``ground_hit`` where ``0 < t <= max_range`` and ``tmax`` the float32 range
+    searched (``t`` there, else ``max_range``). The same operations, in the same order, as
+    the column-wise numpy expression, without its five temporaries."""
+    far = np.float32(max_range)
+    for r in range(len(sx)):
+        cos = sx[r] * n_g[0] + sy[r] * n_g[1] + sz[r] * n_g[2]
+        t = num / cos
+        hit = t > 0.0 and t <= max_range
+        cos_all[r] = cos
+        t_all[r] = t
+        ground_hit[r] = hit
+        tmax[r] = np.float32(t) if hit else far
+
+
 @njit(cache=True, nogil=True)
 def _ray_hits(prim, n, d, origins, dirs, tfar, t, cos):
     """Per hit ``k`` (triangle ``prim[k]``): exact ``t[k]`` and ``cos[k]`` of ray ``k``."""

@@ -68,6 +68,7 @@ def _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow, h
              params, sigma0, min_range, max_range, idx_out, g_out, rng_out, int_out):
     power_range, dark_prob, floor_a, tex_sigma, fall0, fall_len, quantum, half_div = params
     one = np.float32(1.0)
+    dark32 = np.float32(dark_prob)
     kept = 0
     for n in range(len(idx)):
         ray = idx[n]
@@ -82,11 +83,11 @@ def _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow, h
                 continue
             r32 = np.float32(max(r, 1e-3))
             power = rho_n * max(c, np.float32(0.05)) * (np.float32(power_range) / r32) ** 2
-            p_return = -np.expm1(-power)
             u = np.float32(gen.random())
-            if u >= p_return:
+            returned, dark = _draw_return(u, power, dark32)
+            if not returned:
                 continue
-            if u < p_return * np.float32(dark_prob):  # a dark return: intensity 0
+            if dark:  # a dark return: intensity 0
                 value = np.float32(0.0)
             else:
                 texture = np.float32(gen.standard_normal())
@@ -113,3 +114,33 @@ def _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow, h
             int_out[kept] = value
             kept += 1
     return kept
+
+
+#: relative margin of :func:`_draw_return`'s shortcut: ~10x the error of float32
+#: ``expm1`` (1 ulp, 2^-23 relative) and of the float32 product with ``dark_prob``
+DECIDE_MARGIN = 1e-6
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _draw_return(u, power, dark32):
+    """Whether the uniform draw ``u`` (float32) makes a return of the float32 ``power``, and
+    whether that return is dark: ``u < p`` and ``u < p * dark32`` (float32), ``p`` the
+    float32 ``-expm1(-power)``.
+
+    Both are first decided from ``q = 1 - exp(-power)`` in float64 (exact to 1e-15,
+    ~4x cheaper than float32 ``expm1``), which settles them whenever ``u`` lies
+    farther than ``DECIDE_MARGIN`` (relative) + 1e-15 from the threshold, far beyond the
+    rounding of ``p`` and of the product: then the answer is the one ``p`` gives. The
+    float32 ``p`` itself is computed only for the draws within that band (~1e-6 of them),
+    so the decisions are always those of ``p``."""
+    q = 1.0 - np.exp(-np.float64(power))
+    uf = np.float64(u)
+    eps = DECIDE_MARGIN * q + 1e-15
+    if uf > q + eps:
+        return False, False
+    dq = q * np.float64(dark32)
+    eps_d = 2.0 * eps  # the product's own float32 rounding on top
+    if uf < q - eps and (uf < dq - eps_d or uf > dq + eps_d):
+        return True, uf < dq
+    p_return = -np.expm1(-power)
+    return u < p_return, u < p_return * dark32

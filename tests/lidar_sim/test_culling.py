@@ -3,19 +3,25 @@
 Actors and structures are cast only on the rays that can reach them (angular bounds,
 ``rays.actor_rays`` and ``static.static_rays``), and a rough terrain is walked over its
 lattice (``terrain_cast``) instead of being cast as triangles: each is checked against the
-plain method (every ray cast; the lattice's triangles cast with Embree directly).
+plain method (every ray cast; the lattice's triangles cast with Embree directly). The
+sensor-in-an-actor test prefilters by bounding spheres, the level ground is hit in one
+compiled pass, and the return model decides most draws without float32 ``expm1``: each is
+checked against the plain formulation.
 """
 
 import numpy as np
 import pytest
 from embreex import mesh_construction, rtcore_scene
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 import lidar_sim.raycast as raycast
 import lidar_sim.static as static
 from lidar_sim import Actor, Scene, Terrain, cast_scan, get_lidar_spec
-from lidar_sim.meshes import meshes_in_frame, reachable
-from lidar_sim.rays import actor_rays
+from lidar_sim.meshes import containing, meshes_in_frame, reachable
+from lidar_sim.rays import actor_rays, plane_ground
+from lidar_sim.returns import _draw_return
+from lidar_sim.scene import box_to_world, world_to_box
 
 SPEC = get_lidar_spec("hdl64e")
 FIELDS = ("points", "instance", "ground", "ring", "azimuth_index", "range")
@@ -120,3 +126,74 @@ def test_lattice_walk_matches_embree_on_the_lattice_triangles(terrain, aligned):
     missed = np.ones(SPEC.n_rays, bool)
     missed[ray] = False
     assert not (t_ref[missed] <= SPEC.max_range).any()  # and no hit was left out
+
+
+
+def test_containing_matches_the_box_test_of_every_actor():
+    rng = np.random.default_rng(11)
+    actors = _items(rng, 80, 6.0, ["box", "car"])
+    points = [rng.uniform(-45, 45, 3) for _ in range(200)]
+    for a in actors[:40]:  # points inside, on faces, edges and corners, just outside
+        half = a.box[3:6] / 2
+        for local in (rng.uniform(-1, 1, 3) * half, half, -half, [half[0], 0.0, 0.0],
+                      half * (1 + 1e-12), rng.uniform(-1, 1, 3) * half * 1.01):
+            points.append(box_to_world(a.box, np.asarray(local, float)[None])[0])
+    found = 0
+    for p in points:
+        plain = tuple(a.actor_id for a in actors
+                      if np.all(np.abs(world_to_box(a.box, p[None])[0]) <= a.box[3:6] / 2))
+        assert containing(actors, p) == plain
+        found += bool(plain)
+    assert found > 100 and containing([], points[0]) == ()
+
+
+@pytest.mark.parametrize("num", [-1.73, 0.0, 2.5])
+def test_plane_ground_matches_the_column_expression(num):
+    rng = np.random.default_rng(5)
+    dirs = rng.normal(size=(5000, 3))
+    dirs[:100, 2] = 0.0  # parallel to a level ground: +-inf, or NaN when num is 0
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    cx, cy, cz = (np.ascontiguousarray(dirs[:, k]) for k in range(3))
+    for n_g in (np.array([0.0, 0.0, 1.0]), Rotation.from_rotvec([0.1, -0.05, 0.3]).apply(
+            [0.02, -0.01, 1.0] / np.linalg.norm([0.02, -0.01, 1.0]))):
+        cos = cx * n_g[0] + cy * n_g[1] + cz * n_g[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / cos
+        hit = (t > 0) & (t <= 120.0)
+        tmax = np.where(hit, t, 120.0).astype(np.float32)
+        out = np.empty(5000), np.empty(5000), np.empty(5000, bool), np.empty(5000, np.float32)
+        plane_ground(cx, cy, cz, n_g, num, 120.0, *out)
+        for got, want in zip(out, (t, cos, hit, tmax), strict=True):
+            np.testing.assert_array_equal(got, want)
+
+
+@njit
+def _plain_return(u, power, dark32):
+    p_return = -np.expm1(-power)
+    return u < p_return, u < p_return * dark32
+
+
+@njit
+def _decisions(u, power, dark32):
+    out = np.empty((len(u), 4), np.bool_)
+    for k in range(len(u)):
+        out[k, 0], out[k, 1] = _draw_return(u[k], power[k], dark32)
+        out[k, 2], out[k, 3] = _plain_return(u[k], power[k], dark32)
+    return out
+
+
+@pytest.mark.parametrize("dark", [0.0, 0.23, 1.0])
+def test_draw_return_decides_as_the_float32_probability(dark):
+    rng = np.random.default_rng(2)
+    power = np.concatenate([10.0 ** rng.uniform(-12, 2, 20000), [0.0, 1e-40, 1e-30, 40.0]])
+    power = power.astype(np.float32)
+    p = -np.expm1(-power)  # numpy's float32 expm1: the draws next to the thresholds
+    dark32 = np.float32(dark)
+    near = np.concatenate([p, np.nextafter(p, 0), np.nextafter(p, 1), p * dark32,
+                           np.nextafter(p * dark32, 0), np.nextafter(p * dark32, 1)])
+    u = np.concatenate([rng.random(len(power)).astype(np.float32), near.astype(np.float32)])
+    out = _decisions(u, np.tile(power, len(u) // len(power)), dark32)
+    returned = out[:, 2]
+    assert returned.any() and not returned.all()
+    np.testing.assert_array_equal(out[:, 0], out[:, 2])  # returned
+    np.testing.assert_array_equal(out[returned, 1], out[returned, 3])  # dark, if returned
