@@ -9,6 +9,7 @@ right-handed: ``x_world = x_hw``, ``y_world = -y_hw``, ``yaw_world =
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from highway_env import utils as hw_utils
 from highway_env.envs.common.observation import ObservationType
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import Landmark
 
 from flowmot.boxes import wrap_angle
 
@@ -27,6 +29,19 @@ class TrafficIDMVehicle(IDMVehicle):
 
     MAX_SPEED = 80.0  # [m/s]
     MIN_SPEED = 0.0  # [m/s]
+
+    def handle_collisions(self, other: Any, dt: float = 0) -> None:
+        """highway-env's collision check of a pair, after its bounding-circle rejection done
+        in plain floats: highway-env's own test (``np.linalg.norm`` of the gap against the
+        half diagonals plus this vehicle's travel) rejects the same pairs, which then change
+        nothing; only the pairs within the circles, grown by a relative and absolute 1e-9
+        (beyond either test's rounding), go through it. The road checks every pair of
+        vehicles each simulation step, ~500 on a highway, nearly all far apart."""
+        p, q = self.position, other.position
+        reach = (self.diagonal + other.diagonal) / 2 + self.speed * dt
+        if math.hypot(q[0] - p[0], q[1] - p[1]) > reach + abs(reach) * 1e-9 + 1e-9:
+            return
+        super().handle_collisions(other, dt)
 
 
 class IntersectionIDMVehicle(TrafficIDMVehicle):
@@ -44,12 +59,115 @@ class NoObservation(ObservationType):
         return np.zeros(0, dtype=np.float32)
 
 
+class NeighbourTableRoad:
+    """A road (mixin before highway-env's road class) that answers ``neighbour_vehicles``
+    during ``act()`` from per-lane tables: highway-env's search projects every vehicle on
+    the lane for each of the ~3 searches of every vehicle (IDM and MOBIL), ~10^3 lane
+    projections a step on a highway; positions do not move while the vehicles decide, so
+    each (lane, vehicle) projection is made once per ``act()`` here. The answers are
+    highway-env's: the same projections, the same comparisons in the same order."""
+
+    _lane_tables: dict[int, list] | None = None
+    _others: list = []
+    _count = 0
+
+    def act(self) -> None:
+        self._others = [v for v in self.vehicles + self.objects if not isinstance(v, Landmark)]
+        self._count = len(self.vehicles) + len(self.objects)
+        self._lane_tables = {}
+        try:
+            super().act()
+        finally:
+            self._lane_tables, self._others = None, []
+
+    def _lane_table(self, lane: Any) -> list:
+        """Per vehicle of ``_others``: its longitudinal coordinate on ``lane``, None where it
+        is not on the lane (1 m margin, as highway-env searches)."""
+        table = self._lane_tables.get(id(lane))
+        if table is None:
+            table = []
+            for v in self._others:
+                s_v, lat_v = lane.local_coordinates(v.position)
+                table.append(s_v if lane.on_lane(v.position, s_v, lat_v, margin=1) else None)
+            self._lane_tables[id(lane)] = table
+        return table
+
+    def neighbour_vehicles(self, vehicle: Any, lane_index: Any = None) -> tuple[Any, Any]:
+        """highway-env's ``Road.neighbour_vehicles`` (the same answer), from the lane tables
+        while ``act()`` runs."""
+        if self._lane_tables is None or self._count != len(self.vehicles) + len(self.objects):
+            return super().neighbour_vehicles(vehicle, lane_index)  # not deciding, or changed
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index:
+            return None, None
+        lane = self.network.get_lane(lane_index)
+        s = lane.local_coordinates(vehicle.position)[0]
+        lanes_offsets: list[tuple[Any, float]] = [(lane, 0)]
+        if self.neighbour_vehicles_connected_lanes:
+            _from, _to, _id = lane_index
+            for next_lanes in self.network.graph.get(_to, {}).values():
+                if _id < len(next_lanes):
+                    lanes_offsets.append((next_lanes[_id], lane.length))
+                elif next_lanes:
+                    lanes_offsets.append((next_lanes[0], lane.length))
+            for to_dict in self.network.graph.values():
+                if _from in to_dict:
+                    prev_lanes = to_dict[_from]
+                    if _id < len(prev_lanes):
+                        prev_lane = prev_lanes[_id]
+                    elif prev_lanes:
+                        prev_lane = prev_lanes[0]
+                    else:
+                        continue
+                    lanes_offsets.append((prev_lane, -prev_lane.length))
+        tables = [(self._lane_table(search_lane), offset)
+                  for search_lane, offset in lanes_offsets]
+        s_front = s_rear = None
+        v_front = v_rear = None
+        for k, v in enumerate(self._others):
+            if v is vehicle:
+                continue
+            for table, offset in tables:
+                s_v = table[k]
+                if s_v is None:
+                    continue
+                s_v += offset
+                if s <= s_v and (s_front is None or s_v <= s_front):
+                    s_front = s_v
+                    v_front = v
+                if s_v < s and (s_rear is None or s_v > s_rear):
+                    s_rear = s_v
+                    v_rear = v
+                break  # matched on this lane, no need to check others
+        return v_front, v_rear
+
+
+_ROAD_CLASSES: dict[type, type] = {}
+
+
+def neighbour_table_road(road_class: type) -> type:
+    """:class:`NeighbourTableRoad` over ``road_class``, made once per class."""
+    if road_class not in _ROAD_CLASSES:
+        _ROAD_CLASSES[road_class] = (road_class if issubclass(road_class, NeighbourTableRoad)
+                                     else type(f"Table{road_class.__name__}",
+                                               (NeighbourTableRoad, road_class),
+                                               {"__module__": __name__}))
+    return _ROAD_CLASSES[road_class]
+
+
 class TrafficMixin:
     """Our changes to a highway-env environment, as overrides in a subclass (no method is
-    replaced on an instance): no observation, and highway-env's reward and info only when
-    its RL vehicle drives the ego (``rl_ego``; they read attributes an autopilot lacks)."""
+    replaced on an instance): no observation, highway-env's reward and info only when
+    its RL vehicle drives the ego (``rl_ego``; they read attributes an autopilot lacks), and
+    the scenario's road made a :class:`NeighbourTableRoad` of its own class (its class is
+    swapped once it is built: each scenario builds its road itself)."""
 
     rl_ego: bool = True
+
+    def _reset(self) -> None:
+        super()._reset()
+        if self.road is not None:
+            self.road.__class__ = neighbour_table_road(type(self.road))
 
     def define_spaces(self) -> None:
         super().define_spaces()
