@@ -30,6 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import register, registry
+from numba import njit
 
 from envs import DRIVE_SCENARIO_IDS, make_lidar_env
 from envs.observation import object_rows
@@ -215,9 +216,9 @@ def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float,
 
     The grid spans the circles only; all circles are rasterised in one vectorised pass
     (the cells of each one's bounding square whose centre is within the grown radius),
-    then each point looks up its cell (points off the grid are near nothing). Per point
-    this is a few column operations, in the points' own dtype: the step's largest cost
-    here is the number of points, ~10^5 non-ground returns a scan.
+    then each point looks up its cell (points off the grid are near nothing) in one
+    compiled pass: the step's largest cost here is the number of points, ~10^5
+    non-ground returns a scan.
     """
     points = np.asarray(points)
     mask = np.zeros(len(points), dtype=bool)
@@ -237,14 +238,23 @@ def near_boxes(points: np.ndarray, boxes: np.ndarray, margin: float,
     jj = low[owner, 1] + k % span[owner, 1]
     centre = origin + (np.c_[ii, jj] + 0.5) * cell
     inside = np.hypot(*(centre - boxes[owner, :2]).T) <= radius[owner]
-    grid = np.zeros(int(shape[0] * shape[1]), dtype=bool)
-    grid[ii[inside] * shape[1] + jj[inside]] = True
-    with np.errstate(invalid="ignore"):  # NaN casts to a negative int: off the grid
-        ix = np.floor((points[:, 0] - origin[0]) / cell).astype(np.intp)
-        iy = np.floor((points[:, 1] - origin[1]) / cell).astype(np.intp)
-    on_grid = (ix.view(np.uintp) < shape[0]) & (iy.view(np.uintp) < shape[1])
-    mask[on_grid] = grid[ix[on_grid] * shape[1] + iy[on_grid]]
+    grid = np.zeros((int(shape[0]), int(shape[1])), dtype=bool)
+    grid[ii[inside], jj[inside]] = True
+    _look_up_cells(points, float(origin[0]), float(origin[1]), float(cell), grid, mask)
     return mask
+
+
+@njit(cache=True, nogil=True)
+def _look_up_cells(points, x0, y0, cell, grid, mask):
+    """``mask[n]`` = the grid cell of point ``n``'s x, y (``floor((x - x0) / cell)``, in
+    float64), False off the grid or for NaN: one pass instead of numpy's six over the
+    points."""
+    nx, ny = grid.shape
+    for n in range(len(points)):
+        fx = np.floor((np.float64(points[n, 0]) - x0) / cell)
+        fy = np.floor((np.float64(points[n, 1]) - y0) / cell)
+        if 0.0 <= fx < nx and 0.0 <= fy < ny:
+            mask[n] = grid[int(fx), int(fy)]
 
 
 def make_tracks_env(scenario: str = "highway", config: dict[str, Any] | None = None,

@@ -85,6 +85,35 @@ def test_near_boxes_against_brute_force():
     assert not rl.near_boxes(points, np.zeros((0, 7)), 1.0).any()
 
 
+def test_near_boxes_cell_lookup_matches_the_column_formulation():
+    """The compiled cell lookup answers as numpy's floor/cast/compare columns do, NaN and
+    points far off the grid included."""
+    rng = np.random.default_rng(3)
+    for dtype in (np.float32, np.float64):
+        points = rng.uniform(-60, 60, size=(5000, 3)).astype(dtype)
+        points[::97, 0] = np.nan
+        points[::89, 1] = 1e30
+        boxes = np.column_stack([rng.uniform(-50, 50, (9, 3)), rng.uniform(0.5, 8, (9, 3)),
+                                 rng.uniform(-3, 3, 9)])
+        for cell in (0.5, 1.0, 1.7):
+            radius = np.hypot(boxes[:, 3], boxes[:, 4]) / 2 + 1.5 + cell
+            origin = (boxes[:, :2] - radius[:, None]).min(axis=0) - cell
+            shape = np.floor(((boxes[:, :2] + radius[:, None]).max(axis=0) - origin) / cell
+                             ).astype(np.int64) + 2
+            grid = rng.random((int(shape[0]), int(shape[1]))) < 0.5
+            with np.errstate(invalid="ignore"):
+                ix = np.floor((points[:, 0] - origin[0]) / cell).astype(np.intp)
+                iy = np.floor((points[:, 1] - origin[1]) / cell).astype(np.intp)
+            on_grid = (ix.view(np.uintp) < shape[0]) & (iy.view(np.uintp) < shape[1])
+            want = np.zeros(len(points), bool)
+            want[on_grid] = grid[ix[on_grid], iy[on_grid]]
+            got = np.zeros(len(points), bool)
+            rl._look_up_cells(points, float(origin[0]), float(origin[1]), float(cell), grid,
+                              got)
+            np.testing.assert_array_equal(got, want)
+            assert want.any() and not want.all()
+
+
 @pytest.mark.parametrize("tracker, flow", [("flowmot", "truth"), ("flowmot", "oracle"),
                                            ("ab3dmot", "truth")])
 def test_tracks_rows_follow_the_conventions_and_match_truth(tracker, flow):
