@@ -57,9 +57,9 @@ class Actor:
             raise LidarSimError(
                 f"actor {aid}: box needs 7 values [x,y,z,l,w,h,yaw], got {box.size}"
             )
-        if not np.all(np.isfinite(box)):
+        if not np.isfinite(box).all():  # array methods: ~2x cheaper than np.all/np.any
             raise LidarSimError(f"actor {aid}: box has non-finite values {box.tolist()}")
-        if np.any(box[3:6] <= 0):
+        if (box[3:6] <= 0).any():
             raise LidarSimError(
                 f"actor {aid}: box sizes l, w, h must be > 0, got {box[3:6].tolist()}"
             )
