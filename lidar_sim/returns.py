@@ -6,12 +6,10 @@ return probability of its :class:`~lidar_sim.spec.ReturnModel` (if any), the int
 dropout, range noise (with the beam footprint on inclined surfaces and the per-laser bias)
 and the range limits, as docs/lidar_sim.md defines them. The random numbers come from
 the scan's ``numpy.random.Generator`` in a fixed order per hit (return, texture,
-dropout, noise), so the same seed gives the same bytes; they are drawn by inlined copies
-of the Generator's own uniform and ziggurat normal (:func:`_uniform`,
-:func:`_standard_normal`: the same numbers, ~1.3x cheaper a scan than numba's called
-methods). Fused, the model costs about a third of the same steps as separate numpy
-passes (each a temporary array per step, and numpy's normal draws alone take 1.3 ms per
-110 k values on a quiet core of a 2-core VM, ~2.5 ms under load).
+dropout, noise), so the same seed gives the same bytes. Fused, the model costs about a
+third of the same steps as separate numpy passes (each a temporary array per step, and
+numpy's normal draws alone take 1.3 ms per 110 k values on a quiet core of a 2-core VM,
+~2.5 ms under load).
 """
 
 from __future__ import annotations
@@ -20,14 +18,6 @@ from functools import lru_cache
 
 import numpy as np
 from numba import njit
-from numba.np.random._constants import (
-    fi_double,
-    ki_double,
-    wi_double,
-    ziggurat_nor_inv_r,
-    ziggurat_nor_r,
-)
-from numba.np.random.generator_core import next_double, next_uint64
 
 from lidar_sim.spec import LidarSpec
 
@@ -93,14 +83,14 @@ def _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow, h
                 continue
             r32 = np.float32(max(r, 1e-3))
             power = rho_n * max(c, np.float32(0.05)) * (np.float32(power_range) / r32) ** 2
-            u = np.float32(_uniform(gen))
+            u = np.float32(gen.random())
             returned, dark = _draw_return(u, power, dark32)
             if not returned:
                 continue
             if dark:  # a dark return: intensity 0
                 value = np.float32(0.0)
             else:
-                texture = np.float32(_standard_normal(gen))
+                texture = np.float32(gen.standard_normal())
                 fall = max(r32 - np.float32(fall0), np.float32(0.0)) / np.float32(fall_len)
                 value = (rho_n * (np.float32(floor_a) + (one - np.float32(floor_a)) * c)
                          * gain[b] * np.exp(np.float32(tex_sigma) * texture - fall))
@@ -113,10 +103,10 @@ def _measure(gen, idx, g, t_all, cos_all, ring, rho, gain, bias, drop, shadow, h
                 sigma = np.sqrt(sigma0 * sigma0 + spread * spread)
         else:
             value = min(c * rho_n, one)
-        if drop[b] > 0.0 and _uniform(gen) < drop[b]:
+        if drop[b] > 0.0 and gen.random() < drop[b]:
             continue
         if sigma0 > 0.0:
-            r = r + sigma * _standard_normal(gen) + bias[b]
+            r = r + sigma * gen.standard_normal() + bias[b]
         if min_range <= r <= max_range:
             idx_out[kept] = ray
             g_out[kept] = g[n]
@@ -154,39 +144,3 @@ def _draw_return(u, power, dark32):
         return True, uf < dq
     p_return = -np.expm1(-power)
     return u < p_return, u < p_return * dark32
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _uniform(gen):
-    """``gen.random()``: the bit generator's next double in [0, 1)."""
-    return next_double(gen.bit_generator)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _standard_normal(gen):
-    """``gen.standard_normal()``: numpy's ziggurat (as numba translates it), the same
-    draws from the same stream, written here to be inlined in the sensor model's loop
-    (called there, numba's costs ~2.4 ms more a 110k-hit scan)."""
-    bitgen = gen.bit_generator
-    while True:
-        r = next_uint64(bitgen)
-        idx = r & 0xff
-        r >>= 8
-        sign = r & 0x1
-        rabs = (r >> 1) & 0x000fffffffffffff
-        x = rabs * wi_double[idx]
-        if sign & 0x1:
-            x = -x
-        if rabs < ki_double[idx]:
-            return x
-        if idx == 0:
-            while True:
-                xx = -ziggurat_nor_inv_r * np.log1p(-next_double(bitgen))
-                yy = -np.log1p(-next_double(bitgen))
-                if yy + yy > xx * xx:
-                    if (rabs >> 8) & 0x1:
-                        return -(ziggurat_nor_r + xx)
-                    return ziggurat_nor_r + xx
-        elif ((fi_double[idx - 1] - fi_double[idx]) * next_double(bitgen)
-              + fi_double[idx]) < np.exp(-0.5 * x * x):
-            return x

@@ -5,8 +5,8 @@ Actors and structures are cast only on the rays that can reach them (angular bou
 lattice (``terrain_cast``) instead of being cast as triangles: each is checked against the
 plain method (every ray cast; the lattice's triangles cast with Embree directly). The
 sensor-in-an-actor test prefilters by bounding spheres, the level ground is hit in one
-compiled pass, and the return model decides most draws without float32 ``expm1`` and draws
-its numbers inline: each is checked against the plain formulation (numpy's own draws).
+compiled pass, and the return model decides most draws without float32 ``expm1``: each is
+checked against the plain formulation.
 """
 
 import numpy as np
@@ -20,7 +20,7 @@ import lidar_sim.static as static
 from lidar_sim import Actor, Scene, Terrain, cast_scan, get_lidar_spec
 from lidar_sim.meshes import containing, meshes_in_frame, reachable
 from lidar_sim.rays import actor_rays, plane_ground
-from lidar_sim.returns import _draw_return, _standard_normal, _uniform
+from lidar_sim.returns import _draw_return
 from lidar_sim.scene import box_to_world, world_to_box
 
 SPEC = get_lidar_spec("hdl64e")
@@ -197,25 +197,3 @@ def test_draw_return_decides_as_the_float32_probability(dark):
     assert returned.any() and not returned.all()
     np.testing.assert_array_equal(out[:, 0], out[:, 2])  # returned
     np.testing.assert_array_equal(out[returned, 1], out[returned, 3])  # dark, if returned
-
-
-@njit
-def _inline_draws(gen, blocks):
-    out = []
-    for kind, n in blocks:
-        block = np.empty(n)
-        for k in range(n):
-            block[k] = _standard_normal(gen) if kind else _uniform(gen)
-        out.append(block)
-    return out
-
-
-def test_inline_draws_are_the_generators_own():
-    blocks = [(1, 400_000), (0, 1000), (1, 1), (0, 1), (1, 1_500_000), (0, 7), (1, 3)]
-    for seed in (0, 12345):
-        got = _inline_draws(np.random.default_rng(seed), blocks)
-        gen = np.random.default_rng(seed)
-        for (kind, n), block in zip(blocks, got, strict=True):
-            want = gen.standard_normal(n) if kind else gen.random(n)
-            np.testing.assert_array_equal(block, want)
-        assert (np.abs(got[4]) > 3.6541528853610088).sum() > 100  # the ziggurat's tail too
