@@ -39,6 +39,7 @@ from flowmot.flow.base import Estimator, same_cloud
 from flowmot.flow.neighbours import (  # noqa: F401  (MAX_COLUMNS: public here too)
     MAX_COLUMNS,
     Columns,
+    _first_within_height,
     column_bounds,
     extent,
 )
@@ -144,18 +145,51 @@ def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarra
 
 
 def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
-    """(index of one representative point per occupied voxel, voxel id of every point)."""
+    """(index of one representative point per occupied voxel, voxel id of every point).
+
+    The voxels are numbered in the order of their (x, y, z) cells and each is represented
+    by its first point: ``np.unique`` of the cells' flat keys with ``return_index`` and
+    ``return_inverse``, by a stable radix sort of the keys (numba) rather than a
+    comparison sort (the same permutation: a stable sort's is unique)."""
     if len(points) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     keys = np.floor(points / voxel).astype(np.int64)
     lo, hi = column_bounds(keys)
     keys -= lo
     span = hi - lo + 1
-    # One int64 per voxel, ordered as the rows (x, y, z): 1-D unique is ~4x faster than
-    # unique over rows and gives the same voxels in the same order.
+    # One int64 per voxel, ordered as the rows (x, y, z)
     flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
-    _, first, inverse = np.unique(flat, return_index=True, return_inverse=True)
-    return first, inverse.reshape(-1)
+    return _unique_first(flat, int(np.prod(span) - 1).bit_length())
+
+
+@njit(cache=True, nogil=True)
+def _unique_first(flat, bits):  # pragma: no cover
+    """``np.unique(flat, return_index=True, return_inverse=True)[1:]`` of keys in
+    ``[0, 2**bits)``: a least-significant-digit radix sort, 11 bits a pass, each pass a
+    stable counting sort, then one walk over the sorted keys."""
+    n = len(flat)
+    perm = np.arange(n)
+    spare = np.empty(n, np.int64)
+    for shift in range(0, max(bits, 1), 11):
+        count = np.zeros(2049, np.int64)
+        for i in range(n):
+            count[((flat[perm[i]] >> shift) & 2047) + 1] += 1
+        for d in range(2048):
+            count[d + 1] += count[d]
+        for i in range(n):
+            d = (flat[perm[i]] >> shift) & 2047
+            spare[count[d]] = perm[i]
+            count[d] += 1
+        perm, spare = spare, perm
+    first = np.empty(n, np.int64)
+    inverse = np.empty(n, np.int64)
+    voxels = -1
+    for i in range(n):
+        if i == 0 or flat[perm[i]] != flat[perm[i - 1]]:
+            voxels += 1
+            first[voxels] = perm[i]
+        inverse[perm[i]] = voxels
+    return first[:voxels + 1].copy(), inverse
 
 
 def dbscan_labels(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
@@ -167,8 +201,9 @@ def dbscan_labels(points: np.ndarray, eps: float, min_samples: int) -> np.ndarra
     components of core points within ``eps`` of each other, numbered by their lowest point
     index (scikit-learn's visiting order); a non-core point within ``eps`` of core points
     joins the lowest-numbered of their clusters (the first that reaches it in that order).
-    Neighbours come from xy columns ``eps`` wide (:class:`Columns`), components from a
-    union-find, all in one numba pass per stage.
+    Neighbours come from xy columns ``eps`` wide (:class:`Columns`), each scanned over the
+    heights within ``eps`` of the point's, components from a union-find, all in one numba
+    pass per stage.
     """
     points = np.asarray(points, np.float64)
     n = len(points)
@@ -192,56 +227,66 @@ def _root(parent, i):  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def _dbscan(cloud, order, starts, low, size, nx, ny, eps2, min_samples):  # pragma: no cover
-    """:func:`dbscan_labels` on points sorted into columns at least ``sqrt(eps2)`` wide."""
+    """:func:`dbscan_labels` on points sorted into columns at least ``sqrt(eps2)`` wide.
+
+    One pass finds every pair of points within eps once (a point's own column above it,
+    and the four columns after its own: the other four see it), counting both; the
+    cores' components and the border points' clusters then come from those pairs."""
     n = len(cloud)
     count = np.ones(n, np.int64)  # by original index: the point itself
-    for stage in range(3):  # 0: neighbour counts, 1: core components, 2: border points
-        if stage == 1:
-            core = count >= min_samples
-            parent = np.arange(n)
-        elif stage == 2:
-            labels = np.full(n, -1, np.int64)
-            rank = np.full(n, -1, np.int64)
-            next_label = 0
-            for i in range(n):  # clusters numbered by their lowest core point
-                if core[i]:
-                    r = _root(parent, i)
-                    if rank[r] < 0:
-                        rank[r] = next_label
-                        next_label += 1
-                    labels[i] = rank[r]
-            if next_label == 0:
-                return labels
-        for k in range(n):
-            a = order[k]
-            if stage == 1 and not core[a]:
+    first = np.empty(max(16, 8 * n), np.int64)  # the pairs within eps (original indices)
+    second = np.empty(len(first), np.int64)
+    pairs = 0
+    for k in range(n):
+        x, y, z = cloud[k, 0], cloud[k, 1], cloud[k, 2]
+        cx = int(np.floor((x - low[0]) / size))
+        cy = int(np.floor((y - low[1]) / size))
+        for dx, dy in ((0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):
+            ix, iy = cx + dx, cy + dy
+            if ix >= nx or iy < 0 or iy >= ny:
                 continue
-            if stage == 2 and core[a]:
-                continue
-            x, y, z = cloud[k, 0], cloud[k, 1], cloud[k, 2]
-            cx = int(np.floor((x - low[0]) / size))
-            cy = int(np.floor((y - low[1]) / size))
-            best = -1
-            for ix in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
-                for iy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
-                    for m in range(starts[ix * ny + iy], starts[ix * ny + iy + 1]):
-                        if m == k:
-                            continue
-                        ex, ey, ez = cloud[m, 0] - x, cloud[m, 1] - y, cloud[m, 2] - z
-                        if ex * ex + ey * ey + ez * ez > eps2:
-                            continue
-                        b = order[m]
-                        if stage == 0:
-                            count[a] += 1
-                        elif stage == 1:
-                            if core[b]:
-                                ra, rb = _root(parent, a), _root(parent, b)
-                                if ra != rb:
-                                    parent[max(ra, rb)] = min(ra, rb)
-                        elif core[b] and (best < 0 or labels[b] < best):
-                            best = labels[b]
-            if stage == 2 and best >= 0:
-                labels[a] = best
+            c = ix * ny + iy
+            lo = k + 1 if dx == 0 and dy == 0 else starts[c]
+            # the heights within eps only (a column is sorted by height)
+            for m in range(_first_within_height(cloud, lo, starts[c + 1], z, eps2),
+                           starts[c + 1]):
+                ez = cloud[m, 2] - z
+                if ez > 0.0 and ez * ez > eps2:
+                    break  # and every point above: no nearer than eps
+                ex, ey = cloud[m, 0] - x, cloud[m, 1] - y
+                if ex * ex + ey * ey + ez * ez > eps2:
+                    continue
+                if pairs == len(first):
+                    first = np.concatenate((first, np.empty(len(first), np.int64)))
+                    second = np.concatenate((second, np.empty(len(second), np.int64)))
+                first[pairs], second[pairs] = order[k], order[m]
+                pairs += 1
+                count[order[k]] += 1
+                count[order[m]] += 1
+    core = count >= min_samples
+    parent = np.arange(n)
+    for p in range(pairs):
+        a, b = first[p], second[p]
+        if core[a] and core[b]:
+            ra, rb = _root(parent, a), _root(parent, b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    labels = np.full(n, -1, np.int64)
+    rank = np.full(n, -1, np.int64)
+    next_label = 0
+    for i in range(n):  # clusters numbered by their lowest core point
+        if core[i]:
+            r = _root(parent, i)
+            if rank[r] < 0:
+                rank[r] = next_label
+                next_label += 1
+            labels[i] = rank[r]
+    for p in range(pairs):  # a border point joins the lowest cluster of its cores
+        a, b = first[p], second[p]
+        if core[a] != core[b]:
+            inner, outer = (a, b) if core[a] else (b, a)
+            if labels[outer] < 0 or labels[inner] < labels[outer]:
+                labels[outer] = labels[inner]
     return labels
 
 
@@ -575,6 +620,7 @@ def _load_kernels() -> None:
     the first pair it is timed on (the odometry loads :class:`Columns`' when built)."""
     grid = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0), [0.0]), -1).reshape(-1, 3)
     dbscan_labels(grid, 1.0, 2)
+    voxel_labels(grid, 1.0)
     _displacement_histogram(grid[:, :2], grid[:, :2], 1.0, 4, 2.0)
 
 

@@ -19,6 +19,7 @@ from flowmot.flow.icp import (
     has_neighbour,
     near_cells,
     register_pair,
+    voxel_labels,
 )
 
 pytest.importorskip("kiss_icp")
@@ -139,6 +140,37 @@ def test_dbscan_labels_equal_scikit_learn(n, eps, min_samples, seed):
     points = np.random.default_rng(seed).integers(0, 12, (n, 3)) * 0.25
     want = DBSCAN(eps=eps, min_samples=min_samples).fit_predict(points) if n else []
     np.testing.assert_array_equal(dbscan_labels(points, eps, min_samples), want)
+
+
+@settings(max_examples=15, deadline=None)
+@given(n=st.integers(200, 700), eps=st.floats(0.2, 0.8), min_samples=st.integers(1, 40),
+       seed=st.integers(0, 2**16))
+def test_dbscan_labels_equal_scikit_learn_on_crowded_points(n, eps, min_samples, seed):
+    """Many points on few lattice sites (repeated points, tens of neighbours each): more
+    pairs within eps than the pair list first holds, border points between clusters."""
+    from sklearn.cluster import DBSCAN
+
+    points = np.random.default_rng(seed).integers(0, 5, (n, 3)) * 0.25
+    want = DBSCAN(eps=eps, min_samples=min_samples).fit_predict(points)
+    np.testing.assert_array_equal(dbscan_labels(points, eps, min_samples), want)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(0, 400), voxel=st.floats(0.05, 3.0), scale=st.floats(0.1, 2000.0),
+       seed=st.integers(0, 2**16))
+def test_voxel_labels_equal_numpy_unique(n, voxel, scale, seed):
+    """The radix-sorted voxels are ``np.unique``'s of the (x, y, z) cells: the same
+    voxels in the same order, each represented by its first point."""
+    points = np.random.default_rng(seed).normal(size=(n, 3)) * scale
+    first, inverse = voxel_labels(points, voxel)
+    if n == 0:
+        assert len(first) == len(inverse) == 0
+        return
+    cells = np.floor(points / voxel).astype(np.int64)
+    _, want_first, want_inverse = np.unique(cells, axis=0, return_index=True,
+                                            return_inverse=True)
+    np.testing.assert_array_equal(first, want_first)
+    np.testing.assert_array_equal(inverse, want_inverse.reshape(-1))
 
 
 @settings(max_examples=40, deadline=None)
