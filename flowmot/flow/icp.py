@@ -28,6 +28,7 @@ drops NaN/inf rows with a warning).
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass
 
@@ -48,7 +49,6 @@ from flowmot.flow.odometry import (  # noqa: F401  (register_pair, ego_pose: pub
     OdometrySettings,
     _transform,
     cloud_columns,
-    cloud_tree,
     ego_pose,
     register_pair,
 )
@@ -110,6 +110,17 @@ def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.n
     return Columns(cloud, radius).any_within(queries, radius)
 
 
+def unexplained(points2: np.ndarray, ego: np.ndarray, columns1: Columns,
+                radius: float) -> np.ndarray:
+    """Mask of ``points2`` (pc2's frame) that no ego-moved pc1 point explains (none closer
+    than ``radius``: *fresh* points, where moving things arrived), found as those points
+    moved back onto pc1, distances being the same, and asked of ``columns1`` (pc1's
+    :class:`Columns`: whether a point is near, not which). The fresh test of ``icp`` and
+    of the FlowNet3D refinement."""
+    back = _transform(points2, np.linalg.inv(ego))
+    return ~columns1.any_within(back, radius)
+
+
 def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
     """Mean distance from the points of ``a`` to their nearest neighbour in ``tree``, each
     clipped at ``clip`` (so a few unmatched points cannot dominate)."""
@@ -163,24 +174,33 @@ def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarr
 
 
 @njit(cache=True, nogil=True)
-def _unique_first(flat, bits):  # pragma: no cover
-    """``np.unique(flat, return_index=True, return_inverse=True)[1:]`` of keys in
-    ``[0, 2**bits)``: a least-significant-digit radix sort, 11 bits a pass, each pass a
-    stable counting sort, then one walk over the sorted keys."""
-    n = len(flat)
+def _radix_order(keys, bits):  # pragma: no cover
+    """``np.argsort(keys, kind="stable")`` of keys in ``[0, 2**bits)``: a
+    least-significant-digit radix sort, 11 bits a pass, each pass a stable counting sort
+    (a stable sort's permutation is unique)."""
+    n = len(keys)
     perm = np.arange(n)
     spare = np.empty(n, np.int64)
     for shift in range(0, max(bits, 1), 11):
         count = np.zeros(2049, np.int64)
         for i in range(n):
-            count[((flat[perm[i]] >> shift) & 2047) + 1] += 1
+            count[((keys[perm[i]] >> shift) & 2047) + 1] += 1
         for d in range(2048):
             count[d + 1] += count[d]
         for i in range(n):
-            d = (flat[perm[i]] >> shift) & 2047
+            d = (keys[perm[i]] >> shift) & 2047
             spare[count[d]] = perm[i]
             count[d] += 1
         perm, spare = spare, perm
+    return perm
+
+
+@njit(cache=True, nogil=True)
+def _unique_first(flat, bits):  # pragma: no cover
+    """``np.unique(flat, return_index=True, return_inverse=True)[1:]`` of keys in
+    ``[0, 2**bits)``: :func:`_radix_order`, then one walk over the sorted keys."""
+    n = len(flat)
+    perm = _radix_order(flat, bits)
     first = np.empty(n, np.int64)
     inverse = np.empty(n, np.int64)
     voxels = -1
@@ -190,6 +210,50 @@ def _unique_first(flat, bits):  # pragma: no cover
             first[voxels] = perm[i]
         inverse[perm[i]] = voxels
     return first[:voxels + 1].copy(), inverse
+
+
+def usable_clusters(warped: np.ndarray, objects: np.ndarray, settings: IcpSettings,
+                    rows: np.ndarray | None = None) -> tuple[list[np.ndarray], int]:
+    """(member rows of each usable cluster, clusters found) of the points ``objects``
+    (ascending rows) of ``warped`` (ego-moved pc1): DBSCAN (:func:`dbscan_labels`) on one
+    point per ``cluster_voxel`` voxel (:func:`voxel_labels`), the labels spread back to
+    every point. Usable: at least 3 points and an xy extent within
+    ``max_cluster_extent`` (larger ones are walls and rails), and with ``rows``, holding
+    a queried row. With ``rows`` only the points in or next to a ``max_cluster_extent``
+    grid cell holding a queried row are clustered (:func:`near_cells`): a cluster of at
+    most that extent holding one lies within that of it, so its membership is the whole
+    cloud's. Each cluster's members ascend, the clusters by label (lowest first point
+    first); fewer than ``cluster_min_points`` points give none.
+
+    The clustering of both ``icp`` (:meth:`IcpFlowEstimator._align_clusters`) and the
+    FlowNet3D refinement (:class:`flowmot.flow.refine.RigidRefiner`)."""
+    s = settings
+    if rows is not None:
+        objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
+                                     s.max_cluster_extent)]
+    if len(objects) < s.cluster_min_points:
+        return [], 0
+    pts = warped[objects]
+    reps, vox_of = voxel_labels(pts, s.cluster_voxel)
+    labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
+    found = int(labels.max() + 1)
+    if found == 0:
+        return [], 0
+    # the points by cluster (noise first), each cluster's in their order; then per
+    # cluster, in one pass over them: its xy extent (extent()), whether it holds a query
+    order = _radix_order(labels + 1, found.bit_length())
+    bounds = np.searchsorted(labels[order], np.arange(found + 1))
+    grouped = objects[order[bounds[0]:]]
+    heads, ends = bounds[:-1] - bounds[0], bounds[1:] - bounds[0]
+    xy = warped[grouped, :2]
+    spans = [np.maximum.reduceat(xy[:, k], heads) - np.minimum.reduceat(xy[:, k], heads)
+             for k in range(2)]
+    usable = (np.maximum(spans[0], spans[1]) <= s.max_cluster_extent) & (ends - heads >= 3)
+    if rows is not None:
+        queried = np.zeros(len(warped), bool)
+        queried[rows] = True
+        usable &= np.logical_or.reduceat(queried[grouped], heads)
+    return [grouped[heads[c]:ends[c]] for c in np.flatnonzero(usable).tolist()], found
 
 
 def dbscan_labels(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
@@ -329,9 +393,8 @@ class IcpFlowEstimator(Estimator):
     def _flow(self, pc1: np.ndarray, pc2: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
         """Flow of every pc1 point; with ``rows``, exact only there: the ego motion is
         registered on the whole clouds, but only clusters holding a queried point are
-        aligned, and only the points near the query are clustered (those in or next to a
-        ``max_cluster_extent`` grid cell holding a queried point: a cluster of at most that
-        extent holding one lies within that of it, so its membership is the full path's)."""
+        aligned, and only the points near the query are clustered
+        (:func:`usable_clusters`)."""
         s = self.settings
         self.last_status, self.last_ego = "ok", np.eye(4)
         self.last_clusters = self.last_moving_clusters = 0
@@ -358,15 +421,11 @@ class IcpFlowEstimator(Estimator):
             objects = np.flatnonzero(~ground_mask(p1))
         else:
             objects = np.arange(n1)
-        queried = None
-        if rows is not None:
-            queried = np.zeros(n1, bool)
-            queried[rows] = True
-            objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
-                                         s.max_cluster_extent)]
-        if len(objects) >= s.cluster_min_points:
-            self._align_clusters(warped, objects, p2, flow, queried,
-                                 self._fresh(p1, p2, ego, columns1), columns2)
+        clusters, self.last_clusters = usable_clusters(warped, objects, s, rows)
+        if clusters:
+            self._align_clusters(warped, clusters, p2, flow,
+                                 functools.partial(self._fresh, p1, p2, ego, columns1),
+                                 columns2)
         return flow.astype(np.float32)
 
     def _radii(self) -> list[float]:
@@ -378,22 +437,18 @@ class IcpFlowEstimator(Estimator):
 
     def _fresh(self, p1: np.ndarray, p2: np.ndarray, ego: np.ndarray,
                columns1: Columns | None = None) -> np.ndarray:
-        """Mask of the pc2 points no ego-moved pc1 point explains (none within
-        ``inlier_distance``): found as pc2 moved back onto pc1, distances being the same
-        (:func:`has_neighbour`: whether a point is near, not which; asked of ``columns1``,
-        pc1's :class:`Columns`, when given)."""
-        back = _transform(p2, np.linalg.inv(ego))
-        if columns1 is not None:
-            return ~columns1.any_within(back, self.settings.inlier_distance)
-        return ~has_neighbour(p1, back, self.settings.inlier_distance)
+        """:func:`unexplained` of every pc2 point (asked of ``columns1``, pc1's
+        :func:`cloud_columns`, built here when not given)."""
+        columns1 = cloud_columns(p1) if columns1 is None else columns1
+        return unexplained(p2, ego, columns1, self.settings.inlier_distance)
 
-    def _align_clusters(self, warped, objects, p2, flow, queried, is_fresh,
-                        columns2=None) -> None:
-        """Overwrite ``flow`` of clusters that move rigidly relative to the static scene
-        (only of those holding a ``queried`` point, when given). Each cluster draws its
-        random subsets from its own generator (seeded by its first point), so a cluster's
-        flow does not depend on which other clusters were aligned before it. ``is_fresh``:
-        :meth:`_fresh`'s mask of pc2; ``columns2``: pc2's :func:`cloud_columns`.
+    def _align_clusters(self, warped, clusters, p2, flow, fresh, columns2=None) -> None:
+        """Overwrite ``flow`` of the ``clusters`` (:func:`usable_clusters`' member rows)
+        that move rigidly relative to the static scene. Each cluster draws its random
+        subsets from its own generator (seeded by its first point), so a cluster's flow
+        does not depend on which other clusters were aligned before it. ``fresh``: gives
+        :meth:`_fresh`'s mask of pc2 (asked once a cluster is not static);
+        ``columns2``: pc2's :func:`cloud_columns`.
 
         The clusters are handled together, stage by stage (their static fits in one
         neighbour query, their starts' ICP in one query per iteration, their landings in
@@ -401,39 +456,22 @@ class IcpFlowEstimator(Estimator):
         per cluster and iteration (measured: most of the time of the env's ``icp`` step)."""
         s = self.settings
         columns2 = cloud_columns(p2) if columns2 is None else columns2
-        pts = warped[objects]
-        reps, vox_of = voxel_labels(pts, s.cluster_voxel)
-        labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
-        order = np.argsort(labels, kind="stable")
-        bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
-        self.last_clusters = int(labels.max() + 1)
-        if self.last_clusters == 0:
-            return
-        # per cluster, in one pass over the clustered points (sorted by cluster): whether
-        # it holds a queried point, its lowest point index, its xy extent (extent())
-        grouped = objects[order[bounds[0]:]]
-        heads = bounds[:-1] - bounds[0]
-        xy = warped[grouped, :2]
-        spans = [np.maximum.reduceat(xy[:, k], heads) - np.minimum.reduceat(xy[:, k], heads)
-                 for k in range(2)]
-        usable = (np.maximum(spans[0], spans[1]) <= s.max_cluster_extent) \
-            & (np.diff(bounds) >= 3)
-        if queried is not None:
-            usable &= np.logical_or.reduceat(queried[grouped], heads)
-        lowest = np.minimum.reduceat(grouped, heads)
-        clusters = []  # (members, points, matching subset, generator)
-        for c in np.flatnonzero(usable).tolist():
-            members = grouped[heads[c]:bounds[c + 1] - bounds[0]]
-            rng = np.random.default_rng([s.seed, int(lowest[c])])
+        subsets = []  # (members, points, matching subset, generator)
+        for members in clusters:
+            rng = np.random.default_rng([s.seed, int(members[0])])
             cpts = warped[members]
             sub = cpts if len(cpts) <= s.max_cluster_points else cpts[
                 rng.choice(len(cpts), s.max_cluster_points, replace=False)]
-            clusters.append((members, cpts, sub, rng))
+            subsets.append((members, cpts, sub, rng))
+        clusters = subsets
         if not clusters:
             return
         static = _clipped_distances([c[2] for c in clusters], columns2, s.truncate)
         clusters = [(*c, st) for c, st in zip(clusters, static, strict=True)
                     if st >= s.static_fit]
+        if not clusters:
+            return
+        is_fresh = fresh()
         fresh_pts = p2[is_fresh]
         starts = self._starts([c[2] for c in clusters],
                               cKDTree(fresh_pts) if len(fresh_pts) >= 3 else None,

@@ -33,7 +33,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from flowmot.flow.base import MIN_POINTS
 from flowmot.flow.neighbours import Columns, load_kernels
@@ -61,14 +60,6 @@ class OdometrySettings:
     odometry_refine_iterations: int = 5  # ... and from the odometry pose (a closer start)
     refine_voxel: float = 0.8     # odometry refinement: one source point per voxel of this
     seed: int = 0
-
-
-def cloud_tree(points: np.ndarray) -> cKDTree:
-    """The k-d tree of a scan the flow queries (the per-object refinement's fit scores,
-    ``icp``'s fresh points): sliding-midpoint splits
-    (``balanced_tree=False``), measured faster to build and to query on scans than median
-    splits; the neighbours found are the same."""
-    return cKDTree(points, balanced_tree=False)
 
 
 #: width [m] of :func:`cloud_columns`: measured fastest for the ICP loops' queries, which

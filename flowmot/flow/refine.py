@@ -29,18 +29,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from flowmot.flow.base import same_cloud
 from flowmot.flow.icp import (
     Columns,
     IcpFlowEstimator,
     IcpSettings,
-    dbscan_labels,
-    near_cells,
-    voxel_labels,
+    unexplained,
+    usable_clusters,
 )
-from flowmot.flow.odometry import cloud_tree
+from flowmot.flow.odometry import cloud_columns
 
 
 @dataclass(frozen=True)
@@ -74,21 +72,23 @@ def azimuth_span(points: np.ndarray) -> tuple[float, float] | None:
     return None if hi - lo > np.deg2rad(350.0) else (lo, hi)
 
 
-def fit_score(moved: np.ndarray, tree2: cKDTree, span: tuple[float, float] | None,
+def fit_score(moved: np.ndarray, columns2: Columns, span: tuple[float, float] | None,
               truncate: float, min_visible: float) -> float:
-    """Mean clipped distance of ``moved`` points to pc2 over those inside pc2's azimuth
-    ``span``; inf if fewer than ``min_visible`` of them (or 3) are inside."""
-    return float(fit_scores([moved], tree2, span, truncate, min_visible)[0])
+    """Mean clipped distance of ``moved`` points to pc2 (``columns2``: its
+    :func:`~flowmot.flow.odometry.cloud_columns`, a k-d tree's distances) over those
+    inside pc2's azimuth ``span``; inf if fewer than ``min_visible`` of them (or 3) are
+    inside."""
+    return float(fit_scores([moved], columns2, span, truncate, min_visible)[0])
 
 
-def fit_scores(sets: list[np.ndarray], tree2: cKDTree, span: tuple[float, float] | None,
+def fit_scores(sets: list[np.ndarray], columns2: Columns, span: tuple[float, float] | None,
                truncate: float, min_visible: float) -> np.ndarray:
     """:func:`fit_score` of each point set, with one neighbour query and one azimuth pass
     over all of them (the per-set means are taken over the same values in the same order,
     so each score equals the set's own call)."""
     sizes = [len(m) for m in sets]
     moved = np.concatenate(sets) if sets else np.zeros((0, 3))
-    d, _ = tree2.query(moved, k=1, distance_upper_bound=truncate)
+    d, _ = columns2.nearest(moved, truncate)
     d = np.minimum(d, truncate)
     ends = np.cumsum(sizes)
     scores = np.empty(len(sets))
@@ -107,48 +107,23 @@ def fit_scores(sets: list[np.ndarray], tree2: cKDTree, span: tuple[float, float]
 
 class RigidRefiner:
     """Refines an ego-compensated flow per cluster (module docstring). Keeps only the last
-    pair's pc2 and its k-d tree (the next pair's pc1 in a sequence); :attr:`last_clusters`
+    pair's pc2 and its columns (the next pair's pc1 in a sequence); :attr:`last_clusters`
     and :attr:`last_refined` count the last call's clusters examined and replaced."""
 
     def __init__(self, settings: RefineSettings | None = None):
         self.settings = settings or RefineSettings()
         self._icp = IcpFlowEstimator(self.settings.icp)  # its batched rigid ICP
-        self._last: tuple[np.ndarray, cKDTree] | None = None  # the last pair's (pc2, tree)
+        self._last: tuple[np.ndarray, Columns] | None = None  # the last (pc2, its columns)
         self.last_clusters = 0
         self.last_refined = 0
 
     def clusters(self, warped: np.ndarray, rows: np.ndarray | None) -> list[np.ndarray]:
-        """Member rows (sorted) of the clusters of ``warped`` (ego-moved pc1) that hold a
-        queried row (every cluster when ``rows`` is None), smaller than icp's
-        ``max_cluster_extent``. With ``rows`` only the points near them are clustered
-        (icp's ``near_cells``), so the clusters found are the whole cloud's."""
-        s = self.settings.icp
-        objects = np.arange(len(warped))
-        if rows is not None:
-            objects = objects[near_cells(warped[:, :2], warped[rows, :2],
-                                         s.max_cluster_extent)]
-        if len(objects) < s.cluster_min_points:
-            return []
-        pts = warped[objects]
-        reps, vox_of = voxel_labels(pts, s.cluster_voxel)
-        labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
-        order = np.argsort(labels, kind="stable")
-        bounds = np.searchsorted(labels[order], np.arange(labels.max() + 2))
-        wanted = np.arange(int(labels.max()) + 1)  # clusters holding a queried row
-        if rows is not None:
-            queried = np.zeros(len(warped), bool)
-            queried[rows] = True
-            wanted = np.flatnonzero(np.bincount(labels[queried[objects]] + 1,
-                                                minlength=len(wanted) + 1)[1:])
-        out = []
-        for c in wanted:
-            members = objects[order[bounds[c]:bounds[c + 1]]]
-            if len(members) < 3:
-                continue
-            if np.ptp(warped[members, :2], axis=0).max() > s.max_cluster_extent:
-                continue
-            out.append(np.sort(members))
-        return out
+        """Member rows (ascending) of the clusters of ``warped`` (ego-moved pc1) that hold
+        a queried row (every cluster when ``rows`` is None), within icp's
+        ``max_cluster_extent``: icp's :func:`~flowmot.flow.icp.usable_clusters` (with
+        ``rows`` only the points near them are clustered, so the clusters found are the
+        whole cloud's)."""
+        return usable_clusters(warped, np.arange(len(warped)), self.settings.icp, rows)[0]
 
     def fitting_rows(self, members: np.ndarray) -> np.ndarray:
         """The rows of a cluster its fit reads (all, or a seeded random subset of
@@ -162,24 +137,24 @@ class RigidRefiner:
 
     def refine(self, pc1: np.ndarray, warped: np.ndarray, pc2: np.ndarray, ego: np.ndarray,
                flow: np.ndarray, clusters: list[np.ndarray],
-               tree2: cKDTree | None = None,
                columns2: Columns | None = None) -> np.ndarray:
         """``flow`` (pc1's rows, float64 copy returned) with the accepted clusters' rows
         replaced by their rigid flow. ``flow`` must be valid on each cluster's
-        :meth:`fitting_rows`; other rows are passed through. ``tree2``: a ``cKDTree`` of pc2,
-        ``columns2``: its :func:`~flowmot.flow.odometry.cloud_columns` (the ICP's matches),
-        when the caller has them. The ICP of every start of every cluster runs as one batch,
-        and the fits of all clusters are scored with one neighbour query per stage."""
+        :meth:`fitting_rows`; other rows are passed through. ``columns2``: pc2's
+        :func:`~flowmot.flow.odometry.cloud_columns` when the caller has them (built here
+        otherwise): every neighbour query of pc2 is asked of them (a k-d tree's answers).
+        The ICP of every start of every cluster runs as one batch, and the fits of all
+        clusters are scored with one neighbour query per stage."""
         s = self.settings
         flow = np.array(flow, np.float64)
         self.last_clusters, self.last_refined = len(clusters), 0
-        tree2 = cloud_tree(pc2) if tree2 is None else tree2
-        last, self._last = self._last, (pc2, tree2)
+        columns2 = cloud_columns(pc2) if columns2 is None else columns2
+        last, self._last = self._last, (pc2, columns2)
         span = azimuth_span(pc2)
         picks = [self.fitting_rows(m) for m in clusters]
         subs = [warped[p] for p in picks]
         networks = [pc1[p] + flow[p] for p in picks]
-        scores = fit_scores(subs + networks, tree2, span, s.truncate, s.min_visible)
+        scores = fit_scores(subs + networks, columns2, span, s.truncate, s.min_visible)
         cases = [c for c in (self._case(pc1[p], m, sub, net, static, network)
                              for p, m, sub, net, static, network
                              in zip(picks, clusters, subs, networks, scores[:len(picks)],
@@ -198,23 +173,21 @@ class RigidRefiner:
             mine = owner == k
             moved += list(case["sub"][:case["n"]] @ rot[mine].transpose(0, 2, 1)
                           + trans[mine][:, None])
-        fitted = fit_scores(moved, tree2, span, s.truncate, s.min_visible)
-        tree1 = None  # pc1's k-d tree for the fresh test: the last pc2's in a sequence
-        back = np.linalg.inv(ego)
+        fitted = fit_scores(moved, columns2, span, s.truncate, s.min_visible)
+        columns1 = None  # pc1's columns for the fresh test: the last pc2's in a sequence
         for k, case in enumerate(cases):
             mine = np.flatnonzero(owner == k)
             fit = self._accept(case, rot[mine], trans[mine], [moved[i] for i in mine],
-                               fitted[mine], tree2)
+                               fitted[mine], columns2)
             if fit is None:
                 continue
             r, t, landing = fit
-            if tree1 is None:
-                tree1 = last[1] if last is not None and same_cloud(last[0], pc1) \
-                    else cloud_tree(pc1)
-            # fresh: no ego-moved pc1 point within inlier_distance (pc2 moved back instead)
-            d, _ = tree1.query(pc2[landing] @ back[:3, :3].T + back[:3, 3], k=1,
-                               distance_upper_bound=s.icp.inlier_distance)
-            if (~np.isfinite(d)).mean() < s.min_fresh:
+            if columns1 is None:
+                columns1 = last[1] if last is not None and same_cloud(last[0], pc1) \
+                    else cloud_columns(pc1)
+            # fresh: no ego-moved pc1 point within inlier_distance (icp's test)
+            if unexplained(pc2[landing], ego, columns1,
+                           s.icp.inlier_distance).mean() < s.min_fresh:
                 continue
             members = case["members"]
             flow[members] = warped[members] @ r.T + t - pc1[members]
@@ -241,7 +214,7 @@ class RigidRefiner:
 
     def _accept(self, case: dict, rot: np.ndarray, trans: np.ndarray,
                 moved: list[np.ndarray], scores: np.ndarray,
-                tree2: cKDTree) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+                columns2: Columns) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(rot, trans, pc2 rows its moved subset lands on) of a cluster's best fit among
         its starts' ICP results (``moved`` subsets, fit ``scores``) when it passes rules 1,
         2 and 4, else None."""
@@ -256,5 +229,5 @@ class RigidRefiner:
             shift = moved[best].mean(0) - sub.mean(0)
             if case["residual"] @ shift < s.network_agreement * (shift @ shift):
                 return None
-        _, landing = tree2.query(moved[best], k=1)
+        _, landing = columns2.knn(moved[best], k=1)
         return rot[best], trans[best], landing

@@ -14,11 +14,15 @@ from flowmot.flow.base import MIN_POINTS
 from flowmot.flow.estimators import make_estimator
 from flowmot.flow.icp import (
     IcpFlowEstimator,
+    IcpSettings,
+    cloud_columns,
     dbscan_labels,
     ego_pose,
     has_neighbour,
     near_cells,
     register_pair,
+    unexplained,
+    usable_clusters,
     voxel_labels,
 )
 
@@ -171,6 +175,60 @@ def test_voxel_labels_equal_numpy_unique(n, voxel, scale, seed):
                                             return_inverse=True)
     np.testing.assert_array_equal(first, want_first)
     np.testing.assert_array_equal(inverse, want_inverse.reshape(-1))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**16), n_rows=st.integers(0, 30), extent=st.floats(1.0, 8.0))
+def test_usable_clusters_are_scikit_learn_clusters_filtered_by_size_extent_and_query(
+        seed, n_rows, extent):
+    """Each usable cluster is a DBSCAN cluster (scikit-learn's, on the voxel
+    representatives, spread back) of at least 3 points, within the extent, and with a
+    query holding a queried row; with a query only nearby points are clustered, which
+    changes no cluster holding one."""
+    from sklearn.cluster import DBSCAN
+
+    rng = np.random.default_rng(seed)
+    blobs = [rng.normal(size=(rng.integers(1, 60), 3)) * rng.uniform(0.1, 3.0)
+             + [*rng.uniform(-30, 30, 2), 0.0] for _ in range(12)]
+    warped = np.concatenate(blobs)
+    s = IcpSettings(max_cluster_extent=extent)
+    reps, vox_of = voxel_labels(warped, s.cluster_voxel)
+    labels = DBSCAN(eps=s.cluster_eps, min_samples=s.cluster_min_points).fit_predict(
+        warped[reps])[vox_of]
+    rows = None if n_rows == 0 else rng.choice(len(warped), n_rows, replace=False)
+    want = []
+    for c in range(labels.max() + 1):
+        members = np.flatnonzero(labels == c)
+        if len(members) < 3 or np.ptp(warped[members, :2], axis=0).max() > extent:
+            continue
+        if rows is not None and not np.isin(members, rows).any():
+            continue
+        want.append(members)
+    got, found = usable_clusters(warped, np.arange(len(warped)), s, rows)
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    if rows is None:
+        assert found == labels.max() + 1
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**16), radius=st.floats(0.05, 1.5), yaw=st.floats(-0.3, 0.3))
+def test_unexplained_equals_the_k_d_tree_test(seed, radius, yaw):
+    """The fresh test asked of pc1's columns: pc2 points with no k-d tree neighbour of
+    pc1 within ``radius`` once moved back by the ego pose."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    pc1 = rng.uniform(-8, 8, (500, 3))
+    ego = _pose(np.degrees(yaw), -1.0, 0.3)
+    pc2 = np.concatenate([pc1[:300] @ ego[:3, :3].T + ego[:3, 3]
+                          + rng.normal(0, radius, (300, 3)), rng.uniform(-8, 8, (200, 3))])
+    back = np.linalg.inv(ego)
+    d, _ = cKDTree(pc1).query(pc2 @ back[:3, :3].T + back[:3, 3], k=1,
+                              distance_upper_bound=radius)
+    np.testing.assert_array_equal(unexplained(pc2, ego, cloud_columns(pc1), radius),
+                                  ~np.isfinite(d))
 
 
 @settings(max_examples=40, deadline=None)

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
+from flowmot.flow.odometry import cloud_columns
 from flowmot.flow.refine import RefineSettings, RigidRefiner, azimuth_span, fit_score
 from tests.flow.test_icp import _pose, _scene
 
@@ -25,11 +25,11 @@ def test_fit_score_is_the_mean_clipped_distance_over_the_points_in_view():
     span = azimuth_span(pc2)
     brute = [min(1.0, np.linalg.norm(pc2 - p, axis=1).min()) for p in moved]
     inside = [span[0] <= np.arctan2(p[1], p[0]) <= span[1] for p in moved]
-    got = fit_score(moved, cKDTree(pc2), span, truncate=1.0, min_visible=0.5)
+    got = fit_score(moved, cloud_columns(pc2), span, truncate=1.0, min_visible=0.5)
     assert np.isclose(got, np.mean(np.array(brute)[inside]))
-    assert np.isclose(fit_score(moved, cKDTree(pc2), None, 1.0, 0.5), np.mean(brute))
+    assert np.isclose(fit_score(moved, cloud_columns(pc2), None, 1.0, 0.5), np.mean(brute))
     # most points out of view: the fit cannot be scored
-    assert fit_score(moved - [0, 30, 0], cKDTree(pc2), span, 1.0, 0.5) == np.inf
+    assert fit_score(moved - [0, 30, 0], cloud_columns(pc2), span, 1.0, 0.5) == np.inf
     # a whole turn of directions: everything is in view
     ring = np.c_[np.cos(np.linspace(-np.pi, np.pi, 360)), np.sin(np.linspace(-np.pi, np.pi, 360)),
                  np.zeros(360)]
