@@ -166,19 +166,48 @@ def _gap(v, low, index, size):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def _first_at_height(cloud, lo, hi, z):  # pragma: no cover
+    """The first row of ``lo:hi`` (a column's points, sorted by height) at height ``z`` or
+    above (``hi``: none)."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cloud[mid, 2] < z:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
 def _scan_column(cloud, order, lo, hi, x, y, z, best, arg, n, first):  # pragma: no cover
-    """:func:`_scan` over one column's points ``lo:hi`` (sorted by height)."""
-    # The search stops above z + sqrt(best) (see _first_within_height).
-    for i in range(_first_within_height(cloud, lo, hi, z, best), hi):
+    """:func:`_scan` over one column's points ``lo:hi`` (sorted by height): outwards from
+    height ``z``, up, then down, each way until a point's height gap alone exceeds the
+    best distance so far (its squared distance, a sum of non-negative terms, is then no
+    less: rounding is monotonic; so is every point farther that way). The nearest points
+    come first, so the best distance shrinks before the far heights are reached; the
+    answer is the same as scanning every row (the least squared distance, then the lowest
+    index)."""
+    mid = _first_at_height(cloud, lo, hi, z)
+    for i in range(mid, hi):
         ez = cloud[i, 2] - z
-        if ez > 0.0 and ez * ez > best:
+        if ez * ez > best:
             break
         ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
         d2 = ex * ex + ey * ey + ez * ez
         if d2 < best or (d2 == best and arg < n and order[i] < arg):
             best, arg = d2, order[i]
             if first:
-                break
+                return best, arg
+    for i in range(mid - 1, lo - 1, -1):
+        ez = cloud[i, 2] - z
+        if ez * ez > best:
+            break
+        ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
+        d2 = ex * ex + ey * ey + ez * ez
+        if d2 < best or (d2 == best and arg < n and order[i] < arg):
+            best, arg = d2, order[i]
+            if first:
+                return best, arg
     return best, arg
 
 
@@ -258,6 +287,32 @@ def _nearest_in_columns(cloud, original, order, starts, queries, hint, low, size
 
 
 @njit(cache=True, nogil=True)
+def _insert_column(cloud, order, lo, hi, x, y, z, bd, bi, k):  # pragma: no cover
+    """:func:`_knn_in_columns` over one column's points ``lo:hi`` (sorted by height),
+    outwards from height ``z`` as :func:`_scan_column`, each way until a point's height
+    gap alone exceeds the k-th distance so far: each nearer point goes into the sorted k
+    best ``bd, bi`` (squared distances, indices; ties: the lower index first)."""
+    mid = _first_at_height(cloud, lo, hi, z)
+    for way in range(2):
+        start, stop, step = (mid, hi, 1) if way == 0 else (mid - 1, lo - 1, -1)
+        for i in range(start, stop, step):
+            ez = cloud[i, 2] - z
+            worst = bd[k - 1]
+            if ez * ez > worst:
+                break
+            ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
+            d2 = ex * ex + ey * ey + ez * ez
+            p = order[i]
+            if d2 > worst or (d2 == worst and p > bi[k - 1]):
+                continue
+            s = k - 1  # insertion into the sorted k best
+            while s > 0 and (bd[s - 1] > d2 or (bd[s - 1] == d2 and bi[s - 1] > p)):
+                bd[s], bi[s] = bd[s - 1], bi[s - 1]
+                s -= 1
+            bd[s], bi[s] = d2, p
+
+
+@njit(cache=True, nogil=True)
 def _knn_in_columns(cloud, order, starts, queries, low, size, nx, ny, k):  # pragma: no cover
     """(squared distances, indices) ``(Q, k)`` of each query's ``k`` nearest points, nearest
     first (ties: the lower index first), by rings of columns around the query's own: a
@@ -284,24 +339,8 @@ def _knn_in_columns(cloud, order, starts, queries, low, size, nx, ny, k):  # pra
                     if gx * gx + gy * gy > worst:
                         continue
                     c = ix * ny + iy
-                    lo, hi = starts[c], starts[c + 1]
-                    if worst < np.inf:  # the heights within the k-th distance
-                        lo = _first_within_height(cloud, lo, hi, z, worst)
-                    for i in range(lo, hi):
-                        ez = cloud[i, 2] - z
-                        worst = bd[k - 1]
-                        if ez > 0.0 and ez * ez > worst:
-                            break
-                        ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
-                        d2 = ex * ex + ey * ey + ez * ez
-                        p = order[i]
-                        if d2 > worst or (d2 == worst and p > bi[k - 1]):
-                            continue
-                        s = k - 1  # insertion into the sorted k best
-                        while s > 0 and (bd[s - 1] > d2 or (bd[s - 1] == d2 and bi[s - 1] > p)):
-                            bd[s], bi[s] = bd[s - 1], bi[s - 1]
-                            s -= 1
-                        bd[s], bi[s] = d2, p
+                    _insert_column(cloud, order, starts[c], starts[c + 1], x, y, z, bd, bi,
+                                   k)
             # nearest a point outside the rings searched can be: the square's border
             margin = min(x - (low[0] + (cx - r) * size), low[0] + (cx + r + 1) * size - x,
                          y - (low[1] + (cy - r) * size), low[1] + (cy + r + 1) * size - y)

@@ -316,6 +316,34 @@ def test_columns_nearest_equals_the_kd_tree(n, n_query, radius, width, lattice, 
     np.testing.assert_array_equal(columns.any_within(queries, radius), np.isfinite(want_d))
 
 
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 200), n_query=st.integers(1, 60), radius=st.floats(0.1, 2.0),
+       width=st.floats(0.1, 1.5), k=st.sampled_from([1, 4, 12]), seed=st.integers(0, 2**16))
+def test_columns_break_ties_by_the_lowest_index(n, n_query, radius, width, k, seed):
+    """On a lattice with repeated points many points are exactly as near: the nearest
+    within a radius and the k nearest are the least squared distances, then the lowest
+    indices (brute force), whichever way the columns are scanned."""
+    from flowmot.flow.neighbours import Columns
+
+    rng = np.random.default_rng(seed)
+    cloud = rng.integers(0, 6, (n, 3)) * 0.25
+    queries = rng.integers(-1, 7, (n_query, 3)) * 0.25
+    d2 = ((cloud[None] - queries[:, None]) ** 2).sum(-1)  # exact on the lattice
+    ranked = np.lexsort((np.broadcast_to(np.arange(n), d2.shape), d2), axis=1)
+    columns = Columns(cloud, width)
+    d, j = columns.nearest(queries, radius)
+    first = ranked[:, 0]
+    inside = d2[np.arange(n_query), first] < radius ** 2
+    np.testing.assert_array_equal(j, np.where(inside, first, n))
+    np.testing.assert_array_equal(d[inside], np.sqrt(d2[np.arange(n_query), first])[inside])
+    kd, kj = columns.knn(queries, k)
+    kd, kj = kd.reshape(n_query, -1), kj.reshape(n_query, -1)
+    want = ranked[:, :k]
+    np.testing.assert_array_equal(kj[:, :want.shape[1]], want)
+    np.testing.assert_array_equal(kd[:, :want.shape[1]],
+                                  np.sqrt(np.take_along_axis(d2, want, 1)))
+
+
 def test_cache_key_names_the_settings():
     assert IcpFlowEstimator().cache_key.startswith("icp-")
     assert IcpFlowEstimator().cache_key != IcpFlowEstimator(remove_ground=True).cache_key
