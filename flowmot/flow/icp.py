@@ -86,14 +86,45 @@ def _rigid_fit_weighted(a: np.ndarray, b: np.ndarray,
     count = w.sum(1)[:, None]
     ca = (w[:, None, :] @ a)[:, 0] / count
     cb = (w[:, None, :] @ b)[:, 0] / count
-    da = a[:, :, :2] - ca[:, None, :2]
-    db = b[:, :, :2] - cb[:, None, :2]
-    h = (da * w[:, :, None]).transpose(0, 2, 1) @ db
+    weighted, db = _centred_xy(a, b, ca, cb, w)
+    h = weighted.transpose(0, 2, 1) @ db
     yaw = np.arctan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
     c, s = np.cos(yaw), np.sin(yaw)
     rot = np.zeros((len(yaw), 3, 3))
     rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
     return rot, cb - (rot @ ca[:, :, None])[:, :, 0]
+
+
+@njit(cache=True, nogil=True)
+def _centred_xy(a, b, ca, cb, w):  # pragma: no cover
+    """(``(a[..., :2] - ca[:, None, :2]) * w[..., None]``, ``b[..., :2] - cb[:, None, :2]``)
+    as numpy computes them (the same roundings, in the same layout) in one pass: the
+    elementwise steps of :func:`_rigid_fit_weighted`, whose inner axis of 2 makes numpy's
+    loops slow."""
+    p, m = w.shape
+    weighted = np.empty((p, m, 2))
+    db = np.empty((p, m, 2))
+    for i in range(p):
+        for j in range(m):
+            for k in range(2):
+                weighted[i, j, k] = (a[i, j, k] - ca[i, k]) * w[i, j]
+                db[i, j, k] = b[i, j, k] - cb[i, k]
+    return weighted, db
+
+
+@njit(cache=True, nogil=True)
+def _shifted_rows(rotated, trans, live):  # pragma: no cover
+    """``(rotated + trans[:, None])[live]`` (``rotated`` (R, M, 3), ``live`` (R, M)) as
+    numpy computes it, in one pass without the (R, M, 3) sum."""
+    out = np.empty((live.sum(), 3))
+    q = 0
+    for i in range(live.shape[0]):
+        for j in range(live.shape[1]):
+            if live[i, j]:
+                for k in range(3):
+                    out[q, k] = rotated[i, j, k] + trans[i, k]
+                q += 1
+    return out
 
 
 def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
@@ -129,12 +160,12 @@ def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
 
 
 def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarray:
-    """Mask of the ``points`` (xy) in or next to a ``reach``-sized grid cell holding a
-    ``query`` point: every point within ``reach`` (per axis) of a query point, and some
-    up to twice that."""
+    """Mask of the ``points`` (xy: their first two columns) in or next to a ``reach``-sized
+    grid cell holding a ``query`` point: every point within ``reach`` (per axis) of a
+    query point, and some up to twice that."""
     if len(query) == 0:
         return np.zeros(len(points), bool)
-    cells = np.floor(query / reach).astype(np.int64)
+    cells = np.floor(query[:, :2] / reach).astype(np.int64)
     lo, hi = column_bounds(cells)
     lo = lo - 1
     span = hi - lo + 2
@@ -146,12 +177,20 @@ def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarra
     row = grown.copy()
     grown[:, 1:] |= row[:, :-1]
     grown[:, :-1] |= row[:, 1:]
-    # column by column (x, then y): the same cells, without (N, 2) temporaries
-    kx = np.floor(points[:, 0] / reach).astype(np.int64) - lo[0]
-    ky = np.floor(points[:, 1] / reach).astype(np.int64) - lo[1]
-    inside = (kx >= 0) & (kx < span[0]) & (ky >= 0) & (ky < span[1])
-    mask = np.zeros(len(points), bool)
-    mask[inside] = grown[kx[inside], ky[inside]]
+    return _in_cells(points, grown, int(lo[0]), int(lo[1]), float(reach))
+
+
+@njit(cache=True, nogil=True)
+def _in_cells(points, grown, lo0, lo1, reach):  # pragma: no cover
+    """Mask of the ``points`` whose ``reach`` cell (``floor(xy / reach)``, as numpy
+    computes it), less ``(lo0, lo1)``, is set in ``grown``; in one pass, without the
+    per-axis temporaries."""
+    mask = np.zeros(len(points), np.bool_)
+    for i in range(len(points)):
+        kx = int(np.floor(points[i, 0] / reach)) - lo0
+        ky = int(np.floor(points[i, 1] / reach)) - lo1
+        if 0 <= kx < grown.shape[0] and 0 <= ky < grown.shape[1]:
+            mask[i] = grown[kx, ky]
     return mask
 
 
@@ -164,13 +203,30 @@ def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarr
     comparison sort (the same permutation: a stable sort's is unique)."""
     if len(points) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    keys = np.floor(points / voxel).astype(np.int64)
-    lo, hi = column_bounds(keys)
-    keys -= lo
+    flat, voxels = _voxel_keys(np.ascontiguousarray(points, np.float64), float(voxel))
+    return _unique_first(flat, int(voxels - 1).bit_length())
+
+
+@njit(cache=True, nogil=True)
+def _voxel_keys(points, voxel):  # pragma: no cover
+    """(one int64 per point's voxel, ordered as the cells (x, y, z): ``floor(p / voxel)``
+    less the lowest cell, flattened over the cells' span; the span's size)."""
+    n = len(points)
+    keys = np.empty((n, 3), np.int64)
+    lo = np.full(3, np.iinfo(np.int64).max)
+    hi = np.full(3, np.iinfo(np.int64).min)
+    for i in range(n):
+        for a in range(3):
+            k = int(np.floor(points[i, a] / voxel))
+            keys[i, a] = k
+            lo[a] = min(lo[a], k)
+            hi[a] = max(hi[a], k)
     span = hi - lo + 1
-    # One int64 per voxel, ordered as the rows (x, y, z)
-    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
-    return _unique_first(flat, int(np.prod(span) - 1).bit_length())
+    flat = np.empty(n, np.int64)
+    for i in range(n):
+        flat[i] = ((keys[i, 0] - lo[0]) * span[1] + keys[i, 1] - lo[1]) * span[2] \
+            + keys[i, 2] - lo[2]
+    return flat, span[0] * span[1] * span[2]
 
 
 @njit(cache=True, nogil=True)
@@ -229,8 +285,7 @@ def usable_clusters(warped: np.ndarray, objects: np.ndarray, settings: IcpSettin
     FlowNet3D refinement (:class:`flowmot.flow.refine.RigidRefiner`)."""
     s = settings
     if rows is not None:
-        objects = objects[near_cells(warped[objects, :2], warped[rows, :2],
-                                     s.max_cluster_extent)]
+        objects = objects[near_cells(warped, warped[rows], s.max_cluster_extent)[objects]]
     if len(objects) < s.cluster_min_points:
         return [], 0
     pts = warped[objects]
@@ -554,15 +609,20 @@ class IcpFlowEstimator(Estimator):
         valid = np.arange(sizes.max())[None] < sizes[:, None]
         padded[valid] = np.concatenate(subs)
         columns2 = cloud_columns(p2) if columns2 is None else columns2
-        rot, trans, matched = self._icp_matches(padded[owner], valid[owner], p2,
-                                                np.concatenate(starts), columns2)
-        moved = padded[owner] @ rot.transpose(0, 2, 1) + trans[:, None]
+        rot, trans, matched, known = self._icp_matches(padded[owner], valid[owner], p2,
+                                                       np.concatenate(starts), columns2)
         live = valid[owner]
-        # = tree2.query(moved[live], k=1, distance_upper_bound=s.truncate); hints: the
-        # points the final poses were fitted to
-        d, _ = columns2.nearest(moved[live], s.truncate, matched[live])
-        rows_d = np.split(np.minimum(d, s.truncate), np.cumsum(live.sum(1))[:-1])
-        scores = np.array([row.mean() for row in rows_d])
+        # = tree2.query(moved[live], k=1, distance_upper_bound=s.truncate), but where a
+        # start's last match query was at its final pose and found a point (the nearest,
+        # so within truncate too when no match radius exceeds it); hints: the points the
+        # final poses were fitted to
+        ask = live & ~(np.isfinite(known) & (max(self._radii()) <= s.truncate))
+        d = np.where(live, known, np.inf)
+        d[ask], _ = columns2.nearest(
+            _shifted_rows(padded[owner] @ rot.transpose(0, 2, 1), trans, ask), s.truncate,
+            matched[ask])
+        scores = np.array([np.minimum(row[mine], s.truncate).mean()
+                           for row, mine in zip(d, live, strict=True)])
         out = []
         first = 0
         for st in starts:  # each subset's rows are consecutive (owner ascends)
@@ -586,14 +646,17 @@ class IcpFlowEstimator(Estimator):
         has shrunk to its floor, is at a fixed point (every later iteration would refit
         the same pairs): it stops there with the pose the remaining iterations would give.
         """
-        rot, trans, _ = self._icp_matches(subs, valid, p2, starts, columns2)
+        rot, trans, _, _ = self._icp_matches(subs, valid, p2, starts, columns2)
         return rot, trans
 
     def _icp_matches(self, subs: np.ndarray, valid: np.ndarray, p2: np.ndarray,
                      starts: np.ndarray, columns2: Columns | None = None
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`_icp_from`, and the pc2 point (R, M) each row's final pose was fitted to
-        (-1: none)."""
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_icp_from`, the pc2 point (R, M) each row's final pose was fitted to
+        (-1: none), and, for the starts that stopped before the last iteration (at a fixed
+        point, or with too few matches), the distance of each of their points at the final
+        pose to the match found there (inf: none within that iteration's radius; NaN for
+        the starts fitted in the last iteration)."""
         n_starts, m = valid.shape
         rot = np.repeat(np.eye(3)[None], n_starts, 0)
         trans = starts.astype(np.float64).copy()
@@ -601,20 +664,25 @@ class IcpFlowEstimator(Estimator):
         columns2 = cloud_columns(p2) if columns2 is None else columns2
         running = np.ones(n_starts, bool)
         matched = np.full((n_starts, m), -1)  # the pc2 point each was fitted to (-1: none)
+        known = np.full((n_starts, m), np.nan)
         for k, radius in enumerate(radii):
             idx = np.flatnonzero(running)
             every = len(idx) == n_starts  # then the running rows are the arrays themselves
             live, at_idx = (valid, matched) if every else (valid[idx], matched[idx])
-            moved = (subs if every else subs[idx]) @ rot[idx].transpose(0, 2, 1) \
-                + trans[idx, None]
+            moved = _shifted_rows((subs if every else subs[idx]) @ rot[idx].transpose(0, 2, 1),
+                                  trans[idx], live)  # the live rows, moved
             j = np.full(live.shape, -1)
             # the previous iteration's matches as hints: the same answers, found sooner
-            dist, near = columns2.nearest(moved[live], radius, at_idx[live] if k else None)
+            dist, near = columns2.nearest(moved, radius, at_idx[live] if k else None)
             j[live] = np.where(np.isfinite(dist), near, -1)
             good = j >= 0
             fixed = (j == at_idx).all(1) if all(r == radius for r in radii[k:]) \
                 else np.zeros(len(idx), bool)
             fit = (good.sum(1) >= 3) & ~fixed
+            if not fit.all():  # these stop at the pose just asked
+                at_pose = np.full(live.shape, np.inf)
+                at_pose[live] = dist
+                known[idx[~fit]] = at_pose[~fit]
             running[idx[~fit]] = False
             if not fit.any():
                 break
@@ -622,7 +690,7 @@ class IcpFlowEstimator(Estimator):
             matched[sel] = j[fit]
             rot[sel], trans[sel] = _rigid_fit_weighted(subs[sel], p2[np.maximum(j[fit], 0)],
                                                        good[fit].astype(np.float64))
-        return rot, trans, matched
+        return rot, trans, matched, known
 
 
 @njit(cache=True, nogil=True)
@@ -659,6 +727,9 @@ def _load_kernels() -> None:
     grid = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0), [0.0]), -1).reshape(-1, 3)
     dbscan_labels(grid, 1.0, 2)
     voxel_labels(grid, 1.0)
+    near_cells(grid, grid[:2], 1.0)
+    _rigid_fit_weighted(grid[None], grid[None], np.ones((1, len(grid))))
+    _shifted_rows(grid[None], np.zeros((1, 3)), np.ones((1, len(grid)), bool))
     _displacement_histogram(grid[:, :2], grid[:, :2], 1.0, 4, 2.0)
 
 

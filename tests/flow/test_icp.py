@@ -403,6 +403,14 @@ def test_clusters_fitted_together_get_the_fits_they_get_alone():
     # and the fits are the motions: the first box's 1.5 m, the second's -0.8 m
     np.testing.assert_allclose(together[0][1][:2], [1.5, 0.2], atol=0.05)
     np.testing.assert_allclose(together[1][1][:2], [-0.8, 0.0], atol=0.05)
+    # each score is the mean clipped distance at the fit's pose (a k-d tree's), also for
+    # starts that stopped early, whose scores reuse their last match distances
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(pc2)
+    for sub, (rot, trans, score) in zip(subs, together, strict=True):
+        d, _ = tree.query(sub @ rot.T + trans, k=1, distance_upper_bound=est.settings.truncate)
+        assert score == pytest.approx(np.minimum(d, est.settings.truncate).mean(), abs=1e-12)
 
 
 @settings(max_examples=60, deadline=None)
