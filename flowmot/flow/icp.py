@@ -300,15 +300,30 @@ def usable_clusters(warped: np.ndarray, objects: np.ndarray, settings: IcpSettin
     bounds = np.searchsorted(labels[order], np.arange(found + 1))
     grouped = objects[order[bounds[0]:]]
     heads, ends = bounds[:-1] - bounds[0], bounds[1:] - bounds[0]
-    xy = warped[grouped, :2]
-    spans = [np.maximum.reduceat(xy[:, k], heads) - np.minimum.reduceat(xy[:, k], heads)
-             for k in range(2)]
-    usable = (np.maximum(spans[0], spans[1]) <= s.max_cluster_extent) & (ends - heads >= 3)
+    usable = (_xy_extents(warped, grouped, heads, ends) <= s.max_cluster_extent) \
+        & (ends - heads >= 3)
     if rows is not None:
         queried = np.zeros(len(warped), bool)
         queried[rows] = True
         usable &= np.logical_or.reduceat(queried[grouped], heads)
     return [grouped[heads[c]:ends[c]] for c in np.flatnonzero(usable).tolist()], found
+
+
+@njit(cache=True, nogil=True)
+def _xy_extents(points, rows, heads, ends):  # pragma: no cover
+    """Per group ``rows[heads[g]:ends[g]]`` of ``points``, the larger of its x and y
+    ranges (:func:`extent` of its xy), in one pass without gathering the rows."""
+    out = np.empty(len(heads))
+    for g in range(len(heads)):
+        r = rows[heads[g]]
+        x0 = x1 = points[r, 0]
+        y0 = y1 = points[r, 1]
+        for i in range(heads[g] + 1, ends[g]):
+            r = rows[i]
+            x0, x1 = min(x0, points[r, 0]), max(x1, points[r, 0])
+            y0, y1 = min(y0, points[r, 1]), max(y1, points[r, 1])
+        out[g] = max(x1 - x0, y1 - y0)
+    return out
 
 
 def dbscan_labels(points: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
@@ -593,7 +608,7 @@ class IcpFlowEstimator(Estimator):
                 continue
             top = np.argsort(hist)[::-1][: s.peaks]
             top = top[hist[top] > 0]  # counts fall along the ranking: a stop at the first 0
-            out.append(np.c_[mids[top // nb], mids[top % nb], np.zeros(len(top))]
+            out.append(np.stack([mids[top // nb], mids[top % nb], np.zeros(len(top))], 1)
                        if len(top) else None)
         return out
 
@@ -728,6 +743,7 @@ def _load_kernels() -> None:
     dbscan_labels(grid, 1.0, 2)
     voxel_labels(grid, 1.0)
     near_cells(grid, grid[:2], 1.0)
+    usable_clusters(grid, np.arange(len(grid)), IcpSettings(cluster_min_points=2))
     _rigid_fit_weighted(grid[None], grid[None], np.ones((1, len(grid))))
     _shifted_rows(grid[None], np.zeros((1, 3)), np.ones((1, len(grid)), bool))
     _displacement_histogram(grid[:, :2], grid[:, :2], 1.0, 4, 2.0)
