@@ -111,8 +111,8 @@ class Columns:
         queries = np.ascontiguousarray(queries[:, :3], np.float64)
         if self.n == 0 or len(queries) == 0:
             return np.zeros(len(queries), bool)
-        return _any_in_columns(self.points, self.order, self.starts, queries, self.low,
-                               self.size, int(self.shape[0]), int(self.shape[1]),
+        return _any_in_columns(self.points, self.cloud, self.order, self.starts, queries,
+                               self.low, self.size, int(self.shape[0]), int(self.shape[1]),
                                float(radius), radius * radius, self._reach(radius))
 
 
@@ -253,14 +253,25 @@ def _scan(cloud, order, starts, x, y, z, low, size, nx, ny, r2, n, reach, first,
 
 
 @njit(cache=True, nogil=True)
-def _any_in_columns(cloud, order, starts, queries, low, size, nx, ny, r, r2,
+def _any_in_columns(cloud, original, order, starts, queries, low, size, nx, ny, r, r2,
                     reach):  # pragma: no cover
+    """Per query, whether a point lies closer than ``sqrt(r2)``. The last point found is
+    tried first (consecutive queries of a scan are near each other, so it often is
+    near enough: one distance instead of a search); any such point answers the same."""
     out = np.zeros(len(queries), np.bool_)
     n = len(cloud)
+    last = n
     for q in range(len(queries)):
-        _, arg = _scan(cloud, order, starts, queries[q, 0], queries[q, 1], queries[q, 2],
-                       low, size, nx, ny, r2, n, reach, True, r2, n)
-        out[q] = arg < n
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        if last < n:
+            ex, ey, ez = original[last, 0] - x, original[last, 1] - y, original[last, 2] - z
+            if ex * ex + ey * ey + ez * ez < r2:
+                out[q] = True
+                continue
+        _, arg = _scan(cloud, order, starts, x, y, z, low, size, nx, ny, r2, n, reach, True,
+                       r2, n)
+        if arg < n:
+            out[q], last = True, arg
     return out
 
 

@@ -246,8 +246,10 @@ def _probe(points: np.ndarray, s: OdometrySettings) -> np.ndarray:
 @functools.lru_cache(maxsize=64)
 def _probe_rows(n: int, count: int, seed: int) -> np.ndarray:
     """The rows :func:`_probe` picks of ``n`` points (a function of ``n`` alone for given
-    settings: drawn once per cloud size, ~0.3 ms a draw of 2000 of 27k rows)."""
-    pick = np.random.default_rng(seed).choice(n, count, replace=False)
+    settings: drawn once per cloud size, ~0.3 ms a draw of 2000 of 27k rows), ascending:
+    in the scan's order, whose neighbouring points are near each other (what
+    :meth:`Columns.any_within` tries first); a share does not depend on the order."""
+    pick = np.sort(np.random.default_rng(seed).choice(n, count, replace=False))
     pick.flags.writeable = False
     return pick
 
