@@ -42,7 +42,6 @@ from flowmot.flow.neighbours import (  # noqa: F401  (MAX_COLUMNS: public here t
     Columns,
     _first_within_height,
     column_bounds,
-    extent,
 )
 from flowmot.flow.odometry import (  # noqa: F401  (register_pair, ego_pose: public here too)
     Odometry,
@@ -194,30 +193,36 @@ def _in_cells(points, grown, lo0, lo1, reach):  # pragma: no cover
     return mask
 
 
-def voxel_labels(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
-    """(index of one representative point per occupied voxel, voxel id of every point).
+def voxel_labels(points: np.ndarray, voxel: float,
+                 rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(index of one representative point per occupied voxel, voxel id of every point)
+    of ``points`` (of ``points[rows]``, read in place, when given; the indices are then
+    into ``rows``).
 
     The voxels are numbered in the order of their (x, y, z) cells and each is represented
     by its first point: ``np.unique`` of the cells' flat keys with ``return_index`` and
     ``return_inverse``, by a stable radix sort of the keys (numba) rather than a
     comparison sort (the same permutation: a stable sort's is unique)."""
-    if len(points) == 0:
+    points = np.ascontiguousarray(points, np.float64)
+    rows = np.arange(len(points)) if rows is None else np.asarray(rows, np.int64)
+    if len(rows) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    flat, voxels = _voxel_keys(np.ascontiguousarray(points, np.float64), float(voxel))
+    flat, voxels = _voxel_keys(points, rows, float(voxel))
     return _unique_first(flat, int(voxels - 1).bit_length())
 
 
 @njit(cache=True, nogil=True)
-def _voxel_keys(points, voxel):  # pragma: no cover
-    """(one int64 per point's voxel, ordered as the cells (x, y, z): ``floor(p / voxel)``
-    less the lowest cell, flattened over the cells' span; the span's size)."""
-    n = len(points)
+def _voxel_keys(points, rows, voxel):  # pragma: no cover
+    """(one int64 per point ``points[rows[i]]``'s voxel, ordered as the cells (x, y, z):
+    ``floor(p / voxel)`` less the lowest cell, flattened over the cells' span; the span's
+    size)."""
+    n = len(rows)
     keys = np.empty((n, 3), np.int64)
     lo = np.full(3, np.iinfo(np.int64).max)
     hi = np.full(3, np.iinfo(np.int64).min)
     for i in range(n):
         for a in range(3):
-            k = int(np.floor(points[i, a] / voxel))
+            k = int(np.floor(points[rows[i], a] / voxel))
             keys[i, a] = k
             lo[a] = min(lo[a], k)
             hi[a] = max(hi[a], k)
@@ -288,14 +293,14 @@ def usable_clusters(warped: np.ndarray, objects: np.ndarray, settings: IcpSettin
         objects = objects[near_cells(warped, warped[rows], s.max_cluster_extent)[objects]]
     if len(objects) < s.cluster_min_points:
         return [], 0
-    pts = warped[objects]
-    reps, vox_of = voxel_labels(pts, s.cluster_voxel)
-    labels = dbscan_labels(pts[reps], s.cluster_eps, s.cluster_min_points)[vox_of]
+    reps, vox_of = voxel_labels(warped, s.cluster_voxel, objects)
+    labels = dbscan_labels(warped[objects[reps]], s.cluster_eps,
+                           s.cluster_min_points)[vox_of]
     found = int(labels.max() + 1)
     if found == 0:
         return [], 0
     # the points by cluster (noise first), each cluster's in their order; then per
-    # cluster, in one pass over them: its xy extent (extent()), whether it holds a query
+    # cluster, in one pass over them: its xy extent, whether it holds a query
     order = _radix_order(labels + 1, found.bit_length())
     bounds = np.searchsorted(labels[order], np.arange(found + 1))
     grouped = objects[order[bounds[0]:]]
@@ -586,7 +591,9 @@ class IcpFlowEstimator(Estimator):
         if fresh is None or not subs:
             return [None] * len(subs)
         centres = np.array([sub.mean(0) for sub in subs])
-        reach = np.array([s.search_radius + extent(sub[:, :2]) for sub in subs])
+        ends = np.cumsum([len(sub) for sub in subs])
+        reach = s.search_radius + _xy_extents(np.concatenate(subs), np.arange(ends[-1]),
+                                              ends - [len(sub) for sub in subs], ends)
         # unsorted: each point's indices in the tree's order, as a one-point query gives them
         near = fresh.query_ball_point(centres, r=reach, return_sorted=False)
         r, nb = s.search_radius, int(np.ceil(2 * s.search_radius / s.hist_bin))

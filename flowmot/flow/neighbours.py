@@ -28,12 +28,6 @@ def column_bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def extent(a: np.ndarray) -> float:
-    """The largest per-column range of a 2-D array: ``np.ptp(a, axis=0).max()``."""
-    lo, hi = column_bounds(a)
-    return (hi - lo).max()
-
-
 def load_kernels() -> None:
     """Run each numba kernel of :class:`Columns` once on a few points, so that loading them
     from numba's cache (a fraction of a second) happens when their user is built (the
