@@ -33,6 +33,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from flowmot.flow.base import MIN_POINTS
 from flowmot.flow.neighbours import Columns, load_kernels
@@ -194,17 +195,15 @@ def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
         # = tree.query(moved, 1, distance_upper_bound=dist); hints: the last matches
         d, j = columns.nearest(moved, dist, near)
         near = j
-        ok = np.isfinite(d)
-        ok[ok] &= planarity[j[ok]] > 0.3
-        if ok.sum() < 12:
+        # the residuals and Jacobian rows of the matches on planar points
+        r, jac, cols = _plane_rows(moved, d, j, planarity, normals, dst, 0.3, planar)
+        # planar: unknowns yaw, tx, ty, tz, in the layout numpy's column pick gives them
+        # (column-major; the normal equations' products depend on it)
+        jac = cols.T if planar else jac
+        if len(r) < 12:
             break
-        p, n, q = moved[ok], normals[j[ok]], dst[j[ok]]
-        r = ((p - q) * n).sum(1)
         kernel = dist / 3.0
         w = (kernel ** 2 / (kernel + r ** 2)) ** 2 / kernel ** 2
-        jac = np.hstack([np.cross(p, n), n])
-        if planar:  # unknowns: yaw, tx, ty, tz
-            jac = jac[:, [2, 3, 4, 5]]
         x = np.linalg.solve((jac * w[:, None]).T @ jac + 1e-9 * np.eye(jac.shape[1]),
                             -(jac.T @ (w * r)))
         if planar:
@@ -218,6 +217,41 @@ def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
         if np.linalg.norm(x) < 1e-6:
             break
     return pose
+
+
+@njit(cache=True, nogil=True)
+def _plane_rows(moved, d, j, planarity, normals, dst, floor, planar):  # pragma: no cover
+    """Per match of :func:`refine_point_to_plane` (a finite distance ``d`` to the point
+    ``j``, whose ``planarity`` exceeds ``floor``), in order: the point-to-plane residual
+    ``((p - q) * n).sum(1)`` and the Jacobian row ``[p x n, n]`` (and, when ``planar``,
+    ``[(p x n)_z, n]`` column by column), with numpy's roundings (its sum of three adds
+    them in order, its cross product rounds each product), in one pass without the
+    gathered copies."""
+    rows = 0
+    for i in range(len(d)):
+        if np.isfinite(d[i]) and planarity[j[i]] > floor:
+            rows += 1
+    r = np.empty(rows)
+    jac = np.empty((rows, 6))
+    cols = np.empty((4, rows))  # the planar rows, column by column (numpy's jac[:, [...]])
+    k = 0
+    for i in range(len(d)):
+        if not (np.isfinite(d[i]) and planarity[j[i]] > floor):
+            continue
+        p0, p1, p2 = moved[i, 0], moved[i, 1], moved[i, 2]
+        n0, n1, n2 = normals[j[i], 0], normals[j[i], 1], normals[j[i], 2]
+        e0 = (p0 - dst[j[i], 0]) * n0
+        e1 = (p1 - dst[j[i], 1]) * n1
+        e2 = (p2 - dst[j[i], 2]) * n2
+        r[k] = (e0 + e1) + e2
+        c2 = p0 * n1 - p1 * n0
+        if planar:
+            cols[0, k], cols[1, k], cols[2, k], cols[3, k] = c2, n0, n1, n2
+        else:
+            jac[k, 0], jac[k, 1], jac[k, 2] = p1 * n2 - p2 * n1, p2 * n0 - p0 * n2, c2
+            jac[k, 3], jac[k, 4], jac[k, 5] = n0, n1, n2
+        k += 1
+    return r, jac, cols
 
 
 def inlier_share(a: np.ndarray, columns: Columns, distance: float) -> float:

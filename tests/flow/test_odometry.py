@@ -137,3 +137,30 @@ def test_a_residual_that_swings_with_the_traffic_raises_no_jump():
                       "odometry"]
     for pose, step in zip(poses, np.diff(xs), strict=True):
         np.testing.assert_allclose(pose[:2, 3], [-step, 0.0], atol=0.05)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_plane_rows_are_numpys_residuals_and_jacobian_bit_for_bit(planar):
+    """The refinement's residuals and Jacobian rows from one numba pass equal the numpy
+    expressions they stand for, bit for bit and in the same memory layout (the normal
+    equations' BLAS products depend on it)."""
+    from flowmot.flow.odometry import _plane_rows
+
+    rng = np.random.default_rng(1)
+    moved = rng.normal(size=(400, 3)) * 30
+    dst = moved + rng.normal(size=(400, 3)) * 0.2
+    normals = rng.normal(size=(400, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    planarity = rng.uniform(0, 1, 400)
+    j = rng.permutation(400)
+    d = np.where(rng.uniform(size=400) < 0.2, np.inf, rng.uniform(0, 0.5, 400))
+    r, jac, cols = _plane_rows(moved, d, j, planarity, normals, dst, 0.3, planar)
+    ok = np.isfinite(d)
+    ok[ok] &= planarity[j[ok]] > 0.3
+    p, n, q = moved[ok], normals[j[ok]], dst[j[ok]]
+    want = np.hstack([np.cross(p, n), n])
+    if planar:
+        want, jac = want[:, [2, 3, 4, 5]], cols.T
+    np.testing.assert_array_equal(r, ((p - q) * n).sum(1))
+    np.testing.assert_array_equal(jac, want)
+    assert jac.flags["C_CONTIGUOUS"] == want.flags["C_CONTIGUOUS"]
