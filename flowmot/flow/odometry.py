@@ -160,11 +160,29 @@ def _normals_at(points: np.ndarray, cloud: np.ndarray, columns: Columns,
     planarity ``(l2 - l1) / l3`` at ``points`` (the neighbours asked of ``columns``,
     ``cloud``'s :class:`Columns`: the k-d tree's, nearest first)."""
     _, idx = columns.knn(points, k=min(k, len(cloud)))
-    near = cloud[idx]
-    nb = near - near.mean(1, keepdims=True)
+    nb = _centred_neighbours(np.ascontiguousarray(cloud, np.float64),
+                             idx.reshape(len(points), -1))
     w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
     planarity = (w[:, 1] - w[:, 0]) / np.maximum(w[:, 2], 1e-12)
     return v[:, :, 0], planarity
+
+
+@njit(cache=True, nogil=True)
+def _centred_neighbours(cloud, idx):  # pragma: no cover
+    """``near - near.mean(1, keepdims=True)`` of ``near = cloud[idx]`` (N, k, 3), with
+    numpy's roundings (its mean over the neighbours sums them in order), without the
+    gathered copy."""
+    n, k = idx.shape
+    out = np.empty((n, k, 3))
+    for i in range(n):
+        for a in range(3):
+            total = cloud[idx[i, 0], a]
+            for m in range(1, k):
+                total += cloud[idx[i, m], a]
+            mean = total / k
+            for m in range(k):
+                out[i, m, a] = cloud[idx[i, m], a] - mean
+    return out
 
 
 def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
@@ -340,7 +358,12 @@ class Odometry:
         import kiss_icp.registration  # noqa: F401
         import kiss_icp.threshold  # noqa: F401
         import kiss_icp.voxelization  # noqa: F401
-        load_kernels()  # and the numba kernels of the neighbour queries
+        load_kernels()  # and the numba kernels of the neighbour queries and refinement
+        one = np.zeros((1, 3))
+        _centred_neighbours(one, np.zeros((1, 1), np.int64))
+        for planar in (False, True):
+            _plane_rows(one, np.zeros(1), np.zeros(1, np.int64), np.ones(1), one, one, 0.3,
+                        planar)
         self.settings = settings or OdometrySettings()
         self.planar = planar
         self.reset()
