@@ -126,6 +126,29 @@ def _shifted_rows(rotated, trans, live):  # pragma: no cover
     return out
 
 
+@njit(cache=True, nogil=True)
+def _matches(live, dist, near, at_idx, floor):  # pragma: no cover
+    """Per row of the ICP: its matches (``near`` where ``dist`` is finite, over the
+    ``live`` entries in order; -1 elsewhere), how many, and whether they repeat
+    ``at_idx`` (asked only at the ``floor`` radius; False otherwise)."""
+    rows, m = live.shape
+    j = np.full((rows, m), -1)
+    count = np.zeros(rows, np.int64)
+    fixed = np.zeros(rows, np.bool_)
+    q = 0
+    for i in range(rows):
+        same = floor
+        for c in range(m):
+            if live[i, c]:
+                if np.isfinite(dist[q]):
+                    j[i, c] = near[q]
+                    count[i] += 1
+                q += 1
+            same = same and j[i, c] == at_idx[i, c]
+        fixed[i] = same
+    return j, count, fixed
+
+
 def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
     """Mask of the ``queries`` with a ``cloud`` point closer than ``radius`` (Euclidean:
     squared distance below ``radius**2``, as ``cKDTree.query``'s ``distance_upper_bound``
@@ -693,14 +716,12 @@ class IcpFlowEstimator(Estimator):
             live, at_idx = (valid, matched) if every else (valid[idx], matched[idx])
             moved = _shifted_rows((subs if every else subs[idx]) @ rot[idx].transpose(0, 2, 1),
                                   trans[idx], live)  # the live rows, moved
-            j = np.full(live.shape, -1)
             # the previous iteration's matches as hints: the same answers, found sooner
             dist, near = columns2.nearest(moved, radius, at_idx[live] if k else None)
-            j[live] = np.where(np.isfinite(dist), near, -1)
+            j, count, fixed = _matches(live, dist, near, at_idx,
+                                       all(r == radius for r in radii[k:]))
             good = j >= 0
-            fixed = (j == at_idx).all(1) if all(r == radius for r in radii[k:]) \
-                else np.zeros(len(idx), bool)
-            fit = (good.sum(1) >= 3) & ~fixed
+            fit = (count >= 3) & ~fixed
             if not fit.all():  # these stop at the pose just asked
                 at_pose = np.full(live.shape, np.inf)
                 at_pose[live] = dist
@@ -753,6 +774,8 @@ def _load_kernels() -> None:
     usable_clusters(grid, np.arange(len(grid)), IcpSettings(cluster_min_points=2))
     _rigid_fit_weighted(grid[None], grid[None], np.ones((1, len(grid))))
     _shifted_rows(grid[None], np.zeros((1, 3)), np.ones((1, len(grid)), bool))
+    _matches(np.ones((1, 2), bool), np.zeros(2), np.zeros(2, np.int64),
+             np.zeros((1, 2), np.int64), True)
     _displacement_histogram(grid[:, :2], grid[:, :2], 1.0, 4, 2.0)
 
 

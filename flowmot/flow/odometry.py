@@ -202,7 +202,9 @@ def refine_point_to_plane(src: np.ndarray, dst: np.ndarray, pose: np.ndarray,
     columns = cloud_columns(dst) if columns is None else columns
     # Normals only where they are needed: at pc2 points near the initially moved source.
     _, near = columns.knn(src @ pose[:3, :3].T + pose[:3, 3], k=1)
-    need = np.unique(near)
+    need = np.zeros(len(dst), bool)
+    need[near] = True
+    need = np.flatnonzero(need)  # = np.unique(near)
     normals = np.zeros((len(dst), 3))
     planarity = np.zeros(len(dst))
     normals[need], planarity[need] = _normals_at(dst[need], dst, columns)
