@@ -626,18 +626,21 @@ class IcpFlowEstimator(Estimator):
             if len(near_fresh) < 3:
                 out.append(None)
                 continue
-            fresh_pts = fresh.data[near_fresh]
-            pick = fresh_pts if len(fresh_pts) <= s.max_candidates else fresh_pts[
-                rng.choice(len(fresh_pts), s.max_candidates, replace=False)]
+            near_fresh = np.asarray(near_fresh)
+            if len(near_fresh) > s.max_candidates:  # the xy of the candidates drawn
+                near_fresh = near_fresh[rng.choice(len(near_fresh), s.max_candidates,
+                                                   replace=False)]
             hsub = sub if len(sub) <= 64 else sub[rng.choice(len(sub), 64, replace=False)]
-            hist = _displacement_histogram(np.ascontiguousarray(pick[:, :2]),
+            hist = _displacement_histogram(fresh.data[near_fresh, :2],
                                            np.ascontiguousarray(hsub[:, :2]), r, nb,
                                            nb / (2 * r))
             if not hist.any():
                 out.append(None)
                 continue
-            top = np.argsort(hist)[::-1][: s.peaks]
-            top = top[hist[top] > 0]  # counts fall along the ranking: a stop at the first 0
+            unique, top = _top_bins(hist, s.peaks)
+            if not unique:  # counts tie where they are ranked: argsort's order decides
+                top = np.argsort(hist)[::-1][: s.peaks]
+                top = top[hist[top] > 0]  # counts fall along the ranking: stop at a 0
             out.append(np.stack([mids[top // nb], mids[top % nb], np.zeros(len(top))], 1)
                        if len(top) else None)
         return out
@@ -753,6 +756,35 @@ def _displacement_histogram(pick, hsub, r, nb, scale):  # pragma: no cover
     return hist
 
 
+@njit(cache=True, nogil=True)
+def _top_bins(hist, peaks):  # pragma: no cover
+    """(whether it is unique, the bins of the ``peaks`` highest nonzero counts, highest
+    first): ``np.argsort(hist)[::-1][:peaks]`` less its zero counts, where no two of
+    those counts are equal and, if ``peaks`` are nonzero, the lowest of them beats the
+    next count; there any sort ranks them so. Elsewhere (not unique) the order of equal
+    counts is the sort's own."""
+    value = np.full(peaks + 1, -1, np.int64)
+    index = np.full(peaks + 1, -1, np.int64)
+    for b in range(len(hist)):
+        v = hist[b]
+        if v <= value[peaks]:
+            continue
+        k = peaks  # insertion after the equal counts already held
+        while k > 0 and value[k - 1] < v:
+            value[k], index[k] = value[k - 1], index[k - 1]
+            k -= 1
+        value[k], index[k] = v, b
+    m = 0
+    while m < peaks and value[m] > 0:
+        m += 1
+    for k in range(1, m):
+        if value[k] == value[k - 1]:
+            return False, index[:0]
+    if m == peaks and value[peaks - 1] == value[peaks]:
+        return False, index[:0]
+    return True, index[:m].copy()
+
+
 def _clipped_distances(subsets: list[np.ndarray], columns: Columns,
                        clip: float) -> list[float]:
     """:func:`clipped_distance` of each subset onto the cloud of ``columns`` (its
@@ -777,6 +809,7 @@ def _load_kernels() -> None:
     _matches(np.ones((1, 2), bool), np.zeros(2), np.zeros(2, np.int64),
              np.zeros((1, 2), np.int64), True)
     _displacement_histogram(grid[:, :2], grid[:, :2], 1.0, 4, 2.0)
+    _top_bins(np.arange(4), 3)
 
 
 def make_icp(**_: object) -> IcpFlowEstimator:

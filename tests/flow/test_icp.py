@@ -431,3 +431,24 @@ def test_columns_knn_equals_the_kd_tree(n, n_query, k, width, far, seed):
     d, j = Columns(cloud, width).knn(queries, k)
     np.testing.assert_array_equal(d, want_d)
     np.testing.assert_array_equal(j, want_j)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**16), n=st.integers(1, 400), high=st.integers(1, 2000),
+       peaks=st.integers(1, 5))
+def test_top_bins_are_argsorts_where_they_are_unique(seed, n, high, peaks):
+    """The histogram's best bins without a sort: ``np.argsort``'s, where its ranking of
+    them does not hang on equal counts (and flagged where it does)."""
+    from flowmot.flow.icp import _top_bins
+
+    hist = np.random.default_rng(seed).integers(0, high, n)
+    unique, top = _top_bins(hist, peaks)
+    want = np.argsort(hist)[::-1][:peaks]
+    want = want[hist[want] > 0]
+    values = np.sort(hist)[::-1][:peaks + 1]
+    nonzero = values[:peaks][values[:peaks] > 0]
+    ties = len(np.unique(nonzero)) < len(nonzero) or (
+        len(nonzero) == peaks and len(values) > peaks and values[peaks - 1] == values[peaks])
+    assert unique == (not ties)
+    if unique:
+        np.testing.assert_array_equal(top, want)
