@@ -363,9 +363,9 @@ class Odometry:
         load_kernels()  # and the numba kernels of the neighbour queries and refinement
         one = np.zeros((1, 3))
         _centred_neighbours(one, np.zeros((1, 1), np.int64))
-        for planar in (False, True):
+        for flag in (False, True):
             _plane_rows(one, np.zeros(1), np.zeros(1, np.int64), np.ones(1), one, one, 0.3,
-                        planar)
+                        flag)
         self.settings = settings or OdometrySettings()
         self.planar = planar
         self.reset()

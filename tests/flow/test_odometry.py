@@ -164,3 +164,8 @@ def test_plane_rows_are_numpys_residuals_and_jacobian_bit_for_bit(planar):
     np.testing.assert_array_equal(r, ((p - q) * n).sum(1))
     np.testing.assert_array_equal(jac, want)
     assert jac.flags["C_CONTIGUOUS"] == want.flags["C_CONTIGUOUS"]
+
+
+def test_the_odometry_keeps_the_degrees_of_freedom_it_is_built_with():
+    assert not Odometry().planar and not Odometry(planar=False).planar
+    assert Odometry(planar=True).planar
