@@ -90,13 +90,17 @@ class Columns:
                                    int(self.shape[1]), float(radius), radius * radius,
                                    self._reach(radius))
 
-    def knn(self, queries: np.ndarray, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def knn(self, queries: np.ndarray, k: int = 1,
+            radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(distance, index) of each query's ``k`` nearest points, nearest first, as
-        ``cKDTree.query(queries, k)`` (shapes ``(Q,)`` for ``k=1``, else ``(Q, k)``; inf and
-        ``n`` past the cloud's size): the same squared distances and ``sqrt``, no radius."""
+        ``cKDTree.query(queries, k, distance_upper_bound=radius)`` (shapes ``(Q,)`` for
+        ``k=1``, else ``(Q, k)``; inf and ``n`` past the cloud's size or, with a ``radius``,
+        where fewer points are closer than it): the same squared distances and ``sqrt``."""
         queries = np.ascontiguousarray(queries[:, :3], np.float64)
+        bound2 = np.inf if radius is None else float(radius) ** 2
         d2, index = _knn_in_columns(self.points, self.order, self.starts, queries, self.low,
-                                    self.size, int(self.shape[0]), int(self.shape[1]), int(k))
+                                    self.size, int(self.shape[0]), int(self.shape[1]), int(k),
+                                    bound2)
         dist = np.sqrt(d2)
         return (dist[:, 0], index[:, 0]) if k == 1 else (dist, index)
 
@@ -318,14 +322,18 @@ def _insert_column(cloud, order, lo, hi, x, y, z, bd, bi, k):  # pragma: no cove
 
 
 @njit(cache=True, nogil=True)
-def _knn_in_columns(cloud, order, starts, queries, low, size, nx, ny, k):  # pragma: no cover
-    """(squared distances, indices) ``(Q, k)`` of each query's ``k`` nearest points, nearest
-    first (ties: the lower index first), by rings of columns around the query's own: a
-    ring is searched only while a column of it can hold a point nearer than the k-th so
-    far, and the search stops once no column outside the rings searched can."""
+def _knn_in_columns(cloud, order, starts, queries, low, size, nx, ny, k,
+                    bound2):  # pragma: no cover
+    """(squared distances, indices) ``(Q, k)`` of each query's ``k`` nearest points closer
+    than ``sqrt(bound2)`` (inf: any), nearest first (ties: the lower index first), by rings
+    of columns around the query's own: a ring is searched only while a column of it can
+    hold a point nearer than the k-th so far, and the search stops once no column outside
+    the rings searched can. Slots left empty are (inf, ``n``)."""
     n = len(cloud)
-    best = np.full((len(queries), k), np.inf)
-    arg = np.full((len(queries), k), n, np.int64)
+    # an empty slot is (bound2, -1): a point exactly at the bound is no nearer (ties go
+    # to the lower index), so only points strictly inside enter
+    best = np.full((len(queries), k), bound2)
+    arg = np.full((len(queries), k), -1, np.int64)
     for q in range(len(queries)):
         x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
         bd, bi = best[q], arg[q]
@@ -354,4 +362,7 @@ def _knn_in_columns(cloud, order, starts, queries, low, size, nx, ny, k):  # pra
             if covers or bd[k - 1] <= margin * margin:
                 break
             r += 1
+        for s in range(k):
+            if bi[s] < 0:
+                bd[s], bi[s] = np.inf, n
     return best, arg

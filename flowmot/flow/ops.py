@@ -69,17 +69,26 @@ def column_width(points: np.ndarray) -> float:
     return float(max(1.2 * np.sqrt(span[0] * span[1] / len(points)), span.max() / 1000, 1e-3))
 
 
-def _knn_columns(query: torch.Tensor, ref: torch.Tensor,
-                 k: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _knn_columns(query: torch.Tensor, ref: torch.Tensor, k: int,
+                 radius: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`knn` on CPU (``k`` at most the reference size). With a ``radius`` only the
+    neighbours closer than it are searched for (the columns farther are never read); a
+    slot beyond gets an infinite distance and the first slot's index, and a query with
+    none inside gets its nearest point, found without the bound, in the first slot."""
     q = query.detach().float().cpu().numpy()
     r = ref.detach().float().cpu().numpy()
     b, m, _ = q.shape
     dist = np.empty((b, m, k), dtype=np.float32)
     idx = np.empty((b, m, k), dtype=np.int64)
     for i in range(b):
-        d_i, j_i = Columns(r[i], column_width(r[i])).knn(q[i], k)
-        if k == 1:
-            d_i, j_i = d_i[:, None], j_i[:, None]
+        columns = Columns(r[i], column_width(r[i]))
+        d_i, j_i = columns.knn(q[i], k, radius)
+        d_i, j_i = d_i.reshape(m, k), j_i.reshape(m, k)
+        if radius is not None:
+            empty = j_i[:, 0] == len(r[i])
+            if empty.any():
+                d_i[empty, 0], j_i[empty, 0] = columns.knn(q[i][empty], 1)
+            j_i = np.where(j_i < len(r[i]), j_i, j_i[:, :1])
         dist[i] = d_i * d_i
         idx[i] = j_i
     return torch.from_numpy(dist).to(query.device), torch.from_numpy(idx).to(query.device)
@@ -130,16 +139,23 @@ def ball_query(
     Slots with no neighbour inside the radius repeat the nearest neighbour (which, when the
     query points are a subset of ``ref``, is the query point itself), so a max-pool over the
     group is unaffected by padding. The neighbours are :func:`knn`'s (``backend`` as
-    there), those at ``radius`` or beyond replaced.
+    there), those at ``radius`` or beyond replaced; on CPU the search itself stops a hair
+    beyond the radius.
 
     Returns:
         (B, M, k) int64 indices into ``ref``.
     """
-    dist, idx = knn(query, ref, k, backend=backend)
-    outside = dist >= radius * radius
-    if k > ref.shape[1]:  # knn's padding past the cloud's size
-        outside[..., ref.shape[1]:] = True
-    return torch.where(outside, idx[..., :1].expand_as(idx), idx)
+    n = ref.shape[1]
+    if backend == "auto":
+        backend = "columns" if query.device.type == "cpu" else "dense"
+    if backend == "columns" and n > 0:  # searched within a hair over the radius only
+        dist, idx = _knn_columns(query, ref, min(k, n), radius * (1.0 + 1e-5))
+    else:
+        dist, idx = knn(query, ref, min(k, max(n, 1)), backend=backend)
+    idx = torch.where(dist >= radius * radius, idx[..., :1].expand_as(idx), idx)
+    if idx.shape[-1] < k:  # fewer points than k: the first slot pads
+        idx = torch.cat([idx, idx[..., :1].expand(-1, -1, k - idx.shape[-1])], -1)
+    return idx
 
 
 _FPS_BLOCK = 32  # points per block of the CPU farthest point sampling (fastest of 8..128)

@@ -342,6 +342,11 @@ def test_columns_break_ties_by_the_lowest_index(n, n_query, radius, width, k, se
     np.testing.assert_array_equal(kj[:, :want.shape[1]], want)
     np.testing.assert_array_equal(kd[:, :want.shape[1]],
                                   np.sqrt(np.take_along_axis(d2, want, 1)))
+    # within the radius: the same ranking, cut where the squared distance reaches it
+    kd, kj = columns.knn(queries, k, radius)
+    kd, kj = kd.reshape(n_query, -1), kj.reshape(n_query, -1)
+    within = np.take_along_axis(d2, want, 1) < radius ** 2
+    np.testing.assert_array_equal(kj[:, :want.shape[1]], np.where(within, want, n))
 
 
 def test_cache_key_names_the_settings():
@@ -429,6 +434,26 @@ def test_columns_knn_equals_the_kd_tree(n, n_query, k, width, far, seed):
     queries = rng.normal(0, 5.0, (n_query, 3)) + (rng.uniform(-80, 80, 3) if far else 0.0)
     want_d, want_j = cKDTree(cloud).query(queries, k=k)
     d, j = Columns(cloud, width).knn(queries, k)
+    np.testing.assert_array_equal(d, want_d)
+    np.testing.assert_array_equal(j, want_j)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 300), n_query=st.integers(0, 100), k=st.sampled_from([1, 3, 10]),
+       width=st.floats(0.1, 2.0), radius=st.floats(0.05, 8.0), seed=st.integers(0, 2**16))
+def test_columns_knn_within_a_radius_equals_the_kd_tree(n, n_query, k, width, radius, seed):
+    """The k nearest points closer than a radius are the k-d tree's with that
+    ``distance_upper_bound``: the same distances, bit for bit, and indices, inf and n in
+    the slots left empty."""
+    from scipy.spatial import cKDTree
+
+    from flowmot.flow.neighbours import Columns
+
+    rng = np.random.default_rng(seed)
+    cloud = rng.normal(0, 5.0, (n, 3))
+    queries = rng.normal(0, 5.0, (n_query, 3))
+    want_d, want_j = cKDTree(cloud).query(queries, k=k, distance_upper_bound=radius)
+    d, j = Columns(cloud, width).knn(queries, k, radius)
     np.testing.assert_array_equal(d, want_d)
     np.testing.assert_array_equal(j, want_j)
 
