@@ -42,10 +42,17 @@ def _alive(pid: int) -> bool:
     return info is not None and info[0] != "Z"
 
 
+def _default_sigint() -> None:
+    """A child's Ctrl-C disposition back to the default: started from a shell's background
+    job, the test runner inherits SIGINT ignored, and a Python child that inherits it
+    ignored keeps it so (no KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _flowmot(*argv) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "flowmot", *map(str, argv)], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_default_sigint)
 
 
 def _wait_for(condition, timeout: float) -> bool:
