@@ -186,26 +186,18 @@ def _scan_column(cloud, order, lo, hi, x, y, z, best, arg, n, first):  # pragma:
     answer is the same as scanning every row (the least squared distance, then the lowest
     index)."""
     mid = _first_at_height(cloud, lo, hi, z)
-    for i in range(mid, hi):
-        ez = cloud[i, 2] - z
-        if ez * ez > best:
-            break
-        ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
-        d2 = ex * ex + ey * ey + ez * ez
-        if d2 < best or (d2 == best and arg < n and order[i] < arg):
-            best, arg = d2, order[i]
-            if first:
-                return best, arg
-    for i in range(mid - 1, lo - 1, -1):
-        ez = cloud[i, 2] - z
-        if ez * ez > best:
-            break
-        ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
-        d2 = ex * ex + ey * ey + ez * ez
-        if d2 < best or (d2 == best and arg < n and order[i] < arg):
-            best, arg = d2, order[i]
-            if first:
-                return best, arg
+    for way in range(2):
+        start, stop, step = (mid, hi, 1) if way == 0 else (mid - 1, lo - 1, -1)
+        for i in range(start, stop, step):
+            ez = cloud[i, 2] - z
+            if ez * ez > best:
+                break
+            ex, ey = cloud[i, 0] - x, cloud[i, 1] - y
+            d2 = ex * ex + ey * ey + ez * ez
+            if d2 < best or (d2 == best and arg < n and order[i] < arg):
+                best, arg = d2, order[i]
+                if first:
+                    return best, arg
     return best, arg
 
 
