@@ -141,29 +141,6 @@ def _sort_columns(cloud, by_height, low, size, nx, ny):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _first_within_height(cloud, lo, hi, z, best):  # pragma: no cover
-    """The first row of ``lo:hi`` (a column's points, sorted by height) that can lie within
-    ``sqrt(best)`` of height ``z``. A point at |dz| with dz * dz above the best squared
-    distance is no nearer: rounding is monotonic, so its squared distance (a sum of
-    non-negative terms) is not below; the search starts a hair below z - sqrt(best)."""
-    z_from = z - np.sqrt(best) - 1e-6 * (1.0 + abs(z))
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if cloud[mid, 2] < z_from:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@njit(cache=True, nogil=True)
-def _gap(v, low, index, size):  # pragma: no cover
-    """Distance along one axis from ``v`` to column ``index`` (0 inside it), less a margin
-    far above rounding, so that a column is never skipped for rounding alone."""
-    return max(max(0.0, low + index * size - v, v - (low + (index + 1) * size)) - 1e-7, 0.0)
-
-
-@njit(cache=True, nogil=True)
 def _first_at_height(cloud, lo, hi, z):  # pragma: no cover
     """The first row of ``lo:hi`` (a column's points, sorted by height) at height ``z`` or
     above (``hi``: none)."""
@@ -174,6 +151,22 @@ def _first_at_height(cloud, lo, hi, z):  # pragma: no cover
         else:
             hi = mid
     return lo
+
+
+@njit(cache=True, nogil=True)
+def _first_within_height(cloud, lo, hi, z, best):  # pragma: no cover
+    """The first row of ``lo:hi`` (a column's points, sorted by height) that can lie within
+    ``sqrt(best)`` of height ``z``. A point at |dz| with dz * dz above the best squared
+    distance is no nearer: rounding is monotonic, so its squared distance (a sum of
+    non-negative terms) is not below; the search starts a hair below z - sqrt(best)."""
+    return _first_at_height(cloud, lo, hi, z - np.sqrt(best) - 1e-6 * (1.0 + abs(z)))
+
+
+@njit(cache=True, nogil=True)
+def _gap(v, low, index, size):  # pragma: no cover
+    """Distance along one axis from ``v`` to column ``index`` (0 inside it), less a margin
+    far above rounding, so that a column is never skipped for rounding alone."""
+    return max(max(0.0, low + index * size - v, v - (low + (index + 1) * size)) - 1e-7, 0.0)
 
 
 @njit(cache=True, nogil=True)
