@@ -149,20 +149,6 @@ def _matches(live, dist, near, at_idx, floor):  # pragma: no cover
     return j, count, fixed
 
 
-def has_neighbour(cloud: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
-    """Mask of the ``queries`` with a ``cloud`` point closer than ``radius`` (Euclidean:
-    squared distance below ``radius**2``, as ``cKDTree.query``'s ``distance_upper_bound``
-    tests it).
-
-    The cloud is sorted into xy columns ``radius`` wide (:class:`Columns`); a query scans
-    the 3 x 3 columns around its own, over heights within ``radius`` of its own, and stops
-    at the first hit. Equal to the k-d tree's answer (tested) at a fraction of its time
-    where most queries have a neighbour: the tree finds the nearest point, this only asks
-    whether one exists.
-    """
-    return Columns(cloud, radius).any_within(queries, radius)
-
-
 def unexplained(points2: np.ndarray, ego: np.ndarray, columns1: Columns,
                 radius: float) -> np.ndarray:
     """Mask of ``points2`` (pc2's frame) that no ego-moved pc1 point explains (none closer
@@ -172,13 +158,6 @@ def unexplained(points2: np.ndarray, ego: np.ndarray, columns1: Columns,
     of the FlowNet3D refinement."""
     back = _transform(points2, np.linalg.inv(ego))
     return ~columns1.any_within(back, radius)
-
-
-def clipped_distance(a: np.ndarray, tree: cKDTree, clip: float) -> float:
-    """Mean distance from the points of ``a`` to their nearest neighbour in ``tree``, each
-    clipped at ``clip`` (so a few unmatched points cannot dominate)."""
-    d, _ = tree.query(a, k=1, distance_upper_bound=clip)
-    return float(np.minimum(d, clip).mean())
 
 
 def near_cells(points: np.ndarray, query: np.ndarray, reach: float) -> np.ndarray:
@@ -787,8 +766,9 @@ def _top_bins(hist, peaks):  # pragma: no cover
 
 def _clipped_distances(subsets: list[np.ndarray], columns: Columns,
                        clip: float) -> list[float]:
-    """:func:`clipped_distance` of each subset onto the cloud of ``columns`` (its
-    :class:`Columns`: a k-d tree's distances), in one neighbour query."""
+    """Mean distance from the points of each subset to their nearest point of the cloud of
+    ``columns`` (its :class:`Columns`: a k-d tree's distances), each clipped at ``clip``
+    (so a few unmatched points cannot dominate), in one neighbour query."""
     queries = np.concatenate(subsets)
     d, _ = columns.nearest(queries, clip)
     parts = np.split(np.minimum(d, clip), np.cumsum([len(a) for a in subsets])[:-1])

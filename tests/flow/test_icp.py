@@ -18,13 +18,13 @@ from flowmot.flow.icp import (
     cloud_columns,
     dbscan_labels,
     ego_pose,
-    has_neighbour,
     near_cells,
     register_pair,
     unexplained,
     usable_clusters,
     voxel_labels,
 )
+from flowmot.flow.neighbours import Columns
 
 pytest.importorskip("kiss_icp")
 pytest.importorskip("sklearn")
@@ -251,7 +251,7 @@ def test_clipped_distances_from_columns_equal_brute_force(seed, clip, sizes):
     nearest cloud point, clipped, as a brute-force search gives it (and the k-d tree)."""
     from scipy.spatial import cKDTree
 
-    from flowmot.flow.icp import _clipped_distances, clipped_distance, cloud_columns
+    from flowmot.flow.icp import _clipped_distances, cloud_columns
 
     rng = np.random.default_rng(seed)
     cloud = rng.uniform(-5, 5, (400, 3))
@@ -261,20 +261,21 @@ def test_clipped_distances_from_columns_equal_brute_force(seed, clip, sizes):
     tree = cKDTree(cloud)
     got = _clipped_distances(subsets, cloud_columns(cloud), clip)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-    assert got == [clipped_distance(sub, tree, clip) for sub in subsets]
+    assert got == [float(np.minimum(tree.query(sub, k=1, distance_upper_bound=clip)[0],
+                                    clip).mean()) for sub in subsets]
 
 
 @settings(max_examples=60, deadline=None)
 @given(n=st.integers(0, 300), n_query=st.integers(0, 200), radius=st.floats(0.05, 3.0),
        spread=st.floats(0.5, 40.0), seed=st.integers(0, 2**16))
-def test_has_neighbour_equals_brute_force(n, n_query, radius, spread, seed):
+def test_columns_any_within_equals_brute_force(n, n_query, radius, spread, seed):
     rng = np.random.default_rng(seed)
     cloud = rng.normal(0, spread, (n, 3))
     queries = np.r_[rng.normal(0, spread, (n_query, 3)),
                     cloud[: n_query // 4] + rng.normal(0, radius, (min(n, n_query // 4), 3))]
     d2 = ((queries[:, None] - cloud[None]) ** 2).sum(-1)
     want = (d2 < radius ** 2).any(1) if n else np.zeros(len(queries), bool)
-    np.testing.assert_array_equal(has_neighbour(cloud, queries, radius), want)
+    np.testing.assert_array_equal(Columns(cloud, radius).any_within(queries, radius), want)
 
 
 @settings(max_examples=60, deadline=None)
@@ -285,8 +286,6 @@ def test_columns_nearest_equals_the_kd_tree(n, n_query, radius, width, lattice, 
     same distances, bit for bit, and indices), with or without hints, right or wrong,
     and for radii wider than the columns; on a lattice, points tie at the radius too."""
     from scipy.spatial import cKDTree
-
-    from flowmot.flow.neighbours import Columns
 
     rng = np.random.default_rng(seed)
     if lattice:
@@ -323,8 +322,6 @@ def test_columns_break_ties_by_the_lowest_index(n, n_query, radius, width, k, se
     """On a lattice with repeated points many points are exactly as near: the nearest
     within a radius and the k nearest are the least squared distances, then the lowest
     indices (brute force), whichever way the columns are scanned."""
-    from flowmot.flow.neighbours import Columns
-
     rng = np.random.default_rng(seed)
     cloud = rng.integers(0, 6, (n, 3)) * 0.25
     queries = rng.integers(-1, 7, (n_query, 3)) * 0.25
@@ -427,8 +424,6 @@ def test_columns_knn_equals_the_kd_tree(n, n_query, k, width, far, seed):
     far off its grid, and for k above the cloud's size (inf and n past it)."""
     from scipy.spatial import cKDTree
 
-    from flowmot.flow.neighbours import Columns
-
     rng = np.random.default_rng(seed)
     cloud = rng.normal(0, 5.0, (n, 3))
     queries = rng.normal(0, 5.0, (n_query, 3)) + (rng.uniform(-80, 80, 3) if far else 0.0)
@@ -446,8 +441,6 @@ def test_columns_knn_within_a_radius_equals_the_kd_tree(n, n_query, k, width, ra
     ``distance_upper_bound``: the same distances, bit for bit, and indices, inf and n in
     the slots left empty."""
     from scipy.spatial import cKDTree
-
-    from flowmot.flow.neighbours import Columns
 
     rng = np.random.default_rng(seed)
     cloud = rng.normal(0, 5.0, (n, 3))
