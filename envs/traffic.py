@@ -65,7 +65,8 @@ class NeighbourTableRoad:
     the lane for each of the ~3 searches of every vehicle (IDM and MOBIL), ~10^3 lane
     projections a step on a highway; positions do not move while the vehicles decide, so
     each (lane, vehicle) projection is made once per ``act()`` here. The answers are
-    highway-env's: the same projections, the same comparisons in the same order."""
+    highway-env's: the same projections and the same choice among them (tested against
+    its method)."""
 
     _lane_tables: dict[int, list] | None = None
     _others: list = []
@@ -93,53 +94,31 @@ class NeighbourTableRoad:
         return table
 
     def neighbour_vehicles(self, vehicle: Any, lane_index: Any = None) -> tuple[Any, Any]:
-        """highway-env's ``Road.neighbour_vehicles`` (the same answer), from the lane tables
-        while ``act()`` runs."""
-        if self._lane_tables is None or self._count != len(self.vehicles) + len(self.objects):
-            return super().neighbour_vehicles(vehicle, lane_index)  # not deciding, or changed
+        """highway-env's ``Road.neighbour_vehicles`` (the same answer) from the lane table
+        while ``act()`` runs: of the other vehicles and objects on the lane (Landmarks
+        aside), the one nearest at or ahead of ``vehicle``'s coordinate (of equals, the
+        last listed) and the one nearest behind it (of equals, the first listed). Outside
+        ``act()``, after the road's vehicles changed, or with
+        ``neighbour_vehicles_connected_lanes`` (a search over several lanes, which no
+        scenario here turns on) highway-env's own search answers."""
+        if self._lane_tables is None or self._count != len(self.vehicles) + len(self.objects) \
+                or self.neighbour_vehicles_connected_lanes:
+            return super().neighbour_vehicles(vehicle, lane_index)
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, None
         lane = self.network.get_lane(lane_index)
         s = lane.local_coordinates(vehicle.position)[0]
-        lanes_offsets: list[tuple[Any, float]] = [(lane, 0)]
-        if self.neighbour_vehicles_connected_lanes:
-            _from, _to, _id = lane_index
-            for next_lanes in self.network.graph.get(_to, {}).values():
-                if _id < len(next_lanes):
-                    lanes_offsets.append((next_lanes[_id], lane.length))
-                elif next_lanes:
-                    lanes_offsets.append((next_lanes[0], lane.length))
-            for to_dict in self.network.graph.values():
-                if _from in to_dict:
-                    prev_lanes = to_dict[_from]
-                    if _id < len(prev_lanes):
-                        prev_lane = prev_lanes[_id]
-                    elif prev_lanes:
-                        prev_lane = prev_lanes[0]
-                    else:
-                        continue
-                    lanes_offsets.append((prev_lane, -prev_lane.length))
-        tables = [(self._lane_table(search_lane), offset)
-                  for search_lane, offset in lanes_offsets]
-        s_front = s_rear = None
-        v_front = v_rear = None
-        for k, v in enumerate(self._others):
-            if v is vehicle:
+        ahead = behind = None  # (coordinate on the lane, vehicle)
+        for other, s_other in zip(self._others, self._lane_table(lane), strict=True):
+            if s_other is None or other is vehicle:
                 continue
-            for table, offset in tables:
-                s_v = table[k]
-                if s_v is None:
-                    continue
-                s_v += offset
-                if s <= s_v and (s_front is None or s_v <= s_front):
-                    s_front = s_v
-                    v_front = v
-                if s_v < s and (s_rear is None or s_v > s_rear):
-                    s_rear = s_v
-                    v_rear = v
-                break  # matched on this lane, no need to check others
-        return v_front, v_rear
+            if s_other >= s:
+                if ahead is None or s_other <= ahead[0]:
+                    ahead = (s_other, other)
+            elif behind is None or s_other > behind[0]:
+                behind = (s_other, other)
+        return (None if ahead is None else ahead[1]), (None if behind is None else behind[1])
 
 
 _ROAD_CLASSES: dict[type, type] = {}
