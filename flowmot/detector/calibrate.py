@@ -12,12 +12,13 @@ The real detection files are not redistributable, only their statistics
    (:data:`TRUNCATION_PRIOR`);
 2. the centre-error stds start at the reference's per-range dx / dy stds, phi at the
    reference lag-1 values, half the size-error variance is per-track bias;
-3. then a few rounds of replay -> ``detector-stats`` adjust the miss chain's stickiness
-   (mean miss run and share >= 3), the centre-error stds (dx / dy std per range), the
-   size / z error scale (mean IoU), phi (lag-1) and the FP rates (FP/frame, persistence)
-   until the replayed statistics sit on the reference; the share of confident ghosts is a
-   prior set by the tracking check (:data:`CONFIDENT_GHOSTS`); the centre error is limited along
-   the box's axes (:data:`SHIFT_LIMIT`, not published);
+3. then a few rounds of replay (pooled over :data:`REPLAY_SEEDS`) -> ``detector-stats``
+   adjust the miss chain's stickiness (mean miss run and share >= 3), the centre-error
+   stds (dx / dy std per range), the size / z error scale (mean IoU), phi (lag-1) and the
+   FP rates (FP/frame, persistence) until the replayed statistics sit on the reference; the
+   share of confident ghosts is a prior set by the tracking check
+   (:data:`CONFIDENT_GHOSTS`); the centre error is limited along the box's axes
+   (:data:`SHIFT_LIMIT`, not published);
 4. the TP scores fall with the object's miss rate (:data:`SCORE_MISS_SLOPE`, not
    published), their mean and std over the expected TPs kept at the reference's, and in
    the poor-fit regime (:data:`SCORE_POOR_FIT`, not published).
@@ -59,8 +60,10 @@ SHIFT_LIMIT = 0.6
 # Fall of a TP's score per unit of its object's miss rate, in TP-score stds []: not
 # published; objects that are hard to see score low, so their tracks rank below those of
 # well-seen ones (that is what keeps the tracks of poorly seen objects, which the misses
-# fragment, out of the best-MOTA operating point).
-SCORE_MISS_SLOPE = -5.0
+# fragment, out of the best-MOTA operating point). Pedestrian: half as steep, set by the
+# tracking check (6 seeds: sAMOTA 61.9 -> 65.8 for AB3DMOT, 62.7 -> 66.5 for FlowMOT, with
+# PointRCNN's 66.7 / 66.5; the TP-over-FP score AUC 0.91 -> 0.96, PointRCNN's 0.94).
+SCORE_MISS_SLOPE = {"Car": -5.0, "Pedestrian": -2.5, "Cyclist": -5.0}
 # Share of ghosts scored like TPs []: set by the tracking check (FP after tracking with
 # AB3DMOT: 715 / 11 / 40 with the real detections), not by a detection statistic; the FP
 # share scoring above the TP median then comes out within its tolerance.
@@ -83,8 +86,9 @@ CONFIDENT_SCORE = {"Car": (-0.6, 0.4), "Pedestrian": None, "Cyclist": None}
 # Shift of a TP's score in the poor-fit regime, in TP-score stds []: not published; a
 # detector's confidence follows its box's fit, so the tracks of badly fitted boxes rank low
 # (Car, seed 0: sAMOTA at IoU 0.7 62.2 -> 65.1 for AB3DMOT, 63.5 -> 68.6 for FlowMOT).
-# Pedestrian and Cyclist: not measured, none.
-SCORE_POOR_FIT = {"Car": -0.8, "Pedestrian": 0.0, "Cyclist": 0.0}
+# Pedestrian: the same rule (6 seeds: FlowMOT minus AB3DMOT +0.75 -> -0.07 sAMOTA, PointRCNN's
+# -0.23, each within a seed's spread of 2); Cyclist: not measured, none.
+SCORE_POOR_FIT = {"Car": -0.8, "Pedestrian": -0.8, "Cyclist": 0.0}
 GHOST_SURVIVAL = 0.8  # not published: ghosts live 5 frames on average
 FP_RANGE = (3.0, 50.0)  # [m] not published
 BIAS_SHARE = 0.8  # share of the size-error variance that is a per-track bias (Car: 0.87)
@@ -95,6 +99,16 @@ TAIL = (0.1, 2.5)  # poor-fit regime: share, starting scale (the scale is tuned)
 # Pedestrian and Cyclist: not measured, 0.6.
 TAIL_STICKINESS = {"Car": 0.9, "Pedestrian": 0.6, "Cyclist": 0.6}
 SLOW = (0.35, 0.96)  # slow centre-error share and lag-1 (Car's lag-10 memory)
+# Starting std of the box centre's height error [m], which the replay rounds scale with the
+# size errors (mean IoU): not published. Pedestrian: none, its IoU loss is all in the
+# per-track size error, which persists (PointRCNN's height-error lag-1 0.82); a height that
+# jumps each frame breaks FlowMOT's tracks, which take the detection's box (tracking check,
+# 6 seeds: FlowMOT FRAG 24 -> 11, MOTA 56.5 -> 63.4, PointRCNN's 10 and 63.3).
+Z_STD = {"Car": 0.08, "Pedestrian": 0.0, "Cyclist": 0.08}
+# Replays pooled per round of step 3 (their seeds): with per-track detectability a single
+# replay's recall per range bin is the draw of the few tracks in the bin (Pedestrian: a
+# handful beyond 30 m), so the rounds chase it; Car's 17,750 labels need one.
+REPLAY_SEEDS = {"Car": (0,), "Pedestrian": tuple(range(8)), "Cyclist": tuple(range(8))}
 
 
 def _labels(root: str, category: str, split: str):
@@ -158,7 +172,7 @@ def initial_category(root: str, category: str, split: str = "train") -> Category
         size_bias_std=size_std * np.sqrt(BIAS_SHARE),
         size_noise_std=size_std * np.sqrt(1 - BIAS_SHARE),
         phi_size=float(np.clip((ref["lag1"]["dl"] - BIAS_SHARE) / (1 - BIAS_SHARE), 0, 0.98)),
-        z_std=0.08, yaw_std=ref["error_std"]["yaw"], flip_prob=ref["yaw_flips"],
+        z_std=Z_STD[category], yaw_std=ref["error_std"]["yaw"], flip_prob=ref["yaw_flips"],
         fp_transient_rate=fp - ghosts, ghost_birth_rate=ghosts * (1 - GHOST_SURVIVAL),
         ghost_survival=GHOST_SURVIVAL, ghost_jitter=0.1, fp_range=FP_RANGE,
         score_tp=tuple(ref["score_tp"]), score_fp=tuple(ref["score_fp"]),
@@ -223,7 +237,8 @@ def refine(root: str, category: str, model: CategoryModel, split: str = "train",
     ref = REFERENCE[category]
     for k in range(rounds):
         full = DetectorModel(NAME, {category: model})
-        stats = statistics(match(replayed_boxes(root, full, category, split)))
+        stats = statistics(match([boxes for seed in REPLAY_SEEDS[category]
+                                  for boxes in replayed_boxes(root, full, category, split, seed)]))
         runs, lag = stats["miss_runs"]["mean"], stats["lag1"]
         if verbose:
             print(f"{category} round {k}: recall {stats['recall']:.3f} runs {runs:.2f} "
@@ -286,7 +301,7 @@ def score_by_visibility(root: str, category: str, model: CategoryModel, split: s
         len(rng), model.logit_track_std * z)) for z in nodes])
     m_mean = float(np.sum(found * miss) / np.sum(found))
     m_var = float(np.sum(found * (miss - m_mean) ** 2) / np.sum(found))
-    slope = SCORE_MISS_SLOPE * std
+    slope = SCORE_MISS_SLOPE[category] * std
     rest = float(np.sqrt(max(std**2 - slope**2 * m_var, 0.25 * std**2)))
     poor = SCORE_POOR_FIT[category] * std  # the regime's frames, tail_share of them
     score_tp = (mean - slope * m_mean - model.tail_share * poor, rest)

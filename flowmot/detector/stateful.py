@@ -22,11 +22,15 @@ Per ground-truth track it keeps a state, so one call per frame (in frame order) 
   (``score_miss_slope``) and in the poor-fit regime (``score_poor_fit``), and part of its
   spread can be a per-track level (``score_track_share``).
 
-Every draw comes from one seeded generator in a fixed order, so the same seed and the same
-frames give the same detections (byte-deterministic files).
+Each category draws from its own generator, seeded by the seed and the category's name, in a
+fixed order: the same seed and the same frames give the same detections (byte-deterministic
+files), and a category's detections do not depend on the other categories of the model (a
+model of Pedestrian alone replays the pedestrians of the full model).
 """
 
 from __future__ import annotations
+
+import zlib
 
 import numpy as np
 
@@ -40,6 +44,11 @@ FOV_HALF_ANGLE = np.deg2rad(40.0)  # false positives are drawn in front of the s
 # they are not labelled either (flowmot.datasets.export.MIN_LABEL_POINTS), as in KITTI.
 MIN_POINTS = 5
 STATE_SIZE = 15  # per-track state columns (StatefulDetector._advance)
+
+
+def category_generator(seed: int, category: str) -> np.random.Generator:
+    """The random stream of one category's detections: seeded by ``seed`` and the name."""
+    return np.random.default_rng([seed, zlib.crc32(category.encode())])
 
 
 def range_bin(range_m: np.ndarray) -> np.ndarray:
@@ -90,7 +99,8 @@ class StatefulDetector:
 
     def __init__(self, model: DetectorModel, seed: int = 0) -> None:
         self.model = model
-        self.rng = np.random.default_rng(seed)
+        self._streams = {c: category_generator(seed, c) for c in model.categories}
+        self.rng = self._streams[next(iter(model.categories))] if model.categories else None
         # track id -> [missed, z_radial, z_lateral, size bias l w h, size noise l w h]
         self._tracks: dict[int, np.ndarray] = {}
         # category -> (G, 7) ghost boxes in the anchor frame (world or sensor), and whether
@@ -110,6 +120,7 @@ class StatefulDetector:
                    else frame.num_points >= MIN_POINTS)
         out_boxes, out_cats, out_scores, out_ids = [], [], [], []
         for category, params in self.model.categories.items():
+            self.rng = self._streams[category]  # every draw below is the category's
             rows = np.flatnonzero([c == category for c in categories])
             tp, tp_ids, tp_scores = self._true_positives(params, boxes[rows], ids[rows],
                                                          occ[rows], trunc[rows], visible[rows])

@@ -36,7 +36,7 @@ def _replayed(model, n_tracks=20, n_frames=800, seed=0) -> SequenceBoxes:
 def test_fit_recovers_the_model_parameters():
     truth = simple_model(logit_range=(3.0, 3.0, 2.5, 2.0, 1.5, 1.0, 0.0),
                          miss_stickiness=(0.4, 0.8), ghost_jitter=0.05)
-    seq = _replayed(truth)
+    seq = _replayed(truth, n_frames=2400)  # the ghosts' survival sets the FP rate's error
     fit = fit_category(match([seq]))
     rng = np.hypot(seq.label_boxes[:, 0], seq.label_boxes[:, 1])
     p_true = detection_probability(truth, rng, seq.occluded, seq.truncated)
@@ -85,7 +85,8 @@ def test_fit_recovers_the_score_model():
     truth = simple_model(logit_range=(3.0,) * N_RANGE, logit_occlusion=(0.0, -2.0, -3.0, -3.0),
                          score_tp=(9.0, 2.0), score_track_share=0.6, score_miss_slope=-6.0,
                          fp_transient_rate=0.2, ghost_birth_rate=0.0)
-    fit = fit_category(match([_replayed(truth, n_tracks=30, n_frames=400)]))
+    # 40 tracks an occlusion level: the per-track score levels blur the slope with fewer
+    fit = fit_category(match([_replayed(truth, n_tracks=120, n_frames=200)]))
     assert fit.score_miss_slope == pytest.approx(-6.0, abs=1.5)
     assert fit.score_tp[0] == pytest.approx(9.0, abs=0.4)
     assert fit.score_tp[1] == pytest.approx(2.0, rel=0.15)
@@ -118,9 +119,11 @@ def test_fit_recovers_track_detectability_and_the_confident_ghosts():
     fit = fit_category(match([_replayed(truth, n_tracks=150, n_frames=160)]))
     assert fit.logit_track_std == pytest.approx(1.5, abs=0.4)
     assert fit.logit_range[2] == pytest.approx(1.5, abs=0.5)
-    assert fit.score_confident[0] == pytest.approx(5.0, abs=0.4)
-    assert fit.score_fp[0] == pytest.approx(1.5, abs=0.4)
-    assert fit.ghost_confident_share == pytest.approx(0.35, abs=0.12)
+    # the ghosts' laws from more frames: 48 ghosts are born in 160, too few for their share
+    ghosts = fit_category(match([_replayed(truth, n_tracks=150, n_frames=400)]))
+    assert ghosts.score_confident[0] == pytest.approx(5.0, abs=0.4)
+    assert ghosts.score_fp[0] == pytest.approx(1.5, abs=0.4)
+    assert ghosts.ghost_confident_share == pytest.approx(0.35, abs=0.12)
     plain = fit_category(match([_replayed(replace(truth, logit_track_std=0.0,
                                                   ghost_confident_share=0.0),
                                           n_tracks=150, n_frames=160)]))

@@ -35,6 +35,35 @@ def test_same_seed_same_detections_other_seed_others():
                    for x, y in zip(a, c, strict=True))
 
 
+def test_a_category_detects_the_same_with_or_without_the_others():
+    """Each category has its own random stream: the pedestrians of a Car + Pedestrian model
+    are those of a Pedestrian-only model, and the cars those of a Car-only model, although
+    the other category's draws (its own tracks, false positives) come between them."""
+    from flowmot.detector.model import DetectorModel
+
+    frame, track, boxes = lane_tracks(8, 40)
+    categories = np.where(track % 2, "Pedestrian", "Car")
+    car, ped = simple_model(), simple_model(score_tp=(4.0, 1.0), fp_transient_rate=2.0)
+    detectors = {"both": StatefulDetector(DetectorModel("m", {"Car": car, "Pedestrian": ped}), 5),
+                 "Car": StatefulDetector(DetectorModel("m", {"Car": car}), 5),
+                 "Pedestrian": StatefulDetector(DetectorModel("m", {"Pedestrian": ped}), 5)}
+    for f in range(40):
+        sel = frame == f
+        gt = GroundTruthFrame(boxes[sel], list(categories[sel]), track[sel])
+        out = {name: d.detect(gt) for name, d in detectors.items()}
+        both_cats = np.array(out["both"].categories)
+        for name in ("Car", "Pedestrian"):
+            mine = both_cats == name
+            assert mine.any()
+            assert np.array_equal(out["both"].boxes[mine], out[name].boxes)
+            assert np.array_equal(out["both"].scores[mine], out[name].scores)
+    other_seed = StatefulDetector(DetectorModel("m", {"Pedestrian": ped}), 6)
+    first = frame == 0
+    gt = GroundTruthFrame(boxes[first], list(categories[first]), track[first])
+    fresh = StatefulDetector(DetectorModel("m", {"Pedestrian": ped}), 5).detect(gt)
+    assert not np.array_equal(other_seed.detect(gt).scores, fresh.scores)
+
+
 def test_box_error_is_ar1_with_the_model_phi_and_std():
     model = simple_model(logit_range=(30.0,) * N_RANGE, fp_transient_rate=0.0,
                          ghost_birth_rate=0.0, phi_radial=0.8, phi_lateral=0.3)
@@ -121,7 +150,7 @@ def test_track_detectability_has_the_logistic_normal_laws():
 
     from flowmot.detector.stateful import track_scale
 
-    logit, s, n_tracks, n_frames = 1.0, 1.5, 60, 300
+    logit, s, n_tracks, n_frames = 1.0, 1.5, 240, 150
     model = simple_model(logit_range=(logit,) * N_RANGE, miss_stickiness=(0.0, 0.0),
                          fp_transient_rate=0.0, ghost_birth_rate=0.0, logit_track_std=s)
     _, _, _, outs = _run(model, n_tracks=n_tracks, n_frames=n_frames)
