@@ -95,9 +95,11 @@ BIAS_SHARE = 0.8  # share of the size-error variance that is a per-track bias (C
 FLIP_STICKINESS = 0.5  # not published
 TAIL = (0.1, 2.5)  # poor-fit regime: share, starting scale (the scale is tuned)
 # The regime's stickiness: Car's long stretches of badly fitted boxes fragment tracks at
-# IoU 0.7 less (Car, seed 0: AB3DMOT FRAG 475 at 0.6, 239 at 0.9; PointRCNN 293);
-# Pedestrian and Cyclist: not measured, 0.6.
-TAIL_STICKINESS = {"Car": 0.9, "Pedestrian": 0.6, "Cyclist": 0.6}
+# IoU 0.7 less, and short ones put FlowMOT's detection box ahead of the Kalman box there;
+# the tracking check on seeds 3-5 (not the check's 0-2) sets it: AB3DMOT / FlowMOT FRAG at
+# IoU 0.7 440 / 469 at 0.6, 349 / 317 at 0.75, 193 / 165 at 0.9 (PointRCNN 293 / 333),
+# 10, 12 and 7 of the 16 Car targets. Pedestrian and Cyclist: not measured, 0.6.
+TAIL_STICKINESS = {"Car": 0.75, "Pedestrian": 0.6, "Cyclist": 0.6}
 SLOW = (0.35, 0.96)  # slow centre-error share and lag-1 (Car's lag-10 memory)
 # Starting std of the box centre's height error [m], which the replay rounds scale with the
 # size errors (mean IoU): not published. Pedestrian: none, its IoU loss is all in the
