@@ -109,8 +109,10 @@ def test_a_rerun_after_sigkill_completes_the_root(tmp_path):
 
 def test_sigint_during_sweep_exits_130(tmp_path):
     out = tmp_path / "sweep"
+    # 150 frames: the sweep must still be running when the signal comes, also when a loaded
+    # machine wakes this test's poll late (with 40 frames a sweep once finished first)
     sweep = _flowmot("sweep", "--out", out, "--seeds", "1", "--hz", "10", "--speed-scale", "1",
-                     "--tracker", "ab3dmot", "--sequences", "1", "--frames", "40")
+                     "--tracker", "ab3dmot", "--sequences", "1", "--frames", "150")
     try:
         # interrupt once the sweep's first step (its simulation) is writing
         assert _wait_for(lambda: any((out / "data").glob("*/.flowmot")), 120)
