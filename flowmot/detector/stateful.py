@@ -100,7 +100,6 @@ class StatefulDetector:
     def __init__(self, model: DetectorModel, seed: int = 0) -> None:
         self.model = model
         self._streams = {c: category_generator(seed, c) for c in model.categories}
-        self.rng = self._streams[next(iter(model.categories))] if model.categories else None
         # track id -> [missed, z_radial, z_lateral, size bias l w h, size noise l w h]
         self._tracks: dict[int, np.ndarray] = {}
         # category -> (G, 7) ghost boxes in the anchor frame (world or sensor), and whether
@@ -120,15 +119,15 @@ class StatefulDetector:
                    else frame.num_points >= MIN_POINTS)
         out_boxes, out_cats, out_scores, out_ids = [], [], [], []
         for category, params in self.model.categories.items():
-            self.rng = self._streams[category]  # every draw below is the category's
+            rng = self._streams[category]  # every draw below is the category's
             rows = np.flatnonzero([c == category for c in categories])
-            tp, tp_ids, tp_scores = self._true_positives(params, boxes[rows], ids[rows],
+            tp, tp_ids, tp_scores = self._true_positives(rng, params, boxes[rows], ids[rows],
                                                          occ[rows], trunc[rows], visible[rows])
-            fp, confident = self._false_positives(category, params, frame.points,
+            fp, confident = self._false_positives(rng, category, params, frame.points,
                                                   frame.instance, frame.ground, frame.ground_z,
                                                   frame.pose_world_lidar)
             law = np.where(confident[:, None], params.score_confident, params.score_fp)
-            fp_scores = law[:, 0] + self.rng.normal(size=len(fp)) * law[:, 1]
+            fp_scores = law[:, 0] + rng.normal(size=len(fp)) * law[:, 1]
             out_boxes += [tp, fp]
             out_cats += [category] * (len(tp) + len(fp))
             out_scores += [tp_scores, fp_scores]
@@ -137,14 +136,15 @@ class StatefulDetector:
                              np.concatenate(out_scores) if out_scores else np.zeros(0),
                              np.concatenate(out_ids) if out_ids else np.zeros(0, np.int64))
 
-    def _advance(self, p: CategoryModel, ids: np.ndarray, p_miss: np.ndarray) -> np.ndarray:
+    def _advance(self, rng: np.random.Generator, p: CategoryModel, ids: np.ndarray,
+                 p_miss: np.ndarray) -> np.ndarray:
         """Step every track's state one frame (new tracks start from the stationary law).
 
         State columns: 0 missed, 1-2 radial / lateral AR(1), 3-5 size bias, 6-8 size noise,
         9 heading AR(1), 10 flipped, 11 poor-fit regime, 12-13 slow radial / lateral,
         14 the track's score level (standard normal, constant; 0 when unused).
         """
-        rng, n = self.rng, len(ids)
+        n = len(ids)
         u = rng.uniform(size=(n, 3))  # miss, flip, regime
         fresh, step = rng.normal(size=(n, 11)), rng.normal(size=(n, 8))
         known = np.array([int(i) in self._tracks for i in ids], dtype=bool)
@@ -176,14 +176,15 @@ class StatefulDetector:
             self._tracks[int(ids[k])] = state[k]
         return state
 
-    def _true_positives(self, p: CategoryModel, boxes: np.ndarray, ids: np.ndarray,
-                        occ: np.ndarray, trunc: np.ndarray, visible: np.ndarray):
-        rng, n = self.rng, len(boxes)
+    def _true_positives(self, rng: np.random.Generator, p: CategoryModel, boxes: np.ndarray,
+                        ids: np.ndarray, occ: np.ndarray, trunc: np.ndarray,
+                        visible: np.ndarray):
+        n = len(boxes)
         z_noise, score_noise = rng.normal(size=n), rng.normal(size=n)
         range_m = np.hypot(boxes[:, 0], boxes[:, 1])
         p_miss = 1.0 - detection_probability(p, range_m, occ, trunc,
-                                             self._track_offsets(p, ids))
-        state = self._advance(p, ids, p_miss)
+                                             self._track_offsets(rng, p, ids))
+        state = self._advance(rng, p, ids, p_miss)
         found = ~(state[:, 0] > 0.5) & visible  # the chain runs on; too few points hide it
         tp, s = boxes[found].copy(), state[found]
         r = np.maximum(range_m[found], 1e-6)
@@ -205,21 +206,21 @@ class StatefulDetector:
                   + p.score_poor_fit * (s[:, 11] > 0.5))
         return tp, ids[found], scores
 
-    def _track_offsets(self, p: CategoryModel, ids: np.ndarray) -> np.ndarray | None:
+    def _track_offsets(self, rng: np.random.Generator, p: CategoryModel, ids: np.ndarray
+                       ) -> np.ndarray | None:
         """Each track's detection log-odds offset, ``logit_track_std`` times a standard
         normal drawn when the track first appears (None when the model has none)."""
         if p.logit_track_std == 0:  # drawn only when used: other models keep their stream
             return None
         new = [int(i) for i in ids if int(i) not in self._detectability]
-        for i, z in zip(new, self.rng.normal(size=len(new)), strict=True):
+        for i, z in zip(new, rng.normal(size=len(new)), strict=True):
             self._detectability[i] = float(z)
         return p.logit_track_std * np.array([self._detectability[int(i)] for i in ids])
 
-    def _false_positives(self, category: str, p: CategoryModel, points_lidar, instance, ground,
-                         ground_z: float, pose: np.ndarray | None
-                         ) -> tuple[np.ndarray, np.ndarray]:
+    def _false_positives(self, rng: np.random.Generator, category: str, p: CategoryModel,
+                         points_lidar, instance, ground, ground_z: float,
+                         pose: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """This frame's false positives and whether each is a confident ghost."""
-        rng = self.rng
         ghosts = self._ghosts[category]
         survive = rng.uniform(size=len(ghosts)) < p.ghost_survival
         ghosts = ghosts[survive]
@@ -227,8 +228,9 @@ class StatefulDetector:
         confident = np.concatenate([self._confident[category][survive],
                                     rng.uniform(size=n_born) < p.ghost_confident_share])
         self._confident[category] = confident
-        born = self._new_boxes(category, n_born, p, points_lidar, instance, ground, ground_z)
-        transient = self._new_boxes(category, n_transient, p, None, None, None, ground_z)
+        born = self._new_boxes(rng, category, n_born, p, points_lidar, instance, ground,
+                               ground_z)
+        transient = self._new_boxes(rng, category, n_transient, p, None, None, None, ground_z)
         jitter = rng.normal(size=(len(ghosts) + n_born, 2)) * p.ghost_jitter
         if pose is not None:  # ghosts live in the world frame; born ones arrive in the sensor's
             pose = np.asarray(pose, dtype=np.float64)
@@ -241,9 +243,9 @@ class StatefulDetector:
         current[:, :2] += jitter
         return np.concatenate([current, transient]), np.r_[confident, np.zeros(n_transient, bool)]
 
-    def _new_boxes(self, category: str, count: int, p: CategoryModel, points_lidar, instance,
-                   ground, ground_z: float) -> np.ndarray:
-        rng = self.rng
+    def _new_boxes(self, rng: np.random.Generator, category: str, count: int,
+                   p: CategoryModel, points_lidar, instance, ground, ground_z: float
+                   ) -> np.ndarray:
         angle = rng.uniform(-FOV_HALF_ANGLE, FOV_HALF_ANGLE, size=count)
         dist = rng.uniform(p.fp_range[0], p.fp_range[1], size=count)
         yaw = rng.uniform(-np.pi, np.pi, size=count)
