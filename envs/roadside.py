@@ -37,6 +37,7 @@ HEDGE_PROB = 0.7
 WALL_STEP = 5.0  # [m] garden-wall slots along the sidewalk's back edge
 WALL_LENGTH = (4.4, 4.8)  # [m] one wall or fence panel (gaps between panels: gates, drives)
 WALL_HEIGHT = (1.2, 2.2)  # [m] the low walls and fences of front gardens
+BORDER_PROBE = 0.25  # [m] beyond a lane's border: a point there on another lane makes it inner
 PARKING_STRIP = 2.6  # [m] from the parked cars' road-side edge to the kerb
 VERGE_RAMP = 2.0  # [m] width of the bank from the sidewalk's back edge to the verge
 
@@ -175,8 +176,10 @@ def edge_slots(lanes: list[Any], offset: float, step: float, centre_hw: np.ndarr
                radius: float, rng: np.random.Generator | None = None) -> EdgeSlots:
     """Positions ``offset`` metres outside each lane's two borders, every ``step`` metres.
 
-    Inner borders (between adjacent lanes) are returned too; callers drop
-    every candidate whose footprint touches the road.
+    Only the road's outer borders count: where another lane lies just beyond a border (a
+    lane beside it, the other direction's lane across the centre line), that border has
+    no slots, since ``offset`` from it would measure from the middle of the road. Callers
+    still drop every candidate whose footprint touches the road (junctions, curves).
     """
     centres, headings, groups, outward = [], [], [], []
     for lane_number, lane in enumerate(lanes):
@@ -188,13 +191,14 @@ def edge_slots(lanes: list[Any], offset: float, step: float, centre_hw: np.ndarr
             s = s + rng.uniform(-0.15, 0.15, s.shape) * step
         half = lane.width_at(s0) / 2
         for side_number, side in enumerate((-1.0, 1.0)):
-            here = lane_points(lane, s, side * (half + offset))
-            further = lane_points(lane, s, side * (half + offset + 1.0))
+            outer = ~_on_other_lane(lanes, lane, lane_points(lane, s, side * (half + BORDER_PROBE)))
+            here = lane_points(lane, s[outer], side * (half + offset))
+            further = lane_points(lane, s[outer], side * (half + offset + 1.0))
             centres.append(here)
             outward.append((further - here) / np.linalg.norm(further - here, axis=1,
                                                              keepdims=True))
-            headings.append(lane_headings(lane, s))
-            groups.append(np.full(len(s), 2 * lane_number + side_number))
+            headings.append(lane_headings(lane, s[outer]))
+            groups.append(np.full(int(outer.sum()), 2 * lane_number + side_number))
     if not centres:
         return EdgeSlots(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int64),
                          np.zeros((0, 2)))
@@ -202,6 +206,18 @@ def edge_slots(lanes: list[Any], offset: float, step: float, centre_hw: np.ndarr
     near = np.linalg.norm(centres_all - centre_hw, axis=1) <= radius
     return EdgeSlots(centres_all[near], headings_all[near], np.concatenate(groups)[near],
                      np.concatenate(outward)[near])
+
+
+def _on_other_lane(lanes: list[Any], lane: Any, points: np.ndarray) -> np.ndarray:
+    """Whether each point ``(N, 2)`` lies on a lane of ``lanes`` other than ``lane``."""
+    hit = np.zeros(len(points), dtype=bool)
+    for other in lanes:
+        if other is lane:
+            continue
+        for k, point in enumerate(points):
+            if not hit[k]:
+                hit[k] = other.on_lane(point)
+    return hit
 
 
 def runs(mask: np.ndarray, group: np.ndarray) -> list[np.ndarray]:

@@ -187,3 +187,36 @@ def test_city_static_world_keys_are_config_keys():
     cats = [i.category for i in env.world.clutter.items]
     assert cats.count("Wall") > 10
     env.close()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_facades_and_walls_keep_their_setback_on_both_sides_of_a_two_way_street(seed):
+    """On the city's main street (one lane each way) every facade stands the setback from
+    the road and every garden wall just behind the sidewalk, on the north side as on the
+    south: a border of a lane that lies on the centre line has no slots (measured from it,
+    the north houses stood a lane width closer, on the sidewalk)."""
+    import gymnasium as gym
+
+    env = gym.make("flowmot/CityLidar-v0", config={"cast_scan": False, "observation": "truth"})
+    env.reset(seed=seed)
+    u = env.unwrapped
+    lanes = [u.traffic.road.network.get_lane(i) for i in (("w", "e", 0), ("E", "W", 0))]
+    main_road = shapely.transform(
+        roadside.road_polygon(lanes, np.asarray(u.traffic.vehicle.position), 1000.0),
+        hw_to_world_xy)
+    setback = float(u.config["building_setback"])
+    facades = {"north": [], "south": []}
+    for b in u.world.buildings_world:
+        if abs(np.cos(b[6])) > 0.9:  # facing the main street
+            facades["north" if b[1] > 0 else "south"].append(
+                shapely.distance(main_road, _footprint(b)))
+    assert len(facades["north"]) > 3 and len(facades["south"]) > 3
+    for side, d in facades.items():
+        np.testing.assert_allclose(d, setback, atol=0.05, err_msg=side)
+    back = roadside.kerb_offset(float(u.config["parked_gap"])) + roadside.SIDEWALK_WIDTH
+    walls = [i.box_world for i in u.world.clutter.items if i.category == "Wall"
+             and abs(np.cos(i.box_world[6])) > 0.9 and abs(i.box_world[1]) < 20]
+    assert {w[1] > 0 for w in walls} == {True, False}
+    wall_d = shapely.distance(main_road, shapely.points(np.array(walls)[:, :2]))
+    np.testing.assert_allclose(wall_d, back + 0.25, atol=1e-6)
+    env.close()
