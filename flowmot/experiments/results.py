@@ -72,9 +72,9 @@ PEDESTRIAN_ENV = {"city": "city", "highway": "intersection"}
 KEPT_BEGIN = "<!-- kept by flowmot.experiments.results: begin -->"
 KEPT_END = "<!-- kept by flowmot.experiments.results: end -->"
 #: Wall-clock minutes the default invocation's work took on a fresh ``--work`` (both
-#: scenes, both detector presets, both flows): the two scenes' runs added up, each one
-#: process with one thread, on a 2-core CPU shared with other jobs (load average 4-7).
-FRESH_RUN_MINUTES = 52.7
+#: scenes, both detector presets, both flows): one process, on a 2-core CPU with one
+#: other single-process job beside it (load average about 2-3).
+FRESH_RUN_MINUTES = 12.5
 SCENES = {
     "city": "the city scene (`docs/city.md`: streets with parked cars on both sides, "
             "pedestrians on the pavements, cyclists, signalised junctions where the ego "
@@ -166,8 +166,8 @@ def format_markdown(scenes: dict, command: str, sim_flags: dict, seconds: float,
         f"Regenerate with `{command}` "
         f"({seconds / 60:.1f} min for this invocation — finished steps in `--work` are reused; "
         f"a fresh `--work` took {FRESH_RUN_MINUTES:.1f} min with both scenes, both detectors "
-        "and both flows, the two scenes' runs added up, one thread each, on a 2-core CPU "
-        f"shared with other jobs (load average 4-7), {platform.processor() or platform.machine()}, "
+        "and both flows, one process on a 2-core CPU with one other job beside it "
+        f"(load average about 2-3), {platform.processor() or platform.machine()}, "
         f"{platform.python_version()}). Simulation, per scene (Car; Pedestrian from the "
         "scene's `--pedestrian-env` root of `--pedestrian-sequences` sequences): "
         + ", ".join(f"`--{k.replace('_', '-')} {v}`" for k, v in sim_flags.items())
