@@ -67,11 +67,27 @@ def test_per_object_point_counts_match_the_original_scans(source, replayed):
     for pair in sorted((source / "scene_flow" / "0000").glob("*.npz")):
         mine = _counts(out / "scene_flow" / "0000" / pair.name)
         labelled = set(rows.track_id[rows.frame == int(pair.stem)].tolist())
+        scan = np.load(pair)
         for track, n in _counts(pair).items():
-            if n >= 50 and track in labelled:  # objects outside the labels are not replayed
+            # objects outside the labels are not replayed, nor is the shadow they cast
+            if n >= 50 and track in labelled and not _shadowed(scan, track, labelled):
                 assert abs(mine.get(track, 0) / n - 1) <= 0.1, (pair.name, track)
                 compared += 1
     assert compared >= 20
+
+
+def _shadowed(scan, track: int, labelled: set[int]) -> bool:
+    """Whether points of an object outside the labels (not replayed) lie in front of
+    ``track``'s points, within its azimuth span and 0.02 rad of it."""
+    inst, pos = scan["instance1"], scan["pos1"]
+    azimuth = np.arctan2(pos[:, 1], pos[:, 0])
+    reach = np.hypot(pos[:, 0], pos[:, 1])
+    own = inst == track
+    centre = np.arctan2(np.sin(azimuth[own]).mean(), np.cos(azimuth[own]).mean())
+    offset = wrap_angle(azimuth - centre)
+    lo, hi = offset[own].min() - 0.02, offset[own].max() + 0.02
+    others = (inst >= 0) & ~np.isin(inst, list(labelled))
+    return bool((others & (offset >= lo) & (offset <= hi) & (reach < reach[own].max())).any())
 
 
 def test_labels_and_calib_are_copied_and_detections_written(source, replayed):
