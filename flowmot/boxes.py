@@ -254,7 +254,13 @@ def _inside_convex(points: np.ndarray, polygon: np.ndarray, tolerance: np.ndarra
 
 
 def _intersection_area_pairs(quad_a: np.ndarray, quad_b: np.ndarray) -> np.ndarray:
-    """BEV intersection area of paired counter-clockwise quadrilaterals ``(K, 4, 2)``."""
+    """BEV intersection area of paired counter-clockwise quadrilaterals ``(K, 4, 2)``.
+
+    Each pair is moved to the centre of its first quadrilateral first: the tolerances scale
+    with the coordinates' size, which is then the boxes' own, wherever the pair lies (20 m
+    from the sensor, a 1e-6 rad turn would otherwise fall within them)."""
+    origin = quad_a.mean(axis=1, keepdims=True)
+    quad_a, quad_b = quad_a - origin, quad_b - origin
     scale = np.maximum(np.abs(quad_a).max(axis=(1, 2)), np.abs(quad_b).max(axis=(1, 2)))
     tolerance = 1e-9 * np.maximum(scale, 1.0) ** 2
     a_in_b = _inside_convex(quad_a, quad_b, tolerance)

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
@@ -154,6 +154,9 @@ box_strategy = st.tuples(
 @settings(max_examples=60, deadline=None)
 @given(st.lists(box_strategy, min_size=1, max_size=4), st.lists(box_strategy, min_size=1,
        max_size=4), st.floats(-np.pi, np.pi), st.floats(-50, 50), st.floats(-50, 50))
+# a 1e-6 rad turn moved 22 m away once fell within tolerances that scaled with the position
+@example([(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0)], [(0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1e-6)], 0.0,
+         0.0, 22.0)
 def test_properties_symmetry_range_rigid_invariance(list_a, list_b, angle, tx, ty):
     a, b = np.array(list_a), np.array(list_b)
     iou = iou3d(a, b)
